@@ -1,0 +1,47 @@
+//! The `ccp` command: parses the command line and dispatches to a stage in `ccp::cmd`.
+//! Exit codes: 0 success (also when a downstream reader closed the pipe), 2 any error.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Coupled cooperative primitives for lower-limb exoskeletons.
+///
+/// Stages exchange RON artifacts: fit-dmp → rollout (and, as the toolkit grows, run →
+/// learn-ccp → report). Wherever a file is read or written, `-` means standard input or output.
+#[derive(Parser, Debug)]
+#[command(name = "ccp", version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Fit a DMP per joint to a clinical gait CSV (LWR or least squares).
+    FitDmp(ccp::cmd::fit_dmp::Args),
+    /// Integrate a fitted model over one cycle and write the trajectory as CSV.
+    Rollout(ccp::cmd::rollout::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::FitDmp(a) => ccp::cmd::fit_dmp::run(a),
+        Command::Rollout(a) => ccp::cmd::rollout::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("ccp: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}

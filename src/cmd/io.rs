@@ -1,0 +1,120 @@
+//! File and stream handling shared by the stages: `-` for standard input and output, inputs
+//! read whole, and outputs written atomically (a temporary file beside the target, renamed
+//! over it only when the stage succeeded), so a failed run never leaves a partial or
+//! clobbered file behind.
+
+use anyhow::{bail, Context, Result};
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+/// An input read whole, with the name to use in messages and provenance.
+pub struct Input {
+    /// As the user named it (`-` for standard input).
+    pub name: String,
+    /// The bytes.
+    pub bytes: Vec<u8>,
+}
+
+impl Input {
+    /// The bytes as UTF-8 text, or an error naming the file.
+    pub fn text(&self) -> Result<&str> {
+        std::str::from_utf8(&self.bytes).with_context(|| format!("{}: not UTF-8 text", self.name))
+    }
+}
+
+/// Reads `path` (`-`: standard input) whole.
+pub fn read_input(path: &Path) -> Result<Input> {
+    let name = path.display().to_string();
+    let mut bytes = Vec::new();
+    if name == "-" {
+        std::io::stdin()
+            .lock()
+            .read_to_end(&mut bytes)
+            .context("reading standard input")?;
+    } else {
+        if path.is_dir() {
+            bail!("{name}: is a directory, expected a file");
+        }
+        bytes = std::fs::read(path).with_context(|| format!("{name}: cannot read"))?;
+    }
+    Ok(Input { name, bytes })
+}
+
+/// Where a stage's result goes: standard output, or a file replaced atomically on `commit`.
+pub enum Output {
+    /// `-` or no `-o`.
+    Stdout,
+    /// A temporary file in the target's directory, and the target.
+    File(tempfile::NamedTempFile, PathBuf),
+}
+
+impl Output {
+    /// Prepares the output before any work is done, so that an unwritable destination is
+    /// reported at once. `inputs` are refused as destinations (writing over an input would
+    /// destroy it).
+    pub fn create(path: Option<&Path>, inputs: &[&Path]) -> Result<Self> {
+        let path = match path {
+            None => return Ok(Output::Stdout),
+            Some(p) if p.as_os_str() == "-" => return Ok(Output::Stdout),
+            Some(p) => p,
+        };
+        for input in inputs {
+            if same_file(path, input) {
+                bail!(
+                    "{}: the output is also an input; choose another output file",
+                    path.display()
+                );
+            }
+        }
+        if path.is_dir() {
+            bail!(
+                "{}: is a directory, expected an output file name",
+                path.display()
+            );
+        }
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let tmp = tempfile::Builder::new()
+            .prefix(".ccp-")
+            .suffix(".tmp")
+            .tempfile_in(&dir)
+            .with_context(|| format!("{}: cannot write here", path.display()))?;
+        Ok(Output::File(tmp, path.to_path_buf()))
+    }
+
+    /// Writes `bytes` and, for a file, syncs it and renames it over the target.
+    pub fn commit(self, bytes: &[u8]) -> Result<()> {
+        match self {
+            Output::Stdout => {
+                let mut out = std::io::stdout().lock();
+                out.write_all(bytes)?;
+                out.flush()?;
+                Ok(())
+            }
+            Output::File(mut tmp, path) => {
+                let name = path.display().to_string();
+                tmp.write_all(bytes)
+                    .with_context(|| format!("{name}: cannot write"))?;
+                tmp.as_file()
+                    .sync_all()
+                    .with_context(|| format!("{name}: cannot write"))?;
+                tmp.persist(&path)
+                    .map_err(|e| e.error)
+                    .with_context(|| format!("{name}: cannot write"))?;
+                Ok(())
+            }
+        }
+    }
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    if a.as_os_str() == "-" || b.as_os_str() == "-" {
+        return false;
+    }
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    }
+}

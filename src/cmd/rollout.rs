@@ -1,0 +1,136 @@
+//! `ccp rollout`: integrates the primitives of a `dmp_model` artifact from their start state
+//! over one period and writes the trajectory as CSV: `time_s,phase`, then per joint
+//! `<joint>_rad,<joint>_rad_s,<joint>_rad_s2`.
+
+use super::io::{read_input, Output};
+use super::positive_f64;
+use crate::dmp::{Dmp, Integrator, State};
+use crate::model::{sha256_hex, ModelFile};
+use anyhow::{bail, Context, Result};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Largest number of rows a rollout writes.
+pub const MAX_ROWS: usize = 10_000_000;
+
+/// Internal integration step when rows are given by `--samples`, s (1 kHz).
+pub const INTERNAL_DT_S: f64 = 0.001;
+
+/// Arguments of `ccp rollout`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Model written by `ccp fit-dmp`; `-` reads standard input.
+    pub model: PathBuf,
+    /// Joint to roll out (repeatable); default: every joint of the model.
+    #[arg(long = "joint", value_name = "NAME")]
+    pub joints: Vec<String>,
+    /// N rows equally spaced from 0 to the period inclusive (integrated at 1 kHz internally).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(2..=MAX_ROWS as i64), conflicts_with = "dt")]
+    pub samples: Option<u32>,
+    /// Integration step and row spacing in seconds [default: 0.001].
+    #[arg(long, value_name = "S", value_parser = positive_f64)]
+    pub dt: Option<f64>,
+    /// Roll out with this period τ instead of the model's (temporal scaling).
+    #[arg(long, value_name = "S", value_parser = positive_f64)]
+    pub period: Option<f64>,
+    /// Refuse a model whose input file changed (or is missing) since it was fitted.
+    #[arg(long)]
+    pub check_inputs: bool,
+    /// Output CSV file; `-` or absent: standard output.
+    #[arg(short = 'o', long, value_name = "OUT.csv")]
+    pub output: Option<PathBuf>,
+}
+
+/// Runs the stage.
+pub fn run(args: &Args) -> Result<()> {
+    let output = Output::create(args.output.as_deref(), &[&args.model])?;
+    let input = read_input(&args.model)?;
+    let model =
+        ModelFile::parse(input.text()?).map_err(|e| anyhow::anyhow!("{}: {e}", input.name))?;
+    if args.check_inputs {
+        check_inputs(&model, &input.name)?;
+    }
+    let prims = select(&model, &args.joints, &input.name)?;
+    let period = args.period.unwrap_or(model.period_s);
+    let (times, max_dt) = grid(args, period)?;
+    let mut columns = Vec::new();
+    for (name, dmp) in prims {
+        let dmp = dmp.with_period(period)?;
+        let mut it = Integrator::new(dmp, max_dt)?;
+        columns.push((name, it.sample_at(&times, max_dt)));
+    }
+    output.commit(csv_text(&columns, times.len()).as_bytes())?;
+    Ok(())
+}
+
+fn check_inputs(model: &ModelFile, model_name: &str) -> Result<()> {
+    let src = &model.source.file;
+    if src == "-" {
+        bail!("{model_name}: fitted from standard input, so its input cannot be checked (--check-inputs)");
+    }
+    let bytes = std::fs::read(Path::new(src)).with_context(|| {
+        format!("{model_name}: its input {src} cannot be read (--check-inputs)")
+    })?;
+    if sha256_hex(&bytes) != model.source.sha256 {
+        bail!("{model_name}: its input {src} was modified after the model was fitted (SHA-256 differs); refit it with `ccp fit-dmp`");
+    }
+    Ok(())
+}
+
+fn select(model: &ModelFile, wanted: &[String], name: &str) -> Result<Vec<(String, Dmp)>> {
+    let all = model
+        .primitives()
+        .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+    if wanted.is_empty() {
+        return Ok(all);
+    }
+    wanted
+        .iter()
+        .map(|w| {
+            all.iter().find(|(n, _)| n == w).cloned().ok_or_else(|| {
+                let names: Vec<&str> = all.iter().map(|(n, _)| n.as_str()).collect();
+                anyhow::anyhow!(
+                    "{name}: no joint `{w}` (the model has: {})",
+                    names.join(", ")
+                )
+            })
+        })
+        .collect()
+}
+
+fn grid(args: &Args, period: f64) -> Result<(Vec<f64>, f64)> {
+    if let Some(n) = args.samples {
+        let n = n as usize;
+        return Ok((
+            (0..n).map(|k| period * k as f64 / (n - 1) as f64).collect(),
+            INTERNAL_DT_S,
+        ));
+    }
+    let dt = args.dt.unwrap_or(INTERNAL_DT_S);
+    let steps = (period / dt + 1e-9).floor();
+    if steps + 1.0 > MAX_ROWS as f64 {
+        bail!(
+            "--dt {dt} over a period of {period} s gives {} rows, more than {MAX_ROWS}",
+            steps + 1.0
+        );
+    }
+    Ok(((0..=steps as usize).map(|k| k as f64 * dt).collect(), dt))
+}
+
+fn csv_text(columns: &[(String, Vec<State>)], rows: usize) -> String {
+    let mut s = String::from("time_s,phase");
+    for (name, _) in columns {
+        write!(s, ",{name}_rad,{name}_rad_s,{name}_rad_s2").unwrap();
+    }
+    s.push('\n');
+    for r in 0..rows {
+        let first = &columns[0].1[r];
+        write!(s, "{},{}", first.t_s, first.phase).unwrap();
+        for (_, states) in columns {
+            let st = &states[r];
+            write!(s, ",{},{},{}", st.y, st.dy, st.ddy).unwrap();
+        }
+        s.push('\n');
+    }
+    s
+}

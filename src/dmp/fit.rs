@@ -1,0 +1,504 @@
+//! Learning the kernel weights w_i from a demonstrated cycle (imitation learning, Sec. II-A1).
+//!
+//! # Forcing targets
+//! With the forcing term in the velocity equation (2), the target is f_d(t) = τ ẏ_d(t) − z(t),
+//! where z(t) is eq (1) integrated along the demonstration y_d from z(0) = 0. No acceleration of
+//! the (noisy, coarsely sampled) demonstration is needed, only its velocity. The demonstration is
+//! interpolated by a not-a-knot cubic spline ([`crate::numeric::spline`]) and resampled at
+//! [`FIT_GRID_STEPS`] equal steps of its cycle; z is integrated exactly on that grid (first-order
+//! hold on y). The start is y₀ = y_d(0), the goal g = y_d(τ), the period τ the cycle's duration.
+//!
+//! # Solvers
+//! - [`Solver::Lwr`], the paper's locally weighted regression [27]: each weight is fitted on its
+//!   own, w_i = Σ_t Ψ_i x f_d / Σ_t Ψ_i x² (Schaal & Atkeson 1998; Ijspeert et al. 2013, eq 2.14).
+//!   It ignores that neighbouring kernels overlap, so it blurs the target.
+//! - [`Solver::Ls`], global least squares over the same normalised features φ_i = Ψ_i x / ΣΨ:
+//!   min ‖Φ w − f_d‖² + δ‖w‖², with a ridge δ = 10⁻¹⁰ · tr(ΦᵀΦ)/N that only guards the
+//!   conditioning. Same kernels, same primitive, only the weights differ; the more accurate
+//!   (see the README's measured table), hence the default.
+//! - [`Rls`], recursive least squares over the same features, fed one cycle at a time: the
+//!   incremental fit that refits the primitive after every observed gait cycle. With forgetting
+//!   factor 1 it converges to the batch least-squares fit of all cycles seen.
+
+use super::{positive, Dmp, DmpError, DmpParams, Integrator, Kernels};
+use crate::numeric::spline::CubicSpline;
+use nalgebra::{DMatrix, DVector};
+
+/// Steps of the grid on which a demonstrated cycle is resampled for fitting.
+pub const FIT_GRID_STEPS: usize = 1000;
+
+/// Largest integration step when a fit is checked against its demonstration, s (1 kHz).
+pub const CHECK_DT_S: f64 = 0.001;
+
+/// Prior precision of [`Rls`]: P₀ = I/δ₀.
+pub const RLS_PRIOR: f64 = 1e-6;
+
+/// Which regression turns forcing targets into weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Solver {
+    /// Per-kernel locally weighted regression, as in the paper.
+    Lwr,
+    /// Global (ridge-guarded) least squares over the normalised features.
+    #[default]
+    Ls,
+}
+
+impl Solver {
+    /// The name used on the command line and in artifacts.
+    pub fn name(self) -> &'static str {
+        match self {
+            Solver::Lwr => "lwr",
+            Solver::Ls => "ls",
+        }
+    }
+}
+
+/// How to fit: constants, kernels and solver.
+#[derive(Debug, Clone)]
+pub struct FitOptions {
+    /// α_z, β_z, α_x.
+    pub params: DmpParams,
+    /// The kernels (centres and widths).
+    pub kernels: Kernels,
+    /// The regression.
+    pub solver: Solver,
+}
+
+/// A demonstrated cycle resampled for fitting: phase and forcing target on a uniform grid.
+#[derive(Debug, Clone)]
+pub struct ForcingTargets {
+    /// Phase x at each grid point.
+    pub phase: Vec<f64>,
+    /// f_d at each grid point.
+    pub target: Vec<f64>,
+    /// y_d(0), rad.
+    pub start_rad: f64,
+    /// y_d(τ), rad.
+    pub goal_rad: f64,
+    /// τ, s.
+    pub period_s: f64,
+}
+
+impl ForcingTargets {
+    /// Targets of one cycle sampled at `times_s` (increasing; the cycle runs from the first time
+    /// to the last) with angles `y_rad`.
+    pub fn from_cycle(
+        params: &DmpParams,
+        times_s: &[f64],
+        y_rad: &[f64],
+    ) -> Result<Self, DmpError> {
+        params.validate()?;
+        let spline = CubicSpline::not_a_knot(times_s, y_rad).map_err(|e| match e {
+            crate::numeric::spline::SplineError::TooFewSamples(n) => DmpError::TooFewSamples {
+                samples: n,
+                kernels: 2,
+            },
+            _ => DmpError::Singular("sample times must increase strictly"),
+        })?;
+        let (t0, t1) = spline.domain();
+        let tau = positive("period", t1 - t0)?;
+        let (start, _) = spline.eval(t0);
+        let (goal, _) = spline.eval(t1);
+        let m = FIT_GRID_STEPS;
+        let h = tau / m as f64;
+        // z' = −a z + a β_z (g − y), integrated exactly with y linear across each step.
+        let a = params.alpha_z / tau;
+        let e = (-a * h).exp();
+        let g0 = (1.0 - e) / a;
+        let g1 = g0 - (1.0 - e * (1.0 + a * h)) / (a * a * h);
+        let drive = |y: f64| a * params.beta_z * (goal - y);
+        let mut phase = Vec::with_capacity(m + 1);
+        let mut target = Vec::with_capacity(m + 1);
+        let mut z = 0.0;
+        let mut prev_v = drive(start);
+        for k in 0..=m {
+            let t = k as f64 * h;
+            let (y, dy) = spline.eval(t0 + t);
+            if k > 0 {
+                let v = drive(y);
+                z = e * z + g0 * prev_v + g1 * (v - prev_v);
+                prev_v = v;
+            }
+            phase.push((-params.alpha_x * t / tau).exp());
+            target.push(tau * dy - z);
+        }
+        Ok(Self {
+            phase,
+            target,
+            start_rad: start,
+            goal_rad: goal,
+            period_s: tau,
+        })
+    }
+}
+
+/// Fits a primitive to one demonstrated cycle.
+pub fn fit(opts: &FitOptions, times_s: &[f64], y_rad: &[f64]) -> Result<Dmp, DmpError> {
+    let n = opts.kernels.len();
+    if times_s.len() < n {
+        return Err(DmpError::TooFewSamples {
+            samples: times_s.len(),
+            kernels: n,
+        });
+    }
+    let t = ForcingTargets::from_cycle(&opts.params, times_s, y_rad)?;
+    let w = match opts.solver {
+        Solver::Lwr => lwr(&opts.kernels, &t),
+        Solver::Ls => least_squares(&opts.kernels, &t)?,
+    };
+    Dmp::new(
+        opts.params,
+        opts.kernels.clone(),
+        w,
+        t.start_rad,
+        t.goal_rad,
+        t.period_s,
+    )
+}
+
+/// Per-kernel locally weighted regression: w_i = Σ Ψ_i x f / Σ Ψ_i x².
+pub fn lwr(kernels: &Kernels, t: &ForcingTargets) -> Vec<f64> {
+    kernels
+        .centres()
+        .iter()
+        .zip(kernels.widths())
+        .map(|(&c, &h)| {
+            let (mut num, mut den) = (0.0, 0.0);
+            for (&x, &f) in t.phase.iter().zip(&t.target) {
+                let psi = (-h * (x - c) * (x - c)).exp();
+                num += psi * x * f;
+                den += psi * x * x;
+            }
+            if den > 0.0 {
+                num / den
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+/// Global least squares over the normalised features (see the module doc for the ridge).
+pub fn least_squares(kernels: &Kernels, t: &ForcingTargets) -> Result<Vec<f64>, DmpError> {
+    least_squares_with_ridge(kernels, t, None)
+}
+
+/// [`least_squares`] with an explicit absolute ridge δ (`None`: the default relative one).
+pub fn least_squares_with_ridge(
+    kernels: &Kernels,
+    t: &ForcingTargets,
+    ridge: Option<f64>,
+) -> Result<Vec<f64>, DmpError> {
+    let n = kernels.len();
+    let mut ata = DMatrix::<f64>::zeros(n, n);
+    let mut atb = DVector::<f64>::zeros(n);
+    let mut phi = vec![0.0; n];
+    for (&x, &f) in t.phase.iter().zip(&t.target) {
+        kernels.features(x, &mut phi);
+        let p = DVector::from_column_slice(&phi);
+        ata.ger(1.0, &p, &p, 1.0);
+        atb.axpy(f, &p, 1.0);
+    }
+    let ridge = ridge.unwrap_or(1e-10 * ata.trace() / n as f64);
+    for i in 0..n {
+        ata[(i, i)] += ridge;
+    }
+    let chol = ata
+        .cholesky()
+        .ok_or(DmpError::Singular("normal equations not positive definite"))?;
+    Ok(chol.solve(&atb).iter().copied().collect())
+}
+
+/// How well a primitive reproduces a demonstration, at the demonstration's own sample times.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reproduction {
+    /// Mean squared error divided by the variance of the demonstration.
+    pub nmse: f64,
+    /// Largest absolute error, rad.
+    pub max_error_rad: f64,
+    /// Root mean squared error, rad.
+    pub rmse_rad: f64,
+}
+
+/// Integrates `dmp` at ≤ 1 kHz to every sample time of the demonstration and compares.
+pub fn reproduction(dmp: &Dmp, times_s: &[f64], y_rad: &[f64]) -> Result<Reproduction, DmpError> {
+    let t0 = times_s.first().copied().unwrap_or(0.0);
+    let rel: Vec<f64> = times_s.iter().map(|t| t - t0).collect();
+    let mut it = Integrator::new(dmp.clone(), CHECK_DT_S)?;
+    let out = it.sample_at(&rel, CHECK_DT_S);
+    let err: Vec<f64> = out.iter().zip(y_rad).map(|(s, y)| s.y - y).collect();
+    Ok(Reproduction {
+        nmse: crate::numeric::nmse(&err, y_rad),
+        max_error_rad: err.iter().fold(0.0, |m, e| m.max(e.abs())),
+        rmse_rad: (err.iter().map(|e| e * e).sum::<f64>() / err.len() as f64).sqrt(),
+    })
+}
+
+/// Recursive least squares over the normalised features: the incremental, per-cycle fit.
+///
+/// Kept in information form: A ← λA + Σ φφᵀ and b ← λb + Σ φ f over each new cycle, then
+/// (A + δ₀I) w = b. Forgetting is applied once per *cycle*, so that all samples of a cycle weigh
+/// alike. Per-sample exponential forgetting, the textbook RLS, does not suit these features:
+/// each kernel sees data only during its part of the cycle, so by the end of a cycle the start
+/// is forgotten and the weakly excited combinations of neighbouring kernels wind up (with 0.995
+/// per sample a test curve's weights reached ±100 for a true ±8). With λ = 1 the result is the
+/// batch ridge regression with δ₀ = [`RLS_PRIOR`] over every sample seen.
+#[derive(Debug, Clone)]
+pub struct Rls {
+    params: DmpParams,
+    kernels: Kernels,
+    forgetting: f64,
+    info: DMatrix<f64>,
+    rhs: DVector<f64>,
+    w: DVector<f64>,
+    last: Option<(f64, f64, f64)>,
+    cycles: usize,
+}
+
+impl Rls {
+    /// An empty fit. `forgetting` ∈ (0, 1] is the weight of everything seen before each new
+    /// cycle (1: nothing is forgotten).
+    pub fn new(params: DmpParams, kernels: Kernels, forgetting: f64) -> Result<Self, DmpError> {
+        params.validate()?;
+        if !(forgetting > 0.0 && forgetting <= 1.0) {
+            return Err(DmpError::Invalid(
+                "forgetting factor (in (0, 1])",
+                forgetting,
+            ));
+        }
+        let n = kernels.len();
+        Ok(Self {
+            params,
+            kernels,
+            forgetting,
+            info: DMatrix::zeros(n, n),
+            rhs: DVector::zeros(n),
+            w: DVector::zeros(n),
+            last: None,
+            cycles: 0,
+        })
+    }
+
+    /// Feeds one observed cycle; start, goal and period follow the latest cycle.
+    pub fn update_cycle(&mut self, times_s: &[f64], y_rad: &[f64]) -> Result<(), DmpError> {
+        let t = ForcingTargets::from_cycle(&self.params, times_s, y_rad)?;
+        let n = self.kernels.len();
+        let mut info = &self.info * self.forgetting;
+        let mut rhs = &self.rhs * self.forgetting;
+        let mut phi = vec![0.0; n];
+        for (&x, &f) in t.phase.iter().zip(&t.target) {
+            self.kernels.features(x, &mut phi);
+            let p = DVector::from_column_slice(&phi);
+            info.ger(1.0, &p, &p, 1.0);
+            rhs.axpy(f, &p, 1.0);
+        }
+        let mut a = info.clone();
+        for i in 0..n {
+            a[(i, i)] += RLS_PRIOR;
+        }
+        let chol = a.cholesky().ok_or(DmpError::Singular(
+            "information matrix not positive definite",
+        ))?;
+        self.w = chol.solve(&rhs);
+        (self.info, self.rhs) = (info, rhs);
+        self.last = Some((t.start_rad, t.goal_rad, t.period_s));
+        self.cycles += 1;
+        Ok(())
+    }
+
+    /// Number of cycles fed so far.
+    pub fn cycles(&self) -> usize {
+        self.cycles
+    }
+
+    /// The current weights.
+    pub fn weights(&self) -> &[f64] {
+        self.w.as_slice()
+    }
+
+    /// The current primitive, or `None` before the first cycle.
+    pub fn dmp(&self) -> Option<Result<Dmp, DmpError>> {
+        let (y0, g, tau) = self.last?;
+        Some(Dmp::new(
+            self.params,
+            self.kernels.clone(),
+            self.w.iter().copied().collect(),
+            y0,
+            g,
+            tau,
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn opts(n: usize, solver: Solver) -> FitOptions {
+        FitOptions {
+            params: DmpParams::default(),
+            kernels: Kernels::paper(n, 2.0).unwrap(),
+            solver,
+        }
+    }
+
+    /// An analytic, gait-like cycle: non-zero start and end velocity, two bumps.
+    fn curve(t: f64, tau: f64) -> f64 {
+        let s = t / tau;
+        0.3 + 0.5 * (2.0 * std::f64::consts::PI * s).sin()
+            + 0.2 * (4.0 * std::f64::consts::PI * s + 0.3).cos()
+    }
+
+    fn sampled(tau: f64, n: usize) -> (Vec<f64>, Vec<f64>) {
+        let t: Vec<f64> = (0..n).map(|i| tau * i as f64 / (n - 1) as f64).collect();
+        let y = t.iter().map(|&t| curve(t, tau)).collect();
+        (t, y)
+    }
+
+    #[test]
+    fn least_squares_beats_lwr_on_an_analytic_curve() {
+        let (t, y) = sampled(1.1, 51);
+        let ls = reproduction(&fit(&opts(25, Solver::Ls), &t, &y).unwrap(), &t, &y).unwrap();
+        let lwr = reproduction(&fit(&opts(25, Solver::Lwr), &t, &y).unwrap(), &t, &y).unwrap();
+        assert!(ls.nmse < 1e-5, "ls nMSE {}", ls.nmse);
+        assert!(lwr.nmse < 1e-2, "lwr nMSE {}", lwr.nmse);
+        assert!(ls.rmse_rad * 2.0 < lwr.rmse_rad, "ls {ls:?} lwr {lwr:?}");
+    }
+
+    #[test]
+    fn forcing_targets_reproduce_exactly_when_fed_back() {
+        // If f equals the targets exactly, the primitive reproduces the demonstration: check
+        // the identity τẏ = z + f_d on the grid by integrating z independently (fine Euler).
+        let (t, y) = sampled(1.0, 201);
+        let p = DmpParams::default();
+        let ft = ForcingTargets::from_cycle(&p, &t, &y).unwrap();
+        let s = CubicSpline::not_a_knot(&t, &y).unwrap();
+        let (mut z, n) = (0.0, 200_000);
+        let h = 1.0 / n as f64;
+        for k in 0..n {
+            let (yk, _) = s.eval(k as f64 * h);
+            z += h * p.alpha_z * (p.beta_z * (ft.goal_rad - yk) - z);
+        }
+        let (_, dy_end) = s.eval(1.0);
+        assert!((ft.target[FIT_GRID_STEPS] - (dy_end - z)).abs() < 1e-4);
+    }
+
+    #[test]
+    fn fitted_cycle_reproduces_its_end_velocity() {
+        let (t, y) = sampled(1.1, 51);
+        let d = fit(&opts(25, Solver::Ls), &t, &y).unwrap();
+        let mut it = Integrator::new(d, 0.001).unwrap();
+        let end = it.sample_at(&[1.1], 0.001)[0];
+        let h = 1e-6;
+        let velocity = |t: f64| (curve(t + h, 1.1) - curve(t - h, 1.1)) / (2.0 * h);
+        let want = velocity(1.1);
+        let peak = (0..=1100)
+            .map(|k| velocity(k as f64 * 0.001).abs())
+            .fold(0.0, f64::max);
+        assert!(want.abs() > 0.3 * peak, "the test curve must end moving");
+        // 25 kernels fit this two-harmonic curve's velocity to about 1 % of its peak.
+        assert!(
+            (end.dy - want).abs() < 0.02 * peak,
+            "{} vs {want} (peak {peak})",
+            end.dy
+        );
+    }
+
+    #[test]
+    fn too_few_samples_for_the_kernels_is_refused() {
+        let (t, y) = sampled(1.0, 10);
+        assert_eq!(
+            fit(&opts(25, Solver::Ls), &t, &y).unwrap_err(),
+            DmpError::TooFewSamples {
+                samples: 10,
+                kernels: 25
+            }
+        );
+    }
+
+    #[test]
+    fn incremental_fit_converges_to_the_batch_fit() {
+        // Three cycles with different noise; batch least squares on all of their targets
+        // against RLS fed one cycle at a time.
+        let o = opts(25, Solver::Ls);
+        let mut rls = Rls::new(o.params, o.kernels.clone(), 1.0).unwrap();
+        let (mut phase, mut target) = (Vec::new(), Vec::new());
+        for c in 0..3 {
+            let (t, mut y) = sampled(1.0 + 0.05 * c as f64, 51);
+            for (i, v) in y.iter_mut().enumerate() {
+                *v += 0.01 * ((i * (c + 3)) as f64).sin();
+            }
+            rls.update_cycle(&t, &y).unwrap();
+            let ft = ForcingTargets::from_cycle(&o.params, &t, &y).unwrap();
+            phase.extend(ft.phase);
+            target.extend(ft.target);
+        }
+        let all = ForcingTargets {
+            phase,
+            target,
+            start_rad: 0.0,
+            goal_rad: 0.0,
+            period_s: 1.0,
+        };
+        // Fed with forgetting 1 and prior P₀ = I/δ₀, RLS is batch ridge regression with δ₀.
+        let batch = least_squares_with_ridge(&o.kernels, &all, Some(RLS_PRIOR)).unwrap();
+        let scale = batch.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+        for (a, b) in rls.weights().iter().zip(&batch) {
+            assert!((a - b).abs() < 1e-6 * scale, "rls {a} vs batch {b}");
+        }
+        assert_eq!(rls.cycles(), 3);
+        assert!((rls.dmp().unwrap().unwrap().period_s() - 1.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn repeated_cycles_drive_rls_to_the_single_cycle_fit() {
+        let o = opts(25, Solver::Ls);
+        let (t, y) = sampled(1.1, 51);
+        let batch = fit(&o, &t, &y).unwrap();
+        let mut rls = Rls::new(o.params, o.kernels.clone(), 1.0).unwrap();
+        let scale = batch.weights().iter().fold(0.0f64, |m, w| m.max(w.abs()));
+        let gap = |r: &Rls| {
+            r.weights()
+                .iter()
+                .zip(batch.weights())
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+        };
+        rls.update_cycle(&t, &y).unwrap();
+        let first = gap(&rls);
+        for _ in 0..9 {
+            rls.update_cycle(&t, &y).unwrap();
+        }
+        assert!(gap(&rls) < first, "more cycles must bring RLS closer");
+        assert!(gap(&rls) < 1e-5 * scale, "{} (scale {scale})", gap(&rls));
+    }
+
+    #[test]
+    fn forgetting_tracks_a_changed_pattern_faster() {
+        let o = opts(25, Solver::Ls);
+        let (t, y) = sampled(1.0, 51);
+        let y2: Vec<f64> = y
+            .iter()
+            .zip(&t)
+            .map(|(v, t)| v + 0.3 * (3.0 * t).sin())
+            .collect();
+        let target = fit(&o, &t, &y2).unwrap();
+        let gap = |r: &Rls| {
+            let d = r.dmp().unwrap().unwrap();
+            reproduction(&d, &t, &y2).unwrap().rmse_rad
+        };
+        let mut errs = Vec::new();
+        for forgetting in [1.0, 0.3] {
+            let mut r = Rls::new(o.params, o.kernels.clone(), forgetting).unwrap();
+            for _ in 0..5 {
+                r.update_cycle(&t, &y).unwrap();
+            }
+            r.update_cycle(&t, &y2).unwrap();
+            errs.push(gap(&r));
+        }
+        let floor = reproduction(&target, &t, &y2).unwrap().rmse_rad;
+        // λ = 1: the new cycle is 1 of 6 equal votes; λ = 0.3: the old ones weigh 0.43 in all.
+        assert!(errs[1] < 0.5 * errs[0], "forgetting {errs:?}");
+        assert!(errs[1] > floor, "{errs:?} vs floor {floor}");
+    }
+}

@@ -1,0 +1,192 @@
+//! Not-a-knot cubic spline through samples, for turning a sampled demonstration into a
+//! smooth curve with a derivative.
+//!
+//! Why not-a-knot: a gait cycle ends with a non-zero velocity, and the DMP must reproduce it.
+//! A natural spline forces y'' = 0 at both ends, which bends the end slopes; not-a-knot (third
+//! derivative continuous across the second and the second-to-last knot) does not assume
+//! anything about the ends. The formulation (slopes as unknowns, a tridiagonal system) follows
+//! SciPy's `CubicSpline(bc_type="not-a-knot")`, so the two agree to rounding.
+
+use thiserror::Error;
+
+/// Why a spline could not be built.
+#[derive(Debug, Error, PartialEq)]
+pub enum SplineError {
+    /// Fewer than two samples.
+    #[error("a spline needs at least 2 samples, got {0}")]
+    TooFewSamples(usize),
+    /// Abscissae not strictly increasing (index of the first offender).
+    #[error("sample times must increase strictly (sample {0} is not after the one before it)")]
+    NotIncreasing(usize),
+    /// `x` and `y` differ in length.
+    #[error("{0} sample times but {1} values")]
+    LengthMismatch(usize, usize),
+}
+
+/// A piecewise cubic Hermite curve with knot values and knot slopes.
+#[derive(Debug, Clone)]
+pub struct CubicSpline {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    slope: Vec<f64>,
+}
+
+impl CubicSpline {
+    /// Builds the not-a-knot spline through `(x[i], y[i])`. Two samples give a line and three
+    /// a parabola, as in SciPy.
+    pub fn not_a_knot(x: &[f64], y: &[f64]) -> Result<Self, SplineError> {
+        if x.len() != y.len() {
+            return Err(SplineError::LengthMismatch(x.len(), y.len()));
+        }
+        let n = x.len();
+        if n < 2 {
+            return Err(SplineError::TooFewSamples(n));
+        }
+        if let Some(i) = (1..n).find(|&i| !(x[i] > x[i - 1])) {
+            return Err(SplineError::NotIncreasing(i));
+        }
+        let dx: Vec<f64> = x.windows(2).map(|w| w[1] - w[0]).collect();
+        let secant: Vec<f64> = (0..n - 1).map(|i| (y[i + 1] - y[i]) / dx[i]).collect();
+        let slope = match n {
+            2 => vec![secant[0]; 2],
+            3 => parabola_slopes(x, &dx, &secant),
+            _ => not_a_knot_slopes(x, &dx, &secant),
+        };
+        Ok(Self {
+            x: x.to_vec(),
+            y: y.to_vec(),
+            slope,
+        })
+    }
+
+    /// First and last abscissa.
+    pub fn domain(&self) -> (f64, f64) {
+        (self.x[0], self.x[self.x.len() - 1])
+    }
+
+    /// Value and first derivative at `t` (the end pieces are extended outside the domain).
+    pub fn eval(&self, t: f64) -> (f64, f64) {
+        let i = self.segment(t);
+        let h = self.x[i + 1] - self.x[i];
+        let s = (t - self.x[i]) / h;
+        let (y0, y1) = (self.y[i], self.y[i + 1]);
+        let (m0, m1) = (self.slope[i] * h, self.slope[i + 1] * h);
+        let s2 = s * s;
+        let s3 = s2 * s;
+        let value = (2.0 * s3 - 3.0 * s2 + 1.0) * y0
+            + (s3 - 2.0 * s2 + s) * m0
+            + (-2.0 * s3 + 3.0 * s2) * y1
+            + (s3 - s2) * m1;
+        let deriv = ((6.0 * s2 - 6.0 * s) * y0
+            + (3.0 * s2 - 4.0 * s + 1.0) * m0
+            + (-6.0 * s2 + 6.0 * s) * y1
+            + (3.0 * s2 - 2.0 * s) * m1)
+            / h;
+        (value, deriv)
+    }
+
+    fn segment(&self, t: f64) -> usize {
+        let last = self.x.len() - 2;
+        match self.x.partition_point(|&xi| xi <= t) {
+            0 => 0,
+            k => (k - 1).min(last),
+        }
+    }
+}
+
+fn parabola_slopes(x: &[f64], dx: &[f64], secant: &[f64]) -> Vec<f64> {
+    // The parabola through three points: its second derivative is constant.
+    let curvature = (secant[1] - secant[0]) / (x[2] - x[0]);
+    vec![
+        secant[0] - curvature * dx[0],
+        secant[0] + curvature * dx[0],
+        secant[1] + curvature * dx[1],
+    ]
+}
+
+fn not_a_knot_slopes(x: &[f64], dx: &[f64], secant: &[f64]) -> Vec<f64> {
+    let n = x.len();
+    let (mut sub, mut diag, mut sup, mut rhs) =
+        (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let d = x[2] - x[0];
+    diag[0] = dx[1];
+    sup[0] = d;
+    rhs[0] = ((dx[0] + 2.0 * d) * dx[1] * secant[0] + dx[0] * dx[0] * secant[1]) / d;
+    for i in 1..n - 1 {
+        sub[i] = dx[i];
+        diag[i] = 2.0 * (dx[i - 1] + dx[i]);
+        sup[i] = dx[i - 1];
+        rhs[i] = 3.0 * (dx[i] * secant[i - 1] + dx[i - 1] * secant[i]);
+    }
+    let d = x[n - 1] - x[n - 3];
+    sub[n - 1] = d;
+    diag[n - 1] = dx[n - 3];
+    rhs[n - 1] = (dx[n - 2] * dx[n - 2] * secant[n - 3]
+        + (2.0 * d + dx[n - 2]) * dx[n - 3] * secant[n - 2])
+        / d;
+    solve_tridiagonal(&sub, &mut diag, &sup, &mut rhs);
+    rhs
+}
+
+/// Thomas algorithm; the solution replaces `rhs`. The not-a-knot system is not diagonally
+/// dominant in its first and last row, but elimination of it is stable for any increasing
+/// knots (the pivots stay positive), which the tests exercise on non-uniform grids.
+fn solve_tridiagonal(sub: &[f64], diag: &mut [f64], sup: &[f64], rhs: &mut [f64]) {
+    let n = diag.len();
+    for i in 1..n {
+        let m = sub[i] / diag[i - 1];
+        diag[i] -= m * sup[i - 1];
+        rhs[i] -= m * rhs[i - 1];
+    }
+    rhs[n - 1] /= diag[n - 1];
+    for i in (0..n - 1).rev() {
+        rhs[i] = (rhs[i] - sup[i] * rhs[i + 1]) / diag[i];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reproduces_a_cubic_exactly_on_a_nonuniform_grid() {
+        // Not-a-knot splines reproduce every cubic polynomial exactly.
+        let x = [0.0, 0.1, 0.35, 0.4, 0.8, 1.3, 1.31, 2.0];
+        let p = |t: f64| 1.0 - 2.0 * t + 0.5 * t * t - 0.7 * t * t * t;
+        let dp = |t: f64| -2.0 + t - 2.1 * t * t;
+        let y: Vec<f64> = x.iter().map(|&t| p(t)).collect();
+        let s = CubicSpline::not_a_knot(&x, &y).unwrap();
+        for k in 0..=200 {
+            let t = 2.0 * k as f64 / 200.0;
+            let (v, d) = s.eval(t);
+            assert!((v - p(t)).abs() < 1e-11, "value at {t}: {v} vs {}", p(t));
+            assert!((d - dp(t)).abs() < 1e-9, "slope at {t}: {d} vs {}", dp(t));
+        }
+    }
+
+    #[test]
+    fn three_points_give_the_parabola_and_two_a_line() {
+        let s = CubicSpline::not_a_knot(&[0.0, 1.0, 3.0], &[1.0, 2.0, 10.0]).unwrap();
+        // y = 1 + 0*t + t^2 ... solve: a + b + c = 2, a + 3b + 9c = 10, a = 1 → c = 1, b = 0.
+        let (v, d) = s.eval(2.0);
+        assert!((v - 5.0).abs() < 1e-12 && (d - 4.0).abs() < 1e-12);
+        let l = CubicSpline::not_a_knot(&[0.0, 2.0], &[1.0, 5.0]).unwrap();
+        assert_eq!(l.eval(1.0), (3.0, 2.0));
+    }
+
+    #[test]
+    fn refuses_bad_abscissae() {
+        assert_eq!(
+            CubicSpline::not_a_knot(&[0.0, 1.0, 1.0], &[0.0; 3]).unwrap_err(),
+            SplineError::NotIncreasing(2)
+        );
+        assert_eq!(
+            CubicSpline::not_a_knot(&[0.0, f64::NAN], &[0.0; 2]).unwrap_err(),
+            SplineError::NotIncreasing(1)
+        );
+        assert_eq!(
+            CubicSpline::not_a_knot(&[0.0], &[0.0]).unwrap_err(),
+            SplineError::TooFewSamples(1)
+        );
+    }
+}
