@@ -1,1 +1,63 @@
-fn main() {}
+//! DMP benchmarks: one integration step at N = 10, 25, 50 kernels, and a 25-kernel fit (LS and
+//! LWR) of one 51-sample cycle of the shipped knee curve. Run with `make bench`.
+
+use ccp::dmp::{self, Dmp, DmpParams, FitOptions, Integrator, Kernels, Solver};
+use ccp::gait::{cycles::demonstration, parse_csv};
+use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
+
+fn knee_cycle() -> (Vec<f64>, Vec<f64>) {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/data/gait/schwartz2008_free.csv"
+    );
+    let bytes = std::fs::read(path).expect("shipped knee curve");
+    let data = parse_csv(&bytes[..], "free", &["knee_flexion_mean_deg".to_string()]).unwrap();
+    let demo = demonstration(&data, Some(1.1)).unwrap();
+    (demo.times_s, demo.joints[0].y_rad.clone())
+}
+
+fn fitted(n: usize) -> Dmp {
+    let (t, y) = knee_cycle();
+    let opts = FitOptions {
+        params: DmpParams::default(),
+        kernels: Kernels::paper(n, 2.0).unwrap(),
+        solver: Solver::Ls,
+    };
+    dmp::fit(&opts, &t, &y).unwrap()
+}
+
+fn step(c: &mut Criterion) {
+    let mut g = c.benchmark_group("dmp_step_1khz");
+    for n in [10, 25, 50] {
+        let mut it = Integrator::new(fitted(n), 0.001).unwrap();
+        g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| {
+                // Stay within one cycle so the phase covers the kernels, as in a gait cycle.
+                if it.state().t_s > 1.1 {
+                    it.reset();
+                }
+                black_box(it.step())
+            })
+        });
+    }
+    g.finish();
+}
+
+fn fit(c: &mut Criterion) {
+    let (t, y) = knee_cycle();
+    let mut g = c.benchmark_group("dmp_fit_25_kernels_51_samples");
+    for solver in [Solver::Ls, Solver::Lwr] {
+        let opts = FitOptions {
+            params: DmpParams::default(),
+            kernels: Kernels::paper(25, 2.0).unwrap(),
+            solver,
+        };
+        g.bench_function(solver.name(), |b| {
+            b.iter(|| dmp::fit(black_box(&opts), &t, &y).unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, step, fit);
+criterion_main!(benches);

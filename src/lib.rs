@@ -12,6 +12,9 @@
 //! | [`model`] | — | the versioned RON artifact of fitted primitives |
 //! | [`numeric`] | — | splines and error measures |
 
+// Range checks are written `!(v > lo)` on purpose: NaN fails them (STYLE.md, practice 3).
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod cmd;
 pub mod dmp;
 pub mod gait;

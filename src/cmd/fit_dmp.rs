@@ -34,14 +34,14 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = SolverArg::Ls)]
     pub solver: SolverArg,
     /// Gait-cycle period τ in seconds (percent curves; cuts a time series without heel strikes).
-    #[arg(long, value_name = "S", value_parser = positive_f64, conflicts_with_all = ["speed", "leg_length"])]
+    #[arg(long, value_name = "S", value_parser = positive_f64, allow_negative_numbers = true, conflicts_with_all = ["speed", "leg_length"])]
     pub period: Option<f64>,
     /// Walking-speed group of Schwartz et al. (2008): very_slow, slow, free, fast, very_fast;
     /// with --leg-length it gives the period.
     #[arg(long, value_name = "NAME", value_parser = Speed::parse, requires = "leg_length")]
     pub speed: Option<Speed>,
     /// The pilot's leg length L in metres (with --speed).
-    #[arg(long, value_name = "M", value_parser = positive_f64, requires = "speed")]
+    #[arg(long, value_name = "M", value_parser = positive_f64, allow_negative_numbers = true, requires = "speed")]
     pub leg_length: Option<f64>,
     /// Output RON file; `-` or absent: standard output.
     #[arg(short = 'o', long, value_name = "OUT.ron")]

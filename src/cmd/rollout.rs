@@ -28,10 +28,10 @@ pub struct Args {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(2..=MAX_ROWS as i64), conflicts_with = "dt")]
     pub samples: Option<u32>,
     /// Integration step and row spacing in seconds [default: 0.001].
-    #[arg(long, value_name = "S", value_parser = positive_f64)]
+    #[arg(long, value_name = "S", value_parser = positive_f64, allow_negative_numbers = true)]
     pub dt: Option<f64>,
     /// Roll out with this period τ instead of the model's (temporal scaling).
-    #[arg(long, value_name = "S", value_parser = positive_f64)]
+    #[arg(long, value_name = "S", value_parser = positive_f64, allow_negative_numbers = true)]
     pub period: Option<f64>,
     /// Refuse a model whose input file changed (or is missing) since it was fitted.
     #[arg(long)]

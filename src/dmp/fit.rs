@@ -9,7 +9,7 @@
 //! hold on y). The start is y₀ = y_d(0), the goal g = y_d(τ), the period τ the cycle's duration.
 //!
 //! # Solvers
-//! - [`Solver::Lwr`], the paper's locally weighted regression [27]: each weight is fitted on its
+//! - [`Solver::Lwr`], the paper's locally weighted regression (the paper's ref. 27): each weight is fitted on its
 //!   own, w_i = Σ_t Ψ_i x f_d / Σ_t Ψ_i x² (Schaal & Atkeson 1998; Ijspeert et al. 2013, eq 2.14).
 //!   It ignores that neighbouring kernels overlap, so it blurs the target.
 //! - [`Solver::Ls`], global least squares over the same normalised features φ_i = Ψ_i x / ΣΨ:

@@ -200,8 +200,13 @@ impl Integrator {
         for &target in times_s {
             let span = target - self.t;
             if span > 0.0 {
-                let n = (span / max_dt_s).ceil().max(1.0) as usize;
-                let h = span / n as f64;
+                let n = (span / max_dt_s - 1e-9).ceil().max(1.0) as usize;
+                let mut h = span / n as f64;
+                // Reuse the cached discretisation when the sub-step differs from it only by
+                // rounding (the time is set exactly at each target below).
+                if (h - self.tr.dt).abs() <= 1e-9 * h {
+                    h = self.tr.dt;
+                }
                 for _ in 0..n {
                     self.advance(h, 0.0, 0.0);
                 }

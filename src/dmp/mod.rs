@@ -9,13 +9,13 @@
 //! ```
 //!
 //! The forcing term enters the *velocity* equation (as in Ijspeert, Nakanishi & Schaal 2002,
-//! the paper's [10]), so z is not τẏ: it is the state of a first-order filter of g − y, and the
+//! the paper's ref. 10), so z is not τẏ: it is the state of a first-order filter of g − y, and the
 //! forcing term carries the demonstrated velocity. Because x is still e^{−α_x} = 0.135 at the end
 //! of a cycle (α_x = 2), f can carry a non-zero end velocity, which a gait cycle has.
 //!
 //! A primitive starts at y(0) = y₀ and z(0) = 0 (so the whole initial velocity is carried by
 //! f(1)/τ). Module map: [`kernels`] holds eqs (3)–(4), [`integrate`] the time stepping of
-//! (1), (2) and (5), [`fit`] the regression of the weights w_i (LWR, least squares and the
+//! (1), (2) and (5), [`mod@fit`] the regression of the weights w_i (LWR, least squares and the
 //! incremental recursive least squares).
 //!
 //! # References

@@ -243,8 +243,8 @@ pub fn parse_csv<R: Read>(reader: R, file: &str, wanted: &[String]) -> Result<Ga
         }
         if let (Some(i), Some(h)) = (hs_col, heel.as_mut()) {
             match cell(i)? {
-                v if v == 0.0 => h.push(false),
-                v if v == 1.0 => h.push(true),
+                0.0 => h.push(false),
+                1.0 => h.push(true),
                 v => {
                     return Err(err(
                         line,

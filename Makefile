@@ -1,0 +1,53 @@
+# ccp — the Makefile mirrors CI: `make check` is what .ci/run runs after `make test`.
+CARGO ?= cargo
+CCP := target/debug/ccp
+DEMO := target/demo
+
+.PHONY: all build test check fmt-check clippy doc demo bench clean fit-table
+
+all: build
+
+build:
+	$(CARGO) build -q
+
+## test: the whole test suite (unit, integration, doc tests).
+test:
+	$(CARGO) test
+
+## check: formatting, lints with warnings denied, docs with warnings denied, tests.
+check: fmt-check clippy doc test
+
+fmt-check:
+	$(CARGO) fmt --all -- --check
+
+clippy:
+	$(CARGO) clippy --all-targets -- -D warnings
+
+doc:
+	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --no-deps
+
+## demo: fit the shipped knee and hip curves (free walking) and print a rollout.
+demo: build
+	@mkdir -p $(DEMO)
+	$(CCP) fit-dmp data/gait/schwartz2008_free.csv --period 1.1 \
+		--column hip_flexion_mean_deg --column knee_flexion_mean_deg -o $(DEMO)/free.ron
+	$(CCP) rollout $(DEMO)/free.ron --samples 11
+
+## bench: criterion benchmarks (release build of the benches only).
+bench:
+	$(CARGO) bench --bench dmp
+
+clean:
+	$(CARGO) clean
+
+SPEEDS := very_slow slow free fast very_fast
+
+## fit-table: fit quality of every shipped hip and knee curve, both solvers (the README's table).
+fit-table: build
+	@mkdir -p $(DEMO)
+	@printf '| speed | joint | solver | nMSE | max error (°) | RMSE (°) |\n|---|---|---|---|---|---|\n'
+	@for s in $(SPEEDS); do for solver in ls lwr; do \
+	  $(CCP) fit-dmp data/gait/schwartz2008_$$s.csv --speed $$s --leg-length 0.9 --solver $$solver \
+	    --column hip_flexion_mean_deg --column knee_flexion_mean_deg -o $(DEMO)/table.ron 2>&1 \
+	  | sed -E "s/^([a-z_]+): nMSE ([^,]+), max error ([^°]+)°, RMSE ([^°]+)°.*/| $$s | \1 | $$solver | \2 | \3 | \4 |/"; \
+	done; done

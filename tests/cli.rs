@@ -1,0 +1,13 @@
+//! Integration tests: the real `ccp` binary, run in fresh directories (one test binary, as in
+//! xsv, so it links once).
+
+mod common;
+
+#[path = "cli/bad_input.rs"]
+mod bad_input;
+#[path = "cli/fit_dmp.rs"]
+mod fit_dmp;
+#[path = "cli/rollout.rs"]
+mod rollout;
+#[path = "cli/shipped_data.rs"]
+mod shipped_data;

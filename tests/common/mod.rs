@@ -1,0 +1,175 @@
+//! Test helper in the style of xsv's `Workdir`: each test runs the real `ccp` binary in a fresh
+//! temporary directory, and a failed expectation prints the command, its status, stdout and
+//! stderr.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+/// A fresh directory to run `ccp` in.
+pub struct Workdir {
+    dir: tempfile::TempDir,
+}
+
+/// What one run of `ccp` gave.
+pub struct Run {
+    pub cmd: String,
+    pub out: Output,
+}
+
+impl Run {
+    pub fn stdout(&self) -> String {
+        String::from_utf8_lossy(&self.out.stdout).into_owned()
+    }
+    pub fn stderr(&self) -> String {
+        String::from_utf8_lossy(&self.out.stderr).into_owned()
+    }
+    pub fn code(&self) -> Option<i32> {
+        self.out.status.code()
+    }
+    fn describe(&self) -> String {
+        format!(
+            "command: {}\nstatus: {}\n--- stdout\n{}\n--- stderr\n{}",
+            self.cmd,
+            self.out.status,
+            self.stdout(),
+            self.stderr()
+        )
+    }
+    /// Asserts success and returns self.
+    pub fn ok(self) -> Self {
+        assert!(
+            self.out.status.success(),
+            "expected success\n{}",
+            self.describe()
+        );
+        self
+    }
+    /// Asserts exit code 2 with `needle` in stderr, and no panic.
+    pub fn fails_with(self, needle: &str) -> Self {
+        assert_eq!(
+            self.code(),
+            Some(2),
+            "expected exit code 2\n{}",
+            self.describe()
+        );
+        assert!(
+            self.stderr().contains(needle),
+            "expected stderr to contain {needle:?}\n{}",
+            self.describe()
+        );
+        assert!(
+            !self.stderr().contains("panicked"),
+            "panic\n{}",
+            self.describe()
+        );
+        self
+    }
+    /// Asserts that stderr contains `needle`.
+    pub fn stderr_has(self, needle: &str) -> Self {
+        assert!(
+            self.stderr().contains(needle),
+            "expected stderr to contain {needle:?}\n{}",
+            self.describe()
+        );
+        self
+    }
+}
+
+impl Workdir {
+    pub fn new() -> Self {
+        Self {
+            dir: tempfile::tempdir().expect("temporary directory"),
+        }
+    }
+
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+
+    pub fn write(&self, name: &str, contents: impl AsRef<[u8]>) -> PathBuf {
+        let p = self.path(name);
+        std::fs::write(&p, contents).expect("write test file");
+        p
+    }
+
+    pub fn read(&self, name: &str) -> String {
+        std::fs::read_to_string(self.path(name)).expect("read test file")
+    }
+
+    pub fn exists(&self, name: &str) -> bool {
+        self.path(name).exists()
+    }
+
+    /// Copies a file of the repository's `data/` into the work directory.
+    pub fn copy_data(&self, rel: &str) -> PathBuf {
+        let src = repo().join("data").join(rel);
+        let name = Path::new(rel).file_name().unwrap();
+        let dst = self.dir.path().join(name);
+        std::fs::copy(&src, &dst).unwrap_or_else(|e| panic!("copy {}: {e}", src.display()));
+        dst
+    }
+
+    /// Files in the work directory, sorted.
+    pub fn files(&self) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(self.dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    pub fn command(&self, args: &[&str]) -> Command {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_ccp"));
+        c.args(args).current_dir(self.dir.path());
+        c
+    }
+
+    /// Runs `ccp args…` with empty standard input.
+    pub fn run(&self, args: &[&str]) -> Run {
+        self.run_stdin(args, b"")
+    }
+
+    /// Runs `ccp args…` with `stdin` as standard input.
+    pub fn run_stdin(&self, args: &[&str], stdin: &[u8]) -> Run {
+        use std::io::Write;
+        let mut child = self
+            .command(args)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn ccp");
+        child.stdin.take().unwrap().write_all(stdin).ok();
+        let out = child.wait_with_output().expect("wait for ccp");
+        Run {
+            cmd: format!("ccp {}", args.join(" ")),
+            out,
+        }
+    }
+}
+
+/// The repository root.
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Parses a rollout CSV into its header and rows of numbers.
+pub fn parse_rollout(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .expect("a header")
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .map(|l| {
+            l.split(',')
+                .map(|v| v.parse::<f64>().expect("a number"))
+                .collect()
+        })
+        .collect();
+    (header, rows)
+}
