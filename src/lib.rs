@@ -11,6 +11,30 @@
 //! | [`gait`] | Sec. III-B2 | clinical gait curves and time series, walking-speed periods |
 //! | [`model`] | — | the versioned RON artifact of fitted primitives |
 //! | [`numeric`] | — | splines and error measures |
+//!
+//! # Example: fit a primitive to one cycle and roll it out
+//!
+//! ```
+//! use ccp::dmp::{fit, fit::reproduction, DmpParams, FitOptions, Integrator, Kernels, Solver};
+//!
+//! // One 1.1 s cycle of a knee-like curve, sampled every 2 % of the cycle.
+//! let times: Vec<f64> = (0..=50).map(|i| 1.1 * i as f64 / 50.0).collect();
+//! let knee: Vec<f64> = times.iter().map(|t| 0.5 - 0.4 * (std::f64::consts::TAU * t / 1.1).cos()).collect();
+//!
+//! let params = DmpParams::default(); // Table II: α_z = 4, β_z = 1, α_x = 2
+//! let opts = FitOptions { params, kernels: Kernels::paper(25, params.alpha_x)?, solver: Solver::Ls };
+//! let dmp = fit(&opts, &times, &knee)?;
+//! assert!(reproduction(&dmp, &times, &knee)?.nmse < 1e-4);
+//!
+//! // Integrate at 1 kHz: after one period the phase is e^{-α_x}.
+//! let mut it = Integrator::new(dmp, 0.001)?;
+//! for _ in 0..1100 {
+//!     it.step();
+//! }
+//! assert!((it.state().phase - (-2.0f64).exp()).abs() < 1e-9);
+//! assert!((it.state().y - knee[50]).abs() < 1e-3);
+//! # Ok::<(), ccp::dmp::DmpError>(())
+//! ```
 
 // Range checks are written `!(v > lo)` on purpose: NaN fails them (STYLE.md, practice 3).
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
