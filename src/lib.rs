@@ -39,11 +39,15 @@
 // Range checks are written `!(v > lo)` on purpose: NaN fails them (STYLE.md, practice 3).
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod can;
 pub mod cmd;
+pub mod control;
 pub mod dmp;
 pub mod gait;
 pub mod model;
 pub mod numeric;
+pub mod session;
+pub mod sim;
 
 /// The toolkit's version, recorded in every artifact it writes.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -1,0 +1,1 @@
+//! Controllers: motion primitives (DMP, CCP, feedback), the low-level controller, the runner.

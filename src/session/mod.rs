@@ -1,0 +1,1 @@
+//! MCAP sessions: records, the writer thread, the reader.
