@@ -2,16 +2,28 @@
 CARGO ?= cargo
 CCP := target/debug/ccp
 DEMO := target/demo
+VENV := .venv
+PYTHON := $(VENV)/bin/python
+# The integration tests run the independent Python implementations through this interpreter.
+export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build test check fmt-check clippy doc demo bench clean fit-table
+.PHONY: all build venv test check fmt-check clippy doc demo bench clean fit-table
 
 all: build
 
 build:
 	$(CARGO) build -q
 
+## venv: the Python packages the tests check our formats against (tests/python/requirements.txt).
+venv: $(VENV)/.installed
+
+$(VENV)/.installed: tests/python/requirements.txt
+	python3 -m venv $(VENV)
+	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
+	touch $@
+
 ## test: the whole test suite (unit, integration, doc tests).
-test:
+test: venv
 	$(CARGO) test
 
 ## check: formatting, lints with warnings denied, docs with warnings denied, tests.

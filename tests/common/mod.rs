@@ -173,3 +173,35 @@ pub fn parse_rollout(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
         .collect();
     (header, rows)
 }
+
+/// The Python interpreter with the reference packages of `tests/python/requirements.txt`
+/// (`make venv` makes it; `make test` does so first and exports `CCP_PYTHON`).
+pub fn python() -> PathBuf {
+    let candidate = std::env::var_os("CCP_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo().join(".venv/bin/python"));
+    assert!(
+        candidate.exists(),
+        "{} not found: the Python reference packages are missing; run `make venv` \
+         (`make test` does it first)",
+        candidate.display()
+    );
+    candidate
+}
+
+/// Runs `python script args…` (script relative to `tests/python/`) and asserts success.
+pub fn run_python(script: &str, args: &[&std::ffi::OsStr]) -> String {
+    let out = Command::new(python())
+        .arg(repo().join("tests/python").join(script))
+        .args(args)
+        .output()
+        .expect("run python");
+    assert!(
+        out.status.success(),
+        "python {script} failed: {}\n--- stdout\n{}\n--- stderr\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
