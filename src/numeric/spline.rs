@@ -85,6 +85,22 @@ impl CubicSpline {
         (value, deriv)
     }
 
+    /// Value, first and second derivative at `t`.
+    pub fn eval2(&self, t: f64) -> (f64, f64, f64) {
+        let i = self.segment(t);
+        let h = self.x[i + 1] - self.x[i];
+        let s = (t - self.x[i]) / h;
+        let (y0, y1) = (self.y[i], self.y[i + 1]);
+        let (m0, m1) = (self.slope[i] * h, self.slope[i + 1] * h);
+        let (value, deriv) = self.eval(t);
+        let second = ((12.0 * s - 6.0) * y0
+            + (6.0 * s - 4.0) * m0
+            + (-12.0 * s + 6.0) * y1
+            + (6.0 * s - 2.0) * m1)
+            / (h * h);
+        (value, deriv, second)
+    }
+
     fn segment(&self, t: f64) -> usize {
         let last = self.x.len() - 2;
         match self.x.partition_point(|&xi| xi <= t) {
@@ -154,6 +170,7 @@ mod tests {
         let x = [0.0, 0.1, 0.35, 0.4, 0.8, 1.3, 1.31, 2.0];
         let p = |t: f64| 1.0 - 2.0 * t + 0.5 * t * t - 0.7 * t * t * t;
         let dp = |t: f64| -2.0 + t - 2.1 * t * t;
+        let ddp = |t: f64| 1.0 - 4.2 * t;
         let y: Vec<f64> = x.iter().map(|&t| p(t)).collect();
         let s = CubicSpline::not_a_knot(&x, &y).unwrap();
         for k in 0..=200 {
@@ -161,6 +178,12 @@ mod tests {
             let (v, d) = s.eval(t);
             assert!((v - p(t)).abs() < 1e-11, "value at {t}: {v} vs {}", p(t));
             assert!((d - dp(t)).abs() < 1e-9, "slope at {t}: {d} vs {}", dp(t));
+            let (_, _, dd) = s.eval2(t);
+            assert!(
+                (dd - ddp(t)).abs() < 1e-7,
+                "curvature at {t}: {dd} vs {}",
+                ddp(t)
+            );
         }
     }
 

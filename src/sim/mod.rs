@@ -1,1 +1,6 @@
-//! Simulated platforms: the single-DOF knee and the 4-joint HUALEX-like exoskeleton.
+//! Simulated platforms on which the paper's experiments run: the pilot's imposed motion
+//! ([`pilot`]), the single-DOF knee platform ([`knee`]), and their sensors ([`sensors`]).
+
+pub mod knee;
+pub mod pilot;
+pub mod sensors;

@@ -1,0 +1,659 @@
+//! The pilot: who wears the exoskeleton and how they move.
+//!
+//! As in the paper's Simulink/ADAMS set-up, the pilot's joint motion is *imposed* by a motion
+//! generator (the pilot is a kinematic source); it reaches the exoskeleton only through the
+//! compliant straps. A [`Protocol`] is a list of gait cycles, each with a period and a shape;
+//! [`Pilot`] evaluates it at any time for every joint of a plant, with velocity and acceleration.
+//!
+//! # Protocols (all values are our choices; the paper gives none)
+//! - `paper-sine` — the paper's single-DOF test (Sec. III-A3, Fig. 5): 11 cycles of sine-shaped
+//!   knee flexion θ = θ₀ + A(1 − cos 2πφ)/2, θ₀ = 5°; cycles 1–4: T = 1.1 s, A = 55°; the pattern
+//!   changes at cycle 5 (T = 0.85 s, A = 65°) and again at cycle 9 (T = 1.3 s, A = 45°).
+//! - `irregular` — Fig. 6: 6 cycles, each slightly different: T = 1.1 s (1 + 0.04u),
+//!   A = 55° (1 + 0.06u), u ~ N(0, 1) clamped to ±2, seeded.
+//! - `learning` — a long walk for PI² (issue 4): 150 cycles by default; the base pattern switches
+//!   among three (T, A) pairs — (1.1 s, 55°), (0.85 s, 65°), (1.3 s, 45°) — every 5 to 15 cycles,
+//!   and every cycle varies around its pattern by ±3 % (1 SD), seeded. The pattern changes are
+//!   what the coupling is for: without them there is nothing to learn.
+//! - `walk:<schedule>` — clinical curves of Schwartz et al. (2008) for the hip and knee of both
+//!   legs (right half a cycle behind left), e.g. `walk:free*10,fast*5,slow*5`; a segment may name a
+//!   terrain, `free@slope*5`, `slow@stairs*4`. The stride period comes from the pilot's leg length
+//!   and the speed group's dimensionless cadence. Terrains are *modelled* changes of the flat
+//!   curves, not measurements: `slope` (uphill, about 10 %) adds 6° of hip flexion and 4° of knee
+//!   flexion throughout; `stairs` (ascent) scales hip flexion about its minimum by 1.6 and knee
+//!   flexion by 1.5, the larger ranges of stair ascent.
+//!
+//! Where consecutive cycles differ, the new cycle starts where the old one ended: its offset
+//! from the old end decays to zero over the cycle with a smoothstep, so angles are continuous.
+
+use crate::gait::conditions::Speed;
+use crate::gait::parse_csv;
+use crate::numeric::spline::CubicSpline;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use std::f64::consts::TAU;
+
+/// Most joints any plant has.
+pub const MAX_JOINTS: usize = 4;
+
+/// Anthropometry of a pilot (height and mass; segments follow from Winter's fractions).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PilotBody {
+    /// Name (A, B, C or custom).
+    pub name: &'static str,
+    /// Height, m.
+    pub height_m: f64,
+    /// Mass, kg.
+    pub mass_kg: f64,
+}
+
+impl PilotBody {
+    /// The paper's three pilots (Sec. III-B2): A 1.70 m / 75 kg, B 1.76 m / 85 kg, C 1.80 m / 100 kg.
+    pub const ALL: [PilotBody; 3] = [
+        PilotBody {
+            name: "A",
+            height_m: 1.70,
+            mass_kg: 75.0,
+        },
+        PilotBody {
+            name: "B",
+            height_m: 1.76,
+            mass_kg: 85.0,
+        },
+        PilotBody {
+            name: "C",
+            height_m: 1.80,
+            mass_kg: 100.0,
+        },
+    ];
+
+    /// Looks a pilot up by name.
+    pub fn parse(name: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name == name)
+            .ok_or_else(|| format!("unknown pilot `{name}` (expected one of: A, B, C)"))
+    }
+
+    /// Leg length, m: thigh + shank (0.245 H + 0.246 H) plus ankle height (0.039 H), Winter (2009).
+    pub fn leg_length_m(&self) -> f64 {
+        0.530 * self.height_m
+    }
+
+    /// Thigh length, m (0.245 H).
+    pub fn thigh_m(&self) -> f64 {
+        0.245 * self.height_m
+    }
+
+    /// Shank length, m (0.246 H).
+    pub fn shank_m(&self) -> f64 {
+        0.246 * self.height_m
+    }
+}
+
+/// Ground the cycle is walked on (modelled, see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Terrain {
+    /// Level ground: the clinical curves as measured.
+    Flat,
+    /// Uphill slope.
+    Slope,
+    /// Stair ascent.
+    Stairs,
+}
+
+/// The shape of one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shape {
+    /// θ = θ₀ + A(1 − cos 2πφ)/2 on the knee.
+    Sine {
+        /// θ₀, rad.
+        offset_rad: f64,
+        /// A, rad.
+        amplitude_rad: f64,
+    },
+    /// Clinical hip and knee curves of a walking-speed group.
+    Clinical {
+        /// Speed group.
+        speed: Speed,
+        /// Terrain.
+        terrain: Terrain,
+    },
+}
+
+/// One gait cycle of a protocol.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleSpec {
+    /// Duration, s.
+    pub period_s: f64,
+    /// Shape.
+    pub shape: Shape,
+}
+
+/// A named sequence of gait cycles.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Protocol {
+    /// As given (`paper-sine`, `walk:free*10`, …).
+    pub name: String,
+    /// The cycles, in order.
+    pub cycles: Vec<CycleSpec>,
+}
+
+fn sine(period_s: f64, amp_deg: f64) -> CycleSpec {
+    CycleSpec {
+        period_s,
+        shape: Shape::Sine {
+            offset_rad: 5f64.to_radians(),
+            amplitude_rad: amp_deg.to_radians(),
+        },
+    }
+}
+
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u: f64 = StandardNormal.sample(rng);
+    u.clamp(-2.0, 2.0)
+}
+
+impl Protocol {
+    /// Names accepted by [`Protocol::parse`].
+    pub const NAMES: &'static str =
+        "paper-sine, irregular, learning, learning:<cycles>, walk:<speed>[@terrain]*<n>,…";
+
+    /// The paper's 11-cycle single-DOF walk with pattern changes at cycles 5 and 9.
+    pub fn paper_sine() -> Self {
+        let mut cycles = Vec::new();
+        for c in 1..=11 {
+            cycles.push(match c {
+                1..=4 => sine(1.1, 55.0),
+                5..=8 => sine(0.85, 65.0),
+                _ => sine(1.3, 45.0),
+            });
+        }
+        Self {
+            name: "paper-sine".into(),
+            cycles,
+        }
+    }
+
+    /// Six slightly different cycles (Fig. 6).
+    pub fn irregular(seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1e6_0001);
+        let cycles = (0..6)
+            .map(|_| {
+                sine(
+                    1.1 * (1.0 + 0.04 * normal(&mut rng)),
+                    55.0 * (1.0 + 0.06 * normal(&mut rng)),
+                )
+            })
+            .collect();
+        Self {
+            name: "irregular".into(),
+            cycles,
+        }
+    }
+
+    /// A long walk with pattern changes, for learning.
+    pub fn learning(seed: u64, n: usize) -> Self {
+        const PATTERNS: [(f64, f64); 3] = [(1.1, 55.0), (0.85, 65.0), (1.3, 45.0)];
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1ea_0002);
+        let (mut pattern, mut left) = (0usize, rng.gen_range(5..=15));
+        let mut cycles = Vec::with_capacity(n);
+        for _ in 0..n {
+            if left == 0 {
+                pattern = (pattern + rng.gen_range(1..=2)) % 3;
+                left = rng.gen_range(5..=15);
+            }
+            left -= 1;
+            let (t, a) = PATTERNS[pattern];
+            cycles.push(sine(
+                t * (1.0 + 0.03 * normal(&mut rng)),
+                a * (1.0 + 0.03 * normal(&mut rng)),
+            ));
+        }
+        Self {
+            name: format!("learning:{n}"),
+            cycles,
+        }
+    }
+
+    /// A walk over clinical curves: `free*10,fast@slope*5,…`, periods for `leg_length_m`.
+    pub fn walk(schedule: &str, leg_length_m: f64) -> Result<Self, String> {
+        let mut cycles = Vec::new();
+        for seg in schedule.split(',') {
+            let (what, count) = seg.split_once('*').unwrap_or((seg, "1"));
+            let count: usize = count.trim().parse().map_err(|_| {
+                format!("walk segment `{seg}`: `{count}` is not a number of cycles")
+            })?;
+            let (speed, terrain) = what.split_once('@').unwrap_or((what, "flat"));
+            let speed =
+                Speed::parse(speed.trim()).map_err(|e| format!("walk segment `{seg}`: {e}"))?;
+            let terrain = match terrain.trim() {
+                "flat" => Terrain::Flat,
+                "slope" => Terrain::Slope,
+                "stairs" => Terrain::Stairs,
+                t => {
+                    return Err(format!(
+                    "walk segment `{seg}`: unknown terrain `{t}` (expected flat, slope, stairs)"
+                ))
+                }
+            };
+            let period_s = speed.stride_period_s(leg_length_m);
+            cycles.extend(std::iter::repeat_n(
+                CycleSpec {
+                    period_s,
+                    shape: Shape::Clinical { speed, terrain },
+                },
+                count,
+            ));
+        }
+        if cycles.is_empty() {
+            return Err("walk: the schedule has no cycles".into());
+        }
+        Ok(Self {
+            name: format!("walk:{schedule}"),
+            cycles,
+        })
+    }
+
+    /// A protocol by name (see [`Protocol::NAMES`]).
+    pub fn parse(name: &str, seed: u64, leg_length_m: f64) -> Result<Self, String> {
+        match name {
+            "paper-sine" => Ok(Self::paper_sine()),
+            "irregular" => Ok(Self::irregular(seed)),
+            "learning" => Ok(Self::learning(seed, 150)),
+            _ => {
+                if let Some(n) = name.strip_prefix("learning:") {
+                    let n: usize = n.parse().ok().filter(|&n| n > 0).ok_or_else(|| {
+                        format!("protocol `{name}`: `{n}` is not a positive number of cycles")
+                    })?;
+                    return Ok(Self::learning(seed, n));
+                }
+                if let Some(s) = name.strip_prefix("walk:") {
+                    return Self::walk(s, leg_length_m);
+                }
+                Err(format!(
+                    "unknown protocol `{name}` (expected one of: {})",
+                    Self::NAMES
+                ))
+            }
+        }
+    }
+
+    /// Total duration, s.
+    pub fn duration_s(&self) -> f64 {
+        self.cycles.iter().map(|c| c.period_s).sum()
+    }
+
+    /// Whether every cycle is clinical (needed by a plant with hips).
+    pub fn has_hips(&self) -> bool {
+        self.cycles
+            .iter()
+            .all(|c| matches!(c.shape, Shape::Clinical { .. }))
+    }
+}
+
+/// Hip and knee curves of one speed group as periodic splines of the cycle phase.
+#[derive(Debug, Clone)]
+struct Clinical {
+    hip: CubicSpline,
+    knee: CubicSpline,
+}
+
+const CURVES: [&str; 5] = [
+    include_str!("../../data/gait/schwartz2008_very_slow.csv"),
+    include_str!("../../data/gait/schwartz2008_slow.csv"),
+    include_str!("../../data/gait/schwartz2008_free.csv"),
+    include_str!("../../data/gait/schwartz2008_fast.csv"),
+    include_str!("../../data/gait/schwartz2008_very_fast.csv"),
+];
+
+impl Clinical {
+    fn load(speed: Speed) -> Self {
+        let idx = Speed::ALL.iter().position(|s| *s == speed).unwrap_or(2);
+        let cols = [
+            "hip_flexion_mean_deg".to_string(),
+            "knee_flexion_mean_deg".to_string(),
+        ];
+        let data = parse_csv(CURVES[idx].as_bytes(), "shipped", &cols)
+            .expect("the shipped curves are valid");
+        let phase: Vec<f64> = data.abscissa.iter().map(|p| p / 100.0).collect();
+        let periodic = |y: &[f64]| {
+            // Drop the 100 % sample (the next cycle's 0 %) and wrap three samples each side.
+            let n = phase.len() - 1;
+            let (mut x, mut v) = (Vec::new(), Vec::new());
+            for k in -3i64..(n as i64 + 3) {
+                let i = k.rem_euclid(n as i64) as usize;
+                x.push(phase[i] + k.div_euclid(n as i64) as f64);
+                v.push(y[i]);
+            }
+            CubicSpline::not_a_knot(&x, &v).expect("increasing phases")
+        };
+        Self {
+            hip: periodic(&data.columns[0].values_rad),
+            knee: periodic(&data.columns[1].values_rad),
+        }
+    }
+}
+
+/// The pilot's true motion at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PilotSample {
+    /// Joint angles, rad (plant joint order).
+    pub angle: [f64; MAX_JOINTS],
+    /// Joint velocities, rad/s.
+    pub velocity: [f64; MAX_JOINTS],
+    /// Joint accelerations, rad/s².
+    pub acceleration: [f64; MAX_JOINTS],
+    /// Index of the (left leg's) gait cycle, from 0.
+    pub cycle: usize,
+    /// Phase within that cycle, 0–1.
+    pub phase: f64,
+}
+
+/// Which joints the pilot drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    /// One knee (the single-DOF platform).
+    Knee,
+    /// left_hip, left_knee, right_hip, right_knee.
+    TwoLegs,
+}
+
+/// Evaluates a protocol in time. Allocates only on construction.
+#[derive(Debug, Clone)]
+pub struct Pilot {
+    protocol: Protocol,
+    layout: Layout,
+    starts: Vec<f64>,
+    clinical: Vec<Option<Clinical>>,
+    /// Per cycle and joint: the continuity offset at the cycle's start (rad).
+    offsets: Vec<[f64; 2]>,
+}
+
+impl Pilot {
+    /// A pilot walking `protocol` on the joints of `layout`.
+    pub fn new(protocol: Protocol, layout: Layout) -> Result<Self, String> {
+        if protocol.cycles.is_empty() {
+            return Err("the protocol has no cycles".into());
+        }
+        if layout == Layout::TwoLegs && !protocol.has_hips() {
+            return Err(format!(
+                "protocol `{}` moves only a knee; a plant with hips needs a walk:<schedule> protocol",
+                protocol.name
+            ));
+        }
+        let mut clinical: Vec<Option<Clinical>> = vec![None, None, None, None, None];
+        for c in &protocol.cycles {
+            if let Shape::Clinical { speed, .. } = c.shape {
+                let i = Speed::ALL.iter().position(|s| *s == speed).unwrap_or(2);
+                if clinical[i].is_none() {
+                    clinical[i] = Some(Clinical::load(speed));
+                }
+            }
+        }
+        let mut starts = vec![0.0];
+        for c in &protocol.cycles {
+            starts.push(starts[starts.len() - 1] + c.period_s);
+        }
+        let mut p = Self {
+            protocol,
+            layout,
+            starts,
+            clinical,
+            offsets: Vec::new(),
+        };
+        p.offsets = p.continuity_offsets();
+        Ok(p)
+    }
+
+    /// The protocol.
+    pub fn protocol(&self) -> &Protocol {
+        &self.protocol
+    }
+
+    /// Start times of every cycle and the end of the last, s.
+    pub fn cycle_starts(&self) -> &[f64] {
+        &self.starts
+    }
+
+    /// Number of joints driven.
+    pub fn joints(&self) -> usize {
+        match self.layout {
+            Layout::Knee => 1,
+            Layout::TwoLegs => 4,
+        }
+    }
+
+    /// Total duration, s.
+    pub fn duration_s(&self) -> f64 {
+        self.starts[self.starts.len() - 1]
+    }
+
+    fn continuity_offsets(&self) -> Vec<[f64; 2]> {
+        let mut out = vec![[0.0; 2]];
+        for k in 1..self.protocol.cycles.len() {
+            let prev = self.shape_at(k - 1, 1.0);
+            let next = self.shape_at(k, 0.0);
+            out.push([prev[0].0 - next[0].0, prev[1].0 - next[1].0]);
+        }
+        out
+    }
+
+    /// (value, d/dφ, d²/dφ²) of [hip, knee] of cycle `k` at phase φ, without continuity offsets.
+    fn shape_at(&self, k: usize, phi: f64) -> [(f64, f64, f64); 2] {
+        match self.protocol.cycles[k].shape {
+            Shape::Sine {
+                offset_rad,
+                amplitude_rad,
+            } => {
+                let a = amplitude_rad / 2.0;
+                let knee = (
+                    offset_rad + a * (1.0 - (TAU * phi).cos()),
+                    a * TAU * (TAU * phi).sin(),
+                    a * TAU * TAU * (TAU * phi).cos(),
+                );
+                [(0.0, 0.0, 0.0), knee]
+            }
+            Shape::Clinical { speed, terrain } => {
+                let i = Speed::ALL.iter().position(|s| *s == speed).unwrap_or(2);
+                let c = self.clinical[i]
+                    .as_ref()
+                    .expect("curves loaded for every clinical cycle");
+                let (mut hip, mut knee) = (c.hip.eval2(phi), c.knee.eval2(phi));
+                match terrain {
+                    Terrain::Flat => {}
+                    Terrain::Slope => {
+                        hip.0 += 6f64.to_radians();
+                        knee.0 += 4f64.to_radians();
+                    }
+                    Terrain::Stairs => {
+                        let (hmin, kmin) = ((-10f64).to_radians(), 0.0);
+                        hip = (hmin + 1.6 * (hip.0 - hmin), 1.6 * hip.1, 1.6 * hip.2);
+                        knee = (kmin + 1.5 * (knee.0 - kmin), 1.5 * knee.1, 1.5 * knee.2);
+                    }
+                }
+                [hip, knee]
+            }
+        }
+    }
+
+    /// Leg `(hip, knee)` at time `t` for a leg whose cycles start `shift` cycles late.
+    fn leg(&self, t: f64, shift: f64) -> ([(f64, f64, f64); 2], usize, f64) {
+        let first = self.protocol.cycles[0].period_s;
+        let t = t - shift * first;
+        // Before the first (shifted) start the leg walks the first cycle's end, periodically.
+        let (k, phi) = if t < 0.0 {
+            (0, (t / first).rem_euclid(1.0))
+        } else {
+            let k = match self.starts.partition_point(|&s| s <= t) {
+                0 => 0,
+                i => (i - 1).min(self.protocol.cycles.len() - 1),
+            };
+            (
+                k,
+                ((t - self.starts[k]) / self.protocol.cycles[k].period_s).min(1.0),
+            )
+        };
+        let period = self.protocol.cycles[k].period_s;
+        let mut out = self.shape_at(k, phi);
+        let s = phi * phi * (3.0 - 2.0 * phi);
+        let ds = 6.0 * phi * (1.0 - phi);
+        let dds = 6.0 - 12.0 * phi;
+        for (j, o) in out.iter_mut().enumerate() {
+            let off = self.offsets[k][j];
+            *o = (
+                o.0 + off * (1.0 - s),
+                (o.1 - off * ds) / period,
+                (o.2 - off * dds) / (period * period),
+            );
+        }
+        (out, k, phi)
+    }
+
+    /// The pilot's joints at time `t` ≥ 0 (after the end the last cycle's end is held).
+    pub fn sample(&self, t: f64) -> PilotSample {
+        let mut s = PilotSample::default();
+        let t = t.min(self.duration_s());
+        let (left, k, phi) = self.leg(t, 0.0);
+        s.cycle = k;
+        s.phase = phi;
+        match self.layout {
+            Layout::Knee => set(&mut s, 0, left[1]),
+            Layout::TwoLegs => {
+                let (right, _, _) = self.leg(t, 0.5);
+                set(&mut s, 0, left[0]);
+                set(&mut s, 1, left[1]);
+                set(&mut s, 2, right[0]);
+                set(&mut s, 3, right[1]);
+            }
+        }
+        s
+    }
+
+    /// Heel strikes in (t0, t1]: left leg (false) at its cycle starts, right (true) half a
+    /// first-cycle later; calls `f(time, is_right, cycle)`.
+    pub fn heel_strikes(&self, t0: f64, t1: f64, mut f: impl FnMut(f64, bool, usize)) {
+        let shift = 0.5 * self.protocol.cycles[0].period_s;
+        let last = self.starts.len() - 1;
+        for (k, &s) in self.starts.iter().enumerate() {
+            if s > t0 && s <= t1 {
+                f(s, false, k);
+            }
+            let r = s + shift;
+            if self.layout == Layout::TwoLegs && k < last && r > t0 && r <= t1 {
+                f(r, true, k);
+            }
+        }
+    }
+}
+
+fn set(s: &mut PilotSample, j: usize, v: (f64, f64, f64)) {
+    s.angle[j] = v.0;
+    s.velocity[j] = v.1;
+    s.acceleration[j] = v.2;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fd_check(p: &Pilot, joints: usize) {
+        let h = 1e-6;
+        for k in 1..400 {
+            let t = p.duration_s() * k as f64 / 400.0;
+            let (a, b, c) = (p.sample(t - h), p.sample(t), p.sample(t + h));
+            for j in 0..joints {
+                let v = (c.angle[j] - a.angle[j]) / (2.0 * h);
+                let acc = (c.velocity[j] - a.velocity[j]) / (2.0 * h);
+                assert!(
+                    (v - b.velocity[j]).abs() < 1e-4 * (1.0 + v.abs()),
+                    "t {t} j {j}: v {v} vs {}",
+                    b.velocity[j]
+                );
+                assert!(
+                    (acc - b.acceleration[j]).abs() < 1e-2 * (1.0 + acc.abs()),
+                    "t {t} j {j}: a {acc} vs {}",
+                    b.acceleration[j]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn paper_sine_has_11_cycles_with_changes_at_5_and_9() {
+        let p = Protocol::paper_sine();
+        assert_eq!(p.cycles.len(), 11);
+        assert_ne!(p.cycles[3], p.cycles[4]);
+        assert_eq!(p.cycles[4], p.cycles[7]);
+        assert_ne!(p.cycles[7], p.cycles[8]);
+        let pilot = Pilot::new(p, Layout::Knee).unwrap();
+        fd_check(&pilot, 1);
+        let peak = pilot.sample(0.55).angle[0].to_degrees();
+        assert!((peak - 60.0).abs() < 1e-9, "{peak}");
+    }
+
+    #[test]
+    fn walks_are_continuous_and_differentiable() {
+        let p = Protocol::walk("free*2,fast@slope*2,slow@stairs*2", 0.9).unwrap();
+        let pilot = Pilot::new(p, Layout::TwoLegs).unwrap();
+        fd_check(&pilot, 4);
+        for &s in &pilot.cycle_starts()[1..6] {
+            let (a, b) = (pilot.sample(s - 1e-9), pilot.sample(s + 1e-9));
+            for j in 0..4 {
+                assert!(
+                    (a.angle[j] - b.angle[j]).abs() < 1e-6,
+                    "jump at {s} joint {j}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn right_leg_is_half_a_cycle_behind() {
+        let p = Protocol::walk("free*4", 0.9).unwrap();
+        let t = p.cycles[0].period_s;
+        let pilot = Pilot::new(p, Layout::TwoLegs).unwrap();
+        let a = pilot.sample(1.3 * t);
+        let b = pilot.sample(1.8 * t);
+        assert!((a.angle[0] - b.angle[2]).abs() < 1e-9);
+        assert!((a.angle[1] - b.angle[3]).abs() < 1e-9);
+        let mut strikes = Vec::new();
+        pilot.heel_strikes(0.0, 2.0 * t, |time, right, _| strikes.push((time, right)));
+        assert_eq!(strikes.len(), 4, "{strikes:?}");
+    }
+
+    #[test]
+    fn seeded_protocols_repeat_and_differ_by_seed() {
+        assert_eq!(Protocol::irregular(3), Protocol::irregular(3));
+        assert_ne!(Protocol::irregular(3), Protocol::irregular(4));
+        let l = Protocol::learning(1, 100);
+        assert_eq!(l.cycles.len(), 100);
+        let distinct: std::collections::BTreeSet<i64> = l
+            .cycles
+            .iter()
+            .map(|c| (c.period_s * 10.0).round() as i64)
+            .collect();
+        assert!(
+            distinct.len() >= 3,
+            "pattern changes expected: {distinct:?}"
+        );
+    }
+
+    #[test]
+    fn bad_names_list_the_valid_ones() {
+        assert!(Protocol::parse("sine", 0, 0.9)
+            .unwrap_err()
+            .contains("paper-sine"));
+        assert!(Protocol::parse("walk:brisk*3", 0, 0.9)
+            .unwrap_err()
+            .contains("very_slow"));
+        assert!(Protocol::parse("walk:free@mud*3", 0, 0.9)
+            .unwrap_err()
+            .contains("unknown terrain"));
+        assert!(Pilot::new(Protocol::paper_sine(), Layout::TwoLegs)
+            .unwrap_err()
+            .contains("walk:"));
+        assert!(PilotBody::parse("D").unwrap_err().contains("A, B, C"));
+    }
+}
