@@ -1,1 +1,6 @@
-//! Controllers: motion primitives (DMP, CCP, feedback), the low-level controller, the runner.
+//! Controllers: the motion hierarchy of each joint ([`primitive`]: DMP-HIL, CCP, feedback), the
+//! low-level controller that tracks it ([`lowlevel`]), and the safety supervisor ([`safety`]).
+
+pub mod lowlevel;
+pub mod primitive;
+pub mod safety;

@@ -1,0 +1,143 @@
+//! The low-level controller shared by every motion hierarchy: computed-torque tracking of the
+//! desired trajectory (y, ẏ, ÿ) with PD feedback on the encoder, saturated at the torque limit.
+//!
+//! ```text
+//! τ = Ĵ ÿ + K_p (y − θ_e) + K_d (ẏ − θ̇_e) + ĝ(θ_e) + b̂ θ̇_e,   |τ| ≤ τ_max
+//! ```
+//!
+//! Ĵ, ĝ, b̂ are the controller's *nominal* model of the link (inertia, gravity torque, viscous
+//! friction); they need not equal the plant's. The paper's HIL framework also learns the
+//! low-level controller (its sensitivity factors); here it is fixed, because the paper reports
+//! only the motion hierarchy (Sec. III-A2: "we only focus on … the motion learning hierarchy").
+//!
+//! Default gains for the knee platform: K_p = 300 N·m/rad and K_d = 10 N·m·s/rad put the
+//! closed loop of the nominal link (Ĵ = 0.109 kg·m²) at about 8 Hz, critically damped, well below
+//! the 1 kHz tick and the strap's own resonance.
+
+use super::primitive::Output;
+
+/// Gains, nominal model and limit.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LowLevelParams {
+    /// K_p, N·m/rad.
+    pub kp_nm_per_rad: f64,
+    /// K_d, N·m·s/rad.
+    pub kd_nms_per_rad: f64,
+    /// Ĵ, kg·m².
+    pub inertia_kgm2: f64,
+    /// m̂ g l̂ of the gravity model ĝ(θ) = m̂ g l̂ sin θ, N·m.
+    pub gravity_nm: f64,
+    /// b̂, N·m·s/rad.
+    pub viscous_nms_per_rad: f64,
+    /// τ_max, N·m.
+    pub torque_limit_nm: f64,
+}
+
+impl Default for LowLevelParams {
+    fn default() -> Self {
+        let k = crate::sim::knee::KneeParams::default();
+        Self {
+            kp_nm_per_rad: 300.0,
+            kd_nms_per_rad: 10.0,
+            inertia_kgm2: k.inertia_kgm2,
+            gravity_nm: k.mass_kg * crate::sim::knee::G * k.com_m,
+            viscous_nms_per_rad: k.viscous_nms_per_rad,
+            torque_limit_nm: k.torque_limit_nm,
+        }
+    }
+}
+
+impl LowLevelParams {
+    /// Checks the values (finite; gains, inertia and limit ≥ 0, limit > 0).
+    pub fn validate(&self, joint: &str) -> Result<(), String> {
+        for (n, v) in [
+            ("kp_nm_per_rad", self.kp_nm_per_rad),
+            ("kd_nms_per_rad", self.kd_nms_per_rad),
+            ("inertia_kgm2", self.inertia_kgm2),
+            ("gravity_nm", self.gravity_nm),
+            ("viscous_nms_per_rad", self.viscous_nms_per_rad),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(format!(
+                    "low_level.{joint}.{n} must be a finite number ≥ 0, got {v}"
+                ));
+            }
+        }
+        if !(self.torque_limit_nm > 0.0 && self.torque_limit_nm.is_finite()) {
+            return Err(format!(
+                "low_level.{joint}.torque_limit_nm must be a finite number > 0, got {}",
+                self.torque_limit_nm
+            ));
+        }
+        Ok(())
+    }
+
+    /// The saturated torque command and whether it saturated. Non-finite inputs give 0.
+    pub fn torque(&self, d: &Output, theta_e: f64, dtheta_e: f64) -> (f64, bool) {
+        let tau = self.inertia_kgm2 * d.ddy
+            + self.kp_nm_per_rad * (d.y - theta_e)
+            + self.kd_nms_per_rad * (d.dy - dtheta_e)
+            + self.gravity_nm * theta_e.sin()
+            + self.viscous_nms_per_rad * dtheta_e;
+        if !tau.is_finite() {
+            return (0.0, true);
+        }
+        let lim = self.torque_limit_nm;
+        (tau.clamp(-lim, lim), tau.abs() > lim)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::knee::{KneeParams, KneePlant};
+    use crate::sim::pilot::PilotSample;
+
+    #[test]
+    fn tracks_a_reference_on_the_nominal_plant_without_a_strap() {
+        let kp = KneeParams {
+            strap_stiffness_nm_per_rad: 0.0,
+            strap_damping_nms_per_rad: 0.0,
+            coulomb_nm: 0.0,
+            ..KneeParams::default()
+        };
+        let mut plant = KneePlant::new(kp, 0.0);
+        let c = LowLevelParams::default();
+        let dt = 1e-3;
+        let mut worst = 0.0f64;
+        for k in 0..3000 {
+            let t = k as f64 * dt;
+            let w = std::f64::consts::TAU;
+            let d = Output {
+                y: 0.5 * (1.0 - (w * t).cos()),
+                dy: 0.5 * w * (w * t).sin(),
+                ddy: 0.5 * w * w * (w * t).cos(),
+                ..Output::default()
+            };
+            let (tau, _) = c.torque(&d, plant.theta, plant.omega);
+            plant.step(t, dt, tau, |_| PilotSample::default());
+            if k > 500 {
+                let want = 0.5 * (1.0 - (w * (t + dt)).cos());
+                worst = worst.max((plant.theta - want).abs());
+            }
+        }
+        // Exact model, one tick of zero-order hold: tracking within a few milliradians.
+        assert!(worst < 5e-3, "{worst}");
+    }
+
+    #[test]
+    fn saturates_and_survives_nan() {
+        let c = LowLevelParams::default();
+        let d = Output {
+            y: 10.0,
+            ..Output::default()
+        };
+        assert_eq!(c.torque(&d, 0.0, 0.0), (60.0, true));
+        let d = Output {
+            y: f64::NAN,
+            ..Output::default()
+        };
+        assert_eq!(c.torque(&d, 0.0, 0.0), (0.0, true));
+    }
+}

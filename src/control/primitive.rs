@@ -1,0 +1,414 @@
+//! The motion hierarchy of one joint: what trajectory the exoskeleton should follow.
+//!
+//! Three kinds, one interface ([`Motion`]):
+//! - **DMP-HIL** (the paper's baseline, Sec. III-A2): the DMP of eqs (1)–(5) predicts the
+//!   pilot's trajectory; after every completed gait cycle it is refitted from the *measured*
+//!   pilot trajectory of that cycle (recursive least squares, [`crate::dmp::Rls`]) and τ is set
+//!   to that cycle's period. It adapts only after a full cycle.
+//! - **CCP** (eqs 6–8): the same DMP plus the impedance model of the interaction,
+//!   I = k_p(θ_h − θ_e) + k_d(θ̇_h − θ̇_e) (6), coupled at acceleration level, τż = … + c_d İ (7),
+//!   and velocity level, τẏ = z + f(x) + c_k I (8), so the prediction is corrected *within* the
+//!   cycle. Θ = [c_k, c_d, k_p, k_d]. The DMP is refitted after every cycle as in DMP-HIL.
+//! - **feedback**: the exoskeleton follows the filtered inclinometer signal directly, with no
+//!   primitive. The honest baseline that shows what a primitive adds.
+//!
+//! θ_h, θ̇_h are the measured pilot angle and velocity (inclinometer, with its lag and noise —
+//! the paper's sensors), θ_e, θ̇_e the encoder's. İ and θ̇_h are estimated by first-order filtered
+//! differentiation ("dirty derivative", time constant `derivative_filter_s`).
+//!
+//! The per-tick [`Motion::step`] does not allocate: the cycle buffer is allocated up front with
+//! room for `max_cycle_s` of samples (a longer cycle keeps only its first part and says so).
+//! The refit at a heel strike runs in the tick that sees the heel strike (a 25-kernel refit
+//! takes about half a millisecond); moving it off the realtime thread is part of the field
+//! controller's work.
+
+use crate::dmp::{Dmp, DmpError, Integrator, Rls};
+
+/// Θ = [c_k, c_d, k_p, k_d] of eqs (6)–(8).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Theta {
+    /// c_k, scaling of I at velocity level (eq 8).
+    pub c_k: f64,
+    /// c_d, scaling of İ at acceleration level (eq 7).
+    pub c_d: f64,
+    /// k_p, stiffness of the impedance model (eq 6), per rad.
+    pub k_p: f64,
+    /// k_d, damping of the impedance model (eq 6), per rad/s.
+    pub k_d: f64,
+}
+
+impl Theta {
+    /// Checks that every component is finite.
+    pub fn validate(&self) -> Result<(), String> {
+        for (n, v) in [
+            ("c_k", self.c_k),
+            ("c_d", self.c_d),
+            ("k_p", self.k_p),
+            ("k_d", self.k_d),
+        ] {
+            if !v.is_finite() {
+                return Err(format!("Θ.{n} must be finite, got {v}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The products that enter the dynamics: [c_k k_p, c_k k_d, c_d k_p, c_d k_d].
+    pub fn effective(&self) -> [f64; 4] {
+        [
+            self.c_k * self.k_p,
+            self.c_k * self.k_d,
+            self.c_d * self.k_p,
+            self.c_d * self.k_d,
+        ]
+    }
+}
+
+/// Which motion hierarchy.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Kind {
+    /// DMP refitted after every cycle.
+    Dmp,
+    /// DMP with the coupling of eqs (6)–(8).
+    Ccp(Theta),
+    /// Follow the filtered inclinometer.
+    Feedback,
+}
+
+/// Settings shared by every kind.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionParams {
+    /// Control period, s.
+    pub dt_s: f64,
+    /// Time constant of the filtered derivatives, s.
+    pub derivative_filter_s: f64,
+    /// RLS forgetting factor per cycle (small: the last cycle dominates).
+    pub refit_forgetting: f64,
+    /// Longest cycle the buffer holds, s.
+    pub max_cycle_s: f64,
+    /// Shortest cycle that is refitted, s (shorter ones are treated as spurious heel strikes).
+    pub min_cycle_s: f64,
+}
+
+impl Default for MotionParams {
+    fn default() -> Self {
+        Self {
+            dt_s: 0.001,
+            derivative_filter_s: 0.01,
+            refit_forgetting: 0.1,
+            max_cycle_s: 4.0,
+            min_cycle_s: 0.3,
+        }
+    }
+}
+
+/// What the motion hierarchy knows each tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    /// Encoder angle θ_e, rad.
+    pub theta_e: f64,
+    /// Encoder velocity θ̇_e, rad/s.
+    pub dtheta_e: f64,
+    /// Inclinometer pilot angle θ_h, rad.
+    pub theta_h: f64,
+}
+
+/// The motion hierarchy's output for the low-level controller.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Output {
+    /// Desired angle y, rad.
+    pub y: f64,
+    /// Desired velocity ẏ, rad/s.
+    pub dy: f64,
+    /// Desired acceleration ÿ, rad/s².
+    pub ddy: f64,
+    /// Phase x of the primitive (0 for feedback).
+    pub phase: f64,
+    /// Coupling term I of eq (6) (0 unless CCP).
+    pub coupling: f64,
+    /// Estimated pilot velocity θ̇_h, rad/s.
+    pub dtheta_h: f64,
+}
+
+/// First-order filtered differentiator.
+#[derive(Debug, Clone, Copy)]
+struct Derivative {
+    a: f64,
+    prev: Option<f64>,
+    value: f64,
+}
+
+impl Derivative {
+    fn new(dt: f64, tau: f64) -> Self {
+        Self {
+            a: if tau > 0.0 { dt / (tau + dt) } else { 1.0 },
+            prev: None,
+            value: 0.0,
+        }
+    }
+
+    fn update(&mut self, x: f64, dt: f64) -> f64 {
+        if let Some(p) = self.prev {
+            self.value += self.a * ((x - p) / dt - self.value);
+        }
+        self.prev = Some(x);
+        self.value
+    }
+}
+
+/// One joint's motion hierarchy.
+#[derive(Debug, Clone)]
+pub struct Motion {
+    kind: Kind,
+    params: MotionParams,
+    integrator: Integrator,
+    rls: Rls,
+    cycle_t: Vec<f64>,
+    cycle_y: Vec<f64>,
+    t_in_cycle: f64,
+    truncated_cycles: u32,
+    refits: u32,
+    dtheta_h: Derivative,
+    di: Derivative,
+    filtered_h: Option<f64>,
+    last: Output,
+    started: bool,
+}
+
+impl Motion {
+    /// A motion hierarchy starting from `model`.
+    pub fn new(kind: Kind, model: Dmp, params: MotionParams) -> Result<Self, DmpError> {
+        let rls = Rls::new(
+            model.params(),
+            model.kernels().clone(),
+            params.refit_forgetting,
+        )?;
+        let cap = (params.max_cycle_s / params.dt_s).ceil() as usize + 2;
+        Ok(Self {
+            kind,
+            params,
+            integrator: Integrator::new(model, params.dt_s)?,
+            rls,
+            cycle_t: Vec::with_capacity(cap),
+            cycle_y: Vec::with_capacity(cap),
+            t_in_cycle: 0.0,
+            truncated_cycles: 0,
+            refits: 0,
+            dtheta_h: Derivative::new(params.dt_s, params.derivative_filter_s),
+            di: Derivative::new(params.dt_s, params.derivative_filter_s),
+            filtered_h: None,
+            last: Output::default(),
+            started: false,
+        })
+    }
+
+    /// The kind.
+    pub fn kind(&self) -> Kind {
+        self.kind
+    }
+
+    /// Replaces Θ (between cycles, by a learner); ignored unless CCP.
+    pub fn set_theta(&mut self, theta: Theta) {
+        if let Kind::Ccp(_) = self.kind {
+            self.kind = Kind::Ccp(theta);
+        }
+    }
+
+    /// Cycles that were longer than the buffer (only their start was refitted).
+    pub fn truncated_cycles(&self) -> u32 {
+        self.truncated_cycles
+    }
+
+    /// Refits done so far.
+    pub fn refits(&self) -> u32 {
+        self.refits
+    }
+
+    /// The current primitive.
+    pub fn dmp(&self) -> &Dmp {
+        self.integrator.dmp()
+    }
+
+    /// One control tick. Allocation-free.
+    pub fn step(&mut self, m: &Measurement) -> Output {
+        let dt = self.params.dt_s;
+        let dth = self.dtheta_h.update(m.theta_h, dt);
+        if self.cycle_t.len() < self.cycle_t.capacity() {
+            self.cycle_t.push(self.t_in_cycle);
+            self.cycle_y.push(m.theta_h);
+        }
+        self.t_in_cycle += dt;
+        let out = match self.kind {
+            Kind::Feedback => {
+                let y = m.theta_h;
+                self.filtered_h = Some(y);
+                Output {
+                    y,
+                    dy: dth,
+                    ddy: 0.0,
+                    phase: 0.0,
+                    coupling: 0.0,
+                    dtheta_h: dth,
+                }
+            }
+            Kind::Dmp => {
+                let s = if self.started {
+                    self.integrator.step()
+                } else {
+                    self.integrator.state()
+                };
+                Output {
+                    y: s.y,
+                    dy: s.dy,
+                    ddy: s.ddy,
+                    phase: s.phase,
+                    coupling: 0.0,
+                    dtheta_h: dth,
+                }
+            }
+            Kind::Ccp(th) => {
+                let i = th.k_p * (m.theta_h - m.theta_e) + th.k_d * (dth - m.dtheta_e);
+                let di = self.di.update(i, dt);
+                let s = if self.started {
+                    self.integrator.step_coupled(th.c_k * i, th.c_d * di)
+                } else {
+                    self.integrator.state()
+                };
+                Output {
+                    y: s.y,
+                    dy: s.dy,
+                    ddy: s.ddy,
+                    phase: s.phase,
+                    coupling: i,
+                    dtheta_h: dth,
+                }
+            }
+        };
+        self.started = true;
+        self.last = out;
+        out
+    }
+
+    /// A heel strike of this joint's leg: the cycle that just ended is refitted (DMP and CCP),
+    /// τ follows its period, and the primitive restarts from the current desired angle.
+    pub fn heel_strike(&mut self) -> Result<(), DmpError> {
+        let period = self.t_in_cycle;
+        let full = self.cycle_t.len() < self.cycle_t.capacity();
+        if !full {
+            self.truncated_cycles += 1;
+        }
+        // The new cycle starts where the pilot is now (the last measured angle) and aims at
+        // where the last cycle ended: the fitted demonstration starts and ends there too.
+        let here = *self.cycle_y.last().unwrap_or(&self.last.y);
+        let refit = !matches!(self.kind, Kind::Feedback)
+            && period >= self.params.min_cycle_s
+            && self.cycle_t.len() >= self.rls_min_samples();
+        if refit {
+            self.rls.update_cycle(&self.cycle_t, &self.cycle_y)?;
+            if let Some(d) = self.rls.dmp() {
+                let d = d?.with_start_goal(here, here)?;
+                self.integrator = Integrator::new(d, self.params.dt_s)?;
+                self.refits += 1;
+            }
+        } else if !matches!(self.kind, Kind::Feedback) {
+            let g = self.integrator.dmp().goal_rad();
+            let d = self.integrator.dmp().clone().with_start_goal(here, g)?;
+            self.integrator = Integrator::new(d, self.params.dt_s)?;
+        }
+        self.cycle_t.clear();
+        self.cycle_y.clear();
+        self.t_in_cycle = 0.0;
+        self.started = false;
+        Ok(())
+    }
+
+    fn rls_min_samples(&self) -> usize {
+        self.integrator.dmp().kernels().len().max(4)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dmp::{fit, DmpParams, FitOptions, Kernels, Solver};
+
+    fn model(amp: f64, period: f64) -> Dmp {
+        let t: Vec<f64> = (0..=100).map(|i| period * i as f64 / 100.0).collect();
+        let y: Vec<f64> = t
+            .iter()
+            .map(|t| amp * (1.0 - (std::f64::consts::TAU * t / period).cos()) / 2.0)
+            .collect();
+        let opts = FitOptions {
+            params: DmpParams::default(),
+            kernels: Kernels::paper(25, 2.0).unwrap(),
+            solver: Solver::Ls,
+        };
+        fit(&opts, &t, &y).unwrap()
+    }
+
+    fn pilot(amp: f64, period: f64, t: f64) -> f64 {
+        amp * (1.0 - (std::f64::consts::TAU * t / period).cos()) / 2.0
+    }
+
+    /// Runs `cycles` cycles of a pilot (amp, period) against a motion started from a model of
+    /// (1.0, 1.0); the exo follows y exactly (ideal low level). Returns max |θ_h − y| per cycle.
+    fn run(kind: Kind, amp: f64, period: f64, cycles: usize) -> Vec<f64> {
+        let p = MotionParams::default();
+        let mut m = Motion::new(kind, model(1.0, 1.0), p).unwrap();
+        let mut errs = Vec::new();
+        let mut y = 0.0;
+        let mut dy = 0.0;
+        for _ in 0..cycles {
+            let n = (period / p.dt_s).round() as usize;
+            let mut worst = 0.0f64;
+            for k in 0..n {
+                let th = pilot(amp, period, k as f64 * p.dt_s);
+                let out = m.step(&Measurement {
+                    theta_e: y,
+                    dtheta_e: dy,
+                    theta_h: th,
+                });
+                worst = worst.max((th - out.y).abs());
+                (y, dy) = (out.y, out.dy);
+            }
+            errs.push(worst);
+            m.heel_strike().unwrap();
+        }
+        errs
+    }
+
+    #[test]
+    fn dmp_hil_adapts_after_one_cycle() {
+        let e = run(Kind::Dmp, 1.3, 0.8, 3);
+        assert!(e[0] > 0.2, "the first cycle follows the old model: {e:?}");
+        assert!(e[1] < 0.2 * e[0], "refitted after one cycle: {e:?}");
+        assert!(e[2] < 0.02, "{e:?}");
+    }
+
+    #[test]
+    fn ccp_corrects_within_the_cycle() {
+        let dmp = run(Kind::Dmp, 1.3, 0.8, 1)[0];
+        let th = Theta {
+            c_k: 1.0,
+            c_d: 0.0,
+            k_p: 20.0,
+            k_d: 0.0,
+        };
+        let ccp = run(Kind::Ccp(th), 1.3, 0.8, 1)[0];
+        assert!(ccp < 0.5 * dmp, "ccp {ccp} vs dmp {dmp}");
+    }
+
+    #[test]
+    fn zero_theta_is_the_dmp() {
+        let a = run(Kind::Dmp, 1.3, 0.8, 2);
+        let b = run(Kind::Ccp(Theta::default()), 1.3, 0.8, 2);
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn feedback_follows_the_measurement() {
+        let e = run(Kind::Feedback, 1.3, 0.8, 1);
+        assert_eq!(e[0], 0.0);
+    }
+}

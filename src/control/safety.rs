@@ -1,0 +1,300 @@
+//! The safety supervisor: part of the controller, not an option. Every tick it checks the
+//! measured state of every joint against its limits and the age of its last valid state frame
+//! (the watchdog), and it latches the *safe state* on the first violation or on an emergency
+//! stop from any node: from then on every joint is commanded to the nodes' safe mode (motor
+//! torque off, windings shorted for passive damping) until the run ends. The latched reason and
+//! time are reported, and `run` exits with code 3 when it ended in the safe state.
+//!
+//! Checks are written so that NaN fails them. Nothing here allocates.
+
+use std::fmt;
+
+/// Limits of one joint.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyParams {
+    /// Lowest allowed joint angle, rad.
+    pub angle_min_rad: f64,
+    /// Highest allowed joint angle, rad.
+    pub angle_max_rad: f64,
+    /// Largest allowed |velocity|, rad/s.
+    pub velocity_limit_rad_s: f64,
+    /// Longest time without a valid state frame from a node, s (the watchdog).
+    pub state_timeout_s: f64,
+}
+
+impl Default for SafetyParams {
+    /// Knee limits: −10° to 130° of flexion (a knee orthosis' mechanical range), 20 rad/s
+    /// (twice the fastest gait knee velocity), 20 ms watchdog (20 ticks at 1 kHz).
+    fn default() -> Self {
+        Self {
+            angle_min_rad: (-10f64).to_radians(),
+            angle_max_rad: 130f64.to_radians(),
+            velocity_limit_rad_s: 20.0,
+            state_timeout_s: 0.02,
+        }
+    }
+}
+
+impl SafetyParams {
+    /// Hip limits: −30° to 120° of flexion.
+    pub fn hip() -> Self {
+        Self {
+            angle_min_rad: (-30f64).to_radians(),
+            angle_max_rad: 120f64.to_radians(),
+            ..Self::default()
+        }
+    }
+
+    /// Checks the values.
+    pub fn validate(&self, joint: &str) -> Result<(), String> {
+        if !(self.angle_min_rad < self.angle_max_rad)
+            || !self.angle_min_rad.is_finite()
+            || !self.angle_max_rad.is_finite()
+        {
+            return Err(format!(
+                "safety.{joint}: angle_min_rad ({}) must be finite and below angle_max_rad ({})",
+                self.angle_min_rad, self.angle_max_rad
+            ));
+        }
+        for (n, v) in [
+            ("velocity_limit_rad_s", self.velocity_limit_rad_s),
+            ("state_timeout_s", self.state_timeout_s),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(format!(
+                    "safety.{joint}.{n} must be a finite number > 0, got {v}"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why the safe state was entered.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SafeReason {
+    /// An emergency-stop frame from a node.
+    EStop {
+        /// Sending node.
+        source: u8,
+        /// Its reason code.
+        code: u8,
+    },
+    /// No valid state frame for longer than the timeout.
+    Watchdog {
+        /// Joint index.
+        joint: usize,
+    },
+    /// Angle outside its range.
+    AngleLimit {
+        /// Joint index.
+        joint: usize,
+        /// Measured angle, rad.
+        value: f64,
+    },
+    /// Velocity above its limit.
+    VelocityLimit {
+        /// Joint index.
+        joint: usize,
+        /// Measured velocity, rad/s.
+        value: f64,
+    },
+    /// A node reported a fault.
+    NodeFault {
+        /// Joint index.
+        joint: usize,
+    },
+}
+
+impl fmt::Display for SafeReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            SafeReason::EStop { source, code } => {
+                write!(f, "emergency stop from node {source} (code {code})")
+            }
+            SafeReason::Watchdog { joint } => write!(
+                f,
+                "joint {joint}: no valid state frame within the watchdog timeout"
+            ),
+            SafeReason::AngleLimit { joint, value } => write!(
+                f,
+                "joint {joint}: angle {:.1}° outside its limits",
+                value.to_degrees()
+            ),
+            SafeReason::VelocityLimit { joint, value } => write!(
+                f,
+                "joint {joint}: velocity {value:.2} rad/s above its limit"
+            ),
+            SafeReason::NodeFault { joint } => {
+                write!(f, "joint {joint}: the node reported a fault")
+            }
+        }
+    }
+}
+
+/// One joint as the supervisor sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointView {
+    /// Encoder angle, rad.
+    pub angle_rad: f64,
+    /// Encoder velocity, rad/s.
+    pub velocity_rad_s: f64,
+    /// Time of the last valid state frame, ns (None: never).
+    pub last_state_ns: Option<u64>,
+    /// The node's fault flag.
+    pub fault: bool,
+}
+
+/// Latches the first violation.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    latched: Option<(u64, SafeReason)>,
+    start_ns: Option<u64>,
+}
+
+impl Default for Supervisor {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Supervisor {
+    /// A supervisor with nothing latched.
+    pub fn new() -> Self {
+        Self {
+            latched: None,
+            start_ns: None,
+        }
+    }
+
+    /// The latched reason and when, if any.
+    pub fn latched(&self) -> Option<(u64, SafeReason)> {
+        self.latched
+    }
+
+    /// Whether the safe state is active.
+    pub fn safe(&self) -> bool {
+        self.latched.is_some()
+    }
+
+    /// Latches an emergency stop.
+    pub fn estop(&mut self, now_ns: u64, source: u8, code: u8) {
+        self.latch(now_ns, SafeReason::EStop { source, code });
+    }
+
+    fn latch(&mut self, now_ns: u64, r: SafeReason) {
+        if self.latched.is_none() {
+            self.latched = Some((now_ns, r));
+        }
+    }
+
+    /// Checks every joint against its limits; returns whether the safe state is active.
+    pub fn check(&mut self, now_ns: u64, joints: &[JointView], limits: &[SafetyParams]) -> bool {
+        let start = *self.start_ns.get_or_insert(now_ns);
+        for (j, (v, l)) in joints.iter().zip(limits).enumerate() {
+            let timeout_ns = (l.state_timeout_s * 1e9) as u64;
+            let since = v.last_state_ns.unwrap_or(start);
+            if now_ns.saturating_sub(since) > timeout_ns {
+                self.latch(now_ns, SafeReason::Watchdog { joint: j });
+            } else if v.fault {
+                self.latch(now_ns, SafeReason::NodeFault { joint: j });
+            } else if v.last_state_ns.is_some()
+                && !(v.angle_rad >= l.angle_min_rad && v.angle_rad <= l.angle_max_rad)
+            {
+                self.latch(
+                    now_ns,
+                    SafeReason::AngleLimit {
+                        joint: j,
+                        value: v.angle_rad,
+                    },
+                );
+            } else if v.last_state_ns.is_some()
+                && !(v.velocity_rad_s.abs() <= l.velocity_limit_rad_s)
+            {
+                self.latch(
+                    now_ns,
+                    SafeReason::VelocityLimit {
+                        joint: j,
+                        value: v.velocity_rad_s,
+                    },
+                );
+            }
+        }
+        self.safe()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ok(t: u64) -> JointView {
+        JointView {
+            angle_rad: 0.3,
+            velocity_rad_s: 1.0,
+            last_state_ns: Some(t),
+            fault: false,
+        }
+    }
+
+    #[test]
+    fn a_healthy_joint_stays_operational() {
+        let mut s = Supervisor::new();
+        for k in 0..100u64 {
+            assert!(!s.check(
+                k * 1_000_000,
+                &[ok(k * 1_000_000)],
+                &[SafetyParams::default()]
+            ));
+        }
+    }
+
+    #[test]
+    fn the_watchdog_fires_after_its_timeout_and_latches() {
+        let mut s = Supervisor::new();
+        let l = [SafetyParams::default()];
+        assert!(!s.check(0, &[ok(0)], &l));
+        assert!(!s.check(20_000_000, &[ok(0)], &l));
+        assert!(s.check(20_000_001, &[ok(0)], &l));
+        assert_eq!(
+            s.latched(),
+            Some((20_000_001, SafeReason::Watchdog { joint: 0 }))
+        );
+        // Fresh frames afterwards do not clear it.
+        assert!(s.check(30_000_000, &[ok(30_000_000)], &l));
+    }
+
+    #[test]
+    fn limits_and_nan_latch_with_the_first_reason() {
+        let l = [SafetyParams::default()];
+        let mut s = Supervisor::new();
+        let mut v = ok(0);
+        v.angle_rad = f64::NAN;
+        assert!(s.check(0, &[v], &l));
+        assert!(matches!(
+            s.latched(),
+            Some((0, SafeReason::AngleLimit { joint: 0, .. }))
+        ));
+        let mut s = Supervisor::new();
+        let mut v = ok(0);
+        v.velocity_rad_s = -25.0;
+        assert!(s.check(0, &[v], &l));
+        s.estop(1, 3, 9);
+        assert!(matches!(
+            s.latched(),
+            Some((0, SafeReason::VelocityLimit { .. }))
+        ));
+    }
+
+    #[test]
+    fn an_estop_latches() {
+        let mut s = Supervisor::new();
+        s.estop(5, 2, 1);
+        assert!(s.check(6, &[ok(6)], &[SafetyParams::default()]));
+        assert_eq!(
+            s.latched().unwrap().1.to_string(),
+            "emergency stop from node 2 (code 1)"
+        );
+    }
+}
