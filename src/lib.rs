@@ -11,6 +11,9 @@
 //! | [`gait`] | Sec. III-B2 | clinical gait curves and time series, walking-speed periods |
 //! | [`model`] | — | the versioned RON artifact of fitted primitives |
 //! | [`numeric`] | — | splines and error measures |
+//! | [`sim`] | Sec. III-A1, III-B | pilot protocols, knee platform, sensors |
+//! | [`control`] | eqs (6)–(8), Sec. II-B | motion hierarchy (DMP-HIL, CCP, feedback), low level, safety |
+//! | [`theta`] | eqs (6)–(8) | the Θ artifact `ccp_params` |
 //!
 //! # Example: fit a primitive to one cycle and roll it out
 //!
@@ -41,6 +44,7 @@
 
 pub mod can;
 pub mod cmd;
+pub mod config;
 pub mod control;
 pub mod dmp;
 pub mod gait;
@@ -48,6 +52,7 @@ pub mod model;
 pub mod numeric;
 pub mod session;
 pub mod sim;
+pub mod theta;
 
 /// The toolkit's version, recorded in every artifact it writes.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -77,7 +77,8 @@ pub enum Kind {
 }
 
 /// Settings shared by every kind.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct MotionParams {
     /// Control period, s.
     pub dt_s: f64,

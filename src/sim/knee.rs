@@ -30,7 +30,8 @@ use super::pilot::PilotSample;
 pub const G: f64 = 9.80665;
 
 /// Physical parameters of the knee platform (SI units in the names).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct KneeParams {
     /// Link mass, kg.
     pub mass_kg: f64,

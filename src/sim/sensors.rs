@@ -18,7 +18,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 /// Sensor settings (SI units in the names, angles of the noise in degrees where stated).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct SensorParams {
     /// Joint encoder counts per revolution.
     pub encoder_counts_per_rev: u32,

@@ -1,0 +1,326 @@
+//! The configuration of a `ccp run`: plant, pilot, protocol, sensors, controller, gains,
+//! limits, seed — everything a run depends on, as one RON document (`kind: "run_config"`).
+//! Command-line flags override it; the session records the configuration it ran with.
+//!
+//! Every field has a default (`ccp run --print-config` prints them all, commented), unknown
+//! fields are refused, and [`RunConfig::validate`] names the field and value that is wrong.
+
+use crate::control::lowlevel::LowLevelParams;
+use crate::control::primitive::{MotionParams, Theta};
+use crate::control::safety::SafetyParams;
+use crate::sim::knee::KneeParams;
+use crate::sim::sensors::SensorParams;
+use serde::{Deserialize, Serialize};
+
+/// The `format_version` of run configurations.
+pub const FORMAT_VERSION: u32 = 1;
+/// The `kind` of run configurations.
+pub const KIND: &str = "run_config";
+
+/// Buses `run` accepts.
+pub const BUSES: &str = "sim, sim:knee";
+/// Controllers `run` accepts.
+pub const CONTROLLERS: &str = "dmp, ccp, feedback";
+
+/// A whole run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// [`FORMAT_VERSION`].
+    pub format_version: u32,
+    /// [`KIND`].
+    pub kind: String,
+    /// Bus: `sim:knee` (`sim` is the same).
+    pub bus: String,
+    /// `sim` (as fast as possible, deterministic) or `wall`.
+    pub clock: String,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Seed of every random source (sensor noise, seeded protocols).
+    pub seed: u64,
+    /// Gait cycles to run (None: the whole protocol).
+    pub cycles: Option<usize>,
+    /// `dmp`, `ccp` or `feedback`.
+    pub controller: String,
+    /// Pilot protocol (see `sim::pilot`).
+    pub protocol: String,
+    /// Pilot A, B or C.
+    pub pilot: String,
+    /// Θ of the CCP when no `--params` file is given.
+    pub theta: Theta,
+    /// The knee platform.
+    pub knee: KneeParams,
+    /// Sensors.
+    pub sensors: SensorParams,
+    /// Motion hierarchy settings (its `dt_s` is set from `rate_hz`).
+    pub motion: MotionParams,
+    /// Low-level controller.
+    pub low_level: LowLevelParams,
+    /// Safety limits.
+    pub safety: SafetyParams,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            format_version: FORMAT_VERSION,
+            kind: KIND.into(),
+            bus: "sim:knee".into(),
+            clock: "sim".into(),
+            rate_hz: 1000.0,
+            seed: 1,
+            cycles: None,
+            controller: "dmp".into(),
+            protocol: "paper-sine".into(),
+            pilot: "A".into(),
+            theta: Theta {
+                c_k: 2.0,
+                c_d: 0.0,
+                k_p: 40.0,
+                k_d: 0.0,
+            },
+            knee: KneeParams::default(),
+            sensors: SensorParams::default(),
+            motion: MotionParams::default(),
+            low_level: LowLevelParams::default(),
+            safety: SafetyParams::default(),
+        }
+    }
+}
+
+/// One comment per field, for `--print-config`.
+const COMMENTS: &[(&str, &str)] = &[
+    ("format_version", "format of this file"),
+    ("kind", "always \"run_config\""),
+    (
+        "bus",
+        "sim:knee (the single-DOF platform); the field buses come later",
+    ),
+    (
+        "clock",
+        "sim: as fast as possible, deterministic; wall: real time",
+    ),
+    ("rate_hz", "control rate, Hz"),
+    ("seed", "seed of sensor noise and seeded protocols"),
+    ("cycles", "gait cycles to run; None = the whole protocol"),
+    (
+        "controller",
+        "dmp (DMP-HIL), ccp (eqs 6-8), feedback (follow the inclinometer)",
+    ),
+    (
+        "protocol",
+        "paper-sine, irregular, learning[:N], walk:<speed>[@terrain]*<n>,...",
+    ),
+    (
+        "pilot",
+        "A (1.70 m, 75 kg), B (1.76 m, 85 kg), C (1.80 m, 100 kg)",
+    ),
+    ("theta", "Θ of the CCP when no --params file is given"),
+    ("c_k", "eq (8): scaling of I at velocity level"),
+    ("c_d", "eq (7): scaling of dI/dt at acceleration level"),
+    ("k_p", "eq (6): stiffness of the impedance model, 1/rad"),
+    ("k_d", "eq (6): damping of the impedance model, s/rad"),
+    (
+        "knee",
+        "the knee platform (sim::knee); the controller never sees these",
+    ),
+    ("mass_kg", "exo shank link mass"),
+    ("com_m", "knee to the link's centre of mass"),
+    ("inertia_kgm2", "inertia about the knee"),
+    ("viscous_nms_per_rad", "viscous friction"),
+    ("coulomb_nm", "Coulomb friction"),
+    ("torque_limit_nm", "motor / command torque limit"),
+    (
+        "strap_stiffness_nm_per_rad",
+        "true strap stiffness (unknown to the controller)",
+    ),
+    (
+        "strap_damping_nms_per_rad",
+        "true strap damping (unknown to the controller)",
+    ),
+    ("sensors", "sensor imperfections (sim::sensors)"),
+    (
+        "encoder_counts_per_rev",
+        "absolute joint encoder resolution",
+    ),
+    ("encoder_velocity_noise_rad_s", "velocity noise, 1 SD"),
+    (
+        "inclinometer_noise_deg",
+        "pilot-angle noise of the strap inclinometers, 1 SD",
+    ),
+    ("inclinometer_lag_s", "first-order lag of the inclinometers"),
+    ("heel_strike_jitter_s", "plantar-sensor timing jitter, 1 SD"),
+    ("motion", "motion hierarchy (control::primitive)"),
+    ("dt_s", "set from rate_hz"),
+    (
+        "derivative_filter_s",
+        "time constant of the filtered derivatives of θ_h and I",
+    ),
+    (
+        "refit_forgetting",
+        "RLS forgetting per cycle when the DMP is refitted",
+    ),
+    ("max_cycle_s", "longest cycle the refit buffer holds"),
+    (
+        "min_cycle_s",
+        "shorter cycles are not refitted (spurious heel strikes)",
+    ),
+    ("low_level", "computed torque + PD (control::lowlevel)"),
+    ("kp_nm_per_rad", "PD stiffness"),
+    ("kd_nms_per_rad", "PD damping"),
+    ("gravity_nm", "nominal m g l of the link"),
+    (
+        "safety",
+        "limits, watchdog; the safe state latches (control::safety)",
+    ),
+    ("angle_min_rad", "lowest allowed joint angle"),
+    ("angle_max_rad", "highest allowed joint angle"),
+    ("velocity_limit_rad_s", "largest allowed |velocity|"),
+    (
+        "state_timeout_s",
+        "watchdog: longest time without a valid state frame",
+    ),
+];
+
+impl RunConfig {
+    /// Parses a RON configuration (every field optional, unknown fields refused).
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let c: RunConfig = ron::from_str(text)
+            .map_err(|e| format!("{}:{}: {}", e.position.line, e.position.col, e.code))?;
+        if c.kind != KIND {
+            return Err(format!("this is a `{}` artifact, not a `{KIND}`", c.kind));
+        }
+        if c.format_version != FORMAT_VERSION {
+            return Err(format!(
+                "format_version {} is not supported (this ccp {} reads format_version {FORMAT_VERSION})",
+                c.format_version,
+                crate::VERSION
+            ));
+        }
+        Ok(c)
+    }
+
+    /// Checks every value, naming the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if !matches!(self.bus.as_str(), "sim" | "sim:knee") {
+            return Err(format!(
+                "bus: unknown bus `{}` (expected one of: {BUSES})",
+                self.bus
+            ));
+        }
+        if !matches!(self.clock.as_str(), "sim" | "wall") {
+            return Err(format!(
+                "clock: unknown clock `{}` (expected sim or wall)",
+                self.clock
+            ));
+        }
+        if !matches!(self.controller.as_str(), "dmp" | "ccp" | "feedback") {
+            return Err(format!(
+                "controller: unknown controller `{}` (expected one of: {CONTROLLERS})",
+                self.controller
+            ));
+        }
+        if !(self.rate_hz >= 10.0 && self.rate_hz <= 100_000.0) {
+            return Err(format!(
+                "rate_hz must be between 10 and 100000, got {}",
+                self.rate_hz
+            ));
+        }
+        if self.cycles == Some(0) {
+            return Err("cycles must be at least 1".into());
+        }
+        crate::sim::pilot::PilotBody::parse(&self.pilot).map_err(|e| format!("pilot: {e}"))?;
+        self.theta.validate().map_err(|e| format!("theta: {e}"))?;
+        self.knee.validate()?;
+        self.sensors.validate()?;
+        self.low_level.validate("knee")?;
+        self.safety.validate("knee")?;
+        for (n, v) in [
+            ("derivative_filter_s", self.motion.derivative_filter_s),
+            ("max_cycle_s", self.motion.max_cycle_s),
+            ("min_cycle_s", self.motion.min_cycle_s),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(format!("motion.{n} must be a finite number ≥ 0, got {v}"));
+            }
+        }
+        if !(self.motion.refit_forgetting > 0.0 && self.motion.refit_forgetting <= 1.0) {
+            return Err(format!(
+                "motion.refit_forgetting must be in (0, 1], got {}",
+                self.motion.refit_forgetting
+            ));
+        }
+        Ok(())
+    }
+
+    /// The configuration as RON with a comment on every field.
+    pub fn to_commented_ron(&self) -> String {
+        let cfg = ron::ser::PrettyConfig::new()
+            .struct_names(false)
+            .indentor("  ".into());
+        let body =
+            ron::ser::to_string_pretty(self, cfg).expect("a configuration always serialises");
+        let mut out =
+            String::from("// ccp run configuration; every field is optional (defaults shown).\n");
+        for line in body.lines() {
+            let key = line.trim_start().split(':').next().unwrap_or("");
+            match COMMENTS.iter().find(|(k, _)| *k == key) {
+                Some((_, c)) if line.contains(':') => out.push_str(&format!("{line} // {c}\n")),
+                _ => {
+                    out.push_str(line);
+                    out.push('\n');
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_commented_default_parses_back_and_every_field_has_a_comment() {
+        let c = RunConfig::default();
+        let text = c.to_commented_ron();
+        assert_eq!(RunConfig::parse(&text).unwrap(), c);
+        for line in text.lines().skip(1) {
+            if line.contains(':') && !line.trim_start().starts_with("//") {
+                assert!(line.contains(" // "), "no comment: {line}");
+            }
+        }
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn unknown_and_mistyped_fields_are_refused_with_a_position() {
+        let e = RunConfig::parse("(rate_hz: 1000.0,\n seeed: 3)").unwrap_err();
+        assert!(e.starts_with("2:") && e.contains("seeed"), "{e}");
+        let e = RunConfig::parse("(rate_hz: \"fast\")").unwrap_err();
+        assert!(e.contains("1:"), "{e}");
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let c = RunConfig {
+            controller: "pid".into(),
+            ..RunConfig::default()
+        };
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .contains("expected one of: dmp, ccp, feedback"));
+        let c = RunConfig {
+            cycles: Some(0),
+            ..RunConfig::default()
+        };
+        assert!(c.validate().unwrap_err().contains("cycles"));
+        let mut c = RunConfig::default();
+        c.theta.c_k = f64::NAN;
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .contains("theta: Θ.c_k must be finite"));
+    }
+}

@@ -1,0 +1,134 @@
+//! The `ccp_params` artifact: Θ = [c_k, c_d, k_p, k_d] of eqs (6)–(8) per joint, as versioned RON.
+//!
+//! Read by `ccp run --controller ccp --params FILE`; written by hand or (later) by the learner.
+//! Like every artifact it has `format_version` and `kind`, and a reader refuses other versions
+//! and kinds by name before reading further. Documented in `schemas/ccp_params.ron`.
+
+use crate::control::primitive::Theta;
+use crate::model::ModelError;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The `format_version` written and read.
+pub const FORMAT_VERSION: u32 = 1;
+/// The `kind`.
+pub const KIND: &str = "ccp_params";
+
+/// Θ per joint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParamsFile {
+    /// [`FORMAT_VERSION`].
+    pub format_version: u32,
+    /// [`KIND`].
+    pub kind: String,
+    /// Θ by plant joint name (`knee`; `left_hip`, `left_knee`, `right_hip`, `right_knee`).
+    pub joints: BTreeMap<String, Theta>,
+    /// Free text: where these values come from.
+    #[serde(default)]
+    pub note: String,
+}
+
+#[derive(Deserialize)]
+struct Header {
+    format_version: Option<u32>,
+    kind: Option<String>,
+}
+
+impl ParamsFile {
+    /// Parses and validates (header first, then every field, then every Θ finite).
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let syntax = |e: ron::error::SpannedError| {
+            format!("{}:{}: {}", e.position.line, e.position.col, e.code)
+        };
+        let h: Header = ron::Options::default()
+            .with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
+            .from_str(text)
+            .map_err(syntax)?;
+        match h.kind.as_deref() {
+            Some(KIND) => {}
+            Some(k) => {
+                return Err(format!(
+                    "this is a `{k}` artifact, not a `{KIND}` (a Θ file)"
+                ))
+            }
+            None => return Err(ModelError::MissingHeader("kind").to_string()),
+        }
+        match h.format_version {
+            Some(FORMAT_VERSION) => {}
+            Some(v) => {
+                return Err(format!(
+                    "format_version {v} is not supported (this ccp {} reads format_version {FORMAT_VERSION})",
+                    crate::VERSION
+                ))
+            }
+            None => return Err(ModelError::MissingHeader("format_version").to_string()),
+        }
+        let f: ParamsFile = ron::from_str(text).map_err(syntax)?;
+        for (joint, th) in &f.joints {
+            th.validate().map_err(|e| format!("joint {joint}: {e}"))?;
+        }
+        Ok(f)
+    }
+
+    /// The RON text.
+    pub fn to_ron(&self) -> String {
+        let cfg = ron::ser::PrettyConfig::new()
+            .struct_names(false)
+            .indentor("  ".into());
+        let body = ron::ser::to_string_pretty(self, cfg).expect("params always serialise");
+        format!(
+            "// ccp ccp_params artifact (Θ per joint); format: schemas/ccp_params.ron\n{body}\n"
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> ParamsFile {
+        let mut joints = BTreeMap::new();
+        joints.insert(
+            "knee".to_string(),
+            Theta {
+                c_k: 2.0,
+                c_d: 0.5,
+                k_p: 40.0,
+                k_d: 1.0,
+            },
+        );
+        ParamsFile {
+            format_version: 1,
+            kind: KIND.into(),
+            joints,
+            note: "hand-set".into(),
+        }
+    }
+
+    #[test]
+    fn round_trips() {
+        assert_eq!(ParamsFile::parse(&sample().to_ron()).unwrap(), sample());
+    }
+
+    #[test]
+    fn refuses_other_kinds_versions_and_non_finite_values() {
+        let t = sample().to_ron();
+        assert!(
+            ParamsFile::parse(&t.replace("\"ccp_params\"", "\"dmp_model\""))
+                .unwrap_err()
+                .contains("`dmp_model` artifact")
+        );
+        assert!(
+            ParamsFile::parse(&t.replace("format_version: 1", "format_version: 9"))
+                .unwrap_err()
+                .contains("format_version 9")
+        );
+        assert!(ParamsFile::parse(&t.replace("40.0", "inf"))
+            .unwrap_err()
+            .contains("joint knee: Θ.k_p must be finite"));
+        assert!(ParamsFile::parse(&t.replace("c_d:", "c_x: 1.0, c_d:"))
+            .unwrap_err()
+            .contains("c_x"));
+    }
+}
