@@ -86,6 +86,35 @@ pub struct JointModel {
     pub fit: FitReport,
 }
 
+impl JointModel {
+    /// The artifact entry of a fitted primitive.
+    pub fn from_dmp(
+        name: &str,
+        column: &str,
+        dmp: &Dmp,
+        solver: &str,
+        kernel_sigma: f64,
+        fit: FitReport,
+    ) -> Self {
+        let p = dmp.params();
+        Self {
+            name: name.into(),
+            column: column.into(),
+            alpha_z: p.alpha_z,
+            beta_z: p.beta_z,
+            alpha_x: p.alpha_x,
+            kernel_sigma,
+            centres: dmp.kernels().centres().to_vec(),
+            widths: dmp.kernels().widths().to_vec(),
+            weights: dmp.weights().to_vec(),
+            start_rad: dmp.start_rad(),
+            goal_rad: dmp.goal_rad(),
+            solver: solver.into(),
+            fit,
+        }
+    }
+}
+
 /// Reproduction quality of a fit, measured by integrating at 1 kHz.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

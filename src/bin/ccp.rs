@@ -1,5 +1,6 @@
 //! The `ccp` command: parses the command line and dispatches to a stage in `ccp::cmd`.
-//! Exit codes: 0 success (also when a downstream reader closed the pipe), 2 any error.
+//! Exit codes: 0 success (also when a downstream reader closed the pipe), 2 any error,
+//! 3 a run that ended in the safe state.
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -21,6 +22,8 @@ enum Command {
     FitDmp(ccp::cmd::fit_dmp::Args),
     /// Integrate a fitted model over one cycle and write the trajectory as CSV.
     Rollout(ccp::cmd::rollout::Args),
+    /// Run the controller over a (simulated) CAN bus and record an MCAP session.
+    Run(ccp::cmd::run::Args),
 }
 
 fn main() -> ExitCode {
@@ -28,10 +31,15 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::FitDmp(a) => ccp::cmd::fit_dmp::run(a),
         Command::Rollout(a) => ccp::cmd::rollout::run(a),
+        Command::Run(a) => ccp::cmd::run::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
+        Err(e) if e.is::<ccp::cmd::run::SafeStateExit>() => {
+            eprintln!("ccp: {e}");
+            ExitCode::from(3)
+        }
         Err(e) => {
             eprintln!("ccp: error: {e:#}");
             ExitCode::from(2)

@@ -132,28 +132,22 @@ fn fit_all(
         let ctx = || format!("{}: column {}", input.name, j.column);
         let prim = dmp::fit(&opts, &demo.times_s, &j.y_rad).with_context(ctx)?;
         let q = dmp::fit::reproduction(&prim, &demo.times_s, &j.y_rad).with_context(ctx)?;
-        joints.push(JointModel {
-            name: j.joint.clone(),
-            column: j.column.clone(),
-            alpha_z: params.alpha_z,
-            beta_z: params.beta_z,
-            alpha_x: params.alpha_x,
-            kernel_sigma: sigma,
-            centres: prim.kernels().centres().to_vec(),
-            widths: prim.kernels().widths().to_vec(),
-            weights: prim.weights().to_vec(),
-            start_rad: prim.start_rad(),
-            goal_rad: prim.goal_rad(),
-            solver: opts.solver.name().into(),
-            fit: FitReport {
-                samples: demo.times_s.len(),
-                nmse: q.nmse,
-                max_error_deg: q.max_error_rad.to_degrees(),
-                rmse_deg: q.rmse_rad.to_degrees(),
-                spread_mean_deg: j.spread_mean_rad.to_degrees(),
-                spread_max_deg: j.spread_max_rad.to_degrees(),
-            },
-        });
+        let report = FitReport {
+            samples: demo.times_s.len(),
+            nmse: q.nmse,
+            max_error_deg: q.max_error_rad.to_degrees(),
+            rmse_deg: q.rmse_rad.to_degrees(),
+            spread_mean_deg: j.spread_mean_rad.to_degrees(),
+            spread_max_deg: j.spread_max_rad.to_degrees(),
+        };
+        joints.push(JointModel::from_dmp(
+            &j.joint,
+            &j.column,
+            &prim,
+            opts.solver.name(),
+            sigma,
+            report,
+        ));
     }
     Ok(ModelFile {
         format_version: model::FORMAT_VERSION,

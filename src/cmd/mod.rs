@@ -5,6 +5,7 @@
 pub mod fit_dmp;
 pub mod io;
 pub mod rollout;
+pub mod run;
 
 /// Prints a warning on standard error.
 pub fn warn(message: &str) {

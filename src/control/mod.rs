@@ -3,4 +3,6 @@
 
 pub mod lowlevel;
 pub mod primitive;
+pub mod runner;
 pub mod safety;
+pub mod tap;

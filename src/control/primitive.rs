@@ -65,6 +65,19 @@ impl Theta {
     }
 }
 
+/// β₁ of eq (11), Table II.
+pub const BETA1: f64 = 1000.0;
+/// β₂ of eq (11), Table II.
+pub const BETA2: f64 = 500.0;
+
+/// The immediate cost of eq (11), r = β₁(θ_e − θ_h)² + β₂(θ̇_e − θ̇_h)², from the sensors the
+/// paper names: the encoder (θ_e, θ̇_e) and the inclinometer (θ_h, and θ̇_h estimated from it).
+pub fn immediate_cost(m: &Measurement, dtheta_h: f64) -> f64 {
+    let e = m.theta_e - m.theta_h;
+    let de = m.dtheta_e - dtheta_h;
+    BETA1 * e * e + BETA2 * de * de
+}
+
 /// Which motion hierarchy.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Kind {

@@ -13,6 +13,7 @@
 
 pub mod conditions;
 pub mod cycles;
+pub mod shipped;
 
 use std::fmt;
 use std::io::Read;

@@ -1,6 +1,7 @@
 //! Simulated platforms on which the paper's experiments run: the pilot's imposed motion
 //! ([`pilot`]), the single-DOF knee platform ([`knee`]), and their sensors ([`sensors`]).
 
+pub mod bus;
 pub mod knee;
 pub mod pilot;
 pub mod sensors;

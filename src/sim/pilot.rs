@@ -300,23 +300,18 @@ struct Clinical {
     knee: CubicSpline,
 }
 
-const CURVES: [&str; 5] = [
-    include_str!("../../data/gait/schwartz2008_very_slow.csv"),
-    include_str!("../../data/gait/schwartz2008_slow.csv"),
-    include_str!("../../data/gait/schwartz2008_free.csv"),
-    include_str!("../../data/gait/schwartz2008_fast.csv"),
-    include_str!("../../data/gait/schwartz2008_very_fast.csv"),
-];
-
 impl Clinical {
     fn load(speed: Speed) -> Self {
-        let idx = Speed::ALL.iter().position(|s| *s == speed).unwrap_or(2);
         let cols = [
             "hip_flexion_mean_deg".to_string(),
             "knee_flexion_mean_deg".to_string(),
         ];
-        let data = parse_csv(CURVES[idx].as_bytes(), "shipped", &cols)
-            .expect("the shipped curves are valid");
+        let data = parse_csv(
+            crate::gait::shipped::csv(speed).as_bytes(),
+            "shipped",
+            &cols,
+        )
+        .expect("the shipped curves are valid");
         let phase: Vec<f64> = data.abscissa.iter().map(|p| p / 100.0).collect();
         let periodic = |y: &[f64]| {
             // Drop the 100 % sample (the next cycle's 0 %) and wrap three samples each side.

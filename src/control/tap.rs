@@ -1,0 +1,89 @@
+//! A bus adapter that copies every frame received and sent into a fixed-capacity buffer, for
+//! `run --log-can`. The controller sees the wrapped bus unchanged; the logger drains the copies
+//! after each tick. Frames that do not fit are counted, never silently lost.
+
+use crate::can::{Bus, BusError, Frame};
+
+/// Most frames kept between two drains.
+pub const TAP_CAPACITY: usize = 256;
+
+/// A copied frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Tapped {
+    /// Time, ns.
+    pub t_ns: u64,
+    /// Sent by the controller (else received).
+    pub tx: bool,
+    /// The frame.
+    pub frame: Frame,
+}
+
+/// Wraps a bus and copies its traffic.
+pub struct Tap<B: Bus> {
+    inner: B,
+    enabled: bool,
+    buf: Vec<Tapped>,
+    dropped: u64,
+}
+
+impl<B: Bus> Tap<B> {
+    /// A tap around `inner`; with `enabled` false it copies nothing.
+    pub fn new(inner: B, enabled: bool) -> Self {
+        Self {
+            inner,
+            enabled,
+            buf: Vec::with_capacity(TAP_CAPACITY),
+            dropped: 0,
+        }
+    }
+
+    /// The wrapped bus.
+    pub fn inner(&self) -> &B {
+        &self.inner
+    }
+
+    /// Frames that did not fit in the buffer.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+
+    /// Hands every copied frame to `f` and empties the buffer (keeps its capacity).
+    pub fn drain(&mut self, mut f: impl FnMut(&Tapped)) {
+        self.buf.iter().for_each(&mut f);
+        self.buf.clear();
+    }
+
+    fn keep(&mut self, t: Tapped) {
+        if !self.enabled {
+            return;
+        }
+        if self.buf.len() < self.buf.capacity() {
+            self.buf.push(t);
+        } else {
+            self.dropped += 1;
+        }
+    }
+}
+
+impl<B: Bus> Bus for Tap<B> {
+    fn receive(&mut self, now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError> {
+        let n = self.inner.receive(now_ns, out)?;
+        for f in &out[..n] {
+            self.keep(Tapped {
+                t_ns: now_ns,
+                tx: false,
+                frame: *f,
+            });
+        }
+        Ok(n)
+    }
+
+    fn send(&mut self, now_ns: u64, frame: &Frame) -> Result<(), BusError> {
+        self.keep(Tapped {
+            t_ns: now_ns,
+            tx: true,
+            frame: *frame,
+        });
+        self.inner.send(now_ns, frame)
+    }
+}
