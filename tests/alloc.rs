@@ -75,3 +75,54 @@ fn dmp_step_does_not_allocate() {
     it.step_by(0.002);
     assert_eq!(count() - before, 0, "allocations on a Δt change");
 }
+
+#[test]
+fn a_control_tick_over_the_simulated_bus_does_not_allocate() {
+    use ccp::can::protocol::Foot;
+    use ccp::control::lowlevel::LowLevelParams;
+    use ccp::control::primitive::{Kind, Motion, MotionParams, Theta};
+    use ccp::control::runner::{Controller, JointSetup};
+    use ccp::control::safety::SafetyParams;
+    use ccp::sim::bus::SimKneeBus;
+    use ccp::sim::knee::{KneeParams, KneePlant};
+    use ccp::sim::pilot::{Layout, Pilot, Protocol};
+    use ccp::sim::sensors::SensorParams;
+
+    let w: Vec<f64> = (0..25).map(|i| (i as f64).sin()).collect();
+    let dmp = Dmp::new(
+        DmpParams::default(),
+        Kernels::paper(25, 2.0).unwrap(),
+        w,
+        0.1,
+        0.1,
+        1.1,
+    )
+    .unwrap();
+    let theta = Theta {
+        c_k: 2.0,
+        c_d: 0.5,
+        k_p: 40.0,
+        k_d: 1.0,
+    };
+    let motion = Motion::new(Kind::Ccp(theta), dmp, MotionParams::default()).unwrap();
+    let pilot = Pilot::new(Protocol::paper_sine(), Layout::Knee).unwrap();
+    let plant = KneePlant::new(KneeParams::default(), pilot.sample(0.0).angle[0]);
+    let bus = SimKneeBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 1);
+    let setup = JointSetup {
+        name: "knee".into(),
+        motion,
+        low_level: LowLevelParams::default(),
+        safety: SafetyParams::default(),
+        foot: Foot::Left,
+    };
+    let mut c = Controller::new(bus, vec![setup]).unwrap();
+    for k in 0..10 {
+        c.tick(k * 1_000_000);
+    }
+    // Ticks 10 ms to 1.09 s lie inside the first gait cycle (no heel strike, so no refit).
+    let before = count();
+    for k in 10..1090 {
+        c.tick(k * 1_000_000);
+    }
+    assert_eq!(count() - before, 0, "allocations in 1080 control ticks");
+}

@@ -9,5 +9,7 @@ mod bad_input;
 mod fit_dmp;
 #[path = "cli/rollout.rs"]
 mod rollout;
+#[path = "cli/run.rs"]
+mod run;
 #[path = "cli/shipped_data.rs"]
 mod shipped_data;

@@ -1,0 +1,330 @@
+//! `ccp run` over the simulated knee bus: the three controllers, sessions read by the Python
+//! `mcap` package and validated against the schemas, determinism, bad input, Ctrl-C, safe state.
+
+use crate::common::{repo, run_python, Workdir};
+
+/// Mean |physical strap torque| per cycle (1-based index = position + 1), from a session.
+fn mean_torque_per_cycle(path: &std::path::Path) -> Vec<f64> {
+    let bytes = std::fs::read(path).unwrap();
+    let t = ccp::session::Trajectories::from_bytes(&bytes).unwrap();
+    let states = t.joint("knee").expect("knee states");
+    let truth_cycles = {
+        // Cycles by the pilot's truth: recompute from the protocol's cycle starts.
+        let p = ccp::sim::pilot::Pilot::new(
+            ccp::sim::pilot::Protocol::paper_sine(),
+            ccp::sim::pilot::Layout::Knee,
+        )
+        .unwrap();
+        p.cycle_starts().to_vec()
+    };
+    let mut sums = vec![(0.0, 0usize); truth_cycles.len() - 1];
+    for s in states {
+        let t = s.t_ns as f64 * 1e-9;
+        let c = truth_cycles
+            .partition_point(|&x| x <= t)
+            .saturating_sub(1)
+            .min(sums.len() - 1);
+        sums[c].0 += s.torque_interaction_nm.unwrap().abs();
+        sums[c].1 += 1;
+    }
+    sums.iter().map(|(s, n)| s / *n as f64).collect()
+}
+
+fn validate(wd: &Workdir, name: &str) -> serde_json::Value {
+    let out = run_python(
+        "validate_session.py",
+        &[
+            wd.path(name).as_os_str(),
+            repo().join("schemas/session").as_os_str(),
+        ],
+    );
+    serde_json::from_str(out.lines().last().unwrap()).unwrap()
+}
+
+#[test]
+fn the_three_controllers_run_and_their_sessions_validate() {
+    let wd = Workdir::new();
+    for c in ["dmp", "ccp", "feedback"] {
+        let out = format!("{c}.mcap");
+        let r = wd
+            .run(&[
+                "run",
+                "--controller",
+                c,
+                "--protocol",
+                "paper-sine",
+                "-o",
+                &out,
+            ])
+            .ok();
+        assert!(r.stderr().contains("   5* "), "{}", r.stderr());
+        assert!(r.stderr().contains("   9* "), "{}", r.stderr());
+        let v = validate(&wd, &out);
+        let ticks = v["metadata"]["ccp_end"]["ticks"]
+            .as_str()
+            .unwrap()
+            .parse::<u64>()
+            .unwrap();
+        assert_eq!(v["channels"]["/joint/knee/state"].as_u64(), Some(ticks));
+        assert_eq!(v["channels"]["/pilot/truth"].as_u64(), Some(ticks));
+        assert_eq!(v["channels"]["/gait/event"].as_u64(), Some(11));
+        assert_eq!(v["metadata"]["ccp"]["controller"].as_str(), Some(c));
+        assert!(v["attachments"]["model.ron"]["bytes"].as_u64().unwrap() > 1000);
+    }
+    // The paper's claim, in this model: the CCP's interaction torque in the transition cycles
+    // 5 and 9 is far below DMP-HIL's.
+    let dmp = mean_torque_per_cycle(&wd.path("dmp.mcap"));
+    let ccp = mean_torque_per_cycle(&wd.path("ccp.mcap"));
+    for c in [4, 8] {
+        assert!(
+            ccp[c] < 0.5 * dmp[c],
+            "cycle {}: ccp {} vs dmp {}",
+            c + 1,
+            ccp[c],
+            dmp[c]
+        );
+    }
+    // Steady DMP-HIL cycles are far below its transition cycles: it adapts after one cycle.
+    assert!(dmp[3] < 0.3 * dmp[4] && dmp[7] < 0.3 * dmp[8], "{dmp:?}");
+}
+
+#[test]
+fn the_same_seed_gives_a_byte_identical_session() {
+    let wd = Workdir::new();
+    for (name, seed) in [("a.mcap", "7"), ("b.mcap", "7"), ("c.mcap", "8")] {
+        wd.run(&[
+            "run",
+            "--controller",
+            "ccp",
+            "--protocol",
+            "irregular",
+            "--seed",
+            seed,
+            "--log-can",
+            "-o",
+            name,
+        ])
+        .ok();
+    }
+    let (a, b, c) = (
+        std::fs::read(wd.path("a.mcap")).unwrap(),
+        std::fs::read(wd.path("b.mcap")).unwrap(),
+        std::fs::read(wd.path("c.mcap")).unwrap(),
+    );
+    assert!(a == b, "same seed, different bytes");
+    assert!(a != c, "another seed must change the session");
+    let v = validate(&wd, "a.mcap");
+    assert!(v["channels"]["/can/frames"].as_u64().unwrap() > 10_000);
+}
+
+#[test]
+fn a_session_streams_to_standard_output() {
+    let wd = Workdir::new();
+    let r = wd
+        .run(&[
+            "run",
+            "--controller",
+            "feedback",
+            "--cycles",
+            "2",
+            "-o",
+            "-",
+        ])
+        .ok();
+    wd.write("s.mcap", &r.out.stdout);
+    let v = validate(&wd, "s.mcap");
+    assert!(v["channels"]["/joint/knee/state"].as_u64().unwrap() > 1000);
+}
+
+#[test]
+fn print_config_round_trips_through_config() {
+    let wd = Workdir::new();
+    let r = wd
+        .run(&[
+            "run",
+            "--print-config",
+            "--controller",
+            "feedback",
+            "--seed",
+            "42",
+        ])
+        .ok();
+    assert!(r.stdout().contains("controller: \"feedback\", //"));
+    wd.write("run.ron", r.stdout());
+    let again = wd
+        .run(&["run", "--config", "run.ron", "--print-config"])
+        .ok();
+    assert_eq!(r.stdout(), again.stdout());
+    wd.run(&[
+        "run", "--config", "run.ron", "--cycles", "1", "-o", "s.mcap",
+    ])
+    .ok();
+}
+
+#[test]
+fn params_files_set_theta() {
+    let wd = Workdir::new();
+    wd.write(
+        "theta.ron",
+        "(format_version: 1, kind: \"ccp_params\", joints: {\"knee\": (c_k: 3.0, c_d: 0.0, k_p: 40.0, k_d: 0.0)})",
+    );
+    wd.run(&[
+        "run",
+        "--controller",
+        "ccp",
+        "--params",
+        "theta.ron",
+        "--cycles",
+        "2",
+        "-o",
+        "s.mcap",
+    ])
+    .ok();
+    let v = validate(&wd, "s.mcap");
+    assert!(v["attachments"]["params.ron"].is_object());
+    wd.write("bad.ron", "(format_version: 1, kind: \"ccp_params\", joints: {\"knee\": (c_k: inf, c_d: 0.0, k_p: 40.0, k_d: 0.0)})");
+    wd.run(&[
+        "run",
+        "--controller",
+        "ccp",
+        "--params",
+        "bad.ron",
+        "-o",
+        "x.mcap",
+    ])
+    .fails_with("joint knee: Θ.c_k must be finite");
+    wd.write("hip.ron", "(format_version: 1, kind: \"ccp_params\", joints: {\"hip\": (c_k: 1.0, c_d: 0.0, k_p: 1.0, k_d: 0.0)})");
+    wd.run(&[
+        "run",
+        "--controller",
+        "ccp",
+        "--params",
+        "hip.ron",
+        "-o",
+        "x.mcap",
+    ])
+    .fails_with("no Θ for joint `knee` (the file has: hip)");
+    assert!(!wd.exists("x.mcap"));
+}
+
+#[test]
+fn bad_names_list_the_valid_ones_and_write_nothing() {
+    let wd = Workdir::new();
+    wd.run(&["run", "--bus", "can0", "-o", "x.mcap"])
+        .fails_with("unknown bus `can0` (expected one of: sim, sim:knee)");
+    wd.run(&["run", "--controller", "pid", "-o", "x.mcap"])
+        .fails_with("unknown controller `pid` (expected one of: dmp, ccp, feedback)");
+    wd.run(&["run", "--protocol", "jog", "-o", "x.mcap"])
+        .fails_with("unknown protocol `jog` (expected one of: paper-sine");
+    wd.run(&["run", "--pilot", "D", "-o", "x.mcap"])
+        .fails_with("unknown pilot `D` (expected one of: A, B, C)");
+    wd.run(&["run", "--clock", "gps", "-o", "x.mcap"])
+        .fails_with("unknown clock `gps`");
+    wd.run(&["run", "--cycles", "0", "-o", "x.mcap"])
+        .fails_with("--cycles");
+    wd.run(&["run", "--cycles", "20", "-o", "x.mcap"])
+        .fails_with("--cycles 20: protocol `paper-sine` has only 11 cycles");
+    wd.run(&["run"])
+        .fails_with("no session file: give -o SESSION.mcap");
+    wd.run(&["run", "-o", "no/such/dir/x.mcap"])
+        .fails_with("no/such/dir/x.mcap");
+    assert_eq!(wd.files(), Vec::<String>::new());
+}
+
+#[test]
+fn a_config_with_an_unknown_or_mistyped_field_is_refused_with_its_line() {
+    let wd = Workdir::new();
+    wd.write("run.ron", "(\n  controller: \"ccp\",\n  sead: 3,\n)\n");
+    wd.run(&["run", "--config", "run.ron", "-o", "x.mcap"])
+        .fails_with("run.ron:3:");
+    wd.write("run.ron", "(\n  rate_hz: \"fast\",\n)\n");
+    wd.run(&["run", "--config", "run.ron", "-o", "x.mcap"])
+        .fails_with("run.ron:2:");
+    wd.write("run.ron", "(knee: (mass_kg: -2.0))");
+    wd.run(&["run", "--config", "run.ron", "-o", "x.mcap"])
+        .fails_with("plant.mass_kg must be a finite number > 0, got -2");
+    assert!(!wd.exists("x.mcap"));
+}
+
+#[test]
+fn a_model_without_a_knee_names_what_it_has() {
+    let wd = Workdir::new();
+    wd.copy_data("gait/schwartz2008_free.csv");
+    wd.run(&[
+        "fit-dmp",
+        "schwartz2008_free.csv",
+        "--period",
+        "1.1",
+        "--column",
+        "hip_flexion_mean_deg",
+        "-o",
+        "hip.ron",
+    ])
+    .ok();
+    wd.run(&["run", "--model", "hip.ron", "-o", "x.mcap"])
+        .fails_with("hip.ron: the knee platform needs a joint `knee_flexion` (or `knee`); the model has: hip_flexion");
+    wd.run(&[
+        "fit-dmp",
+        "schwartz2008_free.csv",
+        "--period",
+        "1.1",
+        "-o",
+        "m.ron",
+    ])
+    .ok();
+    wd.run(&["run", "--model", "m.ron", "--cycles", "1", "-o", "x.mcap"])
+        .ok();
+}
+
+#[test]
+fn ctrl_c_finalises_a_readable_session() {
+    let wd = Workdir::new();
+    let child = wd
+        .command(&[
+            "run",
+            "--clock",
+            "wall",
+            "--protocol",
+            "paper-sine",
+            "-o",
+            "s.mcap",
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let status = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(err.contains("interrupted"), "{err}");
+    let v = validate(&wd, "s.mcap");
+    assert_eq!(
+        v["metadata"]["ccp_end"]["interrupted"].as_str(),
+        Some("true")
+    );
+    let n = v["channels"]["/joint/knee/state"].as_u64().unwrap();
+    assert!(n > 200 && n < 11_000, "{n} ticks before the interruption");
+}
+
+#[test]
+fn a_limit_violation_latches_the_safe_state_and_exits_3() {
+    let wd = Workdir::new();
+    wd.write("run.ron", "(safety: (angle_max_rad: 0.5))");
+    let r = wd.run(&[
+        "run", "--config", "run.ron", "--cycles", "2", "-o", "s.mcap",
+    ]);
+    assert_eq!(r.code(), Some(3), "{}", r.stderr());
+    assert!(
+        r.stderr()
+            .contains("the run ended in the safe state: joint 0: angle"),
+        "{}",
+        r.stderr()
+    );
+    let v = validate(&wd, "s.mcap");
+    assert!(v["channels"]["/joint/knee/state"].as_u64().unwrap() > 1000);
+}
