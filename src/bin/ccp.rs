@@ -24,6 +24,8 @@ enum Command {
     Rollout(ccp::cmd::rollout::Args),
     /// Run the controller over a (simulated) CAN bus and record an MCAP session.
     Run(ccp::cmd::run::Args),
+    /// Describe an artifact: kind, version, joints, channels, counts, time range.
+    Inspect(ccp::cmd::inspect::Args),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +34,7 @@ fn main() -> ExitCode {
         Command::FitDmp(a) => ccp::cmd::fit_dmp::run(a),
         Command::Rollout(a) => ccp::cmd::rollout::run(a),
         Command::Run(a) => ccp::cmd::run::run(a),
+        Command::Inspect(a) => ccp::cmd::inspect::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,6 +3,7 @@
 //! outputs. Everything that touches files, streams or the terminal lives here.
 
 pub mod fit_dmp;
+pub mod inspect;
 pub mod io;
 pub mod rollout;
 pub mod run;

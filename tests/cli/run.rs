@@ -328,3 +328,47 @@ fn a_limit_violation_latches_the_safe_state_and_exits_3() {
     let v = validate(&wd, "s.mcap");
     assert!(v["channels"]["/joint/knee/state"].as_u64().unwrap() > 1000);
 }
+
+#[test]
+fn inspect_describes_sessions_and_artifacts() {
+    let wd = Workdir::new();
+    wd.run(&[
+        "run",
+        "--controller",
+        "ccp",
+        "--cycles",
+        "2",
+        "-o",
+        "s.mcap",
+    ])
+    .ok();
+    let r = wd.run(&["inspect", "s.mcap"]).ok();
+    for needle in [
+        "kind: session (MCAP), format_version 1",
+        "/joint/knee/state",
+        "/gait/event",
+        "controller: ccp",
+        "model.ron (text/x-ron",
+    ] {
+        assert!(r.stdout().contains(needle), "{needle}\n{}", r.stdout());
+    }
+    let bytes = std::fs::read(wd.path("s.mcap")).unwrap();
+    let r = wd.run_stdin(&["inspect", "-"], &bytes).ok();
+    assert!(
+        r.stdout().contains("2 messages  (ccp.GaitEvent)"),
+        "{}",
+        r.stdout()
+    );
+    let schema = repo().join("schemas/dmp_model.ron");
+    let r = wd.run(&["inspect", schema.to_str().unwrap()]).ok();
+    assert!(
+        r.stdout().contains("kind: dmp_model") && r.stdout().contains("knee_flexion: 5 kernels")
+    );
+    wd.run(&["run", "--print-config", "-o", "unused"]).ok();
+    wd.write("garbage.bin", [1u8, 2, 3, 255]);
+    wd.run(&["inspect", "garbage.bin"])
+        .fails_with("garbage.bin");
+    wd.write("t.ron", "(kind: \"mystery\")");
+    wd.run(&["inspect", "t.ron"])
+        .fails_with("unknown artifact kind `mystery`");
+}

@@ -1,0 +1,139 @@
+//! `ccp inspect`: what an artifact is — its kind, version, joints, and for a session its
+//! channels, message counts, time range, configuration summary and attachments. Reads RON
+//! artifacts (`dmp_model`, `ccp_params`, `run_config`) and MCAP sessions (`-`: standard input).
+
+use super::io::read_input;
+use crate::config::RunConfig;
+use crate::model::ModelFile;
+use crate::session::Summary;
+use crate::theta::ParamsFile;
+use anyhow::{anyhow, Result};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// The first bytes of every MCAP file.
+const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+/// Arguments of `ccp inspect`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// A RON artifact or an MCAP session; `-` reads standard input.
+    pub file: PathBuf,
+}
+
+/// Runs the stage: the description goes to standard output.
+pub fn run(args: &Args) -> Result<()> {
+    let input = read_input(&args.file)?;
+    let text = if input.bytes.starts_with(MCAP_MAGIC) {
+        session(&input.bytes).map_err(|e| anyhow!("{}: {e}", input.name))?
+    } else {
+        ron_artifact(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?
+    };
+    print!("{text}");
+    Ok(())
+}
+
+fn session(bytes: &[u8]) -> Result<String> {
+    let (s, truncated) = Summary::from_readable_bytes(bytes)?;
+    let mut o = String::new();
+    writeln!(
+        o,
+        "kind: session (MCAP), format_version {}, written by ccp {}",
+        s.format_version, s.toolkit_version
+    )?;
+    if let Some(e) = truncated {
+        writeln!(o, "TRUNCATED: {e}")?;
+    }
+    writeln!(o, "joints: {}", s.joints.join(", "))?;
+    if let Some((a, b)) = s.time_range_ns {
+        writeln!(
+            o,
+            "time: {:.3} s to {:.3} s ({:.3} s)",
+            a as f64 * 1e-9,
+            b as f64 * 1e-9,
+            (b - a) as f64 * 1e-9
+        )?;
+    }
+    writeln!(
+        o,
+        "messages: {} in {} chunks, {} bytes",
+        s.messages, s.chunks, s.bytes
+    )?;
+    writeln!(o, "channels:")?;
+    for c in &s.channels {
+        writeln!(
+            o,
+            "  {:<24} {:>9} messages  ({})",
+            c.topic, c.messages, c.schema
+        )?;
+    }
+    if let Some(meta) = s.metadata.get("ccp") {
+        writeln!(o, "run:")?;
+        for k in ["bus", "controller", "protocol", "pilot", "seed"] {
+            if let Some(v) = meta.get(k) {
+                writeln!(o, "  {k}: {v}")?;
+            }
+        }
+    }
+    if let Some(end) = s.metadata.get("ccp_end") {
+        let get = |k: &str| end.get(k).map(String::as_str).unwrap_or("?");
+        writeln!(
+            o,
+            "end: {} ticks, interrupted {}, records dropped {}",
+            get("ticks"),
+            get("interrupted"),
+            get("records_dropped")
+        )?;
+    } else {
+        writeln!(o, "end: no end record (the run did not finish writing)")?;
+    }
+    writeln!(o, "attachments:")?;
+    for a in &s.attachments {
+        writeln!(o, "  {} ({}, {} bytes)", a.name, a.media_type, a.bytes)?;
+    }
+    Ok(o)
+}
+
+fn ron_artifact(text: &str) -> Result<String> {
+    let kind = ron_kind(text);
+    let mut o = String::new();
+    match kind.as_deref() {
+        Some(crate::model::KIND) => {
+            let m = ModelFile::parse(text).map_err(|e| anyhow!("{e}"))?;
+            writeln!(o, "kind: dmp_model, format_version {}, written by ccp {}", m.format_version, m.toolkit_version)?;
+            writeln!(o, "period: {} s ({})", m.period_s, m.source.period_from)?;
+            writeln!(o, "source: {} (sha256 {}, {}, {} cycles)", m.source.file, m.source.sha256, m.source.shape, m.source.cycles)?;
+            for j in &m.joints {
+                writeln!(o, "  {}: {} kernels, {}, nMSE {:.3e}, max error {:.3}°", j.name, j.weights.len(), j.solver, j.fit.nmse, j.fit.max_error_deg)?;
+            }
+        }
+        Some(crate::theta::KIND) => {
+            let p = ParamsFile::parse(text).map_err(|e| anyhow!("{e}"))?;
+            writeln!(o, "kind: ccp_params, format_version {}", p.format_version)?;
+            for (j, t) in &p.joints {
+                let e = t.effective();
+                writeln!(o, "  {j}: c_k {} c_d {} k_p {} k_d {}  (c_k·k_p {:.4}, c_k·k_d {:.4}, c_d·k_p {:.4}, c_d·k_d {:.4})", t.c_k, t.c_d, t.k_p, t.k_d, e[0], e[1], e[2], e[3])?;
+            }
+        }
+        Some(crate::config::KIND) => {
+            let c = RunConfig::parse(text).map_err(|e| anyhow!("{e}"))?;
+            writeln!(o, "kind: run_config, format_version {}", c.format_version)?;
+            writeln!(o, "  bus {}, controller {}, protocol {}, pilot {}, seed {}, {} Hz, clock {}", c.bus, c.controller, c.protocol, c.pilot, c.seed, c.rate_hz, c.clock)?;
+        }
+        Some(k) => return Err(anyhow!("unknown artifact kind `{k}` (expected dmp_model, ccp_params, run_config, or an MCAP session)")),
+        None => return Err(anyhow!("neither an MCAP session nor a RON artifact with a `kind` field")),
+    }
+    Ok(o)
+}
+
+fn ron_kind(text: &str) -> Option<String> {
+    #[derive(serde::Deserialize)]
+    struct Header {
+        kind: Option<String>,
+    }
+    let h: Header = ron::Options::default()
+        .with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
+        .from_str(text)
+        .ok()?;
+    h.kind
+}
