@@ -47,7 +47,7 @@ demo: build
 
 ## bench: criterion benchmarks (release build of the benches only).
 bench:
-	$(CARGO) bench --bench dmp
+	$(CARGO) bench --bench dmp --bench sim
 
 clean:
 	$(CARGO) clean

@@ -45,7 +45,7 @@ pub struct Args {
     /// Motion hierarchy: dmp (DMP-HIL), ccp (eqs 6–8) or feedback.
     #[arg(long)]
     pub controller: Option<String>,
-    /// Pilot protocol: paper-sine, irregular, learning[:N].
+    /// Pilot protocol: paper-sine, irregular, learning or learning:N (N cycles).
     #[arg(long)]
     pub protocol: Option<String>,
     /// Pilot A, B or C.

@@ -1,0 +1,115 @@
+//! Simulation speed: simulated seconds per wall second of the knee platform under the CCP
+//! controller (one control tick = bus receive, decode, supervisor, CCP step, low level, encode,
+//! send, plant RK4 step, sensors), without logging and with full session logging (into a
+//! discarding stream, so the disk is not measured). Criterion reports the time for one
+//! simulated second; real-time factor = 1 s / that time.
+
+use ccp::can::protocol::Foot;
+use ccp::control::lowlevel::LowLevelParams;
+use ccp::control::primitive::{Kind, Motion, MotionParams, Theta};
+use ccp::control::runner::{Controller, JointSetup};
+use ccp::control::safety::SafetyParams;
+use ccp::dmp::{self, FitOptions, Kernels, Solver};
+use ccp::session::{self, Header, Record, SessionWriter, WriterOptions};
+use ccp::sim::bus::SimKneeBus;
+use ccp::sim::knee::{KneeParams, KneePlant};
+use ccp::sim::pilot::{Layout, Pilot, Protocol};
+use ccp::sim::sensors::SensorParams;
+use criterion::{criterion_group, criterion_main, Criterion};
+
+fn controller() -> Controller<SimKneeBus> {
+    let t: Vec<f64> = (0..=50).map(|i| 1.1 * i as f64 / 50.0).collect();
+    let y: Vec<f64> = t
+        .iter()
+        .map(|t| 0.5 - 0.45 * (std::f64::consts::TAU * t / 1.1).cos())
+        .collect();
+    let opts = FitOptions {
+        params: Default::default(),
+        kernels: Kernels::paper(25, 2.0).unwrap(),
+        solver: Solver::Ls,
+    };
+    let model = dmp::fit(&opts, &t, &y).unwrap();
+    let theta = Theta {
+        c_k: 2.0,
+        c_d: 0.0,
+        k_p: 40.0,
+        k_d: 0.0,
+    };
+    let motion = Motion::new(Kind::Ccp(theta), model, MotionParams::default()).unwrap();
+    let pilot = Pilot::new(Protocol::learning(1, 200), Layout::Knee).unwrap();
+    let plant = KneePlant::new(KneeParams::default(), pilot.sample(0.0).angle[0]);
+    let bus = SimKneeBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 1);
+    let setup = JointSetup {
+        name: "knee".into(),
+        motion,
+        low_level: LowLevelParams::default(),
+        safety: SafetyParams::default(),
+        foot: Foot::Left,
+    };
+    Controller::new(bus, vec![setup]).unwrap()
+}
+
+fn one_second(
+    c: &mut Controller<SimKneeBus>,
+    k: &mut u64,
+    mut log: impl FnMut(&ccp::control::runner::TickReport, &ccp::sim::bus::Truth),
+) {
+    for _ in 0..1000 {
+        let r = c.tick(*k * 1_000_000);
+        log(&r, c.bus().truth());
+        *k += 1;
+    }
+}
+
+fn knee(cr: &mut Criterion) {
+    let mut g = cr.benchmark_group("sim_knee_one_simulated_second");
+    g.sample_size(20);
+    g.bench_function("no_logging", |b| {
+        let (mut c, mut k) = (controller(), 0u64);
+        b.iter(|| one_second(&mut c, &mut k, |_, _| {}))
+    });
+    g.bench_function("full_logging", |b| {
+        let header = Header {
+            pilot_truth: true,
+            ..Header::new(&["knee"], "()")
+        };
+        let (writer, mut sink) = SessionWriter::create(
+            &header,
+            session::Output::Stream(Box::new(std::io::sink())),
+            WriterOptions::default(),
+        )
+        .unwrap();
+        let (mut c, mut k) = (controller(), 0u64);
+        b.iter(|| {
+            one_second(&mut c, &mut k, |r, truth| {
+                let j = &r.joints[0];
+                sink.push_or_wait(Record::JointState(session::JointState {
+                    t_ns: r.t_ns,
+                    seq: r.seq,
+                    joint: 0,
+                    cycle: j.cycle,
+                    phase: j.out.phase,
+                    theta_e_rad: j.meas.theta_e,
+                    dtheta_e_rad_s: j.meas.dtheta_e,
+                    theta_h_meas_rad: j.meas.theta_h,
+                    dtheta_h_meas_rad_s: j.out.dtheta_h,
+                    y_rad: j.out.y,
+                    dy_rad_s: j.out.dy,
+                    coupling: j.out.coupling,
+                    torque_cmd_nm: j.torque_nm,
+                    torque_interaction_nm: Some(truth.strap_torque_nm[0]),
+                    cost: j.cost,
+                }));
+                let mut pt = session::PilotTruth::new(r.t_ns);
+                pt.push(0, truth.pilot.angle[0], truth.pilot.velocity[0]);
+                sink.push_or_wait(Record::PilotTruth(pt));
+            })
+        });
+        drop(sink);
+        writer.finish().unwrap();
+    });
+    g.finish();
+}
+
+criterion_group!(benches, knee);
+criterion_main!(benches);
