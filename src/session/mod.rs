@@ -1,1 +1,245 @@
 //! MCAP sessions: records, the writer thread, the reader.
+//!
+//! `ccp run` records everything a run did into one MCAP file (`schemas/session.md` documents
+//! the format): per joint and control tick a [`JointState`], the [`GaitEvent`]s, in simulation
+//! the [`PilotTruth`], with `--log-can` every [`CanFrame`]; and, written outside the tick,
+//! messages of JSON channels registered in the [`Header`]. The header also stores the run
+//! configuration (RON text, in the `ccp` metadata record) and the model and parameter files
+//! (attachments), so a session is self-contained.
+//!
+//! | file | what |
+//! |---|---|
+//! | `record` | the `Copy` records the tick pushes |
+//! | `schema` | the catalogue of channel schemas (`schemas/session/*.json`, embedded) and topics |
+//! | `json` | records ⇄ JSON messages |
+//! | `header` | the session header and its validation, metadata keys |
+//! | `options` | [`Output`] (file or stream), [`WriterOptions`], the injectable [`WallClock`] |
+//! | `writer` | [`SessionWriter`], [`SessionSink`] (lock-free, allocation-free), [`JsonSink`] |
+//! | `worker` | the writer thread: ordering and flushing rules |
+//! | `scan`, `reader` | [`Summary`], [`records`], [`Trajectories`], [`attachment`] |
+//!
+//! # Example
+//!
+//! ```
+//! use ccp::session::{Header, JointState, Output, Record, SessionWriter, Summary, WriterOptions};
+//! use std::sync::{Arc, Mutex};
+//!
+//! # struct Buf(Arc<Mutex<Vec<u8>>>);
+//! # impl std::io::Write for Buf {
+//! #     fn write(&mut self, b: &[u8]) -> std::io::Result<usize> { self.0.lock().unwrap().extend_from_slice(b); Ok(b.len()) }
+//! #     fn flush(&mut self) -> std::io::Result<()> { Ok(()) }
+//! # }
+//! let bytes = Arc::new(Mutex::new(Vec::new()));
+//! let header = Header::new(&["knee_right"], "(period_s: 1.1)");
+//! let output = Output::Stream(Box::new(Buf(bytes.clone())));
+//! let (writer, mut sink) = SessionWriter::create(&header, output, WriterOptions::default())?;
+//! for seq in 0..1000u64 {
+//!     let s = JointState {
+//!         t_ns: seq * 1_000_000, seq, joint: 0, cycle: 0, phase: 1.0,
+//!         theta_e_rad: 0.1, dtheta_e_rad_s: 0.0, theta_h_meas_rad: 0.1, dtheta_h_meas_rad_s: 0.0,
+//!         y_rad: 0.1, dy_rad_s: 0.0, coupling: 0.0, torque_cmd_nm: 0.0,
+//!         torque_interaction_nm: None, cost: 0.0,
+//!     };
+//!     assert!(sink.push_or_wait(Record::JointState(s)));
+//! }
+//! let stats = writer.finish()?;
+//! assert_eq!(stats.written["/joint/knee_right/state"], 1000);
+//!
+//! let summary = Summary::from_bytes(&bytes.lock().unwrap())?;
+//! assert_eq!(summary.channel("/joint/knee_right/state").unwrap().messages, 1000);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+mod header;
+mod json;
+mod options;
+mod reader;
+mod record;
+mod scan;
+pub mod schema;
+mod worker;
+mod writer;
+
+pub use header::{
+    Attachment, Header, JsonChannel, END_METADATA_NAME, FORMAT_VERSION, METADATA_NAME,
+    RESERVED_KEYS, RON_MEDIA_TYPE,
+};
+pub use options::{MonotonicClock, Output, WallClock, WriterOptions};
+pub use reader::{
+    attachment, read_file, records, AttachmentSummary, ChannelSummary, Decoded, Records, Summary,
+    Trajectories,
+};
+pub use record::{
+    CanDir, CanFrame, Foot, GaitEvent, GaitEventKind, JointState, PilotTruth, Record, RecordKind,
+    CAN_MAX_DLC, CAN_MAX_EXTENDED_ID, CAN_MAX_STANDARD_ID, MAX_JOINTS,
+};
+pub use writer::{JsonSink, KindCounts, SessionSink, SessionWriter, Stats};
+
+use std::path::{Path, PathBuf};
+
+/// Why a session could not be created or written.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    /// A header field (or writer option) is invalid.
+    #[error("session header: {field}: {message}")]
+    Header {
+        /// The field.
+        field: &'static str,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The output file cannot be created.
+    #[error("{}: cannot write here: {source}", path.display())]
+    Create {
+        /// The target.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Writing the MCAP data failed.
+    #[error("{target}: cannot write the session: {source}")]
+    Write {
+        /// The file, or `standard output`.
+        target: String,
+        /// What the MCAP writer said.
+        source: mcap::McapError,
+    },
+    /// Flushing, syncing or renaming the output failed.
+    #[error("{target}: cannot write: {source}")]
+    Io {
+        /// The file, or the stream.
+        target: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A message could not be encoded (a bug: the sink checks records).
+    #[error("channel {topic}: cannot encode a message: {message}")]
+    Encode {
+        /// The channel.
+        topic: String,
+        /// Why.
+        message: String,
+    },
+    /// `log_json` on a topic the header did not register.
+    #[error(
+        "channel {topic:?} is not registered in the session header (registered: {registered})"
+    )]
+    UnknownChannel {
+        /// The topic asked for.
+        topic: String,
+        /// The registered JSON topics.
+        registered: String,
+    },
+    /// The writer has finished or stopped.
+    #[error("the session writer has stopped")]
+    Stopped,
+    /// The writer thread panicked.
+    #[error("the session writer thread panicked")]
+    Panicked,
+    /// The writer thread could not be started.
+    #[error("cannot start the session writer thread: {0}")]
+    Spawn(std::io::Error),
+}
+
+/// Why a session could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// It does not start with the MCAP magic.
+    #[error("not an MCAP file (it does not start with the MCAP magic bytes)")]
+    NotMcap,
+    /// It ends early.
+    #[error(
+        "truncated session: {detail}; of its {total_bytes} bytes the first {readable_bytes} are readable \
+         ({messages} messages{})",
+        last_t_ns.map(|t| format!(", up to t = {:.3} s", t as f64 * 1e-9)).unwrap_or_default()
+    )]
+    Truncated {
+        /// Where it ends.
+        detail: &'static str,
+        /// Bytes up to the end of the last complete record.
+        readable_bytes: u64,
+        /// The size of the input.
+        total_bytes: u64,
+        /// Messages in the readable part.
+        messages: u64,
+        /// Latest log time in the readable part, ns.
+        last_t_ns: Option<u64>,
+    },
+    /// A record is malformed.
+    #[error("corrupt MCAP record at byte {offset}: {source}")]
+    Corrupt {
+        /// Offset of the record.
+        offset: u64,
+        /// What the MCAP parser said.
+        source: mcap::McapError,
+    },
+    /// A valid MCAP file, but not a ccp session.
+    #[error("not a ccp session: {0}")]
+    NotASession(String),
+    /// A session of another format version.
+    #[error(
+        "session format_version {found} is not supported (this ccp {} reads format_version {FORMAT_VERSION})",
+        crate::VERSION
+    )]
+    WrongVersion {
+        /// The version found.
+        found: String,
+    },
+    /// A channel whose schema this toolkit does not know.
+    #[error(
+        "channel {topic}: unknown schema {schema:?} (message encoding {encoding:?}); this ccp reads {}",
+        schema::CATALOGUE.iter().map(|s| s.name).collect::<Vec<_>>().join(", ")
+    )]
+    UnknownSchema {
+        /// The channel.
+        topic: String,
+        /// Its schema name.
+        schema: String,
+        /// Its message encoding.
+        encoding: String,
+    },
+    /// A message referring to a channel no record defines.
+    #[error("a message refers to channel id {id}, which no channel record defines")]
+    UnknownChannel {
+        /// The channel id.
+        id: u16,
+    },
+    /// A message that does not parse as its schema says.
+    #[error("channel {topic}: message {index} (log time {t_ns} ns): {reason}")]
+    BadMessage {
+        /// The channel.
+        topic: String,
+        /// Index of the message in its channel, from 0.
+        index: u64,
+        /// Its log time, ns.
+        t_ns: u64,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The file cannot be read.
+    #[error("{}: cannot read: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// An error in a named file.
+    #[error("{}: {source}", path.display())]
+    InFile {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: Box<ReadError>,
+    },
+}
+
+impl ReadError {
+    /// This error, located in `path`.
+    pub fn in_file(self, path: &Path) -> ReadError {
+        ReadError::InFile {
+            path: path.to_path_buf(),
+            source: Box::new(self),
+        }
+    }
+}

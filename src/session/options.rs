@@ -1,0 +1,116 @@
+//! Where a session goes and how it is flushed: [`Output`], [`WriterOptions`], [`WallClock`].
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Where the session goes.
+pub enum Output {
+    /// A file, replaced atomically by [`SessionWriter::finish`](super::SessionWriter::finish).
+    File(PathBuf),
+    /// Standard output (`-`), streamed without seeking.
+    Stdout,
+    /// Any stream, written exactly as standard output is (tests pass a buffer).
+    Stream(Box<dyn Write + Send>),
+}
+
+impl Output {
+    /// `-` is standard output, anything else a file.
+    pub fn from_arg(path: &Path) -> Self {
+        if path.as_os_str() == "-" {
+            Output::Stdout
+        } else {
+            Output::File(path.to_path_buf())
+        }
+    }
+
+    pub(crate) fn describe(&self) -> String {
+        match self {
+            Output::File(p) => p.display().to_string(),
+            Output::Stdout => "standard output".to_string(),
+            Output::Stream(_) => "the output stream".to_string(),
+        }
+    }
+}
+
+/// A monotonic clock for the wall-time flush, injected so that tests can drive it.
+pub trait WallClock: Send {
+    /// Time since some fixed start.
+    fn elapsed(&mut self) -> Duration;
+}
+
+/// [`WallClock`] from [`Instant`].
+pub struct MonotonicClock(Instant);
+
+impl MonotonicClock {
+    /// Starts now.
+    pub fn new() -> Self {
+        Self(Instant::now())
+    }
+}
+
+impl Default for MonotonicClock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl WallClock for MonotonicClock {
+    fn elapsed(&mut self) -> Duration {
+        self.0.elapsed()
+    }
+}
+
+/// How the writer buffers and flushes.
+pub struct WriterOptions {
+    /// Records the queue holds, at least 1. At 1 kHz with four joints (plus events and
+    /// truth) the default holds about three seconds.
+    pub queue_capacity: usize,
+    /// A chunk is closed once it spans this much log time, ns (default 1 s).
+    pub chunk_period_ns: u64,
+    /// With a clock, the writer also flushes at least every `wall_flush_period` while records
+    /// flow. Without one (the default), the output depends only on the records: byte-identical
+    /// for identical input.
+    pub wall_clock: Option<Box<dyn WallClock>>,
+    /// See `wall_clock` (default 1 s).
+    pub wall_flush_period: Duration,
+}
+
+impl Default for WriterOptions {
+    fn default() -> Self {
+        Self {
+            queue_capacity: 1 << 14,
+            chunk_period_ns: 1_000_000_000,
+            wall_clock: None,
+            wall_flush_period: Duration::from_secs(1),
+        }
+    }
+}
+
+impl WriterOptions {
+    /// For hardware runs: the default plus a [`MonotonicClock`] for the wall-time flush.
+    pub fn realtime() -> Self {
+        Self {
+            wall_clock: Some(Box::new(MonotonicClock::new())),
+            ..Self::default()
+        }
+    }
+}
+
+// Debug by hand: a stream and a clock have none worth printing.
+impl std::fmt::Debug for Output {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Output({})", self.describe())
+    }
+}
+
+impl std::fmt::Debug for WriterOptions {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WriterOptions")
+            .field("queue_capacity", &self.queue_capacity)
+            .field("chunk_period_ns", &self.chunk_period_ns)
+            .field("wall_clock", &self.wall_clock.is_some())
+            .field("wall_flush_period", &self.wall_flush_period)
+            .finish()
+    }
+}

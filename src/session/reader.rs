@@ -1,0 +1,528 @@
+//! Reading sessions back: the summary for `ccp inspect`, decoded records for the later stages.
+//!
+//! Everything is built on one linear scan (`session::scan`): the `ccp` metadata record comes
+//! first and gives the format version and the joint list; channels are recognised by their
+//! schema name ([`super::schema::CATALOGUE`]). Errors are typed ([`ReadError`]): not an MCAP
+//! file, truncated (with how much was readable), not a ccp session or another format version,
+//! an unknown schema, a message that does not parse.
+
+use super::header::{is_joint_name, FORMAT_VERSION, METADATA_NAME};
+use super::json;
+use super::record::{GaitEvent, JointState, Record, RecordKind, MAX_JOINTS};
+use super::scan::Scanner;
+use super::schema::{self, MESSAGE_ENCODING, SCHEMA_ENCODING};
+use super::ReadError;
+use mcap::records::Record as McapRecord;
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+/// One channel of a session.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelSummary {
+    /// Topic, e.g. `/joint/knee_right/state`.
+    pub topic: String,
+    /// Schema name, e.g. `ccp.JointState` (empty when the channel has none).
+    pub schema: String,
+    /// Messages on it.
+    pub messages: u64,
+    /// First and last log time, ns.
+    pub time_range_ns: Option<(u64, u64)>,
+}
+
+/// One attachment of a session.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AttachmentSummary {
+    /// Name.
+    pub name: String,
+    /// Media type.
+    pub media_type: String,
+    /// Size, bytes.
+    pub bytes: u64,
+}
+
+/// What a session holds, without its messages.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Summary {
+    /// `format_version` of the `ccp` metadata.
+    pub format_version: u32,
+    /// Version of the `ccp` that wrote it.
+    pub toolkit_version: String,
+    /// Joint names.
+    pub joints: Vec<String>,
+    /// Every metadata record, by name (`ccp`, and `ccp_end` when the session was finished).
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Channels, in channel-id order.
+    pub channels: Vec<ChannelSummary>,
+    /// Attachments, in file order.
+    pub attachments: Vec<AttachmentSummary>,
+    /// All messages.
+    pub messages: u64,
+    /// First and last log time over all messages, ns.
+    pub time_range_ns: Option<(u64, u64)>,
+    /// Chunks.
+    pub chunks: u64,
+    /// Size of the file, bytes.
+    pub bytes: u64,
+}
+
+impl Summary {
+    /// Summarises a complete session.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Summary, ReadError> {
+        let (summary, truncation) = Self::from_readable_bytes(bytes)?;
+        match truncation {
+            Some(e) => Err(e),
+            None => Ok(summary),
+        }
+    }
+
+    /// Summarises what is readable: a truncated session gives the summary of its complete
+    /// records and the [`ReadError::Truncated`] saying where it ends. Other errors fail.
+    pub fn from_readable_bytes(bytes: &[u8]) -> Result<(Summary, Option<ReadError>), ReadError> {
+        let mut scan = Session::new(bytes);
+        let mut attachments = Vec::new();
+        let mut truncation = None;
+        while let Some(item) = scan.next_item() {
+            match item {
+                Ok(Item::Attachment(a)) => attachments.push(a),
+                Ok(_) => {}
+                Err(e @ ReadError::Truncated { .. }) => truncation = Some(e),
+                Err(e) => return Err(e),
+            }
+        }
+        match (scan.into_summary(attachments), truncation) {
+            (Ok(summary), truncation) => Ok((summary, truncation)),
+            // Cut before its `ccp` metadata: being truncated is the news, not "not a session".
+            (Err(ReadError::NotASession(_)), Some(t)) => Err(t),
+            (Err(e), _) => Err(e),
+        }
+    }
+
+    /// Reads and summarises the session at `path`.
+    pub fn from_path(path: &Path) -> Result<Summary, ReadError> {
+        let bytes = read_file(path)?;
+        Self::from_bytes(&bytes).map_err(|e| e.in_file(path))
+    }
+
+    /// The channel on `topic`.
+    pub fn channel(&self, topic: &str) -> Option<&ChannelSummary> {
+        self.channels.iter().find(|c| c.topic == topic)
+    }
+}
+
+/// Reads a whole session file.
+pub fn read_file(path: &Path) -> Result<Vec<u8>, ReadError> {
+    std::fs::read(path).map_err(|source| ReadError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// A decoded message.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Decoded {
+    /// A realtime record.
+    Record(Record),
+    /// A message of a JSON channel (one registered through `Header::json_channels`).
+    Json {
+        /// Its topic.
+        topic: String,
+        /// Log time, ns.
+        t_ns: u64,
+        /// The message.
+        value: serde_json::Value,
+    },
+}
+
+/// The decoded messages of a session, in file order.
+pub struct Records<'a> {
+    session: Session<'a>,
+    only: Option<[bool; 4]>,
+}
+
+/// The messages of `bytes`, decoded; an unknown schema is an error.
+pub fn records(bytes: &[u8]) -> Records<'_> {
+    Records {
+        session: Session::new(bytes),
+        only: None,
+    }
+}
+
+impl Records<'_> {
+    /// Only the records of `kinds`; messages of other channels, also of unknown schemas, are
+    /// skipped without decoding.
+    pub fn only(mut self, kinds: &[RecordKind]) -> Self {
+        let mut set = [false; 4];
+        for k in kinds {
+            set[k.index()] = true;
+        }
+        self.only = Some(set);
+        self
+    }
+
+    /// The joint names (known once the first item has been read).
+    pub fn joints(&self) -> &[String] {
+        &self.session.joints
+    }
+
+    fn wanted(&self, kind: ChannelKind) -> bool {
+        match (self.only, kind) {
+            (None, _) => true,
+            (Some(set), ChannelKind::Realtime(k)) => set[k.index()],
+            (Some(_), _) => false,
+        }
+    }
+}
+
+impl Iterator for Records<'_> {
+    type Item = Result<Decoded, ReadError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            let message = match self.session.next_item()? {
+                Ok(Item::Message(m)) => m,
+                Ok(_) => continue,
+                Err(e) => return Some(Err(e)),
+            };
+            let Some(channel) = self.session.channels.get(&message.channel) else {
+                return Some(Err(ReadError::UnknownChannel {
+                    id: message.channel,
+                }));
+            };
+            if self.wanted(channel.kind) {
+                return Some(self.session.decode(&message));
+            }
+        }
+    }
+}
+
+/// The joint states per joint and the gait events of a session: what `learn-ccp` and
+/// `report` work on.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Trajectories {
+    /// Joint names; `states[i]` belongs to `joints[i]`.
+    pub joints: Vec<String>,
+    /// Joint states of each joint, in file (tick) order.
+    pub states: Vec<Vec<JointState>>,
+    /// Gait events, in file order.
+    pub gait_events: Vec<GaitEvent>,
+}
+
+impl Trajectories {
+    /// Reads the joint states and gait events of a complete session; other channels are
+    /// skipped.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Trajectories, ReadError> {
+        let mut it = records(bytes).only(&[RecordKind::JointState, RecordKind::GaitEvent]);
+        let mut t = Trajectories::default();
+        for item in it.by_ref() {
+            match item? {
+                Decoded::Record(Record::JointState(s)) => {
+                    let j = usize::from(s.joint);
+                    if t.states.len() <= j {
+                        t.states.resize_with(j + 1, Vec::new);
+                    }
+                    t.states[j].push(s);
+                }
+                Decoded::Record(Record::GaitEvent(e)) => t.gait_events.push(e),
+                _ => {}
+            }
+        }
+        t.joints = it.joints().to_vec();
+        t.states.resize_with(t.joints.len(), Vec::new);
+        Ok(t)
+    }
+
+    /// The states of the joint called `name`.
+    pub fn joint(&self, name: &str) -> Option<&[JointState]> {
+        let i = self.joints.iter().position(|j| j == name)?;
+        self.states.get(i).map(Vec::as_slice)
+    }
+}
+
+/// The bytes of the attachment called `name`, if the session has one.
+pub fn attachment(bytes: &[u8], name: &str) -> Result<Option<Vec<u8>>, ReadError> {
+    let mut scan = Scanner::new(bytes);
+    for record in scan.by_ref() {
+        if let McapRecord::Attachment { header, data, .. } = record? {
+            if header.name == name {
+                return Ok(Some(data.into_owned()));
+            }
+        }
+    }
+    Ok(None)
+}
+
+/// How a channel's messages are decoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ChannelKind {
+    Realtime(RecordKind),
+    Json,
+    Unknown,
+}
+
+struct Channel {
+    topic: String,
+    schema: String,
+    encoding: String,
+    kind: ChannelKind,
+    /// For a joint-state channel: the joint index its topic names.
+    joint: Option<u8>,
+    messages: u64,
+    time_range_ns: Option<(u64, u64)>,
+}
+
+struct Message {
+    channel: u16,
+    log_time: u64,
+    data: Vec<u8>,
+}
+
+enum Item {
+    Message(Message),
+    Attachment(AttachmentSummary),
+    Other,
+}
+
+/// The scan plus what it has learnt: metadata, schemas, channels.
+struct Session<'a> {
+    scan: Scanner<'a>,
+    bytes: u64,
+    ccp: Option<(u32, String)>,
+    joints: Vec<String>,
+    metadata: BTreeMap<String, BTreeMap<String, String>>,
+    schemas: HashMap<u16, (String, String)>,
+    channels: BTreeMap<u16, Channel>,
+}
+
+impl<'a> Session<'a> {
+    fn new(bytes: &'a [u8]) -> Self {
+        Self {
+            scan: Scanner::new(bytes),
+            bytes: bytes.len() as u64,
+            ccp: None,
+            joints: Vec::new(),
+            metadata: BTreeMap::new(),
+            schemas: HashMap::new(),
+            channels: BTreeMap::new(),
+        }
+    }
+
+    fn next_item(&mut self) -> Option<Result<Item, ReadError>> {
+        let record = match self.scan.next()? {
+            Ok(r) => r,
+            Err(e) => return Some(Err(e)),
+        };
+        Some(self.absorb(record))
+    }
+
+    fn absorb(&mut self, record: McapRecord<'_>) -> Result<Item, ReadError> {
+        match record {
+            McapRecord::Metadata(m) => self.absorb_metadata(m)?,
+            McapRecord::Schema { header, .. } => {
+                self.schemas
+                    .insert(header.id, (header.name, header.encoding));
+            }
+            McapRecord::Channel(c) => self.absorb_channel(c)?,
+            McapRecord::Attachment { header, data, .. } => {
+                return Ok(Item::Attachment(AttachmentSummary {
+                    name: header.name,
+                    media_type: header.media_type,
+                    bytes: data.len() as u64,
+                }))
+            }
+            McapRecord::Message { header, data } => {
+                return self.absorb_message(header, data.into_owned())
+            }
+            _ => {}
+        }
+        Ok(Item::Other)
+    }
+
+    fn absorb_metadata(&mut self, m: mcap::records::Metadata) -> Result<(), ReadError> {
+        if m.name == METADATA_NAME && self.ccp.is_none() {
+            let (version, toolkit, joints) = parse_ccp_metadata(&m.metadata)?;
+            self.ccp = Some((version, toolkit));
+            self.joints = joints;
+        }
+        self.metadata.insert(m.name, m.metadata);
+        Ok(())
+    }
+
+    /// A session's `ccp` metadata precedes its channels: anything else is not ours.
+    fn require_ccp(&self) -> Result<(), ReadError> {
+        match self.ccp {
+            Some(_) => Ok(()),
+            None => Err(ReadError::NotASession(format!(
+                "no `{METADATA_NAME}` metadata record before the first channel"
+            ))),
+        }
+    }
+
+    fn absorb_channel(&mut self, c: mcap::records::Channel) -> Result<(), ReadError> {
+        self.require_ccp()?;
+        let (schema, encoding) = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+        let kind = match schema::by_name(&schema) {
+            Some(def) if encoding == SCHEMA_ENCODING && c.message_encoding == MESSAGE_ENCODING => {
+                def.kind.map_or(ChannelKind::Json, ChannelKind::Realtime)
+            }
+            _ => ChannelKind::Unknown,
+        };
+        let joint = schema::joint_of_topic(&c.topic)
+            .and_then(|name| self.joints.iter().position(|j| j == name))
+            .and_then(|i| u8::try_from(i).ok());
+        if kind == ChannelKind::Realtime(RecordKind::JointState) && joint.is_none() {
+            return Err(ReadError::NotASession(format!(
+                "channel {} carries joint states but names none of the joints {:?}",
+                c.topic, self.joints
+            )));
+        }
+        let channel = Channel {
+            topic: c.topic,
+            schema,
+            encoding: c.message_encoding,
+            kind,
+            joint,
+            messages: 0,
+            time_range_ns: None,
+        };
+        self.channels.insert(c.id, channel);
+        Ok(())
+    }
+
+    fn absorb_message(
+        &mut self,
+        header: mcap::records::MessageHeader,
+        data: Vec<u8>,
+    ) -> Result<Item, ReadError> {
+        let channel =
+            self.channels
+                .get_mut(&header.channel_id)
+                .ok_or(ReadError::UnknownChannel {
+                    id: header.channel_id,
+                })?;
+        channel.messages += 1;
+        let t = header.log_time;
+        channel.time_range_ns = Some(
+            channel
+                .time_range_ns
+                .map_or((t, t), |(a, b)| (a.min(t), b.max(t))),
+        );
+        Ok(Item::Message(Message {
+            channel: header.channel_id,
+            log_time: t,
+            data,
+        }))
+    }
+
+    fn decode(&self, m: &Message) -> Result<Decoded, ReadError> {
+        let channel = &self.channels[&m.channel];
+        let bad = |reason: String| ReadError::BadMessage {
+            topic: channel.topic.clone(),
+            index: channel.messages - 1,
+            t_ns: m.log_time,
+            reason,
+        };
+        match channel.kind {
+            ChannelKind::Realtime(kind) => {
+                let record = json::decode(kind, &m.data, &self.joints).map_err(bad)?;
+                check_record(&record, m.log_time, channel.joint).map_err(bad)?;
+                Ok(Decoded::Record(record))
+            }
+            ChannelKind::Json => {
+                let value = serde_json::from_slice(&m.data).map_err(|e| bad(e.to_string()))?;
+                Ok(Decoded::Json {
+                    topic: channel.topic.clone(),
+                    t_ns: m.log_time,
+                    value,
+                })
+            }
+            ChannelKind::Unknown => Err(ReadError::UnknownSchema {
+                topic: channel.topic.clone(),
+                schema: channel.schema.clone(),
+                encoding: channel.encoding.clone(),
+            }),
+        }
+    }
+
+    fn into_summary(self, attachments: Vec<AttachmentSummary>) -> Result<Summary, ReadError> {
+        self.require_ccp()?;
+        let progress = self.scan.progress();
+        let (format_version, toolkit_version) = self.ccp.unwrap_or_default();
+        let time_range_ns = self
+            .channels
+            .values()
+            .filter_map(|c| c.time_range_ns)
+            .reduce(|(a, b), (c, d)| (a.min(c), b.max(d)));
+        let channels = self
+            .channels
+            .into_values()
+            .map(|c| ChannelSummary {
+                topic: c.topic,
+                schema: c.schema,
+                messages: c.messages,
+                time_range_ns: c.time_range_ns,
+            })
+            .collect();
+        Ok(Summary {
+            format_version,
+            toolkit_version,
+            joints: self.joints,
+            metadata: self.metadata,
+            channels,
+            attachments,
+            messages: progress.messages,
+            time_range_ns,
+            chunks: progress.chunks,
+            bytes: self.bytes,
+        })
+    }
+}
+
+/// The log time is the record's own time, and a joint state is on its joint's channel.
+fn check_record(record: &Record, log_time: u64, joint: Option<u8>) -> Result<(), String> {
+    if record.t_ns() != log_time {
+        return Err(format!(
+            "t_ns {} differs from the log time {log_time}",
+            record.t_ns()
+        ));
+    }
+    if let (Record::JointState(s), Some(j)) = (record, joint) {
+        if s.joint != j {
+            return Err(format!(
+                "joint index {} on the channel of joint index {j}",
+                s.joint
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn parse_ccp_metadata(
+    m: &BTreeMap<String, String>,
+) -> Result<(u32, String, Vec<String>), ReadError> {
+    let get = |key: &str| {
+        m.get(key).ok_or_else(|| {
+            ReadError::NotASession(format!("the `{METADATA_NAME}` metadata has no `{key}`"))
+        })
+    };
+    let found = get("format_version")?;
+    let version = found
+        .parse::<u32>()
+        .ok()
+        .filter(|&v| v == FORMAT_VERSION)
+        .ok_or_else(|| ReadError::WrongVersion {
+            found: found.clone(),
+        })?;
+    let toolkit = get("toolkit_version")?.clone();
+    let joints_text = get("joints")?;
+    let joints: Vec<String> = serde_json::from_str(joints_text).map_err(|e| {
+        ReadError::NotASession(format!(
+            "`joints` {joints_text:?} is not a JSON list of names: {e}"
+        ))
+    })?;
+    if joints.is_empty() || joints.len() > MAX_JOINTS || !joints.iter().all(|j| is_joint_name(j)) {
+        return Err(ReadError::NotASession(format!(
+            "`joints` {joints_text:?}: expected 1 to {MAX_JOINTS} names [a-z][a-z0-9_]*"
+        )));
+    }
+    Ok((version, toolkit, joints))
+}

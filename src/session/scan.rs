@@ -1,0 +1,227 @@
+//! A linear scan of an MCAP file's data section, chunks unpacked, with byte offsets.
+//!
+//! The reader does not rely on the summary section: it walks the records from the start, so
+//! a streamed session and one cut short read the same way, and a truncated file is reported
+//! with how much of it was readable (the offset after the last complete record). Records are
+//! parsed by the `mcap` crate (`parse_record`, `ChunkReader`, which checks chunk CRCs); this
+//! file only frames them (opcode, length, body) and tracks where it is.
+
+use super::ReadError;
+use mcap::records::Record;
+use std::borrow::Cow;
+
+/// Bytes of a record's opcode and length.
+const RECORD_PREFIX: usize = 9;
+
+/// What the scan has seen so far, for a truncation report.
+#[derive(Debug, Default, Clone, Copy)]
+pub(crate) struct Progress {
+    /// Offset after the last complete top-level record.
+    pub readable_bytes: u64,
+    /// Messages seen.
+    pub messages: u64,
+    /// Largest log time seen, ns.
+    pub last_t_ns: Option<u64>,
+    /// Chunks seen.
+    pub chunks: u64,
+}
+
+pub(crate) struct Scanner<'a> {
+    bytes: &'a [u8],
+    pos: usize,
+    chunk: Option<(usize, mcap::read::ChunkReader<'a>)>,
+    progress: Progress,
+    done: bool,
+}
+
+impl<'a> Scanner<'a> {
+    pub(crate) fn new(bytes: &'a [u8]) -> Self {
+        Self {
+            bytes,
+            pos: 0,
+            chunk: None,
+            progress: Progress::default(),
+            done: false,
+        }
+    }
+
+    pub(crate) fn progress(&self) -> Progress {
+        self.progress
+    }
+
+    fn truncated(&self, detail: &'static str) -> ReadError {
+        ReadError::Truncated {
+            detail,
+            readable_bytes: self.progress.readable_bytes,
+            total_bytes: self.bytes.len() as u64,
+            messages: self.progress.messages,
+            last_t_ns: self.progress.last_t_ns,
+        }
+    }
+
+    fn check_start_magic(&mut self) -> Result<(), ReadError> {
+        let n = mcap::MAGIC.len().min(self.bytes.len());
+        if self.bytes[..n] != mcap::MAGIC[..n] {
+            return Err(ReadError::NotMcap);
+        }
+        if n < mcap::MAGIC.len() {
+            return Err(self.truncated("it ends inside the MCAP magic"));
+        }
+        self.pos = n;
+        self.progress.readable_bytes = n as u64;
+        Ok(())
+    }
+
+    /// The next top-level record: (offset, record).
+    fn top_level(&mut self) -> Result<(usize, Record<'a>), ReadError> {
+        let rest = &self.bytes[self.pos..];
+        if rest.is_empty() {
+            return Err(self.truncated("it has no footer: the writer did not finish"));
+        }
+        if rest.len() < RECORD_PREFIX {
+            return Err(self.truncated("it ends inside a record"));
+        }
+        let op = rest[0];
+        let mut len = [0u8; 8];
+        len.copy_from_slice(&rest[1..RECORD_PREFIX]);
+        let len = u64::from_le_bytes(len);
+        let available = (rest.len() - RECORD_PREFIX) as u64;
+        if len > available {
+            return Err(self.truncated("it ends inside a record"));
+        }
+        let offset = self.pos;
+        let body = &rest[RECORD_PREFIX..RECORD_PREFIX + len as usize];
+        self.pos += RECORD_PREFIX + len as usize;
+        let record = mcap::parse_record(op, body).map_err(|source| ReadError::Corrupt {
+            offset: offset as u64,
+            source,
+        })?;
+        Ok((offset, record))
+    }
+
+    /// After the footer only the end magic may follow.
+    fn check_end_magic(&mut self) -> Result<(), ReadError> {
+        let rest = &self.bytes[self.pos..];
+        let n = mcap::MAGIC.len().min(rest.len());
+        if rest[..n] != mcap::MAGIC[..n] {
+            return Err(ReadError::Corrupt {
+                offset: self.pos as u64,
+                source: mcap::McapError::BadMagic,
+            });
+        }
+        if n < mcap::MAGIC.len() {
+            return Err(self.truncated("it ends inside the closing MCAP magic"));
+        }
+        if rest.len() > n {
+            return Err(ReadError::Corrupt {
+                offset: (self.pos + n) as u64,
+                source: mcap::McapError::BytesAfterEndMagic,
+            });
+        }
+        Ok(())
+    }
+
+    /// Skips the summary section up to the footer, then checks the end magic.
+    fn skip_summary(&mut self) -> Result<(), ReadError> {
+        loop {
+            let (_, record) = self
+                .top_level()
+                .map_err(|e| self.relabel(e, "its summary section or footer is incomplete"))?;
+            self.progress.readable_bytes = self.pos as u64;
+            if let Record::Footer(_) = record {
+                return self.check_end_magic();
+            }
+        }
+    }
+
+    fn relabel(&self, e: ReadError, detail: &'static str) -> ReadError {
+        match e {
+            ReadError::Truncated { .. } => self.truncated(detail),
+            other => other,
+        }
+    }
+
+    fn open_chunk(
+        &mut self,
+        offset: usize,
+        header: mcap::records::ChunkHeader,
+        data: Cow<'a, [u8]>,
+    ) -> Result<(), ReadError> {
+        let corrupt = |source| ReadError::Corrupt {
+            offset: offset as u64,
+            source,
+        };
+        // `parse_record` borrows the chunk's data from the input; the arm for an owned copy
+        // only keeps this total.
+        let Cow::Borrowed(data) = data else {
+            return Err(corrupt(mcap::McapError::BadIndex));
+        };
+        self.chunk = Some((
+            offset,
+            mcap::read::ChunkReader::new(header, data).map_err(corrupt)?,
+        ));
+        self.progress.chunks += 1;
+        Ok(())
+    }
+
+    fn next_in_chunk(&mut self) -> Option<Result<Record<'a>, ReadError>> {
+        let (offset, chunk) = self.chunk.as_mut()?;
+        let offset = *offset as u64;
+        match chunk.next() {
+            Some(Ok(record)) => Some(Ok(record)),
+            Some(Err(source)) => Some(Err(ReadError::Corrupt { offset, source })),
+            None => {
+                self.chunk = None;
+                None
+            }
+        }
+    }
+
+    fn next_record(&mut self) -> Result<Option<Record<'a>>, ReadError> {
+        if self.pos == 0 {
+            self.check_start_magic()?;
+        }
+        loop {
+            if let Some(r) = self.next_in_chunk() {
+                return r.map(Some);
+            }
+            let (offset, record) = self.top_level()?;
+            self.progress.readable_bytes = self.pos as u64;
+            match record {
+                Record::Chunk { header, data } => self.open_chunk(offset, header, data)?,
+                Record::DataEnd(_) => {
+                    self.skip_summary()?;
+                    return Ok(None);
+                }
+                Record::Footer(_) => {
+                    self.check_end_magic()?;
+                    return Ok(None);
+                }
+                other => return Ok(Some(other)),
+            }
+        }
+    }
+}
+
+impl<'a> Iterator for Scanner<'a> {
+    type Item = Result<Record<'a>, ReadError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        let r = self.next_record();
+        if let Ok(Some(Record::Message { header, .. })) = &r {
+            self.progress.messages += 1;
+            self.progress.last_t_ns = Some(
+                self.progress
+                    .last_t_ns
+                    .map_or(header.log_time, |t| t.max(header.log_time)),
+            );
+        }
+        if !matches!(r, Ok(Some(_))) {
+            self.done = true;
+        }
+        r.transpose()
+    }
+}

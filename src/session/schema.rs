@@ -1,0 +1,144 @@
+//! The catalogue of channel schemas and the topic names.
+//!
+//! Each schema is the JSON Schema file of `schemas/session/`, embedded with `include_str!` so
+//! that the schema stored in every session is byte for byte the documented one (the Python
+//! validator checks this). The reader recognises a channel by its schema name, so a schema
+//! that is not in [`CATALOGUE`] cannot be decoded.
+//!
+//! Adding a channel written outside the tick (`/rt/timing`, `/ccp/rollout`, …): add its schema
+//! file, add one [`SchemaDef`] constant here and list it in [`CATALOGUE`], then register it in
+//! the session header with [`crate::session::JsonChannel::new`].
+
+use super::record::RecordKind;
+
+/// MCAP schema encoding of every channel.
+pub const SCHEMA_ENCODING: &str = "jsonschema";
+/// MCAP message encoding of every channel.
+pub const MESSAGE_ENCODING: &str = "json";
+
+/// One channel schema: its name in the MCAP file and the JSON Schema text.
+#[derive(Debug, PartialEq, Eq)]
+pub struct SchemaDef {
+    /// MCAP schema name (the schema's `title`), e.g. `ccp.JointState`.
+    pub name: &'static str,
+    /// File name in `schemas/session/`.
+    pub file: &'static str,
+    /// The JSON Schema (draft 2020-12).
+    pub text: &'static str,
+    /// The realtime record it describes; `None` for channels written through
+    /// [`crate::session::JsonSink`].
+    pub kind: Option<RecordKind>,
+}
+
+/// `/joint/<joint>/state`.
+pub const JOINT_STATE: SchemaDef = SchemaDef {
+    name: "ccp.JointState",
+    file: "joint_state.json",
+    text: include_str!("../../schemas/session/joint_state.json"),
+    kind: Some(RecordKind::JointState),
+};
+
+/// `/gait/event`.
+pub const GAIT_EVENT: SchemaDef = SchemaDef {
+    name: "ccp.GaitEvent",
+    file: "gait_event.json",
+    text: include_str!("../../schemas/session/gait_event.json"),
+    kind: Some(RecordKind::GaitEvent),
+};
+
+/// `/pilot/truth`.
+pub const PILOT_TRUTH: SchemaDef = SchemaDef {
+    name: "ccp.PilotTruth",
+    file: "pilot_truth.json",
+    text: include_str!("../../schemas/session/pilot_truth.json"),
+    kind: Some(RecordKind::PilotTruth),
+};
+
+/// `/can/frames`.
+pub const CAN_FRAME: SchemaDef = SchemaDef {
+    name: "ccp.CanFrame",
+    file: "can_frame.json",
+    text: include_str!("../../schemas/session/can_frame.json"),
+    kind: Some(RecordKind::CanFrame),
+};
+
+/// `/session/log`: the session's event log, written through [`crate::session::JsonSink`].
+pub const LOG: SchemaDef = SchemaDef {
+    name: "ccp.Log",
+    file: "log.json",
+    text: include_str!("../../schemas/session/log.json"),
+    kind: None,
+};
+
+/// Every schema this toolkit writes and reads.
+pub const CATALOGUE: &[&SchemaDef] = &[&JOINT_STATE, &GAIT_EVENT, &PILOT_TRUTH, &CAN_FRAME, &LOG];
+
+/// The schema of a realtime record kind.
+pub const fn for_kind(kind: RecordKind) -> &'static SchemaDef {
+    match kind {
+        RecordKind::JointState => &JOINT_STATE,
+        RecordKind::GaitEvent => &GAIT_EVENT,
+        RecordKind::PilotTruth => &PILOT_TRUTH,
+        RecordKind::CanFrame => &CAN_FRAME,
+    }
+}
+
+/// The catalogued schema called `name`.
+pub fn by_name(name: &str) -> Option<&'static SchemaDef> {
+    CATALOGUE.iter().copied().find(|s| s.name == name)
+}
+
+/// Topic of the gait events.
+pub const GAIT_EVENT_TOPIC: &str = "/gait/event";
+/// Topic of the pilot truth.
+pub const PILOT_TRUTH_TOPIC: &str = "/pilot/truth";
+/// Topic of the CAN frames.
+pub const CAN_FRAME_TOPIC: &str = "/can/frames";
+/// Topic of the event log ([`LOG`]).
+pub const LOG_TOPIC: &str = "/session/log";
+
+/// Topic of a joint's states.
+pub fn joint_topic(joint: &str) -> String {
+    format!("/joint/{joint}/state")
+}
+
+/// The joint name in a joint-state topic.
+pub fn joint_of_topic(topic: &str) -> Option<&str> {
+    topic.strip_prefix("/joint/")?.strip_suffix("/state")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_schema_is_json_titled_with_its_name_and_closed() {
+        for s in CATALOGUE {
+            let v: serde_json::Value = serde_json::from_str(s.text).expect(s.file);
+            assert_eq!(v["title"], s.name, "{}", s.file);
+            assert_eq!(v["additionalProperties"], false, "{}", s.file);
+            assert_eq!(
+                v["$schema"], "https://json-schema.org/draft/2020-12/schema",
+                "{}",
+                s.file
+            );
+        }
+    }
+
+    #[test]
+    fn realtime_kinds_map_to_their_schema() {
+        for kind in RecordKind::ALL {
+            assert_eq!(for_kind(kind).kind, Some(kind));
+            assert_eq!(for_kind(kind).file, format!("{}.json", kind.name()));
+        }
+    }
+
+    #[test]
+    fn joint_topics_round_trip() {
+        assert_eq!(
+            joint_of_topic(&joint_topic("knee_right")),
+            Some("knee_right")
+        );
+        assert_eq!(joint_of_topic("/gait/event"), None);
+    }
+}

@@ -1,0 +1,406 @@
+//! The writer thread: drains the realtime queue and the JSON channel into the MCAP file.
+//!
+//! Determinism rules (the same records give the same bytes):
+//! - a chunk is closed before a message whose log time is a chunk period (1 s) or more past
+//!   the chunk's first message: chunk boundaries follow log time, not wall time;
+//! - a JSON message with log time T waits until a realtime record later than T is written (or
+//!   the session finishes), and pending JSON messages go out in (T, order of submission), so
+//!   the interleaving does not depend on when the thread happened to look at each queue;
+//! - with a wall clock configured, the writer also flushes (and writes pending JSON) once per
+//!   wall period while messages flow; that trades byte-identity for bounded data loss.
+//!
+//! When the queue is empty the thread sleeps 1 ms: the producer never signals it (a wake-up
+//! would be a system call in the tick), and a 16 k-record queue covers seconds of data.
+
+use super::header::END_METADATA_NAME;
+use super::json;
+use super::options::{WallClock, WriterOptions};
+use super::record::{Record, RecordKind};
+use super::writer::{ChannelIds, Shared};
+use super::SessionError;
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::{mpsc, Arc};
+use std::time::Duration;
+
+/// What the handle sends to the thread.
+pub(crate) enum Control {
+    /// A message for a JSON channel.
+    Json {
+        channel: u16,
+        t_ns: u64,
+        value: serde_json::Value,
+    },
+    /// Write what is queued and close the session.
+    Finish { extra: BTreeMap<String, String> },
+}
+
+/// What the thread reports when it has closed the session.
+pub(crate) struct Outcome {
+    pub written: BTreeMap<String, u64>,
+    pub bytes: u64,
+    pub chunks: u32,
+}
+
+/// Puts the finished output in place (rename a temporary file, flush a stream); returns its
+/// size in bytes.
+pub(crate) type Commit<W> = Box<dyn FnOnce(W) -> Result<u64, SessionError> + Send>;
+
+/// Records handled between two looks at the control channel and the wall clock.
+const BATCH: usize = 1024;
+const IDLE: Duration = Duration::from_millis(1);
+
+struct WallFlush {
+    clock: Box<dyn WallClock>,
+    period: Duration,
+    last: Duration,
+}
+
+pub(crate) struct Worker<W: Write + Seek> {
+    mcap: mcap::Writer<W>,
+    ids: ChannelIds,
+    joints: Vec<String>,
+    consumer: rtrb::Consumer<Record>,
+    rx: mpsc::Receiver<Control>,
+    shared: Arc<Shared>,
+    target: String,
+    commit: Commit<W>,
+    /// MCAP sequence number per channel id: the message's index in its channel.
+    sequence: BTreeMap<u16, u32>,
+    buf: Vec<u8>,
+    chunk_period_ns: u64,
+    chunk_start_ns: Option<u64>,
+    /// JSON messages waiting for their turn, by (log time, submission number).
+    pending: BTreeMap<(u64, u64), (u16, serde_json::Value)>,
+    submitted: u64,
+    wall: Option<WallFlush>,
+    /// Messages written since the last flush.
+    dirty: bool,
+    finish: Option<BTreeMap<String, String>>,
+}
+
+enum Step {
+    Busy,
+    Idle,
+    Finish,
+    Abandon,
+}
+
+impl<W: Write + Seek> Worker<W> {
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn new(
+        mcap: mcap::Writer<W>,
+        ids: ChannelIds,
+        joints: Vec<String>,
+        consumer: rtrb::Consumer<Record>,
+        rx: mpsc::Receiver<Control>,
+        shared: Arc<Shared>,
+        options: WriterOptions,
+        target: String,
+        commit: Commit<W>,
+    ) -> Self {
+        let wall = options.wall_clock.map(|mut clock| WallFlush {
+            last: clock.elapsed(),
+            clock,
+            period: options.wall_flush_period,
+        });
+        Self {
+            mcap,
+            ids,
+            joints,
+            consumer,
+            rx,
+            shared,
+            target,
+            commit,
+            sequence: BTreeMap::new(),
+            buf: Vec::with_capacity(1024),
+            chunk_period_ns: options.chunk_period_ns,
+            chunk_start_ns: None,
+            pending: BTreeMap::new(),
+            submitted: 0,
+            wall,
+            dirty: false,
+            finish: None,
+        }
+    }
+
+    /// Runs until finished or abandoned; on any failure the output is discarded.
+    pub(crate) fn run(mut self) -> Result<Outcome, SessionError> {
+        match self.write_all() {
+            Ok(Some(extra)) => self.close(extra),
+            Ok(None) => {
+                self.discard();
+                Err(SessionError::Stopped)
+            }
+            Err(e) => {
+                self.shared.failed.store(true, Ordering::Release);
+                self.shared.closed.store(true, Ordering::Release);
+                self.discard();
+                Err(e)
+            }
+        }
+    }
+
+    /// The main loop: `Some(extra)` when finishing, `None` when abandoned.
+    fn write_all(&mut self) -> Result<Option<BTreeMap<String, String>>, SessionError> {
+        loop {
+            match self.step()? {
+                Step::Busy => {}
+                Step::Idle => std::thread::sleep(IDLE),
+                Step::Abandon => return Ok(None),
+                Step::Finish => break,
+            }
+        }
+        // Everything pushed before `finish` is visible now: the Finish message was sent after it.
+        while let Ok(record) = self.consumer.pop() {
+            self.write_realtime(record)?;
+        }
+        self.receive();
+        self.write_pending(u64::MAX, true)?;
+        Ok(self.finish.take())
+    }
+
+    fn step(&mut self) -> Result<Step, SessionError> {
+        if self.shared.abandoned.load(Ordering::Acquire) {
+            return Ok(Step::Abandon);
+        }
+        let mut n = 0;
+        while n < BATCH {
+            let Ok(record) = self.consumer.pop() else {
+                break;
+            };
+            self.write_realtime(record)?;
+            n += 1;
+        }
+        self.receive();
+        self.wall_flush()?;
+        Ok(match (self.finish.is_some(), n) {
+            (true, _) => Step::Finish,
+            (false, 0) => Step::Idle,
+            (false, _) => Step::Busy,
+        })
+    }
+
+    /// Moves what the control channel holds into `pending` (or notes the finish request).
+    fn receive(&mut self) {
+        while let Ok(c) = self.rx.try_recv() {
+            match c {
+                Control::Json {
+                    channel,
+                    t_ns,
+                    value,
+                } => {
+                    self.pending
+                        .insert((t_ns, self.submitted), (channel, value));
+                    self.submitted += 1;
+                }
+                Control::Finish { extra } => self.finish = Some(extra),
+            }
+        }
+    }
+
+    fn write_realtime(&mut self, record: Record) -> Result<(), SessionError> {
+        // A JSON message sent before this record was pushed is visible now (the queue's
+        // release/acquire orders them), so the placement rule does not depend on timing.
+        self.receive();
+        self.write_pending(record.t_ns(), false)?;
+        let channel = self.channel_of(&record)?;
+        self.buf.clear();
+        json::encode(&record, &self.joints, &mut self.buf)
+            .map_err(|message| self.encode_err(channel, message))?;
+        self.write_message(channel, record.t_ns())
+    }
+
+    /// Writes the pending JSON messages logged before `t_ns` (`all`: every one).
+    fn write_pending(&mut self, t_ns: u64, all: bool) -> Result<(), SessionError> {
+        while let Some(entry) = self.pending.first_entry() {
+            if !all && entry.key().0 >= t_ns {
+                break;
+            }
+            let ((t, _), (channel, value)) = entry.remove_entry();
+            self.buf.clear();
+            serde_json::to_writer(&mut self.buf, &value)
+                .map_err(|e| self.encode_err(channel, e.to_string()))?;
+            self.write_message(channel, t)?;
+        }
+        Ok(())
+    }
+
+    fn channel_of(&self, record: &Record) -> Result<u16, SessionError> {
+        let id = match record {
+            Record::JointState(s) => self.ids.joints.get(usize::from(s.joint)).copied(),
+            Record::GaitEvent(_) => Some(self.ids.gait_event),
+            Record::PilotTruth(_) => self.ids.pilot_truth,
+            Record::CanFrame(_) => self.ids.can_frame,
+        };
+        // The sink refuses such records, so reaching this is a bug; report it, do not panic.
+        id.ok_or_else(|| SessionError::Encode {
+            topic: record.kind().name().to_string(),
+            message: "no channel for this record in the session".to_string(),
+        })
+    }
+
+    fn write_message(&mut self, channel: u16, t_ns: u64) -> Result<(), SessionError> {
+        if let Some(start) = self.chunk_start_ns {
+            if t_ns >= start.saturating_add(self.chunk_period_ns) {
+                self.flush()?;
+            }
+        }
+        let sequence = self.sequence.entry(channel).or_insert(0);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: *sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        *sequence = sequence.wrapping_add(1);
+        self.mcap
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|e| self.write_err(e))?;
+        self.chunk_start_ns.get_or_insert(t_ns);
+        self.dirty = true;
+        Ok(())
+    }
+
+    /// Closes the current chunk and flushes the output.
+    fn flush(&mut self) -> Result<(), SessionError> {
+        self.mcap.flush().map_err(|e| self.write_err(e))?;
+        self.chunk_start_ns = None;
+        self.dirty = false;
+        if let Some(w) = &mut self.wall {
+            w.last = w.clock.elapsed();
+        }
+        Ok(())
+    }
+
+    fn wall_flush(&mut self) -> Result<(), SessionError> {
+        let Some(w) = &mut self.wall else {
+            return Ok(());
+        };
+        let due = w.clock.elapsed().saturating_sub(w.last) >= w.period;
+        if due && (self.dirty || !self.pending.is_empty()) {
+            self.write_pending(u64::MAX, true)?;
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Writes the `ccp_end` record, the summary and footer, and commits the output.
+    fn close(mut self, extra: BTreeMap<String, String>) -> Result<Outcome, SessionError> {
+        let result = self.write_end(extra);
+        let summary = match result {
+            Ok(s) => s,
+            Err(e) => {
+                self.shared.failed.store(true, Ordering::Release);
+                self.discard();
+                return Err(e);
+            }
+        };
+        let stats = summary.stats.unwrap_or_default();
+        let written = self
+            .ids
+            .topics
+            .iter()
+            .map(|(id, topic)| {
+                (
+                    topic.clone(),
+                    stats.channel_message_counts.get(id).copied().unwrap_or(0),
+                )
+            })
+            .collect();
+        let commit = std::mem::replace(&mut self.commit, Box::new(|_| Ok(0)));
+        let bytes = commit(self.mcap.into_inner())?;
+        Ok(Outcome {
+            written,
+            bytes,
+            chunks: stats.chunk_count,
+        })
+    }
+
+    fn write_end(
+        &mut self,
+        extra: BTreeMap<String, String>,
+    ) -> Result<mcap::Summary, SessionError> {
+        let metadata = self.end_metadata(extra);
+        self.mcap
+            .write_metadata(&mcap::records::Metadata {
+                name: END_METADATA_NAME.to_string(),
+                metadata,
+            })
+            .map_err(|e| self.write_err(e))?;
+        self.mcap.finish().map_err(|e| self.write_err(e))
+    }
+
+    fn end_metadata(&self, extra: BTreeMap<String, String>) -> BTreeMap<String, String> {
+        let dropped = self.shared.dropped_counts();
+        let rejected = self.shared.rejected_counts();
+        let mut m = extra;
+        let messages: u64 = self.sequence.values().map(|&n| u64::from(n)).sum();
+        m.insert("messages_written".into(), messages.to_string());
+        m.insert("records_dropped".into(), dropped.total().to_string());
+        m.insert("records_rejected".into(), rejected.total().to_string());
+        for kind in RecordKind::ALL {
+            m.insert(
+                format!("dropped_{}", kind.name()),
+                dropped.get(kind).to_string(),
+            );
+            m.insert(
+                format!("rejected_{}", kind.name()),
+                rejected.get(kind).to_string(),
+            );
+        }
+        m
+    }
+
+    /// Drops the output without writing a summary (for a file: the temporary file goes).
+    fn discard(self) {
+        // `into_inner` skips the summary that dropping an unfinished `mcap::Writer` would
+        // write: an abandoned stream must not look complete.
+        drop(self.mcap.into_inner());
+    }
+
+    fn write_err(&self, source: mcap::McapError) -> SessionError {
+        SessionError::Write {
+            target: self.target.clone(),
+            source,
+        }
+    }
+
+    fn encode_err(&self, channel: u16, message: String) -> SessionError {
+        let topic = self.ids.topics.get(&channel).cloned().unwrap_or_default();
+        SessionError::Encode { topic, message }
+    }
+}
+
+/// Commit for a file: flush, sync, rename the temporary file over the target.
+pub(crate) fn commit_file(path: PathBuf) -> Commit<std::io::BufWriter<tempfile::NamedTempFile>> {
+    Box::new(move |mut w| {
+        let io_err = |source| SessionError::Io {
+            target: path.display().to_string(),
+            source,
+        };
+        let bytes = w.stream_position().map_err(io_err)?;
+        let tmp = w.into_inner().map_err(|e| io_err(e.into_error()))?;
+        tmp.as_file().sync_all().map_err(io_err)?;
+        tmp.persist(&path).map_err(|e| io_err(e.error))?;
+        Ok(bytes)
+    })
+}
+
+/// The writer a stream is wrapped in: no seeking, buffered.
+pub(crate) type StreamOut = mcap::write::NoSeek<std::io::BufWriter<Box<dyn Write + Send>>>;
+
+/// Commit for a stream: flush it.
+pub(crate) fn commit_stream() -> Commit<StreamOut> {
+    Box::new(|mut w| {
+        let io_err = |source| SessionError::Io {
+            target: "the output stream".to_string(),
+            source,
+        };
+        w.flush().map_err(io_err)?;
+        w.stream_position().map_err(io_err)
+    })
+}

@@ -1,0 +1,560 @@
+//! The session writer: the realtime sink, the JSON side path, and the handle that finishes.
+//!
+//! [`SessionWriter::create`] writes the header (metadata, attachments, schemas, every channel)
+//! at once, so that a bad destination or header fails before the control loop starts, then
+//! hands the MCAP writer to a thread (`session::worker`). The control loop owns the
+//! [`SessionSink`], the producer end of a bounded lock-free SPSC queue: [`SessionSink::push`]
+//! neither blocks nor allocates; a record the queue cannot take is dropped and counted in an
+//! atomic, and the counts are returned by [`SessionWriter::finish`] and written into the file.
+//! Messages written outside the tick (at gait-cycle boundaries) go through [`JsonSink`], a
+//! std mpsc channel, on channels registered in the header.
+//!
+//! A file is written to a temporary file beside the target and renamed over it by `finish`;
+//! a writer dropped without `finish` (a failed run) leaves no file. Standard output and other
+//! streams are written without seeking (the MCAP writer buffers each chunk and writes it whole).
+
+use super::header::{Header, JsonChannel};
+use super::options::{Output, WriterOptions};
+use super::record::{Record, RecordKind};
+use super::schema::{self, SchemaDef};
+use super::worker::{self, Control, Outcome, Worker};
+use super::SessionError;
+use std::collections::{BTreeMap, HashMap};
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{mpsc, Arc};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// Per-kind counters of records that never reached the file.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct KindCounts(pub [u64; 4]);
+
+impl KindCounts {
+    /// The count for `kind`.
+    pub fn get(&self, kind: RecordKind) -> u64 {
+        self.0[kind.index()]
+    }
+
+    /// All kinds together.
+    pub fn total(&self) -> u64 {
+        self.0.iter().sum()
+    }
+}
+
+/// What a finished session holds.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Stats {
+    /// Messages written per topic (every channel, also those with none).
+    pub written: BTreeMap<String, u64>,
+    /// Records the queue could not take (full, or the writer had stopped), per kind.
+    pub dropped: KindCounts,
+    /// Records refused as invalid (a joint index out of range, a channel the header did not
+    /// create, a malformed CAN frame or truth), per kind.
+    pub rejected: KindCounts,
+    /// Size of the session, bytes.
+    pub bytes: u64,
+    /// Chunks written.
+    pub chunks: u32,
+}
+
+impl Stats {
+    /// All messages written.
+    pub fn messages(&self) -> u64 {
+        self.written.values().sum()
+    }
+}
+
+/// State shared by the sink, the JSON sinks, the handle and the thread.
+pub(crate) struct Shared {
+    /// Set by `finish` and when the thread fails: pushes are refused from then on.
+    pub closed: AtomicBool,
+    /// Set when the handle is dropped without `finish`: the thread discards the session.
+    pub abandoned: AtomicBool,
+    /// Set when the thread failed.
+    pub failed: AtomicBool,
+    pub dropped: [AtomicU64; 4],
+    pub rejected: [AtomicU64; 4],
+}
+
+impl Shared {
+    fn new() -> Self {
+        Self {
+            closed: AtomicBool::new(false),
+            abandoned: AtomicBool::new(false),
+            failed: AtomicBool::new(false),
+            dropped: Default::default(),
+            rejected: Default::default(),
+        }
+    }
+
+    fn counts(a: &[AtomicU64; 4]) -> KindCounts {
+        KindCounts(std::array::from_fn(|i| a[i].load(Ordering::Relaxed)))
+    }
+
+    pub(crate) fn dropped_counts(&self) -> KindCounts {
+        Self::counts(&self.dropped)
+    }
+
+    pub(crate) fn rejected_counts(&self) -> KindCounts {
+        Self::counts(&self.rejected)
+    }
+}
+
+/// The control loop's end of the session: push records, never blocking, never allocating.
+pub struct SessionSink {
+    producer: rtrb::Producer<Record>,
+    shared: Arc<Shared>,
+    n_joints: usize,
+    pilot_truth: bool,
+    can_frames: bool,
+}
+
+impl SessionSink {
+    /// Queues `record`; false when it was dropped (queue full, writer stopped) or rejected
+    /// (invalid for this session). Either is counted; neither blocks or allocates.
+    pub fn push(&mut self, record: Record) -> bool {
+        let kind = record.kind().index();
+        if !self.accepts(&record) {
+            self.shared.rejected[kind].fetch_add(1, Ordering::Relaxed);
+            return false;
+        }
+        if self.shared.closed.load(Ordering::Relaxed) || self.producer.push(record).is_err() {
+            self.shared.dropped[kind].fetch_add(1, Ordering::Relaxed);
+            return false;
+        }
+        true
+    }
+
+    /// Like [`push`](Self::push), but waits while the queue is full: for a simulation running
+    /// faster than real time, where a drop would make the output depend on thread timing.
+    /// Never use it in a realtime tick. False only when the record was rejected or the writer
+    /// has stopped.
+    pub fn push_or_wait(&mut self, record: Record) -> bool {
+        while self.producer.is_full() && !self.shared.closed.load(Ordering::Relaxed) {
+            std::thread::sleep(Duration::from_micros(50));
+        }
+        self.push(record)
+    }
+
+    fn accepts(&self, record: &Record) -> bool {
+        match record {
+            Record::JointState(s) => usize::from(s.joint) < self.n_joints,
+            Record::GaitEvent(_) => true,
+            Record::PilotTruth(t) => self.pilot_truth && t.is_valid_for(self.n_joints),
+            Record::CanFrame(f) => self.can_frames && f.is_valid(),
+        }
+    }
+
+    /// Records dropped so far (queue full or writer stopped), all kinds.
+    pub fn dropped(&self) -> u64 {
+        self.shared.dropped_counts().total()
+    }
+
+    /// Records rejected so far, all kinds.
+    pub fn rejected(&self) -> u64 {
+        self.shared.rejected_counts().total()
+    }
+
+    /// The writer thread failed (I/O error): stop the run; `finish` says why.
+    pub fn writer_failed(&self) -> bool {
+        self.shared.failed.load(Ordering::Relaxed)
+    }
+
+    /// Free places in the queue.
+    pub fn free_slots(&self) -> usize {
+        self.producer.slots()
+    }
+}
+
+/// Writes messages on the channels registered in [`Header::json_channels`], from any thread,
+/// outside the realtime tick (each call allocates).
+#[derive(Clone)]
+pub struct JsonSink {
+    tx: mpsc::Sender<Control>,
+    topics: Arc<HashMap<String, u16>>,
+    shared: Arc<Shared>,
+}
+
+impl JsonSink {
+    /// Queues `value` on `topic` with log time `t_ns`.
+    ///
+    /// Placement: it is written after every realtime record with `t_ns` up to its own and
+    /// before any later one, provided it is logged before the control loop pushes a later
+    /// record (true when the control loop logs it itself at a cycle boundary).
+    pub fn log(
+        &self,
+        topic: &str,
+        t_ns: u64,
+        value: serde_json::Value,
+    ) -> Result<(), SessionError> {
+        let Some(&channel) = self.topics.get(topic) else {
+            let mut known: Vec<&str> = self.topics.keys().map(String::as_str).collect();
+            known.sort_unstable();
+            return Err(SessionError::UnknownChannel {
+                topic: topic.to_string(),
+                registered: known.join(", "),
+            });
+        };
+        if self.shared.closed.load(Ordering::Relaxed) {
+            return Err(SessionError::Stopped);
+        }
+        self.tx
+            .send(Control::Json {
+                channel,
+                t_ns,
+                value,
+            })
+            .map_err(|_| SessionError::Stopped)
+    }
+}
+
+/// The handle of a running session: finish it, or drop it to discard it.
+pub struct SessionWriter {
+    shared: Arc<Shared>,
+    json: JsonSink,
+    thread: Option<JoinHandle<Result<Outcome, SessionError>>>,
+}
+
+/// The channel ids the worker writes to.
+pub(crate) struct ChannelIds {
+    pub joints: Vec<u16>,
+    pub gait_event: u16,
+    pub pilot_truth: Option<u16>,
+    pub can_frame: Option<u16>,
+    /// Topic of every channel, by id.
+    pub topics: BTreeMap<u16, String>,
+}
+
+impl SessionWriter {
+    /// Validates `header`, opens `output`, writes the header and starts the writer thread.
+    /// Returns the handle and the control loop's sink.
+    pub fn create(
+        header: &Header,
+        output: Output,
+        options: WriterOptions,
+    ) -> Result<(SessionWriter, SessionSink), SessionError> {
+        header.validate()?;
+        if options.queue_capacity == 0 {
+            return Err(SessionError::Header {
+                field: "queue_capacity",
+                message: "0 given, expected at least 1".to_string(),
+            });
+        }
+        let target = output.describe();
+        match output {
+            Output::File(path) => {
+                let tmp = temp_file_beside(&path)?;
+                Self::start(
+                    header,
+                    BufWriter::new(tmp),
+                    false,
+                    options,
+                    target,
+                    worker::commit_file(path),
+                )
+            }
+            Output::Stdout => {
+                Self::start_stream(header, Box::new(std::io::stdout()), options, target)
+            }
+            Output::Stream(w) => Self::start_stream(header, w, options, target),
+        }
+    }
+
+    /// Standard output and any other stream take this one path: no seeking, buffered.
+    fn start_stream(
+        header: &Header,
+        w: Box<dyn Write + Send>,
+        options: WriterOptions,
+        target: String,
+    ) -> Result<(SessionWriter, SessionSink), SessionError> {
+        let out: worker::StreamOut = mcap::write::NoSeek::new(BufWriter::new(w));
+        Self::start(header, out, true, options, target, worker::commit_stream())
+    }
+
+    fn start<W: Write + Seek + Send + 'static>(
+        header: &Header,
+        out: W,
+        streaming: bool,
+        options: WriterOptions,
+        target: String,
+        commit: worker::Commit<W>,
+    ) -> Result<(SessionWriter, SessionSink), SessionError> {
+        let io_err = |e| SessionError::Write {
+            target: target.clone(),
+            source: e,
+        };
+        let mut mcap = mcap_options(streaming).create(out).map_err(io_err)?;
+        write_header(&mut mcap, header).map_err(io_err)?;
+        let ids = add_channels(&mut mcap, header).map_err(io_err)?;
+        // Closes the chunk holding the channel records, so a streaming reader knows every
+        // channel before the first message arrives.
+        mcap.flush().map_err(io_err)?;
+
+        let shared = Arc::new(Shared::new());
+        let (producer, consumer) = rtrb::RingBuffer::new(options.queue_capacity);
+        let (tx, rx) = mpsc::channel();
+        let json = JsonSink {
+            tx,
+            topics: Arc::new(json_topics(header, &ids)),
+            shared: shared.clone(),
+        };
+        let worker = Worker::new(
+            mcap,
+            ids,
+            header.joints.clone(),
+            consumer,
+            rx,
+            shared.clone(),
+            options,
+            target,
+            commit,
+        );
+        let thread = std::thread::Builder::new()
+            .name("ccp-session".to_string())
+            .spawn(move || worker.run())
+            .map_err(SessionError::Spawn)?;
+        let sink = SessionSink {
+            producer,
+            shared: shared.clone(),
+            n_joints: header.joints.len(),
+            pilot_truth: header.pilot_truth,
+            can_frames: header.can_frames,
+        };
+        Ok((
+            SessionWriter {
+                shared,
+                json,
+                thread: Some(thread),
+            },
+            sink,
+        ))
+    }
+
+    /// A sender for the channels of [`Header::json_channels`], for another thread.
+    pub fn json_sink(&self) -> JsonSink {
+        self.json.clone()
+    }
+
+    /// Queues `value` on the registered `topic` (see [`JsonSink::log`]).
+    pub fn log_json(
+        &self,
+        topic: &str,
+        t_ns: u64,
+        value: serde_json::Value,
+    ) -> Result<(), SessionError> {
+        self.json.log(topic, t_ns, value)
+    }
+
+    /// Records dropped so far, all kinds.
+    pub fn dropped(&self) -> u64 {
+        self.shared.dropped_counts().total()
+    }
+
+    /// Writes what is queued, the `ccp_end` metadata, the summary and footer; for a file,
+    /// renames it into place. Call it after the control loop has stopped pushing (also after
+    /// an interrupt: the result is a complete, valid session).
+    pub fn finish(self) -> Result<Stats, SessionError> {
+        self.finish_with(BTreeMap::new())
+    }
+
+    /// [`finish`](Self::finish), adding `extra` key/values to the `ccp_end` metadata record
+    /// (say, `stopped_by = "interrupt"`).
+    pub fn finish_with(mut self, extra: BTreeMap<String, String>) -> Result<Stats, SessionError> {
+        self.shared.closed.store(true, Ordering::Release);
+        // A send error means the thread has already stopped; joining tells why.
+        let _ = self.json.tx.send(Control::Finish { extra });
+        let outcome = self.join()?;
+        Ok(Stats {
+            written: outcome.written,
+            dropped: self.shared.dropped_counts(),
+            rejected: self.shared.rejected_counts(),
+            bytes: outcome.bytes,
+            chunks: outcome.chunks,
+        })
+    }
+
+    fn join(&mut self) -> Result<Outcome, SessionError> {
+        let thread = self.thread.take().ok_or(SessionError::Stopped)?;
+        thread.join().map_err(|_| SessionError::Panicked)?
+    }
+}
+
+impl Drop for SessionWriter {
+    /// Without `finish` the session is discarded: the thread stops, a temporary file is
+    /// removed, a stream is left unterminated (a reader reports it truncated).
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            self.shared.closed.store(true, Ordering::Release);
+            self.shared.abandoned.store(true, Ordering::Release);
+            let _ = self.join();
+        }
+    }
+}
+
+fn temp_file_beside(path: &Path) -> Result<tempfile::NamedTempFile, SessionError> {
+    let create_err = |source| SessionError::Create {
+        path: path.to_path_buf(),
+        source,
+    };
+    if path.is_dir() {
+        return Err(create_err(std::io::Error::other(
+            "is a directory, expected an output file name",
+        )));
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    tempfile::Builder::new()
+        .prefix(".ccp-session-")
+        .suffix(".tmp")
+        .tempfile_in(dir)
+        .map_err(create_err)
+}
+
+fn mcap_options(streaming: bool) -> mcap::WriteOptions {
+    mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        // Multithreaded zstd output depends on the worker count (the default is the number of
+        // physical CPUs): single-threaded keeps the bytes identical on every machine.
+        .compression_threads(0)
+        .library(format!(
+            "ccp {} ({})",
+            crate::VERSION,
+            mcap::LIBRARY_IDENTIFIER
+        ))
+        .disable_seeking(streaming)
+}
+
+fn write_header<W: Write + Seek>(w: &mut mcap::Writer<W>, header: &Header) -> mcap::McapResult<()> {
+    w.write_metadata(&mcap::records::Metadata {
+        name: super::header::METADATA_NAME.to_string(),
+        metadata: header.metadata_record(),
+    })?;
+    for a in &header.attachments {
+        w.attach(&mcap::Attachment {
+            log_time: header.start_t_ns,
+            create_time: header.start_t_ns,
+            name: a.name.clone(),
+            media_type: a.media_type.clone(),
+            data: std::borrow::Cow::Borrowed(&a.data),
+        })?;
+    }
+    Ok(())
+}
+
+fn add_channel<W: Write + Seek>(
+    w: &mut mcap::Writer<W>,
+    ids: &mut BTreeMap<u16, String>,
+    topic: &str,
+    def: &SchemaDef,
+    metadata: BTreeMap<String, String>,
+) -> mcap::McapResult<u16> {
+    let schema_id = w.add_schema(def.name, schema::SCHEMA_ENCODING, def.text.as_bytes())?;
+    let id = w.add_channel(schema_id, topic, schema::MESSAGE_ENCODING, &metadata)?;
+    ids.insert(id, topic.to_string());
+    Ok(id)
+}
+
+fn add_channels<W: Write + Seek>(
+    w: &mut mcap::Writer<W>,
+    header: &Header,
+) -> mcap::McapResult<ChannelIds> {
+    let mut topics = BTreeMap::new();
+    let mut joints = Vec::new();
+    for (i, name) in header.joints.iter().enumerate() {
+        let meta = BTreeMap::from([
+            ("joint".to_string(), name.clone()),
+            ("joint_index".to_string(), i.to_string()),
+        ]);
+        joints.push(add_channel(
+            w,
+            &mut topics,
+            &schema::joint_topic(name),
+            &schema::JOINT_STATE,
+            meta,
+        )?);
+    }
+    let gait_event = add_channel(
+        w,
+        &mut topics,
+        schema::GAIT_EVENT_TOPIC,
+        &schema::GAIT_EVENT,
+        BTreeMap::new(),
+    )?;
+    let pilot_truth = match header.pilot_truth {
+        true => Some(add_channel(
+            w,
+            &mut topics,
+            schema::PILOT_TRUTH_TOPIC,
+            &schema::PILOT_TRUTH,
+            BTreeMap::new(),
+        )?),
+        false => None,
+    };
+    let can_frame = match header.can_frames {
+        true => Some(add_channel(
+            w,
+            &mut topics,
+            schema::CAN_FRAME_TOPIC,
+            &schema::CAN_FRAME,
+            BTreeMap::new(),
+        )?),
+        false => None,
+    };
+    for JsonChannel { topic, schema } in &header.json_channels {
+        add_channel(w, &mut topics, topic, schema, BTreeMap::new())?;
+    }
+    Ok(ChannelIds {
+        joints,
+        gait_event,
+        pilot_truth,
+        can_frame,
+        topics,
+    })
+}
+
+fn json_topics(header: &Header, ids: &ChannelIds) -> HashMap<String, u16> {
+    let wanted: Vec<&str> = header
+        .json_channels
+        .iter()
+        .map(|c| c.topic.as_str())
+        .collect();
+    ids.topics
+        .iter()
+        .filter(|(_, t)| wanted.contains(&t.as_str()))
+        .map(|(&id, t)| (t.clone(), id))
+        .collect()
+}
+
+// Debug by hand: the queue and the thread have none worth printing.
+impl std::fmt::Debug for SessionSink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SessionSink")
+            .field("free_slots", &self.producer.slots())
+            .field("dropped", &self.dropped())
+            .field("rejected", &self.rejected())
+            .finish_non_exhaustive()
+    }
+}
+
+impl std::fmt::Debug for JsonSink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut topics: Vec<&String> = self.topics.keys().collect();
+        topics.sort_unstable();
+        f.debug_struct("JsonSink")
+            .field("topics", &topics)
+            .finish_non_exhaustive()
+    }
+}
+
+impl std::fmt::Debug for SessionWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SessionWriter")
+            .field("dropped", &self.dropped())
+            .field("running", &self.thread.is_some())
+            .finish_non_exhaustive()
+    }
+}

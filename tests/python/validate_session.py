@@ -1,0 +1,158 @@
+"""Independent check of a ccp session with Foxglove's Python `mcap` reader and `jsonschema`.
+
+usage: validate_session.py FILE.mcap SCHEMA_DIR
+
+Reads the file twice: once through the summary section and chunk indexes (SeekingReader), once
+front to back as a pipe with every CRC checked (NonSeekingReader), and requires both to give
+the same messages. Every channel must use JSON messages with a `jsonschema` schema equal, byte
+for byte, to the file in SCHEMA_DIR whose `title` is the schema name; every message must
+validate against it, carry its log time as `t_ns`, and (joint states) name the joint of its
+topic. The `ccp` metadata record must hold the documented keys. Prints, as JSON, the message
+counts per channel, the metadata records and the attachments (media type, size).
+Exits with a message on stderr and status 1 at the first problem.
+"""
+
+import hashlib
+import io
+import json
+import pathlib
+import sys
+
+import jsonschema
+from mcap.reader import NonSeekingReader, SeekingReader
+
+REQUIRED_CCP_KEYS = {"format_version", "toolkit_version", "joints", "config_ron"}
+
+
+def fail(message):
+    print(f"validate_session: {message}", file=sys.stderr)
+    sys.exit(1)
+
+
+class Pipe(io.RawIOBase):
+    """A file that cannot seek, so that the reader must take it as a stream."""
+
+    def __init__(self, f):
+        self._f = f
+
+    def readable(self):
+        return True
+
+    def seekable(self):
+        return False
+
+    def readinto(self, b):
+        data = self._f.read(len(b))
+        b[: len(data)] = data
+        return len(data)
+
+
+def load_schemas(schema_dir):
+    by_title = {}
+    for path in sorted(pathlib.Path(schema_dir).glob("*.json")):
+        raw = path.read_bytes()
+        schema = json.loads(raw)
+        jsonschema.Draft202012Validator.check_schema(schema)
+        by_title[schema["title"]] = (path.name, raw)
+    return by_title
+
+
+def validators_for(channels, schemas, reference):
+    """One validator per channel id, from the schema embedded in the file."""
+    validators = {}
+    for cid, channel in channels.items():
+        if channel.message_encoding != "json":
+            fail(f"{channel.topic}: message encoding {channel.message_encoding!r}, expected 'json'")
+        schema = schemas.get(channel.schema_id)
+        if schema is None or schema.encoding != "jsonschema":
+            fail(f"{channel.topic}: no jsonschema schema")
+        if schema.name not in reference:
+            fail(f"{channel.topic}: schema {schema.name!r} has no file in the schema directory")
+        file_name, raw = reference[schema.name]
+        if bytes(schema.data) != raw:
+            fail(f"{channel.topic}: the embedded schema {schema.name} differs from {file_name}")
+        validators[cid] = jsonschema.Draft202012Validator(json.loads(schema.data))
+    return validators
+
+
+def check_message(channel, validator, message):
+    try:
+        value = json.loads(message.data)
+    except ValueError as e:
+        fail(f"{channel.topic}: message at {message.log_time} is not JSON: {e}")
+    errors = sorted(validator.iter_errors(value), key=str)
+    if errors:
+        fail(f"{channel.topic}: message at {message.log_time}: {errors[0].message}")
+    if value["t_ns"] != message.log_time:
+        fail(f"{channel.topic}: t_ns {value['t_ns']} differs from the log time {message.log_time}")
+    if channel.topic.startswith("/joint/"):
+        joint = channel.topic[len("/joint/") : -len("/state")]
+        if value["joint"] != joint:
+            fail(f"{channel.topic}: message names joint {value['joint']!r}")
+
+
+def indexed_pass(path, reference):
+    with open(path, "rb") as f:
+        reader = SeekingReader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        if summary is None:
+            fail("no summary section")
+        validators = validators_for(summary.channels, summary.schemas, reference)
+        counts = {c.topic: 0 for c in summary.channels.values()}
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):
+            check_message(channel, validators[channel.id], message)
+            counts[channel.topic] += 1
+        stats = summary.statistics
+        for cid, channel in summary.channels.items():
+            if stats.channel_message_counts.get(cid, 0) != counts[channel.topic]:
+                fail(f"{channel.topic}: statistics say {stats.channel_message_counts.get(cid)}, read {counts[channel.topic]}")
+        return counts
+
+
+def linear_pass(path):
+    with open(path, "rb") as f:
+        reader = NonSeekingReader(io.BufferedReader(Pipe(f)), validate_crcs=True)
+        counts = {}
+        for _schema, channel, _message in reader.iter_messages(log_time_order=False):
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        return counts
+
+
+def metadata_and_attachments(path):
+    with open(path, "rb") as f:
+        reader = SeekingReader(f, validate_crcs=True)
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        attachments = {
+            a.name: {"media_type": a.media_type, "bytes": len(a.data), "sha256": hashlib.sha256(a.data).hexdigest()}
+            for a in reader.iter_attachments()
+        }
+    ccp = metadata.get("ccp")
+    if ccp is None:
+        fail("no `ccp` metadata record")
+    missing = REQUIRED_CCP_KEYS - ccp.keys()
+    if missing:
+        fail(f"the `ccp` metadata lacks {sorted(missing)}")
+    if ccp["format_version"] != "1":
+        fail(f"format_version {ccp['format_version']!r}, expected '1'")
+    joints = json.loads(ccp["joints"])
+    if not (isinstance(joints, list) and joints and all(isinstance(j, str) for j in joints)):
+        fail(f"joints {ccp['joints']!r} is not a list of names")
+    return metadata, attachments
+
+
+def main():
+    if len(sys.argv) != 3:
+        fail("usage: validate_session.py FILE.mcap SCHEMA_DIR")
+    path, schema_dir = sys.argv[1], sys.argv[2]
+    reference = load_schemas(schema_dir)
+    counts = indexed_pass(path, reference)
+    linear = linear_pass(path)
+    if {t: n for t, n in counts.items() if n} != linear:
+        fail(f"the indexed read {counts} and the linear read {linear} differ")
+    metadata, attachments = metadata_and_attachments(path)
+    json.dump({"channels": counts, "metadata": metadata, "attachments": attachments}, sys.stdout, sort_keys=True)
+    print()
+
+
+if __name__ == "__main__":
+    main()
