@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build venv test check fmt-check clippy doc demo bench clean fit-table
+.PHONY: all build venv test check fmt-check clippy doc demo knee-demo bench clean fit-table
 
 all: build
 
@@ -44,6 +44,12 @@ demo: build
 	$(CCP) fit-dmp data/gait/schwartz2008_free.csv --period 1.1 \
 		--column hip_flexion_mean_deg --column knee_flexion_mean_deg -o $(DEMO)/free.ron
 	$(CCP) rollout $(DEMO)/free.ron --samples 11
+
+## knee-demo: the paper's single-DOF test (paper-sine, 11 cycles) with each controller.
+knee-demo: build
+	@mkdir -p $(DEMO)
+	@for c in dmp ccp feedback; do echo "== $$c"; \
+	  $(CCP) run --controller $$c --protocol paper-sine -o $(DEMO)/knee-$$c.mcap || exit 1; done
 
 ## bench: criterion benchmarks (release build of the benches only).
 bench:

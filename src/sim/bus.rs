@@ -222,7 +222,7 @@ impl SimKneeBus {
                 joint: Joint::KNEE,
                 current_a: current,
                 proximal_incl_rad: 0.0,
-                distal_incl_rad: -pilot_angle,
+                distal_incl_rad: pilot_angle,
             });
             self.queue(d, self.node.diag_counter);
         }

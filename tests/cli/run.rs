@@ -164,6 +164,19 @@ fn print_config_round_trips_through_config() {
 #[test]
 fn params_files_set_theta() {
     let wd = Workdir::new();
+    let example = repo().join("schemas/ccp_params.ron");
+    wd.run(&[
+        "run",
+        "--controller",
+        "ccp",
+        "--params",
+        example.to_str().unwrap(),
+        "--cycles",
+        "1",
+        "-o",
+        "e.mcap",
+    ])
+    .ok();
     wd.write(
         "theta.ron",
         "(format_version: 1, kind: \"ccp_params\", joints: {\"knee\": (c_k: 3.0, c_d: 0.0, k_p: 40.0, k_d: 0.0)})",
