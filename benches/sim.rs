@@ -82,24 +82,9 @@ fn knee(cr: &mut Criterion) {
         let (mut c, mut k) = (controller(), 0u64);
         b.iter(|| {
             one_second(&mut c, &mut k, |r, truth| {
-                let j = &r.joints[0];
-                sink.push_or_wait(Record::JointState(session::JointState {
-                    t_ns: r.t_ns,
-                    seq: r.seq,
-                    joint: 0,
-                    cycle: j.cycle,
-                    phase: j.out.phase,
-                    theta_e_rad: j.meas.theta_e,
-                    dtheta_e_rad_s: j.meas.dtheta_e,
-                    theta_h_meas_rad: j.meas.theta_h,
-                    dtheta_h_meas_rad_s: j.out.dtheta_h,
-                    y_rad: j.out.y,
-                    dy_rad_s: j.out.dy,
-                    coupling: j.out.coupling,
-                    torque_cmd_nm: j.torque_nm,
-                    torque_interaction_nm: Some(truth.strap_torque_nm[0]),
-                    cost: j.cost,
-                }));
+                sink.push_or_wait(Record::JointState(
+                    r.joint_state(0, Some(truth.strap_torque_nm[0])),
+                ));
                 let mut pt = session::PilotTruth::new(r.t_ns);
                 pt.push(0, truth.pilot.angle[0], truth.pilot.velocity[0]);
                 sink.push_or_wait(Record::PilotTruth(pt));

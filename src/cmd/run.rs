@@ -392,24 +392,10 @@ impl Loop {
 
     fn log(&mut self, r: &TickReport) {
         let truth = *self.controller.bus().inner().truth();
-        for (i, j) in r.joints[..r.n].iter().enumerate() {
-            self.push(Record::JointState(session::JointState {
-                t_ns: r.t_ns,
-                seq: r.seq,
-                joint: i as u8,
-                cycle: j.cycle,
-                phase: j.out.phase,
-                theta_e_rad: j.meas.theta_e,
-                dtheta_e_rad_s: j.meas.dtheta_e,
-                theta_h_meas_rad: j.meas.theta_h,
-                dtheta_h_meas_rad_s: j.out.dtheta_h,
-                y_rad: j.out.y,
-                dy_rad_s: j.out.dy,
-                coupling: j.out.coupling,
-                torque_cmd_nm: j.torque_nm,
-                torque_interaction_nm: Some(truth.strap_torque_nm[i]),
-                cost: j.cost,
-            }));
+        for i in 0..r.n {
+            self.push(Record::JointState(
+                r.joint_state(i, Some(truth.strap_torque_nm[i])),
+            ));
         }
         for (foot, hit) in r.heel_strikes.iter().enumerate() {
             if *hit {

@@ -55,6 +55,31 @@ pub struct JointTick {
     pub cost: f64,
 }
 
+impl TickReport {
+    /// The session record of joint `i` in this tick; `interaction_nm` is the physical strap
+    /// torque where it is known (simulation), `None` in the field.
+    pub fn joint_state(&self, i: usize, interaction_nm: Option<f64>) -> crate::session::JointState {
+        let j = &self.joints[i];
+        crate::session::JointState {
+            t_ns: self.t_ns,
+            seq: self.seq,
+            joint: i as u8,
+            cycle: j.cycle,
+            phase: j.out.phase,
+            theta_e_rad: j.meas.theta_e,
+            dtheta_e_rad_s: j.meas.dtheta_e,
+            theta_h_meas_rad: j.meas.theta_h,
+            dtheta_h_meas_rad_s: j.out.dtheta_h,
+            y_rad: j.out.y,
+            dy_rad_s: j.out.dy,
+            coupling: j.out.coupling,
+            torque_cmd_nm: j.torque_nm,
+            torque_interaction_nm: interaction_nm,
+            cost: j.cost,
+        }
+    }
+}
+
 /// What happened in one tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct TickReport {
