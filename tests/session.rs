@@ -10,8 +10,6 @@ use ccp::session::{
     JointState, JsonChannel, Output, PilotTruth, ReadError, Record, RecordKind, SessionError,
     SessionWriter, Stats, Summary, Trajectories, WallClock, WriterOptions,
 };
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
@@ -21,33 +19,9 @@ use std::time::Duration;
 
 // ---------------------------------------------------------------- counting allocator
 
-struct Counting;
-
-thread_local! {
-    // Per thread: the writer thread allocates freely; only the pushing thread is measured.
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(|c| c.get())
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.with(|c| c.set(c.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: common::counting::Counting = common::counting::Counting;
+use common::counting::allocations;
 
 // ---------------------------------------------------------------- synthetic session
 

@@ -3,6 +3,8 @@
 //! stderr.
 #![allow(dead_code)]
 
+pub mod counting;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
