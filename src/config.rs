@@ -8,6 +8,7 @@
 use crate::control::lowlevel::LowLevelParams;
 use crate::control::primitive::{MotionParams, Theta};
 use crate::control::safety::SafetyParams;
+use crate::sim::hualex::HualexParams;
 use crate::sim::knee::KneeParams;
 use crate::sim::sensors::SensorParams;
 use serde::{Deserialize, Serialize};
@@ -18,7 +19,7 @@ pub const FORMAT_VERSION: u32 = 1;
 pub const KIND: &str = "run_config";
 
 /// Buses `run` accepts.
-pub const BUSES: &str = "sim, sim:knee";
+pub const BUSES: &str = "sim, sim:knee, sim:hualex";
 /// Controllers `run` accepts.
 pub const CONTROLLERS: &str = "dmp, ccp, feedback";
 
@@ -30,7 +31,7 @@ pub struct RunConfig {
     pub format_version: u32,
     /// [`KIND`].
     pub kind: String,
-    /// Bus: `sim:knee` (`sim` is the same).
+    /// Bus: `sim:knee` (`sim` is the same) or `sim:hualex`.
     pub bus: String,
     /// `sim` (as fast as possible, deterministic) or `wall`.
     pub clock: String,
@@ -50,14 +51,20 @@ pub struct RunConfig {
     pub theta: Theta,
     /// The knee platform.
     pub knee: KneeParams,
+    /// The 4-joint exoskeleton's legs (lengths come from the pilot).
+    pub hualex: HualexParams,
     /// Sensors.
     pub sensors: SensorParams,
     /// Motion hierarchy settings (its `dt_s` is set from `rate_hz`).
     pub motion: MotionParams,
-    /// Low-level controller.
+    /// Low-level controller of a knee (the platform's, and the exoskeleton's knees).
     pub low_level: LowLevelParams,
-    /// Safety limits.
+    /// Safety limits of a knee.
     pub safety: SafetyParams,
+    /// Low-level controller of the exoskeleton's hips.
+    pub hip_low_level: LowLevelParams,
+    /// Safety limits of the exoskeleton's hips.
+    pub hip_safety: SafetyParams,
 }
 
 impl Default for RunConfig {
@@ -80,10 +87,13 @@ impl Default for RunConfig {
                 k_d: 0.0,
             },
             knee: KneeParams::default(),
+            hualex: HualexParams::default(),
             sensors: SensorParams::default(),
             motion: MotionParams::default(),
             low_level: LowLevelParams::default(),
             safety: SafetyParams::default(),
+            hip_low_level: LowLevelParams::hip(),
+            hip_safety: SafetyParams::hip(),
         }
     }
 }
@@ -94,7 +104,7 @@ const COMMENTS: &[(&str, &str)] = &[
     ("kind", "always \"run_config\""),
     (
         "bus",
-        "sim:knee (the single-DOF platform); the field buses come later",
+        "sim:knee (the single-DOF platform), sim:hualex (4 joints); field buses later",
     ),
     (
         "clock",
@@ -138,6 +148,40 @@ const COMMENTS: &[(&str, &str)] = &[
         "strap_damping_nms_per_rad",
         "true strap damping (unknown to the controller)",
     ),
+    (
+        "hualex",
+        "the 4-joint exoskeleton (sim::hualex); cuff stiffness belongs to the pilot",
+    ),
+    ("thigh_mass_kg", "exo thigh link mass"),
+    (
+        "thigh_com_frac",
+        "its centre of mass, fraction of the length from the hip",
+    ),
+    (
+        "thigh_gyration_frac",
+        "its radius of gyration, fraction of the length",
+    ),
+    ("shank_mass_kg", "exo shank link mass"),
+    (
+        "shank_com_frac",
+        "its centre of mass, fraction of the length from the knee",
+    ),
+    (
+        "shank_gyration_frac",
+        "its radius of gyration, fraction of the length",
+    ),
+    ("hip_torque_limit_nm", "hip motor torque limit"),
+    ("knee_torque_limit_nm", "knee motor torque limit"),
+    (
+        "thigh_cuff_frac",
+        "thigh cuff position, fraction from the hip",
+    ),
+    (
+        "shank_cuff_frac",
+        "shank cuff position, fraction from the knee",
+    ),
+    ("hip_low_level", "the exoskeleton hips' low level"),
+    ("hip_safety", "the exoskeleton hips' limits"),
     ("sensors", "sensor imperfections (sim::sensors)"),
     (
         "encoder_counts_per_rev",
@@ -202,7 +246,7 @@ impl RunConfig {
 
     /// Checks every value, naming the field.
     pub fn validate(&self) -> Result<(), String> {
-        if !matches!(self.bus.as_str(), "sim" | "sim:knee") {
+        if !matches!(self.bus.as_str(), "sim" | "sim:knee" | "sim:hualex") {
             return Err(format!(
                 "bus: unknown bus `{}` (expected one of: {BUSES})",
                 self.bus
@@ -233,8 +277,11 @@ impl RunConfig {
         self.theta.validate().map_err(|e| format!("theta: {e}"))?;
         self.knee.validate()?;
         self.sensors.validate()?;
+        self.hualex.validate()?;
         self.low_level.validate("knee")?;
         self.safety.validate("knee")?;
+        self.hip_low_level.validate("hip")?;
+        self.hip_safety.validate("hip")?;
         for (n, v) in [
             ("derivative_filter_s", self.motion.derivative_filter_s),
             ("max_cycle_s", self.motion.max_cycle_s),

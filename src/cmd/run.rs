@@ -18,7 +18,8 @@ use crate::dmp::{self, Dmp, FitOptions, Kernels, Solver};
 use crate::gait::conditions::Speed;
 use crate::model::ModelFile;
 use crate::session::{self, Header, Record, SessionWriter, WriterOptions};
-use crate::sim::bus::SimKneeBus;
+use crate::sim::bus::{Plant, SimBus};
+use crate::sim::hualex::HualexPlant;
 use crate::sim::knee::KneePlant;
 use crate::sim::pilot::{Layout, Pilot, PilotBody, Protocol};
 use crate::theta::ParamsFile;
@@ -109,10 +110,18 @@ pub fn run(args: &Args) -> Result<()> {
         }
         protocol.cycles.truncate(n);
     }
-    let pilot = Pilot::new(protocol, Layout::Knee).map_err(|e| anyhow!("--protocol: {e}"))?;
-    let (model, model_ron) = knee_model(args, &body)?;
-    let (kind, params_ron) = motion_kind(args, &config)?;
-    let mut header = Header::new(&["knee"], config.to_commented_ron());
+    let hualex = config.bus == "sim:hualex";
+    let plan: &[JointPlan] = if hualex { &HUALEX_PLAN } else { &KNEE_PLAN };
+    let layout = if hualex {
+        Layout::TwoLegs
+    } else {
+        Layout::Knee
+    };
+    let pilot = Pilot::new(protocol, layout).map_err(|e| anyhow!("--protocol: {e}"))?;
+    let (models, model_ron) = models(args, &body, plan)?;
+    let (kinds, params_ron) = motion_kinds(args, &config, plan)?;
+    let names: Vec<&str> = plan.iter().map(|j| j.name).collect();
+    let mut header = Header::new(&names, config.to_commented_ron());
     header.pilot_truth = true;
     header.can_frames = args.log_can;
     for (k, v) in [
@@ -146,26 +155,54 @@ pub fn run(args: &Args) -> Result<()> {
     let dt_ns = (1e9 / config.rate_hz).round() as u64;
     let mut motion_params = config.motion;
     motion_params.dt_s = dt_ns as f64 * 1e-9;
-    let motion = Motion::new(kind, model, motion_params)?;
-    let plant = KneePlant::new(config.knee, pilot.sample(0.0).angle[0]);
-    let duration_ns = (pilot.duration_s() * 1e9).round() as u64;
-    let bus = Tap::new(
-        SimKneeBus::new(plant, pilot, &config.sensors, dt_ns, config.seed),
-        args.log_can,
-    );
-    let setup = JointSetup {
-        name: "knee".into(),
-        motion,
-        low_level: config.low_level,
-        safety: config.safety,
-        foot: Foot::Left,
-    };
-    let controller = Controller::new(bus, vec![setup]).map_err(|e| anyhow!(e))?;
+    let mut setups = Vec::new();
+    for ((j, model), kind) in plan.iter().zip(models).zip(kinds) {
+        let (low_level, safety) = if j.hip {
+            (config.hip_low_level, config.hip_safety)
+        } else {
+            (config.low_level, config.safety)
+        };
+        let motion = Motion::new(kind, model, motion_params)?;
+        setups.push(JointSetup {
+            name: j.name.into(),
+            motion,
+            low_level,
+            safety,
+            foot: j.foot,
+        });
+    }
+    let start = pilot.sample(0.0);
+    let wall = config.clock == "wall";
+    if hualex {
+        let plant = HualexPlant::new(config.hualex, &body, &start);
+        let bus = SimBus::new(plant, pilot, &config.sensors, dt_ns, config.seed);
+        execute(bus, setups, sink, writer, output, dt_ns, wall, args.log_can)
+    } else {
+        let plant = KneePlant::new(config.knee, start.angle[0]);
+        let bus = SimBus::new(plant, pilot, &config.sensors, dt_ns, config.seed);
+        execute(bus, setups, sink, writer, output, dt_ns, wall, args.log_can)
+    }
+}
+
+/// Runs the loop over a simulated plant, finishes the session, prints the summary.
+#[allow(clippy::too_many_arguments)]
+fn execute<P: Plant>(
+    bus: SimBus<P>,
+    setups: Vec<JointSetup>,
+    sink: session::SessionSink,
+    writer: SessionWriter,
+    output: &std::path::Path,
+    dt_ns: u64,
+    wall: bool,
+    log_can: bool,
+) -> Result<()> {
+    let duration_ns = (bus.pilot().duration_s() * 1e9).round() as u64;
+    let controller = Controller::new(Tap::new(bus, log_can), setups).map_err(|e| anyhow!(e))?;
     let mut run = Loop {
         controller,
         sink,
         summary: Summary::new(),
-        wall: config.clock == "wall",
+        wall,
     };
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
@@ -190,6 +227,62 @@ pub fn run(args: &Args) -> Result<()> {
         return Err(SafeStateExit(format!("{reason} at t = {:.3} s", t as f64 * 1e-9)).into());
     }
     Ok(())
+}
+
+/// One joint of a plant: its name, whether it is a hip, and the foot that ends its cycles.
+struct JointPlan {
+    name: &'static str,
+    hip: bool,
+    foot: Foot,
+}
+
+const KNEE_PLAN: [JointPlan; 1] = [JointPlan {
+    name: "knee",
+    hip: false,
+    foot: Foot::Left,
+}];
+
+const HUALEX_PLAN: [JointPlan; 4] = [
+    JointPlan {
+        name: "left_hip",
+        hip: true,
+        foot: Foot::Left,
+    },
+    JointPlan {
+        name: "left_knee",
+        hip: false,
+        foot: Foot::Left,
+    },
+    JointPlan {
+        name: "right_hip",
+        hip: true,
+        foot: Foot::Right,
+    },
+    JointPlan {
+        name: "right_knee",
+        hip: false,
+        foot: Foot::Right,
+    },
+];
+
+impl JointPlan {
+    /// Model joint names that serve this joint, by preference.
+    fn model_names(&self) -> [&'static str; 2] {
+        if self.hip {
+            ["hip_flexion", "hip"]
+        } else {
+            ["knee_flexion", "knee"]
+        }
+    }
+
+    /// The generic Θ key of this joint's kind.
+    fn kind_name(&self) -> &'static str {
+        if self.hip {
+            "hip"
+        } else {
+            "knee"
+        }
+    }
 }
 
 fn configuration(args: &Args) -> Result<RunConfig> {
@@ -227,41 +320,49 @@ fn configuration(args: &Args) -> Result<RunConfig> {
     Ok(c)
 }
 
-/// The knee's primitive: from `--model` (joint `knee_flexion` or `knee`), or fitted from the
-/// shipped free-walking knee curve with the pilot's free-walking period. Returns it with the
-/// model's RON text (attached to the session).
-fn knee_model(args: &Args, body: &PilotBody) -> Result<(Dmp, String)> {
-    let Some(path) = &args.model else {
-        return default_model(body);
+/// One primitive per joint of `plan`: from `--model` (hips take `hip_flexion` or `hip`, knees
+/// `knee_flexion` or `knee`), or fitted from the shipped free-walking curves with the pilot's
+/// free-walking period. Returns them with the model's RON text (attached to the session).
+fn models(args: &Args, body: &PilotBody, plan: &[JointPlan]) -> Result<(Vec<Dmp>, String)> {
+    let (prims, text, name) = match &args.model {
+        Some(path) => {
+            let input = read_input(path)?;
+            let text = input.text()?.to_string();
+            let m = ModelFile::parse(&text).map_err(|e| anyhow!("{}: {e}", input.name))?;
+            let prims = m.primitives().map_err(|e| anyhow!("{}: {e}", input.name))?;
+            (prims, text, input.name)
+        }
+        None => default_model(body)?,
     };
-    let input = read_input(path)?;
-    let text = input.text()?.to_string();
-    let m = ModelFile::parse(&text).map_err(|e| anyhow!("{}: {e}", input.name))?;
-    let prims = m.primitives().map_err(|e| anyhow!("{}: {e}", input.name))?;
     let names: Vec<&str> = prims.iter().map(|(n, _)| n.as_str()).collect();
-    let found = prims
-        .iter()
-        .find(|(n, _)| n == "knee_flexion" || n == "knee")
-        .map(|(_, d)| d.clone());
-    let d = found.ok_or_else(|| {
-        anyhow!(
-            "{}: the knee platform needs a joint `knee_flexion` (or `knee`); the model has: {}",
-            input.name,
-            names.join(", ")
-        )
-    })?;
-    Ok((d, text))
+    plan.iter()
+        .map(|j| {
+            let want = j.model_names();
+            let found = want.iter().find_map(|w| prims.iter().find(|(n, _)| n == w));
+            found.map(|(_, d)| d.clone()).ok_or_else(|| {
+                anyhow!(
+                    "{name}: joint `{}` needs a primitive `{}` (or `{}`); the model has: {}",
+                    j.name,
+                    want[0],
+                    want[1],
+                    names.join(", ")
+                )
+            })
+        })
+        .collect::<Result<Vec<_>>>()
+        .map(|v| (v, text))
 }
 
-fn default_model(body: &PilotBody) -> Result<(Dmp, String)> {
+/// Hip and knee primitives fitted from the shipped free-walking curves.
+fn default_model(body: &PilotBody) -> Result<(Vec<(String, Dmp)>, String, String)> {
     let speed = Speed::Free;
     let file = crate::gait::shipped::file_name(speed);
     let csv = crate::gait::shipped::csv(speed);
-    let data = crate::gait::parse_csv(
-        csv.as_bytes(),
-        &file,
-        &["knee_flexion_mean_deg".to_string()],
-    )?;
+    let cols = [
+        "hip_flexion_mean_deg".to_string(),
+        "knee_flexion_mean_deg".to_string(),
+    ];
+    let data = crate::gait::parse_csv(csv.as_bytes(), &file, &cols)?;
     let period = speed.stride_period_s(body.leg_length_m());
     let demo = crate::gait::cycles::demonstration(&data, Some(period)).map_err(|e| anyhow!(e))?;
     let sigma = dmp::kernels::paper_sigma(25);
@@ -270,17 +371,24 @@ fn default_model(body: &PilotBody) -> Result<(Dmp, String)> {
         kernels: Kernels::evenly_in_time(25, 2.0, sigma)?,
         solver: Solver::Ls,
     };
-    let y = &demo.joints[0].y_rad;
-    let d = dmp::fit(&opts, &demo.times_s, y)?;
-    let q = dmp::fit::reproduction(&d, &demo.times_s, y)?;
-    let report = crate::model::FitReport {
-        samples: demo.times_s.len(),
-        nmse: q.nmse,
-        max_error_deg: q.max_error_rad.to_degrees(),
-        rmse_deg: q.rmse_rad.to_degrees(),
-        spread_mean_deg: 0.0,
-        spread_max_deg: 0.0,
-    };
+    let mut prims = Vec::new();
+    let mut joints = Vec::new();
+    for j in &demo.joints {
+        let d = dmp::fit(&opts, &demo.times_s, &j.y_rad)?;
+        let q = dmp::fit::reproduction(&d, &demo.times_s, &j.y_rad)?;
+        let report = crate::model::FitReport {
+            samples: demo.times_s.len(),
+            nmse: q.nmse,
+            max_error_deg: q.max_error_rad.to_degrees(),
+            rmse_deg: q.rmse_rad.to_degrees(),
+            spread_mean_deg: 0.0,
+            spread_max_deg: 0.0,
+        };
+        joints.push(crate::model::JointModel::from_dmp(
+            &j.joint, &j.column, &d, "ls", sigma, report,
+        ));
+        prims.push((j.joint.clone(), d));
+    }
     let file_model = ModelFile {
         format_version: crate::model::FORMAT_VERSION,
         kind: crate::model::KIND.into(),
@@ -299,38 +407,45 @@ fn default_model(body: &PilotBody) -> Result<(Dmp, String)> {
             period_sd_s: 0.0,
             dropped_samples: 0,
         },
-        joints: vec![crate::model::JointModel::from_dmp(
-            "knee_flexion",
-            "knee_flexion_mean_deg",
-            &d,
-            "ls",
-            sigma,
-            report,
-        )],
+        joints,
     };
-    Ok((d, file_model.to_ron()))
+    Ok((prims, file_model.to_ron(), "the default model".into()))
 }
 
-fn motion_kind(args: &Args, c: &RunConfig) -> Result<(Kind, Option<String>)> {
+/// The motion hierarchy of every joint; Θ of a CCP joint comes from `--params` (its own name,
+/// else the generic `hip` or `knee` entry) or the configuration's `theta`.
+fn motion_kinds(
+    args: &Args,
+    c: &RunConfig,
+    plan: &[JointPlan],
+) -> Result<(Vec<Kind>, Option<String>)> {
     match c.controller.as_str() {
-        "dmp" => Ok((Kind::Dmp, None)),
-        "feedback" => Ok((Kind::Feedback, None)),
+        "dmp" => Ok((vec![Kind::Dmp; plan.len()], None)),
+        "feedback" => Ok((vec![Kind::Feedback; plan.len()], None)),
         _ => {
             let Some(path) = &args.params else {
-                return Ok((Kind::Ccp(c.theta), None));
+                return Ok((vec![Kind::Ccp(c.theta); plan.len()], None));
             };
             let input = read_input(path)?;
             let text = input.text()?.to_string();
             let p = ParamsFile::parse(&text).map_err(|e| anyhow!("{}: {e}", input.name))?;
-            let th: Theta = *p.joints.get("knee").ok_or_else(|| {
-                let names: Vec<&str> = p.joints.keys().map(String::as_str).collect();
-                anyhow!(
-                    "{}: no Θ for joint `knee` (the file has: {})",
-                    input.name,
-                    names.join(", ")
-                )
-            })?;
-            Ok((Kind::Ccp(th), Some(text)))
+            let kinds = plan
+                .iter()
+                .map(|j| {
+                    let th: Option<&Theta> =
+                        p.joints.get(j.name).or_else(|| p.joints.get(j.kind_name()));
+                    th.map(|t| Kind::Ccp(*t)).ok_or_else(|| {
+                        let names: Vec<&str> = p.joints.keys().map(String::as_str).collect();
+                        anyhow!(
+                            "{}: no Θ for joint `{}` (the file has: {})",
+                            input.name,
+                            j.name,
+                            names.join(", ")
+                        )
+                    })
+                })
+                .collect::<Result<Vec<_>>>()?;
+            Ok((kinds, Some(text)))
         }
     }
 }
@@ -344,14 +459,14 @@ fn progress_bar(ticks: u64) -> indicatif::ProgressBar {
     }
 }
 
-struct Loop {
-    controller: Controller<Tap<SimKneeBus>>,
+struct Loop<P: Plant> {
+    controller: Controller<Tap<SimBus<P>>>,
     sink: session::SessionSink,
     summary: Summary,
     wall: bool,
 }
 
-impl Loop {
+impl<P: Plant> Loop<P> {
     /// Runs `ticks` ticks; returns whether Ctrl-C cut it short.
     fn run(
         &mut self,
@@ -443,13 +558,15 @@ impl Loop {
     }
 }
 
-/// Per-cycle interaction torque and trajectory error, for the end-of-run summary.
+/// Per-cycle interaction torque and trajectory error of every joint, for the end-of-run
+/// summary. Cycles are the pilot's (left leg's) gait cycles.
 struct Summary {
     ticks: u64,
-    cycles: Vec<CycleStats>,
-    err2: f64,
-    h_sum: f64,
-    h2_sum: f64,
+    joints: usize,
+    cycles: Vec<[CycleStats; 4]>,
+    err2: [f64; 4],
+    h_sum: [f64; 4],
+    h2_sum: [f64; 4],
 }
 
 #[derive(Default, Clone, Copy)]
@@ -457,63 +574,76 @@ struct CycleStats {
     max_nm: f64,
     sum_nm: f64,
     n: u64,
-    changed: bool,
 }
 
 impl Summary {
     fn new() -> Self {
         Self {
             ticks: 0,
+            joints: 0,
             cycles: Vec::new(),
-            err2: 0.0,
-            h_sum: 0.0,
-            h2_sum: 0.0,
+            err2: [0.0; 4],
+            h_sum: [0.0; 4],
+            h2_sum: [0.0; 4],
         }
     }
 
-    fn add(&mut self, _r: &TickReport, truth: &crate::sim::bus::Truth) {
+    fn add(&mut self, r: &TickReport, truth: &crate::sim::bus::Truth) {
         self.ticks += 1;
+        self.joints = r.n;
         let c = truth.pilot.cycle;
         if self.cycles.len() <= c {
-            self.cycles.resize(c + 1, CycleStats::default());
+            self.cycles.resize(c + 1, [CycleStats::default(); 4]);
         }
-        let tau = truth.strap_torque_nm[0].abs();
-        let s = &mut self.cycles[c];
-        s.max_nm = s.max_nm.max(tau);
-        s.sum_nm += tau;
-        s.n += 1;
-        let e = truth.exo_angle_rad[0] - truth.pilot.angle[0];
-        self.err2 += e * e;
-        self.h_sum += truth.pilot.angle[0];
-        self.h2_sum += truth.pilot.angle[0] * truth.pilot.angle[0];
+        for j in 0..r.n {
+            let tau = truth.strap_torque_nm[j].abs();
+            let s = &mut self.cycles[c][j];
+            s.max_nm = s.max_nm.max(tau);
+            s.sum_nm += tau;
+            s.n += 1;
+            let (e, h) = (
+                truth.exo_angle_rad[j] - truth.pilot.angle[j],
+                truth.pilot.angle[j],
+            );
+            self.err2[j] += e * e;
+            self.h_sum[j] += h;
+            self.h2_sum[j] += h * h;
+        }
     }
 
-    fn print(&mut self, c: &Controller<Tap<SimKneeBus>>, dropped: u64, interrupted: bool) {
+    fn print<P: Plant>(&self, c: &Controller<Tap<SimBus<P>>>, dropped: u64, interrupted: bool) {
         let specs = &c.bus().inner().pilot().protocol().cycles;
-        for (i, s) in self.cycles.iter_mut().enumerate() {
-            s.changed = i > 0 && i < specs.len() && specs[i] != specs[i - 1];
+        let names: Vec<&str> = c.joint_names().collect();
+        eprintln!("interaction torque |N·m| (physical strap), max / mean per gait cycle; * = pattern change");
+        let mut head = String::from("cycle");
+        for n in &names {
+            head.push_str(&format!(" {n:>17}"));
         }
-        eprintln!("cycle  interaction torque |N·m| (physical strap)   * = pattern change");
-        eprintln!("         max      mean");
-        for (i, s) in self.cycles.iter().enumerate() {
-            let mark = if s.changed { "*" } else { " " };
-            eprintln!(
-                "{:>4}{mark} {:>7.2}  {:>7.2}",
-                i + 1,
-                s.max_nm,
-                s.sum_nm / s.n.max(1) as f64
-            );
+        eprintln!("{head}");
+        for (i, row) in self.cycles.iter().enumerate() {
+            let changed = i > 0 && i < specs.len() && specs[i] != specs[i - 1];
+            let mut line = format!("{:>4}{}", i + 1, if changed { "*" } else { " " });
+            for s in &row[..self.joints] {
+                line.push_str(&format!(
+                    " {:>8.2} {:>8.2}",
+                    s.max_nm,
+                    s.sum_nm / s.n.max(1) as f64
+                ));
+            }
+            eprintln!("{line}");
         }
         let n = self.ticks.max(1) as f64;
-        let var = self.h2_sum / n - (self.h_sum / n).powi(2);
+        for (j, name) in names.iter().enumerate() {
+            let var = self.h2_sum[j] / n - (self.h_sum[j] / n).powi(2);
+            eprintln!(
+                "{name}: {} cycles, {} ticks, trajectory nMSE {:.4} (exo vs pilot, truth); {} refits",
+                self.cycles.len(),
+                self.ticks,
+                self.err2[j] / n / var,
+                c.motion(j).refits()
+            );
+        }
         let st = c.stats();
-        eprintln!(
-            "knee: {} cycles, {} ticks, trajectory nMSE {:.4} (exo vs pilot, truth); {} refits",
-            self.cycles.len(),
-            self.ticks,
-            self.err2 / n / var,
-            c.motion(0).refits()
-        );
         eprintln!(
             "bus: {} frames received, {} unknown, {} bad, {} lost, {} tx errors; session: {} records dropped",
             st.rx_frames, st.unknown_frames, st.bad_frames, st.lost, st.tx_errors, dropped

@@ -49,6 +49,22 @@ impl Default for LowLevelParams {
 }
 
 impl LowLevelParams {
+    /// Hip defaults for the 4-joint exoskeleton (`sim::hualex` with pilot B): nominal inertia of
+    /// the straight leg about the hip 0.98 kg·m² and its gravity 18.8 N·m; K_p = 800 N·m/rad and
+    /// K_d = 40 N·m·s/rad (about 4.5 Hz, damping ratio 0.7); limit 100 N·m. Each joint is treated
+    /// as decoupled: the other joint's share of inertia and gravity is a disturbance the PD
+    /// rejects.
+    pub fn hip() -> Self {
+        Self {
+            kp_nm_per_rad: 800.0,
+            kd_nms_per_rad: 40.0,
+            inertia_kgm2: 0.98,
+            gravity_nm: 18.8,
+            viscous_nms_per_rad: 0.8,
+            torque_limit_nm: 100.0,
+        }
+    }
+
     /// Checks the values (finite; gains, inertia and limit ≥ 0, limit > 0).
     pub fn validate(&self, joint: &str) -> Result<(), String> {
         for (n, v) in [

@@ -1,6 +1,9 @@
 //! The simulated bus: the joint node controllers, the plantar sensors and the plant behind the
 //! same CAN frames a real exoskeleton carries. To the controller it is just a [`Bus`].
 //!
+//! One bus serves every plant ([`Plant`]: the knee platform, the 4-joint exoskeleton): a node
+//! per joint, two shoes, the plant.
+//!
 //! Timing: `receive(now)` advances the plant from the previous tick to `now` with the torque
 //! commanded at the previous tick (zero-order hold, as a node applies a command until the next),
 //! samples the sensors at `now` and delivers a `State` frame per joint, a `GaitEvent` frame for
@@ -14,6 +17,7 @@
 //! true motion and the physical strap torque), which no real bus has: the controller never
 //! reads it; `run` logs it.
 
+use super::hualex::HualexPlant;
 use super::knee::KneePlant;
 use super::pilot::{Pilot, PilotSample};
 use super::sensors::{Encoder, Inclinometer, SensorParams};
@@ -50,7 +54,59 @@ pub struct Truth {
     pub applied_torque_nm: [f64; 4],
 }
 
+/// A simulated plant as the bus sees it: joints that take a torque and have an angle.
+pub trait Plant {
+    /// Number of joints (1 to 4, in protocol joint order).
+    fn joints(&self) -> usize;
+    /// Advances by `dt` from `t` with these motor torques (saturated by the plant); returns the
+    /// torques applied.
+    fn step(&mut self, t: f64, dt: f64, torque: [f64; 4], pilot: &Pilot) -> [f64; 4];
+    /// True angle and velocity of joint `j`.
+    fn joint(&self, j: usize) -> (f64, f64);
+    /// Physical interaction (strap) torque on every joint for the pilot's motion `p`.
+    fn interaction(&self, p: &PilotSample) -> [f64; 4];
+}
+
+impl Plant for KneePlant {
+    fn joints(&self) -> usize {
+        1
+    }
+    fn step(&mut self, t: f64, dt: f64, torque: [f64; 4], pilot: &Pilot) -> [f64; 4] {
+        [
+            KneePlant::step(self, t, dt, torque[0], |s| pilot.sample(s)),
+            0.0,
+            0.0,
+            0.0,
+        ]
+    }
+    fn joint(&self, _j: usize) -> (f64, f64) {
+        (self.theta, self.omega)
+    }
+    fn interaction(&self, p: &PilotSample) -> [f64; 4] {
+        let k = self
+            .params
+            .strap_torque(p.angle[0], p.velocity[0], self.theta, self.omega);
+        [k, 0.0, 0.0, 0.0]
+    }
+}
+
+impl Plant for HualexPlant {
+    fn joints(&self) -> usize {
+        4
+    }
+    fn step(&mut self, t: f64, dt: f64, torque: [f64; 4], pilot: &Pilot) -> [f64; 4] {
+        HualexPlant::step(self, t, dt, torque, |s| pilot.sample(s))
+    }
+    fn joint(&self, j: usize) -> (f64, f64) {
+        HualexPlant::joint(self, j)
+    }
+    fn interaction(&self, p: &PilotSample) -> [f64; 4] {
+        HualexPlant::interaction(self, p)
+    }
+}
+
 struct NodeSim {
+    joint: Joint,
     mode: Mode,
     torque_nm: f64,
     last_cmd_ns: Option<u64>,
@@ -62,56 +118,61 @@ struct NodeSim {
     safe: bool,
 }
 
-/// The simulated single-DOF knee platform on a bus.
-pub struct SimKneeBus {
-    plant: KneePlant,
+/// The simulated nodes, shoes and plant `P` on a bus.
+pub struct SimBus<P: Plant> {
+    plant: P,
     pilot: Pilot,
-    node: NodeSim,
+    nodes: Vec<NodeSim>,
     dt_ns: u64,
     t_ns: u64,
     started: bool,
     rx: FrameQueue,
-    shoe_counter: AliveCounter,
-    shoe_events: u16,
+    shoe_counter: [AliveCounter; 2],
+    shoe_events: [u16; 2],
     truth: Truth,
     estopped: bool,
     unexpected: u64,
 }
 
+/// The single-DOF knee platform on a bus.
+pub type SimKneeBus = SimBus<KneePlant>;
+/// The 4-joint exoskeleton on a bus.
+pub type SimHualexBus = SimBus<HualexPlant>;
+
 fn counter0() -> AliveCounter {
     AliveCounter::new(0).expect("0 is a valid alive counter")
 }
 
-impl SimKneeBus {
-    /// A knee platform whose pilot walks `pilot`, ticking every `dt_ns`; sensors seeded by `seed`.
-    pub fn new(
-        plant: KneePlant,
-        pilot: Pilot,
-        sensors: &SensorParams,
-        dt_ns: u64,
-        seed: u64,
-    ) -> Self {
-        let node = NodeSim {
-            mode: Mode::Disabled,
-            torque_nm: 0.0,
-            last_cmd_ns: None,
-            counter: counter0(),
-            diag_counter: counter0(),
-            hb_counter: counter0(),
-            encoder: Encoder::new(sensors, seed.wrapping_mul(31).wrapping_add(1)),
-            incl: Inclinometer::new(sensors, seed.wrapping_mul(31).wrapping_add(2)),
-            safe: false,
-        };
+impl<P: Plant> SimBus<P> {
+    /// A plant whose pilot walks `pilot`, ticking every `dt_ns`; sensors seeded by `seed`.
+    pub fn new(plant: P, pilot: Pilot, sensors: &SensorParams, dt_ns: u64, seed: u64) -> Self {
+        let nodes = (0..plant.joints())
+            .map(|j| {
+                let s = seed.wrapping_mul(31).wrapping_add(2 * j as u64);
+                NodeSim {
+                    joint: Joint::new(j as u8).expect("at most 4 joints"),
+                    mode: Mode::Disabled,
+                    torque_nm: 0.0,
+                    last_cmd_ns: None,
+                    counter: counter0(),
+                    diag_counter: counter0(),
+                    hb_counter: counter0(),
+                    encoder: Encoder::new(sensors, s + 1),
+                    incl: Inclinometer::new(sensors, s + 2),
+                    safe: false,
+                }
+            })
+            .collect();
         Self {
             plant,
             pilot,
-            node,
+            nodes,
             dt_ns,
             t_ns: 0,
             started: false,
             rx: FrameQueue::new(256).expect("a queue of 256 frames"),
-            shoe_counter: counter0(),
-            shoe_events: 0,
+            shoe_counter: [counter0(); 2],
+            shoe_events: [0; 2],
             truth: Truth::default(),
             estopped: false,
             unexpected: 0,
@@ -121,6 +182,11 @@ impl SimKneeBus {
     /// The pilot.
     pub fn pilot(&self) -> &Pilot {
         &self.pilot
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &P {
+        &self.plant
     }
 
     /// Ground truth at the last tick.
@@ -138,15 +204,21 @@ impl SimKneeBus {
         self.rx.overflows()
     }
 
-    fn applied_torque(&self) -> f64 {
-        if self.node.safe || self.estopped {
-            return -SAFE_DAMPING_NMS_PER_RAD * self.plant.omega;
+    fn applied_torque(&self) -> [f64; 4] {
+        let mut tau = [0.0; 4];
+        for (j, n) in self.nodes.iter().enumerate() {
+            let (_, w) = self.plant.joint(j);
+            tau[j] = if n.safe || self.estopped {
+                -SAFE_DAMPING_NMS_PER_RAD * w
+            } else {
+                match n.mode {
+                    Mode::Torque => n.torque_nm,
+                    Mode::SafeDamping => -SAFE_DAMPING_NMS_PER_RAD * w,
+                    Mode::Disabled => 0.0,
+                }
+            };
         }
-        match self.node.mode {
-            Mode::Torque => self.node.torque_nm,
-            Mode::SafeDamping => -SAFE_DAMPING_NMS_PER_RAD * self.plant.omega,
-            Mode::Disabled => 0.0,
-        }
+        tau
     }
 
     fn advance(&mut self, now_ns: u64) {
@@ -154,8 +226,7 @@ impl SimKneeBus {
             let step = self.dt_ns.min(now_ns - self.t_ns);
             let (t, dt) = (self.t_ns as f64 * 1e-9, step as f64 * 1e-9);
             let tau = self.applied_torque();
-            let pilot = &self.pilot;
-            self.truth.applied_torque_nm[0] = self.plant.step(t, dt, tau, |s| pilot.sample(s));
+            self.truth.applied_torque_nm = self.plant.step(t, dt, tau, &self.pilot);
             let prev = self.t_ns;
             self.t_ns += step;
             self.node_watchdog();
@@ -164,9 +235,11 @@ impl SimKneeBus {
     }
 
     fn node_watchdog(&mut self) {
-        let since = self.node.last_cmd_ns.unwrap_or(0);
-        if self.started && self.t_ns.saturating_sub(since) > NODE_WATCHDOG_NS {
-            self.node.safe = true;
+        for n in &mut self.nodes {
+            let since = n.last_cmd_ns.unwrap_or(0);
+            if self.started && self.t_ns.saturating_sub(since) > NODE_WATCHDOG_NS {
+                n.safe = true;
+            }
         }
     }
 
@@ -177,15 +250,15 @@ impl SimKneeBus {
             .heel_strikes(a, b, |_, right, _| strikes[right as usize] = true);
         for (i, hit) in strikes.iter().enumerate() {
             if *hit {
-                self.shoe_events = self.shoe_events.wrapping_add(1);
+                self.shoe_events[i] = self.shoe_events[i].wrapping_add(1);
                 let foot = if i == 0 { Foot::Left } else { Foot::Right };
                 let ev = Message::GaitEvent(GaitEvent {
                     foot,
                     kind: GaitEventKind::HeelStrike,
-                    count: self.shoe_events,
+                    count: self.shoe_events[i],
                 });
-                self.shoe_counter = self.shoe_counter.next();
-                self.queue(ev, self.shoe_counter);
+                self.shoe_counter[i] = self.shoe_counter[i].next();
+                self.queue(ev, self.shoe_counter[i]);
             }
         }
     }
@@ -200,68 +273,73 @@ impl SimKneeBus {
         let t = self.t_ns as f64 * 1e-9;
         let p = self.pilot.sample(t);
         let dt = self.dt_ns as f64 * 1e-9;
-        let (angle, vel) = self.node.encoder.read(self.plant.theta, self.plant.omega);
-        let pilot_angle = self.node.incl.read(dt, p.angle[0]);
+        let interaction = self.plant.interaction(&p);
+        let mut exo = [0.0; 4];
+        for j in 0..self.nodes.len() {
+            let (theta, omega) = self.plant.joint(j);
+            exo[j] = theta;
+            self.sample_node(j, theta, omega, p.angle[j], dt);
+        }
+        self.truth = Truth {
+            t_ns: self.t_ns,
+            pilot: p,
+            strap_torque_nm: interaction,
+            exo_angle_rad: exo,
+            applied_torque_nm: self.truth.applied_torque_nm,
+        };
+    }
+
+    fn sample_node(&mut self, j: usize, theta: f64, omega: f64, pilot_angle: f64, dt: f64) {
+        let safe = self.nodes[j].safe || self.estopped;
+        let n = &mut self.nodes[j];
+        let (angle, vel) = n.encoder.read(theta, omega);
+        let measured = n.incl.read(dt, pilot_angle);
         let mut flags = StatusFlags::CALIBRATED;
-        if self.node.safe || self.estopped {
+        if safe {
             flags = flags.with(StatusFlags::ESTOP_LATCHED);
         }
-        self.node.counter = self.node.counter.next();
-        let st = Message::State(State {
-            joint: Joint::KNEE,
-            angle_rad: angle,
-            velocity_rad_s: vel,
-            pilot_angle_rad: pilot_angle,
-            flags,
-        });
-        self.queue(st, self.node.counter);
+        n.counter = n.counter.next();
+        let joint = n.joint;
+        let (c, dc, hc) = (n.counter, n.diag_counter.next(), n.hb_counter.next());
+        self.queue(
+            Message::State(State {
+                joint,
+                angle_rad: angle,
+                velocity_rad_s: vel,
+                pilot_angle_rad: measured,
+                flags,
+            }),
+            c,
+        );
         if self.t_ns % DIAGNOSTIC_PERIOD_NS == 0 {
-            self.node.diag_counter = self.node.diag_counter.next();
-            let current = self.truth.applied_torque_nm[0] / TORQUE_PER_AMP_NM;
-            let d = Message::Diagnostic(Diagnostic {
-                joint: Joint::KNEE,
+            self.nodes[j].diag_counter = dc;
+            let current = self.truth.applied_torque_nm[j] / TORQUE_PER_AMP_NM;
+            let d = Diagnostic {
+                joint,
                 current_a: current,
                 proximal_incl_rad: 0.0,
-                distal_incl_rad: pilot_angle,
-            });
-            self.queue(d, self.node.diag_counter);
+                distal_incl_rad: measured,
+            };
+            self.queue(Message::Diagnostic(d), dc);
         }
         if self.t_ns % HEARTBEAT_PERIOD_NS == 0 {
-            self.node.hb_counter = self.node.hb_counter.next();
-            let state = if self.node.safe || self.estopped {
+            self.nodes[j].hb_counter = hc;
+            let state = if safe {
                 NodeState::Safe
             } else {
                 NodeState::Operational
             };
-            let hb = Message::Heartbeat(Heartbeat {
-                node: Node::Joint(Joint::KNEE),
+            let hb = Heartbeat {
+                node: Node::Joint(joint),
                 state,
                 uptime_ms: (self.t_ns / 1_000_000) as u32,
-            });
-            self.queue(hb, self.node.hb_counter);
+            };
+            self.queue(Message::Heartbeat(hb), hc);
         }
-        let k = self.plant.params;
-        self.truth = Truth {
-            t_ns: self.t_ns,
-            pilot: p,
-            strap_torque_nm: [
-                k.strap_torque(
-                    p.angle[0],
-                    p.velocity[0],
-                    self.plant.theta,
-                    self.plant.omega,
-                ),
-                0.0,
-                0.0,
-                0.0,
-            ],
-            exo_angle_rad: [self.plant.theta, 0.0, 0.0, 0.0],
-            applied_torque_nm: self.truth.applied_torque_nm,
-        };
     }
 }
 
-impl Bus for SimKneeBus {
+impl<P: Plant> Bus for SimBus<P> {
     fn receive(&mut self, now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError> {
         if !self.started || now_ns > self.t_ns {
             self.advance(now_ns);
@@ -283,10 +361,11 @@ impl Bus for SimKneeBus {
 
     fn send(&mut self, now_ns: u64, frame: &Frame) -> Result<(), BusError> {
         match protocol::decode(frame) {
-            Ok(Message::Command(c)) if c.joint == Joint::KNEE => {
-                self.node.mode = c.mode;
-                self.node.torque_nm = c.torque_nm;
-                self.node.last_cmd_ns = Some(now_ns);
+            Ok(Message::Command(c)) if (c.joint.index() as usize) < self.nodes.len() => {
+                let n = &mut self.nodes[c.joint.index() as usize];
+                n.mode = c.mode;
+                n.torque_nm = c.torque_nm;
+                n.last_cmd_ns = Some(now_ns);
             }
             Ok(Message::EStop(_)) => self.estopped = true,
             _ => self.unexpected += 1,

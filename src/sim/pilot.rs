@@ -46,25 +46,72 @@ pub struct PilotBody {
     pub height_m: f64,
     /// Mass, kg.
     pub mass_kg: f64,
+    /// Translational stiffness of each strap cuff between this pilot's leg and the
+    /// exoskeleton, N/m (the plant's secret; see `sim::hualex`).
+    pub cuff_stiffness_n_per_m: f64,
+    /// Translational damping of each cuff, N·s/m.
+    pub cuff_damping_ns_per_m: f64,
+}
+
+/// One body segment from Winter's anthropometric tables (Winter 2009, Table 4.1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    /// Length, m.
+    pub length_m: f64,
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Centre of mass from the proximal joint, m.
+    pub com_m: f64,
+    /// Moment of inertia about the centre of mass, kg·m².
+    pub inertia_kgm2: f64,
+}
+
+impl Segment {
+    fn winter(
+        height_m: f64,
+        mass_kg: f64,
+        length_frac: f64,
+        mass_frac: f64,
+        gyration_frac: f64,
+    ) -> Self {
+        let length_m = length_frac * height_m;
+        let mass = mass_frac * mass_kg;
+        let r = gyration_frac * length_m;
+        Self {
+            length_m,
+            mass_kg: mass,
+            com_m: 0.433 * length_m,
+            inertia_kgm2: mass * r * r,
+        }
+    }
 }
 
 impl PilotBody {
     /// The paper's three pilots (Sec. III-B2): A 1.70 m / 75 kg, B 1.76 m / 85 kg, C 1.80 m / 100 kg.
+    /// Cuff stiffness is our assumption (the paper gives none): a padded strap of about
+    /// 3 kN/m on the lightest pilot, softer on heavier ones (more soft tissue under the cuff):
+    /// 3.0, 2.6 and 2.2 kN/m, with damping 30, 28 and 26 N·s/m.
     pub const ALL: [PilotBody; 3] = [
         PilotBody {
             name: "A",
             height_m: 1.70,
             mass_kg: 75.0,
+            cuff_stiffness_n_per_m: 3000.0,
+            cuff_damping_ns_per_m: 30.0,
         },
         PilotBody {
             name: "B",
             height_m: 1.76,
             mass_kg: 85.0,
+            cuff_stiffness_n_per_m: 2600.0,
+            cuff_damping_ns_per_m: 28.0,
         },
         PilotBody {
             name: "C",
             height_m: 1.80,
             mass_kg: 100.0,
+            cuff_stiffness_n_per_m: 2200.0,
+            cuff_damping_ns_per_m: 26.0,
         },
     ];
 
@@ -79,6 +126,16 @@ impl PilotBody {
     /// Leg length, m: thigh + shank (0.245 H + 0.246 H) plus ankle height (0.039 H), Winter (2009).
     pub fn leg_length_m(&self) -> f64 {
         0.530 * self.height_m
+    }
+
+    /// Thigh: 0.100 M, 0.245 H, centre of mass at 0.433 L, radius of gyration 0.323 L.
+    pub fn thigh(&self) -> Segment {
+        Segment::winter(self.height_m, self.mass_kg, 0.245, 0.100, 0.323)
+    }
+
+    /// Shank: 0.0465 M, 0.246 H, centre of mass at 0.433 L, radius of gyration 0.302 L.
+    pub fn shank(&self) -> Segment {
+        Segment::winter(self.height_m, self.mass_kg, 0.246, 0.0465, 0.302)
     }
 
     /// Thigh length, m (0.245 H).
@@ -650,5 +707,16 @@ mod tests {
             .unwrap_err()
             .contains("walk:"));
         assert!(PilotBody::parse("D").unwrap_err().contains("A, B, C"));
+    }
+
+    #[test]
+    fn winter_segments_by_hand() {
+        let a = PilotBody::parse("A").unwrap();
+        let t = a.thigh();
+        // 0.245 · 1.70 = 0.4165 m; 7.5 kg; COM 0.1803 m; I = 7.5 · (0.323 · 0.4165)² = 0.1357.
+        assert!((t.length_m - 0.4165).abs() < 1e-12 && (t.mass_kg - 7.5).abs() < 1e-12);
+        assert!((t.com_m - 0.18034).abs() < 1e-5 && (t.inertia_kgm2 - 0.13574).abs() < 1e-4);
+        let s = PilotBody::parse("C").unwrap().shank();
+        assert!((s.mass_kg - 4.65).abs() < 1e-12 && (s.length_m - 0.4428).abs() < 1e-12);
     }
 }

@@ -385,3 +385,95 @@ fn inspect_describes_sessions_and_artifacts() {
     wd.run(&["inspect", "t.ron"])
         .fails_with("unknown artifact kind `mystery`");
 }
+
+#[test]
+fn the_four_joint_exoskeleton_runs_a_walk_for_every_controller() {
+    let wd = Workdir::new();
+    for c in ["dmp", "ccp", "feedback"] {
+        let out = format!("h-{c}.mcap");
+        let r = wd
+            .run(&[
+                "run",
+                "--bus",
+                "sim:hualex",
+                "--pilot",
+                "B",
+                "--protocol",
+                "walk:free*10,fast*5",
+                "--controller",
+                c,
+                "-o",
+                &out,
+            ])
+            .ok();
+        for j in ["left_hip", "left_knee", "right_hip", "right_knee"] {
+            assert!(
+                r.stderr().contains(&format!("{j}: 15 cycles")),
+                "{}",
+                r.stderr()
+            );
+        }
+        assert!(
+            r.stderr().contains("  11* "),
+            "the change to fast walking is marked\n{}",
+            r.stderr()
+        );
+        let v = validate(&wd, &out);
+        let ticks = v["channels"]["/joint/left_knee/state"].as_u64().unwrap();
+        for j in ["left_hip", "right_hip", "right_knee"] {
+            assert_eq!(
+                v["channels"][format!("/joint/{j}/state")].as_u64(),
+                Some(ticks)
+            );
+        }
+        // Heel strikes of both feet: 15 right (half a cycle after each left one) and 14 or 15
+        // left (the last, at the end of the walk, falls after the last whole tick).
+        let events = v["channels"]["/gait/event"].as_u64().unwrap();
+        assert!((29..=30).contains(&events), "{events} gait events");
+    }
+}
+
+#[test]
+fn the_exoskeleton_needs_a_walk_and_hip_primitives() {
+    let wd = Workdir::new();
+    wd.run(&[
+        "run",
+        "--bus",
+        "sim:hualex",
+        "--protocol",
+        "paper-sine",
+        "-o",
+        "x.mcap",
+    ])
+    .fails_with("moves only a knee; a plant with hips needs a walk:<schedule> protocol");
+    wd.copy_data("gait/schwartz2008_free.csv");
+    wd.run(&[
+        "fit-dmp",
+        "schwartz2008_free.csv",
+        "--period",
+        "1.1",
+        "--column",
+        "knee_flexion_mean_deg",
+        "-o",
+        "k.ron",
+    ])
+    .ok();
+    wd.run(&["run", "--bus", "sim:hualex", "--protocol", "walk:free*2", "--model", "k.ron", "-o", "x.mcap"])
+        .fails_with("k.ron: joint `left_hip` needs a primitive `hip_flexion` (or `hip`); the model has: knee_flexion");
+    wd.write("t.ron", "(format_version: 1, kind: \"ccp_params\", joints: {\"knee\": (c_k: 1.0, c_d: 0.0, k_p: 1.0, k_d: 0.0)})");
+    wd.run(&[
+        "run",
+        "--bus",
+        "sim:hualex",
+        "--protocol",
+        "walk:free*2",
+        "--controller",
+        "ccp",
+        "--params",
+        "t.ron",
+        "-o",
+        "x.mcap",
+    ])
+    .fails_with("no Θ for joint `left_hip` (the file has: knee)");
+    assert!(!wd.exists("x.mcap"));
+}
