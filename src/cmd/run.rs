@@ -353,8 +353,11 @@ fn models(args: &Args, body: &PilotBody, plan: &[JointPlan]) -> Result<(Vec<Dmp>
         .map(|v| (v, text))
 }
 
+/// Named primitives, the RON text they came from, and how to name that source in messages.
+type Primitives = (Vec<(String, Dmp)>, String, String);
+
 /// Hip and knee primitives fitted from the shipped free-walking curves.
-fn default_model(body: &PilotBody) -> Result<(Vec<(String, Dmp)>, String, String)> {
+fn default_model(body: &PilotBody) -> Result<Primitives> {
     let speed = Speed::Free;
     let file = crate::gait::shipped::file_name(speed);
     let csv = crate::gait::shipped::csv(speed);

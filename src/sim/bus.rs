@@ -275,9 +275,9 @@ impl<P: Plant> SimBus<P> {
         let dt = self.dt_ns as f64 * 1e-9;
         let interaction = self.plant.interaction(&p);
         let mut exo = [0.0; 4];
-        for j in 0..self.nodes.len() {
+        for (j, e) in exo.iter_mut().enumerate().take(self.nodes.len()) {
             let (theta, omega) = self.plant.joint(j);
-            exo[j] = theta;
+            *e = theta;
             self.sample_node(j, theta, omega, p.angle[j], dt);
         }
         self.truth = Truth {
