@@ -404,8 +404,10 @@ mod tests {
             ..pilot()
         };
         let p = HualexPlant::new(HualexParams::default(), &body, &PilotSample::default());
-        let mut s = PilotSample::default();
-        s.angle = [0.5, 0.8, -0.2, 0.1];
+        let s = PilotSample {
+            angle: [0.5, 0.8, -0.2, 0.1],
+            ..PilotSample::default()
+        };
         assert_eq!(p.interaction(&s), [0.0; 4]);
     }
 
@@ -439,8 +441,10 @@ mod tests {
     #[test]
     fn cuffs_pull_the_exo_to_a_still_pilot() {
         let body = pilot();
-        let mut s = PilotSample::default();
-        s.angle = [0.3, 0.4, 0.3, 0.4];
+        let s = PilotSample {
+            angle: [0.3, 0.4, 0.3, 0.4],
+            ..PilotSample::default()
+        };
         let mut p = HualexPlant::new(HualexParams::default(), &body, &PilotSample::default());
         for k in 0..20_000 {
             p.step(k as f64 * 1e-3, 1e-3, [0.0; 4], |_| s);
