@@ -98,3 +98,75 @@ fn a_control_tick_over_the_simulated_bus_does_not_allocate() {
     }
     assert_eq!(count() - before, 0, "allocations in 1080 control ticks");
 }
+
+#[test]
+fn a_four_joint_tick_over_the_simulated_exoskeleton_does_not_allocate() {
+    use ccp::can::protocol::Foot;
+    use ccp::control::lowlevel::LowLevelParams;
+    use ccp::control::primitive::{Kind, Motion, MotionParams, Theta};
+    use ccp::control::runner::{Controller, JointSetup};
+    use ccp::control::safety::SafetyParams;
+    use ccp::sim::bus::SimHualexBus;
+    use ccp::sim::hualex::{HualexParams, HualexPlant};
+    use ccp::sim::pilot::{Layout, Pilot, PilotBody, Protocol};
+    use ccp::sim::sensors::SensorParams;
+
+    let body = PilotBody::parse("C").unwrap();
+    let protocol = Protocol::walk("free*3", body.leg_length_m()).unwrap();
+    let period = protocol.cycles[0].period_s;
+    let pilot = Pilot::new(protocol, Layout::TwoLegs).unwrap();
+    let plant = HualexPlant::new(HualexParams::default(), &body, &pilot.sample(0.0));
+    let bus = SimHualexBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 3);
+    let theta = Theta {
+        c_k: 1.0,
+        c_d: 0.2,
+        k_p: 20.0,
+        k_d: 0.5,
+    };
+    let setups = (0..4)
+        .map(|j| {
+            let w: Vec<f64> = (0..25).map(|i| (i as f64 + j as f64).sin()).collect();
+            let dmp = Dmp::new(
+                DmpParams::default(),
+                Kernels::paper(25, 2.0).unwrap(),
+                w,
+                0.2,
+                0.2,
+                period,
+            )
+            .unwrap();
+            let hip = j % 2 == 0;
+            JointSetup {
+                name: ["left_hip", "left_knee", "right_hip", "right_knee"][j].into(),
+                motion: Motion::new(Kind::Ccp(theta), dmp, MotionParams::default()).unwrap(),
+                low_level: if hip {
+                    LowLevelParams::hip()
+                } else {
+                    LowLevelParams::default()
+                },
+                safety: if hip {
+                    SafetyParams::hip()
+                } else {
+                    SafetyParams::default()
+                },
+                foot: if j < 2 { Foot::Left } else { Foot::Right },
+            }
+        })
+        .collect();
+    let mut c = Controller::new(bus, setups).unwrap();
+    for k in 0..10 {
+        c.tick(k * 1_000_000);
+    }
+    // Until the right heel strike at half a cycle no joint refits.
+    let end = (0.45 * period * 1000.0) as u64;
+    let before = count();
+    for k in 10..end {
+        c.tick(k * 1_000_000);
+    }
+    assert_eq!(
+        count() - before,
+        0,
+        "allocations in {} four-joint ticks",
+        end - 10
+    );
+}
