@@ -46,7 +46,8 @@ pub struct Args {
     /// Motion hierarchy: dmp (DMP-HIL), ccp (eqs 6–8) or feedback.
     #[arg(long)]
     pub controller: Option<String>,
-    /// Pilot protocol: paper-sine, irregular, learning or learning:N (N cycles).
+    /// Pilot protocol: paper-sine, irregular, learning or learning:N (N cycles),
+    /// walk:<speed>[@terrain]*<n>,… (sim:hualex), or a FILE.ron (`kind: "pilot_protocol"`).
     #[arg(long)]
     pub protocol: Option<String>,
     /// Pilot A, B or C.
@@ -98,8 +99,7 @@ pub fn run(args: &Args) -> Result<()> {
         anyhow!("no session file: give -o SESSION.mcap (or -o - for standard output)")
     })?;
     let body = PilotBody::parse(&config.pilot).map_err(|e| anyhow!("--pilot: {e}"))?;
-    let mut protocol = Protocol::parse(&config.protocol, config.seed, body.leg_length_m())
-        .map_err(|e| anyhow!("--protocol: {e}"))?;
+    let (mut protocol, protocol_ron) = protocol(&config, &body)?;
     if let Some(n) = config.cycles {
         if n > protocol.cycles.len() {
             bail!(
@@ -138,6 +138,13 @@ pub fn run(args: &Args) -> Result<()> {
         media_type: session::RON_MEDIA_TYPE.into(),
         data: model_ron.into_bytes(),
     });
+    if let Some(p) = protocol_ron {
+        header.attachments.push(session::Attachment {
+            name: "protocol.ron".into(),
+            media_type: session::RON_MEDIA_TYPE.into(),
+            data: p.into_bytes(),
+        });
+    }
     if let Some(p) = params_ron {
         header.attachments.push(session::Attachment {
             name: "params.ron".into(),
@@ -227,6 +234,21 @@ fn execute<P: Plant>(
         return Err(SafeStateExit(format!("{reason} at t = {:.3} s", t as f64 * 1e-9)).into());
     }
     Ok(())
+}
+
+/// The pilot's protocol: a name (see `sim::pilot`), or a `.ron` file (returned with its text,
+/// which the session attaches).
+fn protocol(config: &RunConfig, body: &PilotBody) -> Result<(Protocol, Option<String>)> {
+    if config.protocol.ends_with(".ron") {
+        let input = read_input(std::path::Path::new(&config.protocol))?;
+        let text = input.text()?.to_string();
+        let p = Protocol::from_ron(&text, body.leg_length_m())
+            .map_err(|e| anyhow!("{}:{e}", input.name))?;
+        return Ok((p, Some(text)));
+    }
+    let p = Protocol::parse(&config.protocol, config.seed, body.leg_length_m())
+        .map_err(|e| anyhow!("--protocol: {e}"))?;
+    Ok((p, None))
 }
 
 /// One joint of a plant: its name, whether it is a hip, and the foot that ends its cycles.

@@ -350,6 +350,138 @@ impl Protocol {
     }
 }
 
+/// The `kind` of a protocol file.
+pub const PROTOCOL_KIND: &str = "pilot_protocol";
+/// Most cycles a protocol file may describe (bounds what a file can make the toolkit allocate).
+pub const MAX_PROTOCOL_CYCLES: usize = 100_000;
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ProtocolFile {
+    format_version: u32,
+    kind: String,
+    name: String,
+    cycles: Vec<CycleFile>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CycleFile {
+    #[serde(default)]
+    period_s: Option<f64>,
+    #[serde(default = "one")]
+    repeat: usize,
+    shape: ShapeFile,
+}
+
+fn one() -> usize {
+    1
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+enum ShapeFile {
+    Sine {
+        offset_deg: f64,
+        amplitude_deg: f64,
+    },
+    Clinical {
+        speed: String,
+        #[serde(default)]
+        terrain: Option<String>,
+    },
+}
+
+impl Protocol {
+    /// A protocol from RON (`kind: "pilot_protocol"`, documented in `schemas/pilot_protocol.ron`):
+    /// a list of cycles, each a sine (`period_s` required) or a clinical curve (`period_s`
+    /// optional: from the speed group's cadence and `leg_length_m`), repeated `repeat` times.
+    pub fn from_ron(text: &str, leg_length_m: f64) -> Result<Self, String> {
+        let f: ProtocolFile = ron::from_str(text)
+            .map_err(|e| format!("{}:{}: {}", e.position.line, e.position.col, e.code))?;
+        if f.kind != PROTOCOL_KIND {
+            return Err(format!(
+                "this is a `{}` artifact, not a `{PROTOCOL_KIND}`",
+                f.kind
+            ));
+        }
+        if f.format_version != 1 {
+            return Err(format!(
+                "format_version {} is not supported (this ccp reads format_version 1)",
+                f.format_version
+            ));
+        }
+        let total: usize = f
+            .cycles
+            .iter()
+            .map(|c| c.repeat)
+            .fold(0, usize::saturating_add);
+        if total == 0 || total > MAX_PROTOCOL_CYCLES {
+            return Err(format!(
+                "the protocol has {total} cycles; expected 1 to {MAX_PROTOCOL_CYCLES}"
+            ));
+        }
+        let mut cycles = Vec::with_capacity(total);
+        for (i, c) in f.cycles.iter().enumerate() {
+            let at = |m: String| format!("cycles[{i}]: {m}");
+            let (period, shape) = match &c.shape {
+                ShapeFile::Sine {
+                    offset_deg,
+                    amplitude_deg,
+                } => {
+                    if !(offset_deg.is_finite() && amplitude_deg.is_finite()) {
+                        return Err(at(format!("offset_deg {offset_deg} and amplitude_deg {amplitude_deg} must be finite")));
+                    }
+                    let p = c
+                        .period_s
+                        .ok_or_else(|| at("a Sine cycle needs period_s".into()))?;
+                    (
+                        p,
+                        Shape::Sine {
+                            offset_rad: offset_deg.to_radians(),
+                            amplitude_rad: amplitude_deg.to_radians(),
+                        },
+                    )
+                }
+                ShapeFile::Clinical { speed, terrain } => {
+                    let speed = Speed::parse(speed).map_err(at)?;
+                    let terrain = match terrain.as_deref().unwrap_or("flat") {
+                        "flat" => Terrain::Flat,
+                        "slope" => Terrain::Slope,
+                        "stairs" => Terrain::Stairs,
+                        t => {
+                            return Err(at(format!(
+                                "unknown terrain `{t}` (expected flat, slope, stairs)"
+                            )))
+                        }
+                    };
+                    (
+                        c.period_s
+                            .unwrap_or_else(|| speed.stride_period_s(leg_length_m)),
+                        Shape::Clinical { speed, terrain },
+                    )
+                }
+            };
+            if !(period > 0.0 && period.is_finite() && period <= 10.0) {
+                return Err(at(format!(
+                    "period_s must be a number in (0, 10] s, got {period}"
+                )));
+            }
+            cycles.extend(std::iter::repeat_n(
+                CycleSpec {
+                    period_s: period,
+                    shape,
+                },
+                c.repeat,
+            ));
+        }
+        Ok(Self {
+            name: f.name,
+            cycles,
+        })
+    }
+}
+
 /// Hip and knee curves of one speed group as periodic splines of the cycle phase.
 #[derive(Debug, Clone)]
 struct Clinical {
@@ -707,6 +839,34 @@ mod tests {
             .unwrap_err()
             .contains("walk:"));
         assert!(PilotBody::parse("D").unwrap_err().contains("A, B, C"));
+    }
+
+    #[test]
+    fn protocols_load_from_ron() {
+        let text = r#"(format_version: 1, kind: "pilot_protocol", name: "mine", cycles: [
+            (period_s: Some(1.0), repeat: 3, shape: Sine(offset_deg: 5.0, amplitude_deg: 50.0)),
+            (shape: Clinical(speed: "fast", terrain: Some("slope"))),
+        ])"#;
+        let p = Protocol::from_ron(text, 0.9).unwrap();
+        assert_eq!(p.name, "mine");
+        assert_eq!(p.cycles.len(), 4);
+        assert_eq!(p.cycles[2], sine(1.0, 50.0));
+        assert!((p.cycles[3].period_s - Speed::Fast.stride_period_s(0.9)).abs() < 1e-12);
+        let bad = text.replace("Some(1.0)", "Some(-1.0)");
+        assert!(Protocol::from_ron(&bad, 0.9)
+            .unwrap_err()
+            .contains("cycles[0]: period_s must be"));
+        let bad = text.replace("repeat: 3", "repeat: 3000000");
+        assert!(Protocol::from_ron(&bad, 0.9)
+            .unwrap_err()
+            .contains("expected 1 to 100000"));
+        let bad = text.replace("period_s: Some(1.0), ", "");
+        assert!(Protocol::from_ron(&bad, 0.9)
+            .unwrap_err()
+            .contains("a Sine cycle needs period_s"));
+        assert!(Protocol::from_ron(&text.replace("repeat", "repaet"), 0.9)
+            .unwrap_err()
+            .contains("repaet"));
     }
 
     #[test]

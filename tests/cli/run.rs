@@ -477,3 +477,36 @@ fn the_exoskeleton_needs_a_walk_and_hip_primitives() {
     .fails_with("no Θ for joint `left_hip` (the file has: knee)");
     assert!(!wd.exists("x.mcap"));
 }
+
+#[test]
+fn a_protocol_file_drives_the_pilot_and_is_attached() {
+    let wd = Workdir::new();
+    let example = repo().join("schemas/pilot_protocol.ron");
+    let r = wd
+        .run(&[
+            "run",
+            "--protocol",
+            example.to_str().unwrap(),
+            "-o",
+            "s.mcap",
+        ])
+        .ok();
+    assert!(
+        r.stderr().contains("   4* "),
+        "the change at cycle 4 is marked\n{}",
+        r.stderr()
+    );
+    let v = validate(&wd, "s.mcap");
+    assert_eq!(
+        v["metadata"]["ccp"]["protocol"].as_str(),
+        Some("slow-then-brisk")
+    );
+    assert!(v["attachments"]["protocol.ron"].is_object());
+    assert_eq!(v["channels"]["/gait/event"].as_u64(), Some(5));
+    wd.write("bad.ron", "(format_version: 1, kind: \"pilot_protocol\", name: \"x\", cycles: [(shape: Sine(offset_deg: 5.0, amplitude_deg: 50.0))])");
+    wd.run(&["run", "--protocol", "bad.ron", "-o", "x.mcap"])
+        .fails_with("bad.ron:cycles[0]: a Sine cycle needs period_s");
+    wd.run(&["run", "--protocol", "missing.ron", "-o", "x.mcap"])
+        .fails_with("missing.ron: cannot read");
+    assert!(!wd.exists("x.mcap"));
+}
