@@ -720,8 +720,14 @@ impl Pilot {
     pub fn heel_strikes(&self, t0: f64, t1: f64, mut f: impl FnMut(f64, bool, usize)) {
         let shift = 0.5 * self.protocol.cycles[0].period_s;
         let last = self.starts.len() - 1;
-        for (k, &s) in self.starts.iter().enumerate() {
-            if s > t0 && s <= t1 {
+        // Only cycle starts in (t0 − shift, t1] can give a strike in (t0, t1]: a binary search
+        // keeps this O(log n) per tick however long the protocol.
+        let first = self.starts.partition_point(|&s| s <= t0 - shift);
+        for (k, &s) in self.starts.iter().enumerate().skip(first) {
+            if s > t1 {
+                break;
+            }
+            if s > t0 {
                 f(s, false, k);
             }
             let r = s + shift;
