@@ -224,7 +224,7 @@ fn params_files_set_theta() {
 fn bad_names_list_the_valid_ones_and_write_nothing() {
     let wd = Workdir::new();
     wd.run(&["run", "--bus", "can0", "-o", "x.mcap"])
-        .fails_with("unknown bus `can0` (expected one of: sim, sim:knee)");
+        .fails_with("unknown bus `can0` (expected one of: sim, sim:knee, sim:hualex)");
     wd.run(&["run", "--controller", "pid", "-o", "x.mcap"])
         .fails_with("unknown controller `pid` (expected one of: dmp, ccp, feedback)");
     wd.run(&["run", "--protocol", "jog", "-o", "x.mcap"])
@@ -275,7 +275,7 @@ fn a_model_without_a_knee_names_what_it_has() {
     ])
     .ok();
     wd.run(&["run", "--model", "hip.ron", "-o", "x.mcap"])
-        .fails_with("hip.ron: the knee platform needs a joint `knee_flexion` (or `knee`); the model has: hip_flexion");
+        .fails_with("hip.ron: joint `knee` needs a primitive `knee_flexion` (or `knee`); the model has: hip_flexion");
     wd.run(&[
         "fit-dmp",
         "schwartz2008_free.csv",
