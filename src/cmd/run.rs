@@ -47,7 +47,7 @@ pub struct Args {
     #[arg(long)]
     pub controller: Option<String>,
     /// Pilot protocol: paper-sine, irregular, learning or learning:N (N cycles),
-    /// walk:<speed>[@terrain]*<n>,… (sim:hualex), or a FILE.ron (`kind: "pilot_protocol"`).
+    /// `walk:SPEED[@TERRAIN]*N,…` (sim:hualex), or a FILE.ron (`kind: "pilot_protocol"`).
     #[arg(long)]
     pub protocol: Option<String>,
     /// Pilot A, B or C.
