@@ -96,5 +96,98 @@ fn knee(cr: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, knee);
+fn hualex_controller() -> Controller<ccp::sim::bus::SimHualexBus> {
+    use ccp::sim::hualex::{HualexParams, HualexPlant};
+    use ccp::sim::pilot::PilotBody;
+    let body = PilotBody::parse("B").unwrap();
+    let protocol = Protocol::walk("free*100,fast*100", body.leg_length_m()).unwrap();
+    let period = protocol.cycles[0].period_s;
+    let pilot = Pilot::new(protocol, Layout::TwoLegs).unwrap();
+    let plant = HualexPlant::new(HualexParams::default(), &body, &pilot.sample(0.0));
+    let bus =
+        ccp::sim::bus::SimHualexBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 1);
+    let t: Vec<f64> = (0..=50).map(|i| period * i as f64 / 50.0).collect();
+    let y: Vec<f64> = t
+        .iter()
+        .map(|t| 0.5 - 0.45 * (std::f64::consts::TAU * t / period).cos())
+        .collect();
+    let opts = FitOptions {
+        params: Default::default(),
+        kernels: Kernels::paper(25, 2.0).unwrap(),
+        solver: Solver::Ls,
+    };
+    let model = dmp::fit(&opts, &t, &y).unwrap();
+    let theta = Theta {
+        c_k: 2.0,
+        c_d: 0.0,
+        k_p: 40.0,
+        k_d: 0.0,
+    };
+    let setups = (0..4)
+        .map(|j| JointSetup {
+            name: ["left_hip", "left_knee", "right_hip", "right_knee"][j].into(),
+            motion: Motion::new(Kind::Ccp(theta), model.clone(), MotionParams::default()).unwrap(),
+            low_level: if j % 2 == 0 {
+                LowLevelParams::hip()
+            } else {
+                LowLevelParams::default()
+            },
+            safety: if j % 2 == 0 {
+                SafetyParams::hip()
+            } else {
+                SafetyParams::default()
+            },
+            foot: if j < 2 { Foot::Left } else { Foot::Right },
+        })
+        .collect();
+    Controller::new(bus, setups).unwrap()
+}
+
+fn hualex(cr: &mut Criterion) {
+    let mut g = cr.benchmark_group("sim_hualex_one_simulated_second");
+    g.sample_size(20);
+    g.bench_function("no_logging", |b| {
+        let (mut c, mut k) = (hualex_controller(), 0u64);
+        b.iter(|| {
+            for _ in 0..1000 {
+                c.tick(k * 1_000_000);
+                k += 1;
+            }
+        })
+    });
+    g.bench_function("full_logging", |b| {
+        let names = ["left_hip", "left_knee", "right_hip", "right_knee"];
+        let header = Header {
+            pilot_truth: true,
+            ..Header::new(&names, "()")
+        };
+        let (writer, mut sink) = SessionWriter::create(
+            &header,
+            session::Output::Stream(Box::new(std::io::sink())),
+            WriterOptions::default(),
+        )
+        .unwrap();
+        let (mut c, mut k) = (hualex_controller(), 0u64);
+        b.iter(|| {
+            for _ in 0..1000 {
+                let r = c.tick(k * 1_000_000);
+                let truth = *c.bus().truth();
+                let mut pt = session::PilotTruth::new(r.t_ns);
+                for j in 0..4 {
+                    sink.push_or_wait(Record::JointState(
+                        r.joint_state(j, Some(truth.strap_torque_nm[j])),
+                    ));
+                    pt.push(j as u8, truth.pilot.angle[j], truth.pilot.velocity[j]);
+                }
+                sink.push_or_wait(Record::PilotTruth(pt));
+                k += 1;
+            }
+        });
+        drop(sink);
+        writer.finish().unwrap();
+    });
+    g.finish();
+}
+
+criterion_group!(benches, knee, hualex);
 criterion_main!(benches);
