@@ -48,6 +48,7 @@ pub mod config;
 pub mod control;
 pub mod dmp;
 pub mod gait;
+pub mod learn;
 pub mod model;
 pub mod numeric;
 pub mod session;

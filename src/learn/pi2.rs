@@ -1,0 +1,439 @@
+//! PI² — policy improvement with path integrals — for Θ = [c_k, c_d, k_p, k_d] (Sec. II-C,
+//! Table I, eqs 9–17), and its black-box variant PI^BB.
+//!
+//! # The paper's update (`pi2`)
+//! K noisy gait cycles (roll-outs) are run with Θ + ε_t, where ε_t is drawn afresh at each of
+//! the ρ normalised time steps of the cycle (Table I line 4). Each cycle's immediate costs r_t
+//! (eq 11) are averaged onto the same ρ steps. Then, per roll-out k and step i:
+//!
+//! ```text
+//! M_{i,k} = H⁻¹ G_i G_iᵀ / (G_iᵀ H⁻¹ G_i)                                   (12)
+//! S_{i,k} = Σ_{j=i}^{ρ−1} r_{j,k} + ½ Σ_{j=i}^{ρ−1} (Θ + M_{j,k} ε_{j,k})ᵀ H (Θ + M_{j,k} ε_{j,k})   (13)
+//! P_{i,k} = exp(−h (S_{i,k} − min_k S_{i,k}) / (max_k S_{i,k} − min_k S_{i,k})) / Σ_k …   (14)
+//! ΔΘ_i   = Σ_k P_{i,k} M_{i,k} ε_{i,k}                                        (15)
+//! [ΔΘ]_j = Σ_i (ρ − i) G_{j,i} [ΔΘ_i]_j / Σ_i (ρ − i) G_{j,i}                    (16)
+//! Θ ← Θ + ΔΘ
+//! ```
+//!
+//! and one noiseless cycle gives the trajectory cost R = Σ_i r_i (17).
+//!
+//! # Where the paper is ambiguous, and what we chose
+//! - **Eqs (9)–(10)** define an action a_t = G_tᵀ(Θ + ε_t), one scalar mixing four parameters of
+//!   different units. We do not form that scalar: Θ + ε_t is applied as it is (each parameter
+//!   in its own place in eqs 6–8), and G_t — n = 4 normalised Gaussians of eq (4) spaced evenly
+//!   over the ρ steps, one per parameter — serves only where PI² needs a basis: the projection
+//!   (12) and the time weighting (16), which thereby make parameter j learn mostly from the part
+//!   of the cycle where its basis function is active. This is the paper's algorithm read
+//!   literally with a per-parameter basis; [`Algorithm::PiBB`] drops the basis altogether.
+//! - **Eq (13)**'s second sum mixes indices (`… M_{t_j,k} ε_{t_j,k})ᵀ H (Θ + M_{t_i,k} ε_{t_i,k})`,
+//!   from j = i + 1). We use the standard form of Theodorou et al. (2010): the same j in both
+//!   factors, summed from j = i.
+//! - **λ** is called a discount factor (Table II: 0.9) but acts in (14) as a temperature. With
+//!   the usual normalisation of S to [0, 1] per step ("λ is set automatically", Sec. II-C), the
+//!   exponent's scale is h = 1/λ = 1.11 for the paper's λ — flat weights, slow but safe. The
+//!   common PI² choice is h = 10 (Stulp & Sigaud 2012); `temperature_h` sets it.
+//! - **H**: "a positive semidefinite weight matrix". M does not depend on a scalar H = c·I, so we
+//!   use H = c·I with c = `control_cost` (default 0: the tracking cost alone decides).
+//!
+//! # PI^BB (`pibb`)
+//! Stulp & Sigaud (2012): one constant ε_k per roll-out, total costs R_k, weights
+//! P_k = exp(−h (R_k − min R)/(max R − min R)) / Σ, and Θ ← Σ_k P_k (Θ + ε_k) — reward-weighted
+//! averaging, no basis and no time weighting. It is the better-behaved variant when the cost of
+//! a cycle depends on Θ as a whole, which it does here.
+//!
+//! # References
+//! - Theodorou, Buchli, Schaal. A generalized path integral control approach to reinforcement
+//!   learning. JMLR 11, 2010.
+//! - Stulp, Sigaud. Path integral policy improvement with covariance matrix adaptation. ICML 2012.
+
+/// Number of parameters in Θ.
+pub const N_THETA: usize = 4;
+
+/// Which update rule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algorithm {
+    /// The paper's PI² (per-step noise, eqs 12–16).
+    Pi2,
+    /// PI^BB (constant noise per roll-out, weights from total cost).
+    PiBB,
+}
+
+/// Settings of the update (Table II defaults).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Pi2Params {
+    /// ρ, normalised time steps per cycle (Table II: 50).
+    pub steps: usize,
+    /// K, noisy roll-outs per update (Table II: 4).
+    pub rollouts: usize,
+    /// h, the exponent's scale in eq (14) (1/λ with the paper's λ = 0.9).
+    pub temperature_h: f64,
+    /// c of H = c·I in eq (13).
+    pub control_cost: f64,
+}
+
+impl Default for Pi2Params {
+    fn default() -> Self {
+        Self {
+            steps: 50,
+            rollouts: 4,
+            temperature_h: 1.0 / 0.9,
+            control_cost: 0.0,
+        }
+    }
+}
+
+impl Pi2Params {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(2..=10_000).contains(&self.steps) {
+            return Err(format!(
+                "learning.steps must be 2 to 10000, got {}",
+                self.steps
+            ));
+        }
+        if !(2..=1000).contains(&self.rollouts) {
+            return Err(format!(
+                "learning.rollouts must be 2 to 1000, got {}",
+                self.rollouts
+            ));
+        }
+        if !(self.temperature_h > 0.0 && self.temperature_h.is_finite()) {
+            return Err(format!(
+                "learning.temperature_h must be a finite number > 0, got {}",
+                self.temperature_h
+            ));
+        }
+        if !(self.control_cost >= 0.0 && self.control_cost.is_finite()) {
+            return Err(format!(
+                "learning.control_cost must be a finite number ≥ 0, got {}",
+                self.control_cost
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One roll-out: the exploration and the immediate cost at each of the ρ steps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rollout {
+    /// ε at each step (constant over the steps for PI^BB).
+    pub eps: Vec<[f64; N_THETA]>,
+    /// r at each step (eq 11, averaged over the step).
+    pub cost: Vec<f64>,
+}
+
+impl Rollout {
+    /// R = Σ r (eq 17).
+    pub fn total_cost(&self) -> f64 {
+        self.cost.iter().sum()
+    }
+}
+
+/// The basis G of eq (10): `steps` rows of `N_THETA` normalised Gaussian activations, one
+/// Gaussian per parameter, centres evenly over the steps, each a standard deviation of half a
+/// spacing wide.
+pub fn basis(steps: usize) -> Vec<[f64; N_THETA]> {
+    let spacing = (steps - 1) as f64 / (N_THETA - 1) as f64;
+    let width = 0.5 * spacing;
+    (0..steps)
+        .map(|i| {
+            let mut g = [0.0; N_THETA];
+            for (j, v) in g.iter_mut().enumerate() {
+                let d = (i as f64 - j as f64 * spacing) / width;
+                *v = (-0.5 * d * d).exp();
+            }
+            let s: f64 = g.iter().sum();
+            g.iter_mut().for_each(|v| *v /= s);
+            g
+        })
+        .collect()
+}
+
+/// Normalised exponential weights of eq (14) over `costs` (uniform when all are equal).
+pub fn weights(costs: &[f64], h: f64) -> Vec<f64> {
+    let (lo, hi) = costs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &c| {
+            (a.min(c), b.max(c))
+        });
+    let span = hi - lo;
+    let raw: Vec<f64> = costs
+        .iter()
+        .map(|&c| {
+            if span > 0.0 {
+                (-h * (c - lo) / span).exp()
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let sum: f64 = raw.iter().sum();
+    raw.iter().map(|w| w / sum).collect()
+}
+
+/// Why an update could not be computed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum UpdateError {
+    /// Fewer roll-outs than two.
+    #[error("an update needs at least 2 roll-outs, got {0}")]
+    TooFewRollouts(usize),
+    /// A roll-out has the wrong number of steps.
+    #[error("roll-out {index} has {got} steps, expected {expected}")]
+    Steps {
+        /// Roll-out index.
+        index: usize,
+        /// Its steps.
+        got: usize,
+        /// ρ.
+        expected: usize,
+    },
+    /// A cost or ε is not finite.
+    #[error("roll-out {0} has a non-finite cost or exploration value")]
+    NotFinite(usize),
+}
+
+fn check(rollouts: &[Rollout], steps: usize) -> Result<(), UpdateError> {
+    if rollouts.len() < 2 {
+        return Err(UpdateError::TooFewRollouts(rollouts.len()));
+    }
+    for (k, r) in rollouts.iter().enumerate() {
+        if r.eps.len() != steps || r.cost.len() != steps {
+            return Err(UpdateError::Steps {
+                index: k,
+                got: r.cost.len().min(r.eps.len()),
+                expected: steps,
+            });
+        }
+        let finite =
+            r.cost.iter().all(|c| c.is_finite()) && r.eps.iter().flatten().all(|e| e.is_finite());
+        if !finite {
+            return Err(UpdateError::NotFinite(k));
+        }
+    }
+    Ok(())
+}
+
+/// The paper's update, eqs (12)–(16): ΔΘ from the roll-outs around `theta`.
+pub fn pi2_update(
+    theta: &[f64; N_THETA],
+    rollouts: &[Rollout],
+    p: &Pi2Params,
+) -> Result<[f64; N_THETA], UpdateError> {
+    check(rollouts, p.steps)?;
+    let rho = p.steps;
+    let g = basis(rho);
+    // M ε for every roll-out and step (H = c·I, so H⁻¹ cancels in eq 12).
+    let project = |gi: &[f64; N_THETA], e: &[f64; N_THETA]| {
+        let gg: f64 = gi.iter().map(|v| v * v).sum();
+        let ge: f64 = gi.iter().zip(e).map(|(a, b)| a * b).sum();
+        let mut out = [0.0; N_THETA];
+        for (o, gv) in out.iter_mut().zip(gi) {
+            *o = gv * ge / gg;
+        }
+        out
+    };
+    let me: Vec<Vec<[f64; N_THETA]>> = rollouts
+        .iter()
+        .map(|r| (0..rho).map(|i| project(&g[i], &r.eps[i])).collect())
+        .collect();
+    // Cost-to-go S_{i,k}, eq (13).
+    let s: Vec<Vec<f64>> = rollouts
+        .iter()
+        .zip(&me)
+        .map(|(r, m)| {
+            let mut acc = 0.0;
+            let mut out = vec![0.0; rho];
+            for i in (0..rho).rev() {
+                let ctl: f64 = theta
+                    .iter()
+                    .zip(&m[i])
+                    .map(|(t, v)| (t + v) * (t + v))
+                    .sum();
+                acc += r.cost[i] + 0.5 * p.control_cost * ctl;
+                out[i] = acc;
+            }
+            out
+        })
+        .collect();
+    // Per step: probabilities (14) and ΔΘ_i (15); then the time average (16).
+    let (mut num, mut den) = ([0.0; N_THETA], [0.0; N_THETA]);
+    for i in 0..rho {
+        let col: Vec<f64> = s.iter().map(|sk| sk[i]).collect();
+        let pk = weights(&col, p.temperature_h);
+        let mut d = [0.0; N_THETA];
+        for (k, w) in pk.iter().enumerate() {
+            for (dj, mj) in d.iter_mut().zip(&me[k][i]) {
+                *dj += w * mj;
+            }
+        }
+        let tw = (rho - i) as f64;
+        for j in 0..N_THETA {
+            num[j] += tw * g[i][j] * d[j];
+            den[j] += tw * g[i][j];
+        }
+    }
+    let mut out = [0.0; N_THETA];
+    for j in 0..N_THETA {
+        out[j] = num[j] / den[j];
+    }
+    Ok(out)
+}
+
+/// PI^BB: ΔΘ = Σ_k P_k ε_k with P_k from the total costs (ε_k is the roll-out's constant noise,
+/// its first step's ε).
+pub fn pibb_update(rollouts: &[Rollout], p: &Pi2Params) -> Result<[f64; N_THETA], UpdateError> {
+    check(rollouts, p.steps)?;
+    let totals: Vec<f64> = rollouts.iter().map(Rollout::total_cost).collect();
+    let w = weights(&totals, p.temperature_h);
+    let mut d = [0.0; N_THETA];
+    for (wk, r) in w.iter().zip(rollouts) {
+        for (dj, e) in d.iter_mut().zip(&r.eps[0]) {
+            *dj += wk * e;
+        }
+    }
+    Ok(d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    const TARGET: [f64; N_THETA] = [2.0, -1.0, 0.5, 3.0];
+
+    /// A toy task: the cost of a step is the squared distance of the step's parameters to a
+    /// target, so the optimum is known.
+    fn rollout(theta: &[f64; N_THETA], eps: Vec<[f64; N_THETA]>) -> Rollout {
+        let cost = eps
+            .iter()
+            .map(|e| {
+                (0..N_THETA)
+                    .map(|j| (theta[j] + e[j] - TARGET[j]).powi(2))
+                    .sum()
+            })
+            .collect();
+        Rollout { eps, cost }
+    }
+
+    fn distance(t: &[f64; N_THETA]) -> f64 {
+        (0..N_THETA)
+            .map(|j| (t[j] - TARGET[j]).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    #[test]
+    fn the_basis_is_normalised_and_each_parameter_owns_a_part_of_the_cycle() {
+        let g = basis(50);
+        assert!(g
+            .iter()
+            .all(|row| (row.iter().sum::<f64>() - 1.0).abs() < 1e-12));
+        // Neighbouring centres are two standard deviations apart: an end kernel holds
+        // 1/(1 + e^-2) = 0.88 of the weight at its centre, an inner one 1/(1 + 2e^-2) = 0.79.
+        assert!((g[0][0] - 1.0 / (1.0 + (-2.0f64).exp())).abs() < 1e-3 && g[49][3] > 0.85);
+        assert!(g[16][1] > 0.75 && g[33][2] > 0.75);
+    }
+
+    #[test]
+    fn weights_favour_the_cheapest_and_are_uniform_for_ties() {
+        let w = weights(&[3.0, 1.0, 2.0], 10.0);
+        assert!(w[1] > w[2] && w[2] > w[0]);
+        assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+        assert_eq!(weights(&[5.0, 5.0], 10.0), [0.5, 0.5]);
+    }
+
+    fn learn(algorithm: Algorithm, h: f64, updates: usize) -> f64 {
+        let p = Pi2Params {
+            temperature_h: h,
+            ..Pi2Params::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let noise = Normal::new(0.0, 0.5).unwrap();
+        let mut theta = [0.0; N_THETA];
+        for _ in 0..updates {
+            let rollouts: Vec<Rollout> = (0..p.rollouts)
+                .map(|_| {
+                    let eps: Vec<[f64; N_THETA]> = match algorithm {
+                        Algorithm::Pi2 => (0..p.steps)
+                            .map(|_| std::array::from_fn(|_| noise.sample(&mut rng)))
+                            .collect(),
+                        Algorithm::PiBB => {
+                            let e: [f64; N_THETA] = std::array::from_fn(|_| noise.sample(&mut rng));
+                            vec![e; p.steps]
+                        }
+                    };
+                    rollout(&theta, eps)
+                })
+                .collect();
+            let d = match algorithm {
+                Algorithm::Pi2 => pi2_update(&theta, &rollouts, &p).unwrap(),
+                Algorithm::PiBB => pibb_update(&rollouts, &p).unwrap(),
+            };
+            for j in 0..N_THETA {
+                theta[j] += d[j];
+            }
+        }
+        distance(&theta)
+    }
+
+    #[test]
+    fn pi2_moves_towards_the_optimum() {
+        let start = distance(&[0.0; N_THETA]);
+        let d = learn(Algorithm::Pi2, 10.0, 200);
+        assert!(
+            d < 0.3 * start,
+            "PI²: {d} from the optimum (started {start})"
+        );
+    }
+
+    #[test]
+    fn pibb_converges_to_the_optimum() {
+        let start = distance(&[0.0; N_THETA]);
+        let d = learn(Algorithm::PiBB, 10.0, 100);
+        assert!(
+            d < 0.15 * start,
+            "PI^BB: {d} from the optimum (started {start})"
+        );
+    }
+
+    #[test]
+    fn the_papers_temperature_learns_more_slowly_than_h_10() {
+        let paper = learn(Algorithm::PiBB, 1.0 / 0.9, 30);
+        let sharp = learn(Algorithm::PiBB, 10.0, 30);
+        assert!(sharp < paper, "h = 10: {sharp}, h = 1/0.9: {paper}");
+    }
+
+    #[test]
+    fn zero_noise_gives_no_update() {
+        let p = Pi2Params::default();
+        let r = vec![rollout(&[0.0; N_THETA], vec![[0.0; N_THETA]; 50]); 4];
+        assert_eq!(pi2_update(&[0.0; N_THETA], &r, &p).unwrap(), [0.0; N_THETA]);
+        assert_eq!(pibb_update(&r, &p).unwrap(), [0.0; N_THETA]);
+    }
+
+    #[test]
+    fn bad_rollouts_are_refused() {
+        let p = Pi2Params::default();
+        let good = rollout(&[0.0; N_THETA], vec![[0.1; N_THETA]; 50]);
+        assert_eq!(
+            pibb_update(&[good.clone()], &p),
+            Err(UpdateError::TooFewRollouts(1))
+        );
+        let mut short = good.clone();
+        short.cost.pop();
+        assert!(matches!(
+            pi2_update(&[0.0; 4], &[good.clone(), short], &p),
+            Err(UpdateError::Steps { index: 1, .. })
+        ));
+        let mut nan = good.clone();
+        nan.cost[3] = f64::NAN;
+        assert_eq!(
+            pibb_update(&[good, nan], &p),
+            Err(UpdateError::NotFinite(1))
+        );
+    }
+}
