@@ -3,3 +3,4 @@
 //! offline `learn-ccp` build on them.
 
 pub mod pi2;
+pub mod schedule;

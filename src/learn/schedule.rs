@@ -1,0 +1,483 @@
+//! The online learning schedule of one joint (Table I): K noisy gait cycles with Θ + ε, an
+//! update of Θ, one noiseless cycle whose cost R (eq 17) decides convergence, and again.
+//!
+//! Time within a cycle is normalised to ρ steps (Table II: ρ = 50) by the expected period
+//! (the previous cycle's): the tick at time t of a cycle belongs to step ⌊ρ t / T⌋ (the last
+//! step takes any overrun). A step's cost is the mean of its ticks' immediate costs (eq 11); a
+//! step that got no tick (a cycle shorter than expected) takes its predecessor's mean. The
+//! first cycle (before the first heel strike) is a warm-up: the DMP is not yet fitted to the
+//! pilot, so its costs say nothing about Θ.
+//!
+//! Exploration ε ~ N(0, diag σ²): `pi2` draws it afresh at every step, `pibb` once per cycle;
+//! σ decays by `sigma_decay` after every update. After an update Θ is clamped to the bounds
+//! (default: every component ≥ 0, since negative products c·k feed back positively and
+//! saturate the motor). Convergence (Table I line 14): the mean of the last three evaluations
+//! within `tolerance` (relative) of the best, or R < η (η = 10, Sec. III-B2) — learning then
+//! stops and Θ stays (noiseless cycles continue).
+//!
+//! [`Learner::tick`] does not allocate; [`Learner::heel_strike`] computes the update (a few
+//! thousand flops) and allocates only when it records an update.
+
+use super::pi2::{pi2_update, pibb_update, Algorithm, Pi2Params, Rollout, N_THETA};
+use crate::control::primitive::Theta;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// Settings of the learning schedule.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnParams {
+    /// `pi2` (the paper's) or `pibb`.
+    pub algorithm: Algorithm,
+    /// ρ, K, h, H of the update.
+    pub update: Pi2Params,
+    /// Exploration standard deviation of [c_k, c_d, k_p, k_d].
+    pub sigma: [f64; N_THETA],
+    /// σ is multiplied by this after every update.
+    pub sigma_decay: f64,
+    /// Lower bounds of Θ.
+    pub theta_min: [f64; N_THETA],
+    /// Upper bounds of Θ.
+    pub theta_max: [f64; N_THETA],
+    /// η: an evaluation with R below it ends learning (Sec. III-B2).
+    pub eta: f64,
+    /// Relative tolerance of "the last three evaluations are at the best".
+    pub tolerance: f64,
+}
+
+impl Default for LearnParams {
+    fn default() -> Self {
+        Self {
+            algorithm: Algorithm::Pi2,
+            update: Pi2Params::default(),
+            sigma: [0.5, 0.1, 10.0, 0.5],
+            sigma_decay: 0.98,
+            theta_min: [0.0; N_THETA],
+            theta_max: [10.0, 5.0, 200.0, 20.0],
+            eta: 10.0,
+            tolerance: 0.05,
+        }
+    }
+}
+
+impl LearnParams {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), String> {
+        self.update.validate()?;
+        for j in 0..N_THETA {
+            let (s, lo, hi) = (self.sigma[j], self.theta_min[j], self.theta_max[j]);
+            if !(s >= 0.0 && s.is_finite()) {
+                return Err(format!(
+                    "learning.sigma[{j}] must be a finite number ≥ 0, got {s}"
+                ));
+            }
+            if !(lo <= hi && lo.is_finite() && hi.is_finite()) {
+                return Err(format!(
+                    "learning.theta_min[{j}] ({lo}) must be finite and ≤ theta_max[{j}] ({hi})"
+                ));
+            }
+        }
+        if !(self.sigma_decay > 0.0 && self.sigma_decay <= 1.0) {
+            return Err(format!(
+                "learning.sigma_decay must be in (0, 1], got {}",
+                self.sigma_decay
+            ));
+        }
+        if !(self.eta >= 0.0
+            && self.tolerance >= 0.0
+            && self.eta.is_finite()
+            && self.tolerance.is_finite())
+        {
+            return Err("learning.eta and learning.tolerance must be finite numbers ≥ 0".into());
+        }
+        Ok(())
+    }
+}
+
+/// What kind of cycle is running.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CycleKind {
+    /// Before the first heel strike.
+    WarmUp,
+    /// Noisy roll-out k (0-based).
+    Noisy(usize),
+    /// The noiseless evaluation.
+    Noiseless,
+}
+
+/// A finished cycle, for logging (`/ccp/rollout`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CycleRecord {
+    /// Its kind.
+    pub kind: CycleKind,
+    /// Θ around which it explored.
+    pub theta: [f64; N_THETA],
+    /// ε per step.
+    pub eps: Vec<[f64; N_THETA]>,
+    /// r per step.
+    pub cost: Vec<f64>,
+    /// R = Σ r.
+    pub total: f64,
+}
+
+/// An update of Θ, for logging (`/ccp/update`) and the Θ file's history.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UpdateRecord {
+    /// Update number, from 1.
+    pub iteration: usize,
+    /// Θ before.
+    pub before: [f64; N_THETA],
+    /// Θ after (clamped to the bounds).
+    pub after: [f64; N_THETA],
+    /// R of the noiseless cycle that followed (filled in when it ends).
+    pub eval_cost: Option<f64>,
+}
+
+/// The schedule of one joint.
+#[derive(Debug, Clone)]
+pub struct Learner {
+    params: LearnParams,
+    theta: [f64; N_THETA],
+    sigma: [f64; N_THETA],
+    rng: ChaCha8Rng,
+    kind: CycleKind,
+    eps: Vec<[f64; N_THETA]>,
+    sum: Vec<f64>,
+    count: Vec<u32>,
+    rollouts: Vec<Rollout>,
+    t_in_cycle: f64,
+    period_s: f64,
+    dt_s: f64,
+    history: Vec<UpdateRecord>,
+    evals: Vec<f64>,
+    converged: bool,
+}
+
+fn to_array(t: &Theta) -> [f64; N_THETA] {
+    [t.c_k, t.c_d, t.k_p, t.k_d]
+}
+
+fn to_theta(a: &[f64; N_THETA]) -> Theta {
+    Theta {
+        c_k: a[0],
+        c_d: a[1],
+        k_p: a[2],
+        k_d: a[3],
+    }
+}
+
+impl Learner {
+    /// A learner starting from Θ, with control period `dt_s` and expected first period.
+    pub fn new(params: LearnParams, start: Theta, dt_s: f64, period_s: f64, seed: u64) -> Self {
+        let rho = params.update.steps;
+        Self {
+            params,
+            theta: to_array(&start),
+            sigma: params.sigma,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            kind: CycleKind::WarmUp,
+            eps: vec![[0.0; N_THETA]; rho],
+            sum: vec![0.0; rho],
+            count: vec![0; rho],
+            rollouts: Vec::with_capacity(params.update.rollouts),
+            t_in_cycle: 0.0,
+            period_s,
+            dt_s,
+            history: Vec::new(),
+            evals: Vec::new(),
+            converged: false,
+        }
+    }
+
+    /// The current Θ (without exploration).
+    pub fn theta(&self) -> Theta {
+        to_theta(&self.theta)
+    }
+
+    /// The running cycle's kind.
+    pub fn kind(&self) -> CycleKind {
+        self.kind
+    }
+
+    /// Whether learning has converged.
+    pub fn converged(&self) -> bool {
+        self.converged
+    }
+
+    /// Updates so far.
+    pub fn history(&self) -> &[UpdateRecord] {
+        &self.history
+    }
+
+    /// R of every noiseless evaluation so far.
+    pub fn evaluations(&self) -> &[f64] {
+        &self.evals
+    }
+
+    fn step_index(&self) -> usize {
+        let rho = self.params.update.steps;
+        ((self.t_in_cycle / self.period_s * rho as f64) as usize).min(rho - 1)
+    }
+
+    /// The Θ (+ ε) to use in this tick.
+    pub fn tick_theta(&self) -> Theta {
+        match self.kind {
+            CycleKind::Noisy(_) => {
+                let e = &self.eps[self.step_index()];
+                to_theta(&std::array::from_fn(|j| self.theta[j] + e[j]))
+            }
+            _ => to_theta(&self.theta),
+        }
+    }
+
+    /// Records this tick's immediate cost and advances time. Allocation-free.
+    pub fn tick(&mut self, cost: f64) {
+        let i = self.step_index();
+        if cost.is_finite() {
+            self.sum[i] += cost;
+            self.count[i] += 1;
+        }
+        self.t_in_cycle += self.dt_s;
+    }
+
+    /// A heel strike ends the cycle: returns what it was (none for the warm-up) and the update
+    /// it completed, if any, and starts the next cycle.
+    pub fn heel_strike(&mut self) -> (Option<CycleRecord>, Option<UpdateRecord>) {
+        let period = self.t_in_cycle;
+        let cost = self.step_costs();
+        let kind = self.kind;
+        let record = (kind != CycleKind::WarmUp).then(|| CycleRecord {
+            kind,
+            theta: self.theta,
+            eps: self.eps.clone(),
+            total: cost.iter().sum(),
+            cost: cost.clone(),
+        });
+        let mut update = None;
+        match kind {
+            CycleKind::WarmUp => self.kind = self.first_kind(),
+            CycleKind::Noisy(k) => {
+                self.rollouts.push(Rollout {
+                    eps: self.eps.clone(),
+                    cost,
+                });
+                if k + 1 < self.params.update.rollouts {
+                    self.kind = CycleKind::Noisy(k + 1);
+                } else {
+                    update = self.update();
+                    self.kind = CycleKind::Noiseless;
+                }
+            }
+            CycleKind::Noiseless => {
+                let r: f64 = cost.iter().sum();
+                self.evals.push(r);
+                if let Some(last) = self.history.last_mut() {
+                    last.eval_cost = Some(r);
+                }
+                self.converged = self.converged || self.check_converged();
+                self.kind = self.first_kind();
+            }
+        }
+        if period > 0.0 {
+            self.period_s = period;
+        }
+        self.start_cycle();
+        (record, update)
+    }
+
+    fn first_kind(&self) -> CycleKind {
+        if self.converged {
+            CycleKind::Noiseless
+        } else {
+            CycleKind::Noisy(0)
+        }
+    }
+
+    fn step_costs(&self) -> Vec<f64> {
+        let mut out = Vec::with_capacity(self.sum.len());
+        let mut prev = 0.0;
+        for (s, &n) in self.sum.iter().zip(&self.count) {
+            let v = if n > 0 { s / n as f64 } else { prev };
+            out.push(v);
+            prev = v;
+        }
+        out
+    }
+
+    fn update(&mut self) -> Option<UpdateRecord> {
+        let p = &self.params;
+        let delta = match p.algorithm {
+            Algorithm::Pi2 => pi2_update(&self.theta, &self.rollouts, &p.update),
+            Algorithm::PiBB => pibb_update(&self.rollouts, &p.update),
+        };
+        self.rollouts.clear();
+        let delta = delta.ok()?;
+        let before = self.theta;
+        for j in 0..N_THETA {
+            self.theta[j] = (self.theta[j] + delta[j]).clamp(p.theta_min[j], p.theta_max[j]);
+            self.sigma[j] *= p.sigma_decay;
+        }
+        let rec = UpdateRecord {
+            iteration: self.history.len() + 1,
+            before,
+            after: self.theta,
+            eval_cost: None,
+        };
+        self.history.push(rec);
+        Some(rec)
+    }
+
+    fn check_converged(&self) -> bool {
+        let Some(&last) = self.evals.last() else {
+            return false;
+        };
+        if last < self.params.eta {
+            return true;
+        }
+        if self.evals.len() < 3 {
+            return false;
+        }
+        let best = self.evals.iter().copied().fold(f64::INFINITY, f64::min);
+        let recent = self.evals[self.evals.len() - 3..].iter().sum::<f64>() / 3.0;
+        recent <= best * (1.0 + self.params.tolerance)
+    }
+
+    fn start_cycle(&mut self) {
+        self.t_in_cycle = 0.0;
+        self.sum.iter_mut().for_each(|s| *s = 0.0);
+        self.count.iter_mut().for_each(|c| *c = 0);
+        let sigma = self.sigma;
+        let rng = &mut self.rng;
+        let mut draw = || -> [f64; N_THETA] {
+            std::array::from_fn(|j| {
+                let z: f64 = StandardNormal.sample(rng);
+                sigma[j] * z
+            })
+        };
+        match (self.kind, self.params.algorithm) {
+            (CycleKind::Noisy(_), Algorithm::Pi2) => self.eps.iter_mut().for_each(|e| *e = draw()),
+            (CycleKind::Noisy(_), Algorithm::PiBB) => {
+                let e = draw();
+                self.eps.iter_mut().for_each(|x| *x = e);
+            }
+            _ => self.eps.iter_mut().for_each(|x| *x = [0.0; N_THETA]),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A stand-in for a walk: the immediate cost is the squared distance of the tick's Θ from
+    /// a target, so the learner's path can be checked exactly.
+    fn walk(l: &mut Learner, cycles: usize, target: [f64; 4]) {
+        for _ in 0..cycles {
+            for _ in 0..1000 {
+                let t = l.tick_theta();
+                let a = [t.c_k, t.c_d, t.k_p, t.k_d];
+                let c: f64 = (0..4)
+                    .map(|j| ((a[j] - target[j]) / (j as f64 + 1.0)).powi(2))
+                    .sum();
+                l.tick(c);
+            }
+            l.heel_strike();
+        }
+    }
+
+    #[test]
+    fn the_schedule_is_warm_up_then_k_noisy_then_one_noiseless() {
+        let mut l = Learner::new(LearnParams::default(), Theta::default(), 0.001, 1.0, 1);
+        assert_eq!(l.kind(), CycleKind::WarmUp);
+        let mut kinds = Vec::new();
+        for _ in 0..11 {
+            l.tick(1.0);
+            let (rec, _) = l.heel_strike();
+            kinds.push(rec.map(|r| r.kind));
+        }
+        use CycleKind::*;
+        assert_eq!(kinds[0], None);
+        assert_eq!(
+            &kinds[1..6],
+            &[
+                Some(Noisy(0)),
+                Some(Noisy(1)),
+                Some(Noisy(2)),
+                Some(Noisy(3)),
+                Some(Noiseless)
+            ]
+        );
+        assert_eq!(l.history().len(), 2);
+    }
+
+    #[test]
+    fn learning_lowers_the_evaluated_cost_and_respects_the_bounds() {
+        for algorithm in [Algorithm::Pi2, Algorithm::PiBB] {
+            // h = 10 (the common PI² choice); the paper's h = 1/λ = 1.11 learns this task
+            // too, but slowly (16621 → 14180 over 40 updates for pi2).
+            let update = Pi2Params {
+                temperature_h: 10.0,
+                ..Pi2Params::default()
+            };
+            let p = LearnParams {
+                algorithm,
+                update,
+                sigma: [0.5, 0.5, 5.0, 0.5],
+                sigma_decay: 1.0,
+                eta: 0.0,
+                tolerance: 0.0,
+                ..LearnParams::default()
+            };
+            let mut l = Learner::new(
+                p,
+                Theta {
+                    c_k: 0.5,
+                    c_d: 0.5,
+                    k_p: 5.0,
+                    k_d: 0.5,
+                },
+                0.001,
+                1.0,
+                2,
+            );
+            walk(&mut l, 1 + 5 * 40, [3.0, 1.0, 60.0, 2.0]);
+            let e = l.evaluations();
+            assert_eq!(e.len(), 40);
+            assert!(e[39] < 0.5 * e[0], "{algorithm:?}: {} → {}", e[0], e[39]);
+            for u in l.history() {
+                for j in 0..4 {
+                    assert!(u.after[j] >= p.theta_min[j] && u.after[j] <= p.theta_max[j]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_cost_below_eta_ends_learning() {
+        let p = LearnParams {
+            eta: 1e9,
+            ..LearnParams::default()
+        };
+        let mut l = Learner::new(p, Theta::default(), 0.001, 1.0, 3);
+        walk(&mut l, 1 + 5 + 3, [1.0, 1.0, 1.0, 1.0]);
+        assert!(l.converged());
+        assert_eq!(l.history().len(), 1, "no update after convergence");
+        assert_eq!(l.kind(), CycleKind::Noiseless);
+    }
+
+    #[test]
+    fn ticking_does_not_need_the_period_to_match() {
+        // A cycle twice as long as expected puts its second half into the last step; a short
+        // one leaves the last steps to copy their predecessor.
+        let mut l = Learner::new(LearnParams::default(), Theta::default(), 0.001, 1.0, 4);
+        l.heel_strike();
+        for k in 0..400 {
+            l.tick(k as f64);
+        }
+        let (rec, _) = l.heel_strike();
+        let c = rec.unwrap().cost;
+        assert_eq!(c.len(), 50);
+        assert!(c[19] > 0.0 && c[20] == c[19] && c[49] == c[19], "{c:?}");
+    }
+}
