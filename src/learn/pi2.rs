@@ -420,7 +420,7 @@ mod tests {
         let p = Pi2Params::default();
         let good = rollout(&[0.0; N_THETA], vec![[0.1; N_THETA]; 50]);
         assert_eq!(
-            pibb_update(&[good.clone()], &p),
+            pibb_update(std::slice::from_ref(&good), &p),
             Err(UpdateError::TooFewRollouts(1))
         );
         let mut short = good.clone();

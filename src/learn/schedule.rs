@@ -314,8 +314,8 @@ impl Learner {
         self.rollouts.clear();
         let delta = delta.ok()?;
         let before = self.theta;
-        for j in 0..N_THETA {
-            self.theta[j] = (self.theta[j] + delta[j]).clamp(p.theta_min[j], p.theta_max[j]);
+        for (j, d) in delta.iter().enumerate() {
+            self.theta[j] = (self.theta[j] + d).clamp(p.theta_min[j], p.theta_max[j]);
             self.sigma[j] *= p.sigma_decay;
         }
         let rec = UpdateRecord {
