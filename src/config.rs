@@ -8,6 +8,7 @@
 use crate::control::lowlevel::LowLevelParams;
 use crate::control::primitive::{MotionParams, Theta};
 use crate::control::safety::SafetyParams;
+use crate::learn::schedule::LearnParams;
 use crate::sim::hualex::HualexParams;
 use crate::sim::knee::KneeParams;
 use crate::sim::sensors::SensorParams;
@@ -65,6 +66,8 @@ pub struct RunConfig {
     pub hip_low_level: LowLevelParams,
     /// Safety limits of the exoskeleton's hips.
     pub hip_safety: SafetyParams,
+    /// Online learning of Θ (`run --learn`).
+    pub learning: LearnParams,
 }
 
 impl Default for RunConfig {
@@ -94,6 +97,7 @@ impl Default for RunConfig {
             safety: SafetyParams::default(),
             hip_low_level: LowLevelParams::hip(),
             hip_safety: SafetyParams::hip(),
+            learning: LearnParams::default(),
         }
     }
 }
@@ -182,6 +186,28 @@ const COMMENTS: &[(&str, &str)] = &[
     ),
     ("hip_low_level", "the exoskeleton hips' low level"),
     ("hip_safety", "the exoskeleton hips' limits"),
+    (
+        "learning",
+        "online learning of Θ with --learn (learn::schedule, Table I)",
+    ),
+    ("algorithm", "pi2 (the paper's, eqs 12-16) or pibb"),
+    ("update", "the update rule's settings (learn::pi2)"),
+    ("steps", "ρ: normalised time steps per cycle (Table II: 50)"),
+    ("rollouts", "K: noisy cycles per update (Table II: 4)"),
+    (
+        "temperature_h",
+        "h of eq (14); 1/λ with the paper's λ = 0.9",
+    ),
+    ("control_cost", "c of H = c·I in eq (13)"),
+    ("sigma", "exploration SD of [c_k, c_d, k_p, k_d]"),
+    ("sigma_decay", "σ is multiplied by this after each update"),
+    ("theta_min", "lower bounds of Θ"),
+    ("theta_max", "upper bounds of Θ"),
+    ("eta", "η: an evaluation with R below it ends learning"),
+    (
+        "tolerance",
+        "converged when the last 3 evaluations are within this of the best",
+    ),
     ("sensors", "sensor imperfections (sim::sensors)"),
     (
         "encoder_counts_per_rev",
@@ -282,6 +308,7 @@ impl RunConfig {
         self.safety.validate("knee")?;
         self.hip_low_level.validate("hip")?;
         self.hip_safety.validate("hip")?;
+        self.learning.validate()?;
         for (n, v) in [
             ("derivative_filter_s", self.motion.derivative_filter_s),
             ("max_cycle_s", self.motion.max_cycle_s),

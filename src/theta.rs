@@ -27,6 +27,12 @@ pub struct ParamsFile {
     /// Free text: where these values come from.
     #[serde(default)]
     pub note: String,
+    /// The update rule that learned them (`pi2`, `pibb`), if learned.
+    #[serde(default)]
+    pub algorithm: Option<String>,
+    /// Per joint, the trajectory cost R (eq 17) of every noiseless evaluation while learning.
+    #[serde(default)]
+    pub history: BTreeMap<String, Vec<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -103,6 +109,8 @@ mod tests {
             kind: KIND.into(),
             joints,
             note: "hand-set".into(),
+            algorithm: None,
+            history: BTreeMap::new(),
         }
     }
 

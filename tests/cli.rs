@@ -7,6 +7,8 @@ mod common;
 mod bad_input;
 #[path = "cli/fit_dmp.rs"]
 mod fit_dmp;
+#[path = "cli/learn.rs"]
+mod learn;
 #[path = "cli/rollout.rs"]
 mod rollout;
 #[path = "cli/run.rs"]

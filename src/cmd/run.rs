@@ -16,8 +16,10 @@ use crate::control::runner::{Controller, JointSetup, TickReport};
 use crate::control::tap::Tap;
 use crate::dmp::{self, Dmp, FitOptions, Kernels, Solver};
 use crate::gait::conditions::Speed;
+use crate::learn::pi2::Algorithm;
+use crate::learn::schedule::{CycleKind, LearnParams, Learner};
 use crate::model::ModelFile;
-use crate::session::{self, Header, Record, SessionWriter, WriterOptions};
+use crate::session::{self, schema, Header, Record, SessionWriter, WriterOptions};
 use crate::sim::bus::{Plant, SimBus};
 use crate::sim::hualex::HualexPlant;
 use crate::sim::knee::KneePlant;
@@ -68,6 +70,16 @@ pub struct Args {
     /// Also record every CAN frame on /can/frames.
     #[arg(long)]
     pub log_can: bool,
+    /// Learn Θ online during the walk (PI², Table I); needs the ccp controller (the default
+    /// with --learn).
+    #[arg(long)]
+    pub learn: bool,
+    /// Update rule with --learn: pi2 (the paper's) or pibb.
+    #[arg(long, value_name = "pi2|pibb")]
+    pub algorithm: Option<String>,
+    /// Write the learned Θ here (`kind: "ccp_params"`), atomically, at the end of the run.
+    #[arg(long, value_name = "THETA.ron")]
+    pub params_out: Option<PathBuf>,
     /// Print the full configuration (defaults, --config and flags merged) as commented RON and exit.
     #[arg(long)]
     pub print_config: bool,
@@ -152,6 +164,23 @@ pub fn run(args: &Args) -> Result<()> {
             data: p.into_bytes(),
         });
     }
+    let learning = if args.learn {
+        header.json_channels.push(session::JsonChannel::new(
+            schema::CCP_ROLLOUT_TOPIC,
+            &schema::CCP_ROLLOUT,
+        ));
+        header.json_channels.push(session::JsonChannel::new(
+            schema::CCP_UPDATE_TOPIC,
+            &schema::CCP_UPDATE,
+        ));
+        let out = super::io::Output::create(args.params_out.as_deref(), &[])?;
+        Some((config.learning, args.params_out.is_some().then_some(out)))
+    } else {
+        if args.params_out.is_some() {
+            bail!("--params-out is written by --learn; add --learn");
+        }
+        None
+    };
     let options = if config.clock == "wall" {
         WriterOptions::realtime()
     } else {
@@ -183,13 +212,38 @@ pub fn run(args: &Args) -> Result<()> {
     if hualex {
         let plant = HualexPlant::new(config.hualex, &body, &start);
         let bus = SimBus::new(plant, pilot, &config.sensors, dt_ns, config.seed);
-        execute(bus, setups, sink, writer, output, dt_ns, wall, args.log_can)
+        execute(
+            bus,
+            setups,
+            sink,
+            writer,
+            output,
+            dt_ns,
+            wall,
+            args.log_can,
+            learning,
+            config.seed,
+        )
     } else {
         let plant = KneePlant::new(config.knee, start.angle[0]);
         let bus = SimBus::new(plant, pilot, &config.sensors, dt_ns, config.seed);
-        execute(bus, setups, sink, writer, output, dt_ns, wall, args.log_can)
+        execute(
+            bus,
+            setups,
+            sink,
+            writer,
+            output,
+            dt_ns,
+            wall,
+            args.log_can,
+            learning,
+            config.seed,
+        )
     }
 }
+
+/// Learning settings and where the learned Θ goes.
+type Learning = Option<(LearnParams, Option<super::io::Output>)>;
 
 /// Runs the loop over a simulated plant, finishes the session, prints the summary.
 #[allow(clippy::too_many_arguments)]
@@ -202,14 +256,39 @@ fn execute<P: Plant>(
     dt_ns: u64,
     wall: bool,
     log_can: bool,
+    learning: Learning,
+    seed: u64,
 ) -> Result<()> {
     let duration_ns = (bus.pilot().duration_s() * 1e9).round() as u64;
+    let period = bus.pilot().protocol().cycles[0].period_s;
+    let (learn_params, params_out) = match learning {
+        Some((p, out)) => (Some(p), out),
+        None => (None, None),
+    };
+    let learners = match learn_params {
+        Some(p) => setups
+            .iter()
+            .enumerate()
+            .map(|(j, s)| {
+                let start = match s.motion.kind() {
+                    Kind::Ccp(t) => t,
+                    _ => Theta::default(),
+                };
+                let dt = dt_ns as f64 * 1e-9;
+                Learner::new(p, start, dt, period, seed ^ (0x1ea7_0000 + j as u64))
+            })
+            .collect(),
+        None => Vec::new(),
+    };
     let controller = Controller::new(Tap::new(bus, log_can), setups).map_err(|e| anyhow!(e))?;
     let mut run = Loop {
         controller,
         sink,
         summary: Summary::new(),
         wall,
+        learners,
+        json: writer.json_sink(),
+        algorithm: learn_params.map(|p| p.algorithm),
     };
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
@@ -230,6 +309,10 @@ fn execute<P: Plant>(
         stats.dropped.total() + dropped_tap,
         interrupted,
     );
+    run.print_learning();
+    if let Some(out) = params_out {
+        out.commit(run.params_file().to_ron().as_bytes())?;
+    }
     if let Some((t, reason)) = run.controller.safe_reason() {
         return Err(SafeStateExit(format!("{reason} at t = {:.3} s", t as f64 * 1e-9)).into());
     }
@@ -333,6 +416,24 @@ fn configuration(args: &Args) -> Result<RunConfig> {
     }
     if let Some(r) = args.rate {
         c.rate_hz = r;
+    }
+    if args.learn {
+        match &args.controller {
+            Some(other) if other != "ccp" => {
+                bail!("--learn learns the CCP's Θ: it needs --controller ccp, not `{other}`")
+            }
+            _ => c.controller = "ccp".into(),
+        }
+    }
+    if let Some(a) = &args.algorithm {
+        if !args.learn {
+            bail!("--algorithm chooses the update rule of --learn; add --learn");
+        }
+        c.learning.algorithm = match a.as_str() {
+            "pi2" => Algorithm::Pi2,
+            "pibb" => Algorithm::PiBB,
+            other => bail!("--algorithm: unknown update rule `{other}` (expected pi2, pibb)"),
+        };
     }
     c.motion.dt_s = 1.0 / c.rate_hz;
     c.validate().map_err(|e| match &args.config {
@@ -485,6 +586,9 @@ fn progress_bar(ticks: u64) -> indicatif::ProgressBar {
 }
 
 struct Loop<P: Plant> {
+    learners: Vec<Learner>,
+    json: session::JsonSink,
+    algorithm: Option<Algorithm>,
     controller: Controller<Tap<SimBus<P>>>,
     sink: session::SessionSink,
     summary: Summary,
@@ -512,13 +616,103 @@ impl<P: Plant> Loop<P> {
                     std::thread::sleep(wait);
                 }
             }
+            for (j, l) in self.learners.iter().enumerate() {
+                self.controller.motion_mut(j).set_theta(l.tick_theta());
+            }
             let report = self.controller.tick(t_ns);
+            self.learn(&report);
             self.log(&report);
             if k % 1024 == 0 {
                 progress.set_position(k);
             }
         }
         false
+    }
+
+    /// Feeds each joint's learner its tick cost; at a heel strike, finishes the cycle and logs
+    /// the roll-out and any update.
+    fn learn(&mut self, r: &TickReport) {
+        for j in 0..self.learners.len() {
+            let tick = &r.joints[j];
+            if tick.heel_strike {
+                let (rec, upd) = self.learners[j].heel_strike();
+                let name = self
+                    .controller
+                    .joint_names()
+                    .nth(j)
+                    .unwrap_or("?")
+                    .to_string();
+                if let Some(rec) = rec {
+                    let (kind, index) = match rec.kind {
+                        CycleKind::Noisy(k) => ("noisy", k),
+                        _ => ("noiseless", 0),
+                    };
+                    let v = serde_json::json!({
+                        "t_ns": r.t_ns, "joint": name, "kind": kind, "index": index,
+                        "theta": rec.theta, "eps": rec.eps, "cost": rec.cost, "total": rec.total,
+                    });
+                    let _ = self.json.log(schema::CCP_ROLLOUT_TOPIC, r.t_ns, v);
+                }
+                if let Some(u) = upd {
+                    let alg = match self.algorithm {
+                        Some(Algorithm::PiBB) => "pibb",
+                        _ => "pi2",
+                    };
+                    let v = serde_json::json!({
+                        "t_ns": r.t_ns, "joint": name, "iteration": u.iteration, "algorithm": alg,
+                        "theta_before": u.before, "theta_after": u.after,
+                    });
+                    let _ = self.json.log(schema::CCP_UPDATE_TOPIC, r.t_ns, v);
+                }
+            }
+            self.learners[j].tick(tick.cost);
+        }
+    }
+
+    fn print_learning(&self) {
+        for (j, l) in self.learners.iter().enumerate() {
+            let name = self.controller.joint_names().nth(j).unwrap_or("?");
+            let t = l.theta();
+            let e = l.evaluations();
+            let first = e.first().map_or("-".to_string(), |v| format!("{v:.1}"));
+            let last = e.last().map_or("-".to_string(), |v| format!("{v:.1}"));
+            eprintln!(
+                "{name}: learned Θ = [c_k {:.4}, c_d {:.4}, k_p {:.4}, k_d {:.4}] after {} updates; R {first} → {last}{}",
+                t.c_k,
+                t.c_d,
+                t.k_p,
+                t.k_d,
+                l.history().len(),
+                if l.converged() { " (converged)" } else { "" }
+            );
+        }
+    }
+
+    fn params_file(&self) -> ParamsFile {
+        let mut joints = std::collections::BTreeMap::new();
+        let mut history = std::collections::BTreeMap::new();
+        for (j, l) in self.learners.iter().enumerate() {
+            let name = self
+                .controller
+                .joint_names()
+                .nth(j)
+                .unwrap_or("?")
+                .to_string();
+            joints.insert(name.clone(), l.theta());
+            history.insert(name, l.evaluations().to_vec());
+        }
+        let alg = match self.algorithm {
+            Some(Algorithm::PiBB) => "pibb",
+            _ => "pi2",
+        };
+        ParamsFile {
+            format_version: crate::theta::FORMAT_VERSION,
+            kind: crate::theta::KIND.into(),
+            joints,
+            note: format!("learned online by `ccp run --learn` ({alg})"),
+            algorithm: Some(alg.into()),
+            history,
+        }
     }
 
     fn push(&mut self, r: Record) {

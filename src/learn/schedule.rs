@@ -9,9 +9,9 @@
 //! pilot, so its costs say nothing about Θ.
 //!
 //! Exploration ε ~ N(0, diag σ²): `pi2` draws it afresh at every step, `pibb` once per cycle;
-//! σ decays by `sigma_decay` after every update. After an update Θ is clamped to the bounds
-//! (default: every component ≥ 0, since negative products c·k feed back positively and
-//! saturate the motor). Convergence (Table I line 14): the mean of the last three evaluations
+//! σ decays by `sigma_decay` after every update. Θ after an update, and Θ + ε while exploring,
+//! are clamped to the bounds (default: every component ≥ 0, since negative products c·k feed
+//! back positively and saturate the motor). Convergence (Table I line 14): the mean of the last three evaluations
 //! within `tolerance` (relative) of the best, or R < η (η = 10, Sec. III-B2) — learning then
 //! stops and Θ stays (noiseless cycles continue).
 //!
@@ -347,12 +347,15 @@ impl Learner {
         self.t_in_cycle = 0.0;
         self.sum.iter_mut().for_each(|s| *s = 0.0);
         self.count.iter_mut().for_each(|c| *c = 0);
-        let sigma = self.sigma;
+        let (sigma, theta) = (self.sigma, self.theta);
+        let (lo, hi) = (self.params.theta_min, self.params.theta_max);
         let rng = &mut self.rng;
+        // Explored values respect the bounds too (a negative c·k explored for one cycle feeds
+        // back positively just the same); ε is the clamped offset, which the update then uses.
         let mut draw = || -> [f64; N_THETA] {
             std::array::from_fn(|j| {
                 let z: f64 = StandardNormal.sample(rng);
-                sigma[j] * z
+                (theta[j] + sigma[j] * z).clamp(lo[j], hi[j]) - theta[j]
             })
         };
         match (self.kind, self.params.algorithm) {

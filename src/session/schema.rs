@@ -71,7 +71,31 @@ pub const LOG: SchemaDef = SchemaDef {
 };
 
 /// Every schema this toolkit writes and reads.
-pub const CATALOGUE: &[&SchemaDef] = &[&JOINT_STATE, &GAIT_EVENT, &PILOT_TRUTH, &CAN_FRAME, &LOG];
+/// `/ccp/rollout`: a cycle of the learning schedule.
+pub const CCP_ROLLOUT: SchemaDef = SchemaDef {
+    name: "ccp.Rollout",
+    file: "ccp_rollout.json",
+    text: include_str!("../../schemas/session/ccp_rollout.json"),
+    kind: None,
+};
+
+/// `/ccp/update`: an update of Θ.
+pub const CCP_UPDATE: SchemaDef = SchemaDef {
+    name: "ccp.Update",
+    file: "ccp_update.json",
+    text: include_str!("../../schemas/session/ccp_update.json"),
+    kind: None,
+};
+
+pub const CATALOGUE: &[&SchemaDef] = &[
+    &JOINT_STATE,
+    &GAIT_EVENT,
+    &PILOT_TRUTH,
+    &CAN_FRAME,
+    &LOG,
+    &CCP_ROLLOUT,
+    &CCP_UPDATE,
+];
 
 /// The schema of a realtime record kind.
 pub const fn for_kind(kind: RecordKind) -> &'static SchemaDef {
@@ -96,6 +120,10 @@ pub const PILOT_TRUTH_TOPIC: &str = "/pilot/truth";
 pub const CAN_FRAME_TOPIC: &str = "/can/frames";
 /// Topic of the event log ([`LOG`]).
 pub const LOG_TOPIC: &str = "/session/log";
+/// Topic of the learning roll-outs.
+pub const CCP_ROLLOUT_TOPIC: &str = "/ccp/rollout";
+/// Topic of the updates of Θ.
+pub const CCP_UPDATE_TOPIC: &str = "/ccp/update";
 
 /// Topic of a joint's states.
 pub fn joint_topic(joint: &str) -> String {

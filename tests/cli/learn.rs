@@ -1,0 +1,118 @@
+//! `ccp run --learn`: online PI² on the knee platform, its log channels and its Θ file.
+
+use crate::common::{repo, run_python, Workdir};
+
+fn validate(wd: &Workdir, name: &str) -> serde_json::Value {
+    let out = run_python(
+        "validate_session.py",
+        &[
+            wd.path(name).as_os_str(),
+            repo().join("schemas/session").as_os_str(),
+        ],
+    );
+    serde_json::from_str(out.lines().last().unwrap()).unwrap()
+}
+
+#[test]
+fn online_learning_logs_every_rollout_and_update_and_writes_the_learned_theta() {
+    let wd = Workdir::new();
+    let args = [
+        "run",
+        "--learn",
+        "--protocol",
+        "learning:32",
+        "--params-out",
+        "theta.ron",
+        "-o",
+        "s.mcap",
+    ];
+    let r = wd.run(&args).ok();
+    assert!(
+        r.stderr().contains("knee: learned Θ = [c_k"),
+        "{}",
+        r.stderr()
+    );
+    let v = validate(&wd, "s.mcap");
+    // 31 heel strikes: the warm-up cycle, then noisy and noiseless cycles, each logged.
+    assert_eq!(v["channels"]["/gait/event"].as_u64(), Some(31));
+    assert_eq!(v["channels"]["/ccp/rollout"].as_u64(), Some(30));
+    let updates = v["channels"]["/ccp/update"].as_u64().unwrap();
+    assert!((1..=6).contains(&updates), "{updates} updates");
+    let theta = ccp::theta::ParamsFile::parse(&wd.read("theta.ron")).unwrap();
+    let knee = theta.joints["knee"];
+    assert_eq!(theta.algorithm.as_deref(), Some("pi2"));
+    assert!(!theta.history["knee"].is_empty());
+    // The file holds the Θ of the last update, as the session logged it.
+    let bytes = std::fs::read(wd.path("s.mcap")).unwrap();
+    let last = ccp::session::records(&bytes)
+        .filter_map(|d| match d.unwrap() {
+            ccp::session::Decoded::Json { topic, value, .. } if topic == "/ccp/update" => {
+                Some(value)
+            }
+            _ => None,
+        })
+        .last()
+        .unwrap();
+    let after: Vec<f64> = serde_json::from_value(last["theta_after"].clone()).unwrap();
+    assert_eq!(after, [knee.c_k, knee.c_d, knee.k_p, knee.k_d]);
+    // And it drives the ccp controller.
+    wd.run(&[
+        "run",
+        "--controller",
+        "ccp",
+        "--params",
+        "theta.ron",
+        "--cycles",
+        "2",
+        "-o",
+        "use.mcap",
+    ])
+    .ok();
+}
+
+#[test]
+fn learning_is_deterministic_for_a_seed() {
+    let wd = Workdir::new();
+    for name in ["a.mcap", "b.mcap"] {
+        wd.run(&[
+            "run",
+            "--learn",
+            "--algorithm",
+            "pibb",
+            "--protocol",
+            "learning:12",
+            "--seed",
+            "5",
+            "-o",
+            name,
+        ])
+        .ok();
+    }
+    assert!(std::fs::read(wd.path("a.mcap")).unwrap() == std::fs::read(wd.path("b.mcap")).unwrap());
+}
+
+#[test]
+fn learning_flags_are_checked_before_the_run() {
+    let wd = Workdir::new();
+    wd.run(&["run", "--learn", "--controller", "dmp", "-o", "x.mcap"])
+        .fails_with("--learn learns the CCP's Θ: it needs --controller ccp, not `dmp`");
+    wd.run(&["run", "--algorithm", "pibb", "-o", "x.mcap"])
+        .fails_with("--algorithm chooses the update rule of --learn; add --learn");
+    wd.run(&["run", "--learn", "--algorithm", "cma", "-o", "x.mcap"])
+        .fails_with("unknown update rule `cma` (expected pi2, pibb)");
+    wd.run(&["run", "--params-out", "t.ron", "-o", "x.mcap"])
+        .fails_with("--params-out is written by --learn; add --learn");
+    wd.run(&[
+        "run",
+        "--learn",
+        "--params-out",
+        "no/dir/t.ron",
+        "-o",
+        "x.mcap",
+    ])
+    .fails_with("no/dir/t.ron: cannot write here");
+    wd.write("run.ron", "(learning: (sigma: (0.5, 0.1, -1.0, 0.5)))");
+    wd.run(&["run", "--config", "run.ron", "--learn", "-o", "x.mcap"])
+        .fails_with("learning.sigma[2] must be a finite number ≥ 0, got -1");
+    assert_eq!(wd.files(), ["run.ron"]);
+}
