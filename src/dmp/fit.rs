@@ -22,7 +22,7 @@
 
 use super::{positive, Dmp, DmpError, DmpParams, Integrator, Kernels};
 use crate::numeric::spline::CubicSpline;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, DVectorView};
 
 /// Steps of the grid on which a demonstrated cycle is resampled for fitting.
 pub const FIT_GRID_STEPS: usize = 1000;
@@ -195,7 +195,7 @@ pub fn least_squares_with_ridge(
     let mut phi = vec![0.0; n];
     for (&x, &f) in t.phase.iter().zip(&t.target) {
         kernels.features(x, &mut phi);
-        let p = DVector::from_column_slice(&phi);
+        let p = DVectorView::from_slice(&phi, n);
         ata.ger(1.0, &p, &p, 1.0);
         atb.axpy(f, &p, 1.0);
     }
@@ -253,6 +253,62 @@ pub struct Rls {
     w: DVector<f64>,
     last: Option<(f64, f64, f64)>,
     cycles: usize,
+    memo: FeatureMemo,
+}
+
+/// The features of the last cycle's fit-grid phases, by grid index. The grid phases
+/// exp(−α_x kh/τ), h = τ/M, are the same for every cycle up to the rounding of kh/τ, so most of
+/// a new cycle's phases are bit for bit the previous one's: their features (a pure function of
+/// the phase) are reused instead of re-evaluating every kernel, and only the others recomputed.
+#[derive(Debug, Clone, Default)]
+struct FeatureMemo {
+    phase: Vec<f64>,
+    features: Vec<f64>,
+}
+
+impl FeatureMemo {
+    /// The truncated features at grid point `k`, phase `x`.
+    fn row(&mut self, kernels: &Kernels, k: usize, x: f64) -> &[f64] {
+        let n = kernels.len();
+        if self.phase.len() <= k {
+            self.phase.resize(k + 1, f64::NAN);
+            self.features.resize((k + 1) * n, 0.0);
+        }
+        let row = &mut self.features[k * n..(k + 1) * n];
+        if self.phase[k].to_bits() != x.to_bits() {
+            kernels.features_truncated(x, row);
+            self.phase[k] = x;
+        }
+        row
+    }
+}
+
+/// info += φ φᵀ on and above the diagonal only (info is symmetric: the lower triangle is
+/// copied by [`mirror_upper`] once per cycle), skipping the columns of kernels whose feature is
+/// exactly 0 (those `Kernels::features_truncated` left out: adding 0 changes no entry): the
+/// same sums in the same order as a full rank-one update, at a fraction of the cost.
+fn upper_rank_one(info: &mut DMatrix<f64>, phi: &[f64]) {
+    let n = phi.len();
+    let m = info.as_mut_slice();
+    for (j, &pj) in phi.iter().enumerate() {
+        if pj == 0.0 {
+            continue;
+        }
+        let column = &mut m[j * n..j * n + j + 1];
+        for (v, &pi) in column.iter_mut().zip(&phi[..=j]) {
+            *v += pj * pi;
+        }
+    }
+}
+
+/// Copies the upper triangle of a square matrix onto its lower one.
+fn mirror_upper(info: &mut DMatrix<f64>) {
+    let n = info.nrows();
+    for j in 0..n {
+        for i in 0..j {
+            info[(j, i)] = info[(i, j)];
+        }
+    }
 }
 
 impl Rls {
@@ -276,6 +332,7 @@ impl Rls {
             w: DVector::zeros(n),
             last: None,
             cycles: 0,
+            memo: FeatureMemo::default(),
         })
     }
 
@@ -285,13 +342,13 @@ impl Rls {
         let n = self.kernels.len();
         let mut info = &self.info * self.forgetting;
         let mut rhs = &self.rhs * self.forgetting;
-        let mut phi = vec![0.0; n];
-        for (&x, &f) in t.phase.iter().zip(&t.target) {
-            self.kernels.features(x, &mut phi);
-            let p = DVector::from_column_slice(&phi);
-            info.ger(1.0, &p, &p, 1.0);
-            rhs.axpy(f, &p, 1.0);
+        for (k, (&x, &f)) in t.phase.iter().zip(&t.target).enumerate() {
+            let phi = self.memo.row(&self.kernels, k, x);
+            upper_rank_one(&mut info, phi);
+            // A view over the feature row: no allocation per sample.
+            rhs.axpy(f, &DVectorView::from_slice(phi, n), 1.0);
         }
+        mirror_upper(&mut info);
         let mut a = info.clone();
         for i in 0..n {
             a[(i, i)] += RLS_PRIOR;

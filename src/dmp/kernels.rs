@@ -23,6 +23,21 @@
 //! kernels so wide that locally weighted regression cannot fit a gait cycle at all. For other N
 //! we keep the same overlap by scaling σ with the spacing: σ = 0.0386 · 24/(N−1)
 //! ([`Kernels::paper`]); an explicit σ can be given with [`Kernels::evenly_in_time`].
+//!
+//! # Skipping negligible kernels in the forcing term
+//! [`Kernels::forcing`] evaluates only the kernels whose exponent e_i = h_i (x − c_i)² is within
+//! `SKIP_EXPONENT` = 40 of the smallest, e_min. A skipped kernel's activation is then below
+//! e^−40 ≈ 4.2·10⁻¹⁸ of the largest one's, so even N = 200 skipped kernels change ΣΨ and ΣwΨ
+//! by less than 10⁻¹⁵ relative to that largest term (times max |w_i| for ΣwΨ). Its slope term
+//! 2h_i |x − c_i| Ψ_i = 2√(h_i e_i) Ψ_i is negligible for the same reason: √e·e^−e falls
+//! for e > ½, so with e_i ≥ 40 it is below 2√(40 h_i)·e^−40 ≈ 5.3·10⁻¹⁷ √h_i of the largest
+//! activation, about 6·10⁻¹⁷ of the steepest slope √(2h_i/e) a kernel of that width and peak has
+//! (this is for e_min ≲ 1, a phase among the centres; far outside them the slopes of all
+//! kernels grow alike, as √e_min).
+//! The kernels kept are normalised exactly as before (the same activations, summed in the same
+//! order), and the tiny-sum fallback re-evaluates the same kept set with the shifted exponent.
+//! For the paper's N = 25 (neighbours at e ≈ 0.58 k² for k kernels apart) about 8 kernels each
+//! side of the nearest are kept, so the ends of the cycle evaluate 9 kernels instead of 25.
 
 use super::DmpError;
 
@@ -32,6 +47,11 @@ pub const PAPER_SIGMA: f64 = 0.0386;
 /// Below this activation sum the kernels are re-evaluated with a shifted exponent, so that a
 /// phase far from every centre still gives the weight of the nearest kernel and not 0/0.
 const TINY_SUM: f64 = 1e-200;
+
+/// A kernel whose exponent exceeds the smallest by more than this is skipped by
+/// [`Kernels::forcing`]: its activation relative to the nearest kernel's is below e^−40 ≈ 4e-18
+/// (see the module doc for the bound on the sums and slopes).
+const SKIP_EXPONENT: f64 = 40.0;
 
 /// The paper's σ for N kernels: 0.0386 at N = 25, scaled with the spacing 1/(N−1) otherwise.
 pub fn paper_sigma(n: usize) -> f64 {
@@ -130,23 +150,53 @@ impl Kernels {
         out.iter_mut().for_each(|o| *o *= scale);
     }
 
+    /// [`Kernels::features`] with the kernels that [`Kernels::forcing`] skips (see the module
+    /// doc) set to exactly 0 and left out of the normalisation, so that a caller can skip them
+    /// too (the online fit's rank-one updates).
+    pub(super) fn features_truncated(&self, x: f64, out: &mut [f64]) {
+        let nearest = self.exponent_shift(x);
+        let cutoff = nearest + SKIP_EXPONENT;
+        let mut activations = |shift: f64| {
+            let mut sum = 0.0;
+            for ((o, &c), &h) in out.iter_mut().zip(&self.centres).zip(&self.widths) {
+                let e = h * (x - c) * (x - c);
+                *o = if e > cutoff { 0.0 } else { (shift - e).exp() };
+                sum += *o;
+            }
+            sum
+        };
+        // As in `forcing`: unshifted exponents unless their sum is tiny.
+        let mut sum = activations(0.0);
+        if sum < TINY_SUM {
+            sum = activations(nearest);
+        }
+        let scale = x / sum;
+        out.iter_mut().for_each(|o| *o *= scale);
+    }
+
     /// The forcing term f(x), eq (3), and its derivative df/dx, for weights `w`.
     pub fn forcing(&self, w: &[f64], x: f64) -> (f64, f64) {
-        let (mut a, mut s, mut da, mut ds) = self.sums(w, x, 0.0);
+        let nearest = self.exponent_shift(x);
+        let (mut a, mut s, mut da, mut ds) = self.sums(w, x, 0.0, nearest + SKIP_EXPONENT);
         if s < TINY_SUM {
-            (a, s, da, ds) = self.sums(w, x, self.exponent_shift(x));
+            (a, s, da, ds) = self.sums(w, x, nearest, nearest + SKIP_EXPONENT);
         }
         let phi = a / s;
         let dphi = (da * s - a * ds) / (s * s);
         (x * phi, phi + x * dphi)
     }
 
-    /// Σ wΨ, ΣΨ and their derivatives in x, with every exponent raised by `shift`.
-    fn sums(&self, w: &[f64], x: f64, shift: f64) -> (f64, f64, f64, f64) {
+    /// Σ wΨ, ΣΨ and their derivatives in x over the kernels whose exponent h (x − c)² is at
+    /// most `cutoff`, with every exponent raised by `shift`.
+    fn sums(&self, w: &[f64], x: f64, shift: f64, cutoff: f64) -> (f64, f64, f64, f64) {
         let (mut a, mut s, mut da, mut ds) = (0.0, 0.0, 0.0, 0.0);
         for ((&c, &h), &wi) in self.centres.iter().zip(&self.widths).zip(w) {
             let d = x - c;
-            let psi = (shift - h * d * d).exp();
+            let e = h * d * d;
+            if e > cutoff {
+                continue;
+            }
+            let psi = (shift - e).exp();
             let dpsi = -2.0 * h * d * psi;
             a += wi * psi;
             s += psi;
@@ -219,6 +269,35 @@ mod tests {
                 (fd - d).abs() < 1e-5 * d.abs().max(1.0),
                 "x = {x}: {d} vs {fd}"
             );
+        }
+    }
+
+    #[test]
+    fn skipping_negligible_kernels_matches_the_full_sum() {
+        let k = Kernels::paper(25, 2.0).unwrap();
+        let w: Vec<f64> = (0..25).map(|i| 100.0 * (i as f64 * 0.9).sin()).collect();
+        for i in 0..=2000 {
+            let x = (-2.5 * i as f64 / 2000.0).exp();
+            let (mut a, mut s, mut da, mut ds) = (0.0, 0.0, 0.0, 0.0);
+            for ((&c, &h), &wi) in k.centres().iter().zip(k.widths()).zip(&w) {
+                let psi = (-h * (x - c) * (x - c)).exp();
+                let dpsi = -2.0 * h * (x - c) * psi;
+                (a, s, da, ds) = (a + wi * psi, s + psi, da + wi * dpsi, ds + dpsi);
+            }
+            let full = (x * a / s, a / s + x * (da * s - a * ds) / (s * s));
+            let (f, d) = k.forcing(&w, x);
+            assert!(
+                (f - full.0).abs() <= 1e-13 * full.0.abs().max(1.0),
+                "x = {x}"
+            );
+            assert!(
+                (d - full.1).abs() <= 1e-12 * full.1.abs().max(1.0),
+                "x = {x}"
+            );
+            let mut phi = vec![0.0; 25];
+            k.features_truncated(x, &mut phi);
+            let sum: f64 = phi.iter().sum();
+            assert!((sum - x).abs() < 1e-14, "x = {x}: Σφ = {sum}");
         }
     }
 

@@ -58,9 +58,9 @@ pub struct Truth {
 pub trait Plant {
     /// Number of joints (1 to 4, in protocol joint order).
     fn joints(&self) -> usize;
-    /// Advances by `dt` from `t` with these motor torques (saturated by the plant); returns the
-    /// torques applied.
-    fn step(&mut self, t: f64, dt: f64, torque: [f64; 4], pilot: &Pilot) -> [f64; 4];
+    /// Advances by `dt` with these motor torques (saturated by the plant), the pilot sampled at
+    /// the step's start, middle and end; returns the torques applied.
+    fn step(&mut self, dt: f64, torque: [f64; 4], pilot: [&PilotSample; 3]) -> [f64; 4];
     /// True angle and velocity of joint `j`.
     fn joint(&self, j: usize) -> (f64, f64);
     /// Physical interaction (strap) torque on every joint for the pilot's motion `p`.
@@ -71,9 +71,9 @@ impl Plant for KneePlant {
     fn joints(&self) -> usize {
         1
     }
-    fn step(&mut self, t: f64, dt: f64, torque: [f64; 4], pilot: &Pilot) -> [f64; 4] {
+    fn step(&mut self, dt: f64, torque: [f64; 4], pilot: [&PilotSample; 3]) -> [f64; 4] {
         [
-            KneePlant::step(self, t, dt, torque[0], |s| pilot.sample(s)),
+            KneePlant::step_sampled(self, dt, torque[0], pilot),
             0.0,
             0.0,
             0.0,
@@ -94,8 +94,8 @@ impl Plant for HualexPlant {
     fn joints(&self) -> usize {
         4
     }
-    fn step(&mut self, t: f64, dt: f64, torque: [f64; 4], pilot: &Pilot) -> [f64; 4] {
-        HualexPlant::step(self, t, dt, torque, |s| pilot.sample(s))
+    fn step(&mut self, dt: f64, torque: [f64; 4], pilot: [&PilotSample; 3]) -> [f64; 4] {
+        HualexPlant::step_sampled(self, dt, torque, pilot)
     }
     fn joint(&self, j: usize) -> (f64, f64) {
         HualexPlant::joint(self, j)
@@ -118,10 +118,37 @@ struct NodeSim {
     safe: bool,
 }
 
+/// The pilot's sample at the last instant asked for. The pilot is a pure function of time, so
+/// an instant asked for again (bit for bit the same f64) gives the same sample without
+/// re-evaluating it: each tick's RK4 start is the previous tick's sensor instant, and its end
+/// usually rounds to the same f64 as the next sensor instant.
+struct PilotCache {
+    t: f64,
+    sample: PilotSample,
+}
+
+impl PilotCache {
+    fn new() -> Self {
+        Self {
+            t: f64::NAN,
+            sample: PilotSample::default(),
+        }
+    }
+
+    fn at(&mut self, pilot: &Pilot, t: f64) -> PilotSample {
+        if t.to_bits() != self.t.to_bits() {
+            self.sample = pilot.sample(t);
+            self.t = t;
+        }
+        self.sample
+    }
+}
+
 /// The simulated nodes, shoes and plant `P` on a bus.
 pub struct SimBus<P: Plant> {
     plant: P,
     pilot: Pilot,
+    pilot_cache: PilotCache,
     nodes: Vec<NodeSim>,
     dt_ns: u64,
     t_ns: u64,
@@ -166,6 +193,7 @@ impl<P: Plant> SimBus<P> {
         Self {
             plant,
             pilot,
+            pilot_cache: PilotCache::new(),
             nodes,
             dt_ns,
             t_ns: 0,
@@ -226,7 +254,10 @@ impl<P: Plant> SimBus<P> {
             let step = self.dt_ns.min(now_ns - self.t_ns);
             let (t, dt) = (self.t_ns as f64 * 1e-9, step as f64 * 1e-9);
             let tau = self.applied_torque();
-            self.truth.applied_torque_nm = self.plant.step(t, dt, tau, &self.pilot);
+            let p0 = self.pilot_cache.at(&self.pilot, t);
+            let pm = self.pilot.sample(t + dt / 2.0);
+            let p1 = self.pilot_cache.at(&self.pilot, t + dt);
+            self.truth.applied_torque_nm = self.plant.step(dt, tau, [&p0, &pm, &p1]);
             let prev = self.t_ns;
             self.t_ns += step;
             self.node_watchdog();
@@ -271,7 +302,7 @@ impl<P: Plant> SimBus<P> {
 
     fn sample(&mut self) {
         let t = self.t_ns as f64 * 1e-9;
-        let p = self.pilot.sample(t);
+        let p = self.pilot_cache.at(&self.pilot, t);
         let dt = self.dt_ns as f64 * 1e-9;
         let interaction = self.plant.interaction(&p);
         let mut exo = [0.0; 4];

@@ -173,35 +173,36 @@ impl Leg {
         (self.g1 + self.g2, self.g2)
     }
 
-    /// Generalised cuff forces (Q₁, Q₂) on the absolute angles, for exo state `s` and pilot
-    /// absolute angles and rates `h` = [θ₁, θ₂, θ̇₁, θ̇₂].
-    fn cuffs(&self, s: &[f64; 4], h: &[f64; 4]) -> (f64, f64) {
-        let point = |x: &[f64; 4]| {
-            // Thigh cuff, shank cuff: positions and velocities.
-            let (s1, c1, s2, c2) = (x[0].sin(), x[0].cos(), x[1].sin(), x[1].cos());
-            let p1 = (self.cuff1 * s1, -self.cuff1 * c1);
-            let v1 = (self.cuff1 * c1 * x[2], self.cuff1 * s1 * x[2]);
-            let p2 = (
+    /// Cuff positions and velocities for absolute angles and rates `x` = [θ₁, θ₂, θ̇₁, θ̇₂].
+    fn cuff_points(&self, x: &[f64; 4]) -> CuffPoints {
+        let (s1, c1, s2, c2) = (x[0].sin(), x[0].cos(), x[1].sin(), x[1].cos());
+        CuffPoints {
+            p1: (self.cuff1 * s1, -self.cuff1 * c1),
+            v1: (self.cuff1 * c1 * x[2], self.cuff1 * s1 * x[2]),
+            p2: (
                 self.l1 * s1 + self.cuff2 * s2,
                 -self.l1 * c1 - self.cuff2 * c2,
-            );
-            let v2 = (
+            ),
+            v2: (
                 self.l1 * c1 * x[2] + self.cuff2 * c2 * x[3],
                 self.l1 * s1 * x[2] + self.cuff2 * s2 * x[3],
-            );
-            (p1, v1, p2, v2)
-        };
-        let (ep1, ev1, ep2, ev2) = point(s);
-        let (hp1, hv1, hp2, hv2) = point(h);
+            ),
+            sin_cos: [s1, c1, s2, c2],
+        }
+    }
+
+    /// Generalised cuff forces (Q₁, Q₂) on the absolute angles, between the exo's cuff points
+    /// `e` and the pilot's `h`.
+    fn cuff_forces(&self, e: &CuffPoints, h: &CuffPoints) -> (f64, f64) {
         let f1 = (
-            self.k * (hp1.0 - ep1.0) + self.c * (hv1.0 - ev1.0),
-            self.k * (hp1.1 - ep1.1) + self.c * (hv1.1 - ev1.1),
+            self.k * (h.p1.0 - e.p1.0) + self.c * (h.v1.0 - e.v1.0),
+            self.k * (h.p1.1 - e.p1.1) + self.c * (h.v1.1 - e.v1.1),
         );
         let f2 = (
-            self.k * (hp2.0 - ep2.0) + self.c * (hv2.0 - ev2.0),
-            self.k * (hp2.1 - ep2.1) + self.c * (hv2.1 - ev2.1),
+            self.k * (h.p2.0 - e.p2.0) + self.c * (h.v2.0 - e.v2.0),
+            self.k * (h.p2.1 - e.p2.1) + self.c * (h.v2.1 - e.v2.1),
         );
-        let (s1, c1, s2, c2) = (s[0].sin(), s[0].cos(), s[1].sin(), s[1].cos());
+        let [s1, c1, s2, c2] = e.sin_cos;
         // Jacobians: ∂p1/∂θ₁ = cuff1 (cos θ₁, sin θ₁); ∂p2/∂θ₁ = L₁ (cos θ₁, sin θ₁); ∂p2/∂θ₂ = cuff2 (cos θ₂, sin θ₂).
         let q1 = self.cuff1 * (c1 * f1.0 + s1 * f1.1) + self.l1 * (c1 * f2.0 + s1 * f2.1);
         let q2 = self.cuff2 * (c2 * f2.0 + s2 * f2.1);
@@ -212,17 +213,20 @@ impl Leg {
         -self.viscous * w - self.coulomb * (w / COULOMB_SCALE).tanh()
     }
 
-    /// Angular accelerations of the absolute angles.
-    fn accel(&self, s: &[f64; 4], tau: (f64, f64), h: &[f64; 4]) -> (f64, f64) {
+    /// Angular accelerations of the absolute angles, for exo state `s` and the pilot's cuff
+    /// points `h` (computed once per RK4 stage time by the caller).
+    fn accel(&self, s: &[f64; 4], tau: (f64, f64), h: &CuffPoints) -> (f64, f64) {
         let (th1, th2, w1, w2) = (s[0], s[1], s[2], s[3]);
-        let (cq1, cq2) = self.cuffs(s, h);
+        let e = self.cuff_points(s);
+        let (cq1, cq2) = self.cuff_forces(&e, h);
         let fh = self.friction(w1);
         let fk = self.friction(w1 - w2);
         let q1 = tau.0 + tau.1 + fh + fk + cq1;
         let q2 = -tau.1 - fk + cq2;
         let (sd, cd) = ((th1 - th2).sin(), (th1 - th2).cos());
-        let r1 = q1 - self.b * sd * w2 * w2 - self.g1 * th1.sin();
-        let r2 = q2 + self.b * sd * w1 * w1 - self.g2 * th2.sin();
+        let [sin1, _, sin2, _] = e.sin_cos;
+        let r1 = q1 - self.b * sd * w2 * w2 - self.g1 * sin1;
+        let r2 = q2 + self.b * sd * w1 * w1 - self.g2 * sin2;
         let m12 = self.b * cd;
         let det = self.a * self.d - m12 * m12;
         (
@@ -241,9 +245,21 @@ impl Leg {
 
     /// Interaction torques on (hip, knee) joint coordinates.
     pub fn interaction(&self, s: &[f64; 4], h: &[f64; 4]) -> (f64, f64) {
-        let (q1, q2) = self.cuffs(s, h);
+        let (q1, q2) = self.cuff_forces(&self.cuff_points(s), &self.cuff_points(h));
         (q1 + q2, -q2)
     }
+}
+
+/// Thigh and shank cuff positions and velocities of one leg (exo or pilot), with the sines and
+/// cosines [sin θ₁, cos θ₁, sin θ₂, cos θ₂] they came from: computed once per state so that an
+/// RK4 stage evaluates each trigonometric function once.
+#[derive(Debug, Clone, Copy)]
+struct CuffPoints {
+    p1: (f64, f64),
+    v1: (f64, f64),
+    p2: (f64, f64),
+    v2: (f64, f64),
+    sin_cos: [f64; 4],
 }
 
 /// Converts joint angles (hip flexion, knee flexion) and rates to absolute segment angles.
@@ -293,6 +309,19 @@ impl HualexPlant {
         torque: [f64; 4],
         pilot: impl Fn(f64) -> PilotSample,
     ) -> [f64; 4] {
+        let p = [pilot(t), pilot(t + dt / 2.0), pilot(t + dt)];
+        self.step_sampled(dt, torque, [&p[0], &p[1], &p[2]])
+    }
+
+    /// [`HualexPlant::step`] with the pilot already sampled at the RK4 stage times t, t + Δt/2
+    /// and t + Δt (`pilot`), so that a caller that also samples the pilot at t + Δt for its
+    /// sensors evaluates each instant once.
+    pub fn step_sampled(
+        &mut self,
+        dt: f64,
+        torque: [f64; 4],
+        pilot: [&PilotSample; 3],
+    ) -> [f64; 4] {
         let sat = |v: f64, lim: f64| if v.is_nan() { 0.0 } else { v.clamp(-lim, lim) };
         let (lh, lk) = (
             self.params.hip_torque_limit_nm,
@@ -304,19 +333,18 @@ impl HualexPlant {
             sat(torque[2], lh),
             sat(torque[3], lk),
         ];
-        let (p0, pm, p1) = (pilot(t), pilot(t + dt / 2.0), pilot(t + dt));
         for leg in 0..2 {
             let h = |p: &PilotSample| {
-                absolute(
+                self.leg.cuff_points(&absolute(
                     p.angle[2 * leg],
                     p.angle[2 * leg + 1],
                     p.velocity[2 * leg],
                     p.velocity[2 * leg + 1],
-                )
+                ))
             };
-            let (h0, hm, h1) = (h(&p0), h(&pm), h(&p1));
+            let (h0, hm, h1) = (h(pilot[0]), h(pilot[1]), h(pilot[2]));
             let tau = (u[2 * leg], u[2 * leg + 1]);
-            let f = |s: &[f64; 4], hh: &[f64; 4]| {
+            let f = |s: &[f64; 4], hh: &CuffPoints| {
                 let (a1, a2) = self.leg.accel(s, tau, hh);
                 [s[2], s[3], a1, a2]
             };

@@ -154,26 +154,34 @@ impl KneePlant {
         torque_nm: f64,
         pilot: impl Fn(f64) -> PilotSample,
     ) -> f64 {
+        let p = [pilot(t), pilot(t + dt / 2.0), pilot(t + dt)];
+        self.step_sampled(dt, torque_nm, [&p[0], &p[1], &p[2]])
+    }
+
+    /// [`KneePlant::step`] with the pilot already sampled at the RK4 stage times t, t + Δt/2 and
+    /// t + Δt (`pilot`), so that a caller that also samples the pilot at t + Δt for its sensors
+    /// evaluates each instant once.
+    pub fn step_sampled(&mut self, dt: f64, torque_nm: f64, pilot: [&PilotSample; 3]) -> f64 {
         let lim = self.params.torque_limit_nm;
         let u = if torque_nm.is_nan() {
             0.0
         } else {
             torque_nm.clamp(-lim, lim)
         };
-        let (p0, pm, p1) = (pilot(t), pilot(t + dt / 2.0), pilot(t + dt));
+        let [p0, pm, p1] = pilot;
         let (th, om) = (self.theta, self.omega);
-        let k1 = (om, self.accel(th, om, u, &p0));
+        let k1 = (om, self.accel(th, om, u, p0));
         let k2 = (
             om + dt / 2.0 * k1.1,
-            self.accel(th + dt / 2.0 * k1.0, om + dt / 2.0 * k1.1, u, &pm),
+            self.accel(th + dt / 2.0 * k1.0, om + dt / 2.0 * k1.1, u, pm),
         );
         let k3 = (
             om + dt / 2.0 * k2.1,
-            self.accel(th + dt / 2.0 * k2.0, om + dt / 2.0 * k2.1, u, &pm),
+            self.accel(th + dt / 2.0 * k2.0, om + dt / 2.0 * k2.1, u, pm),
         );
         let k4 = (
             om + dt * k3.1,
-            self.accel(th + dt * k3.0, om + dt * k3.1, u, &p1),
+            self.accel(th + dt * k3.0, om + dt * k3.1, u, p1),
         );
         self.theta += dt / 6.0 * (k1.0 + 2.0 * k2.0 + 2.0 * k3.0 + k4.0);
         self.omega += dt / 6.0 * (k1.1 + 2.0 * k2.1 + 2.0 * k3.1 + k4.1);
