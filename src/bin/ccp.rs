@@ -24,6 +24,8 @@ enum Command {
     Rollout(ccp::cmd::rollout::Args),
     /// Run the controller over a (simulated) CAN bus and record an MCAP session.
     Run(ccp::cmd::run::Args),
+    /// Learn Θ offline from logged sessions (one PI² update from the logged roll-outs).
+    LearnCcp(ccp::cmd::learn_ccp::Args),
     /// Describe an artifact: kind, version, joints, channels, counts, time range.
     Inspect(ccp::cmd::inspect::Args),
 }
@@ -35,6 +37,7 @@ fn main() -> ExitCode {
         Command::Rollout(a) => ccp::cmd::rollout::run(a),
         Command::Run(a) => ccp::cmd::run::run(a),
         Command::Inspect(a) => ccp::cmd::inspect::run(a),
+        Command::LearnCcp(a) => ccp::cmd::learn_ccp::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -5,6 +5,7 @@
 pub mod fit_dmp;
 pub mod inspect;
 pub mod io;
+pub mod learn_ccp;
 pub mod rollout;
 pub mod run;
 

@@ -106,6 +106,22 @@ pub enum CycleKind {
     Noiseless,
 }
 
+/// One update of Θ from K roll-outs around it, clamped to the bounds: what the online learner
+/// does after its K noisy cycles, and what `learn-ccp --mode update` does with logged ones.
+pub fn apply_update(
+    theta: &[f64; N_THETA],
+    rollouts: &[Rollout],
+    p: &LearnParams,
+) -> Result<[f64; N_THETA], super::pi2::UpdateError> {
+    let delta = match p.algorithm {
+        Algorithm::Pi2 => pi2_update(theta, rollouts, &p.update)?,
+        Algorithm::PiBB => pibb_update(rollouts, &p.update)?,
+    };
+    Ok(std::array::from_fn(|j| {
+        (theta[j] + delta[j]).clamp(p.theta_min[j], p.theta_max[j])
+    }))
+}
+
 /// A finished cycle, for logging (`/ccp/rollout`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CycleRecord {
@@ -306,18 +322,13 @@ impl Learner {
     }
 
     fn update(&mut self) -> Option<UpdateRecord> {
-        let p = &self.params;
-        let delta = match p.algorithm {
-            Algorithm::Pi2 => pi2_update(&self.theta, &self.rollouts, &p.update),
-            Algorithm::PiBB => pibb_update(&self.rollouts, &p.update),
-        };
+        let p = self.params;
+        let next = apply_update(&self.theta, &self.rollouts, &p);
         self.rollouts.clear();
-        let delta = delta.ok()?;
+        let next = next.ok()?;
         let before = self.theta;
-        for (j, d) in delta.iter().enumerate() {
-            self.theta[j] = (self.theta[j] + d).clamp(p.theta_min[j], p.theta_max[j]);
-            self.sigma[j] *= p.sigma_decay;
-        }
+        self.theta = next;
+        self.sigma.iter_mut().for_each(|s| *s *= p.sigma_decay);
         let rec = UpdateRecord {
             iteration: self.history.len() + 1,
             before,

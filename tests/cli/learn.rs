@@ -116,3 +116,81 @@ fn learning_flags_are_checked_before_the_run() {
         .fails_with("learning.sigma[2] must be a finite number ≥ 0, got -1");
     assert_eq!(wd.files(), ["run.ron"]);
 }
+
+/// The Θ after each update logged on /ccp/update, in order.
+fn logged_updates(bytes: &[u8]) -> Vec<Vec<f64>> {
+    ccp::session::records(bytes)
+        .filter_map(|d| match d.unwrap() {
+            ccp::session::Decoded::Json { topic, value, .. } if topic == "/ccp/update" => {
+                Some(serde_json::from_value(value["theta_after"].clone()).unwrap())
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn the_offline_update_of_a_logged_batch_equals_the_online_one() {
+    let wd = Workdir::new();
+    for alg in ["pi2", "pibb"] {
+        let session = format!("{alg}.mcap");
+        // 12 cycles: warm-up, 4 noisy, evaluation, 4 noisy (the last update), evaluation, …
+        wd.run(&[
+            "run",
+            "--learn",
+            "--algorithm",
+            alg,
+            "--protocol",
+            "learning:12",
+            "-o",
+            &session,
+        ])
+        .ok();
+        let out = format!("{alg}.ron");
+        wd.run(&["learn-ccp", &session, "-o", &out]).ok();
+        let offline = ccp::theta::ParamsFile::parse(&wd.read(&out))
+            .unwrap()
+            .joints["knee"];
+        let online = logged_updates(&std::fs::read(wd.path(&session)).unwrap());
+        assert_eq!(online.len(), 2, "{alg}");
+        assert_eq!(
+            online[1],
+            [offline.c_k, offline.c_d, offline.k_p, offline.k_d],
+            "{alg}: bit for bit"
+        );
+    }
+}
+
+#[test]
+fn learn_ccp_refuses_sessions_it_cannot_learn_from() {
+    let wd = Workdir::new();
+    wd.run(&[
+        "run",
+        "--controller",
+        "ccp",
+        "--cycles",
+        "3",
+        "-o",
+        "plain.mcap",
+    ])
+    .ok();
+    wd.run(&["learn-ccp", "plain.mcap", "-o", "t.ron"])
+        .fails_with("no noisy roll-outs on /ccp/rollout: record them with `ccp run --learn`");
+    wd.run(&[
+        "run",
+        "--learn",
+        "--protocol",
+        "learning:3",
+        "-o",
+        "short.mcap",
+    ])
+    .ok();
+    wd.run(&["learn-ccp", "short.mcap", "-o", "t.ron"])
+        .fails_with("joint knee: an update needs K = 4 noisy roll-outs, the sessions log 1");
+    wd.run(&["learn-ccp", "short.mcap", "--mode", "replay", "-o", "t.ron"])
+        .fails_with("unknown mode `replay`");
+    wd.write("junk.mcap", "not a session");
+    wd.run(&["learn-ccp", "junk.mcap", "-o", "t.ron"])
+        .fails_with("junk.mcap");
+    assert!(!wd.exists("t.ron"));
+}
