@@ -208,6 +208,14 @@ const COMMENTS: &[(&str, &str)] = &[
         "tolerance",
         "converged when the last 3 evaluations are within this of the best",
     ),
+    (
+        "guard_factor",
+        "an evaluation worse than this × the best reverts Θ to the best (0: off)",
+    ),
+    (
+        "guard_shrink",
+        "σ is multiplied by this when the guard reverts",
+    ),
     ("sensors", "sensor imperfections (sim::sensors)"),
     (
         "encoder_counts_per_rev",

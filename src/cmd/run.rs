@@ -661,6 +661,7 @@ impl<P: Plant> Loop<P> {
                     let v = serde_json::json!({
                         "t_ns": r.t_ns, "joint": name, "iteration": u.iteration, "algorithm": alg,
                         "theta_before": u.before, "theta_after": u.after,
+                        "cause": if u.guard { "guard" } else { "update" },
                     });
                     let _ = self.json.log(schema::CCP_UPDATE_TOPIC, r.t_ns, v);
                 }
@@ -677,12 +678,13 @@ impl<P: Plant> Loop<P> {
             let first = e.first().map_or("-".to_string(), |v| format!("{v:.1}"));
             let last = e.last().map_or("-".to_string(), |v| format!("{v:.1}"));
             eprintln!(
-                "{name}: learned Θ = [c_k {:.4}, c_d {:.4}, k_p {:.4}, k_d {:.4}] after {} updates; R {first} → {last}{}",
+                "{name}: learned Θ = [c_k {:.4}, c_d {:.4}, k_p {:.4}, k_d {:.4}] after {} updates and {} guard reverts; R {first} → {last}{}",
                 t.c_k,
                 t.c_d,
                 t.k_p,
                 t.k_d,
                 l.history().len(),
+                l.reverts(),
                 if l.converged() { " (converged)" } else { "" }
             );
         }

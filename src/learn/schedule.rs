@@ -15,6 +15,10 @@
 //! within `tolerance` (relative) of the best, or R < η (η = 10, Sec. III-B2) — learning then
 //! stops and Θ stays (noiseless cycles continue).
 //!
+//! The guard (the finding: an evaluation can be much worse than the best, and plain
+//! PI² then drifts on): when a noiseless evaluation costs more than `guard_factor` × the best so
+//! far, Θ reverts to the best evaluated Θ and σ shrinks by `guard_shrink`.
+//!
 //! [`Learner::tick`] does not allocate; [`Learner::heel_strike`] computes the update (a few
 //! thousand flops) and allocates only when it records an update.
 
@@ -44,6 +48,11 @@ pub struct LearnParams {
     pub eta: f64,
     /// Relative tolerance of "the last three evaluations are at the best".
     pub tolerance: f64,
+    /// Guard: an evaluation worse than `guard_factor` × the best so far reverts Θ to the best
+    /// Θ and shrinks σ by `guard_shrink` (0 disables the guard).
+    pub guard_factor: f64,
+    /// σ is multiplied by this when the guard reverts.
+    pub guard_shrink: f64,
 }
 
 impl Default for LearnParams {
@@ -57,6 +66,8 @@ impl Default for LearnParams {
             theta_max: [10.0, 5.0, 200.0, 20.0],
             eta: 10.0,
             tolerance: 0.05,
+            guard_factor: 2.0,
+            guard_shrink: 0.5,
         }
     }
 }
@@ -148,6 +159,8 @@ pub struct UpdateRecord {
     pub after: [f64; N_THETA],
     /// R of the noiseless cycle that followed (filled in when it ends).
     pub eval_cost: Option<f64>,
+    /// A revert by the guard (Θ back to the best evaluated), not an update.
+    pub guard: bool,
 }
 
 /// The schedule of one joint.
@@ -167,6 +180,8 @@ pub struct Learner {
     dt_s: f64,
     history: Vec<UpdateRecord>,
     evals: Vec<f64>,
+    best: Option<(f64, [f64; N_THETA])>,
+    reverts: usize,
     converged: bool,
 }
 
@@ -202,6 +217,8 @@ impl Learner {
             dt_s,
             history: Vec::new(),
             evals: Vec::new(),
+            best: None,
+            reverts: 0,
             converged: false,
         }
     }
@@ -258,7 +275,7 @@ impl Learner {
     }
 
     /// A heel strike ends the cycle: returns what it was (none for the warm-up) and the update
-    /// it completed, if any, and starts the next cycle.
+    /// it completed or the guard's revert, if any, and starts the next cycle.
     pub fn heel_strike(&mut self) -> (Option<CycleRecord>, Option<UpdateRecord>) {
         let period = self.t_in_cycle;
         let cost = self.step_costs();
@@ -291,6 +308,7 @@ impl Learner {
                 if let Some(last) = self.history.last_mut() {
                     last.eval_cost = Some(r);
                 }
+                update = self.guard(r);
                 self.converged = self.converged || self.check_converged();
                 self.kind = self.first_kind();
             }
@@ -334,9 +352,45 @@ impl Learner {
             before,
             after: self.theta,
             eval_cost: None,
+            guard: false,
         };
         self.history.push(rec);
         Some(rec)
+    }
+
+    /// Keeps the best evaluated Θ; reverts to it when an evaluation is much worse, and returns
+    /// the revert.
+    fn guard(&mut self, r: f64) -> Option<UpdateRecord> {
+        let p = self.params;
+        match self.best {
+            Some((best, _)) if r < best => self.best = Some((r, self.theta)),
+            None => self.best = Some((r, self.theta)),
+            Some((best, theta)) if p.guard_factor > 0.0 && r > p.guard_factor * best => {
+                let before = self.theta;
+                self.theta = theta;
+                self.sigma.iter_mut().for_each(|s| *s *= p.guard_shrink);
+                self.reverts += 1;
+                return Some(UpdateRecord {
+                    iteration: self.history.len(),
+                    before,
+                    after: theta,
+                    eval_cost: None,
+                    guard: true,
+                });
+            }
+            Some(_) => {}
+        }
+        None
+    }
+
+    /// How often the guard reverted Θ.
+    pub fn reverts(&self) -> usize {
+        self.reverts
+    }
+
+    /// The best evaluated Θ and its R, if any evaluation has finished.
+    pub fn best(&self) -> Option<(f64, Theta)> {
+        self.best.map(|(r, t)| (r, to_theta(&t)))
     }
 
     fn check_converged(&self) -> bool {
@@ -478,6 +532,48 @@ mod tests {
         assert!(l.converged());
         assert_eq!(l.history().len(), 1, "no update after convergence");
         assert_eq!(l.kind(), CycleKind::Noiseless);
+    }
+
+    #[test]
+    fn the_guard_reverts_to_the_best_theta_after_a_much_worse_evaluation() {
+        let p = LearnParams {
+            eta: 0.0,
+            tolerance: 0.0,
+            ..LearnParams::default()
+        };
+        let mut l = Learner::new(
+            p,
+            Theta {
+                c_k: 1.0,
+                c_d: 0.0,
+                k_p: 10.0,
+                k_d: 0.0,
+            },
+            0.001,
+            1.0,
+            5,
+        );
+        let cost = |l: &mut Learner, c: f64| {
+            for _ in 0..1000 {
+                l.tick(c);
+            }
+            l.heel_strike()
+        };
+        cost(&mut l, 0.0); // warm-up
+        for _ in 0..4 {
+            cost(&mut l, 1.0);
+        }
+        cost(&mut l, 1.0); // evaluation 1: the best, of the Θ after update 1
+        let best = l.theta();
+        for _ in 0..4 {
+            cost(&mut l, 1.0);
+        }
+        let drifted = l.theta();
+        assert_ne!(drifted, best);
+        cost(&mut l, 3.0); // evaluation 2: three times worse
+        assert_eq!(l.reverts(), 1);
+        assert_eq!(l.theta(), best, "reverted to the best evaluated Θ");
+        assert_eq!(l.best().unwrap().0, 50.0);
     }
 
     #[test]

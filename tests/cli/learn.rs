@@ -117,11 +117,13 @@ fn learning_flags_are_checked_before_the_run() {
     assert_eq!(wd.files(), ["run.ron"]);
 }
 
-/// The Θ after each update logged on /ccp/update, in order.
+/// The Θ after each update (not guard revert) logged on /ccp/update, in order.
 fn logged_updates(bytes: &[u8]) -> Vec<Vec<f64>> {
     ccp::session::records(bytes)
         .filter_map(|d| match d.unwrap() {
-            ccp::session::Decoded::Json { topic, value, .. } if topic == "/ccp/update" => {
+            ccp::session::Decoded::Json { topic, value, .. }
+                if topic == "/ccp/update" && value["cause"] == "update" =>
+            {
                 Some(serde_json::from_value(value["theta_after"].clone()).unwrap())
             }
             _ => None,
