@@ -1,17 +1,6 @@
 //! `ccp run --learn`: online PI² on the knee platform, its log channels and its Θ file.
 
-use crate::common::{repo, run_python, Workdir};
-
-fn validate(wd: &Workdir, name: &str) -> serde_json::Value {
-    let out = run_python(
-        "validate_session.py",
-        &[
-            wd.path(name).as_os_str(),
-            repo().join("schemas/session").as_os_str(),
-        ],
-    );
-    serde_json::from_str(out.lines().last().unwrap()).unwrap()
-}
+use crate::common::{validate, Workdir};
 
 #[test]
 fn online_learning_logs_every_rollout_and_update_and_writes_the_learned_theta() {

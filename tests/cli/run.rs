@@ -1,7 +1,7 @@
 //! `ccp run` over the simulated knee bus: the three controllers, sessions read by the Python
 //! `mcap` package and validated against the schemas, determinism, bad input, Ctrl-C, safe state.
 
-use crate::common::{repo, run_python, Workdir};
+use crate::common::{repo, validate, Workdir};
 
 /// Mean |physical strap torque| per cycle (1-based index = position + 1), from a session.
 fn mean_torque_per_cycle(path: &std::path::Path) -> Vec<f64> {
@@ -28,17 +28,6 @@ fn mean_torque_per_cycle(path: &std::path::Path) -> Vec<f64> {
         sums[c].1 += 1;
     }
     sums.iter().map(|(s, n)| s / *n as f64).collect()
-}
-
-fn validate(wd: &Workdir, name: &str) -> serde_json::Value {
-    let out = run_python(
-        "validate_session.py",
-        &[
-            wd.path(name).as_os_str(),
-            repo().join("schemas/session").as_os_str(),
-        ],
-    );
-    serde_json::from_str(out.lines().last().unwrap()).unwrap()
 }
 
 #[test]

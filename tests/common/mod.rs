@@ -207,3 +207,16 @@ pub fn run_python(script: &str, args: &[&std::ffi::OsStr]) -> String {
     );
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
+
+/// Validates the session `name` of `wd` with the Python `mcap` reader and the schemas in
+/// `schemas/session/` (`tests/python/validate_session.py`); returns its JSON report.
+pub fn validate(wd: &Workdir, name: &str) -> serde_json::Value {
+    let out = run_python(
+        "validate_session.py",
+        &[
+            wd.path(name).as_os_str(),
+            repo().join("schemas/session").as_os_str(),
+        ],
+    );
+    serde_json::from_str(out.lines().last().expect("a report line")).expect("a JSON report")
+}
