@@ -50,6 +50,8 @@ knee-demo: build
 	@mkdir -p $(DEMO)
 	@for c in dmp ccp feedback; do echo "== $$c"; \
 	  $(CCP) run --controller $$c --protocol paper-sine -o $(DEMO)/knee-$$c.mcap || exit 1; done
+	@echo "== ccp, lag-matched coupling (data/config/knee-lag-matched.ron)"
+	@$(CCP) run --config data/config/knee-lag-matched.ron --protocol paper-sine -o $(DEMO)/knee-ccp-lag.mcap
 
 ## bench: criterion benchmarks (release build of the benches only).
 bench:

@@ -243,6 +243,10 @@ const COMMENTS: &[(&str, &str)] = &[
         "min_cycle_s",
         "shorter cycles are not refitted (spurious heel strikes)",
     ),
+    (
+        "coupling_lag_s",
+        "0: eq (6) as in the paper; > 0: the encoder lagged like the inclinometer",
+    ),
     ("low_level", "computed torque + PD (control::lowlevel)"),
     ("kp_nm_per_rad", "PD stiffness"),
     ("kd_nms_per_rad", "PD damping"),
@@ -321,6 +325,7 @@ impl RunConfig {
             ("derivative_filter_s", self.motion.derivative_filter_s),
             ("max_cycle_s", self.motion.max_cycle_s),
             ("min_cycle_s", self.motion.min_cycle_s),
+            ("coupling_lag_s", self.motion.coupling_lag_s),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(format!("motion.{n} must be a finite number ≥ 0, got {v}"));

@@ -103,6 +103,10 @@ pub struct MotionParams {
     pub max_cycle_s: f64,
     /// Shortest cycle that is refitted, s (shorter ones are treated as spurious heel strikes).
     pub min_cycle_s: f64,
+    /// The coupling of eq (6) compares the lagging inclinometer with the current encoder (0, the
+    /// paper's), or, when > 0, with the encoder passed through a first-order lag of this time
+    /// constant — the controller's estimate of the inclinometer's lag ("compare like with like").
+    pub coupling_lag_s: f64,
 }
 
 impl Default for MotionParams {
@@ -113,6 +117,7 @@ impl Default for MotionParams {
             refit_forgetting: 0.1,
             max_cycle_s: 4.0,
             min_cycle_s: 0.3,
+            coupling_lag_s: 0.0,
         }
     }
 }
@@ -188,6 +193,7 @@ pub struct Motion {
     filtered_h: Option<f64>,
     last: Output,
     started: bool,
+    lagged: Option<(f64, f64)>,
 }
 
 impl Motion {
@@ -214,6 +220,7 @@ impl Motion {
             filtered_h: None,
             last: Output::default(),
             started: false,
+            lagged: None,
         })
     }
 
@@ -282,7 +289,8 @@ impl Motion {
                 }
             }
             Kind::Ccp(th) => {
-                let i = th.k_p * (m.theta_h - m.theta_e) + th.k_d * (dth - m.dtheta_e);
+                let (te, dte) = self.lagged_encoder(m);
+                let i = th.k_p * (m.theta_h - te) + th.k_d * (dth - dte);
                 let di = self.di.update(i, dt);
                 let s = if self.started {
                     self.integrator.step_coupled(th.c_k * i, th.c_d * di)
@@ -302,6 +310,22 @@ impl Motion {
         self.started = true;
         self.last = out;
         out
+    }
+
+    /// The encoder as the coupling sees it: as measured (the paper's), or through the same
+    /// first-order lag as the inclinometer (`coupling_lag_s` > 0).
+    fn lagged_encoder(&mut self, m: &Measurement) -> (f64, f64) {
+        let tau = self.params.coupling_lag_s;
+        if tau <= 0.0 {
+            return (m.theta_e, m.dtheta_e);
+        }
+        let a = 1.0 - (-self.params.dt_s / tau).exp();
+        let (t, d) = match self.lagged {
+            None => (m.theta_e, m.dtheta_e),
+            Some((t, d)) => (t + a * (m.theta_e - t), d + a * (m.dtheta_e - d)),
+        };
+        self.lagged = Some((t, d));
+        (t, d)
     }
 
     /// A heel strike of this joint's leg: the cycle that just ended is refitted (DMP and CCP),

@@ -499,3 +499,51 @@ fn a_protocol_file_drives_the_pilot_and_is_attached() {
         .fails_with("missing.ron: cannot read");
     assert!(!wd.exists("x.mcap"));
 }
+
+#[test]
+fn lag_matched_coupling_lowers_the_interaction_torque() {
+    let wd = Workdir::new();
+    let config = repo().join("data/config/knee-lag-matched.ron");
+    wd.run(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "-o",
+        "lag.mcap",
+    ])
+    .ok();
+    wd.run(&["run", "--controller", "ccp", "-o", "paper.mcap"])
+        .ok();
+    wd.run(&["run", "--controller", "dmp", "-o", "dmp.mcap"])
+        .ok();
+    let lag = mean_torque_per_cycle(&wd.path("lag.mcap"));
+    let paper = mean_torque_per_cycle(&wd.path("paper.mcap"));
+    let dmp = mean_torque_per_cycle(&wd.path("dmp.mcap"));
+    // Steady cycle 4 and the transition cycles 5 and 9: below the paper's coupling (measured:
+    // 0.70 / 3.89 / 3.74 against 6.32 / 12.21 / 5.98 N·m), in steady walking by far, and in the
+    // transitions at most the paper's CCP/DMP-HIL ratio of mean torque (0.14).
+    assert!(
+        lag[3] < 0.2 * paper[3],
+        "steady: {} vs {}",
+        lag[3],
+        paper[3]
+    );
+    for c in [3, 4, 8] {
+        assert!(
+            lag[c] < paper[c],
+            "cycle {}: lag-matched {} vs paper {}",
+            c + 1,
+            lag[c],
+            paper[c]
+        );
+    }
+    for c in [4, 8] {
+        assert!(
+            lag[c] < 0.14 * dmp[c],
+            "cycle {}: lag-matched {} vs DMP-HIL {}",
+            c + 1,
+            lag[c],
+            dmp[c]
+        );
+    }
+}
