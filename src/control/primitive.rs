@@ -72,9 +72,12 @@ pub const BETA2: f64 = 500.0;
 
 /// The immediate cost of eq (11), r = β₁(θ_e − θ_h)² + β₂(θ̇_e − θ̇_h)², from the sensors the
 /// paper names: the encoder (θ_e, θ̇_e) and the inclinometer (θ_h, and θ̇_h estimated from it).
-pub fn immediate_cost(m: &Measurement, dtheta_h: f64) -> f64 {
-    let e = m.theta_e - m.theta_h;
-    let de = m.dtheta_e - dtheta_h;
+/// The encoder values are the motion hierarchy's reference ones ([`Output::theta_e_ref`]):
+/// as measured in the paper's form, lagged like the inclinometer with lag-matched coupling, so
+/// that the cost compares like with like too.
+pub fn immediate_cost(m: &Measurement, out: &Output) -> f64 {
+    let e = out.theta_e_ref - m.theta_h;
+    let de = out.dtheta_e_ref - out.dtheta_h;
     BETA1 * e * e + BETA2 * de * de
 }
 
@@ -148,6 +151,11 @@ pub struct Output {
     pub coupling: f64,
     /// Estimated pilot velocity θ̇_h, rad/s.
     pub dtheta_h: f64,
+    /// The encoder angle the coupling and the cost compare with θ_h: as measured, or lagged
+    /// like the inclinometer (`coupling_lag_s` > 0), rad.
+    pub theta_e_ref: f64,
+    /// Its velocity, rad/s.
+    pub dtheta_e_ref: f64,
 }
 
 /// First-order filtered differentiator.
@@ -260,6 +268,7 @@ impl Motion {
             self.cycle_y.push(m.theta_h);
         }
         self.t_in_cycle += dt;
+        let (te, dte) = self.lagged_encoder(m);
         let out = match self.kind {
             Kind::Feedback => {
                 let y = m.theta_h;
@@ -271,6 +280,8 @@ impl Motion {
                     phase: 0.0,
                     coupling: 0.0,
                     dtheta_h: dth,
+                    theta_e_ref: te,
+                    dtheta_e_ref: dte,
                 }
             }
             Kind::Dmp => {
@@ -286,10 +297,11 @@ impl Motion {
                     phase: s.phase,
                     coupling: 0.0,
                     dtheta_h: dth,
+                    theta_e_ref: te,
+                    dtheta_e_ref: dte,
                 }
             }
             Kind::Ccp(th) => {
-                let (te, dte) = self.lagged_encoder(m);
                 let i = th.k_p * (m.theta_h - te) + th.k_d * (dth - dte);
                 let di = self.di.update(i, dt);
                 let s = if self.started {
@@ -304,6 +316,8 @@ impl Motion {
                     phase: s.phase,
                     coupling: i,
                     dtheta_h: dth,
+                    theta_e_ref: te,
+                    dtheta_e_ref: dte,
                 }
             }
         };

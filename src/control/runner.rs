@@ -326,7 +326,7 @@ impl<B: Bus> Controller<B> {
             (Mode::Disabled, 0.0)
         } else {
             t.out = slot.setup.motion.step(&slot.meas);
-            t.cost = super::primitive::immediate_cost(&slot.meas, t.out.dtheta_h);
+            t.cost = super::primitive::immediate_cost(&slot.meas, &t.out);
             let (tau, sat) =
                 slot.setup
                     .low_level
