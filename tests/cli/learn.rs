@@ -185,3 +185,71 @@ fn learn_ccp_refuses_sessions_it_cannot_learn_from() {
         .fails_with("junk.mcap");
     assert!(!wd.exists("t.ron"));
 }
+
+#[test]
+fn theta_learned_on_one_pilot_starts_the_next_on_the_exoskeleton() {
+    // The paper's sequence (Sec. III-B2): pilot A learns from Θ, pilot B starts from A's Θ.
+    let wd = Workdir::new();
+    let walk = "walk:free*7";
+    wd.run(&[
+        "run",
+        "--bus",
+        "sim:hualex",
+        "--pilot",
+        "A",
+        "--protocol",
+        walk,
+        "--learn",
+        "--params-out",
+        "a.ron",
+        "-o",
+        "a.mcap",
+    ])
+    .ok();
+    let a = ccp::theta::ParamsFile::parse(&wd.read("a.ron")).unwrap();
+    let names: Vec<&str> = a.joints.keys().map(String::as_str).collect();
+    assert_eq!(names, ["left_hip", "left_knee", "right_hip", "right_knee"]);
+    let r = wd
+        .run(&[
+            "run",
+            "--bus",
+            "sim:hualex",
+            "--pilot",
+            "B",
+            "--protocol",
+            walk,
+            "--learn",
+            "--params",
+            "a.ron",
+            "--params-out",
+            "b.ron",
+            "-o",
+            "b.mcap",
+        ])
+        .ok();
+    assert!(
+        r.stderr().contains("right_knee: learned Θ"),
+        "{}",
+        r.stderr()
+    );
+    // B's first roll-outs explore around A's learned Θ.
+    let bytes = std::fs::read(wd.path("b.mcap")).unwrap();
+    let first = ccp::session::records(&bytes)
+        .find_map(|d| match d.unwrap() {
+            ccp::session::Decoded::Json { topic, value, .. }
+                if topic == "/ccp/rollout" && value["joint"] == "left_hip" =>
+            {
+                Some(value)
+            }
+            _ => None,
+        })
+        .unwrap();
+    let start: Vec<f64> = serde_json::from_value(first["theta"].clone()).unwrap();
+    let t = a.joints["left_hip"];
+    assert_eq!(start, [t.c_k, t.c_d, t.k_p, t.k_d]);
+    let v = validate(&wd, "b.mcap");
+    assert!(
+        v["channels"]["/ccp/update"].as_u64().unwrap() >= 4,
+        "an update per joint"
+    );
+}
