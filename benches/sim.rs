@@ -17,24 +17,31 @@ use ccp::sim::pilot::{Layout, Pilot, Protocol};
 use ccp::sim::sensors::SensorParams;
 use criterion::{criterion_group, criterion_main, Criterion};
 
-fn controller() -> Controller<SimKneeBus> {
-    let t: Vec<f64> = (0..=50).map(|i| 1.1 * i as f64 / 50.0).collect();
+/// The hand-set Θ of the benchmarks.
+const THETA: Theta = Theta {
+    c_k: 2.0,
+    c_d: 0.0,
+    k_p: 40.0,
+    k_d: 0.0,
+};
+
+/// A 25-kernel primitive fitted to one sine-shaped cycle of `period` seconds.
+fn sine_model(period: f64) -> ccp::dmp::Dmp {
+    let t: Vec<f64> = (0..=50).map(|i| period * i as f64 / 50.0).collect();
     let y: Vec<f64> = t
         .iter()
-        .map(|t| 0.5 - 0.45 * (std::f64::consts::TAU * t / 1.1).cos())
+        .map(|t| 0.5 - 0.45 * (std::f64::consts::TAU * t / period).cos())
         .collect();
     let opts = FitOptions {
         params: Default::default(),
         kernels: Kernels::paper(25, 2.0).unwrap(),
         solver: Solver::Ls,
     };
-    let model = dmp::fit(&opts, &t, &y).unwrap();
-    let theta = Theta {
-        c_k: 2.0,
-        c_d: 0.0,
-        k_p: 40.0,
-        k_d: 0.0,
-    };
+    dmp::fit(&opts, &t, &y).unwrap()
+}
+
+fn controller() -> Controller<SimKneeBus> {
+    let (model, theta) = (sine_model(1.1), THETA);
     let motion = Motion::new(Kind::Ccp(theta), model, MotionParams::default()).unwrap();
     let pilot = Pilot::new(Protocol::learning(1, 200), Layout::Knee).unwrap();
     let plant = KneePlant::new(KneeParams::default(), pilot.sample(0.0).angle[0]);
@@ -106,23 +113,7 @@ fn hualex_controller() -> Controller<ccp::sim::bus::SimHualexBus> {
     let plant = HualexPlant::new(HualexParams::default(), &body, &pilot.sample(0.0));
     let bus =
         ccp::sim::bus::SimHualexBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 1);
-    let t: Vec<f64> = (0..=50).map(|i| period * i as f64 / 50.0).collect();
-    let y: Vec<f64> = t
-        .iter()
-        .map(|t| 0.5 - 0.45 * (std::f64::consts::TAU * t / period).cos())
-        .collect();
-    let opts = FitOptions {
-        params: Default::default(),
-        kernels: Kernels::paper(25, 2.0).unwrap(),
-        solver: Solver::Ls,
-    };
-    let model = dmp::fit(&opts, &t, &y).unwrap();
-    let theta = Theta {
-        c_k: 2.0,
-        c_d: 0.0,
-        k_p: 40.0,
-        k_d: 0.0,
-    };
+    let (model, theta) = (sine_model(period), THETA);
     let setups = (0..4)
         .map(|j| JointSetup {
             name: ["left_hip", "left_knee", "right_hip", "right_knee"][j].into(),

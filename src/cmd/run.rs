@@ -208,57 +208,57 @@ pub fn run(args: &Args) -> Result<()> {
         });
     }
     let start = pilot.sample(0.0);
-    let wall = config.clock == "wall";
+    let parts = Parts {
+        setups,
+        sink,
+        writer,
+        output,
+        sensors: config.sensors,
+        dt_ns,
+        seed: config.seed,
+        wall: config.clock == "wall",
+        log_can: args.log_can,
+        learning,
+    };
     if hualex {
-        let plant = HualexPlant::new(config.hualex, &body, &start);
-        let bus = SimBus::new(plant, pilot, &config.sensors, dt_ns, config.seed);
-        execute(
-            bus,
-            setups,
-            sink,
-            writer,
-            output,
-            dt_ns,
-            wall,
-            args.log_can,
-            learning,
-            config.seed,
-        )
+        execute(HualexPlant::new(config.hualex, &body, &start), pilot, parts)
     } else {
-        let plant = KneePlant::new(config.knee, start.angle[0]);
-        let bus = SimBus::new(plant, pilot, &config.sensors, dt_ns, config.seed);
-        execute(
-            bus,
-            setups,
-            sink,
-            writer,
-            output,
-            dt_ns,
-            wall,
-            args.log_can,
-            learning,
-            config.seed,
-        )
+        execute(KneePlant::new(config.knee, start.angle[0]), pilot, parts)
     }
+}
+
+/// Everything a run needs besides its plant and pilot, prepared and validated by [`run`].
+struct Parts<'a> {
+    setups: Vec<JointSetup>,
+    sink: session::SessionSink,
+    writer: SessionWriter,
+    output: &'a std::path::Path,
+    sensors: crate::sim::sensors::SensorParams,
+    dt_ns: u64,
+    seed: u64,
+    wall: bool,
+    log_can: bool,
+    learning: Learning,
 }
 
 /// Learning settings and where the learned Θ goes.
 type Learning = Option<(LearnParams, Option<super::io::Output>)>;
 
 /// Runs the loop over a simulated plant, finishes the session, prints the summary.
-#[allow(clippy::too_many_arguments)]
-fn execute<P: Plant>(
-    bus: SimBus<P>,
-    setups: Vec<JointSetup>,
-    sink: session::SessionSink,
-    writer: SessionWriter,
-    output: &std::path::Path,
-    dt_ns: u64,
-    wall: bool,
-    log_can: bool,
-    learning: Learning,
-    seed: u64,
-) -> Result<()> {
+fn execute<P: Plant>(plant: P, pilot: Pilot, parts: Parts) -> Result<()> {
+    let Parts {
+        setups,
+        sink,
+        writer,
+        output,
+        sensors,
+        dt_ns,
+        seed,
+        wall,
+        log_can,
+        learning,
+    } = parts;
+    let bus = SimBus::new(plant, pilot, &sensors, dt_ns, seed);
     let duration_ns = (bus.pilot().duration_s() * 1e9).round() as u64;
     let period = bus.pilot().protocol().cycles[0].period_s;
     let (learn_params, params_out) = match learning {
