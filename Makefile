@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build venv test check fmt-check clippy doc demo knee-demo bench clean fit-table
+.PHONY: all build venv test check fmt-check clippy doc demo knee-demo bench clean fit-table learn-table
 
 all: build
 
@@ -52,6 +52,10 @@ knee-demo: build
 	  $(CCP) run --controller $$c --protocol paper-sine -o $(DEMO)/knee-$$c.mcap || exit 1; done
 	@echo "== ccp, lag-matched coupling (data/config/knee-lag-matched.ron)"
 	@$(CCP) run --config data/config/knee-lag-matched.ron --protocol paper-sine -o $(DEMO)/knee-ccp-lag.mcap
+
+## learn-table: Θ learned online on the knee (seeds 1-5) against DMP-HIL, feedback, hand-set Θ.
+learn-table: build
+	python3 scripts/learn_table.py 5 target/learn-table
 
 ## bench: criterion benchmarks (release build of the benches only).
 bench:

@@ -191,6 +191,14 @@ const COMMENTS: &[(&str, &str)] = &[
         "online learning of Θ with --learn (learn::schedule, Table I)",
     ),
     ("algorithm", "pi2 (the paper's, eqs 12-16) or pibb"),
+    (
+        "cost_signal",
+        "eq (11) per step: step (on step-mean angles) or tick (per-tick filtered derivatives)",
+    ),
+    (
+        "baseline",
+        "b: costs weighted 1/(1 + S/b), S the pilot's surprise; 0 = raw costs (the paper)",
+    ),
     ("update", "the update rule's settings (learn::pi2)"),
     ("steps", "ρ: normalised time steps per cycle (Table II: 50)"),
     ("rollouts", "K: noisy cycles per update (Table II: 4)"),

@@ -147,6 +147,9 @@ fn read_session(bytes: &[u8]) -> Result<(LearnParams, BTreeMap<String, Vec<Logge
             serde_json::from_value(value["eps"].clone()).context("a roll-out's eps")?;
         let cost: Vec<f64> =
             serde_json::from_value(value["cost"].clone()).context("a roll-out's cost")?;
+        // The comparable-roll-out factor the online learner applied (absent: 1).
+        let weight = value.get("weight").and_then(|w| w.as_f64()).unwrap_or(1.0);
+        let cost = cost.iter().map(|c| c * weight).collect();
         out.entry(joint).or_default().push(Logged {
             theta,
             rollout: Rollout { eps, cost },

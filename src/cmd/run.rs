@@ -17,7 +17,7 @@ use crate::control::tap::Tap;
 use crate::dmp::{self, Dmp, FitOptions, Kernels, Solver};
 use crate::gait::conditions::Speed;
 use crate::learn::pi2::Algorithm;
-use crate::learn::schedule::{CycleKind, LearnParams, Learner};
+use crate::learn::schedule::{CostSample, CycleKind, LearnParams, Learner};
 use crate::model::ModelFile;
 use crate::session::{self, schema, Header, Record, SessionWriter, WriterOptions};
 use crate::sim::bus::{Plant, SimBus};
@@ -74,6 +74,10 @@ pub struct Args {
     /// with --learn).
     #[arg(long)]
     pub learn: bool,
+    /// Walk the learning schedule around the given Θ without updating it (K noisy roll-outs
+    /// and one noiseless cycle, again and again), for `ccp learn-ccp --mode update`.
+    #[arg(long, conflicts_with = "learn")]
+    pub explore: bool,
     /// Update rule with --learn: pi2 (the paper's) or pibb.
     #[arg(long, value_name = "pi2|pibb")]
     pub algorithm: Option<String>,
@@ -164,7 +168,7 @@ pub fn run(args: &Args) -> Result<()> {
             data: p.into_bytes(),
         });
     }
-    let learning = if args.learn {
+    let learning = if args.learn || args.explore {
         header.json_channels.push(session::JsonChannel::new(
             schema::CCP_ROLLOUT_TOPIC,
             &schema::CCP_ROLLOUT,
@@ -173,6 +177,9 @@ pub fn run(args: &Args) -> Result<()> {
             schema::CCP_UPDATE_TOPIC,
             &schema::CCP_UPDATE,
         ));
+        if args.explore && args.params_out.is_some() {
+            bail!("--params-out is written by --learn; --explore does not change Θ");
+        }
         let out = super::io::Output::create(args.params_out.as_deref(), &[])?;
         Some((config.learning, args.params_out.is_some().then_some(out)))
     } else {
@@ -219,6 +226,7 @@ pub fn run(args: &Args) -> Result<()> {
         wall: config.clock == "wall",
         log_can: args.log_can,
         learning,
+        explore: args.explore,
     };
     if hualex {
         execute(HualexPlant::new(config.hualex, &body, &start), pilot, parts)
@@ -239,6 +247,7 @@ struct Parts<'a> {
     wall: bool,
     log_can: bool,
     learning: Learning,
+    explore: bool,
 }
 
 /// Learning settings and where the learned Θ goes.
@@ -257,6 +266,7 @@ fn execute<P: Plant>(plant: P, pilot: Pilot, parts: Parts) -> Result<()> {
         wall,
         log_can,
         learning,
+        explore,
     } = parts;
     let bus = SimBus::new(plant, pilot, &sensors, dt_ns, seed);
     let duration_ns = (bus.pilot().duration_s() * 1e9).round() as u64;
@@ -275,7 +285,12 @@ fn execute<P: Plant>(plant: P, pilot: Pilot, parts: Parts) -> Result<()> {
                     _ => Theta::default(),
                 };
                 let dt = dt_ns as f64 * 1e-9;
-                Learner::new(p, start, dt, period, seed ^ (0x1ea7_0000 + j as u64))
+                let l = Learner::new(p, start, dt, period, seed ^ (0x1ea7_0000 + j as u64));
+                if explore {
+                    l.explore_only()
+                } else {
+                    l
+                }
             })
             .collect(),
         None => Vec::new(),
@@ -417,16 +432,21 @@ fn configuration(args: &Args) -> Result<RunConfig> {
     if let Some(r) = args.rate {
         c.rate_hz = r;
     }
-    if args.learn {
+    if args.learn || args.explore {
+        let flag = if args.learn {
+            "--learn learns"
+        } else {
+            "--explore explores"
+        };
         match &args.controller {
             Some(other) if other != "ccp" => {
-                bail!("--learn learns the CCP's Θ: it needs --controller ccp, not `{other}`")
+                bail!("{flag} the CCP's Θ: it needs --controller ccp, not `{other}`")
             }
             _ => c.controller = "ccp".into(),
         }
     }
     if let Some(a) = &args.algorithm {
-        if !args.learn {
+        if !args.learn && !args.explore {
             bail!("--algorithm chooses the update rule of --learn; add --learn");
         }
         c.learning.algorithm = match a.as_str() {
@@ -650,6 +670,7 @@ impl<P: Plant> Loop<P> {
                     let v = serde_json::json!({
                         "t_ns": r.t_ns, "joint": name, "kind": kind, "index": index,
                         "theta": rec.theta, "eps": rec.eps, "cost": rec.cost, "total": rec.total,
+                        "surprise": rec.surprise, "weight": rec.weight,
                     });
                     let _ = self.json.log(schema::CCP_ROLLOUT_TOPIC, r.t_ns, v);
                 }
@@ -666,7 +687,7 @@ impl<P: Plant> Loop<P> {
                     let _ = self.json.log(schema::CCP_UPDATE_TOPIC, r.t_ns, v);
                 }
             }
-            self.learners[j].tick(tick.cost);
+            self.learners[j].tick(CostSample::of(tick));
         }
     }
 
@@ -677,6 +698,13 @@ impl<P: Plant> Loop<P> {
             let e = l.evaluations();
             let first = e.first().map_or("-".to_string(), |v| format!("{v:.1}"));
             let last = e.last().map_or("-".to_string(), |v| format!("{v:.1}"));
+            if l.explores_only() {
+                eprintln!(
+                    "{name}: explored around Θ = [c_k {:.4}, c_d {:.4}, k_p {:.4}, k_d {:.4}] (not updated): {} evaluations, R {first} … {last}",
+                    t.c_k, t.c_d, t.k_p, t.k_d, e.len()
+                );
+                continue;
+            }
             eprintln!(
                 "{name}: learned Θ = [c_k {:.4}, c_d {:.4}, k_p {:.4}, k_d {:.4}] after {} updates and {} guard reverts; R {first} → {last}{}",
                 t.c_k,

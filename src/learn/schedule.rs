@@ -3,9 +3,34 @@
 //!
 //! Time within a cycle is normalised to ρ steps (Table II: ρ = 50) by the expected period
 //! (the previous cycle's): the tick at time t of a cycle belongs to step ⌊ρ t / T⌋ (the last
-//! step takes any overrun). A step's cost is the mean of its ticks' immediate costs (eq 11); a
-//! step that got no tick (a cycle shorter than expected) takes its predecessor's mean. The
-//! first cycle (before the first heel strike) is a warm-up: the DMP is not yet fitted to the
+//! step takes any overrun). A step that got no tick (a cycle shorter than expected) takes its
+//! predecessor's values. How a step's immediate cost r (eq 11) is formed is `cost_signal`:
+//!
+//! - `step` (the default): eq (11) on the step means of the two angles, θ̄_e and θ̄_h, with both
+//!   velocities differentiated alike from those means (central differences over neighbouring
+//!   steps, one-sided at the ends). The paper does not say how θ̇_h is obtained; differentiating
+//!   the inclinometer tick by tick (0.2° noise at 1 kHz) gives a velocity noise of about
+//!   0.8 rad/s even through a 10 ms filter, and β₂ = 500 turns that into a floor of ≈ 3000 per
+//!   cycle that does not depend on Θ and drowns what does (measured: R ≈ 3000 ± 500 for every
+//!   Θ). Over a step of T/ρ ≈ 22 ms the mean angle's noise is 0.04° and the velocity's
+//!   ≈ 0.03 rad/s, a floor of ≈ 20.
+//! - `tick`: the mean over the step's ticks of r computed each tick from the measured angles
+//!   and their filtered derivatives ([`crate::control::primitive::immediate_cost`]), the
+//!   literal reading.
+//!
+//! **Comparable roll-outs** ([`LearnParams::baseline`]): online, each roll-out
+//! walks a different cycle, and a cycle in which the pilot changes pattern costs ten to a
+//! hundred times a steady one whatever Θ is (measured on `learning`: R from 45 to 63 000 around
+//! one Θ), so the raw costs mostly rank the pilot, not Θ. With `baseline` > 0 each cycle's
+//! costs are divided by 1 + S/b before the update and the guard, where S is the *pilot's
+//! surprise*: eq (11) applied to the inclinometer's step means of this cycle against the last
+//! (Σ β₁(θ̄_h,k − θ̄′_h,k)² + β₂(…velocities…)²), which no Θ changes. The DMP is refitted to the
+//! last cycle, so S is what the coupling has to absorb; R/(1 + S/b) measures how much of it Θ
+//! leaves. In steady cycles S ≪ b and the cost is the paper's. `baseline = 0` is the paper's
+//! raw cost. The factor is logged with each roll-out (`weight`), so the offline update
+//! recomputes the same Θ.
+//!
+//! The first cycle (before the first heel strike) is a warm-up: the DMP is not yet fitted to the
 //! pilot, so its costs say nothing about Θ.
 //!
 //! Exploration ε ~ N(0, diag σ²): `pi2` draws it afresh at every step, `pibb` once per cycle;
@@ -17,7 +42,13 @@
 //!
 //! The guard (the finding: an evaluation can be much worse than the best, and plain
 //! PI² then drifts on): when a noiseless evaluation costs more than `guard_factor` × the best so
-//! far, Θ reverts to the best evaluated Θ and σ shrinks by `guard_shrink`.
+//! far, Θ reverts to the best evaluated Θ and σ shrinks by `guard_shrink` (the cost compared is
+//! the weighted one with `baseline`). It is off by default (`guard_factor = 0`): online, the
+//! best evaluation is a lucky steady cycle, and an evaluation twice (even ten times) as costly
+//! is an ordinary pattern change, so the guard reverted 8–11 of 23 updates and stalled two of
+//! three seeds on `learning:120` (knee, PI^BB, b = 100, guard 10×), where all five seeds
+//! learned without it; the bounds on Θ already keep the explored gains from feeding back
+//! positively. It is for evaluations that are comparable (repeated motion, replay).
 //!
 //! [`Learner::tick`] does not allocate; [`Learner::heel_strike`] computes the update (a few
 //! thousand flops) and allocates only when it records an update.
@@ -28,14 +59,52 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+/// How each normalised step's immediate cost (eq 11) is formed (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CostSignal {
+    /// Eq (11) on the step means of θ_e and θ_h, velocities differentiated from them.
+    Step,
+    /// The mean of the per-tick eq (11) with the filtered derivatives.
+    Tick,
+}
+
+/// One tick's measurements for the cost: what [`Learner::tick`] consumes.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CostSample {
+    /// The per-tick immediate cost r of eq (11), used with [`CostSignal::Tick`].
+    pub r: f64,
+    /// The encoder angle the coupling compares with θ_h (lagged like the inclinometer with
+    /// lag-matched coupling), rad.
+    pub theta_e: f64,
+    /// The measured pilot angle θ_h (inclinometer), rad.
+    pub theta_h: f64,
+}
+
+impl CostSample {
+    /// The sample of one joint's tick.
+    pub fn of(t: &crate::control::runner::JointTick) -> Self {
+        Self {
+            r: t.cost,
+            theta_e: t.out.theta_e_ref,
+            theta_h: t.meas.theta_h,
+        }
+    }
+}
+
 /// Settings of the learning schedule.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LearnParams {
     /// `pi2` (the paper's) or `pibb`.
     pub algorithm: Algorithm,
+    /// How a step's immediate cost is formed.
+    pub cost_signal: CostSignal,
     /// ρ, K, h, H of the update.
     pub update: Pi2Params,
+    /// b of the comparable-roll-out weighting 1 / (1 + S/b), S the pilot's surprise (module
+    /// doc); 0 uses the raw costs, as the paper does.
+    pub baseline: f64,
     /// Exploration standard deviation of [c_k, c_d, k_p, k_d].
     pub sigma: [f64; N_THETA],
     /// σ is multiplied by this after every update.
@@ -59,6 +128,8 @@ impl Default for LearnParams {
     fn default() -> Self {
         Self {
             algorithm: Algorithm::Pi2,
+            cost_signal: CostSignal::Step,
+            baseline: 0.0,
             update: Pi2Params::default(),
             sigma: [0.5, 0.1, 10.0, 0.5],
             sigma_decay: 0.98,
@@ -66,7 +137,7 @@ impl Default for LearnParams {
             theta_max: [10.0, 5.0, 200.0, 20.0],
             eta: 10.0,
             tolerance: 0.05,
-            guard_factor: 2.0,
+            guard_factor: 0.0,
             guard_shrink: 0.5,
         }
     }
@@ -88,6 +159,12 @@ impl LearnParams {
                     "learning.theta_min[{j}] ({lo}) must be finite and ≤ theta_max[{j}] ({hi})"
                 ));
             }
+        }
+        if !(self.baseline >= 0.0 && self.baseline.is_finite()) {
+            return Err(format!(
+                "learning.baseline must be a finite number ≥ 0, got {}",
+                self.baseline
+            ));
         }
         if !(self.sigma_decay > 0.0 && self.sigma_decay <= 1.0) {
             return Err(format!(
@@ -146,6 +223,11 @@ pub struct CycleRecord {
     pub cost: Vec<f64>,
     /// R = Σ r.
     pub total: f64,
+    /// The pilot's surprise S of this cycle (module doc; 0 without a previous cycle).
+    pub surprise: f64,
+    /// The factor 1 / (1 + S/b) the update and the guard apply to the costs (1 without
+    /// `baseline`).
+    pub weight: f64,
 }
 
 /// An update of Θ, for logging (`/ccp/update`) and the Θ file's history.
@@ -173,7 +255,10 @@ pub struct Learner {
     kind: CycleKind,
     eps: Vec<[f64; N_THETA]>,
     sum: Vec<f64>,
+    sum_e: Vec<f64>,
+    sum_h: Vec<f64>,
     count: Vec<u32>,
+    prev_h: Option<Vec<f64>>,
     rollouts: Vec<Rollout>,
     t_in_cycle: f64,
     period_s: f64,
@@ -183,6 +268,35 @@ pub struct Learner {
     best: Option<(f64, [f64; N_THETA])>,
     reverts: usize,
     converged: bool,
+    explore_only: bool,
+}
+
+/// The comparable-roll-out factor 1 / (1 + S/b) (1 when b = 0).
+pub fn weight(baseline: f64, surprise: f64) -> f64 {
+    if baseline > 0.0 {
+        1.0 / (1.0 + surprise / baseline)
+    } else {
+        1.0
+    }
+}
+
+/// Eq (11) from a position and a velocity error.
+fn step_cost(e: f64, de: f64) -> f64 {
+    use crate::control::primitive::{BETA1, BETA2};
+    BETA1 * e * e + BETA2 * de * de
+}
+
+/// Central differences of equally spaced samples, one-sided at the ends.
+fn differentiate(x: &[f64], dt: f64) -> Vec<f64> {
+    let n = x.len();
+    (0..n)
+        .map(|k| match (k.checked_sub(1), (k + 1 < n).then_some(k + 1)) {
+            (Some(a), Some(b)) => (x[b] - x[a]) / (2.0 * dt),
+            (None, Some(b)) => (x[b] - x[k]) / dt,
+            (Some(a), None) => (x[k] - x[a]) / dt,
+            (None, None) => 0.0,
+        })
+        .collect()
 }
 
 fn to_array(t: &Theta) -> [f64; N_THETA] {
@@ -210,7 +324,10 @@ impl Learner {
             kind: CycleKind::WarmUp,
             eps: vec![[0.0; N_THETA]; rho],
             sum: vec![0.0; rho],
+            sum_e: vec![0.0; rho],
+            sum_h: vec![0.0; rho],
             count: vec![0; rho],
+            prev_h: None,
             rollouts: Vec::with_capacity(params.update.rollouts),
             t_in_cycle: 0.0,
             period_s,
@@ -220,7 +337,15 @@ impl Learner {
             best: None,
             reverts: 0,
             converged: false,
+            explore_only: false,
         }
+    }
+
+    /// The schedule without updates (`run --explore`): K noisy roll-outs and one noiseless
+    /// cycle around the starting Θ, again and again, for an offline update (`learn-ccp`).
+    pub fn explore_only(mut self) -> Self {
+        self.explore_only = true;
+        self
     }
 
     /// The current Θ (without exploration).
@@ -231,6 +356,11 @@ impl Learner {
     /// The running cycle's kind.
     pub fn kind(&self) -> CycleKind {
         self.kind
+    }
+
+    /// Whether this learner only explores (`run --explore`).
+    pub fn explores_only(&self) -> bool {
+        self.explore_only
     }
 
     /// Whether learning has converged.
@@ -264,11 +394,14 @@ impl Learner {
         }
     }
 
-    /// Records this tick's immediate cost and advances time. Allocation-free.
-    pub fn tick(&mut self, cost: f64) {
+    /// Records this tick's measurements for the cost and advances time. Allocation-free.
+    /// Non-finite samples are skipped.
+    pub fn tick(&mut self, s: CostSample) {
         let i = self.step_index();
-        if cost.is_finite() {
-            self.sum[i] += cost;
+        if s.r.is_finite() && s.theta_e.is_finite() && s.theta_h.is_finite() {
+            self.sum[i] += s.r;
+            self.sum_e[i] += s.theta_e;
+            self.sum_h[i] += s.theta_h;
             self.count[i] += 1;
         }
         self.t_in_cycle += self.dt_s;
@@ -279,6 +412,8 @@ impl Learner {
     pub fn heel_strike(&mut self) -> (Option<CycleRecord>, Option<UpdateRecord>) {
         let period = self.t_in_cycle;
         let cost = self.step_costs();
+        let surprise = self.surprise();
+        let weight = self.weight(surprise);
         let kind = self.kind;
         let record = (kind != CycleKind::WarmUp).then(|| CycleRecord {
             kind,
@@ -286,19 +421,26 @@ impl Learner {
             eps: self.eps.clone(),
             total: cost.iter().sum(),
             cost: cost.clone(),
+            surprise,
+            weight,
         });
+        self.prev_h = Some(self.step_means(&self.sum_h));
         let mut update = None;
         match kind {
             CycleKind::WarmUp => self.kind = self.first_kind(),
             CycleKind::Noisy(k) => {
                 self.rollouts.push(Rollout {
                     eps: self.eps.clone(),
-                    cost,
+                    cost: cost.iter().map(|c| c * weight).collect(),
                 });
                 if k + 1 < self.params.update.rollouts {
                     self.kind = CycleKind::Noisy(k + 1);
                 } else {
-                    update = self.update();
+                    if self.explore_only {
+                        self.rollouts.clear();
+                    } else {
+                        update = self.update();
+                    }
                     self.kind = CycleKind::Noiseless;
                 }
             }
@@ -308,8 +450,10 @@ impl Learner {
                 if let Some(last) = self.history.last_mut() {
                     last.eval_cost = Some(r);
                 }
-                update = self.guard(r);
-                self.converged = self.converged || self.check_converged();
+                if !self.explore_only {
+                    update = self.guard(r * weight);
+                    self.converged = self.converged || self.check_converged();
+                }
                 self.kind = self.first_kind();
             }
         }
@@ -328,15 +472,50 @@ impl Learner {
         }
     }
 
-    fn step_costs(&self) -> Vec<f64> {
-        let mut out = Vec::with_capacity(self.sum.len());
+    /// The pilot's surprise S: eq (11) on the inclinometer's step means, this cycle against
+    /// the last (0 without a last cycle).
+    fn surprise(&self) -> f64 {
+        let Some(prev) = &self.prev_h else {
+            return 0.0;
+        };
+        let h = self.step_means(&self.sum_h);
+        let dt = self.period_s / h.len() as f64;
+        let (dh, dp) = (differentiate(&h, dt), differentiate(prev, dt));
+        (0..h.len())
+            .map(|k| step_cost(h[k] - prev[k], dh[k] - dp[k]))
+            .sum()
+    }
+
+    /// The factor applied to a cycle's costs with surprise `s`.
+    pub fn weight(&self, s: f64) -> f64 {
+        weight(self.params.baseline, s)
+    }
+
+    /// The step means of the cost (`tick`) or of the two angles (`step`), empty steps copying
+    /// their predecessor.
+    fn step_means(&self, sums: &[f64]) -> Vec<f64> {
+        let mut out = Vec::with_capacity(sums.len());
         let mut prev = 0.0;
-        for (s, &n) in self.sum.iter().zip(&self.count) {
+        for (s, &n) in sums.iter().zip(&self.count) {
             let v = if n > 0 { s / n as f64 } else { prev };
             out.push(v);
             prev = v;
         }
         out
+    }
+
+    fn step_costs(&self) -> Vec<f64> {
+        match self.params.cost_signal {
+            CostSignal::Tick => self.step_means(&self.sum),
+            CostSignal::Step => {
+                let (e, h) = (self.step_means(&self.sum_e), self.step_means(&self.sum_h));
+                let dt = self.period_s / e.len() as f64;
+                let (de, dh) = (differentiate(&e, dt), differentiate(&h, dt));
+                (0..e.len())
+                    .map(|k| step_cost(e[k] - h[k], de[k] - dh[k]))
+                    .collect()
+            }
+        }
     }
 
     fn update(&mut self) -> Option<UpdateRecord> {
@@ -411,6 +590,8 @@ impl Learner {
     fn start_cycle(&mut self) {
         self.t_in_cycle = 0.0;
         self.sum.iter_mut().for_each(|s| *s = 0.0);
+        self.sum_e.iter_mut().for_each(|s| *s = 0.0);
+        self.sum_h.iter_mut().for_each(|s| *s = 0.0);
         self.count.iter_mut().for_each(|c| *c = 0);
         let (sigma, theta) = (self.sigma, self.theta);
         let (lo, hi) = (self.params.theta_min, self.params.theta_max);
@@ -438,6 +619,21 @@ impl Learner {
 mod tests {
     use super::*;
 
+    /// The tests feed costs directly: the per-tick signal.
+    fn defaults() -> LearnParams {
+        LearnParams {
+            cost_signal: CostSignal::Tick,
+            ..LearnParams::default()
+        }
+    }
+
+    fn r(c: f64) -> CostSample {
+        CostSample {
+            r: c,
+            ..CostSample::default()
+        }
+    }
+
     /// A stand-in for a walk: the immediate cost is the squared distance of the tick's Θ from
     /// a target, so the learner's path can be checked exactly.
     fn walk(l: &mut Learner, cycles: usize, target: [f64; 4]) {
@@ -448,7 +644,7 @@ mod tests {
                 let c: f64 = (0..4)
                     .map(|j| ((a[j] - target[j]) / (j as f64 + 1.0)).powi(2))
                     .sum();
-                l.tick(c);
+                l.tick(r(c));
             }
             l.heel_strike();
         }
@@ -456,11 +652,11 @@ mod tests {
 
     #[test]
     fn the_schedule_is_warm_up_then_k_noisy_then_one_noiseless() {
-        let mut l = Learner::new(LearnParams::default(), Theta::default(), 0.001, 1.0, 1);
+        let mut l = Learner::new(defaults(), Theta::default(), 0.001, 1.0, 1);
         assert_eq!(l.kind(), CycleKind::WarmUp);
         let mut kinds = Vec::new();
         for _ in 0..11 {
-            l.tick(1.0);
+            l.tick(r(1.0));
             let (rec, _) = l.heel_strike();
             kinds.push(rec.map(|r| r.kind));
         }
@@ -495,7 +691,7 @@ mod tests {
                 sigma_decay: 1.0,
                 eta: 0.0,
                 tolerance: 0.0,
-                ..LearnParams::default()
+                ..defaults()
             };
             let mut l = Learner::new(
                 p,
@@ -525,7 +721,7 @@ mod tests {
     fn a_cost_below_eta_ends_learning() {
         let p = LearnParams {
             eta: 1e9,
-            ..LearnParams::default()
+            ..defaults()
         };
         let mut l = Learner::new(p, Theta::default(), 0.001, 1.0, 3);
         walk(&mut l, 1 + 5 + 3, [1.0, 1.0, 1.0, 1.0]);
@@ -539,7 +735,8 @@ mod tests {
         let p = LearnParams {
             eta: 0.0,
             tolerance: 0.0,
-            ..LearnParams::default()
+            guard_factor: 2.0,
+            ..defaults()
         };
         let mut l = Learner::new(
             p,
@@ -555,7 +752,7 @@ mod tests {
         );
         let cost = |l: &mut Learner, c: f64| {
             for _ in 0..1000 {
-                l.tick(c);
+                l.tick(r(c));
             }
             l.heel_strike()
         };
@@ -580,14 +777,68 @@ mod tests {
     fn ticking_does_not_need_the_period_to_match() {
         // A cycle twice as long as expected puts its second half into the last step; a short
         // one leaves the last steps to copy their predecessor.
-        let mut l = Learner::new(LearnParams::default(), Theta::default(), 0.001, 1.0, 4);
+        let mut l = Learner::new(defaults(), Theta::default(), 0.001, 1.0, 4);
         l.heel_strike();
         for k in 0..400 {
-            l.tick(k as f64);
+            l.tick(r(k as f64));
         }
         let (rec, _) = l.heel_strike();
         let c = rec.unwrap().cost;
         assert_eq!(c.len(), 50);
         assert!(c[19] > 0.0 && c[20] == c[19] && c[49] == c[19], "{c:?}");
+    }
+
+    #[test]
+    fn the_step_signal_differentiates_the_step_means_of_both_angles() {
+        // θ_h = sin(2πt), θ_e = θ_h + 0.01: a constant offset, no velocity error, so every
+        // step costs β₁ · 0.01²; noise on θ_h that averages out over a step barely adds.
+        let mut l = Learner::new(LearnParams::default(), Theta::default(), 0.001, 1.0, 6);
+        l.heel_strike();
+        for k in 0..1000 {
+            let t = k as f64 * 0.001;
+            let wiggle = if k % 2 == 0 { 0.003 } else { -0.003 };
+            let h = (std::f64::consts::TAU * t).sin();
+            l.tick(CostSample {
+                r: 0.0,
+                theta_e: h + 0.01,
+                theta_h: h + wiggle,
+            });
+        }
+        let (rec, _) = l.heel_strike();
+        let c = rec.unwrap().cost;
+        for (k, v) in c.iter().enumerate() {
+            assert!((v - 0.1).abs() < 0.02, "step {k}: {v}");
+        }
+        // The same offset with a velocity error: θ_e runs 10 % faster.
+        for k in 0..1000 {
+            let t = k as f64 * 0.001;
+            let h = (std::f64::consts::TAU * t).sin();
+            l.tick(CostSample {
+                r: 0.0,
+                theta_e: 1.1 * h,
+                theta_h: h,
+            });
+        }
+        let (rec, _) = l.heel_strike();
+        let total = rec.unwrap().total;
+        // Σ β₂ (0.1 · 2π cos)² over 50 steps = 50 · 500 · 0.01 · 4π² / 2 ≈ 4935, plus the
+        // position term Σ β₁ (0.1 sin)² = 50 · 1000 · 0.01 / 2 = 250.
+        assert!((total - 5185.0).abs() < 150.0, "{total}");
+    }
+
+    #[test]
+    fn exploring_only_never_moves_theta() {
+        let start = Theta {
+            c_k: 1.0,
+            c_d: 0.5,
+            k_p: 10.0,
+            k_d: 1.0,
+        };
+        let mut l = Learner::new(defaults(), start, 0.001, 1.0, 7).explore_only();
+        walk(&mut l, 1 + 5 * 3, [3.0, 1.0, 60.0, 2.0]);
+        assert_eq!(l.theta(), start);
+        assert!(l.history().is_empty());
+        assert_eq!(l.evaluations().len(), 3);
+        assert_eq!(l.kind(), CycleKind::Noisy(0));
     }
 }

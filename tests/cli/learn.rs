@@ -1,6 +1,7 @@
 //! `ccp run --learn`: online PI² on the knee platform, its log channels and its Θ file.
 
-use crate::common::{validate, Workdir};
+use crate::common::{repo, validate, Workdir};
+use crate::run::mean_torque_per_cycle;
 
 #[test]
 fn online_learning_logs_every_rollout_and_update_and_writes_the_learned_theta() {
@@ -123,11 +124,20 @@ fn logged_updates(bytes: &[u8]) -> Vec<Vec<f64>> {
 #[test]
 fn the_offline_update_of_a_logged_batch_equals_the_online_one() {
     let wd = Workdir::new();
-    for alg in ["pi2", "pibb"] {
-        let session = format!("{alg}.mcap");
+    // The shipped learning set-up weights the costs by the pilot's surprise (b = 100): the
+    // logged weights must reproduce that too.
+    let learn = repo().join("data/config/knee-learn.ron");
+    let paper = repo().join("data/config/knee-lag-matched.ron");
+    for (alg, config) in [("pi2", &paper), ("pibb", &paper), ("pibb", &learn)] {
+        let session = format!(
+            "{alg}-{}.mcap",
+            config.file_stem().unwrap().to_string_lossy()
+        );
         // 12 cycles: warm-up, 4 noisy, evaluation, 4 noisy (the last update), evaluation, …
         wd.run(&[
             "run",
+            "--config",
+            config.to_str().unwrap(),
             "--learn",
             "--algorithm",
             alg,
@@ -137,7 +147,7 @@ fn the_offline_update_of_a_logged_batch_equals_the_online_one() {
             &session,
         ])
         .ok();
-        let out = format!("{alg}.ron");
+        let out = format!("{session}.ron");
         wd.run(&["learn-ccp", &session, "-o", &out]).ok();
         let offline = ccp::theta::ParamsFile::parse(&wd.read(&out))
             .unwrap()
@@ -252,4 +262,114 @@ fn theta_learned_on_one_pilot_starts_the_next_on_the_exoskeleton() {
         v["channels"]["/ccp/update"].as_u64().unwrap() >= 4,
         "an update per joint"
     );
+}
+
+#[test]
+fn exploring_logs_batches_around_a_fixed_theta_for_an_offline_update() {
+    let wd = Workdir::new();
+    let r = wd
+        .run(&[
+            "run",
+            "--explore",
+            "--params",
+            repo().join("schemas/ccp_params.ron").to_str().unwrap(),
+            "--protocol",
+            "learning:12",
+            "-o",
+            "e.mcap",
+        ])
+        .ok();
+    assert!(r.stderr().contains("(not updated)"), "{}", r.stderr());
+    let v = validate(&wd, "e.mcap");
+    // 11 heel strikes: the warm-up, then two batches of 4 noisy + 1 noiseless cycles.
+    assert_eq!(v["channels"]["/ccp/rollout"].as_u64(), Some(10));
+    assert_eq!(
+        v["channels"]
+            .get("/ccp/update")
+            .and_then(|c| c.as_u64())
+            .unwrap_or(0),
+        0
+    );
+    let bytes = std::fs::read(wd.path("e.mcap")).unwrap();
+    let thetas: Vec<serde_json::Value> = ccp::session::records(&bytes)
+        .filter_map(|d| match d.unwrap() {
+            ccp::session::Decoded::Json { topic, value, .. } if topic == "/ccp/rollout" => {
+                Some(value["theta"].clone())
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(
+        thetas.windows(2).all(|w| w[0] == w[1]),
+        "Θ moved: {thetas:?}"
+    );
+    wd.run(&["learn-ccp", "e.mcap", "-o", "t.ron"]).ok();
+    let t = ccp::theta::ParamsFile::parse(&wd.read("t.ron")).unwrap();
+    assert!(t.joints["knee"].k_p.is_finite());
+    wd.run(&["run", "--explore", "--params-out", "x.ron", "-o", "x.mcap"])
+        .fails_with("--explore does not change Θ");
+    wd.run(&["run", "--explore", "--learn", "-o", "x.mcap"])
+        .fails_with("cannot be used with");
+    assert!(!wd.exists("x.mcap") && !wd.exists("x.ron"));
+}
+
+#[test]
+fn learning_from_no_coupling_lowers_the_transition_torque() {
+    // The shipped set-up (data/config/knee-learn.ron: reduced parameterisation, PI^BB,
+    // comparable roll-outs) on seed 1, 120 cycles of `learning`, then the learned Θ on
+    // paper-sine against DMP-HIL. Measured (`make learn-table`, seed 1): cycle 5 / 9 mean
+    // 4.04 / 2.68 N·m against DMP-HIL's 32.0 / 35.5; the target is ≤ 30 %.
+    let wd = Workdir::new();
+    let learn = repo().join("data/config/knee-learn.ron");
+    let eval = repo().join("data/config/knee-lag-matched.ron");
+    wd.run(&[
+        "run",
+        "--config",
+        learn.to_str().unwrap(),
+        "--learn",
+        "--params-out",
+        "t.ron",
+        "-o",
+        "learn.mcap",
+    ])
+    .ok();
+    let t = ccp::theta::ParamsFile::parse(&wd.read("t.ron"))
+        .unwrap()
+        .joints["knee"];
+    assert_eq!(t.k_p, 1.0, "k_p pinned by the bounds");
+    assert!(t.c_k > 20.0, "learned a coupling gain: {t:?}");
+    wd.run(&[
+        "run",
+        "--config",
+        eval.to_str().unwrap(),
+        "--params",
+        "t.ron",
+        "--protocol",
+        "paper-sine",
+        "-o",
+        "ccp.mcap",
+    ])
+    .ok();
+    wd.run(&[
+        "run",
+        "--controller",
+        "dmp",
+        "--protocol",
+        "paper-sine",
+        "-o",
+        "dmp.mcap",
+    ])
+    .ok();
+    let ccp = mean_torque_per_cycle(&wd.path("ccp.mcap"));
+    let dmp = mean_torque_per_cycle(&wd.path("dmp.mcap"));
+    for c in [4, 8] {
+        assert!(
+            ccp[c] < 0.3 * dmp[c],
+            "cycle {}: learned CCP {} vs DMP-HIL {}",
+            c + 1,
+            ccp[c],
+            dmp[c]
+        );
+    }
+    assert!(ccp[3] < dmp[3], "steady: {} vs {}", ccp[3], dmp[3]);
 }

@@ -4,7 +4,7 @@
 use crate::common::{repo, validate, Workdir};
 
 /// Mean |physical strap torque| per cycle (1-based index = position + 1), from a session.
-fn mean_torque_per_cycle(path: &std::path::Path) -> Vec<f64> {
+pub(crate) fn mean_torque_per_cycle(path: &std::path::Path) -> Vec<f64> {
     let bytes = std::fs::read(path).unwrap();
     let t = ccp::session::Trajectories::from_bytes(&bytes).unwrap();
     let states = t.joint("knee").expect("knee states");

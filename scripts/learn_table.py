@@ -1,0 +1,95 @@
+#!/usr/bin/env python3
+"""The learning table of the README: Θ learned online on the knee (seeds 1-5), evaluated on
+paper-sine beside DMP-HIL, feedback and the hand-set CCP. Runs target/debug/ccp (or $CCP); no
+packages needed. Usage: scripts/learn_table.py [SEEDS] [OUTDIR]   (`make learn-table`)."""
+import os, re, statistics, subprocess, sys
+
+CCP = os.environ.get("CCP", "target/debug/ccp")
+SEEDS = int(sys.argv[1]) if len(sys.argv) > 1 else 5
+OUT = sys.argv[2] if len(sys.argv) > 2 else "target/learn-table"
+os.makedirs(OUT, exist_ok=True)
+ROW = re.compile(r"^\s*(\d+)(\*?)\s+([0-9.]+)\s+([0-9.]+)\s*$")
+
+
+SAFE_STOPS = {}
+
+
+def run(*args, label=None):
+    """stderr of `ccp run`; exit code 3 (the run ended in the safe state) is a result, counted."""
+    p = subprocess.run([CCP, "run", *args], capture_output=True, text=True)
+    if p.returncode == 3 and label:
+        stop = [l for l in p.stderr.splitlines() if "safe state" in l][0]
+        SAFE_STOPS.setdefault(label, []).append(stop.split(": ", 1)[1])
+    elif p.returncode != 0:
+        sys.exit(f"ccp run {' '.join(args)} failed:\n{p.stderr}")
+    return p.stderr
+
+
+def cycles(stderr):
+    """{cycle: (max, mean)} of the end-of-run summary (one joint)."""
+    out = {}
+    for line in stderr.splitlines():
+        m = ROW.match(line)
+        if m:
+            out[int(m[1])] = (float(m[3]), float(m[4]))
+    return out
+
+
+def metrics(c):
+    steady = [c[k][1] for k in (2, 3, 4, 6, 7, 8, 10, 11)]
+    return {"c5max": c[5][0], "c5mean": c[5][1], "c9max": c[9][0], "c9mean": c[9][1],
+            "steady": statistics.mean(steady)}
+
+
+def learn(config, seed, name):
+    theta = f"{OUT}/{name}-{seed}.theta.ron"
+    err = run("--config", config, "--learn", "--seed", str(seed), "--params-out", theta,
+              "-o", f"{OUT}/{name}-{seed}.mcap", label=f"learning ({name}), seed {seed}")
+    line = [l for l in err.splitlines() if "learned" in l][0]
+    ev = run("--config", "data/config/knee-lag-matched.ron", "--params", theta,
+             "--seed", str(seed), "--protocol", "paper-sine", "-o", f"{OUT}/{name}-{seed}.eval.mcap",
+             label=f"CCP learned ({name}), seed {seed}")
+    return metrics(cycles(ev)), line
+
+
+rows = {k: [] for k in ("DMP-HIL", "feedback", "CCP hand-set Θ", "CCP learned Θ (paper's Θ)",
+                        "CCP learned Θ (reduced)")}
+notes = []
+for s in range(1, SEEDS + 1):
+    base = ["--protocol", "paper-sine", "--seed", str(s)]
+    rows["DMP-HIL"].append(metrics(cycles(run(
+        "--controller", "dmp", *base, "-o", f"{OUT}/dmp.mcap", label=f"DMP-HIL, seed {s}"))))
+    rows["feedback"].append(metrics(cycles(run(
+        "--controller", "feedback", *base, "-o", f"{OUT}/fb.mcap", label=f"feedback, seed {s}"))))
+    rows["CCP hand-set Θ"].append(metrics(cycles(run(
+        "--config", "data/config/knee-lag-matched.ron", *base, "-o", f"{OUT}/ccp.mcap",
+        label=f"CCP hand-set, seed {s}"))))
+    for cfg, name, key in (("data/config/knee-learn-paper.ron", "paper", "CCP learned Θ (paper's Θ)"),
+                           ("data/config/knee-learn.ron", "reduced", "CCP learned Θ (reduced)")):
+        m, line = learn(cfg, s, name)
+        rows[key].append(m)
+        notes.append(f"seed {s} {name}: {line.strip()}")
+
+fmt = lambda v: f"{statistics.mean(v):.2f} ± {statistics.stdev(v):.2f}" if len(v) > 1 else f"{v[0]:.2f}"
+print(f"Physical strap torque |N·m| on paper-sine, mean ± SD over seeds 1-{SEEDS} "
+      "(learning: learning:120 with the same seed; evaluation with lag-matched coupling)\n")
+print("| controller | cycle 5 max | cycle 5 mean | cycle 9 max | cycle 9 mean | steady mean |")
+print("|---|---|---|---|---|---|")
+for name, ms in rows.items():
+    cols = [fmt([m[k] for m in ms]) for k in ("c5max", "c5mean", "c9max", "c9mean", "steady")]
+    print(f"| {name} | " + " | ".join(cols) + " |")
+dmp = rows["DMP-HIL"]
+print("\nRatio to DMP-HIL (per seed, then mean ± SD):\n")
+print("| controller | cycle 5 max | cycle 5 mean | cycle 9 max | cycle 9 mean |")
+print("|---|---|---|---|---|")
+for name, ms in rows.items():
+    if name == "DMP-HIL":
+        continue
+    cols = [fmt([m[k] / d[k] for m, d in zip(ms, dmp)]) for k in ("c5max", "c5mean", "c9max", "c9mean")]
+    print(f"| {name} | " + " | ".join(cols) + " |")
+print()
+for label, stops in SAFE_STOPS.items():
+    for stop in stops:
+        print(f"safe stop: {label}: {stop} (its later cycles are in the safe state)")
+for n in notes:
+    print(n)
