@@ -26,6 +26,10 @@ pub struct Args {
     /// `update`: one update from the last logged batch of roll-outs.
     #[arg(long, default_value = "update")]
     pub mode: String,
+    /// The Θ the roll-outs explored around (`kind: "ccp_params"`), checked against the sessions:
+    /// the same joints and the same Θ.
+    #[arg(long, value_name = "THETA.ron")]
+    pub params: Option<PathBuf>,
     /// Update rule [default: the one the session was recorded with].
     #[arg(long, value_name = "pi2|pibb")]
     pub algorithm: Option<String>,
@@ -48,7 +52,12 @@ pub fn run(args: &Args) -> Result<()> {
             args.mode
         );
     }
-    let inputs: Vec<&std::path::Path> = args.sessions.iter().map(PathBuf::as_path).collect();
+    let inputs: Vec<&std::path::Path> = args
+        .sessions
+        .iter()
+        .chain(&args.params)
+        .map(PathBuf::as_path)
+        .collect();
     let output = Output::create(args.output.as_deref(), &inputs)?;
     let mut params: Option<LearnParams> = None;
     let mut noisy: BTreeMap<String, Vec<Logged>> = BTreeMap::new();
@@ -77,6 +86,24 @@ pub fn run(args: &Args) -> Result<()> {
     if noisy.is_empty() {
         bail!("the sessions hold no noisy roll-outs on /ccp/rollout: record them with `ccp run --learn`");
     }
+    let given = match &args.params {
+        Some(path) => {
+            let input = read_input(path)?;
+            let text = std::str::from_utf8(&input.bytes)
+                .map_err(|_| anyhow!("{}: not UTF-8 text", input.name))?;
+            let file = ParamsFile::parse(text).map_err(|e| anyhow!("{}: {e}", input.name))?;
+            let (have, want): (Vec<&String>, Vec<&String>) =
+                (file.joints.keys().collect(), noisy.keys().collect());
+            if have != want {
+                bail!(
+                    "{}: Θ for joints {have:?}, but the sessions explored joints {want:?}",
+                    input.name
+                );
+            }
+            Some((input.name, file))
+        }
+        None => None,
+    };
     let mut joints = BTreeMap::new();
     for (joint, logged) in &noisy {
         let k = p.update.rollouts;
@@ -90,6 +117,13 @@ pub fn run(args: &Args) -> Result<()> {
         let theta = batch[0].theta;
         if batch.iter().any(|l| l.theta != theta) {
             bail!("joint {joint}: the last {k} noisy roll-outs explored around different Θ; record a complete batch");
+        }
+        if let Some((name, file)) = &given {
+            let t = file.joints[joint];
+            let want = [t.c_k, t.c_d, t.k_p, t.k_d];
+            if want != theta {
+                bail!("{name}: joint {joint}: Θ {want:?}, but the last roll-outs explored around {theta:?}");
+            }
         }
         let rollouts: Vec<Rollout> = batch.iter().map(|l| l.rollout.clone()).collect();
         let next =
@@ -125,7 +159,11 @@ pub fn run(args: &Args) -> Result<()> {
 
 /// The learning settings a session ran with, and its noisy roll-outs per joint, in order.
 fn read_session(bytes: &[u8]) -> Result<(LearnParams, BTreeMap<String, Vec<Logged>>)> {
-    let summary = Summary::from_bytes(bytes)?;
+    // A session cut short (power lost, disk full) still holds its complete records.
+    let (summary, truncation) = Summary::from_readable_bytes(bytes)?;
+    if let Some(t) = &truncation {
+        eprintln!("warning: {t}; the roll-outs before the cut are used, the rest is dropped");
+    }
     let config = summary
         .metadata
         .get(session::METADATA_NAME)
@@ -133,8 +171,22 @@ fn read_session(bytes: &[u8]) -> Result<(LearnParams, BTreeMap<String, Vec<Logge
         .ok_or_else(|| anyhow!("no run configuration in the session's metadata"))?;
     let config = RunConfig::parse(config).map_err(|e| anyhow!("its configuration: {e}"))?;
     let mut out: BTreeMap<String, Vec<Logged>> = BTreeMap::new();
+    let mut read = 0usize;
     for item in session::records(bytes) {
-        let Decoded::Json { topic, value, .. } = item? else {
+        let item = match item {
+            Ok(item) => item,
+            Err(e) => {
+                if truncation.is_none() {
+                    eprintln!(
+                        "warning: the session is damaged after {read} complete records ({e}); \
+                         the roll-outs before it are used, the rest is dropped"
+                    );
+                }
+                break;
+            }
+        };
+        read += 1;
+        let Decoded::Json { topic, value, .. } = item else {
             continue;
         };
         if topic != session::schema::CCP_ROLLOUT_TOPIC || value["kind"] != "noisy" {
@@ -145,8 +197,22 @@ fn read_session(bytes: &[u8]) -> Result<(LearnParams, BTreeMap<String, Vec<Logge
             serde_json::from_value(value["theta"].clone()).context("a roll-out's theta")?;
         let eps: Vec<[f64; N_THETA]> =
             serde_json::from_value(value["eps"].clone()).context("a roll-out's eps")?;
-        let cost: Vec<f64> =
-            serde_json::from_value(value["cost"].clone()).context("a roll-out's cost")?;
+        let cost: Vec<f64> = serde_json::from_value(value["cost"].clone()).with_context(|| {
+            format!(
+                "joint {joint}: a roll-out's cost is not a list of finite numbers: {}",
+                value["cost"]
+            )
+        })?;
+        if let Some((k, c)) = cost.iter().enumerate().find(|(_, c)| !c.is_finite()) {
+            bail!("joint {joint}: a roll-out's cost at step {k} is {c}, not a finite number");
+        }
+        if cost.len() != eps.len() {
+            bail!(
+                "joint {joint}: a roll-out has {} costs but {} exploration steps",
+                cost.len(),
+                eps.len()
+            );
+        }
         // The comparable-roll-out factor the online learner applied (absent: 1).
         let weight = value.get("weight").and_then(|w| w.as_f64()).unwrap_or(1.0);
         let cost = cost.iter().map(|c| c * weight).collect();

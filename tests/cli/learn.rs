@@ -373,3 +373,81 @@ fn learning_from_no_coupling_lowers_the_transition_torque() {
     }
     assert!(ccp[3] < dmp[3], "steady: {} vs {}", ccp[3], dmp[3]);
 }
+
+#[test]
+fn learn_ccp_checks_the_given_theta_and_uses_what_a_truncated_session_completed() {
+    let wd = Workdir::new();
+    wd.run(&[
+        "run",
+        "--learn",
+        "--protocol",
+        "learning:12",
+        "-o",
+        "s.mcap",
+    ])
+    .ok();
+    // The Θ the last batch explored around is the one after the first update.
+    let first = logged_updates(&std::fs::read(wd.path("s.mcap")).unwrap())[0].clone();
+    wd.write(
+        "theta.ron",
+        &format!(
+            "(format_version: 1, kind: \"ccp_params\", joints: {{ \"knee\": (c_k: {:?}, c_d: {:?}, k_p: {:?}, k_d: {:?}) }})",
+            first[0], first[1], first[2], first[3]
+        ),
+    );
+    wd.run(&[
+        "learn-ccp",
+        "s.mcap",
+        "--params",
+        "theta.ron",
+        "-o",
+        "t.ron",
+    ])
+    .ok();
+    wd.write(
+        "other.ron",
+        "(format_version: 1, kind: \"ccp_params\", joints: { \"left_knee\": (c_k: 1.0, c_d: 0.0, k_p: 1.0, k_d: 0.0) })",
+    );
+    wd.run(&[
+        "learn-ccp",
+        "s.mcap",
+        "--params",
+        "other.ron",
+        "-o",
+        "u.ron",
+    ])
+    .fails_with(
+        "other.ron: Θ for joints [\"left_knee\"], but the sessions explored joints [\"knee\"]",
+    );
+    wd.write(
+        "moved.ron",
+        "(format_version: 1, kind: \"ccp_params\", joints: { \"knee\": (c_k: 1.0, c_d: 0.0, k_p: 1.0, k_d: 0.0) })",
+    );
+    wd.run(&[
+        "learn-ccp",
+        "s.mcap",
+        "--params",
+        "moved.ron",
+        "-o",
+        "u.ron",
+    ])
+    .fails_with("but the last roll-outs explored around");
+    wd.write(
+        "v2.ron",
+        "(format_version: 2, kind: \"ccp_params\", joints: {})",
+    );
+    wd.run(&["learn-ccp", "s.mcap", "--params", "v2.ron", "-o", "u.ron"])
+        .fails_with("v2.ron");
+    assert!(!wd.exists("u.ron"));
+    // A session cut short: the complete records before the cut are used, and it says so.
+    let bytes = std::fs::read(wd.path("s.mcap")).unwrap();
+    wd.write("cut.mcap", &bytes[..bytes.len() * 9 / 10]);
+    let r = wd.run(&["learn-ccp", "cut.mcap", "-o", "c.ron"]).ok();
+    assert!(
+        r.stderr().contains("truncated session")
+            && r.stderr().contains("the roll-outs before the cut are used"),
+        "{}",
+        r.stderr()
+    );
+    assert!(ccp::theta::ParamsFile::parse(&wd.read("c.ron")).is_ok());
+}
