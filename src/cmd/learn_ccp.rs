@@ -171,8 +171,7 @@ fn read_session(bytes: &[u8]) -> Result<(LearnParams, BTreeMap<String, Vec<Logge
         .ok_or_else(|| anyhow!("no run configuration in the session's metadata"))?;
     let config = RunConfig::parse(config).map_err(|e| anyhow!("its configuration: {e}"))?;
     let mut out: BTreeMap<String, Vec<Logged>> = BTreeMap::new();
-    let mut read = 0usize;
-    for item in session::records(bytes) {
+    for (read, item) in session::records(bytes).enumerate() {
         let item = match item {
             Ok(item) => item,
             Err(e) => {
@@ -185,7 +184,6 @@ fn read_session(bytes: &[u8]) -> Result<(LearnParams, BTreeMap<String, Vec<Logge
                 break;
             }
         };
-        read += 1;
         let Decoded::Json { topic, value, .. } = item else {
             continue;
         };
