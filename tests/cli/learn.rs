@@ -390,7 +390,7 @@ fn learn_ccp_checks_the_given_theta_and_uses_what_a_truncated_session_completed(
     let first = logged_updates(&std::fs::read(wd.path("s.mcap")).unwrap())[0].clone();
     wd.write(
         "theta.ron",
-        &format!(
+        format!(
             "(format_version: 1, kind: \"ccp_params\", joints: {{ \"knee\": (c_k: {:?}, c_d: {:?}, k_p: {:?}, k_d: {:?}) }})",
             first[0], first[1], first[2], first[3]
         ),
