@@ -53,7 +53,7 @@ def learn(config, seed, name):
 
 
 rows = {k: [] for k in ("DMP-HIL", "feedback", "CCP hand-set Θ", "CCP learned Θ (paper's Θ)",
-                        "CCP learned Θ (reduced)")}
+                        "CCP learned Θ (reduced)", "CCP replay-learned Θ")}
 notes = []
 for s in range(1, SEEDS + 1):
     base = ["--protocol", "paper-sine", "--seed", str(s)]
@@ -69,6 +69,23 @@ for s in range(1, SEEDS + 1):
         m, line = learn(cfg, s, name)
         rows[key].append(m)
         notes.append(f"seed {s} {name}: {line.strip()}")
+    # Replay: a walk recorded without coupling (40 cycles of `learning`), then a whole learning
+    # run over its first 16 cycles in simulation, then the same evaluation.
+    rec = f"{OUT}/walk-{s}.mcap"
+    run("--config", "data/config/knee-learn.ron", "--protocol", "learning:40", "--seed", str(s),
+        "-o", rec, label=f"recording, seed {s}")
+    theta = f"{OUT}/replay-{s}.theta.ron"
+    p = subprocess.run([CCP, "learn-ccp", rec, "--mode", "replay", "--cycles", "16",
+                        "--iterations", "15", "--seed", str(s), "-o", theta],
+                       capture_output=True, text=True)
+    if p.returncode != 0:
+        sys.exit(f"learn-ccp --mode replay failed:\n{p.stderr}")
+    line = [l for l in p.stderr.splitlines() if "best Θ" in l][0]
+    notes.append(f"seed {s} replay: {line.strip()}")
+    ev = run("--config", "data/config/knee-lag-matched.ron", "--params", theta, "--seed", str(s),
+             "--protocol", "paper-sine", "-o", f"{OUT}/replay-{s}.eval.mcap",
+             label=f"CCP replay-learned, seed {s}")
+    rows["CCP replay-learned Θ"].append(metrics(cycles(ev)))
 
 fmt = lambda v: f"{statistics.mean(v):.2f} ± {statistics.stdev(v):.2f}" if len(v) > 1 else f"{v[0]:.2f}"
 print(f"Physical strap torque |N·m| on paper-sine, mean ± SD over seeds 1-{SEEDS} "

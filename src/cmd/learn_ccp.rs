@@ -1,10 +1,13 @@
 //! `ccp learn-ccp`: learning Θ offline from logged MCAP sessions.
 //!
-//! `--mode update` (the only mode so far) performs one PI² update from the last K noisy
-//! roll-outs of each joint logged on `/ccp/rollout` (by `ccp run --learn`), with the learning
-//! settings recorded in the session's configuration — the on-disk step of a robot-in-the-loop
-//! optimisation. Because the roll-outs are logged exactly (ε, r per step, Θ), the update equals
-//! the one the online learner computed from the same roll-outs, to the bit.
+//! - `--mode update` performs one PI² update from the last K noisy roll-outs of each joint
+//!   logged on `/ccp/rollout` (by `ccp run --learn` or `--explore`), with the learning settings
+//!   recorded in the session's configuration — the on-disk step of a robot-in-the-loop
+//!   optimisation. Because the roll-outs are logged exactly (ε, r per step, Θ), the update
+//!   equals the one the online learner computed from the same roll-outs, to the bit.
+//! - `--mode replay` runs a whole learning run in simulation over the pilot motion the
+//!   sessions measured ([`crate::learn::replay`]): every roll-out walks the same recorded
+//!   stretch, so the costs compare Θ and not the pilot's cycles. The knee platform only.
 
 use super::io::{read_input, Output};
 use crate::config::RunConfig;
@@ -23,11 +26,22 @@ pub struct Args {
     /// Sessions recorded by `ccp run --learn` (`-` for standard input, once).
     #[arg(required = true)]
     pub sessions: Vec<PathBuf>,
-    /// `update`: one update from the last logged batch of roll-outs.
+    /// `update`: one update from the last logged batch of roll-outs; `replay`: a whole
+    /// learning run in simulation over the pilot motion recorded in the sessions.
     #[arg(long, default_value = "update")]
     pub mode: String,
-    /// The Θ the roll-outs explored around (`kind: "ccp_params"`), checked against the sessions:
-    /// the same joints and the same Θ.
+    /// `replay`: most updates [default: 20].
+    #[arg(long, value_name = "N")]
+    pub iterations: Option<usize>,
+    /// `replay`: seed of the exploration and of the simulated sensors' noise [default: 1].
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// `replay`: replay only the first N complete recorded cycles [default: all].
+    #[arg(long, value_name = "N")]
+    pub cycles: Option<usize>,
+    /// `update`: the Θ the roll-outs explored around (`kind: "ccp_params"`), checked against
+    /// the sessions: the same joints and the same Θ. `replay`: the Θ to start from [default:
+    /// the session configuration's `theta`].
     #[arg(long, value_name = "THETA.ron")]
     pub params: Option<PathBuf>,
     /// Update rule [default: the one the session was recorded with].
@@ -46,11 +60,20 @@ struct Logged {
 
 /// Runs the stage.
 pub fn run(args: &Args) -> Result<()> {
-    if args.mode != "update" {
-        bail!(
-            "--mode: unknown mode `{}` (expected update; replay is not implemented yet)",
-            args.mode
-        );
+    match args.mode.as_str() {
+        "update" => {
+            for (set, flag) in [
+                (args.iterations.is_some(), "--iterations"),
+                (args.seed.is_some(), "--seed"),
+                (args.cycles.is_some(), "--cycles"),
+            ] {
+                if set {
+                    bail!("{flag} belongs to --mode replay");
+                }
+            }
+        }
+        "replay" => return replay(args),
+        other => bail!("--mode: unknown mode `{other}` (expected update or replay)"),
     }
     let inputs: Vec<&std::path::Path> = args
         .sessions
@@ -76,12 +99,8 @@ pub fn run(args: &Args) -> Result<()> {
         ));
     }
     let mut p = params.ok_or_else(|| anyhow!("no session given"))?;
-    if let Some(a) = &args.algorithm {
-        p.algorithm = match a.as_str() {
-            "pi2" => Algorithm::Pi2,
-            "pibb" => Algorithm::PiBB,
-            other => bail!("--algorithm: unknown update rule `{other}` (expected pi2, pibb)"),
-        };
+    if let Some(a) = algorithm(args)? {
+        p.algorithm = a;
     }
     if noisy.is_empty() {
         bail!("the sessions hold no noisy roll-outs on /ccp/rollout: record them with `ccp run --learn`");
@@ -153,6 +172,207 @@ pub fn run(args: &Args) -> Result<()> {
         ),
         algorithm: Some(alg.into()),
         history: BTreeMap::new(),
+    };
+    output.commit(file.to_ron().as_bytes())
+}
+
+/// The update rule named by `--algorithm`, if any.
+fn algorithm(args: &Args) -> Result<Option<Algorithm>> {
+    Ok(match args.algorithm.as_deref() {
+        None => None,
+        Some("pi2") => Some(Algorithm::Pi2),
+        Some("pibb") => Some(Algorithm::PiBB),
+        Some(other) => bail!("--algorithm: unknown update rule `{other}` (expected pi2, pibb)"),
+    })
+}
+
+/// `--mode replay`: a whole learning run over the recorded pilot motion.
+fn replay(args: &Args) -> Result<()> {
+    use crate::learn::replay::{learn, recorded_cycles, World};
+    let inputs: Vec<&std::path::Path> = args
+        .sessions
+        .iter()
+        .chain(&args.params)
+        .map(PathBuf::as_path)
+        .collect();
+    let output = Output::create(args.output.as_deref(), &inputs)?;
+    let mut cycles = Vec::new();
+    let mut first: Option<(RunConfig, crate::dmp::Dmp)> = None;
+    let mut sources = Vec::new();
+    for path in &args.sessions {
+        let input = read_input(path)?;
+        let name = input.name.clone();
+        let bytes = &input.bytes;
+        let (summary, truncation) = Summary::from_readable_bytes(bytes).context(name.clone())?;
+        if let Some(t) = &truncation {
+            eprintln!("warning: {name}: {t}; the cycles before the cut are used");
+        }
+        if summary.joints != ["knee"] {
+            bail!(
+                "{name}: replay drives the knee platform model; the session's joints are {:?}",
+                summary.joints
+            );
+        }
+        let config = summary
+            .metadata
+            .get(session::METADATA_NAME)
+            .and_then(|m| m.get("config_ron"))
+            .ok_or_else(|| anyhow!("{name}: no run configuration in the session's metadata"))?;
+        let config =
+            RunConfig::parse(config).map_err(|e| anyhow!("{name}: its configuration: {e}"))?;
+        let (mut t_s, mut theta, mut strikes) = (Vec::new(), Vec::new(), Vec::new());
+        for item in session::records(bytes) {
+            let Ok(item) = item else { break };
+            match item {
+                Decoded::Record(session::Record::JointState(s)) if s.joint == 0 => {
+                    t_s.push(s.t_ns as f64 * 1e-9);
+                    theta.push(s.theta_h_meas_rad);
+                }
+                Decoded::Record(session::Record::GaitEvent(e))
+                    if e.kind == session::GaitEventKind::HeelStrike
+                        && e.foot == session::Foot::Left =>
+                {
+                    strikes.push(e.t_ns as f64 * 1e-9)
+                }
+                _ => {}
+            }
+        }
+        let got = recorded_cycles(
+            &t_s,
+            &theta,
+            &strikes,
+            config.sensors.inclinometer_lag_s,
+            51,
+        );
+        eprintln!(
+            "{name}: {} complete cycles recorded between {} heel strikes",
+            got.len(),
+            strikes.len()
+        );
+        cycles.extend(got);
+        if first.is_none() {
+            let model = session::attachment(bytes, "model.ron")
+                .context(name.clone())?
+                .ok_or_else(|| anyhow!("{name}: no model.ron attachment (the DMP it ran)"))?;
+            let text = String::from_utf8(model)
+                .map_err(|_| anyhow!("{name}: its model.ron is not UTF-8"))?;
+            let m = crate::model::ModelFile::parse(&text)
+                .map_err(|e| anyhow!("{name}: its model.ron: {e}"))?;
+            let prims = m
+                .primitives()
+                .map_err(|e| anyhow!("{name}: its model.ron: {e}"))?;
+            let knee = prims
+                .into_iter()
+                .find(|(n, _)| n == "knee_flexion" || n == "knee")
+                .map(|(_, d)| d)
+                .ok_or_else(|| anyhow!("{name}: its model.ron has no knee primitive"))?;
+            first = Some((config, knee));
+        }
+        sources.push(format!("{name} (sha256 {})", sha256_hex(bytes)));
+    }
+    let (config, model) = first.ok_or_else(|| anyhow!("no session given"))?;
+    if let Some(n) = args.cycles {
+        cycles.truncate(n);
+    }
+    let mut p = config.learning;
+    if let Some(a) = algorithm(args)? {
+        p.algorithm = a;
+    }
+    let start = match &args.params {
+        Some(path) => {
+            let input = read_input(path)?;
+            let file =
+                ParamsFile::parse(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?;
+            *file.joints.get("knee").ok_or_else(|| {
+                anyhow!(
+                    "{}: no Θ for joint `knee` (it has {:?})",
+                    input.name,
+                    file.joints.keys().collect::<Vec<_>>()
+                )
+            })?
+        }
+        None => config.theta,
+    };
+    let n_cycles = cycles.len();
+    let protocol = crate::sim::pilot::Protocol::recorded("replay", cycles)
+        .map_err(|e| anyhow!("the recorded walk: {e}"))?;
+    let world = World {
+        knee: config.knee,
+        sensors: config.sensors,
+        motion: config.motion,
+        low_level: config.low_level,
+        safety: config.safety,
+        model,
+        protocol,
+        dt_ns: (1e9 / config.rate_hz).round() as u64,
+    };
+    let iterations = args.iterations.unwrap_or(20);
+    let seed = args.seed.unwrap_or(1);
+    eprintln!("replaying {n_cycles} cycles; iteration: R, mean / max strap torque N·m, Θ");
+    let its = learn(
+        &world,
+        &[start.c_k, start.c_d, start.k_p, start.k_d],
+        &p,
+        iterations,
+        seed,
+        |it| {
+            eprintln!(
+                "{:4}: R {:10.1}  {:6.2} / {:6.2}{}  Θ {:?}",
+                it.iteration,
+                it.eval.total,
+                it.eval.mean_torque_nm,
+                it.eval.max_torque_nm,
+                if it.eval.safe_stop {
+                    " (safe stop)"
+                } else {
+                    ""
+                },
+                it.theta
+            )
+        },
+    )
+    .map_err(|e| anyhow!(e))?;
+    // Evaluations compare (the same walk, the same noise): the best evaluated Θ is the result.
+    let best = its
+        .iter()
+        .filter(|i| !i.eval.safe_stop)
+        .min_by(|a, b| a.eval.total.total_cmp(&b.eval.total))
+        .ok_or_else(|| anyhow!("every evaluation ended in the safe state; no Θ is safe"))?;
+    eprintln!(
+        "knee: best Θ = {:?} (iteration {}), R {:.1} → {:.1}",
+        best.theta, best.iteration, its[0].eval.total, best.eval.total
+    );
+    let alg = match p.algorithm {
+        Algorithm::Pi2 => "pi2",
+        Algorithm::PiBB => "pibb",
+    };
+    let mut joints = BTreeMap::new();
+    let b = best.theta;
+    joints.insert(
+        "knee".to_string(),
+        crate::control::primitive::Theta {
+            c_k: b[0],
+            c_d: b[1],
+            k_p: b[2],
+            k_d: b[3],
+        },
+    );
+    let mut history = BTreeMap::new();
+    history.insert(
+        "knee".to_string(),
+        its.iter().map(|i| i.eval.total).collect::<Vec<f64>>(),
+    );
+    let file = ParamsFile {
+        format_version: crate::theta::FORMAT_VERSION,
+        kind: crate::theta::KIND.into(),
+        joints,
+        note: format!(
+            "ccp learn-ccp --mode replay ({alg}, {} iterations, seed {seed}, {n_cycles} cycles; the best evaluated Θ) from {}",
+            its.len() - 1,
+            sources.join(", ")
+        ),
+        algorithm: Some(alg.into()),
+        history,
     };
     output.commit(file.to_ron().as_bytes())
 }

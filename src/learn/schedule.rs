@@ -254,10 +254,7 @@ pub struct Learner {
     rng: ChaCha8Rng,
     kind: CycleKind,
     eps: Vec<[f64; N_THETA]>,
-    sum: Vec<f64>,
-    sum_e: Vec<f64>,
-    sum_h: Vec<f64>,
-    count: Vec<u32>,
+    steps: StepCosts,
     prev_h: Option<Vec<f64>>,
     rollouts: Vec<Rollout>,
     t_in_cycle: f64,
@@ -269,6 +266,105 @@ pub struct Learner {
     reverts: usize,
     converged: bool,
     explore_only: bool,
+}
+
+/// Draws the exploration ε of one roll-out into `eps` (one per normalised step): afresh at
+/// every step for `pi2`, once for the whole roll-out for `pibb`. Explored values respect the
+/// bounds too (a negative c·k explored for one cycle feeds back positively just the same); ε
+/// is the clamped offset, which the update then uses.
+pub fn explore(
+    theta: &[f64; N_THETA],
+    sigma: &[f64; N_THETA],
+    p: &LearnParams,
+    rng: &mut ChaCha8Rng,
+    eps: &mut [[f64; N_THETA]],
+) {
+    let (lo, hi) = (p.theta_min, p.theta_max);
+    let mut draw = || -> [f64; N_THETA] {
+        std::array::from_fn(|j| {
+            let z: f64 = StandardNormal.sample(rng);
+            (theta[j] + sigma[j] * z).clamp(lo[j], hi[j]) - theta[j]
+        })
+    };
+    match p.algorithm {
+        Algorithm::Pi2 => eps.iter_mut().for_each(|e| *e = draw()),
+        Algorithm::PiBB => {
+            let e = draw();
+            eps.iter_mut().for_each(|x| *x = e);
+        }
+    }
+}
+
+/// The immediate costs of one cycle, accumulated per normalised step: the per-tick r and the
+/// two angles (see [`CostSignal`]). Allocates only on construction and in [`StepCosts::costs`].
+#[derive(Debug, Clone)]
+pub struct StepCosts {
+    sum: Vec<f64>,
+    sum_e: Vec<f64>,
+    sum_h: Vec<f64>,
+    count: Vec<u32>,
+}
+
+impl StepCosts {
+    /// ρ empty steps.
+    pub fn new(rho: usize) -> Self {
+        Self {
+            sum: vec![0.0; rho],
+            sum_e: vec![0.0; rho],
+            sum_h: vec![0.0; rho],
+            count: vec![0; rho],
+        }
+    }
+
+    /// Adds one tick to step `i` (non-finite samples are skipped).
+    pub fn add(&mut self, i: usize, s: &CostSample) {
+        if s.r.is_finite() && s.theta_e.is_finite() && s.theta_h.is_finite() {
+            self.sum[i] += s.r;
+            self.sum_e[i] += s.theta_e;
+            self.sum_h[i] += s.theta_h;
+            self.count[i] += 1;
+        }
+    }
+
+    /// Empties every step.
+    pub fn clear(&mut self) {
+        self.sum.iter_mut().for_each(|s| *s = 0.0);
+        self.sum_e.iter_mut().for_each(|s| *s = 0.0);
+        self.sum_h.iter_mut().for_each(|s| *s = 0.0);
+        self.count.iter_mut().for_each(|c| *c = 0);
+    }
+
+    /// The step means of `sums`, empty steps copying their predecessor.
+    fn means(&self, sums: &[f64]) -> Vec<f64> {
+        let mut out = Vec::with_capacity(sums.len());
+        let mut prev = 0.0;
+        for (s, &n) in sums.iter().zip(&self.count) {
+            let v = if n > 0 { s / n as f64 } else { prev };
+            out.push(v);
+            prev = v;
+        }
+        out
+    }
+
+    /// The step means of θ_h.
+    pub fn means_h(&self) -> Vec<f64> {
+        self.means(&self.sum_h)
+    }
+
+    /// r per step, for steps of `period_s / ρ`.
+    pub fn costs(&self, signal: CostSignal, period_s: f64) -> Vec<f64> {
+        match signal {
+            CostSignal::Tick => self.means(&self.sum),
+            CostSignal::Step => {
+                let (e, h) = (self.means(&self.sum_e), self.means(&self.sum_h));
+                let dt = period_s / e.len() as f64;
+                let (de, dh) = (differentiate(&e, dt), differentiate(&h, dt));
+                (0..e.len())
+                    .map(|k| step_cost(e[k] - h[k], de[k] - dh[k]))
+                    .collect()
+            }
+        }
+    }
 }
 
 /// The comparable-roll-out factor 1 / (1 + S/b) (1 when b = 0).
@@ -323,10 +419,7 @@ impl Learner {
             rng: ChaCha8Rng::seed_from_u64(seed),
             kind: CycleKind::WarmUp,
             eps: vec![[0.0; N_THETA]; rho],
-            sum: vec![0.0; rho],
-            sum_e: vec![0.0; rho],
-            sum_h: vec![0.0; rho],
-            count: vec![0; rho],
+            steps: StepCosts::new(rho),
             prev_h: None,
             rollouts: Vec::with_capacity(params.update.rollouts),
             t_in_cycle: 0.0,
@@ -398,12 +491,7 @@ impl Learner {
     /// Non-finite samples are skipped.
     pub fn tick(&mut self, s: CostSample) {
         let i = self.step_index();
-        if s.r.is_finite() && s.theta_e.is_finite() && s.theta_h.is_finite() {
-            self.sum[i] += s.r;
-            self.sum_e[i] += s.theta_e;
-            self.sum_h[i] += s.theta_h;
-            self.count[i] += 1;
-        }
+        self.steps.add(i, &s);
         self.t_in_cycle += self.dt_s;
     }
 
@@ -424,7 +512,7 @@ impl Learner {
             surprise,
             weight,
         });
-        self.prev_h = Some(self.step_means(&self.sum_h));
+        self.prev_h = Some(self.steps.means_h());
         let mut update = None;
         match kind {
             CycleKind::WarmUp => self.kind = self.first_kind(),
@@ -478,7 +566,7 @@ impl Learner {
         let Some(prev) = &self.prev_h else {
             return 0.0;
         };
-        let h = self.step_means(&self.sum_h);
+        let h = self.steps.means_h();
         let dt = self.period_s / h.len() as f64;
         let (dh, dp) = (differentiate(&h, dt), differentiate(prev, dt));
         (0..h.len())
@@ -491,31 +579,8 @@ impl Learner {
         weight(self.params.baseline, s)
     }
 
-    /// The step means of the cost (`tick`) or of the two angles (`step`), empty steps copying
-    /// their predecessor.
-    fn step_means(&self, sums: &[f64]) -> Vec<f64> {
-        let mut out = Vec::with_capacity(sums.len());
-        let mut prev = 0.0;
-        for (s, &n) in sums.iter().zip(&self.count) {
-            let v = if n > 0 { s / n as f64 } else { prev };
-            out.push(v);
-            prev = v;
-        }
-        out
-    }
-
     fn step_costs(&self) -> Vec<f64> {
-        match self.params.cost_signal {
-            CostSignal::Tick => self.step_means(&self.sum),
-            CostSignal::Step => {
-                let (e, h) = (self.step_means(&self.sum_e), self.step_means(&self.sum_h));
-                let dt = self.period_s / e.len() as f64;
-                let (de, dh) = (differentiate(&e, dt), differentiate(&h, dt));
-                (0..e.len())
-                    .map(|k| step_cost(e[k] - h[k], de[k] - dh[k]))
-                    .collect()
-            }
-        }
+        self.steps.costs(self.params.cost_signal, self.period_s)
     }
 
     fn update(&mut self) -> Option<UpdateRecord> {
@@ -589,26 +654,16 @@ impl Learner {
 
     fn start_cycle(&mut self) {
         self.t_in_cycle = 0.0;
-        self.sum.iter_mut().for_each(|s| *s = 0.0);
-        self.sum_e.iter_mut().for_each(|s| *s = 0.0);
-        self.sum_h.iter_mut().for_each(|s| *s = 0.0);
-        self.count.iter_mut().for_each(|c| *c = 0);
-        let (sigma, theta) = (self.sigma, self.theta);
-        let (lo, hi) = (self.params.theta_min, self.params.theta_max);
-        let rng = &mut self.rng;
-        // Explored values respect the bounds too (a negative c·k explored for one cycle feeds
-        // back positively just the same); ε is the clamped offset, which the update then uses.
-        let mut draw = || -> [f64; N_THETA] {
-            std::array::from_fn(|j| {
-                let z: f64 = StandardNormal.sample(rng);
-                (theta[j] + sigma[j] * z).clamp(lo[j], hi[j]) - theta[j]
-            })
-        };
-        match (self.kind, self.params.algorithm) {
-            (CycleKind::Noisy(_), Algorithm::Pi2) => self.eps.iter_mut().for_each(|e| *e = draw()),
-            (CycleKind::Noisy(_), Algorithm::PiBB) => {
-                let e = draw();
-                self.eps.iter_mut().for_each(|x| *x = e);
+        self.steps.clear();
+        match self.kind {
+            CycleKind::Noisy(_) => {
+                explore(
+                    &self.theta,
+                    &self.sigma,
+                    &self.params,
+                    &mut self.rng,
+                    &mut self.eps,
+                );
             }
             _ => self.eps.iter_mut().for_each(|x| *x = [0.0; N_THETA]),
         }

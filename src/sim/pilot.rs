@@ -177,6 +177,12 @@ pub enum Shape {
         /// Terrain.
         terrain: Terrain,
     },
+    /// A recorded knee cycle: curve `index` of [`Protocol::recorded`] (`learn-ccp --mode
+    /// replay`).
+    Recorded {
+        /// Index into the protocol's recorded curves.
+        index: usize,
+    },
 }
 
 /// One gait cycle of a protocol.
@@ -195,6 +201,9 @@ pub struct Protocol {
     pub name: String,
     /// The cycles, in order.
     pub cycles: Vec<CycleSpec>,
+    /// Recorded knee curves, rad, each sampled evenly over the cycle phase 0..=1 (at least 4
+    /// samples), for [`Shape::Recorded`] cycles; empty otherwise.
+    pub recorded: Vec<Vec<f64>>,
 }
 
 fn sine(period_s: f64, amp_deg: f64) -> CycleSpec {
@@ -230,6 +239,7 @@ impl Protocol {
         Self {
             name: "paper-sine".into(),
             cycles,
+            recorded: Vec::new(),
         }
     }
 
@@ -247,6 +257,7 @@ impl Protocol {
         Self {
             name: "irregular".into(),
             cycles,
+            recorded: Vec::new(),
         }
     }
 
@@ -271,6 +282,7 @@ impl Protocol {
         Self {
             name: format!("learning:{n}"),
             cycles,
+            recorded: Vec::new(),
         }
     }
 
@@ -310,6 +322,7 @@ impl Protocol {
         Ok(Self {
             name: format!("walk:{schedule}"),
             cycles,
+            recorded: Vec::new(),
         })
     }
 
@@ -340,6 +353,36 @@ impl Protocol {
     /// Total duration, s.
     pub fn duration_s(&self) -> f64 {
         self.cycles.iter().map(|c| c.period_s).sum()
+    }
+
+    /// A knee walk replaying recorded cycles: `(period, samples)` per cycle, the samples
+    /// evenly spaced over the cycle phase 0..=1, rad.
+    pub fn recorded(name: &str, cycles: Vec<(f64, Vec<f64>)>) -> Result<Self, String> {
+        let mut specs = Vec::with_capacity(cycles.len());
+        let mut recorded = Vec::with_capacity(cycles.len());
+        for (k, (period_s, samples)) in cycles.into_iter().enumerate() {
+            if !(period_s > 0.0 && period_s.is_finite()) {
+                return Err(format!(
+                    "recorded cycle {k}: period {period_s} s is not positive"
+                ));
+            }
+            if samples.len() < 4 || samples.iter().any(|v| !v.is_finite()) {
+                return Err(format!(
+                    "recorded cycle {k}: needs at least 4 finite samples, got {}",
+                    samples.len()
+                ));
+            }
+            specs.push(CycleSpec {
+                period_s,
+                shape: Shape::Recorded { index: k },
+            });
+            recorded.push(samples);
+        }
+        Ok(Self {
+            name: name.into(),
+            cycles: specs,
+            recorded,
+        })
     }
 
     /// Whether every cycle is clinical (needed by a plant with hips).
@@ -478,6 +521,7 @@ impl Protocol {
         Ok(Self {
             name: f.name,
             cycles,
+            recorded: Vec::new(),
         })
     }
 }
@@ -551,6 +595,7 @@ pub struct Pilot {
     layout: Layout,
     starts: Vec<f64>,
     clinical: Vec<Option<Clinical>>,
+    recorded: Vec<CubicSpline>,
     /// Per cycle and joint: the continuity offset at the cycle's start (rad).
     offsets: Vec<[f64; 2]>,
 }
@@ -580,11 +625,31 @@ impl Pilot {
         for c in &protocol.cycles {
             starts.push(starts[starts.len() - 1] + c.period_s);
         }
+        let mut recorded = Vec::with_capacity(protocol.recorded.len());
+        for (k, y) in protocol.recorded.iter().enumerate() {
+            let x: Vec<f64> = (0..y.len())
+                .map(|i| i as f64 / (y.len() - 1) as f64)
+                .collect();
+            recorded.push(
+                CubicSpline::not_a_knot(&x, y).map_err(|e| format!("recorded cycle {k}: {e}"))?,
+            );
+        }
+        for (k, c) in protocol.cycles.iter().enumerate() {
+            if let Shape::Recorded { index } = c.shape {
+                if index >= recorded.len() {
+                    return Err(format!(
+                        "cycle {k} replays recorded curve {index}, the protocol has {}",
+                        recorded.len()
+                    ));
+                }
+            }
+        }
         let mut p = Self {
             protocol,
             layout,
             starts,
             clinical,
+            recorded,
             offsets: Vec::new(),
         };
         p.offsets = p.continuity_offsets();
@@ -659,6 +724,7 @@ impl Pilot {
                 }
                 [hip, knee]
             }
+            Shape::Recorded { index } => [(0.0, 0.0, 0.0), self.recorded[index].eval2(phi)],
         }
     }
 

@@ -188,8 +188,17 @@ fn learn_ccp_refuses_sessions_it_cannot_learn_from() {
     .ok();
     wd.run(&["learn-ccp", "short.mcap", "-o", "t.ron"])
         .fails_with("joint knee: an update needs K = 4 noisy roll-outs, the sessions log 1");
-    wd.run(&["learn-ccp", "short.mcap", "--mode", "replay", "-o", "t.ron"])
-        .fails_with("unknown mode `replay`");
+    wd.run(&["learn-ccp", "short.mcap", "--mode", "rerun", "-o", "t.ron"])
+        .fails_with("unknown mode `rerun` (expected update or replay)");
+    wd.run(&[
+        "learn-ccp",
+        "short.mcap",
+        "--iterations",
+        "3",
+        "-o",
+        "t.ron",
+    ])
+    .fails_with("--iterations belongs to --mode replay");
     wd.write("junk.mcap", "not a session");
     wd.run(&["learn-ccp", "junk.mcap", "-o", "t.ron"])
         .fails_with("junk.mcap");
@@ -450,4 +459,62 @@ fn learn_ccp_checks_the_given_theta_and_uses_what_a_truncated_session_completed(
         r.stderr()
     );
     assert!(ccp::theta::ParamsFile::parse(&wd.read("c.ron")).is_ok());
+}
+
+#[test]
+fn replay_learns_theta_over_a_recorded_walk_deterministically() {
+    let wd = Workdir::new();
+    // A walk recorded without coupling (the shipped learning set-up, not learning); then a
+    // replay run from there over its first 10 cycles.
+    let config = repo().join("data/config/knee-learn.ron");
+    wd.run(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--protocol",
+        "learning:14",
+        "-o",
+        "walk.mcap",
+    ])
+    .ok();
+    let args = [
+        "learn-ccp",
+        "walk.mcap",
+        "--mode",
+        "replay",
+        "--cycles",
+        "10",
+        "--iterations",
+        "4",
+    ];
+    let mut a = args.to_vec();
+    a.extend(["-o", "a.ron"]);
+    let r = wd.run(&a).ok();
+    assert!(r.stderr().contains("replaying 10 cycles"), "{}", r.stderr());
+    let t = ccp::theta::ParamsFile::parse(&wd.read("a.ron")).unwrap();
+    let h = &t.history["knee"];
+    assert!(h.len() >= 2 && h.len() <= 5, "{h:?}");
+    let best = h.iter().copied().fold(f64::INFINITY, f64::min);
+    // Measured: R 84242 → 15820 after the first update on a 16-cycle stretch.
+    assert!(best < 0.5 * h[0], "R did not fall: {h:?}");
+    assert!(t.joints["knee"].c_k > 1.0, "{:?}", t.joints["knee"]);
+    assert!(t.note.contains("--mode replay"), "{}", t.note);
+    let mut b = args.to_vec();
+    b.extend(["-o", "b.ron"]);
+    wd.run(&b).ok();
+    assert_eq!(wd.read("a.ron"), wd.read("b.ron"), "deterministic");
+    // The exoskeleton's sessions cannot drive the knee platform model.
+    wd.run(&[
+        "run",
+        "--bus",
+        "sim:hualex",
+        "--protocol",
+        "walk:free*3",
+        "-o",
+        "exo.mcap",
+    ])
+    .ok();
+    wd.run(&["learn-ccp", "exo.mcap", "--mode", "replay", "-o", "c.ron"])
+        .fails_with("replay drives the knee platform model");
+    assert!(!wd.exists("c.ron"));
 }
