@@ -59,7 +59,7 @@ learn-table: build
 
 ## bench: criterion benchmarks (release build of the benches only).
 bench:
-	$(CARGO) bench --bench dmp --bench sim
+	$(CARGO) bench --bench dmp --bench sim --bench learn
 
 clean:
 	$(CARGO) clean

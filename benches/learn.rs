@@ -1,0 +1,165 @@
+//! Learning speed: (1) a whole 100-cycle online learning run on the knee platform in simulated
+//! time, without logging (the goal: ≤ 0.2 s wall); (2) the work a heel strike adds to
+//! the control tick when it completes a batch — one PI² / PI^BB update from K = 4 roll-outs of
+//! ρ = 50 steps — against the 1 ms control period; (3) one replay roll-out over 10 recorded
+//! cycles (`learn-ccp --mode replay` runs K + 1 of them per iteration).
+
+use ccp::can::protocol::Foot;
+use ccp::control::lowlevel::LowLevelParams;
+use ccp::control::primitive::{Kind, Motion, MotionParams, Theta};
+use ccp::control::runner::{Controller, JointSetup};
+use ccp::control::safety::SafetyParams;
+use ccp::dmp::{self, FitOptions, Kernels, Solver};
+use ccp::learn::pi2::{Algorithm, Rollout};
+use ccp::learn::schedule::{apply_update, CostSample, LearnParams, Learner};
+use ccp::sim::bus::SimKneeBus;
+use ccp::sim::knee::{KneeParams, KneePlant};
+use ccp::sim::pilot::{Layout, Pilot, Protocol};
+use ccp::sim::sensors::SensorParams;
+use criterion::{criterion_group, criterion_main, Criterion};
+
+/// A 25-kernel primitive fitted to one sine-shaped cycle of `period` seconds.
+fn sine_model(period: f64) -> ccp::dmp::Dmp {
+    let t: Vec<f64> = (0..=50).map(|i| period * i as f64 / 50.0).collect();
+    let y: Vec<f64> = t
+        .iter()
+        .map(|t| (5.0 + 27.5 * (1.0 - (std::f64::consts::TAU * t / period).cos())).to_radians())
+        .collect();
+    let opts = FitOptions {
+        params: Default::default(),
+        kernels: Kernels::paper(25, 2.0).unwrap(),
+        solver: Solver::Ls,
+    };
+    dmp::fit(&opts, &t, &y).unwrap()
+}
+
+/// The shipped learning set-up (data/config/knee-learn.ron) as library values.
+fn learn_params() -> LearnParams {
+    let mut p = LearnParams {
+        algorithm: Algorithm::PiBB,
+        baseline: 100.0,
+        sigma: [40.0, 4.0, 0.0, 0.01],
+        theta_min: [0.0, 0.0, 1.0, 0.0],
+        theta_max: [200.0, 100.0, 1.0, 0.2],
+        ..LearnParams::default()
+    };
+    p.update.temperature_h = 10.0;
+    p
+}
+
+fn controller(protocol: Protocol, theta: Theta) -> Controller<SimKneeBus> {
+    let motion = MotionParams {
+        coupling_lag_s: 0.025,
+        ..MotionParams::default()
+    };
+    let motion = Motion::new(Kind::Ccp(theta), sine_model(1.1), motion).unwrap();
+    let pilot = Pilot::new(protocol, Layout::Knee).unwrap();
+    let plant = KneePlant::new(KneeParams::default(), pilot.sample(0.0).angle[0]);
+    let bus = SimKneeBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 1);
+    let setup = JointSetup {
+        name: "knee".into(),
+        motion,
+        low_level: LowLevelParams::default(),
+        safety: SafetyParams::default(),
+        foot: Foot::Left,
+    };
+    Controller::new(bus, vec![setup]).unwrap()
+}
+
+/// What `run --learn` does per tick, without the session.
+fn learning_run(cycles: usize) -> Theta {
+    let protocol = Protocol::learning(1, cycles);
+    let ticks = (protocol.duration_s() * 1000.0) as u64;
+    let period = protocol.cycles[0].period_s;
+    let start = Theta {
+        c_k: 0.0,
+        c_d: 0.0,
+        k_p: 1.0,
+        k_d: 0.0,
+    };
+    let mut c = controller(protocol, start);
+    let mut l = Learner::new(learn_params(), start, 0.001, period, 1);
+    for k in 0..ticks {
+        c.motion_mut(0).set_theta(l.tick_theta());
+        let r = c.tick(k * 1_000_000);
+        if r.joints[0].heel_strike {
+            l.heel_strike();
+        }
+        l.tick(CostSample::of(&r.joints[0]));
+    }
+    l.theta()
+}
+
+fn online(cr: &mut Criterion) {
+    let mut g = cr.benchmark_group("learn_knee_online");
+    g.sample_size(10);
+    g.bench_function("100_cycles_no_logging", |b| b.iter(|| learning_run(100)));
+    g.finish();
+}
+
+fn update(cr: &mut Criterion) {
+    let mut g = cr.benchmark_group("learn_update_k4_rho50");
+    let rollouts: Vec<Rollout> = (0..4)
+        .map(|k| Rollout {
+            eps: (0..50)
+                .map(|i| [0.1 * k as f64, 0.01 * i as f64, 1.0, 0.01])
+                .collect(),
+            cost: (0..50).map(|i| (i * (k + 1)) as f64).collect(),
+        })
+        .collect();
+    let theta = [1.0, 0.1, 1.0, 0.01];
+    for alg in [Algorithm::Pi2, Algorithm::PiBB] {
+        let p = LearnParams {
+            algorithm: alg,
+            ..learn_params()
+        };
+        g.bench_function(format!("{alg:?}"), |b| {
+            b.iter(|| apply_update(&theta, &rollouts, &p).unwrap())
+        });
+    }
+    g.finish();
+}
+
+fn replay(cr: &mut Criterion) {
+    use ccp::learn::replay::World;
+    use ccp::learn::schedule::CostSignal;
+    // Ten recorded cycles: sine cycles of 1.1 s sampled at 51 phases.
+    let cycles = (0..10)
+        .map(|_| {
+            let y = (0..51)
+                .map(|i| {
+                    let phi = i as f64 / 50.0;
+                    (5.0 + 27.5 * (1.0 - (std::f64::consts::TAU * phi).cos())).to_radians()
+                })
+                .collect();
+            (1.1, y)
+        })
+        .collect();
+    let world = World {
+        knee: KneeParams::default(),
+        sensors: SensorParams::default(),
+        motion: MotionParams {
+            coupling_lag_s: 0.025,
+            ..MotionParams::default()
+        },
+        low_level: LowLevelParams::default(),
+        safety: SafetyParams::default(),
+        model: sine_model(1.1),
+        protocol: Protocol::recorded("bench", cycles).unwrap(),
+        dt_ns: 1_000_000,
+    };
+    let eps = vec![[0.0; 4]; 50];
+    let mut g = cr.benchmark_group("learn_replay");
+    g.sample_size(10);
+    g.bench_function("one_rollout_10_cycles", |b| {
+        b.iter(|| {
+            world
+                .rollout(&[80.0, 0.0, 1.0, 0.02], &eps, CostSignal::Step, 1)
+                .unwrap()
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, online, update, replay);
+criterion_main!(benches);
