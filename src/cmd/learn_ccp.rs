@@ -36,6 +36,9 @@ pub struct Args {
     /// `replay`: seed of the exploration and of the simulated sensors' noise [default: 1].
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
+    /// `replay`: the N cheapest earlier roll-outs join every update (elitism) [default: 0].
+    #[arg(long, value_name = "N")]
+    pub elites: Option<usize>,
     /// `replay`: replay only the first N complete recorded cycles [default: all].
     #[arg(long, value_name = "N")]
     pub cycles: Option<usize>,
@@ -66,6 +69,7 @@ pub fn run(args: &Args) -> Result<()> {
                 (args.iterations.is_some(), "--iterations"),
                 (args.seed.is_some(), "--seed"),
                 (args.cycles.is_some(), "--cycles"),
+                (args.elites.is_some(), "--elites"),
             ] {
                 if set {
                     bail!("{flag} belongs to --mode replay");
@@ -314,6 +318,7 @@ fn replay(args: &Args) -> Result<()> {
         &[start.c_k, start.c_d, start.k_p, start.k_d],
         &p,
         iterations,
+        args.elites.unwrap_or(0),
         seed,
         |it| {
             eprintln!(
@@ -367,8 +372,9 @@ fn replay(args: &Args) -> Result<()> {
         kind: crate::theta::KIND.into(),
         joints,
         note: format!(
-            "ccp learn-ccp --mode replay ({alg}, {} iterations, seed {seed}, {n_cycles} cycles; the best evaluated Θ) from {}",
+            "ccp learn-ccp --mode replay ({alg}, {} iterations, {} elites, seed {seed}, {n_cycles} cycles; the best evaluated Θ) from {}",
             its.len() - 1,
+            args.elites.unwrap_or(0),
             sources.join(", ")
         ),
         algorithm: Some(alg.into()),

@@ -21,7 +21,10 @@
 //! - **An iteration** ([`learn`]): K noisy roll-outs around Θ, the update of the online
 //!   schedule ([`apply_update`], bounds included), σ decay, and one noiseless evaluation.
 //!   Sensor noise is seeded once for the whole run, so evaluations are comparable and the
-//!   run is deterministic. Learning stops at R < η or when the last three evaluations are
+//!   run is deterministic. With `elites` = E > 0 the E cheapest roll-outs of earlier
+//!   iterations join each update beside the K new ones, re-expressed around the current Θ
+//!   (ε′ = Θ_old + ε_old − Θ): elitism, which only makes sense where costs compare (online, an
+//!   elite would be a lucky cycle, so the online schedule has none). Learning stops at R < η or when the last three evaluations are
 //!   within `tolerance` of the best, as online.
 
 use super::pi2::{Rollout, N_THETA};
@@ -209,6 +212,7 @@ pub fn learn(
     start: &[f64; N_THETA],
     p: &LearnParams,
     iterations: usize,
+    elites: usize,
     seed: u64,
     mut report: impl FnMut(&Iteration),
 ) -> Result<Vec<Iteration>, String> {
@@ -223,6 +227,8 @@ pub fn learn(
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5e7_1a7);
     let (mut theta, mut sigma) = (*start, p.sigma);
     let zero = vec![[0.0; N_THETA]; rho];
+    // Earlier roll-outs as (Θ + ε per step, cost per step, R), the cheapest `elites` kept.
+    let mut archive: Vec<(Vec<[f64; N_THETA]>, Vec<f64>, f64)> = Vec::new();
     let mut out = vec![Iteration {
         iteration: 0,
         theta,
@@ -236,6 +242,28 @@ pub fn learn(
             explore(&theta, &sigma, p, &mut rng, &mut eps);
             let o = world.rollout(&theta, &eps, p.cost_signal, sensor_seed)?;
             rollouts.push(Rollout { eps, cost: o.cost });
+        }
+        let fresh = rollouts.len();
+        for (abs, cost, _) in &archive {
+            rollouts.push(Rollout {
+                eps: abs
+                    .iter()
+                    .map(|a| std::array::from_fn(|j| a[j] - theta[j]))
+                    .collect(),
+                cost: cost.clone(),
+            });
+        }
+        if elites > 0 {
+            for r in &rollouts[..fresh] {
+                let abs = r
+                    .eps
+                    .iter()
+                    .map(|e| std::array::from_fn(|j| theta[j] + e[j]))
+                    .collect();
+                archive.push((abs, r.cost.clone(), r.cost.iter().sum()));
+            }
+            archive.sort_by(|a, b| a.2.total_cmp(&b.2));
+            archive.truncate(elites);
         }
         theta = apply_update(&theta, &rollouts, p).map_err(|e| e.to_string())?;
         sigma.iter_mut().for_each(|s| *s *= p.sigma_decay);
@@ -293,6 +321,63 @@ mod tests {
         for (i, v) in c[0].1.iter().enumerate() {
             let want = 0.5 + i as f64 * 0.1;
             assert!((v - want).abs() < 1e-3, "sample {i}: {v} vs {want}");
+        }
+    }
+
+    fn world() -> World {
+        use crate::dmp::{self, FitOptions, Kernels, Solver};
+        let knee =
+            |phi: f64| (5.0 + 27.5 * (1.0 - (std::f64::consts::TAU * phi).cos())).to_radians();
+        let cycles = (0..3)
+            .map(|k| {
+                (
+                    1.0 + 0.1 * k as f64,
+                    (0..51).map(|i| knee(i as f64 / 50.0)).collect(),
+                )
+            })
+            .collect();
+        let t: Vec<f64> = (0..=50).map(|i| i as f64 / 50.0).collect();
+        let y: Vec<f64> = t.iter().map(|&p| knee(p)).collect();
+        let opts = FitOptions {
+            params: Default::default(),
+            kernels: Kernels::paper(25, 2.0).unwrap(),
+            solver: Solver::Ls,
+        };
+        World {
+            knee: KneeParams::default(),
+            sensors: SensorParams::default(),
+            motion: MotionParams::default(),
+            low_level: LowLevelParams::default(),
+            safety: SafetyParams::default(),
+            model: dmp::fit(&opts, &t, &y).unwrap(),
+            protocol: Protocol::recorded("test", cycles).unwrap(),
+            dt_ns: 1_000_000,
+        }
+    }
+
+    #[test]
+    fn a_replay_run_is_deterministic_and_elites_change_the_updates() {
+        let w = world();
+        let p = LearnParams {
+            algorithm: crate::learn::pi2::Algorithm::PiBB,
+            sigma: [1.0, 0.2, 20.0, 0.5],
+            eta: 0.0,
+            tolerance: 0.0,
+            ..LearnParams::default()
+        };
+        let start = [0.0, 0.0, 0.0, 0.0];
+        let run = |elites| learn(&w, &start, &p, 2, elites, 3, |_| {}).unwrap();
+        let (a, b, e) = (run(0), run(0), run(2));
+        assert_eq!(a, b);
+        assert_eq!(a.len(), 3);
+        // Iteration 1 has no earlier roll-outs; from iteration 2 on the elites take part.
+        assert_eq!(a[1], e[1]);
+        assert_ne!(a[2].theta, e[2].theta);
+        for it in &a {
+            assert!(it.eval.total.is_finite() && it.eval.cost.len() == 50);
+            for j in 0..4 {
+                assert!(it.theta[j] >= p.theta_min[j] && it.theta[j] <= p.theta_max[j]);
+            }
         }
     }
 }
