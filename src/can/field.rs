@@ -1,0 +1,118 @@
+//! The field buses behind one type: [`FieldBus`] opens the bus a [`BusSpec`] names (SLCAN or
+//! SocketCAN) and is itself a [`Bus`], so `run` and `sim-nodes` are written once for both.
+
+use super::slcan::{SlcanBus, SlcanOpenError};
+use super::socketcan::{SocketCanBus, SocketCanOpenError};
+use super::spec::BusSpec;
+use super::{Bus, BusError, Frame};
+use thiserror::Error;
+
+/// An open field bus.
+#[derive(Debug)]
+pub enum FieldBus {
+    /// An SLCAN adapter.
+    Slcan(SlcanBus),
+    /// A SocketCAN interface.
+    SocketCan(SocketCanBus),
+}
+
+/// Why a field bus could not be opened.
+#[derive(Debug, Error)]
+pub enum OpenError {
+    /// The spec names a simulated bus.
+    #[error("`{0}` is a simulated bus, not a field bus (expected slcan:<device>[@bitrate] or socketcan:<iface>)")]
+    Simulated(String),
+    /// The SLCAN port.
+    #[error("slcan:{0}")]
+    Slcan(#[from] SlcanOpenError),
+    /// The SocketCAN interface.
+    #[error(transparent)]
+    SocketCan(#[from] SocketCanOpenError),
+}
+
+impl FieldBus {
+    /// Opens the bus of `spec`.
+    pub fn open(spec: &BusSpec) -> Result<Self, OpenError> {
+        match spec {
+            BusSpec::Sim(_) => Err(OpenError::Simulated(spec.to_string())),
+            BusSpec::Slcan { device, bitrate } => {
+                Ok(FieldBus::Slcan(SlcanBus::open(device, *bitrate)?))
+            }
+            BusSpec::SocketCan { iface } => {
+                Ok(FieldBus::SocketCan(SocketCanBus::open(iface, None)?))
+            }
+        }
+    }
+
+    /// The bus's counts as one line, for end-of-run summaries.
+    pub fn report(&self) -> String {
+        let (name, counts, last) = match self {
+            FieldBus::Slcan(b) => (
+                format!("slcan:{}", b.device().display()),
+                b.counts().to_string(),
+                b.last_error(),
+            ),
+            FieldBus::SocketCan(b) => (
+                format!("socketcan:{}", b.iface()),
+                b.counts().to_string(),
+                b.last_error(),
+            ),
+        };
+        match last {
+            Some(e) => format!("{name}: {counts}; last error: {e}"),
+            None => format!("{name}: {counts}"),
+        }
+    }
+
+    /// Lines that did not decode (SLCAN; SocketCAN delivers whole frames).
+    pub fn malformed(&self) -> u64 {
+        match self {
+            FieldBus::Slcan(b) => {
+                let c = b.counts().lines;
+                c.malformed + c.overflows
+            }
+            FieldBus::SocketCan(_) => 0,
+        }
+    }
+}
+
+impl Bus for FieldBus {
+    fn receive(&mut self, now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError> {
+        match self {
+            FieldBus::Slcan(b) => b.receive(now_ns, out),
+            FieldBus::SocketCan(b) => b.receive(now_ns, out),
+        }
+    }
+
+    fn send(&mut self, now_ns: u64, frame: &Frame) -> Result<(), BusError> {
+        match self {
+            FieldBus::Slcan(b) => b.send(now_ns, frame),
+            FieldBus::SocketCan(b) => b.send(now_ns, frame),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_simulated_spec_is_not_opened() {
+        let e = FieldBus::open(&BusSpec::parse("sim:knee").unwrap()).unwrap_err();
+        assert!(
+            e.to_string().starts_with("`sim:knee` is a simulated bus"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn open_errors_name_the_bus() {
+        let e = FieldBus::open(&BusSpec::parse("slcan:/dev/null").unwrap()).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "slcan:/dev/null: not a serial port (not a tty)"
+        );
+        let e = FieldBus::open(&BusSpec::parse("socketcan:ccpnosuch0").unwrap()).unwrap_err();
+        assert!(e.to_string().starts_with("socketcan:ccpnosuch0: "), "{e}");
+    }
+}
