@@ -20,7 +20,7 @@ pub const FORMAT_VERSION: u32 = 1;
 pub const KIND: &str = "run_config";
 
 /// Buses `run` accepts.
-pub const BUSES: &str = "sim, sim:knee, sim:hualex";
+pub const BUSES: &str = crate::can::spec::FORMS;
 /// Controllers `run` accepts.
 pub const CONTROLLERS: &str = "dmp, ccp, feedback";
 
@@ -32,7 +32,8 @@ pub struct RunConfig {
     pub format_version: u32,
     /// [`KIND`].
     pub kind: String,
-    /// Bus: `sim:knee` (`sim` is the same) or `sim:hualex`.
+    /// Bus: `sim:knee` (`sim` is the same), `sim:hualex`, or a field bus
+    /// (`slcan:<device>[@bitrate]`, `socketcan:<iface>`; see `can::spec`).
     pub bus: String,
     /// `sim` (as fast as possible, deterministic) or `wall`.
     pub clock: String,
@@ -108,7 +109,7 @@ const COMMENTS: &[(&str, &str)] = &[
     ("kind", "always \"run_config\""),
     (
         "bus",
-        "sim:knee (the single-DOF platform), sim:hualex (4 joints); field buses later",
+        "sim:knee (the single-DOF platform), sim:hualex (4 joints); field buses (clock wall): slcan:<device>[@bitrate], socketcan:<iface>",
     ),
     (
         "clock",
@@ -284,15 +285,16 @@ impl RunConfig {
 
     /// Checks every value, naming the field.
     pub fn validate(&self) -> Result<(), String> {
-        if !matches!(self.bus.as_str(), "sim" | "sim:knee" | "sim:hualex") {
-            return Err(format!(
-                "bus: unknown bus `{}` (expected one of: {BUSES})",
-                self.bus
-            ));
-        }
+        let bus = crate::can::spec::BusSpec::parse(&self.bus).map_err(|e| e.to_string())?;
         if !matches!(self.clock.as_str(), "sim" | "wall") {
             return Err(format!(
                 "clock: unknown clock `{}` (expected sim or wall)",
+                self.clock
+            ));
+        }
+        if bus.is_field() && self.clock != "wall" {
+            return Err(format!(
+                "clock: a field bus ({bus}) runs in real time: clock must be wall (--clock wall), not `{}`",
                 self.clock
             ));
         }

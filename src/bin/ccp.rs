@@ -24,6 +24,8 @@ enum Command {
     Rollout(ccp::cmd::rollout::Args),
     /// Run the controller over a (simulated) CAN bus and record an MCAP session.
     Run(ccp::cmd::run::Args),
+    /// Put the simulated node controllers and plant on a field bus (SLCAN, SocketCAN).
+    SimNodes(ccp::cmd::sim_nodes::Args),
     /// Learn Θ offline from logged sessions (one PI² update from the logged roll-outs).
     LearnCcp(ccp::cmd::learn_ccp::Args),
     /// Describe an artifact: kind, version, joints, channels, counts, time range.
@@ -36,6 +38,7 @@ fn main() -> ExitCode {
         Command::FitDmp(a) => ccp::cmd::fit_dmp::run(a),
         Command::Rollout(a) => ccp::cmd::rollout::run(a),
         Command::Run(a) => ccp::cmd::run::run(a),
+        Command::SimNodes(a) => ccp::cmd::sim_nodes::run(a),
         Command::Inspect(a) => ccp::cmd::inspect::run(a),
         Command::LearnCcp(a) => ccp::cmd::learn_ccp::run(a),
     };

@@ -8,6 +8,7 @@ pub mod io;
 pub mod learn_ccp;
 pub mod rollout;
 pub mod run;
+pub mod sim_nodes;
 
 /// Prints a warning on standard error.
 pub fn warn(message: &str) {

@@ -9,7 +9,10 @@
 
 use super::io::read_input;
 use super::warn;
+use crate::can::field::FieldBus;
 use crate::can::protocol::Foot;
+use crate::can::spec::{BusSpec, SimPlant};
+use crate::can::Bus;
 use crate::config::RunConfig;
 use crate::control::primitive::{Kind, Motion, Theta};
 use crate::control::runner::{Controller, JointSetup, TickReport};
@@ -20,10 +23,10 @@ use crate::learn::pi2::Algorithm;
 use crate::learn::schedule::{CycleKind, LearnParams, Learner};
 use crate::model::ModelFile;
 use crate::session::{self, schema, Header, Record, SessionWriter, WriterOptions};
-use crate::sim::bus::{Plant, SimBus};
+use crate::sim::bus::{Plant, SimBus, Truth};
 use crate::sim::hualex::HualexPlant;
 use crate::sim::knee::KneePlant;
-use crate::sim::pilot::{Layout, Pilot, PilotBody, Protocol};
+use crate::sim::pilot::{CycleSpec, Layout, Pilot, PilotBody, Protocol};
 use crate::theta::ParamsFile;
 use anyhow::{anyhow, bail, Context, Result};
 use std::path::PathBuf;
@@ -33,9 +36,16 @@ use std::sync::Arc;
 /// Arguments of `ccp run`.
 #[derive(clap::Args, Debug, Default)]
 pub struct Args {
-    /// Bus: sim or sim:knee (the simulated single-DOF knee platform).
+    /// Bus: sim or sim:knee (the simulated single-DOF knee platform), sim:hualex (4 joints),
+    /// or a field bus with --clock wall: slcan:<device>[@bitrate], socketcan:<iface>.
     #[arg(long)]
     pub bus: Option<String>,
+    /// Joints behind a field bus: knee (1 joint, the default) or hualex (4 joints).
+    #[arg(long, value_name = "knee|hualex")]
+    pub plant: Option<String>,
+    /// Length of a run on a field bus, s [default: until Ctrl-C].
+    #[arg(long, value_name = "S", value_parser = super::positive_f64)]
+    pub duration: Option<f64>,
     /// Run configuration (RON, `kind: "run_config"`); flags override it.
     #[arg(long, value_name = "RUN.ron")]
     pub config: Option<PathBuf>,
@@ -110,31 +120,21 @@ pub fn run(args: &Args) -> Result<()> {
     let output = args.output.as_deref().ok_or_else(|| {
         anyhow!("no session file: give -o SESSION.mcap (or -o - for standard output)")
     })?;
-    let body = PilotBody::parse(&config.pilot).map_err(|e| anyhow!("--pilot: {e}"))?;
-    let (mut protocol, protocol_ron) = protocol(&config, &body)?;
-    if let Some(n) = config.cycles {
-        if n > protocol.cycles.len() {
-            bail!(
-                "--cycles {n}: protocol `{}` has only {} cycles",
-                protocol.name,
-                protocol.cycles.len()
-            );
-        }
-        protocol.cycles.truncate(n);
-    }
-    let hualex = config.bus == "sim:hualex";
+    let spec = BusSpec::parse(&config.bus).map_err(|e| anyhow!("{e}"))?;
+    let hualex = is_hualex(args, &spec)?;
     let plan: &[JointPlan] = if hualex { &HUALEX_PLAN } else { &KNEE_PLAN };
-    let layout = if hualex {
-        Layout::TwoLegs
-    } else {
-        Layout::Knee
-    };
-    let pilot = Pilot::new(protocol, layout).map_err(|e| anyhow!("--protocol: {e}"))?;
+    let (body, pilot, protocol_ron) = pilot(&config, hualex)?;
+    let duration_ns = duration_ns(args, &spec, &pilot)?;
     let (models, model_ron) = models(args, &body, plan)?;
     let (kinds, params_ron) = motion_kinds(args, &config, plan)?;
+    // Opened before the session, so that a bus that is not there leaves no file behind.
+    let field = match spec.is_field() {
+        true => Some(FieldBus::open(&spec).map_err(|e| anyhow!("--bus: {e}"))?),
+        false => None,
+    };
     let names: Vec<&str> = plan.iter().map(|j| j.name).collect();
     let mut header = Header::new(&names, config.to_commented_ron());
-    header.pilot_truth = true;
+    header.pilot_truth = field.is_none();
     header.can_frames = args.log_can;
     for (k, v) in [
         ("bus", config.bus.clone()),
@@ -145,12 +145,16 @@ pub fn run(args: &Args) -> Result<()> {
     ] {
         header.metadata.insert(k.into(), v);
     }
+    if field.is_some() {
+        // The field has no simulated pilot walking a protocol.
+        header.metadata.remove("protocol");
+    }
     header.attachments.push(session::Attachment {
         name: "model.ron".into(),
         media_type: session::RON_MEDIA_TYPE.into(),
         data: model_ron.into_bytes(),
     });
-    if let Some(p) = protocol_ron {
+    if let Some(p) = protocol_ron.filter(|_| field.is_none()) {
         header.attachments.push(session::Attachment {
             name: "protocol.ron".into(),
             media_type: session::RON_MEDIA_TYPE.into(),
@@ -213,17 +217,83 @@ pub fn run(args: &Args) -> Result<()> {
         sink,
         writer,
         output,
-        sensors: config.sensors,
         dt_ns,
         seed: config.seed,
         wall: config.clock == "wall",
         log_can: args.log_can,
         learning,
+        period_s: pilot.protocol().cycles[0].period_s,
+        duration_ns,
     };
-    if hualex {
-        execute(HualexPlant::new(config.hualex, &body, &start), pilot, parts)
+    let (sensors, seed) = (&config.sensors, config.seed);
+    match field {
+        Some(bus) => execute(bus, parts),
+        None if hualex => {
+            let plant = HualexPlant::new(config.hualex, &body, &start);
+            execute(SimBus::new(plant, pilot, sensors, dt_ns, seed), parts)
+        }
+        None => {
+            let plant = KneePlant::new(config.knee, start.angle[0]);
+            execute(SimBus::new(plant, pilot, sensors, dt_ns, seed), parts)
+        }
+    }
+}
+
+/// The pilot's body and protocol (cut to `cycles`), for `layout` of `hualex` or the knee; with
+/// the protocol file's text when it came from one.
+pub(crate) fn pilot(
+    config: &RunConfig,
+    hualex: bool,
+) -> Result<(PilotBody, Pilot, Option<String>)> {
+    let body = PilotBody::parse(&config.pilot).map_err(|e| anyhow!("--pilot: {e}"))?;
+    let (mut protocol, protocol_ron) = protocol(config, &body)?;
+    if let Some(n) = config.cycles {
+        if n > protocol.cycles.len() {
+            bail!(
+                "--cycles {n}: protocol `{}` has only {} cycles",
+                protocol.name,
+                protocol.cycles.len()
+            );
+        }
+        protocol.cycles.truncate(n);
+    }
+    let layout = if hualex {
+        Layout::TwoLegs
     } else {
-        execute(KneePlant::new(config.knee, start.angle[0]), pilot, parts)
+        Layout::Knee
+    };
+    let pilot = Pilot::new(protocol, layout).map_err(|e| anyhow!("--protocol: {e}"))?;
+    Ok((body, pilot, protocol_ron))
+}
+
+/// Whether the run drives the 4-joint exoskeleton: a simulated bus names its plant, a field
+/// bus takes `--plant`.
+fn is_hualex(args: &Args, spec: &BusSpec) -> Result<bool> {
+    match (spec, args.plant.as_deref()) {
+        (BusSpec::Sim(p), None) => Ok(*p == SimPlant::Hualex),
+        (BusSpec::Sim(_), Some(_)) => {
+            bail!("--plant is for field buses: a simulated bus names its plant (sim:knee, sim:hualex)")
+        }
+        (_, None | Some("knee")) => Ok(false),
+        (_, Some("hualex")) => Ok(true),
+        (_, Some(other)) => bail!("--plant: unknown plant `{other}` (expected knee or hualex)"),
+    }
+}
+
+/// How long the loop runs: a simulated pilot's protocol, or `--duration` on a field bus
+/// (`None`: until Ctrl-C).
+fn duration_ns(args: &Args, spec: &BusSpec, pilot: &Pilot) -> Result<Option<u64>> {
+    match (spec.is_field(), args.duration) {
+        (false, None) => Ok(Some((pilot.duration_s() * 1e9).round() as u64)),
+        (false, Some(_)) => {
+            bail!(
+                "--duration is for field buses: a simulated run lasts its protocol (see --cycles)"
+            )
+        }
+        (true, _) if args.cycles.is_some() => {
+            bail!("--cycles counts the simulated pilot's cycles: on a field bus use --duration")
+        }
+        (true, d) => Ok(d.map(|s| (s * 1e9).round() as u64)),
     }
 }
 
@@ -233,34 +303,70 @@ struct Parts<'a> {
     sink: session::SessionSink,
     writer: SessionWriter,
     output: &'a std::path::Path,
-    sensors: crate::sim::sensors::SensorParams,
     dt_ns: u64,
     seed: u64,
     wall: bool,
     log_can: bool,
     learning: Learning,
+    /// The first gait cycle's expected period, s (the learners' start).
+    period_s: f64,
+    /// How long to run (`None`: until Ctrl-C).
+    duration_ns: Option<u64>,
 }
 
 /// Learning settings and where the learned Θ goes.
 type Learning = Option<(LearnParams, Option<super::io::Output>)>;
 
-/// Runs the loop over a simulated plant, finishes the session, prints the summary.
-fn execute<P: Plant>(plant: P, pilot: Pilot, parts: Parts) -> Result<()> {
+/// What the loop knows besides the frames: a simulation's ground truth and protocol; on a
+/// field bus, nothing but the bus's own counts.
+trait World: Bus {
+    /// Ground truth at the last tick.
+    fn ground_truth(&self) -> Option<Truth>;
+    /// The protocol's cycles (the summary marks pattern changes).
+    fn cycle_specs(&self) -> &[CycleSpec];
+    /// The bus's counts, for the summary.
+    fn link(&self) -> Option<String>;
+}
+
+impl<P: Plant> World for SimBus<P> {
+    fn ground_truth(&self) -> Option<Truth> {
+        Some(*self.truth())
+    }
+    fn cycle_specs(&self) -> &[CycleSpec] {
+        &self.pilot().protocol().cycles
+    }
+    fn link(&self) -> Option<String> {
+        None
+    }
+}
+
+impl World for FieldBus {
+    fn ground_truth(&self) -> Option<Truth> {
+        None
+    }
+    fn cycle_specs(&self) -> &[CycleSpec] {
+        &[]
+    }
+    fn link(&self) -> Option<String> {
+        Some(self.report())
+    }
+}
+
+/// Runs the loop over `bus`, finishes the session, prints the summary.
+fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
     let Parts {
         setups,
         sink,
         writer,
         output,
-        sensors,
         dt_ns,
         seed,
         wall,
         log_can,
         learning,
+        period_s: period,
+        duration_ns,
     } = parts;
-    let bus = SimBus::new(plant, pilot, &sensors, dt_ns, seed);
-    let duration_ns = (bus.pilot().duration_s() * 1e9).round() as u64;
-    let period = bus.pilot().protocol().cycles[0].period_s;
     let (learn_params, params_out) = match learning {
         Some((p, out)) => (Some(p), out),
         None => (None, None),
@@ -293,7 +399,8 @@ fn execute<P: Plant>(plant: P, pilot: Pilot, parts: Parts) -> Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
         .context("installing the Ctrl-C handler")?;
-    let ticks = duration_ns / dt_ns;
+    // Until Ctrl-C: as many ticks as a u64 of nanoseconds holds.
+    let ticks = duration_ns.unwrap_or(u64::MAX - dt_ns) / dt_ns;
     let progress = progress_bar(ticks);
     let interrupted = run.run(ticks, dt_ns, &stop, &progress);
     progress.finish_and_clear();
@@ -585,17 +692,17 @@ fn progress_bar(ticks: u64) -> indicatif::ProgressBar {
     }
 }
 
-struct Loop<P: Plant> {
+struct Loop<W: World> {
     learners: Vec<Learner>,
     json: session::JsonSink,
     algorithm: Option<Algorithm>,
-    controller: Controller<Tap<SimBus<P>>>,
+    controller: Controller<Tap<W>>,
     sink: session::SessionSink,
     summary: Summary,
     wall: bool,
 }
 
-impl<P: Plant> Loop<P> {
+impl<W: World> Loop<W> {
     /// Runs `ticks` ticks; returns whether Ctrl-C cut it short.
     fn run(
         &mut self,
@@ -727,10 +834,10 @@ impl<P: Plant> Loop<P> {
     }
 
     fn log(&mut self, r: &TickReport) {
-        let truth = *self.controller.bus().inner().truth();
+        let truth = self.controller.bus().inner().ground_truth();
         for i in 0..r.n {
             self.push(Record::JointState(
-                r.joint_state(i, Some(truth.strap_torque_nm[i])),
+                r.joint_state(i, truth.map(|t| t.strap_torque_nm[i])),
             ));
         }
         for (foot, hit) in r.heel_strikes.iter().enumerate() {
@@ -748,11 +855,13 @@ impl<P: Plant> Loop<P> {
                 }));
             }
         }
-        let mut pt = session::PilotTruth::new(r.t_ns);
-        for i in 0..r.n {
-            pt.push(i as u8, truth.pilot.angle[i], truth.pilot.velocity[i]);
+        if let Some(truth) = &truth {
+            let mut pt = session::PilotTruth::new(r.t_ns);
+            for i in 0..r.n {
+                pt.push(i as u8, truth.pilot.angle[i], truth.pilot.velocity[i]);
+            }
+            self.push(Record::PilotTruth(pt));
         }
-        self.push(Record::PilotTruth(pt));
         let mut frames = [None; crate::control::tap::TAP_CAPACITY];
         let mut n = 0;
         self.controller.bus_mut().drain(|t| {
@@ -775,7 +884,7 @@ impl<P: Plant> Loop<P> {
                 data,
             }));
         }
-        self.summary.add(r, &truth);
+        self.summary.add(r, truth.as_ref());
     }
 }
 
@@ -784,6 +893,10 @@ impl<P: Plant> Loop<P> {
 struct Summary {
     ticks: u64,
     joints: usize,
+    /// Whether ground truth was known (simulation); without it only the controller's own
+    /// cycle counts are reported.
+    truthful: bool,
+    heel_cycles: [u32; 4],
     cycles: Vec<[CycleStats; 4]>,
     err2: [f64; 4],
     h_sum: [f64; 4],
@@ -802,6 +915,8 @@ impl Summary {
         Self {
             ticks: 0,
             joints: 0,
+            truthful: false,
+            heel_cycles: [0; 4],
             cycles: Vec::new(),
             err2: [0.0; 4],
             h_sum: [0.0; 4],
@@ -809,9 +924,16 @@ impl Summary {
         }
     }
 
-    fn add(&mut self, r: &TickReport, truth: &crate::sim::bus::Truth) {
+    fn add(&mut self, r: &TickReport, truth: Option<&Truth>) {
         self.ticks += 1;
         self.joints = r.n;
+        for j in 0..r.n {
+            self.heel_cycles[j] = r.joints[j].cycle;
+        }
+        let Some(truth) = truth else {
+            return;
+        };
+        self.truthful = true;
         let c = truth.pilot.cycle;
         if self.cycles.len() <= c {
             self.cycles.resize(c + 1, [CycleStats::default(); 4]);
@@ -832,8 +954,41 @@ impl Summary {
         }
     }
 
-    fn print<P: Plant>(&self, c: &Controller<Tap<SimBus<P>>>, dropped: u64, interrupted: bool) {
-        let specs = &c.bus().inner().pilot().protocol().cycles;
+    fn print<W: World>(&self, c: &Controller<Tap<W>>, dropped: u64, interrupted: bool) {
+        let names: Vec<&str> = c.joint_names().collect();
+        if self.truthful {
+            self.print_truth(c);
+        } else {
+            for (j, name) in names.iter().enumerate() {
+                eprintln!(
+                    "{name}: {} cycles (heel strikes), {} ticks; {} refits",
+                    self.heel_cycles[j],
+                    self.ticks,
+                    c.motion(j).refits()
+                );
+            }
+        }
+        let st = c.stats();
+        eprintln!(
+            "bus: {} frames received, {} unknown, {} bad, {} lost, {} tx errors; session: {} records dropped",
+            st.rx_frames, st.unknown_frames, st.bad_frames, st.lost, st.tx_errors, dropped
+        );
+        if let Some(link) = c.bus().inner().link() {
+            eprintln!("link: {link}");
+        }
+        if dropped > 0 {
+            warn(&format!(
+                "{dropped} session records were dropped (the writer could not keep up)"
+            ));
+        }
+        if interrupted {
+            warn("interrupted: the session holds the run up to the interruption");
+        }
+    }
+
+    /// The interaction torque per cycle and the trajectory error, from the ground truth.
+    fn print_truth<W: World>(&self, c: &Controller<Tap<W>>) {
+        let specs = c.bus().inner().cycle_specs();
         let names: Vec<&str> = c.joint_names().collect();
         eprintln!("interaction torque |N·m| (physical strap), max / mean per gait cycle; * = pattern change");
         let mut head = String::from("cycle");
@@ -863,19 +1018,6 @@ impl Summary {
                 self.err2[j] / n / var,
                 c.motion(j).refits()
             );
-        }
-        let st = c.stats();
-        eprintln!(
-            "bus: {} frames received, {} unknown, {} bad, {} lost, {} tx errors; session: {} records dropped",
-            st.rx_frames, st.unknown_frames, st.bad_frames, st.lost, st.tx_errors, dropped
-        );
-        if dropped > 0 {
-            warn(&format!(
-                "{dropped} session records were dropped (the writer could not keep up)"
-            ));
-        }
-        if interrupted {
-            warn("interrupted: the session holds the run up to the interruption");
         }
     }
 }

@@ -213,7 +213,7 @@ fn params_files_set_theta() {
 fn bad_names_list_the_valid_ones_and_write_nothing() {
     let wd = Workdir::new();
     wd.run(&["run", "--bus", "can0", "-o", "x.mcap"])
-        .fails_with("unknown bus `can0` (expected one of: sim, sim:knee, sim:hualex)");
+        .fails_with("bus `can0`: unknown kind of bus; did you mean socketcan:can0? (expected sim, sim:knee, sim:hualex, slcan:<device>[@bitrate] or socketcan:<iface>)");
     wd.run(&["run", "--controller", "pid", "-o", "x.mcap"])
         .fails_with("unknown controller `pid` (expected one of: dmp, ccp, feedback)");
     wd.run(&["run", "--protocol", "jog", "-o", "x.mcap"])
