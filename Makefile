@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build venv test check fmt-check clippy doc demo knee-demo bench clean fit-table
+.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench clean fit-table
 
 all: build
 
@@ -22,8 +22,16 @@ $(VENV)/.installed: tests/python/requirements.txt
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 	touch $@
 
+## tools: system programs the tests need: socat makes the pseudo-terminal pairs of tests/slcan.rs
+## (installed from Debian's packages when missing; with sudo when not root).
+tools:
+	@command -v socat >/dev/null 2>&1 || { \
+	  sudo=$$([ "$$(id -u)" -eq 0 ] || echo sudo); \
+	  $$sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y socat || \
+	    { $$sudo apt-get update && $$sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y socat; }; }
+
 ## test: the whole test suite (unit, integration, doc tests).
-test: venv
+test: venv tools
 	$(CARGO) test
 
 ## check: formatting, lints with warnings denied, docs with warnings denied, tests.

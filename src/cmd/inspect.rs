@@ -1,13 +1,18 @@
 //! `ccp inspect`: what an artifact is — its kind, version, joints, and for a session its
 //! channels, message counts, time range, configuration summary and attachments. Reads RON
 //! artifacts (`dmp_model`, `ccp_params`, `run_config`) and MCAP sessions (`-`: standard input).
+//!
+//! `--candump` writes a session's CAN traffic (`/can/frames`, recorded by `run --log-can`) in
+//! can-utils' `candump -l` log format instead, one frame a line, `(sec.usec) iface ID#DATA`
+//! (times from the start of the run), which `canplayer` replays and `cantools decode` and
+//! python-can's `CanutilsLogReader` read.
 
-use super::io::read_input;
+use super::io::{read_input, Output};
 use crate::config::RunConfig;
 use crate::model::ModelFile;
-use crate::session::Summary;
+use crate::session::{self, schema, CanFrame, Decoded, Record, RecordKind, Summary};
 use crate::theta::ParamsFile;
-use anyhow::{anyhow, Result};
+use anyhow::{anyhow, bail, Result};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -19,10 +24,22 @@ const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 pub struct Args {
     /// A RON artifact or an MCAP session; `-` reads standard input.
     pub file: PathBuf,
+    /// Write the session's CAN frames (`run --log-can`) as a `candump -l` log instead.
+    #[arg(long)]
+    pub candump: bool,
+    /// With --candump: the log file [default: standard output].
+    #[arg(short = 'o', long, value_name = "LOG", requires = "candump")]
+    pub output: Option<PathBuf>,
+    /// With --candump: the interface name written on every line.
+    #[arg(long, default_value = "can0", requires = "candump")]
+    pub iface: String,
 }
 
-/// Runs the stage: the description goes to standard output.
+/// Runs the stage: the description (or the log) goes to standard output.
 pub fn run(args: &Args) -> Result<()> {
+    if args.candump {
+        return candump(args);
+    }
     let input = read_input(&args.file)?;
     let text = if input.bytes.starts_with(MCAP_MAGIC) {
         session(&input.bytes).map_err(|e| anyhow!("{}: {e}", input.name))?
@@ -136,4 +153,86 @@ fn ron_kind(text: &str) -> Option<String> {
         .from_str(text)
         .ok()?;
     h.kind
+}
+
+/// `--candump`: the session's `/can/frames` as a `candump -l` log.
+fn candump(args: &Args) -> Result<()> {
+    if args.iface.is_empty() || args.iface.contains(char::is_whitespace) || args.iface.contains('#')
+    {
+        bail!(
+            "--iface: `{}` is not an interface name (expected e.g. can0)",
+            args.iface
+        );
+    }
+    let out = Output::create(args.output.as_deref(), &[&args.file])?;
+    let input = read_input(&args.file)?;
+    if !input.bytes.starts_with(MCAP_MAGIC) {
+        bail!(
+            "{}: not an MCAP session (--candump reads the CAN frames of a session)",
+            input.name
+        );
+    }
+    let log = candump_log(&input.bytes, &args.iface).map_err(|e| anyhow!("{}: {e}", input.name))?;
+    out.commit(log.as_bytes())
+}
+
+fn candump_log(bytes: &[u8], iface: &str) -> Result<String> {
+    let summary = Summary::from_bytes(bytes)?;
+    if summary.channel(schema::CAN_FRAME_TOPIC).is_none() {
+        bail!(
+            "no {} channel: record the session with `ccp run --log-can`",
+            schema::CAN_FRAME_TOPIC
+        );
+    }
+    let mut log = String::new();
+    for item in session::records(bytes).only(&[RecordKind::CanFrame]) {
+        if let Decoded::Record(Record::CanFrame(f)) = item? {
+            candump_line(&mut log, &f, iface);
+        }
+    }
+    Ok(log)
+}
+
+/// One frame as can-utils writes it: `(0000000001.250000) can0 180#1A2B…`; 3 hex digits of a
+/// standard id, 8 of an extended one.
+fn candump_line(log: &mut String, f: &CanFrame, iface: &str) {
+    let (sec, usec) = (f.t_ns / 1_000_000_000, f.t_ns % 1_000_000_000 / 1_000);
+    let _ = write!(log, "({sec:010}.{usec:06}) {iface} ");
+    let _ = if f.extended {
+        write!(log, "{:08X}#", f.id)
+    } else {
+        write!(log, "{:03X}#", f.id)
+    };
+    for b in f.payload() {
+        let _ = write!(log, "{b:02X}");
+    }
+    log.push('\n');
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_are_written_as_candump_log_lines() {
+        let mut log = String::new();
+        let mut f = CanFrame {
+            t_ns: 1_250_000_999,
+            dir: session::CanDir::Rx,
+            id: 0x180,
+            extended: false,
+            dlc: 3,
+            data: [0x1A, 0x2B, 0x0C, 9, 9, 9, 9, 9],
+        };
+        candump_line(&mut log, &f, "can0");
+        f.t_ns = 12_345_678_901_000_000;
+        f.id = 0x1234_5678;
+        f.extended = true;
+        f.dlc = 0;
+        candump_line(&mut log, &f, "vcan1");
+        assert_eq!(
+            log,
+            "(0000000001.250000) can0 180#1A2B0C\n(0012345678.901000) vcan1 12345678#\n"
+        );
+    }
 }

@@ -1,0 +1,666 @@
+//! The field buses end to end. SLCAN over pseudo-terminal pairs made by `socat`: frames across
+//! a pair both ways and malformed input counted; `ccp run` against `ccp sim-nodes` in two
+//! processes with real timing; `ccp run` against a Python node built on python-can, cantools
+//! and autosar-e2e only. Then the `candump -l` export read by python-can and cantools, SocketCAN
+//! where the kernel has it (this machine's has not: skipped with a message), and bad bus input.
+//!
+//! The timing tests run one at a time (a lock) so that they do not load the 2-core machine for
+//! each other, and with a relaxed watchdog (`state_timeout_s` 0.5 s instead of 20 ms): a shared
+//! machine without realtime scheduling can stall a process for tens of milliseconds, and these
+//! tests are about the wire, not the scheduler. The wire claims are strict: every command
+//! arrives, no state frame is lost (alive counters contiguous), no line is malformed.
+
+mod common;
+
+use ccp::can::slcan::{SlcanBus, DEFAULT_BITRATE};
+use ccp::can::socketcan::{SocketCanBus, SocketCanOpenError};
+use ccp::can::{Bus, BusError, Frame};
+use common::{repo, run_python, validate, Workdir};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::{channel, Receiver};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// One timing-sensitive test at a time.
+static TIMING: Mutex<()> = Mutex::new(());
+
+fn timing() -> std::sync::MutexGuard<'static, ()> {
+    TIMING.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A run configuration with the watchdog relaxed for a machine without realtime scheduling.
+const RELAXED: &str = "(format_version: 1, kind: \"run_config\", safety: (state_timeout_s: 0.5))\n";
+
+// ---------------------------------------------------------------------------------------------
+// Child processes and their output.
+
+/// The lines a child writes on one stream, read by a thread as they come.
+struct Lines {
+    rx: Receiver<String>,
+    seen: Vec<String>,
+}
+
+impl Lines {
+    fn new(stream: impl Read + Send + 'static) -> Self {
+        let (tx, rx) = channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stream).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Self {
+            rx,
+            seen: Vec::new(),
+        }
+    }
+
+    /// Waits up to `timeout` for a line containing `needle`.
+    fn wait_for(&mut self, needle: &str, timeout: Duration) -> Option<String> {
+        let end = Instant::now() + timeout;
+        while let Some(left) = end.checked_duration_since(Instant::now()) {
+            match self.rx.recv_timeout(left) {
+                Ok(line) => {
+                    self.seen.push(line.clone());
+                    if line.contains(needle) {
+                        return Some(line);
+                    }
+                }
+                Err(_) => return None,
+            }
+        }
+        None
+    }
+
+    /// Everything written so far and until the stream closes (the child has exited).
+    fn all(&mut self) -> String {
+        while let Ok(line) = self.rx.recv_timeout(Duration::from_secs(5)) {
+            self.seen.push(line);
+        }
+        self.seen.join("\n")
+    }
+}
+
+/// Waits up to `timeout` for `child` to exit; kills it and fails the test otherwise.
+fn wait_exit(child: &mut Child, what: &str, timeout: Duration) -> std::process::ExitStatus {
+    let end = Instant::now() + timeout;
+    loop {
+        if let Some(status) = child.try_wait().expect("try_wait") {
+            return status;
+        }
+        if Instant::now() > end {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what} did not exit within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A pair of connected pseudo-terminals made by socat; killed on drop.
+struct PtyPair {
+    child: Child,
+    a: PathBuf,
+    b: PathBuf,
+}
+
+impl PtyPair {
+    fn new() -> Self {
+        let mut child = Command::new("socat")
+            .args(["-d", "-d", "pty,raw,echo=0", "pty,raw,echo=0"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| {
+                panic!(
+                    "cannot run socat ({e}): the SLCAN tests make pseudo-terminal pairs with it; \
+                     `make test` installs it (apt-get install socat)"
+                )
+            });
+        let mut lines = Lines::new(child.stderr.take().expect("socat stderr"));
+        let mut ptys = Vec::new();
+        while ptys.len() < 2 {
+            match lines.wait_for("PTY is ", Duration::from_secs(5)) {
+                Some(l) => ptys.push(PathBuf::from(l.rsplit("PTY is ").next().unwrap().trim())),
+                None => panic!("socat printed no pty names:\n{}", lines.seen.join("\n")),
+            }
+        }
+        // Keep reading socat's log so that it never blocks on a full pipe.
+        std::thread::spawn(move || while lines.rx.recv().is_ok() {});
+        Self {
+            child,
+            b: ptys.pop().unwrap(),
+            a: ptys.pop().unwrap(),
+        }
+    }
+
+    fn spec(path: &std::path::Path) -> String {
+        format!("slcan:{}", path.display())
+    }
+}
+
+impl Drop for PtyPair {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The number just before `label` on the first line of `text` that starts with `prefix` and
+/// holds `label`.
+fn count(text: &str, prefix: &str, label: &str) -> u64 {
+    let (line, at) = text
+        .lines()
+        .filter(|l| l.starts_with(prefix))
+        .find_map(|l| l.find(label).map(|at| (l, at)))
+        .unwrap_or_else(|| {
+            panic!("no line starting with {prefix:?} and holding {label:?} in:\n{text}")
+        });
+    let token = line[..at].split_whitespace().last().unwrap_or("");
+    token
+        .trim_matches(|c: char| !c.is_ascii_digit())
+        .parse()
+        .unwrap_or_else(|_| panic!("no number before {label:?} in {line:?}"))
+}
+
+// ---------------------------------------------------------------------------------------------
+// SlcanBus across a pty pair.
+
+fn test_frames(n: usize) -> Vec<Frame> {
+    (0..n)
+        .map(|k| {
+            let data: Vec<u8> = (0..k % 9).map(|i| (k * 7 + i * 31) as u8).collect();
+            Frame::new(((k * 37) % 0x800) as u16, &data).unwrap()
+        })
+        .collect()
+}
+
+/// Sends `frames` on `from` and collects what `to` receives, within 5 s.
+fn exchange(from: &mut SlcanBus, to: &mut SlcanBus, frames: &[Frame]) -> Vec<Frame> {
+    let mut got = Vec::new();
+    let mut buf = [Frame::default(); 16];
+    let mut pump = |to: &mut SlcanBus, got: &mut Vec<Frame>| {
+        let n = to.receive(0, &mut buf).expect("receive");
+        got.extend_from_slice(&buf[..n]);
+    };
+    for f in frames {
+        let end = Instant::now() + Duration::from_secs(5);
+        loop {
+            match from.send(0, f) {
+                Ok(()) => break,
+                Err(BusError::TxFull) if Instant::now() < end => pump(to, &mut got),
+                Err(e) => panic!("send: {e}"),
+            }
+        }
+    }
+    let end = Instant::now() + Duration::from_secs(5);
+    while got.len() < frames.len() && Instant::now() < end {
+        let _ = from.receive(0, &mut []);
+        pump(to, &mut got);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    got
+}
+
+#[test]
+fn slcan_frames_cross_a_pty_pair_both_ways() {
+    let _t = timing();
+    let pair = PtyPair::new();
+    let mut a = SlcanBus::open(&pair.a, DEFAULT_BITRATE).expect("open a");
+    let mut b = SlcanBus::open(&pair.b, DEFAULT_BITRATE).expect("open b");
+    let frames = test_frames(400);
+    assert_eq!(exchange(&mut a, &mut b, &frames), frames, "a → b");
+    let back: Vec<Frame> = frames.iter().rev().copied().collect();
+    assert_eq!(exchange(&mut b, &mut a, &back), back, "b → a");
+    let (ca, cb) = (a.counts(), b.counts());
+    assert_eq!((ca.tx_frames, ca.rx_frames), (400, 400));
+    assert_eq!((cb.tx_frames, cb.rx_frames), (400, 400));
+    // a was open when b sent its open sequence C, S8, O; b discarded a's when it opened.
+    assert_eq!(ca.control, 3, "{ca}");
+    assert_eq!(ca.lines.malformed + cb.lines.malformed, 0, "{ca} / {cb}");
+    assert_eq!(ca.io_errors + cb.io_errors, 0);
+}
+
+#[test]
+fn slcan_counts_malformed_refused_and_overlong_lines_from_the_wire() {
+    let _t = timing();
+    let pair = PtyPair::new();
+    let mut bus = SlcanBus::open(&pair.b, DEFAULT_BITRATE).expect("open");
+    let mut raw = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&pair.a)
+        .expect("open the other end");
+    let mut stream = b"t1801AA\rnonsense\rT123456780\rt18\x07r1802\rt7FF0\r".to_vec();
+    stream.extend_from_slice(&[b'x'; 40]);
+    stream.extend_from_slice(b"\rt1234DEADBEEF\r");
+    raw.write_all(&stream).expect("write");
+    let mut got = Vec::new();
+    let mut buf = [Frame::default(); 8];
+    let end = Instant::now() + Duration::from_secs(5);
+    while got.len() < 3 && Instant::now() < end {
+        let n = bus.receive(0, &mut buf).expect("receive");
+        got.extend_from_slice(&buf[..n]);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let want = [
+        Frame::new(0x180, &[0xAA]).unwrap(),
+        Frame::new(0x7FF, &[]).unwrap(),
+        Frame::new(0x123, &[0xDE, 0xAD, 0xBE, 0xEF]).unwrap(),
+    ];
+    assert_eq!(got, want);
+    let c = bus.counts();
+    // "nonsense" and the "t18" a bell cut off are malformed; the extended frame is refused.
+    assert_eq!(c.lines.malformed, 2, "{c}");
+    assert_eq!(c.lines.refused, 1, "{c}");
+    assert_eq!(c.lines.overflows, 1, "{c}");
+    assert_eq!((c.bells, c.remote, c.rx_frames), (1, 1, 3), "{c}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// `ccp run` against `ccp sim-nodes`.
+
+/// The alive counters (low nibble of byte 1) of the state frames of joint 0 the controller
+/// received, from the session's `/can/frames`.
+fn received_state_counters(session: &std::path::Path) -> Vec<u8> {
+    use ccp::session::{records, CanDir, Decoded, Record, RecordKind};
+    let bytes = std::fs::read(session).expect("read session");
+    records(&bytes)
+        .only(&[RecordKind::CanFrame])
+        .filter_map(|r| match r.expect("a record") {
+            Decoded::Record(Record::CanFrame(f)) if f.dir == CanDir::Rx && f.id == 0x180 => {
+                Some(f.data[1] & 0x0F)
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn run_against_sim_nodes_across_processes_misses_no_state_frame() {
+    let _t = timing();
+    let wd = Workdir::new();
+    wd.write("relaxed.ron", RELAXED);
+    let pair = PtyPair::new();
+    let mut nodes = wd
+        .command(&[
+            "sim-nodes",
+            "--bus",
+            &PtyPair::spec(&pair.b),
+            "--duration",
+            "4",
+            "--wait",
+            "20",
+        ])
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn sim-nodes");
+    let mut nodes_err = Lines::new(nodes.stderr.take().unwrap());
+    assert!(
+        nodes_err
+            .wait_for("waiting for the controller", Duration::from_secs(20))
+            .is_some(),
+        "sim-nodes did not start:\n{}",
+        nodes_err.seen.join("\n")
+    );
+    let run = wd
+        .run(&[
+            "run",
+            "--bus",
+            &PtyPair::spec(&pair.a),
+            "--clock",
+            "wall",
+            "--duration",
+            "3",
+            "--config",
+            "relaxed.ron",
+            "--log-can",
+            "-o",
+            "s.mcap",
+        ])
+        .ok();
+    let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
+    let nodes_text = nodes_err.all();
+    assert!(status.success(), "sim-nodes failed: {status}\n{nodes_text}");
+    let err = run.stderr();
+    let ticks = count(&err, "knee:", "ticks");
+    assert_eq!(ticks, 3001, "{err}");
+    // Every command reached the nodes, and every frame the controller got was sound.
+    assert_eq!(
+        count(&nodes_text, "sim-nodes:", "in,"),
+        ticks,
+        "{nodes_text}"
+    );
+    assert_eq!(
+        count(&nodes_text, "sim-nodes:", "malformed"),
+        0,
+        "{nodes_text}"
+    );
+    for label in ["unknown", "bad", "lost", "tx errors"] {
+        assert_eq!(count(&err, "bus:", label), 0, "{label}: {err}");
+    }
+    assert_eq!(count(&err, "link:", "malformed"), 0, "{err}");
+    // No state frame missed: the alive counters the controller received are contiguous, and
+    // (after the nodes' start, one tick behind) there is one per tick.
+    let counters = received_state_counters(&wd.path("s.mcap"));
+    assert!(
+        counters.len() as u64 >= ticks - 5,
+        "{} state frames in {ticks} ticks",
+        counters.len()
+    );
+    let gaps = counters
+        .windows(2)
+        .filter(|w| w[1] != (w[0] + 1) % 15)
+        .count();
+    assert_eq!(
+        gaps,
+        0,
+        "alive counter gaps in {} state frames",
+        counters.len()
+    );
+    // The session: valid for the Python reader, a field run without ground truth.
+    let v = validate(&wd, "s.mcap");
+    assert_eq!(v["channels"]["/joint/knee/state"], ticks, "{v}");
+    assert!(v["channels"].get("/pilot/truth").is_none(), "{v}");
+    assert!(
+        v["channels"]["/can/frames"].as_u64().unwrap() > 2 * ticks,
+        "{v}"
+    );
+    assert_eq!(v["metadata"]["ccp"]["bus"], PtyPair::spec(&pair.a), "{v}");
+}
+
+#[test]
+fn sim_nodes_give_up_when_no_controller_speaks() {
+    let _t = timing();
+    let wd = Workdir::new();
+    let pair = PtyPair::new();
+    wd.run(&[
+        "sim-nodes",
+        "--bus",
+        &PtyPair::spec(&pair.b),
+        "--wait",
+        "0.3",
+    ])
+    .fails_with("no frame from the controller within 0.3 s");
+}
+
+// ---------------------------------------------------------------------------------------------
+// An external node: python-can, cantools and autosar-e2e.
+
+#[test]
+fn a_python_node_speaks_the_protocol_the_dbc_describes() {
+    let _t = timing();
+    let wd = Workdir::new();
+    wd.write("relaxed.ron", RELAXED);
+    let pair = PtyPair::new();
+    let mut peer = Command::new(common::python())
+        .arg(repo().join("tests/python/slcan_peer.py"))
+        .arg(&pair.b)
+        .arg(repo().join("schemas/ccp_node.dbc"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn the python peer");
+    let mut out = Lines::new(peer.stdout.take().unwrap());
+    let mut perr = Lines::new(peer.stderr.take().unwrap());
+    if out.wait_for("ready", Duration::from_secs(30)).is_none() {
+        let _ = peer.kill();
+        panic!("the python peer did not start:\n{}", perr.all());
+    }
+    let run = wd
+        .run(&[
+            "run",
+            "--bus",
+            &PtyPair::spec(&pair.a),
+            "--clock",
+            "wall",
+            "--rate",
+            "250",
+            "--duration",
+            "2",
+            "--config",
+            "relaxed.ron",
+            "--log-can",
+            "-o",
+            "p.mcap",
+        ])
+        .ok();
+    let status = wait_exit(&mut peer, "the python peer", Duration::from_secs(30));
+    let text = out.all();
+    assert!(
+        status.success(),
+        "python peer: {status}\n{text}\n{}",
+        perr.all()
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(text.lines().last().unwrap()).expect("the peer's JSON report");
+    let err = run.stderr();
+    let ticks = count(&err, "knee:", "ticks");
+    assert_eq!(ticks, 501, "{err}");
+    // The peer decoded every command with the DBC: E2E sound, counters in sequence.
+    assert_eq!(report["commands"], ticks, "{report}");
+    assert_eq!(report["e2e_failures"], 0, "{report}");
+    assert_eq!(report["counter_errors"], 0, "{report}");
+    assert_eq!(
+        report["signals"],
+        serde_json::json!(["Counter", "Crc", "Mode", "Torque"])
+    );
+    // Disabled until the first state came back, torque mode from then on, never the safe
+    // state's damping.
+    let mode = |m: &str| report["modes"][m].as_u64().unwrap_or(0);
+    assert_eq!(mode("0") + mode("1"), ticks, "{report}");
+    assert!(mode("1") > ticks / 2, "{report}");
+    let torques = report["torques"].as_array().unwrap();
+    let first_torque = torques
+        .iter()
+        .position(|t| t != 0.0)
+        .unwrap_or(torques.len());
+    assert_eq!(
+        first_torque as u64,
+        mode("0"),
+        "disabled commands only at the start: {report}"
+    );
+    // The torques it decoded are those the controller logged, to half an LSB (0.005 N·m).
+    let bytes = std::fs::read(wd.path("p.mcap")).unwrap();
+    let traj = ccp::session::Trajectories::from_bytes(&bytes).expect("session");
+    let logged = traj.joint("knee").expect("knee states");
+    let decoded = report["torques"].as_array().unwrap();
+    assert_eq!(decoded.len(), logged.len());
+    for (k, (d, s)) in decoded.iter().zip(logged).enumerate() {
+        let d = d.as_f64().unwrap();
+        assert!(
+            (d - s.torque_cmd_nm).abs() <= 0.005 + 1e-9,
+            "tick {k}: DBC {d}, logged {}",
+            s.torque_cmd_nm
+        );
+    }
+    // The controller took every state and gait event the peer sent (all but what came after its
+    // last tick), with no CRC or counter error.
+    for label in ["unknown", "bad", "lost"] {
+        assert_eq!(count(&err, "bus:", label), 0, "{label}: {err}");
+    }
+    let sent =
+        report["states_sent"].as_u64().unwrap() + report["heel_strikes_sent"].as_u64().unwrap();
+    let received = count(&err, "bus:", "frames received");
+    assert!(
+        received <= sent && received + 2 >= sent,
+        "received {received} of {sent}\n{err}"
+    );
+    let heel = report["heel_strikes_sent"].as_u64().unwrap();
+    assert!(
+        heel >= 2 && count(&err, "knee:", "cycles") + 1 >= heel,
+        "{report}\n{err}"
+    );
+    let v = validate(&wd, "p.mcap");
+    assert_eq!(v["channels"]["/joint/knee/state"], ticks, "{v}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// candump export.
+
+#[test]
+fn candump_export_is_read_by_python_can_and_decoded_by_cantools() {
+    let wd = Workdir::new();
+    wd.run(&["run", "--cycles", "1", "--log-can", "-o", "s.mcap"])
+        .ok();
+    wd.run(&["inspect", "--candump", "s.mcap", "-o", "s.log"])
+        .ok();
+    let stdout = wd.run(&["inspect", "--candump", "s.mcap"]).ok().stdout();
+    assert_eq!(stdout, wd.read("s.log"));
+    // `(0000000000.001000) can0 180#52816A…`: 10.6 digits of time, 3 hex digits of id.
+    for line in stdout.lines() {
+        let (time, rest) = line
+            .split_once(") can0 ")
+            .unwrap_or_else(|| panic!("{line}"));
+        let (sec, usec) = time.trim_start_matches('(').split_once('.').unwrap();
+        let (id, data) = rest.split_once('#').unwrap_or_else(|| panic!("{line}"));
+        let hex = |s: &str| {
+            s.bytes()
+                .all(|b| b.is_ascii_hexdigit() && !b.is_ascii_lowercase())
+        };
+        assert!(
+            sec.len() == 10 && usec.len() == 6 && id.len() == 3,
+            "{line}"
+        );
+        assert!(
+            hex(id) && hex(data) && data.len() % 2 == 0 && data.len() <= 16,
+            "{line}"
+        );
+    }
+    let v = validate(&wd, "s.mcap");
+    let frames = v["channels"]["/can/frames"].as_u64().unwrap();
+    assert_eq!(stdout.lines().count() as u64, frames);
+    let out = run_python(
+        "read_candump.py",
+        &[
+            wd.path("s.log").as_os_str(),
+            repo().join("schemas/ccp_node.dbc").as_os_str(),
+        ],
+    );
+    let r: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    assert_eq!(r["frames"], frames, "{r}");
+    assert_eq!(
+        (r["unknown"].as_u64(), r["undecodable"].as_u64()),
+        (Some(0), Some(0)),
+        "{r}"
+    );
+    for m in [
+        "COMMAND_0",
+        "STATE_0",
+        "DIAGNOSTIC_0",
+        "HEARTBEAT_NODE0",
+        "GAIT_EVENT_L",
+    ] {
+        assert!(r["by_message"][m].as_u64().unwrap_or(0) > 0, "{m}: {r}");
+    }
+    // The first frames are the session's, byte for byte, at the session's times.
+    use ccp::session::{records, Decoded, Record, RecordKind};
+    let bytes = std::fs::read(wd.path("s.mcap")).unwrap();
+    let session: Vec<_> = records(&bytes)
+        .only(&[RecordKind::CanFrame])
+        .filter_map(|r| match r.unwrap() {
+            Decoded::Record(Record::CanFrame(f)) => Some(f),
+            _ => None,
+        })
+        .take(50)
+        .collect();
+    for (f, p) in session.iter().zip(r["first"].as_array().unwrap()) {
+        let hex: String = f.payload().iter().map(|b| format!("{b:02X}")).collect();
+        assert_eq!(p[1], f.id);
+        assert_eq!(p[2], false);
+        assert_eq!(p[3], hex);
+        assert!((p[0].as_f64().unwrap() - f.t_ns as f64 * 1e-9).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn candump_needs_a_session_with_can_frames() {
+    let wd = Workdir::new();
+    wd.run(&["run", "--cycles", "1", "-o", "s.mcap"]).ok();
+    wd.run(&["inspect", "--candump", "s.mcap", "-o", "s.log"])
+        .fails_with("s.mcap: no /can/frames channel: record the session with `ccp run --log-can`");
+    wd.write("m.ron", "(kind: \"dmp_model\")");
+    wd.run(&["inspect", "--candump", "m.ron", "-o", "s.log"])
+        .fails_with("m.ron: not an MCAP session");
+    wd.run(&["inspect", "--candump", "s.mcap", "--iface", "can 0"])
+        .fails_with("--iface: `can 0` is not an interface name");
+    wd.run(&["inspect", "s.mcap", "-o", "x.log"])
+        .fails_with("--candump");
+    assert_eq!(wd.files(), ["m.ron", "s.mcap"]);
+}
+
+// ---------------------------------------------------------------------------------------------
+// SocketCAN.
+
+#[test]
+fn socketcan_round_trip_on_vcan0_or_skip() {
+    let mut a = match SocketCanBus::open("vcan0", None) {
+        Ok(bus) => bus,
+        Err(
+            e @ (SocketCanOpenError::NoKernelSupport { .. }
+            | SocketCanOpenError::NoSuchInterface { .. }),
+        ) => {
+            eprintln!("skipping the SocketCAN round trip: {e}");
+            return;
+        }
+        Err(e) => panic!("{e}"),
+    };
+    let mut b = SocketCanBus::open("vcan0", None).expect("a second socket");
+    let frames = test_frames(50);
+    for f in &frames {
+        a.send(0, f).expect("send");
+    }
+    let mut got = Vec::new();
+    let mut buf = [Frame::default(); 16];
+    let end = Instant::now() + Duration::from_secs(2);
+    while got.len() < frames.len() && Instant::now() < end {
+        let n = b.receive(0, &mut buf).expect("receive");
+        got.extend_from_slice(&buf[..n]);
+    }
+    assert_eq!(got, frames);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Bad bus input: a clear message, exit code 2, no panic, no file.
+
+#[test]
+fn bad_field_buses_are_refused_with_what_is_wrong_and_write_nothing() {
+    let wd = Workdir::new();
+    let run = |bus: &str, extra: &[&str]| {
+        let mut args = vec!["run", "--bus", bus, "-o", "x.mcap"];
+        args.extend_from_slice(extra);
+        wd.run(&args)
+    };
+    let wall = ["--clock", "wall"];
+    run("slcan:/dev/ccp-no-such-tty", &wall)
+        .fails_with("--bus: slcan:/dev/ccp-no-such-tty: no such device (expected a serial port");
+    run("slcan:/dev/null", &wall).fails_with("slcan:/dev/null: not a serial port (not a tty)");
+    let plain = wd.write("plain.txt", "not a tty");
+    run(&format!("slcan:{}", plain.display()), &wall).fails_with("not a serial port (not a tty)");
+    run("slcan:/dev/ttyS0@12345", &wall)
+        .fails_with("bus `slcan:/dev/ttyS0@12345`: bitrate 12345 bit/s has no SLCAN code (expected one of 10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000, 1000000)");
+    run("slcan:/dev/null", &[])
+        .fails_with("clock: a field bus (slcan:/dev/null@1000000) runs in real time: clock must be wall (--clock wall), not `sim`");
+    run("socketcan:can0", &wall).fails_with("--bus: socketcan:can0: ");
+    run("socketcan:", &wall).fails_with("bus `socketcan:`: no interface name");
+    run("slcan:/dev/null", &["--clock", "wall", "--plant", "ankle"])
+        .fails_with("--plant: unknown plant `ankle` (expected knee or hualex)");
+    run("slcan:/dev/null", &["--clock", "wall", "--cycles", "2"])
+        .fails_with("--cycles counts the simulated pilot's cycles: on a field bus use --duration");
+    run("sim", &["--duration", "3"]).fails_with("--duration is for field buses");
+    run("sim", &["--plant", "hualex"]).fails_with("--plant is for field buses");
+    wd.run(&["sim-nodes", "--bus", "sim:knee"])
+        .fails_with("sim-nodes puts the simulated nodes on a field bus");
+    wd.run(&["sim-nodes", "--bus", "slcan:/dev/null"])
+        .fails_with("--bus: slcan:/dev/null: not a serial port (not a tty)");
+    wd.run(&["sim-nodes", "--bus", "slcan:/dev/null", "--plant", "ankle"])
+        .fails_with("--plant: unknown plant `ankle`");
+    wd.run(&["sim-nodes", "--bus", "socketcan:can0"])
+        .fails_with("socketcan:can0: ");
+    assert_eq!(wd.files(), ["plain.txt"]);
+}
