@@ -23,6 +23,10 @@ use std::sync::mpsc::{channel, Receiver};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+// The counting allocator of the allocation test (counts per thread).
+#[global_allocator]
+static GLOBAL: common::counting::Counting = common::counting::Counting;
+
 /// One timing-sensitive test at a time.
 static TIMING: Mutex<()> = Mutex::new(());
 
@@ -223,6 +227,33 @@ fn slcan_frames_cross_a_pty_pair_both_ways() {
     assert_eq!(ca.control, 3, "{ca}");
     assert_eq!(ca.lines.malformed + cb.lines.malformed, 0, "{ca} / {cb}");
     assert_eq!(ca.io_errors + cb.io_errors, 0);
+}
+
+#[test]
+fn slcan_send_and_receive_do_not_allocate() {
+    use common::counting::allocations;
+    let _t = timing();
+    let pair = PtyPair::new();
+    let mut a = SlcanBus::open(&pair.a, DEFAULT_BITRATE).expect("open a");
+    let mut b = SlcanBus::open(&pair.b, DEFAULT_BITRATE).expect("open b");
+    let frames = test_frames(64);
+    let mut buf = [Frame::default(); 16];
+    let mut got = 0;
+    let before = allocations();
+    for round in 0..20 {
+        for f in &frames {
+            a.send(round, f).expect("send");
+        }
+        // Receives with nothing there (would block) and with frames there.
+        let end = Instant::now() + Duration::from_secs(5);
+        while got < (round as usize + 1) * frames.len() && Instant::now() < end {
+            got += b.receive(round, &mut buf).expect("receive");
+            let _ = a.receive(round, &mut buf).expect("receive");
+        }
+    }
+    let allocated = allocations() - before;
+    assert_eq!(got, 20 * frames.len());
+    assert_eq!(allocated, 0, "SlcanBus send/receive allocated");
 }
 
 #[test]
