@@ -29,7 +29,7 @@ use std::time::{Duration, Instant};
 /// Arguments of `ccp sim-nodes`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Field bus: slcan:<device>[@bitrate] or socketcan:<iface>.
+    /// Field bus: `slcan:<device>[@bitrate]` or `socketcan:<iface>`.
     #[arg(long)]
     pub bus: String,
     /// Plant: knee (the single-DOF platform) or hualex (the 4-joint exoskeleton).
