@@ -681,8 +681,14 @@ fn bad_field_buses_are_refused_with_what_is_wrong_and_write_nothing() {
     run("socketcan:", &wall).fails_with("bus `socketcan:`: no interface name");
     run("slcan:/dev/null", &["--clock", "wall", "--plant", "ankle"])
         .fails_with("--plant: unknown plant `ankle` (expected knee or hualex)");
-    run("slcan:/dev/null", &["--clock", "wall", "--cycles", "2"])
-        .fails_with("--cycles counts the simulated pilot's cycles: on a field bus use --duration");
+    run("slcan:/dev/null", &["--clock", "wall", "--cycles", "2"]).fails_with(
+        "--cycles and --protocol drive the simulated pilot: on a field bus the pilot is real",
+    );
+    run(
+        "slcan:/dev/null",
+        &["--clock", "wall", "--protocol", "irregular"],
+    )
+    .fails_with("--cycles and --protocol drive the simulated pilot");
     run("sim", &["--duration", "3"]).fails_with("--duration is for field buses");
     run("sim", &["--plant", "hualex"]).fails_with("--plant is for field buses");
     wd.run(&["sim-nodes", "--bus", "sim:knee"])

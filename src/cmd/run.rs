@@ -123,10 +123,20 @@ pub fn run(args: &Args) -> Result<()> {
     let spec = BusSpec::parse(&config.bus).map_err(|e| anyhow!("{e}"))?;
     let hualex = is_hualex(args, &spec)?;
     let plan: &[JointPlan] = if hualex { &HUALEX_PLAN } else { &KNEE_PLAN };
-    let (body, pilot, protocol_ron) = pilot(&config, hualex)?;
-    let duration_ns = duration_ns(args, &spec, &pilot)?;
+    let body = PilotBody::parse(&config.pilot).map_err(|e| anyhow!("--pilot: {e}"))?;
+    // A field bus has a real pilot: no simulated one, no protocol.
+    let (pilot, protocol_ron) = match spec.is_field() {
+        false => pilot(&config, &body, hualex).map(|(p, r)| (Some(p), r))?,
+        true => (None, None),
+    };
+    let duration_ns = duration_ns(args, pilot.as_ref())?;
     let (models, model_ron) = models(args, &body, plan)?;
     let (kinds, params_ron) = motion_kinds(args, &config, plan)?;
+    // The learners' expected first period: the protocol's, else the primitive's.
+    let period_s = match &pilot {
+        Some(p) => p.protocol().cycles[0].period_s,
+        None => models[0].period_s(),
+    };
     // Opened before the session, so that a bus that is not there leaves no file behind.
     let field = match spec.is_field() {
         true => Some(FieldBus::open(&spec).map_err(|e| anyhow!("--bus: {e}"))?),
@@ -134,27 +144,27 @@ pub fn run(args: &Args) -> Result<()> {
     };
     let names: Vec<&str> = plan.iter().map(|j| j.name).collect();
     let mut header = Header::new(&names, config.to_commented_ron());
-    header.pilot_truth = field.is_none();
+    header.pilot_truth = pilot.is_some();
     header.can_frames = args.log_can;
     for (k, v) in [
         ("bus", config.bus.clone()),
         ("controller", config.controller.clone()),
-        ("protocol", pilot.protocol().name.clone()),
         ("pilot", config.pilot.clone()),
         ("seed", config.seed.to_string()),
     ] {
         header.metadata.insert(k.into(), v);
     }
-    if field.is_some() {
-        // The field has no simulated pilot walking a protocol.
-        header.metadata.remove("protocol");
+    if let Some(p) = &pilot {
+        header
+            .metadata
+            .insert("protocol".into(), p.protocol().name.clone());
     }
     header.attachments.push(session::Attachment {
         name: "model.ron".into(),
         media_type: session::RON_MEDIA_TYPE.into(),
         data: model_ron.into_bytes(),
     });
-    if let Some(p) = protocol_ron.filter(|_| field.is_none()) {
+    if let Some(p) = protocol_ron {
         header.attachments.push(session::Attachment {
             name: "protocol.ron".into(),
             media_type: session::RON_MEDIA_TYPE.into(),
@@ -211,7 +221,6 @@ pub fn run(args: &Args) -> Result<()> {
             foot: j.foot,
         });
     }
-    let start = pilot.sample(0.0);
     let parts = Parts {
         setups,
         sink,
@@ -222,31 +231,32 @@ pub fn run(args: &Args) -> Result<()> {
         wall: config.clock == "wall",
         log_can: args.log_can,
         learning,
-        period_s: pilot.protocol().cycles[0].period_s,
+        period_s,
         duration_ns,
     };
     let (sensors, seed) = (&config.sensors, config.seed);
-    match field {
-        Some(bus) => execute(bus, parts),
-        None if hualex => {
-            let plant = HualexPlant::new(config.hualex, &body, &start);
+    match (field, pilot) {
+        (Some(bus), _) => execute(bus, parts),
+        (None, Some(pilot)) if hualex => {
+            let plant = HualexPlant::new(config.hualex, &body, &pilot.sample(0.0));
             execute(SimBus::new(plant, pilot, sensors, dt_ns, seed), parts)
         }
-        None => {
-            let plant = KneePlant::new(config.knee, start.angle[0]);
+        (None, Some(pilot)) => {
+            let plant = KneePlant::new(config.knee, pilot.sample(0.0).angle[0]);
             execute(SimBus::new(plant, pilot, sensors, dt_ns, seed), parts)
         }
+        (None, None) => bail!("{}: neither a simulated nor a field bus", config.bus),
     }
 }
 
-/// The pilot's body and protocol (cut to `cycles`), for `layout` of `hualex` or the knee; with
-/// the protocol file's text when it came from one.
+/// The simulated pilot of `body` walking the configured protocol (cut to `cycles`), for the
+/// layout of `hualex` or the knee; with the protocol file's text when it came from one.
 pub(crate) fn pilot(
     config: &RunConfig,
+    body: &PilotBody,
     hualex: bool,
-) -> Result<(PilotBody, Pilot, Option<String>)> {
-    let body = PilotBody::parse(&config.pilot).map_err(|e| anyhow!("--pilot: {e}"))?;
-    let (mut protocol, protocol_ron) = protocol(config, &body)?;
+) -> Result<(Pilot, Option<String>)> {
+    let (mut protocol, protocol_ron) = protocol(config, body)?;
     if let Some(n) = config.cycles {
         if n > protocol.cycles.len() {
             bail!(
@@ -263,7 +273,7 @@ pub(crate) fn pilot(
         Layout::Knee
     };
     let pilot = Pilot::new(protocol, layout).map_err(|e| anyhow!("--protocol: {e}"))?;
-    Ok((body, pilot, protocol_ron))
+    Ok((pilot, protocol_ron))
 }
 
 /// Whether the run drives the 4-joint exoskeleton: a simulated bus names its plant, a field
@@ -280,20 +290,20 @@ fn is_hualex(args: &Args, spec: &BusSpec) -> Result<bool> {
     }
 }
 
-/// How long the loop runs: a simulated pilot's protocol, or `--duration` on a field bus
+/// How long the loop runs: the simulated pilot's protocol, or `--duration` on a field bus
 /// (`None`: until Ctrl-C).
-fn duration_ns(args: &Args, spec: &BusSpec, pilot: &Pilot) -> Result<Option<u64>> {
-    match (spec.is_field(), args.duration) {
-        (false, None) => Ok(Some((pilot.duration_s() * 1e9).round() as u64)),
-        (false, Some(_)) => {
+fn duration_ns(args: &Args, pilot: Option<&Pilot>) -> Result<Option<u64>> {
+    match (pilot, args.duration) {
+        (Some(p), None) => Ok(Some((p.duration_s() * 1e9).round() as u64)),
+        (Some(_), Some(_)) => {
             bail!(
                 "--duration is for field buses: a simulated run lasts its protocol (see --cycles)"
             )
         }
-        (true, _) if args.cycles.is_some() => {
-            bail!("--cycles counts the simulated pilot's cycles: on a field bus use --duration")
+        (None, _) if args.cycles.is_some() || args.protocol.is_some() => {
+            bail!("--cycles and --protocol drive the simulated pilot: on a field bus the pilot is real (use --duration)")
         }
-        (true, d) => Ok(d.map(|s| (s * 1e9).round() as u64)),
+        (None, d) => Ok(d.map(|s| (s * 1e9).round() as u64)),
     }
 }
 

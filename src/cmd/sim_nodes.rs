@@ -20,6 +20,7 @@ use crate::config::RunConfig;
 use crate::sim::bus::{Plant, SimBus};
 use crate::sim::hualex::HualexPlant;
 use crate::sim::knee::KneePlant;
+use crate::sim::pilot::PilotBody;
 use anyhow::{anyhow, bail, Context, Result};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -71,7 +72,8 @@ pub fn run(args: &Args) -> Result<()> {
         other => bail!("--plant: unknown plant `{other}` (expected knee or hualex)"),
     };
     let config = configuration(args, hualex)?;
-    let (body, pilot, _) = super::run::pilot(&config, hualex)?;
+    let body = PilotBody::parse(&config.pilot).map_err(|e| anyhow!("--pilot: {e}"))?;
+    let (pilot, _) = super::run::pilot(&config, &body, hualex)?;
     let dt_ns = (1e9 / config.rate_hz).round() as u64;
     let protocol_ns = (pilot.duration_s() * 1e9).round() as u64;
     let duration_ns = match args.duration {
