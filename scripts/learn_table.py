@@ -15,9 +15,9 @@ SAFE_STOPS = {}
 
 
 def run(*args, label=None):
-    """stderr of `ccp run`; exit code 3 (the run ended in the safe state) is a result, counted."""
+    """stderr of `ccp run`; exit code 1 (the run ended in the safe state) is a result, counted."""
     p = subprocess.run([CCP, "run", *args], capture_output=True, text=True)
-    if p.returncode == 3 and label:
+    if p.returncode == 1 and label:
         stop = [l for l in p.stderr.splitlines() if "safe state" in l][0]
         SAFE_STOPS.setdefault(label, []).append(stop.split(": ", 1)[1])
     elif p.returncode != 0:

@@ -271,6 +271,18 @@ const COMMENTS: &[(&str, &str)] = &[
         "state_timeout_s",
         "watchdog: longest time without a valid state frame",
     ),
+    (
+        "max_link_errors",
+        "state frames in a row failing the E2E check (CRC, alive counter) before a fault",
+    ),
+    (
+        "pilot_margin_rad",
+        "how far outside the angle range the inclinometer may read before a fault",
+    ),
+    (
+        "safe_state",
+        "the safe state's command: damping (node safe mode) or zero_torque (motor off)",
+    ),
 ];
 
 impl RunConfig {
@@ -330,6 +342,12 @@ impl RunConfig {
         self.safety.validate("knee")?;
         self.hip_low_level.validate("hip")?;
         self.hip_safety.validate("hip")?;
+        if self.hip_safety.safe_state != self.safety.safe_state {
+            return Err(format!(
+                "safety.safe_state ({:?}) and hip_safety.safe_state ({:?}) differ: the safe state is one for the whole exoskeleton",
+                self.safety.safe_state, self.hip_safety.safe_state
+            ));
+        }
         self.learning.validate()?;
         for (n, v) in [
             ("derivative_filter_s", self.motion.derivative_filter_s),

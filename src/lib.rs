@@ -14,6 +14,10 @@
 //! | [`sim`] | Sec. III-A1, III-B | pilot protocols, knee platform, sensors |
 //! | [`control`] | eqs (6)–(8), Sec. II-B | motion hierarchy (DMP-HIL, CCP, feedback), low level, safety |
 //! | [`theta`] | eqs (6)–(8) | the Θ artifact `ccp_params` |
+//! | [`learn`] | Sec. II-C, eqs (9)–(17) | PI², PI^BB, the online schedule, replay learning |
+//! | [`can`] | Sec. III-B1 | CAN frames, E2E protection, the node protocol, field buses |
+//! | [`session`] | — | MCAP sessions: writer thread, reader, schemas |
+//! | [`rt`] | — | absolute deadlines, SCHED_FIFO, timing statistics of the wall-clock loop |
 //!
 //! # Example: fit a primitive to one cycle and roll it out
 //!
@@ -51,6 +55,7 @@ pub mod gait;
 pub mod learn;
 pub mod model;
 pub mod numeric;
+pub mod rt;
 pub mod session;
 pub mod sim;
 pub mod theta;

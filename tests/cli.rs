@@ -13,5 +13,7 @@ mod learn;
 mod rollout;
 #[path = "cli/run.rs"]
 mod run;
+#[path = "cli/safety.rs"]
+mod safety;
 #[path = "cli/shipped_data.rs"]
 mod shipped_data;

@@ -47,7 +47,7 @@ fn main() -> ExitCode {
         Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) if e.is::<ccp::cmd::run::SafeStateExit>() => {
             eprintln!("ccp: {e}");
-            ExitCode::from(3)
+            ExitCode::from(1)
         }
         Err(e) => {
             eprintln!("ccp: error: {e:#}");

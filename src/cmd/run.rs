@@ -5,7 +5,7 @@
 //! before the run starts), and only then does the loop run. With `--clock sim` the loop runs as
 //! fast as the machine goes and is deterministic; with `--clock wall` each tick waits for its
 //! absolute deadline. Ctrl-C ends the loop early; the session is still finalised. At the end a
-//! summary goes to standard error. Exit code 3 means the run ended in the safe state.
+//! summary goes to standard error. Exit code 1 means the run ended in the safe state (0: a normal end or a signal, 2: bad input).
 
 use super::io::read_input;
 use super::warn;
@@ -16,6 +16,7 @@ use crate::can::Bus;
 use crate::config::RunConfig;
 use crate::control::primitive::{Kind, Motion, Theta};
 use crate::control::runner::{Controller, JointSetup, TickReport};
+use crate::control::safety::{SafeReason, SafeState};
 use crate::control::tap::Tap;
 use crate::dmp::{self, Dmp, FitOptions, Kernels, Solver};
 use crate::gait::conditions::Speed;
@@ -30,7 +31,7 @@ use crate::sim::pilot::{CycleSpec, Layout, Pilot, PilotBody, Protocol};
 use crate::theta::ParamsFile;
 use anyhow::{anyhow, bail, Context, Result};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
 /// Arguments of `ccp run`.
@@ -94,6 +95,13 @@ pub struct Args {
     /// Write the learned Θ here (`kind: "ccp_params"`), atomically, at the end of the run.
     #[arg(long, value_name = "THETA.ron")]
     pub params_out: Option<PathBuf>,
+    /// With --clock wall: lock memory and ask for SCHED_FIFO (falls back, with a warning, to
+    /// normal scheduling with a minimal timer slack).
+    #[arg(long)]
+    pub rt: bool,
+    /// With --clock wall: pin the control loop to this CPU.
+    #[arg(long, value_name = "N")]
+    pub cpu: Option<usize>,
     /// Print the full configuration (defaults, --config and flags merged) as commented RON and exit.
     #[arg(long)]
     pub print_config: bool,
@@ -102,7 +110,7 @@ pub struct Args {
     pub output: Option<PathBuf>,
 }
 
-/// A run that ended in the safe state (exit code 3).
+/// A run that ended in the safe state (exit code 1).
 #[derive(Debug)]
 pub struct SafeStateExit(pub String);
 
@@ -113,6 +121,12 @@ impl std::fmt::Display for SafeStateExit {
 }
 
 impl std::error::Error for SafeStateExit {}
+
+/// How long a signal's controlled stop ramps the torque down, ns (the issue: within 100 ms).
+const SHUTDOWN_RAMP_NS: u64 = 100_000_000;
+
+/// How long a field run holds the safe state after a fault before it stops, ns.
+const HOLD_SAFE_NS: u64 = 1_000_000_000;
 
 /// Runs the stage.
 pub fn run(args: &Args) -> Result<()> {
@@ -182,6 +196,19 @@ pub fn run(args: &Args) -> Result<()> {
             data: p.into_bytes(),
         });
     }
+    header.json_channels.push(session::JsonChannel::new(
+        schema::SAFETY_EVENT_TOPIC,
+        &schema::SAFETY_EVENT,
+    ));
+    if config.clock == "wall" {
+        header.json_channels.push(session::JsonChannel::new(
+            schema::RT_TIMING_TOPIC,
+            &schema::RT_TIMING,
+        ));
+    }
+    if (args.rt || args.cpu.is_some()) && config.clock != "wall" {
+        bail!("--rt and --cpu are for the realtime loop: add --clock wall");
+    }
     let learning = if args.learn || args.explore {
         header.json_channels.push(session::JsonChannel::new(
             schema::CCP_ROLLOUT_TOPIC,
@@ -239,6 +266,8 @@ pub fn run(args: &Args) -> Result<()> {
         log_can: args.log_can,
         learning,
         explore: args.explore,
+        rt: args.rt,
+        cpu: args.cpu,
         period_s,
         duration_ns,
     };
@@ -327,6 +356,8 @@ struct Parts<'a> {
     log_can: bool,
     learning: Learning,
     explore: bool,
+    rt: bool,
+    cpu: Option<usize>,
     /// The first gait cycle's expected period, s (the learners' start).
     period_s: f64,
     /// How long to run (`None`: until Ctrl-C).
@@ -384,6 +415,8 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
         log_can,
         learning,
         explore,
+        rt,
+        cpu,
         period_s: period,
         duration_ns,
     } = parts;
@@ -420,14 +453,37 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
         learners,
         json: writer.json_sink(),
         algorithm: learn_params.map(|p| p.algorithm),
+        timing: wall.then(crate::rt::Timing::new),
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
-        .context("installing the Ctrl-C handler")?;
+    // Ctrl-C and SIGTERM are counted by a thread of their own: the first starts the controlled
+    // stop (a 100 ms ramp to zero torque), a second sends zero torque at once.
+    let signals = Arc::new(AtomicUsize::new(0));
+    {
+        use signal_hook::consts::{SIGINT, SIGTERM};
+        let mut it = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])
+            .context("installing the Ctrl-C / SIGTERM handlers")?;
+        let n = Arc::clone(&signals);
+        std::thread::spawn(move || {
+            for _ in it.forever() {
+                n.fetch_add(1, Ordering::SeqCst);
+            }
+        });
+    }
+    if wall {
+        if let Some(cpu) = cpu {
+            crate::rt::pin_to_cpu(cpu).map_err(|e| anyhow!(e))?;
+        }
+        if rt {
+            let got = crate::rt::enter_realtime(80);
+            for w in &got.warnings {
+                eprintln!("warning: {w}");
+            }
+        }
+    }
     // Until Ctrl-C: as many ticks as a u64 of nanoseconds holds.
     let ticks = duration_ns.unwrap_or(u64::MAX - dt_ns) / dt_ns;
     let progress = progress_bar(ticks);
-    let interrupted = run.run(ticks, dt_ns, &stop, &progress);
+    let interrupted = run.run(ticks, dt_ns, &signals, &progress);
     progress.finish_and_clear();
     let dropped_tap = run.controller.bus().dropped();
     let mut extra = std::collections::BTreeMap::new();
@@ -441,6 +497,9 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
         stats.dropped.total() + dropped_tap,
         interrupted,
     );
+    if let Some(t) = &run.timing {
+        eprintln!("{}", t.summary());
+    }
     run.print_learning();
     if let Some(out) = params_out {
         out.commit(run.params_file().to_ron().as_bytes())?;
@@ -730,40 +789,116 @@ struct Loop<W: World> {
     sink: session::SessionSink,
     summary: Summary,
     wall: bool,
+    /// The wall-clock loop's timing over the whole run.
+    timing: Option<crate::rt::Timing>,
 }
 
 impl<W: World> Loop<W> {
-    /// Runs `ticks` ticks; returns whether Ctrl-C cut it short.
+    /// Runs `ticks` ticks; returns whether a signal cut it short.
+    ///
+    /// A first signal starts the controlled stop: the commanded torque ramps to zero over
+    /// [`SHUTDOWN_RAMP_NS`], then every joint gets a final zero command; a second signal sends
+    /// it at once. When the supervisor latches the safe state, the event is logged; on a field
+    /// bus the safe state is held for [`HOLD_SAFE_NS`], then the run stops (a simulated walk
+    /// goes on to its end, so the session shows what the safe state did). With the wall clock
+    /// every tick waits for its absolute deadline and its timing is recorded.
     fn run(
         &mut self,
         ticks: u64,
         dt_ns: u64,
-        stop: &AtomicBool,
+        signals: &AtomicUsize,
         progress: &indicatif::ProgressBar,
     ) -> bool {
-        let start = std::time::Instant::now();
+        let field = self.controller.bus().inner().ground_truth().is_none();
+        let start = crate::rt::now_ns();
+        let mut second = crate::rt::Timing::new();
+        let mut stopping: Option<u64> = None;
+        let mut fault: Option<u64> = None;
         for k in 0..=ticks {
-            if stop.load(Ordering::Relaxed) {
-                return true;
-            }
             let t_ns = k * dt_ns;
-            if self.wall {
-                let deadline = start + std::time::Duration::from_nanos(t_ns);
-                if let Some(wait) = deadline.checked_duration_since(std::time::Instant::now()) {
-                    std::thread::sleep(wait);
-                }
+            let n = signals.load(Ordering::Relaxed);
+            if n > 0 && stopping.is_none() {
+                stopping = Some(t_ns);
+                self.safety_event(t_ns, &SafeReason::Signal, "ramp_down");
             }
+            if let Some(t0) = stopping {
+                let elapsed = t_ns - t0;
+                if n >= 2 || elapsed >= SHUTDOWN_RAMP_NS {
+                    self.send_zero(t_ns);
+                    return true;
+                }
+                self.controller
+                    .set_torque_scale(1.0 - elapsed as f64 / SHUTDOWN_RAMP_NS as f64);
+            }
+            let deadline = start + t_ns;
+            if self.wall {
+                crate::rt::sleep_until(deadline);
+            }
+            let woke = if self.wall { crate::rt::now_ns() } else { 0 };
             for (j, l) in self.learners.iter().enumerate() {
                 self.controller.motion_mut(j).set_theta(l.tick_theta());
             }
             let report = self.controller.tick(t_ns);
             self.learn(&report);
             self.log(&report);
+            if fault.is_none() {
+                if let Some((t, reason)) = self.controller.safe_reason() {
+                    fault = Some(t);
+                    let state = match self.controller.safe_state() {
+                        SafeState::Damping => "damping",
+                        SafeState::ZeroTorque => "zero_torque",
+                    };
+                    self.safety_event(t, &reason, state);
+                }
+            }
+            if let Some(t) = fault {
+                if field && t_ns >= t + HOLD_SAFE_NS {
+                    self.send_zero(t_ns);
+                    return false;
+                }
+            }
+            if self.wall {
+                let done = crate::rt::now_ns();
+                if let Some(timing) = &mut self.timing {
+                    timing.record(deadline, woke, done, dt_ns);
+                }
+                second.record(deadline, woke, done, dt_ns);
+                if second.wake.count() >= 1_000_000_000 / dt_ns.max(1) {
+                    self.timing_record(t_ns, &second);
+                    second.clear();
+                }
+            }
             if k % 1024 == 0 {
                 progress.set_position(k);
             }
         }
+        self.send_zero(ticks * dt_ns);
         false
+    }
+
+    /// Logs a safety event (outside the tick's work: the JSON sink allocates).
+    fn safety_event(&mut self, t_ns: u64, reason: &SafeReason, state: &str) {
+        let joint = reason
+            .joint()
+            .and_then(|j| self.controller.joint_names().nth(j).map(str::to_string));
+        let v = serde_json::json!({
+            "t_ns": t_ns, "kind": reason.kind(), "joint": joint,
+            "reason": reason.to_string(), "safe_state": state,
+        });
+        let _ = self.json.log(schema::SAFETY_EVENT_TOPIC, t_ns, v);
+    }
+
+    /// Logs one second of loop timing on `/rt/timing`.
+    fn timing_record(&mut self, t_ns: u64, t: &crate::rt::Timing) {
+        let v = serde_json::json!({
+            "t_ns": t_ns, "ticks": t.wake.count(),
+            "wake_p50_us": t.wake.quantile_us(0.5), "wake_p99_us": t.wake.quantile_us(0.99),
+            "wake_max_us": t.wake.max_ns() as f64 / 1000.0,
+            "compute_p50_us": t.compute.quantile_us(0.5), "compute_p99_us": t.compute.quantile_us(0.99),
+            "compute_max_us": t.compute.max_ns() as f64 / 1000.0,
+            "overruns": t.overruns, "longest_overrun_us": t.longest_overrun_ns as f64 / 1000.0,
+        });
+        let _ = self.json.log(schema::RT_TIMING_TOPIC, t_ns, v);
     }
 
     /// Feeds each joint's learner its tick cost; at a heel strike, finishes the cycle and logs
@@ -871,6 +1006,38 @@ impl<W: World> Loop<W> {
         }
     }
 
+    /// Moves the CAN frames the tap saw into the session (with `--log-can`).
+    fn log_frames(&mut self) {
+        let mut frames = [None; crate::control::tap::TAP_CAPACITY];
+        let mut n = 0;
+        self.controller.bus_mut().drain(|t| {
+            frames[n] = Some(*t);
+            n += 1;
+        });
+        for t in frames[..n].iter().flatten() {
+            let mut data = [0u8; 8];
+            data[..t.frame.len()].copy_from_slice(t.frame.bytes());
+            self.push(Record::CanFrame(session::CanFrame {
+                t_ns: t.t_ns,
+                dir: if t.tx {
+                    session::CanDir::Tx
+                } else {
+                    session::CanDir::Rx
+                },
+                id: u32::from(t.frame.can_id()),
+                extended: false,
+                dlc: t.frame.len() as u8,
+                data,
+            }));
+        }
+    }
+
+    /// The end of every run: a zero command to every joint (motor off), logged like any frame.
+    fn send_zero(&mut self, t_ns: u64) {
+        self.controller.send_zero(t_ns);
+        self.log_frames();
+    }
+
     fn log(&mut self, r: &TickReport) {
         let truth = self.controller.bus().inner().ground_truth();
         for i in 0..r.n {
@@ -900,28 +1067,7 @@ impl<W: World> Loop<W> {
             }
             self.push(Record::PilotTruth(pt));
         }
-        let mut frames = [None; crate::control::tap::TAP_CAPACITY];
-        let mut n = 0;
-        self.controller.bus_mut().drain(|t| {
-            frames[n] = Some(*t);
-            n += 1;
-        });
-        for t in frames[..n].iter().flatten() {
-            let mut data = [0u8; 8];
-            data[..t.frame.len()].copy_from_slice(t.frame.bytes());
-            self.push(Record::CanFrame(session::CanFrame {
-                t_ns: t.t_ns,
-                dir: if t.tx {
-                    session::CanDir::Tx
-                } else {
-                    session::CanDir::Rx
-                },
-                id: u32::from(t.frame.can_id()),
-                extended: false,
-                dlc: t.frame.len() as u8,
-                data,
-            }));
-        }
+        self.log_frames();
         self.summary.add(r, truth.as_ref());
     }
 }

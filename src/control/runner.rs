@@ -12,7 +12,7 @@
 
 use super::lowlevel::LowLevelParams;
 use super::primitive::{Measurement, Motion, Output};
-use super::safety::{JointView, SafeReason, SafetyParams, Supervisor};
+use super::safety::{JointView, SafeReason, SafeState, SafetyParams, Supervisor};
 use crate::can::protocol::{self, Command, Foot, GaitEventKind, Joint, Message, Mode, StatusFlags};
 use crate::can::{AliveCounter, Bus, E2eChecker, E2eStatus, Frame};
 
@@ -129,6 +129,8 @@ struct Slot {
     checker: E2eChecker,
     counter: AliveCounter,
     cycle: u32,
+    /// State frames in a row that failed the E2E check.
+    link_errors: u32,
 }
 
 /// The controller over a bus `B`.
@@ -140,6 +142,7 @@ pub struct Controller<B: Bus> {
     limits: [SafetyParams; MAX_JOINTS],
     seq: u64,
     stats: BusStats,
+    torque_scale: f64,
 }
 
 impl<B: Bus> Controller<B> {
@@ -166,6 +169,7 @@ impl<B: Bus> Controller<B> {
                 checker: E2eChecker::new(id, 3).map_err(|e| e.to_string())?,
                 counter: AliveCounter::new(0).ok_or("alive counter")?,
                 cycle: 0,
+                link_errors: 0,
             });
         }
         Ok(Self {
@@ -176,6 +180,7 @@ impl<B: Bus> Controller<B> {
             limits,
             seq: 0,
             stats: BusStats::default(),
+            torque_scale: 1.0,
         })
     }
 
@@ -197,6 +202,33 @@ impl<B: Bus> Controller<B> {
     /// The latched safe-state reason, if any, and when (ns).
     pub fn safe_reason(&self) -> Option<(u64, SafeReason)> {
         self.supervisor.latched()
+    }
+
+    /// The safe state's command (the first joint's `safe_state`; validation makes every
+    /// joint's the same).
+    pub fn safe_state(&self) -> SafeState {
+        self.slots[0].setup.safety.safe_state
+    }
+
+    /// Latches the safe state for `reason` now (the first reason wins).
+    pub fn latch(&mut self, now_ns: u64, reason: SafeReason) {
+        self.supervisor.latch(now_ns, reason);
+    }
+
+    /// Scales every torque command by `scale` (clamped to 0..=1): the shutdown ramp.
+    pub fn set_torque_scale(&mut self, scale: f64) {
+        self.torque_scale = if scale.is_nan() {
+            0.0
+        } else {
+            scale.clamp(0.0, 1.0)
+        };
+    }
+
+    /// Sends every joint a final command: motor off, zero torque. For the end of a run.
+    pub fn send_zero(&mut self, now_ns: u64) {
+        for i in 0..self.slots.len() {
+            self.send_command(i, now_ns, Mode::Disabled, 0.0);
+        }
     }
 
     /// Joint names in order.
@@ -239,6 +271,8 @@ impl<B: Bus> Controller<B> {
             velocity_rad_s: 0.0,
             last_state_ns: None,
             fault: false,
+            pilot_rad: 0.0,
+            link_errors: 0,
         }; MAX_JOINTS];
         for (v, s) in views.iter_mut().zip(&self.slots) {
             *v = JointView {
@@ -246,6 +280,8 @@ impl<B: Bus> Controller<B> {
                 velocity_rad_s: s.meas.dtheta_e,
                 last_state_ns: s.last_state_ns,
                 fault: s.fault,
+                pilot_rad: s.meas.theta_h,
+                link_errors: s.link_errors,
             };
         }
         let k = self.slots.len();
@@ -281,13 +317,17 @@ impl<B: Bus> Controller<B> {
                 match slot.checker.check(frame.bytes()) {
                     E2eStatus::Repeated => {
                         self.stats.repeated += 1;
+                        slot.link_errors += 1;
                         return;
                     }
                     E2eStatus::WrongCrc => {
                         self.stats.bad_frames += 1;
+                        slot.link_errors += 1;
                         return;
                     }
-                    _ => {}
+                    // The checker re-synchronises on it: the data is used, the jump counted.
+                    E2eStatus::WrongSequence => slot.link_errors += 1,
+                    E2eStatus::Ok | E2eStatus::OkSomeLost => slot.link_errors = 0,
                 }
                 self.stats.lost += slot.checker.counts().lost - before;
                 slot.meas.theta_e = st.angle_rad;
@@ -333,16 +373,25 @@ impl<B: Bus> Controller<B> {
                     .torque(&t.out, slot.meas.theta_e, slot.meas.dtheta_e);
             t.saturated = sat;
             if report.safe {
-                (Mode::SafeDamping, 0.0)
+                match slot.setup.safety.safe_state {
+                    SafeState::Damping => (Mode::SafeDamping, 0.0),
+                    SafeState::ZeroTorque => (Mode::Disabled, 0.0),
+                }
             } else {
-                (Mode::Torque, tau)
+                (Mode::Torque, tau * self.torque_scale)
             }
         };
         t.torque_nm = torque;
+        self.send_command(i, now_ns, mode, torque);
+        t
+    }
+
+    fn send_command(&mut self, i: usize, now_ns: u64, mode: Mode, torque_nm: f64) {
+        let slot = &mut self.slots[i];
         let cmd = Message::Command(Command {
             joint: slot.joint,
             mode,
-            torque_nm: torque,
+            torque_nm,
         });
         slot.counter = slot.counter.next();
         match cmd.encode(slot.counter) {
@@ -354,6 +403,5 @@ impl<B: Bus> Controller<B> {
             }
             Err(_) => self.stats.tx_errors += 1,
         }
-        t
     }
 }

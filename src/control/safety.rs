@@ -1,9 +1,15 @@
 //! The safety supervisor: part of the controller, not an option. Every tick it checks the
-//! measured state of every joint against its limits and the age of its last valid state frame
-//! (the watchdog), and it latches the *safe state* on the first violation or on an emergency
-//! stop from any node: from then on every joint is commanded to the nodes' safe mode (motor
-//! torque off, windings shorted for passive damping) until the run ends. The latched reason and
-//! time are reported, and `run` exits with code 3 when it ended in the safe state.
+//! measured state of every joint against its limits — the encoder angle and velocity, the
+//! strap inclinometer (finite and within the joint's range widened by `pilot_margin_rad`), the
+//! age of its last valid state frame (the watchdog), the node's fault flag, and the number of
+//! state frames in a row that failed the E2E check (CRC or alive counter) — and it latches the
+//! *safe state* on the first violation or on an emergency stop from any node, in the tick that
+//! sees it: from then on every joint is commanded to the configured safe state
+//! (`safe_state: damping`, the nodes' safe mode with the windings shorted for passive damping,
+//! or `zero_torque`, motor off) until the run ends. The commanded torque is zero from that
+//! very tick, so the safe state is reached within one control period (the issue asks for two).
+//! The latched reason and time are reported and logged (`/safety/event`), and `run` exits with
+//! code 1 after a controlled stop.
 //!
 //! Checks are written so that NaN fails them. Nothing here allocates.
 
@@ -21,6 +27,24 @@ pub struct SafetyParams {
     pub velocity_limit_rad_s: f64,
     /// Longest time without a valid state frame from a node, s (the watchdog).
     pub state_timeout_s: f64,
+    /// State frames in a row that fail the E2E check (CRC, repeated or jumping alive counter)
+    /// before the link counts as broken.
+    pub max_link_errors: u32,
+    /// How far outside the joint's angle range the strap inclinometer may read, rad (the
+    /// pilot's limb is strapped to the link: a reading far outside is a broken sensor).
+    pub pilot_margin_rad: f64,
+    /// What every joint is commanded to in the safe state.
+    pub safe_state: SafeState,
+}
+
+/// The safe state's command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafeState {
+    /// The node's safe mode: motor off, windings shorted (passive damping).
+    Damping,
+    /// Motor off, no damping (the joint swings freely).
+    ZeroTorque,
 }
 
 impl Default for SafetyParams {
@@ -32,6 +56,9 @@ impl Default for SafetyParams {
             angle_max_rad: 130f64.to_radians(),
             velocity_limit_rad_s: 20.0,
             state_timeout_s: 0.02,
+            max_link_errors: 3,
+            pilot_margin_rad: 30f64.to_radians(),
+            safe_state: SafeState::Damping,
         }
     }
 }
@@ -57,9 +84,15 @@ impl SafetyParams {
                 self.angle_min_rad, self.angle_max_rad
             ));
         }
+        if self.max_link_errors == 0 {
+            return Err(format!(
+                "safety.{joint}.max_link_errors must be at least 1, got 0"
+            ));
+        }
         for (n, v) in [
             ("velocity_limit_rad_s", self.velocity_limit_rad_s),
             ("state_timeout_s", self.state_timeout_s),
+            ("pilot_margin_rad", self.pilot_margin_rad),
         ] {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(format!(
@@ -105,6 +138,51 @@ pub enum SafeReason {
         /// Joint index.
         joint: usize,
     },
+    /// Too many state frames in a row failed the E2E check.
+    LinkErrors {
+        /// Joint index.
+        joint: usize,
+        /// Failed frames in a row.
+        count: u32,
+    },
+    /// The strap inclinometer is not finite or far outside the joint's range.
+    PilotSensor {
+        /// Joint index.
+        joint: usize,
+        /// The reading, rad.
+        value: f64,
+    },
+    /// The operator stopped the run (Ctrl-C, SIGTERM): not a fault, but the same stop.
+    Signal,
+}
+
+impl SafeReason {
+    /// A short machine-readable name (`/safety/event` `kind`).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            SafeReason::EStop { .. } => "estop",
+            SafeReason::Watchdog { .. } => "watchdog",
+            SafeReason::AngleLimit { .. } => "angle_limit",
+            SafeReason::VelocityLimit { .. } => "velocity_limit",
+            SafeReason::NodeFault { .. } => "node_fault",
+            SafeReason::LinkErrors { .. } => "link_errors",
+            SafeReason::PilotSensor { .. } => "pilot_sensor",
+            SafeReason::Signal => "signal",
+        }
+    }
+
+    /// The joint concerned, if one is.
+    pub fn joint(&self) -> Option<usize> {
+        match *self {
+            SafeReason::Watchdog { joint }
+            | SafeReason::AngleLimit { joint, .. }
+            | SafeReason::VelocityLimit { joint, .. }
+            | SafeReason::NodeFault { joint }
+            | SafeReason::LinkErrors { joint, .. }
+            | SafeReason::PilotSensor { joint, .. } => Some(joint),
+            SafeReason::EStop { .. } | SafeReason::Signal => None,
+        }
+    }
 }
 
 impl fmt::Display for SafeReason {
@@ -129,6 +207,16 @@ impl fmt::Display for SafeReason {
             SafeReason::NodeFault { joint } => {
                 write!(f, "joint {joint}: the node reported a fault")
             }
+            SafeReason::LinkErrors { joint, count } => write!(
+                f,
+                "joint {joint}: {count} state frames in a row failed the E2E check (CRC or alive counter)"
+            ),
+            SafeReason::PilotSensor { joint, value } => write!(
+                f,
+                "joint {joint}: strap inclinometer reads {:.1}°, not a plausible pilot angle",
+                value.to_degrees()
+            ),
+            SafeReason::Signal => write!(f, "stopped by a signal"),
         }
     }
 }
@@ -144,6 +232,10 @@ pub struct JointView {
     pub last_state_ns: Option<u64>,
     /// The node's fault flag.
     pub fault: bool,
+    /// The strap inclinometer's pilot angle, rad.
+    pub pilot_rad: f64,
+    /// State frames in a row that failed the E2E check.
+    pub link_errors: u32,
 }
 
 /// Latches the first violation.
@@ -183,7 +275,8 @@ impl Supervisor {
         self.latch(now_ns, SafeReason::EStop { source, code });
     }
 
-    fn latch(&mut self, now_ns: u64, r: SafeReason) {
+    /// Latches the safe state for `reason` (the first reason wins).
+    pub fn latch(&mut self, now_ns: u64, r: SafeReason) {
         if self.latched.is_none() {
             self.latched = Some((now_ns, r));
         }
@@ -199,6 +292,25 @@ impl Supervisor {
                 self.latch(now_ns, SafeReason::Watchdog { joint: j });
             } else if v.fault {
                 self.latch(now_ns, SafeReason::NodeFault { joint: j });
+            } else if v.link_errors >= l.max_link_errors {
+                self.latch(
+                    now_ns,
+                    SafeReason::LinkErrors {
+                        joint: j,
+                        count: v.link_errors,
+                    },
+                );
+            } else if v.last_state_ns.is_some()
+                && !(v.pilot_rad >= l.angle_min_rad - l.pilot_margin_rad
+                    && v.pilot_rad <= l.angle_max_rad + l.pilot_margin_rad)
+            {
+                self.latch(
+                    now_ns,
+                    SafeReason::PilotSensor {
+                        joint: j,
+                        value: v.pilot_rad,
+                    },
+                );
             } else if v.last_state_ns.is_some()
                 && !(v.angle_rad >= l.angle_min_rad && v.angle_rad <= l.angle_max_rad)
             {
@@ -235,6 +347,8 @@ mod tests {
             velocity_rad_s: 1.0,
             last_state_ns: Some(t),
             fault: false,
+            pilot_rad: 0.3,
+            link_errors: 0,
         }
     }
 
@@ -296,5 +410,33 @@ mod tests {
             s.latched().unwrap().1.to_string(),
             "emergency stop from node 2 (code 1)"
         );
+    }
+
+    #[test]
+    fn link_errors_in_a_row_and_a_broken_inclinometer_latch() {
+        let l = [SafetyParams::default()];
+        let mut s = Supervisor::new();
+        let mut v = ok(0);
+        v.link_errors = 2;
+        assert!(!s.check(0, &[v], &l), "two in a row are tolerated");
+        v.link_errors = 3;
+        assert!(s.check(1, &[v], &l));
+        assert_eq!(s.latched().unwrap().1.kind(), "link_errors");
+        for bad in [f64::NAN, 3.5, -1.0] {
+            let mut s = Supervisor::new();
+            let mut v = ok(0);
+            v.pilot_rad = bad;
+            assert!(s.check(0, &[v], &l), "{bad}");
+            assert_eq!(s.latched().unwrap().1.joint(), Some(0));
+        }
+        let mut v = ok(0);
+        v.pilot_rad = -0.6; // −34°: within −10° − 30° of the range
+        assert!(!Supervisor::new().check(0, &[v], &l));
+        assert!(SafetyParams {
+            max_link_errors: 0,
+            ..SafetyParams::default()
+        }
+        .validate("knee")
+        .is_err());
     }
 }

@@ -70,7 +70,6 @@ pub const LOG: SchemaDef = SchemaDef {
     kind: None,
 };
 
-/// Every schema this toolkit writes and reads.
 /// `/ccp/rollout`: a cycle of the learning schedule.
 pub const CCP_ROLLOUT: SchemaDef = SchemaDef {
     name: "ccp.Rollout",
@@ -87,6 +86,23 @@ pub const CCP_UPDATE: SchemaDef = SchemaDef {
     kind: None,
 };
 
+/// `/safety/event`: the supervisor latching the safe state, or a signal's controlled stop.
+pub const SAFETY_EVENT: SchemaDef = SchemaDef {
+    name: "ccp.SafetyEvent",
+    file: "safety_event.json",
+    text: include_str!("../../schemas/session/safety_event.json"),
+    kind: None,
+};
+
+/// `/rt/timing`: one second of the wall-clock loop's timing.
+pub const RT_TIMING: SchemaDef = SchemaDef {
+    name: "ccp.RtTiming",
+    file: "rt_timing.json",
+    text: include_str!("../../schemas/session/rt_timing.json"),
+    kind: None,
+};
+
+/// Every schema this toolkit writes and reads.
 pub const CATALOGUE: &[&SchemaDef] = &[
     &JOINT_STATE,
     &GAIT_EVENT,
@@ -95,6 +111,8 @@ pub const CATALOGUE: &[&SchemaDef] = &[
     &LOG,
     &CCP_ROLLOUT,
     &CCP_UPDATE,
+    &SAFETY_EVENT,
+    &RT_TIMING,
 ];
 
 /// The schema of a realtime record kind.
@@ -124,6 +142,10 @@ pub const LOG_TOPIC: &str = "/session/log";
 pub const CCP_ROLLOUT_TOPIC: &str = "/ccp/rollout";
 /// Topic of the updates of Θ.
 pub const CCP_UPDATE_TOPIC: &str = "/ccp/update";
+/// Topic of the loop timing.
+pub const RT_TIMING_TOPIC: &str = "/rt/timing";
+/// Topic of the safety events.
+pub const SAFETY_EVENT_TOPIC: &str = "/safety/event";
 
 /// Topic of a joint's states.
 pub fn joint_topic(joint: &str) -> String {

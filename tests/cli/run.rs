@@ -314,24 +314,6 @@ fn ctrl_c_finalises_a_readable_session() {
 }
 
 #[test]
-fn a_limit_violation_latches_the_safe_state_and_exits_3() {
-    let wd = Workdir::new();
-    wd.write("run.ron", "(safety: (angle_max_rad: 0.5))");
-    let r = wd.run(&[
-        "run", "--config", "run.ron", "--cycles", "2", "-o", "s.mcap",
-    ]);
-    assert_eq!(r.code(), Some(3), "{}", r.stderr());
-    assert!(
-        r.stderr()
-            .contains("the run ended in the safe state: joint 0: angle"),
-        "{}",
-        r.stderr()
-    );
-    let v = validate(&wd, "s.mcap");
-    assert!(v["channels"]["/joint/knee/state"].as_u64().unwrap() > 1000);
-}
-
-#[test]
 fn inspect_describes_sessions_and_artifacts() {
     let wd = Workdir::new();
     wd.run(&[

@@ -1,0 +1,264 @@
+//! Realtime support for `run --clock wall` (Linux): absolute periodic deadlines on
+//! `CLOCK_MONOTONIC`, memory locking and `SCHED_FIFO` (`--rt`), CPU affinity, and the loop's
+//! timing statistics.
+//!
+//! The loop sleeps with `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)` until deadline
+//! k = start + k·period: absolute and accumulating, so a late tick does not shift the ones
+//! after it (a relative sleep would drift by every tick's compute time and wake-up latency).
+//! Per tick it records the wake-up latency (woken − deadline), the compute time (tick, learning
+//! and logging) and overruns (finishing after the next deadline) into fixed histograms
+//! allocated before the loop; [`Histogram::record`] does not allocate.
+
+use std::time::Duration;
+
+/// Monotonic time, ns.
+pub fn now_ns() -> u64 {
+    match nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC) {
+        Ok(ts) => ts.tv_sec() as u64 * 1_000_000_000 + ts.tv_nsec() as u64,
+        Err(_) => 0,
+    }
+}
+
+/// Sleeps until monotonic time `t_ns` (returns at once if it has passed); resumes after
+/// signals.
+pub fn sleep_until(t_ns: u64) {
+    let ts = nix::sys::time::TimeSpec::from_duration(Duration::from_nanos(t_ns));
+    loop {
+        match nix::time::clock_nanosleep(
+            nix::time::ClockId::CLOCK_MONOTONIC,
+            nix::time::ClockNanosleepFlags::TIMER_ABSTIME,
+            &ts,
+        ) {
+            Err(nix::errno::Errno::EINTR) => continue,
+            _ => return,
+        }
+    }
+}
+
+/// What `--rt` obtained; each refusal is a warning for the operator.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RtSetup {
+    /// Warnings (permission refused, fallbacks taken).
+    pub warnings: Vec<String>,
+    /// SCHED_FIFO was granted.
+    pub fifo: bool,
+    /// Memory is locked.
+    pub locked: bool,
+}
+
+/// Asks for realtime scheduling: `mlockall` (no page faults in the loop) and `SCHED_FIFO` at
+/// `priority`; when refused (no CAP_SYS_NICE / RLIMIT_RTPRIO), falls back to the smallest
+/// timer slack, with a warning.
+pub fn enter_realtime(priority: i32) -> RtSetup {
+    use nix::sys::mman::{mlockall, MlockAllFlags};
+    let mut out = RtSetup::default();
+    match mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE) {
+        Ok(()) => out.locked = true,
+        Err(e) => out.warnings.push(format!(
+            "--rt: mlockall refused ({e}); page faults may delay ticks (raise RLIMIT_MEMLOCK)"
+        )),
+    }
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: sched_setscheduler reads `param` only; pid 0 is the calling thread.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        out.fifo = true;
+    } else {
+        let e = std::io::Error::last_os_error();
+        // SAFETY: PR_SET_TIMERSLACK takes an integer argument and touches no memory.
+        unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+        out.warnings.push(format!(
+            "--rt: SCHED_FIFO refused ({e}); running with normal scheduling and a 1 ns timer slack \
+             (grant CAP_SYS_NICE or an rtprio limit, see docs/field.md)"
+        ));
+    }
+    out
+}
+
+/// Pins the calling thread to CPU `cpu`.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+    use nix::sched::{sched_setaffinity, CpuSet};
+    let mut set = CpuSet::new();
+    set.set(cpu)
+        .map_err(|e| format!("--cpu {cpu}: not a CPU of this machine ({e})"))?;
+    sched_setaffinity(nix::unistd::Pid::from_raw(0), &set)
+        .map_err(|e| format!("--cpu {cpu}: cannot pin the loop ({e})"))
+}
+
+/// A histogram of durations in 1 µs bins up to `max_us`, with an overflow bin and the exact
+/// maximum. Records without allocating.
+#[derive(Debug, Clone)]
+pub struct Histogram {
+    bins: Vec<u32>,
+    count: u64,
+    max_ns: u64,
+}
+
+impl Histogram {
+    /// Bins of 1 µs up to `max_us` (longer durations go to the overflow bin).
+    pub fn new(max_us: usize) -> Self {
+        Self {
+            bins: vec![0; max_us + 1],
+            count: 0,
+            max_ns: 0,
+        }
+    }
+
+    /// Records one duration.
+    pub fn record(&mut self, ns: u64) {
+        let last = self.bins.len() - 1;
+        let i = ((ns / 1000) as usize).min(last);
+        self.bins[i] = self.bins[i].saturating_add(1);
+        self.count += 1;
+        self.max_ns = self.max_ns.max(ns);
+    }
+
+    /// Durations recorded.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    /// The longest, ns.
+    pub fn max_ns(&self) -> u64 {
+        self.max_ns
+    }
+
+    /// The `p`-quantile (0..=1), µs: the upper edge of the bin it falls in (the maximum if it
+    /// falls in the overflow bin); 0 when empty.
+    pub fn quantile_us(&self, p: f64) -> f64 {
+        if self.count == 0 {
+            return 0.0;
+        }
+        let rank = ((p.clamp(0.0, 1.0) * self.count as f64).ceil() as u64).max(1);
+        let mut seen = 0u64;
+        for (i, &n) in self.bins.iter().enumerate() {
+            seen += u64::from(n);
+            if seen >= rank {
+                return if i == self.bins.len() - 1 {
+                    self.max_ns as f64 / 1000.0
+                } else {
+                    (i + 1) as f64
+                };
+            }
+        }
+        self.max_ns as f64 / 1000.0
+    }
+
+    /// Empties it.
+    pub fn clear(&mut self) {
+        self.bins.iter_mut().for_each(|b| *b = 0);
+        self.count = 0;
+        self.max_ns = 0;
+    }
+}
+
+/// The loop's timing: wake-up latency, compute time and overruns.
+#[derive(Debug, Clone)]
+pub struct Timing {
+    /// Woken − deadline.
+    pub wake: Histogram,
+    /// Woken → done (tick, learning, logging).
+    pub compute: Histogram,
+    /// Ticks that finished after the next deadline.
+    pub overruns: u64,
+    /// The longest overrun past the next deadline, ns.
+    pub longest_overrun_ns: u64,
+}
+
+impl Timing {
+    /// Empty statistics (histograms up to 10 ms).
+    pub fn new() -> Self {
+        Self {
+            wake: Histogram::new(10_000),
+            compute: Histogram::new(10_000),
+            overruns: 0,
+            longest_overrun_ns: 0,
+        }
+    }
+
+    /// Records one tick: its deadline, when it woke and when it was done, for `period_ns`.
+    pub fn record(&mut self, deadline_ns: u64, woke_ns: u64, done_ns: u64, period_ns: u64) {
+        self.wake.record(woke_ns.saturating_sub(deadline_ns));
+        self.compute.record(done_ns.saturating_sub(woke_ns));
+        let next = deadline_ns + period_ns;
+        if done_ns > next {
+            self.overruns += 1;
+            self.longest_overrun_ns = self.longest_overrun_ns.max(done_ns - next);
+        }
+    }
+
+    /// Empties it.
+    pub fn clear(&mut self) {
+        self.wake.clear();
+        self.compute.clear();
+        self.overruns = 0;
+        self.longest_overrun_ns = 0;
+    }
+
+    /// One line for the end-of-run summary.
+    pub fn summary(&self) -> String {
+        format!(
+            "timing: {} ticks; wake-up latency p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; compute p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} overruns (longest {:.0} µs past the next deadline)",
+            self.wake.count(),
+            self.wake.quantile_us(0.5),
+            self.wake.quantile_us(0.99),
+            self.wake.max_ns() as f64 / 1000.0,
+            self.compute.quantile_us(0.5),
+            self.compute.quantile_us(0.99),
+            self.compute.max_ns() as f64 / 1000.0,
+            self.overruns,
+            self.longest_overrun_ns as f64 / 1000.0
+        )
+    }
+}
+
+impl Default for Timing {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_come_from_the_bins_and_the_maximum_is_exact() {
+        let mut h = Histogram::new(100);
+        for us in 1..=100u64 {
+            h.record(us * 1000 - 500);
+        }
+        assert_eq!(h.count(), 100);
+        assert_eq!(h.quantile_us(0.5), 50.0);
+        assert_eq!(h.quantile_us(0.99), 99.0);
+        h.record(5_000_000);
+        assert_eq!(h.max_ns(), 5_000_000);
+        assert_eq!(
+            h.quantile_us(1.0),
+            5000.0,
+            "overflow bin reports the maximum"
+        );
+        h.clear();
+        assert_eq!(h.quantile_us(0.5), 0.0);
+    }
+
+    #[test]
+    fn overruns_count_ticks_that_end_after_the_next_deadline() {
+        let mut t = Timing::new();
+        t.record(0, 50_000, 300_000, 1_000_000);
+        t.record(1_000_000, 1_010_000, 2_400_000, 1_000_000);
+        assert_eq!(t.overruns, 1);
+        assert_eq!(t.longest_overrun_ns, 400_000);
+        assert_eq!(t.wake.max_ns(), 50_000);
+    }
+
+    #[test]
+    fn sleeping_until_an_absolute_deadline_does_not_return_early() {
+        let t0 = now_ns();
+        sleep_until(t0 + 2_000_000);
+        assert!(now_ns() >= t0 + 2_000_000);
+        sleep_until(t0); // in the past: returns at once
+    }
+}

@@ -1,0 +1,150 @@
+//! The safety rules of `run`, each injected on the simulated bus: the safe state within two
+//! control periods, torque never above its limit, the event on `/safety/event`, the exit code;
+//! and the controlled stop of a signal.
+
+use crate::common::{validate, Workdir};
+use ccp::can::protocol::{Message, Mode};
+use ccp::session::{self, Decoded, Record};
+
+/// (t_ns, mode, torque) of every command frame the controller sent, from `/can/frames`.
+fn commands(bytes: &[u8]) -> Vec<(u64, Mode, f64)> {
+    session::records(bytes)
+        .filter_map(|d| match d.unwrap() {
+            Decoded::Record(Record::CanFrame(f)) if f.dir == session::CanDir::Tx => {
+                let frame = ccp::can::Frame::new(f.id as u16, &f.data[..f.dlc as usize]).unwrap();
+                match ccp::can::decode(&frame) {
+                    Ok(Message::Command(c)) => Some((f.t_ns, c.mode, c.torque_nm)),
+                    _ => None,
+                }
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// The `/safety/event` records.
+fn events(bytes: &[u8]) -> Vec<serde_json::Value> {
+    session::records(bytes)
+        .filter_map(|d| match d.unwrap() {
+            Decoded::Json { topic, value, .. } if topic == "/safety/event" => Some(value),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn every_limit_latches_the_safe_state_within_two_periods_and_exits_1() {
+    let wd = Workdir::new();
+    // (config, the event's kind, the safe state's command mode)
+    let cases = [
+        ("(safety: (angle_max_rad: 0.5))", "angle_limit", Mode::SafeDamping),
+        (
+            "(safety: (velocity_limit_rad_s: 1.5, safe_state: zero_torque), hip_safety: (safe_state: zero_torque))",
+            "velocity_limit",
+            Mode::Disabled,
+        ),
+    ];
+    for (k, (config, kind, mode)) in cases.iter().enumerate() {
+        let (cfg, out) = (format!("run{k}.ron"), format!("s{k}.mcap"));
+        wd.write(&cfg, config);
+        let r = wd.run(&[
+            "run", "--config", &cfg, "--cycles", "2", "--log-can", "-o", &out,
+        ]);
+        assert_eq!(r.code(), Some(1), "{}", r.stderr());
+        assert!(
+            r.stderr().contains("the run ended in the safe state: joint 0:"),
+            "{}",
+            r.stderr()
+        );
+        validate(&wd, &out);
+        let bytes = std::fs::read(wd.path(&out)).unwrap();
+        let ev = events(&bytes);
+        assert_eq!(ev.len(), 1, "{ev:?}");
+        assert_eq!(ev[0]["kind"], *kind);
+        assert_eq!(ev[0]["joint"], "knee");
+        let t_fault = ev[0]["t_ns"].as_u64().unwrap();
+        let cmds = commands(&bytes);
+        let limit = 60.0; // low_level.torque_limit_nm
+        assert!(cmds.iter().all(|c| c.2.abs() <= limit + 0.01));
+        // From two periods (2 ms) after the fault on, every command is the safe state's, with
+        // zero torque; the last is the final zero command.
+        let after: Vec<_> = cmds.iter().filter(|c| c.0 >= t_fault + 2_000_000).collect();
+        assert!(after.len() > 100, "{} commands after the fault", after.len());
+        let (last, rest) = after.split_last().unwrap();
+        assert!(
+            rest.iter().all(|c| c.1 == *mode && c.2 == 0.0),
+            "{kind}: {:?}",
+            rest.iter().find(|c| c.1 != *mode || c.2 != 0.0)
+        );
+        assert_eq!((last.1, last.2), (Mode::Disabled, 0.0));
+        // Before it, the controller was driving torque.
+        assert!(cmds
+            .iter()
+            .any(|c| c.0 < t_fault && c.1 == Mode::Torque && c.2 != 0.0));
+    }
+}
+
+#[test]
+fn one_safe_state_for_the_whole_exoskeleton() {
+    let wd = Workdir::new();
+    wd.write("run.ron", "(safety: (safe_state: zero_torque))");
+    wd.run(&["run", "--config", "run.ron", "-o", "s.mcap"])
+        .fails_with("safety.safe_state (ZeroTorque) and hip_safety.safe_state (Damping) differ");
+    wd.write("bad.ron", "(safety: (max_link_errors: 0))");
+    wd.run(&["run", "--config", "bad.ron", "-o", "s.mcap"])
+        .fails_with("max_link_errors must be at least 1");
+    wd.run(&["run", "--rt", "-o", "s.mcap"])
+        .fails_with("--rt and --cpu are for the realtime loop: add --clock wall");
+    assert!(!wd.exists("s.mcap"));
+}
+
+#[test]
+fn a_signal_ramps_the_torque_to_zero_within_100_ms_and_ends_with_a_zero_command() {
+    let wd = Workdir::new();
+    let child = wd
+        .command(&[
+            "run",
+            "--clock",
+            "wall",
+            "--protocol",
+            "paper-sine",
+            "--log-can",
+            "-o",
+            "s.mcap",
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(err.contains("timing:"), "{err}");
+    let v = validate(&wd, "s.mcap");
+    assert!(v["channels"]["/rt/timing"].as_u64().unwrap() >= 1, "{v}");
+    let bytes = std::fs::read(wd.path("s.mcap")).unwrap();
+    let ev = events(&bytes);
+    assert_eq!(ev.len(), 1, "{ev:?}");
+    assert_eq!(ev[0]["kind"], "signal");
+    assert_eq!(ev[0]["safe_state"], "ramp_down");
+    let t0 = ev[0]["t_ns"].as_u64().unwrap();
+    let cmds = commands(&bytes);
+    let (last, rest) = cmds.split_last().unwrap();
+    assert_eq!((last.1, last.2), (Mode::Disabled, 0.0), "final zero command");
+    assert!(last.0 <= t0 + 100_000_000, "stopped {} ms after the signal", (last.0 - t0) / 1_000_000);
+    // During the ramp the torque is at most the ramp's share of the largest torque before it.
+    let before = rest
+        .iter()
+        .filter(|c| c.0 < t0)
+        .map(|c| c.2.abs())
+        .fold(0.0, f64::max);
+    for c in rest.iter().filter(|c| c.0 >= t0) {
+        let share = 1.0 - (c.0 - t0) as f64 / 100e6;
+        assert!(c.2.abs() <= before * share + 0.01, "{c:?} (share {share:.2})");
+    }
+}
