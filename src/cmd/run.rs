@@ -140,6 +140,9 @@ pub fn run(args: &Args) -> Result<()> {
     })?;
     let spec = BusSpec::parse(&config.bus).map_err(|e| anyhow!("{e}"))?;
     let hualex = is_hualex(args, &spec)?;
+    if spec.is_field() {
+        check_bus_load(hualex, config.rate_hz)?;
+    }
     let plan: &[JointPlan] = if hualex { &HUALEX_PLAN } else { &KNEE_PLAN };
     let body = PilotBody::parse(&config.pilot).map_err(|e| anyhow!("--pilot: {e}"))?;
     // A field bus has a real pilot: no simulated one, no protocol.
@@ -311,6 +314,37 @@ pub(crate) fn pilot(
     };
     let pilot = Pilot::new(protocol, layout).map_err(|e| anyhow!("--protocol: {e}"))?;
     Ok((pilot, protocol_ron))
+}
+
+/// Refuses a field run whose steady CAN traffic would load a 1 Mbit/s bus above the target
+/// (`can::load`, `schemas/can.md`): the 4-joint exoskeleton at 1 kHz would take 98 %; at
+/// 500 Hz it takes 52 %.
+fn check_bus_load(hualex: bool, rate_hz: f64) -> Result<()> {
+    use crate::can::load::{bus_load, node_traffic, Platform, BITRATE_BPS, TARGET_LOAD};
+    let platform = if hualex {
+        Platform::EXOSKELETON
+    } else {
+        Platform::KNEE
+    };
+    let load = bus_load(&node_traffic(&platform, rate_hz)?, BITRATE_BPS)?;
+    if load > TARGET_LOAD {
+        let fits = [1000.0, 500.0, 250.0, 200.0, 100.0]
+            .into_iter()
+            .find(|&r| {
+                node_traffic(&platform, r)
+                    .and_then(|t| bus_load(&t, BITRATE_BPS))
+                    .is_ok_and(|l| l <= TARGET_LOAD)
+            })
+            .unwrap_or(100.0);
+        bail!(
+            "--rate {rate_hz}: the {} would load the 1 Mbit/s bus to {:.1} %, above the {:.0} % target \
+             (schemas/can.md, Bus load); use --rate {fits} or lower",
+            platform.name,
+            100.0 * load,
+            100.0 * TARGET_LOAD
+        );
+    }
+    Ok(())
 }
 
 /// Whether the run drives the 4-joint exoskeleton: a simulated bus names its plant, a field

@@ -48,11 +48,19 @@ fn every_limit_latches_the_safe_state_within_two_periods_and_exits_1() {
         let (cfg, out) = (format!("run{k}.ron"), format!("s{k}.mcap"));
         wd.write(&cfg, config);
         let r = wd.run(&[
-            "run", "--config", &cfg, "--cycles", "2", "--log-can", "-o", &out,
+            "run",
+            "--config",
+            &cfg,
+            "--cycles",
+            "2",
+            "--log-can",
+            "-o",
+            &out,
         ]);
         assert_eq!(r.code(), Some(1), "{}", r.stderr());
         assert!(
-            r.stderr().contains("the run ended in the safe state: joint 0:"),
+            r.stderr()
+                .contains("the run ended in the safe state: joint 0:"),
             "{}",
             r.stderr()
         );
@@ -69,7 +77,11 @@ fn every_limit_latches_the_safe_state_within_two_periods_and_exits_1() {
         // From two periods (2 ms) after the fault on, every command is the safe state's, with
         // zero torque; the last is the final zero command.
         let after: Vec<_> = cmds.iter().filter(|c| c.0 >= t_fault + 2_000_000).collect();
-        assert!(after.len() > 100, "{} commands after the fault", after.len());
+        assert!(
+            after.len() > 100,
+            "{} commands after the fault",
+            after.len()
+        );
         let (last, rest) = after.split_last().unwrap();
         assert!(
             rest.iter().all(|c| c.1 == *mode && c.2 == 0.0),
@@ -95,6 +107,19 @@ fn one_safe_state_for_the_whole_exoskeleton() {
         .fails_with("max_link_errors must be at least 1");
     wd.run(&["run", "--rt", "-o", "s.mcap"])
         .fails_with("--rt and --cpu are for the realtime loop: add --clock wall");
+    // The exoskeleton's field rate: 1 kHz would load the bus to 98 % (schemas/can.md).
+    wd.run(&[
+        "run",
+        "--bus",
+        "slcan:/dev/null",
+        "--plant",
+        "hualex",
+        "--clock",
+        "wall",
+        "-o",
+        "s.mcap",
+    ])
+    .fails_with("would load the 1 Mbit/s bus to 98.3 %, above the 60 % target");
     assert!(!wd.exists("s.mcap"));
 }
 
@@ -135,8 +160,16 @@ fn a_signal_ramps_the_torque_to_zero_within_100_ms_and_ends_with_a_zero_command(
     let t0 = ev[0]["t_ns"].as_u64().unwrap();
     let cmds = commands(&bytes);
     let (last, rest) = cmds.split_last().unwrap();
-    assert_eq!((last.1, last.2), (Mode::Disabled, 0.0), "final zero command");
-    assert!(last.0 <= t0 + 100_000_000, "stopped {} ms after the signal", (last.0 - t0) / 1_000_000);
+    assert_eq!(
+        (last.1, last.2),
+        (Mode::Disabled, 0.0),
+        "final zero command"
+    );
+    assert!(
+        last.0 <= t0 + 100_000_000,
+        "stopped {} ms after the signal",
+        (last.0 - t0) / 1_000_000
+    );
     // During the ramp the torque is at most the ramp's share of the largest torque before it.
     let before = rest
         .iter()
@@ -145,6 +178,9 @@ fn a_signal_ramps_the_torque_to_zero_within_100_ms_and_ends_with_a_zero_command(
         .fold(0.0, f64::max);
     for c in rest.iter().filter(|c| c.0 >= t0) {
         let share = 1.0 - (c.0 - t0) as f64 / 100e6;
-        assert!(c.2.abs() <= before * share + 0.01, "{c:?} (share {share:.2})");
+        assert!(
+            c.2.abs() <= before * share + 0.01,
+            "{c:?} (share {share:.2})"
+        );
     }
 }
