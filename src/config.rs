@@ -283,6 +283,14 @@ const COMMENTS: &[(&str, &str)] = &[
         "safe_state",
         "the safe state's command: damping (node safe mode) or zero_torque (motor off)",
     ),
+    (
+        "startup_timeout_s",
+        "start-up: every node's heartbeat and first valid state within this, or a fault",
+    ),
+    (
+        "ramp_in_s",
+        "start-up: the commanded torque ramps in over this once every node is up",
+    ),
 ];
 
 impl RunConfig {

@@ -361,9 +361,10 @@ fn run_against_sim_nodes_across_processes_misses_no_state_frame() {
     let ticks = count(&err, "knee:", "ticks");
     assert_eq!(ticks, 3001, "{err}");
     // Every command reached the nodes, and every frame the controller got was sound.
+    // One command per tick, and the final zero command at the end.
     assert_eq!(
         count(&nodes_text, "sim-nodes:", "in,"),
-        ticks,
+        ticks + 1,
         "{nodes_text}"
     );
     assert_eq!(
@@ -473,8 +474,13 @@ fn a_python_node_speaks_the_protocol_the_dbc_describes() {
     let err = run.stderr();
     let ticks = count(&err, "knee:", "ticks");
     assert_eq!(ticks, 501, "{err}");
-    // The peer decoded every command with the DBC: E2E sound, counters in sequence.
-    assert_eq!(report["commands"], ticks, "{report}");
+    // The peer decoded every command with the DBC (one per tick and the final zero command):
+    // E2E sound, counters in sequence.
+    assert_eq!(report["commands"], ticks + 1, "{report}");
+    assert!(
+        report["heartbeats_sent"].as_u64().unwrap() >= 10,
+        "{report}"
+    );
     assert_eq!(report["e2e_failures"], 0, "{report}");
     assert_eq!(report["counter_errors"], 0, "{report}");
     assert_eq!(
@@ -484,23 +490,27 @@ fn a_python_node_speaks_the_protocol_the_dbc_describes() {
     // Disabled until the first state came back, torque mode from then on, never the safe
     // state's damping.
     let mode = |m: &str| report["modes"][m].as_u64().unwrap_or(0);
-    assert_eq!(mode("0") + mode("1"), ticks, "{report}");
+    assert_eq!(mode("0") + mode("1"), ticks + 1, "{report}");
     assert!(mode("1") > ticks / 2, "{report}");
-    let torques = report["torques"].as_array().unwrap();
+    let all = report["torques"].as_array().unwrap();
+    let (last, torques) = all.split_last().unwrap();
+    assert_eq!(last.as_f64(), Some(0.0), "the final zero command");
     let first_torque = torques
         .iter()
         .position(|t| t != 0.0)
         .unwrap_or(torques.len());
+    // Disabled only at the start (until the node's heartbeat and first state) and at the end;
+    // then the torque ramps in from zero (safety.ramp_in_s), its first command zero.
     assert_eq!(
         first_torque as u64,
-        mode("0"),
-        "disabled commands only at the start: {report}"
+        mode("0") - 1 + 1,
+        "disabled commands only at the start and at the end: {report}"
     );
     // The torques it decoded are those the controller logged, to half an LSB (0.005 N·m).
     let bytes = std::fs::read(wd.path("p.mcap")).unwrap();
     let traj = ccp::session::Trajectories::from_bytes(&bytes).expect("session");
     let logged = traj.joint("knee").expect("knee states");
-    let decoded = report["torques"].as_array().unwrap();
+    let decoded = torques;
     assert_eq!(decoded.len(), logged.len());
     for (k, (d, s)) in decoded.iter().zip(logged).enumerate() {
         let d = d.as_f64().unwrap();
@@ -510,13 +520,14 @@ fn a_python_node_speaks_the_protocol_the_dbc_describes() {
             s.torque_cmd_nm
         );
     }
-    // The controller took every state and gait event the peer sent (all but what came after its
+    // The controller took every state, gait event and heartbeat the peer sent (all but what came after its
     // last tick), with no CRC or counter error.
     for label in ["unknown", "bad", "lost"] {
         assert_eq!(count(&err, "bus:", label), 0, "{label}: {err}");
     }
-    let sent =
-        report["states_sent"].as_u64().unwrap() + report["heel_strikes_sent"].as_u64().unwrap();
+    let sent = report["states_sent"].as_u64().unwrap()
+        + report["heel_strikes_sent"].as_u64().unwrap()
+        + report["heartbeats_sent"].as_u64().unwrap();
     let received = count(&err, "bus:", "frames received");
     assert!(
         received <= sent && received + 2 >= sent,

@@ -131,6 +131,8 @@ struct Slot {
     cycle: u32,
     /// State frames in a row that failed the E2E check.
     link_errors: u32,
+    /// A heartbeat from the joint's node has arrived.
+    heartbeat: bool,
 }
 
 /// The controller over a bus `B`.
@@ -143,6 +145,8 @@ pub struct Controller<B: Bus> {
     seq: u64,
     stats: BusStats,
     torque_scale: f64,
+    /// When every node was up (heartbeat and valid state): torque ramps in from then.
+    armed_ns: Option<u64>,
 }
 
 impl<B: Bus> Controller<B> {
@@ -170,6 +174,7 @@ impl<B: Bus> Controller<B> {
                 counter: AliveCounter::new(0).ok_or("alive counter")?,
                 cycle: 0,
                 link_errors: 0,
+                heartbeat: false,
             });
         }
         Ok(Self {
@@ -181,6 +186,7 @@ impl<B: Bus> Controller<B> {
             seq: 0,
             stats: BusStats::default(),
             torque_scale: 1.0,
+            armed_ns: None,
         })
     }
 
@@ -273,6 +279,7 @@ impl<B: Bus> Controller<B> {
             fault: false,
             pilot_rad: 0.0,
             link_errors: 0,
+            up: false,
         }; MAX_JOINTS];
         for (v, s) in views.iter_mut().zip(&self.slots) {
             *v = JointView {
@@ -282,9 +289,13 @@ impl<B: Bus> Controller<B> {
                 fault: s.fault,
                 pilot_rad: s.meas.theta_h,
                 link_errors: s.link_errors,
+                up: s.heartbeat && s.last_state_ns.is_some(),
             };
         }
         let k = self.slots.len();
+        if self.armed_ns.is_none() && views[..k].iter().all(|v| v.up) {
+            self.armed_ns = Some(now_ns);
+        }
         report.safe = self
             .supervisor
             .check(now_ns, &views[..k], &self.limits[..k]);
@@ -342,6 +353,13 @@ impl<B: Bus> Controller<B> {
             Message::EStop(e) => self
                 .supervisor
                 .estop(now_ns, e.source_node, e.reason.code()),
+            Message::Heartbeat(hb) => {
+                if let protocol::Node::Joint(j) = hb.node {
+                    if let Some(slot) = self.slots.get_mut(j.index() as usize) {
+                        slot.heartbeat = true;
+                    }
+                }
+            }
             // Commands are ours; diagnostics, heartbeats and toe-offs are not used by the control law.
             _ => {}
         }
@@ -377,8 +395,17 @@ impl<B: Bus> Controller<B> {
                     SafeState::Damping => (Mode::SafeDamping, 0.0),
                     SafeState::ZeroTorque => (Mode::Disabled, 0.0),
                 }
+            } else if let Some(armed) = self.armed_ns {
+                // Start-up: the torque ramps in once every node is up.
+                let ramp_ns = slot.setup.safety.ramp_in_s * 1e9;
+                let ramp = if ramp_ns > 0.0 {
+                    (now_ns.saturating_sub(armed) as f64 / ramp_ns).min(1.0)
+                } else {
+                    1.0
+                };
+                (Mode::Torque, tau * ramp * self.torque_scale)
             } else {
-                (Mode::Torque, tau * self.torque_scale)
+                (Mode::Disabled, 0.0)
             }
         };
         t.torque_nm = torque;

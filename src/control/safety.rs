@@ -35,6 +35,11 @@ pub struct SafetyParams {
     pub pilot_margin_rad: f64,
     /// What every joint is commanded to in the safe state.
     pub safe_state: SafeState,
+    /// Start-up: every node must have sent a heartbeat and a valid state frame within this
+    /// time of the first tick, or the run faults, s.
+    pub startup_timeout_s: f64,
+    /// Start-up: once every node is up, the commanded torque ramps in over this time, s.
+    pub ramp_in_s: f64,
 }
 
 /// The safe state's command.
@@ -59,6 +64,8 @@ impl Default for SafetyParams {
             max_link_errors: 3,
             pilot_margin_rad: 30f64.to_radians(),
             safe_state: SafeState::Damping,
+            startup_timeout_s: 1.0,
+            ramp_in_s: 0.2,
         }
     }
 }
@@ -84,6 +91,12 @@ impl SafetyParams {
                 self.angle_min_rad, self.angle_max_rad
             ));
         }
+        if !(self.ramp_in_s >= 0.0 && self.ramp_in_s.is_finite()) {
+            return Err(format!(
+                "safety.{joint}.ramp_in_s must be a finite number ≥ 0, got {}",
+                self.ramp_in_s
+            ));
+        }
         if self.max_link_errors == 0 {
             return Err(format!(
                 "safety.{joint}.max_link_errors must be at least 1, got 0"
@@ -93,6 +106,7 @@ impl SafetyParams {
             ("velocity_limit_rad_s", self.velocity_limit_rad_s),
             ("state_timeout_s", self.state_timeout_s),
             ("pilot_margin_rad", self.pilot_margin_rad),
+            ("startup_timeout_s", self.startup_timeout_s),
         ] {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(format!(
@@ -152,6 +166,11 @@ pub enum SafeReason {
         /// The reading, rad.
         value: f64,
     },
+    /// A node was not up (heartbeat and valid state) within the start-up timeout.
+    Startup {
+        /// Joint index.
+        joint: usize,
+    },
     /// The operator stopped the run (Ctrl-C, SIGTERM): not a fault, but the same stop.
     Signal,
 }
@@ -167,6 +186,7 @@ impl SafeReason {
             SafeReason::NodeFault { .. } => "node_fault",
             SafeReason::LinkErrors { .. } => "link_errors",
             SafeReason::PilotSensor { .. } => "pilot_sensor",
+            SafeReason::Startup { .. } => "startup",
             SafeReason::Signal => "signal",
         }
     }
@@ -179,7 +199,8 @@ impl SafeReason {
             | SafeReason::VelocityLimit { joint, .. }
             | SafeReason::NodeFault { joint }
             | SafeReason::LinkErrors { joint, .. }
-            | SafeReason::PilotSensor { joint, .. } => Some(joint),
+            | SafeReason::PilotSensor { joint, .. }
+            | SafeReason::Startup { joint } => Some(joint),
             SafeReason::EStop { .. } | SafeReason::Signal => None,
         }
     }
@@ -216,6 +237,10 @@ impl fmt::Display for SafeReason {
                 "joint {joint}: strap inclinometer reads {:.1}°, not a plausible pilot angle",
                 value.to_degrees()
             ),
+            SafeReason::Startup { joint } => write!(
+                f,
+                "joint {joint}: its node sent no heartbeat and valid state within the start-up timeout"
+            ),
             SafeReason::Signal => write!(f, "stopped by a signal"),
         }
     }
@@ -236,6 +261,8 @@ pub struct JointView {
     pub pilot_rad: f64,
     /// State frames in a row that failed the E2E check.
     pub link_errors: u32,
+    /// The node is up: a heartbeat and a valid state frame have arrived.
+    pub up: bool,
 }
 
 /// Latches the first violation.
@@ -286,6 +313,9 @@ impl Supervisor {
     pub fn check(&mut self, now_ns: u64, joints: &[JointView], limits: &[SafetyParams]) -> bool {
         let start = *self.start_ns.get_or_insert(now_ns);
         for (j, (v, l)) in joints.iter().zip(limits).enumerate() {
+            if !v.up && now_ns.saturating_sub(start) > (l.startup_timeout_s * 1e9) as u64 {
+                self.latch(now_ns, SafeReason::Startup { joint: j });
+            }
             let timeout_ns = (l.state_timeout_s * 1e9) as u64;
             let since = v.last_state_ns.unwrap_or(start);
             if now_ns.saturating_sub(since) > timeout_ns {
@@ -349,6 +379,7 @@ mod tests {
             fault: false,
             pilot_rad: 0.3,
             link_errors: 0,
+            up: true,
         }
     }
 
@@ -438,5 +469,18 @@ mod tests {
         }
         .validate("knee")
         .is_err());
+    }
+
+    #[test]
+    fn a_node_that_never_comes_up_latches_after_the_start_up_timeout() {
+        let l = [SafetyParams::default()];
+        let mut s = Supervisor::new();
+        let mut v = ok(0);
+        v.up = false;
+        assert!(!s.check(0, &[v], &l));
+        v.last_state_ns = Some(1_000_000_000);
+        assert!(!s.check(1_000_000_000, &[v], &l));
+        assert!(s.check(1_000_000_001, &[v], &l));
+        assert_eq!(s.latched().unwrap().1.kind(), "startup");
     }
 }

@@ -184,3 +184,24 @@ fn a_signal_ramps_the_torque_to_zero_within_100_ms_and_ends_with_a_zero_command(
         );
     }
 }
+
+#[test]
+fn torque_ramps_in_once_every_node_is_up() {
+    let wd = Workdir::new();
+    wd.run(&["run", "--cycles", "1", "--log-can", "-o", "s.mcap"])
+        .ok();
+    let cmds = commands(&std::fs::read(wd.path("s.mcap")).unwrap());
+    // Motor off until the node's heartbeat and first state, then torque mode from zero.
+    let armed = cmds.iter().position(|c| c.1 == Mode::Torque).unwrap();
+    assert!(cmds[..armed]
+        .iter()
+        .all(|c| c.1 == Mode::Disabled && c.2 == 0.0));
+    assert!(armed <= 3, "armed at command {armed}");
+    let t_arm = cmds[armed].0;
+    assert_eq!(cmds[armed].2, 0.0);
+    // Within the 0.2 s ramp (safety.ramp_in_s) at most its share of the 60 N·m limit.
+    for c in cmds.iter().filter(|c| c.0 < t_arm + 200_000_000) {
+        let share = (c.0.saturating_sub(t_arm)) as f64 / 200e6;
+        assert!(c.2.abs() <= 60.0 * share + 0.01, "{c:?}");
+    }
+}

@@ -7,7 +7,9 @@ format is what the DBC says, independently of ccp's codec.
 
 Prints `ready` on stdout once the port is open. Then it answers every COMMAND_0 it decodes with
 a STATE_0 (its own alive counter, 0 to 14, CRC by autosar-e2e): the joint and the pilot follow
-a sine of --period seconds, and a GAIT_EVENT_L heel strike is sent at the start of every period.
+a sine of --period seconds, and a GAIT_EVENT_L heel strike is sent at the start of every period;
+a HEARTBEAT_NODE0 (operational) goes out every 100 ms, as the controller waits for it before
+commanding torque.
 It checks each command: the E2E CRC (autosar-e2e), the alive counter sequence, the signals the
 DBC defines; the longest time between two commands is reported (a stalled peer). It ends when no command has come for --idle seconds after the first one, or after
 --max-s seconds, and prints a JSON report on stdout.
@@ -53,6 +55,14 @@ def heel_strike_frame(db, counter, count):
     return msg.frame_id, data
 
 
+def heartbeat_frame(db, counter, uptime_ms):
+    msg = db.get_message_by_name("HEARTBEAT_NODE0")
+    data = bytearray(msg.encode({"Crc": 0, "Counter": counter, "State": 1, "Uptime": uptime_ms},
+                                scaling=True))
+    p01.e2e_p01_protect(data, msg.frame_id, increment_counter=False)
+    return msg.frame_id, data
+
+
 class Peer:
     def __init__(self, bus, db, period):
         self.bus, self.db, self.period = bus, db, period
@@ -72,6 +82,8 @@ class Peer:
         self.last_counter = None
         self.state_counter = 0
         self.shoe_counter = 0
+        self.hb_counter = 0
+        self.last_hb = None
         self.t0 = None
         self.cycle = -1
 
@@ -100,6 +112,11 @@ class Peer:
         if self.t0 is None:
             self.t0 = now
         t = now - self.t0
+        if self.last_hb is None or now - self.last_hb >= 0.1:
+            self.last_hb = now
+            self.send(*heartbeat_frame(self.db, self.hb_counter, int(1000 * t)))
+            self.hb_counter = (self.hb_counter + 1) % COUNTER_MODULO
+            self.report["heartbeats_sent"] = self.report.get("heartbeats_sent", 0) + 1
         cycle = int(t // self.period)
         if cycle > self.cycle:
             self.cycle = cycle
