@@ -291,6 +291,14 @@ const COMMENTS: &[(&str, &str)] = &[
         "ramp_in_s",
         "start-up: the commanded torque ramps in over this once every node is up",
     ),
+    (
+        "soft_angle_rad",
+        "soft limit: torque towards an angle limit ramps to 0 within this of it",
+    ),
+    (
+        "soft_velocity_frac",
+        "soft limit: torque along the motion ramps to 0 above this fraction of the velocity limit",
+    ),
 ];
 
 impl RunConfig {

@@ -403,7 +403,12 @@ impl<B: Bus> Controller<B> {
                 } else {
                     1.0
                 };
-                (Mode::Torque, tau * ramp * self.torque_scale)
+                let tau = slot.setup.safety.soften(
+                    tau * ramp * self.torque_scale,
+                    slot.meas.theta_e,
+                    slot.meas.dtheta_e,
+                );
+                (Mode::Torque, tau)
             } else {
                 (Mode::Disabled, 0.0)
             }

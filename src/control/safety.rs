@@ -40,6 +40,12 @@ pub struct SafetyParams {
     pub startup_timeout_s: f64,
     /// Start-up: once every node is up, the commanded torque ramps in over this time, s.
     pub ramp_in_s: f64,
+    /// Soft angle limit: within this of either angle limit, torque that pushes towards it
+    /// ramps down linearly to zero at the limit, rad (0: none).
+    pub soft_angle_rad: f64,
+    /// Soft velocity limit: above this fraction of `velocity_limit_rad_s`, torque in the
+    /// direction of motion ramps down linearly to zero at the limit (1: none).
+    pub soft_velocity_frac: f64,
 }
 
 /// The safe state's command.
@@ -66,11 +72,35 @@ impl Default for SafetyParams {
             safe_state: SafeState::Damping,
             startup_timeout_s: 1.0,
             ramp_in_s: 0.2,
+            soft_angle_rad: 5f64.to_radians(),
+            soft_velocity_frac: 0.8,
         }
     }
 }
 
 impl SafetyParams {
+    /// The soft limits applied to a torque command `tau` at `angle` and `velocity`: torque
+    /// pushing towards an angle limit within `soft_angle_rad` of it, or along the motion above
+    /// `soft_velocity_frac` of the velocity limit, is scaled down linearly to zero at the hard
+    /// limit (which faults). Torque away from the limit passes unchanged.
+    pub fn soften(&self, tau: f64, angle: f64, velocity: f64) -> f64 {
+        let mut k: f64 = 1.0;
+        if self.soft_angle_rad > 0.0 {
+            if tau > 0.0 {
+                k = k.min((self.angle_max_rad - angle) / self.soft_angle_rad);
+            } else if tau < 0.0 {
+                k = k.min((angle - self.angle_min_rad) / self.soft_angle_rad);
+            }
+        }
+        let soft = self.soft_velocity_frac * self.velocity_limit_rad_s;
+        if tau * velocity > 0.0 && velocity.abs() > soft && self.soft_velocity_frac < 1.0 {
+            k = k.min(
+                (self.velocity_limit_rad_s - velocity.abs()) / (self.velocity_limit_rad_s - soft),
+            );
+        }
+        tau * k.clamp(0.0, 1.0)
+    }
+
     /// Hip limits: −30° to 120° of flexion.
     pub fn hip() -> Self {
         Self {
@@ -95,6 +125,20 @@ impl SafetyParams {
             return Err(format!(
                 "safety.{joint}.ramp_in_s must be a finite number ≥ 0, got {}",
                 self.ramp_in_s
+            ));
+        }
+        if !(self.soft_angle_rad >= 0.0
+            && 2.0 * self.soft_angle_rad < self.angle_max_rad - self.angle_min_rad)
+        {
+            return Err(format!(
+                "safety.{joint}.soft_angle_rad must be ≥ 0 and less than half the angle range, got {}",
+                self.soft_angle_rad
+            ));
+        }
+        if !(self.soft_velocity_frac > 0.0 && self.soft_velocity_frac <= 1.0) {
+            return Err(format!(
+                "safety.{joint}.soft_velocity_frac must be in (0, 1], got {}",
+                self.soft_velocity_frac
             ));
         }
         if self.max_link_errors == 0 {
@@ -482,5 +526,28 @@ mod tests {
         assert!(!s.check(1_000_000_000, &[v], &l));
         assert!(s.check(1_000_000_001, &[v], &l));
         assert_eq!(s.latched().unwrap().1.kind(), "startup");
+    }
+
+    #[test]
+    fn soft_limits_ramp_down_only_the_torque_towards_the_limit() {
+        let l = SafetyParams::default(); // −10°..130°, soft 5°; 20 rad/s, soft above 16
+        let deg = f64::to_radians;
+        assert_eq!(l.soften(10.0, deg(60.0), 1.0), 10.0);
+        assert!((l.soften(10.0, deg(127.5), 1.0) - 5.0).abs() < 1e-9);
+        assert_eq!(
+            l.soften(-10.0, deg(127.5), 1.0),
+            -10.0,
+            "away from the limit"
+        );
+        assert!((l.soften(-10.0, deg(-7.5), 1.0) + 5.0).abs() < 1e-9);
+        assert_eq!(l.soften(10.0, deg(131.0), 1.0), 0.0);
+        assert!((l.soften(10.0, deg(60.0), 18.0) - 5.0).abs() < 1e-9);
+        assert_eq!(l.soften(-10.0, deg(60.0), 18.0), -10.0, "braking passes");
+        assert!(SafetyParams {
+            soft_velocity_frac: 0.0,
+            ..l
+        }
+        .validate("knee")
+        .is_err());
     }
 }
