@@ -69,6 +69,8 @@ pub struct RunConfig {
     pub hip_safety: SafetyParams,
     /// Online learning of Θ (`run --learn`).
     pub learning: LearnParams,
+    /// Faults injected into the simulated nodes (`sim::faults`); none by default.
+    pub faults: Vec<crate::sim::faults::FaultSpec>,
 }
 
 impl Default for RunConfig {
@@ -99,6 +101,7 @@ impl Default for RunConfig {
             hip_low_level: LowLevelParams::hip(),
             hip_safety: SafetyParams::hip(),
             learning: LearnParams::default(),
+            faults: Vec::new(),
         }
     }
 }
@@ -292,6 +295,10 @@ const COMMENTS: &[(&str, &str)] = &[
         "start-up: the commanded torque ramps in over this once every node is up",
     ),
     (
+        "faults",
+        "faults injected into the simulated nodes (sim::faults): Silence, CorruptCrc, EStop, Inclinometer",
+    ),
+    (
         "soft_angle_rad",
         "soft limit: torque towards an angle limit ramps to 0 within this of it",
     ),
@@ -365,6 +372,16 @@ impl RunConfig {
             ));
         }
         self.learning.validate()?;
+        if !self.faults.is_empty() && !self.bus.starts_with("sim") {
+            return Err(format!(
+                "faults are injected into the simulated nodes; bus `{}` is a field bus",
+                self.bus
+            ));
+        }
+        let joints = if self.bus == "sim:hualex" { 4 } else { 1 };
+        for (k, f) in self.faults.iter().enumerate() {
+            f.validate(k, joints)?;
+        }
         for (n, v) in [
             ("derivative_filter_s", self.motion.derivative_filter_s),
             ("max_cycle_s", self.motion.max_cycle_s),

@@ -279,11 +279,13 @@ pub fn run(args: &Args) -> Result<()> {
         (Some(bus), _) => execute(bus, parts),
         (None, Some(pilot)) if hualex => {
             let plant = HualexPlant::new(config.hualex, &body, &pilot.sample(0.0));
-            execute(SimBus::new(plant, pilot, sensors, dt_ns, seed), parts)
+            let bus = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(&config.faults);
+            execute(bus, parts)
         }
         (None, Some(pilot)) => {
             let plant = KneePlant::new(config.knee, pilot.sample(0.0).angle[0]);
-            execute(SimBus::new(plant, pilot, sensors, dt_ns, seed), parts)
+            let bus = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(&config.faults);
+            execute(bus, parts)
         }
         (None, None) => bail!("{}: neither a simulated nor a field bus", config.bus),
     }

@@ -315,6 +315,15 @@ impl<B: Bus> Controller<B> {
             }
             Err(_) => {
                 self.stats.bad_frames += 1;
+                // A joint's state frame that fails the check counts against its link.
+                let id = frame.can_id();
+                if let Some(slot) = self
+                    .slots
+                    .iter_mut()
+                    .find(|s| protocol::MessageKind::State(s.joint).can_id() == id)
+                {
+                    slot.link_errors += 1;
+                }
                 return;
             }
         };

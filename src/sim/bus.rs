@@ -159,6 +159,7 @@ pub struct SimBus<P: Plant> {
     truth: Truth,
     estopped: bool,
     unexpected: u64,
+    faults: super::faults::Faults,
 }
 
 /// The single-DOF knee platform on a bus.
@@ -204,7 +205,14 @@ impl<P: Plant> SimBus<P> {
             truth: Truth::default(),
             estopped: false,
             unexpected: 0,
+            faults: super::faults::Faults::default(),
         }
+    }
+
+    /// The same bus with `faults` injected into its nodes ([`super::faults`]).
+    pub fn with_faults(mut self, faults: &[super::faults::FaultSpec]) -> Self {
+        self.faults = super::faults::Faults::new(faults);
+        self
     }
 
     /// The pilot.
@@ -321,10 +329,24 @@ impl<P: Plant> SimBus<P> {
     }
 
     fn sample_node(&mut self, j: usize, theta: f64, omega: f64, pilot_angle: f64, dt: f64) {
+        let t_s = self.t_ns as f64 * 1e-9;
+        if j == 0 {
+            if let Some(node) = self.faults.estop(t_s) {
+                let e = Message::EStop(crate::can::protocol::EStop {
+                    source_node: node,
+                    reason: crate::can::protocol::EStopReason::Operator,
+                });
+                self.queue(e, counter0());
+            }
+        }
         let safe = self.nodes[j].safe || self.estopped;
+        let silent = self.faults.silent(j, t_s);
+        let corrupt = !silent && self.faults.corrupt(j, t_s);
+        let stuck = self.faults.inclinometer(j, t_s);
         let n = &mut self.nodes[j];
         let (angle, vel) = n.encoder.read(theta, omega);
         let measured = n.incl.read(dt, pilot_angle);
+        let measured = stuck.unwrap_or(measured);
         let mut flags = StatusFlags::CALIBRATED;
         if safe {
             flags = flags.with(StatusFlags::ESTOP_LATCHED);
@@ -332,16 +354,30 @@ impl<P: Plant> SimBus<P> {
         n.counter = n.counter.next();
         let joint = n.joint;
         let (c, dc, hc) = (n.counter, n.diag_counter.next(), n.hb_counter.next());
-        self.queue(
-            Message::State(State {
-                joint,
-                angle_rad: angle,
-                velocity_rad_s: vel,
-                pilot_angle_rad: measured,
-                flags,
-            }),
-            c,
-        );
+        let state = Message::State(State {
+            joint,
+            angle_rad: angle,
+            velocity_rad_s: vel,
+            pilot_angle_rad: measured,
+            flags,
+        });
+        if corrupt {
+            // The CRC (byte 0 of the E2E header) is flipped; everything else is sound.
+            if let Ok(enc) = state.encode(c) {
+                let mut data = [0u8; 8];
+                let n = enc.frame.len();
+                data[..n].copy_from_slice(enc.frame.bytes());
+                data[0] ^= 0xFF;
+                if let Ok(f) = crate::can::Frame::new(enc.frame.can_id(), &data[..n]) {
+                    self.rx.push(self.t_ns, f);
+                }
+            }
+        } else if !silent {
+            self.queue(state, c);
+        }
+        if silent {
+            return;
+        }
         if self.t_ns % DIAGNOSTIC_PERIOD_NS == 0 {
             self.nodes[j].diag_counter = dc;
             let current = self.truth.applied_torque_nm[j] / TORQUE_PER_AMP_NM;

@@ -43,6 +43,27 @@ fn every_limit_latches_the_safe_state_within_two_periods_and_exits_1() {
             "velocity_limit",
             Mode::Disabled,
         ),
+        // Injected into the simulated node (sim::faults).
+        (
+            "(faults: [(at_s: 1.0, fault: Silence(joint: 0, duration_s: 0.1))])",
+            "watchdog",
+            Mode::SafeDamping,
+        ),
+        (
+            "(faults: [(at_s: 1.0, fault: CorruptCrc(joint: 0, frames: 5))])",
+            "link_errors",
+            Mode::SafeDamping,
+        ),
+        (
+            "(faults: [(at_s: 1.0, fault: EStop(node: 32))])",
+            "estop",
+            Mode::SafeDamping,
+        ),
+        (
+            "(faults: [(at_s: 1.0, fault: Inclinometer(joint: 0, value_rad: 3.5))])",
+            "pilot_sensor",
+            Mode::SafeDamping,
+        ),
     ];
     for (k, (config, kind, mode)) in cases.iter().enumerate() {
         let (cfg, out) = (format!("run{k}.ron"), format!("s{k}.mcap"));
@@ -59,8 +80,7 @@ fn every_limit_latches_the_safe_state_within_two_periods_and_exits_1() {
         ]);
         assert_eq!(r.code(), Some(1), "{}", r.stderr());
         assert!(
-            r.stderr()
-                .contains("the run ended in the safe state: joint 0:"),
+            r.stderr().contains("the run ended in the safe state: "),
             "{}",
             r.stderr()
         );
@@ -69,7 +89,18 @@ fn every_limit_latches_the_safe_state_within_two_periods_and_exits_1() {
         let ev = events(&bytes);
         assert_eq!(ev.len(), 1, "{ev:?}");
         assert_eq!(ev[0]["kind"], *kind);
-        assert_eq!(ev[0]["joint"], "knee");
+        if *kind != "estop" {
+            assert_eq!(ev[0]["joint"], "knee");
+        }
+        if config.contains("at_s: 1.0") {
+            // Detected within the rule's own time: at once, or the 20 ms watchdog, or three
+            // corrupted frames in a row.
+            let t = ev[0]["t_ns"].as_u64().unwrap();
+            assert!(
+                (1_000_000_000..=1_025_000_000).contains(&t),
+                "{kind}: at {t} ns"
+            );
+        }
         let t_fault = ev[0]["t_ns"].as_u64().unwrap();
         let cmds = commands(&bytes);
         let limit = 60.0; // low_level.torque_limit_nm
@@ -102,6 +133,12 @@ fn one_safe_state_for_the_whole_exoskeleton() {
     wd.write("run.ron", "(safety: (safe_state: zero_torque))");
     wd.run(&["run", "--config", "run.ron", "-o", "s.mcap"])
         .fails_with("safety.safe_state (ZeroTorque) and hip_safety.safe_state (Damping) differ");
+    wd.write(
+        "faults.ron",
+        "(faults: [(at_s: 1.0, fault: Silence(joint: 2, duration_s: 0.1))])",
+    );
+    wd.run(&["run", "--config", "faults.ron", "-o", "s.mcap"])
+        .fails_with("faults[0]: joint 2, but the plant has 1 joint(s)");
     wd.write("bad.ron", "(safety: (max_link_errors: 0))");
     wd.run(&["run", "--config", "bad.ron", "-o", "s.mcap"])
         .fails_with("max_link_errors must be at least 1");
