@@ -33,6 +33,16 @@ pub struct ParamsFile {
     /// Per joint, the trajectory cost R (eq 17) of every noiseless evaluation while learning.
     #[serde(default)]
     pub history: BTreeMap<String, Vec<f64>>,
+    /// Per joint, the effective products [c_k·k_p, c_k·k_d, c_d·k_p, c_d·k_d] — what enters
+    /// eqs (6)–(8); Θ itself is not unique (informational, written by [`ParamsFile::with_products`]).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub products: BTreeMap<String, [f64; 4]>,
+    /// The learning settings that produced Θ, if learned.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settings: Option<crate::learn::schedule::LearnParams>,
+    /// Where the learning data came from: session files and their SHA-256, if learned offline.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sources: Vec<String>,
 }
 
 #[derive(Deserialize)]
@@ -77,6 +87,21 @@ impl ParamsFile {
         Ok(f)
     }
 
+    /// The same file with [`ParamsFile::products`] computed from its Θ.
+    pub fn with_products(mut self) -> Self {
+        self.products = self
+            .joints
+            .iter()
+            .map(|(j, t)| {
+                (
+                    j.clone(),
+                    [t.c_k * t.k_p, t.c_k * t.k_d, t.c_d * t.k_p, t.c_d * t.k_d],
+                )
+            })
+            .collect();
+        self
+    }
+
     /// The RON text.
     pub fn to_ron(&self) -> String {
         let cfg = ron::ser::PrettyConfig::new()
@@ -111,12 +136,23 @@ mod tests {
             note: "hand-set".into(),
             algorithm: None,
             history: BTreeMap::new(),
+            products: BTreeMap::new(),
+            settings: None,
+            sources: Vec::new(),
         }
     }
 
     #[test]
     fn round_trips() {
         assert_eq!(ParamsFile::parse(&sample().to_ron()).unwrap(), sample());
+        let learned = ParamsFile {
+            settings: Some(crate::learn::schedule::LearnParams::default()),
+            sources: vec!["s.mcap (sha256 00)".into()],
+            ..sample()
+        }
+        .with_products();
+        assert_eq!(learned.products["knee"], [80.0, 2.0, 20.0, 0.5]);
+        assert_eq!(ParamsFile::parse(&learned.to_ron()).unwrap(), learned);
     }
 
     #[test]

@@ -176,7 +176,11 @@ pub fn run(args: &Args) -> Result<()> {
         ),
         algorithm: Some(alg.into()),
         history: BTreeMap::new(),
-    };
+        products: BTreeMap::new(),
+        settings: Some(p),
+        sources,
+    }
+    .with_products();
     output.commit(file.to_ron().as_bytes())
 }
 
@@ -379,7 +383,11 @@ fn replay(args: &Args) -> Result<()> {
         ),
         algorithm: Some(alg.into()),
         history,
-    };
+        products: BTreeMap::new(),
+        settings: Some(p),
+        sources,
+    }
+    .with_products();
     output.commit(file.to_ron().as_bytes())
 }
 

@@ -1030,7 +1030,11 @@ impl<W: World> Loop<W> {
             note: format!("learned online by `ccp run --learn` ({alg})"),
             algorithm: Some(alg.into()),
             history,
+            products: std::collections::BTreeMap::new(),
+            settings: self.learners.first().map(|l| *l.params()),
+            sources: Vec::new(),
         }
+        .with_products()
     }
 
     fn push(&mut self, r: Record) {

@@ -451,6 +451,11 @@ impl Learner {
         self.kind
     }
 
+    /// Its settings.
+    pub fn params(&self) -> &LearnParams {
+        &self.params
+    }
+
     /// Whether this learner only explores (`run --explore`).
     pub fn explores_only(&self) -> bool {
         self.explore_only
