@@ -120,7 +120,7 @@ pub struct Outcome {
 }
 
 impl World {
-    /// Walks the recorded stretch with Θ + ε[step]; `eps` has one entry per normalised step.
+    /// Walks the recorded stretch with Θ + ε\[step\]; `eps` has one entry per normalised step.
     pub fn rollout(
         &self,
         theta: &[f64; N_THETA],
