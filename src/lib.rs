@@ -14,6 +14,7 @@
 //! | [`sim`] | Sec. III-A1, III-B | pilot protocols, knee platform, sensors |
 //! | [`control`] | eqs (6)–(8), Sec. II-B | motion hierarchy (DMP-HIL, CCP, feedback), low level, safety |
 //! | [`theta`] | eqs (6)–(8) | the Θ artifact `ccp_params` |
+//! | [`report`] | Sec. III | the paper's tables and figures from sessions |
 //!
 //! # Example: fit a primitive to one cycle and roll it out
 //!
@@ -51,6 +52,7 @@ pub mod gait;
 pub mod learn;
 pub mod model;
 pub mod numeric;
+pub mod report;
 pub mod session;
 pub mod sim;
 pub mod theta;

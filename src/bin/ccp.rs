@@ -30,6 +30,8 @@ enum Command {
     LearnCcp(ccp::cmd::learn_ccp::Args),
     /// Describe an artifact: kind, version, joints, channels, counts, time range.
     Inspect(ccp::cmd::inspect::Args),
+    /// Reproduce the paper's tables and figures (runs the experiments, or reads --from).
+    Report(ccp::cmd::report::Args),
 }
 
 fn main() -> ExitCode {
@@ -41,6 +43,7 @@ fn main() -> ExitCode {
         Command::SimNodes(a) => ccp::cmd::sim_nodes::run(a),
         Command::Inspect(a) => ccp::cmd::inspect::run(a),
         Command::LearnCcp(a) => ccp::cmd::learn_ccp::run(a),
+        Command::Report(a) => ccp::cmd::report::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
