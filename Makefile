@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench clean fit-table learn-table
+.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench clean fit-table reproduce
 
 all: build
 
@@ -61,10 +61,6 @@ knee-demo: build
 	@echo "== ccp, lag-matched coupling (data/config/knee-lag-matched.ron)"
 	@$(CCP) run --config data/config/knee-lag-matched.ron --protocol paper-sine -o $(DEMO)/knee-ccp-lag.mcap
 
-## learn-table: Θ learned online on the knee (seeds 1-5) against DMP-HIL, feedback, hand-set Θ.
-learn-table: build
-	python3 scripts/learn_table.py 5 target/learn-table
-
 ## bench: criterion benchmarks (release build of the benches only).
 bench:
 	$(CARGO) bench --bench dmp --bench sim --bench learn
@@ -83,3 +79,94 @@ fit-table: build
 	    --column hip_flexion_mean_deg --column knee_flexion_mean_deg -o $(DEMO)/table.ron 2>&1 \
 	  | sed -E "s/^([a-z_]+): nMSE ([^,]+), max error ([^°]+)°, RMSE ([^°]+)°.*/| $$s | \1 | $$solver | \2 | \3 | \4 |/"; \
 	done; done
+
+## reproduce: the paper's experiments (Sec. III) from the CLI stages, then `ccp report --from`
+## into target/reproduce (report.md, results.json, CSV, SVG). File targets: `make -j2` runs
+## independent experiments in parallel, a re-run redoes only what changed. A run that ends in
+## the safe state (exit code 3) is a result. Each command is the one `ccp report` runs itself
+## (the list: `ccp report --plan --from target/reproduce/sessions`; a test compares the two).
+RCCP := target/release/ccp
+REPRO ?= target/reproduce
+S := $(REPRO)/sessions
+N_SEEDS ?= 5
+SEEDS := $(shell seq 1 $(N_SEEDS))
+CFG := data/config
+EVAL_WALK := walk:free*4,fast*4,free*3
+# exit code 3 (the safe state) is a result; stderr goes beside the output
+SAFE = 2> $@.log || [ $$? -eq 3 ]
+KNEE := dmp feedback ccp ccp-lag learned replayed
+SESSIONS := $(foreach s,$(SEEDS), \
+  $(foreach c,$(KNEE),$(S)/knee-$(c)-s$(s).mcap $(S)/knee-irregular-$(c)-s$(s).mcap) \
+  $(S)/knee-learn-s$(s).mcap $(S)/knee-learn-s$(s).theta.ron $(S)/knee-walk-s$(s).mcap \
+  $(S)/knee-replay-s$(s).theta.ron \
+  $(foreach p,A B C,$(S)/hualex-learn-$(p)-s$(s).mcap $(S)/hualex-learn-$(p)-s$(s).theta.ron) \
+  $(foreach p,B C,$(foreach w,before after dmp feedback,$(S)/hualex-$(w)-$(p)-s$(s).mcap)))
+
+reproduce: $(REPRO)/report.md
+
+# Every session and Θ file is a result: none is an intermediate file to delete.
+.SECONDARY:
+
+$(REPRO)/report.md: $(SESSIONS) $(RCCP)
+	$(RCCP) report --from $(S) --out $(REPRO) --seeds $(N_SEEDS)
+
+$(RCCP): Cargo.toml Cargo.lock $(shell find src -name '*.rs') $(wildcard $(CFG)/*.ron)
+	$(CARGO) build --release -q
+
+$(S):
+	mkdir -p $@
+
+# The knee on paper-sine and on the irregular walk (Table III, Figs 5, 6).
+$(S)/knee-dmp-s%.mcap: $(RCCP) | $(S)
+	$(RCCP) run --controller dmp --protocol paper-sine --seed $* -o $@ $(SAFE)
+$(S)/knee-feedback-s%.mcap: $(RCCP) | $(S)
+	$(RCCP) run --controller feedback --protocol paper-sine --seed $* -o $@ $(SAFE)
+$(S)/knee-ccp-s%.mcap: $(RCCP) | $(S)
+	$(RCCP) run --controller ccp --protocol paper-sine --seed $* -o $@ $(SAFE)
+$(S)/knee-ccp-lag-s%.mcap: $(RCCP) $(CFG)/knee-lag-matched.ron | $(S)
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --protocol paper-sine --seed $* -o $@ $(SAFE)
+$(S)/knee-learned-s%.mcap: $(S)/knee-learn-s%.theta.ron $(CFG)/knee-lag-matched.ron
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol paper-sine --seed $* -o $@ $(SAFE)
+$(S)/knee-replayed-s%.mcap: $(S)/knee-replay-s%.theta.ron $(CFG)/knee-lag-matched.ron
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol paper-sine --seed $* -o $@ $(SAFE)
+$(S)/knee-irregular-dmp-s%.mcap: $(RCCP) | $(S)
+	$(RCCP) run --controller dmp --protocol irregular --seed $* -o $@ $(SAFE)
+$(S)/knee-irregular-feedback-s%.mcap: $(RCCP) | $(S)
+	$(RCCP) run --controller feedback --protocol irregular --seed $* -o $@ $(SAFE)
+$(S)/knee-irregular-ccp-s%.mcap: $(RCCP) | $(S)
+	$(RCCP) run --controller ccp --protocol irregular --seed $* -o $@ $(SAFE)
+$(S)/knee-irregular-ccp-lag-s%.mcap: $(RCCP) $(CFG)/knee-lag-matched.ron | $(S)
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --protocol irregular --seed $* -o $@ $(SAFE)
+$(S)/knee-irregular-learned-s%.mcap: $(S)/knee-learn-s%.theta.ron $(CFG)/knee-lag-matched.ron
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol irregular --seed $* -o $@ $(SAFE)
+$(S)/knee-irregular-replayed-s%.mcap: $(S)/knee-replay-s%.theta.ron $(CFG)/knee-lag-matched.ron
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol irregular --seed $* -o $@ $(SAFE)
+
+# Learning on the knee: online (Figs 3, 4), and by replaying a recorded walk.
+$(S)/knee-learn-s%.mcap $(S)/knee-learn-s%.theta.ron: $(RCCP) $(CFG)/knee-learn.ron | $(S)
+	$(RCCP) run --config $(CFG)/knee-learn.ron --learn --params-out $(S)/knee-learn-s$*.theta.ron --seed $* -o $(S)/knee-learn-s$*.mcap $(SAFE)
+$(S)/knee-walk-s%.mcap: $(RCCP) $(CFG)/knee-learn.ron | $(S)
+	$(RCCP) run --config $(CFG)/knee-learn.ron --protocol learning:40 --seed $* -o $@ $(SAFE)
+$(S)/knee-replay-s%.theta.ron: $(S)/knee-walk-s%.mcap
+	$(RCCP) learn-ccp $< --mode replay --cycles 16 --iterations 15 --seed $* -o $@ 2> $@.log
+
+# The exoskeleton: pilots A -> B -> C, each from the previous Θ (Fig. 8, Table IV), and the
+# evaluation walk before and after learning, beside DMP-HIL and feedback (Table V, Fig. 9).
+$(S)/hualex-learn-A-s%.mcap $(S)/hualex-learn-A-s%.theta.ron: $(RCCP) $(CFG)/hualex-learn.ron | $(S)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot A --params-out $(S)/hualex-learn-A-s$*.theta.ron --seed $* -o $(S)/hualex-learn-A-s$*.mcap $(SAFE)
+$(S)/hualex-learn-B-s%.mcap $(S)/hualex-learn-B-s%.theta.ron: $(S)/hualex-learn-A-s%.theta.ron
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot B --params $< --cycles 50 --params-out $(S)/hualex-learn-B-s$*.theta.ron --seed $* -o $(S)/hualex-learn-B-s$*.mcap $(SAFE)
+$(S)/hualex-learn-C-s%.mcap $(S)/hualex-learn-C-s%.theta.ron: $(S)/hualex-learn-B-s%.theta.ron
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot C --params $< --cycles 50 --params-out $(S)/hualex-learn-C-s$*.theta.ron --seed $* -o $(S)/hualex-learn-C-s$*.mcap $(SAFE)
+$(S)/hualex-before-B-s%.mcap: $(S)/hualex-learn-A-s%.theta.ron
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot B --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+$(S)/hualex-after-B-s%.mcap: $(S)/hualex-learn-B-s%.theta.ron
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot B --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+$(S)/hualex-before-C-s%.mcap: $(S)/hualex-learn-B-s%.theta.ron
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot C --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+$(S)/hualex-after-C-s%.mcap: $(S)/hualex-learn-C-s%.theta.ron
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot C --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+$(S)/hualex-dmp-%.mcap: $(RCCP) | $(S)
+	$(RCCP) run --bus sim:hualex --controller dmp --pilot $(word 1,$(subst -s, ,$*)) --protocol '$(EVAL_WALK)' --seed $(word 2,$(subst -s, ,$*)) -o $@ $(SAFE)
+$(S)/hualex-feedback-%.mcap: $(RCCP) | $(S)
+	$(RCCP) run --bus sim:hualex --controller feedback --pilot $(word 1,$(subst -s, ,$*)) --protocol '$(EVAL_WALK)' --seed $(word 2,$(subst -s, ,$*)) -o $@ $(SAFE)

@@ -51,7 +51,10 @@ pub fn run(args: &Args) -> Result<()> {
         quick: args.quick,
     };
     let jobs = plan.jobs();
-    let sessions = args.from.clone().unwrap_or_else(|| args.out.join("sessions"));
+    let sessions = args
+        .from
+        .clone()
+        .unwrap_or_else(|| args.out.join("sessions"));
     let shown = sessions.display().to_string();
     if args.plan {
         for j in &jobs {
@@ -148,8 +151,12 @@ fn prepare_out(out: &Path) -> Result<()> {
 /// Runs every job into `dir` with this executable, `parallel` at a time, in dependency order.
 fn make_sessions(jobs: &[Job], dir: &Path, parallel: usize) -> Result<()> {
     let config_dir = dir.join("config");
-    std::fs::create_dir_all(&config_dir)
-        .with_context(|| format!("{}: cannot create the sessions folder", config_dir.display()))?;
+    std::fs::create_dir_all(&config_dir).with_context(|| {
+        format!(
+            "{}: cannot create the sessions folder",
+            config_dir.display()
+        )
+    })?;
     for (name, text) in CONFIGS {
         Output::create(Some(&config_dir.join(name)), &[])?.commit(text.as_bytes())?;
     }
@@ -172,7 +179,9 @@ fn make_sessions(jobs: &[Job], dir: &Path, parallel: usize) -> Result<()> {
             s.spawn(|| worker(jobs, dir, &exe, &state, &wake));
         }
     });
-    let q = state.into_inner().map_err(|_| anyhow!("a stage runner panicked"))?;
+    let q = state
+        .into_inner()
+        .map_err(|_| anyhow!("a stage runner panicked"))?;
     match q.error {
         Some(e) => Err(e),
         None => Ok(()),
@@ -257,7 +266,10 @@ fn run_job(job: &Job, dir: &Path, exe: &Path) -> Result<()> {
             let tail: Vec<&str> = stderr.lines().rev().take(8).collect();
             bail!(
                 "`{}` failed ({}):\n{}",
-                job.command(&dir.display().to_string(), &dir.join("config").display().to_string()),
+                job.command(
+                    &dir.display().to_string(),
+                    &dir.join("config").display().to_string()
+                ),
                 out.status,
                 tail.into_iter().rev().collect::<Vec<_>>().join("\n")
             )
@@ -277,7 +289,8 @@ fn read_all(jobs: &[Job], dir: &Path, shown: &str, parallel: usize) -> Result<Re
                 sessions.push((o.clone(), job));
             } else {
                 let input = read_input(&dir.join(o))?;
-                let f = ParamsFile::parse(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?;
+                let f =
+                    ParamsFile::parse(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?;
                 thetas.insert(o.clone(), f);
             }
         }
@@ -292,7 +305,9 @@ fn read_all(jobs: &[Job], dir: &Path, shown: &str, parallel: usize) -> Result<Re
                     *n += 1;
                     *n - 1
                 };
-                let Some((name, job)) = sessions.get(i) else { return };
+                let Some((name, job)) = sessions.get(i) else {
+                    return;
+                };
                 let r = read_session(&dir.join(name), job, shown);
                 if let Ok(mut o) = out.lock() {
                     o.push((name.clone(), r));
@@ -300,7 +315,9 @@ fn read_all(jobs: &[Job], dir: &Path, shown: &str, parallel: usize) -> Result<Re
             });
         }
     });
-    let mut list = out.into_inner().map_err(|_| anyhow!("a session reader panicked"))?;
+    let mut list = out
+        .into_inner()
+        .map_err(|_| anyhow!("a session reader panicked"))?;
     list.sort_by(|a, b| a.0.cmp(&b.0));
     let mut digests = BTreeMap::new();
     for (name, r) in list {

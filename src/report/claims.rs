@@ -36,7 +36,10 @@ pub fn check(r: &Results) -> Vec<Claim> {
         return out;
     };
     for (id, text) in [
-        ("ccp-lag", "CCP with lag-matched coupling and the hand-set Θ"),
+        (
+            "ccp-lag",
+            "CCP with lag-matched coupling and the hand-set Θ",
+        ),
         ("learned", "CCP with the Θ learned online"),
         ("replayed", "CCP with the Θ learned by replay"),
         ("ccp", "CCP with the paper's coupling and the hand-set Θ"),
@@ -49,7 +52,9 @@ pub fn check(r: &Results) -> Vec<Claim> {
             ));
             out.push(claim(
                 &format!("{id}-below-dmp-eq6"),
-                &format!("{text} has a lower eq (6) value than DMP-HIL in cycles 5 and 9 (max and mean)"),
+                &format!(
+                    "{text} has a lower eq (6) value than DMP-HIL in cycles 5 and 9 (max and mean)"
+                ),
                 transitions_below(&c.eq6, &dmp.eq6),
             ));
         }
@@ -90,10 +95,12 @@ pub fn check(r: &Results) -> Vec<Claim> {
         "knee-learning-lowers-r",
         "online learning on the knee ends with a lower R than its first evaluation",
         !r.fig3.is_empty()
-            && r.fig3.iter().all(|c| match (c.points.first(), c.points.last()) {
-                (Some(a), Some(b)) => b[1] < a[1],
-                _ => false,
-            }),
+            && r.fig3
+                .iter()
+                .all(|c| match (c.points.first(), c.points.last()) {
+                    (Some(a), Some(b)) => b[1] < a[1],
+                    _ => false,
+                }),
     ));
     out.push(claim(
         "hualex-learning-without-safe-stop",

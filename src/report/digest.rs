@@ -145,15 +145,11 @@ pub fn digest(bytes: &[u8]) -> Result<Digest, String> {
     let config_text = meta
         .get("config_ron")
         .ok_or("no run configuration in the session's metadata")?;
-    let config =
-        RunConfig::parse(config_text).map_err(|e| format!("its configuration: {e}"))?;
+    let config = RunConfig::parse(config_text).map_err(|e| format!("its configuration: {e}"))?;
     let model = match session::attachment(bytes, "model.ron").map_err(|e| e.to_string())? {
         Some(b) => {
             let text = String::from_utf8(b).map_err(|_| "its model.ron is not UTF-8")?;
-            Some(
-                crate::model::ModelFile::parse(&text)
-                    .map_err(|e| format!("its model.ron: {e}"))?,
-            )
+            Some(crate::model::ModelFile::parse(&text).map_err(|e| format!("its model.ron: {e}"))?)
         }
         None => None,
     };
@@ -327,7 +323,8 @@ impl Accumulator {
         }
         self.all.add(tau.abs(), i6.abs());
         // The pilot truth of a tick follows its joint states: pair them when it comes.
-        self.raw.push((s.t_ns as f64 * 1e-9, tau, i6, s.theta_e_rad, f64::NAN));
+        self.raw
+            .push((s.t_ns as f64 * 1e-9, tau, i6, s.theta_e_rad, f64::NAN));
         self.pending.insert(s.t_ns, s.theta_e_rad);
         Ok(())
     }

@@ -42,7 +42,12 @@ fn err<E: std::fmt::Debug>(e: E) -> String {
 
 /// Data range of the panel's lines: ((x0, x1), (y0, y1)), padded, positive for a log axis.
 fn ranges(p: &Panel) -> ((f64, f64), (f64, f64)) {
-    let pts = || p.lines.iter().flat_map(|l| l.points.iter()).filter(|q| q.0.is_finite() && q.1.is_finite());
+    let pts = || {
+        p.lines
+            .iter()
+            .flat_map(|l| l.points.iter())
+            .filter(|q| q.0.is_finite() && q.1.is_finite())
+    };
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for &(x, y) in pts() {
         if p.log_y && !(y > 0.0) {
@@ -100,7 +105,9 @@ fn draw_panel(area: &Area, p: &Panel) -> Result<(), String> {
                     .draw_series(LineSeries::new(pts, style(i)))
                     .map_err(err)?
                     .label(l.label.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], colour.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 22, y)], colour.stroke_width(2))
+                    });
             }
             chart
                 .configure_series_labels()
@@ -127,7 +134,8 @@ fn figure(title: &str, rows: usize, cols: usize, panels: &[Panel]) -> Result<Str
     let mut svg = String::new();
     {
         let height = SIZE.1 * rows.max(1) as u32 / 2 + 120;
-        let root = SVGBackend::with_string(&mut svg, (SIZE.0, height.max(SIZE.1))).into_drawing_area();
+        let root =
+            SVGBackend::with_string(&mut svg, (SIZE.0, height.max(SIZE.1))).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
         let root = root.titled(title, ("sans-serif", 20)).map_err(err)?;
         for (area, p) in root.split_evenly((rows, cols)).iter().zip(panels) {
@@ -218,7 +226,12 @@ fn fig4(r: &Results) -> Result<String, String> {
             log_y: false,
         })
         .collect();
-    figure("Fig. 4 — Θ over the updates (knee, online learning)", 2, 2, &panels)
+    figure(
+        "Fig. 4 — Θ over the updates (knee, online learning)",
+        2,
+        2,
+        &panels,
+    )
 }
 
 fn torque_panel(inputs: &Inputs, name: &str, title: &str) -> Result<Panel, String> {
@@ -237,7 +250,11 @@ fn torque_panel(inputs: &Inputs, name: &str, title: &str) -> Result<Panel, Strin
 
 fn fig5(inputs: &Inputs, seed: u64) -> Result<String, String> {
     let panels = [
-        torque_panel(inputs, &Plan::knee_session("dmp", false, seed), "(a) DMP-HIL")?,
+        torque_panel(
+            inputs,
+            &Plan::knee_session("dmp", false, seed),
+            "(a) DMP-HIL",
+        )?,
         torque_panel(
             inputs,
             &Plan::knee_session("learned", false, seed),
@@ -277,31 +294,38 @@ fn fig6(inputs: &Inputs, seed: u64) -> Result<String, String> {
 }
 
 fn fig8(r: &Results, seed: u64) -> Result<String, String> {
-    let panels: Vec<Panel> = [("right_knee", "(a) right knee"), ("right_hip", "(b) right hip")]
-        .iter()
-        .map(|(joint, title)| {
-            let curves: Vec<&Curve> = r
-                .fig8
-                .iter()
-                .filter(|c| c.joint == *joint && c.seed == seed)
-                .collect();
-            Panel {
-                title: title.to_string(),
-                x_desc: "gait cycle of the pilot's run".into(),
-                y_desc: "trajectory cost R, eq (17)".into(),
-                lines: curve_lines(&curves, |c| {
-                    let from = match c.pilot.as_str() {
-                        "A" => "from Θ = 0".to_string(),
-                        "B" => "from A's Θ".to_string(),
-                        _ => "from B's Θ".to_string(),
-                    };
-                    let stop = if c.safe_stop.is_some() { ", safe stop" } else { "" };
-                    format!("pilot {} ({from}{stop})", c.pilot)
-                }),
-                log_y: true,
-            }
-        })
-        .collect();
+    let panels: Vec<Panel> = [
+        ("right_knee", "(a) right knee"),
+        ("right_hip", "(b) right hip"),
+    ]
+    .iter()
+    .map(|(joint, title)| {
+        let curves: Vec<&Curve> = r
+            .fig8
+            .iter()
+            .filter(|c| c.joint == *joint && c.seed == seed)
+            .collect();
+        Panel {
+            title: title.to_string(),
+            x_desc: "gait cycle of the pilot's run".into(),
+            y_desc: "trajectory cost R, eq (17)".into(),
+            lines: curve_lines(&curves, |c| {
+                let from = match c.pilot.as_str() {
+                    "A" => "from Θ = 0".to_string(),
+                    "B" => "from A's Θ".to_string(),
+                    _ => "from B's Θ".to_string(),
+                };
+                let stop = if c.safe_stop.is_some() {
+                    ", safe stop"
+                } else {
+                    ""
+                };
+                format!("pilot {} ({from}{stop})", c.pilot)
+            }),
+            log_y: true,
+        }
+    })
+    .collect();
     figure(
         &format!("Fig. 8 — learning on the exoskeleton, pilots A → B → C (seed {seed})"),
         2,
@@ -314,22 +338,31 @@ fn fig9(inputs: &Inputs, seed: u64) -> Result<String, String> {
     let after = Plan::hualex_eval("after", "C", seed);
     let dmp = Plan::hualex_eval("dmp", "C", seed);
     let mut panels = Vec::new();
-    for (joint, title) in [("right_knee", "(a) right knee"), ("right_hip", "(b) right hip")] {
+    for (joint, title) in [
+        ("right_knee", "(a) right knee"),
+        ("right_hip", "(b) right hip"),
+    ] {
         let a = series(inputs, &after, joint)?;
         let d = series(inputs, &dmp, joint)?;
         if a.theta_h_rad.is_empty() {
-            return Err(format!("{after}: no /pilot/truth to draw the pilot's motion"));
+            return Err(format!(
+                "{after}: no /pilot/truth to draw the pilot's motion"
+            ));
         }
         panels.push(Panel {
             title: title.into(),
             x_desc: "time (s)".into(),
             y_desc: "flexion angle (°)".into(),
             lines: vec![
-                series_line("pilot (true angle)", a, |s, i| s.theta_h_rad[i].to_degrees()),
+                series_line("pilot (true angle)", a, |s, i| {
+                    s.theta_h_rad[i].to_degrees()
+                }),
                 series_line("exoskeleton, CCP-HIL after learning", a, |s, i| {
                     s.theta_e_rad[i].to_degrees()
                 }),
-                series_line("exoskeleton, DMP-HIL", d, |s, i| s.theta_e_rad[i].to_degrees()),
+                series_line("exoskeleton, DMP-HIL", d, |s, i| {
+                    s.theta_e_rad[i].to_degrees()
+                }),
             ],
             log_y: false,
         });

@@ -3,7 +3,7 @@
 //! from the checked claims and the numbers.
 
 use super::results::{
-    Claim, Cycles, Curve, MaxMean, PaperCycles, Results, SafeStopRecord, Stat, TorqueRow,
+    Claim, Curve, Cycles, MaxMean, PaperCycles, Results, SafeStopRecord, Stat, TorqueRow,
 };
 use std::fmt::Write;
 
@@ -33,7 +33,10 @@ fn claim<'a>(r: &'a Results, id: &str) -> Option<&'a Claim> {
 fn says(r: &Results, id: &str) -> String {
     match claim(r, id) {
         Some(c) if c.holds => format!("{} (holds on every seed)", c.text),
-        Some(c) => format!("it is **not** the case that {} on every seed", lower_first(&c.text)),
+        Some(c) => format!(
+            "it is **not** the case that {} on every seed",
+            lower_first(&c.text)
+        ),
         None => String::new(),
     }
 }
@@ -41,13 +44,18 @@ fn says(r: &Results, id: &str) -> String {
 fn lower_first(s: &str) -> String {
     let mut c = s.chars();
     match c.next() {
-        Some(f) => f.to_lowercase().collect::<String>() + c.as_str(),
+        Some(f) if !c.clone().next().is_some_and(char::is_uppercase) => {
+            f.to_lowercase().collect::<String>() + c.as_str()
+        }
+        Some(f) => f.to_string() + c.as_str(),
         None => String::new(),
     }
 }
 
 fn stops(list: &[SafeStopRecord]) -> String {
+    let mut seen = std::collections::BTreeSet::new();
     list.iter()
+        .filter(|s| seen.insert(s.session.clone()))
         .map(|s| {
             format!(
                 "`{}` (seed {}) entered the safe state at t = {:.3} s, in cycle {}: {}",
@@ -69,7 +77,10 @@ fn mark(label: &str, list: &[SafeStopRecord]) -> String {
 /// The whole `report.md`.
 pub fn markdown(r: &Results, commands: &[String], made_by: &str) -> String {
     let mut m = String::new();
-    let _ = writeln!(m, "# The paper's experiments, reproduced on the simulated platforms\n");
+    let _ = writeln!(
+        m,
+        "# The paper's experiments, reproduced on the simulated platforms\n"
+    );
     let _ = writeln!(
         m,
         "Made by `{made_by}` with ccp {} from sessions written by ccp {}; {}{}. \
@@ -90,9 +101,17 @@ pub fn markdown(r: &Results, commands: &[String], made_by: &str) -> String {
     learning(&mut m, r);
     irregular(&mut m, r);
     hualex(&mut m, r);
-    let _ = writeln!(m, "## Claims, checked\n\n| claim | holds on every seed |\n|---|---|");
+    let _ = writeln!(
+        m,
+        "## Claims, checked\n\n| claim | holds on every seed |\n|---|---|"
+    );
     for c in &r.claims {
-        let _ = writeln!(m, "| {} | {} |", c.text, if c.holds { "yes" } else { "**no**" });
+        let _ = writeln!(
+            m,
+            "| {} | {} |",
+            c.text,
+            if c.holds { "yes" } else { "**no**" }
+        );
     }
     let _ = writeln!(m, "\n## The commands that made the sessions\n\n```");
     for c in commands {
@@ -165,13 +184,30 @@ fn paper_pair(p: &Option<PaperCycles>, cycle9: bool, k: usize) -> String {
     }
 }
 
-fn torque_table(m: &mut String, rows: &[TorqueRow], pick: fn(&TorqueRow) -> (&Cycles, &Option<PaperCycles>), steady: bool) {
+fn torque_table(
+    m: &mut String,
+    rows: &[TorqueRow],
+    pick: fn(&TorqueRow) -> (&Cycles, &Option<PaperCycles>),
+    steady: bool,
+) {
     let _ = write!(
         m,
         "| controller | c5 max, paper | c5 max, ours | c5 mean, paper | c5 mean, ours | c9 max, paper | c9 max, ours | c9 mean, paper | c9 mean, ours |"
     );
-    let _ = writeln!(m, "{}", if steady { " steady max | steady mean |" } else { "" });
-    let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|{}", if steady { "---|---|" } else { "" });
+    let _ = writeln!(
+        m,
+        "{}",
+        if steady {
+            " steady max | steady mean |"
+        } else {
+            ""
+        }
+    );
+    let _ = writeln!(
+        m,
+        "|---|---|---|---|---|---|---|---|---|{}",
+        if steady { "---|---|" } else { "" }
+    );
     for row in rows {
         let (c, paper) = pick(row);
         let [a, b] = mm(&c.cycle5, 2);
@@ -202,14 +238,37 @@ fn table3(m: &mut String, r: &Results) {
         seeds_text(r)
     );
     torque_table(m, &r.table3, |x| (&x.physical, &x.paper), true);
-    let _ = writeln!(m, "\n**Ratio to DMP-HIL (physical torque, per seed)**; paper: CCP-HIL / DMP-HIL\n");
-    let with_ratio: Vec<TorqueRow> = r.table3.iter().filter(|x| x.ratio.is_some()).cloned().collect();
-    torque_table(m, &with_ratio, |x| (x.ratio.as_ref().unwrap_or(&x.physical), &x.paper_ratio), true);
-    let _ = writeln!(m, "\n**Eq (6) value** (k_p = {}, k_d = {})\n", r.eq6_impedance[0], r.eq6_impedance[1]);
+    let _ = writeln!(
+        m,
+        "\n**Ratio to DMP-HIL (physical torque, per seed)**; paper: CCP-HIL / DMP-HIL\n"
+    );
+    let with_ratio: Vec<TorqueRow> = r
+        .table3
+        .iter()
+        .filter(|x| x.ratio.is_some())
+        .cloned()
+        .collect();
+    torque_table(
+        m,
+        &with_ratio,
+        |x| (x.ratio.as_ref().unwrap_or(&x.physical), &x.paper_ratio),
+        true,
+    );
+    let _ = writeln!(
+        m,
+        "\n**Eq (6) value** (k_p = {}, k_d = {})\n",
+        r.eq6_impedance[0], r.eq6_impedance[1]
+    );
     torque_table(m, &r.table3, |x| (&x.eq6, &x.paper), true);
     let _ = writeln!(m, "\n**Ratio to DMP-HIL (eq (6) value)**\n");
-    torque_table(m, &with_ratio, |x| (x.eq6_ratio.as_ref().unwrap_or(&x.eq6), &x.paper_ratio), false);
-    let all_stops: Vec<SafeStopRecord> = r.table3.iter().flat_map(|x| x.safe_stops.clone()).collect();
+    torque_table(
+        m,
+        &with_ratio,
+        |x| (x.eq6_ratio.as_ref().unwrap_or(&x.eq6), &x.paper_ratio),
+        false,
+    );
+    let all_stops: Vec<SafeStopRecord> =
+        r.table3.iter().flat_map(|x| x.safe_stops.clone()).collect();
     if !all_stops.is_empty() {
         let _ = writeln!(m, "\n† {}.", stops(&all_stops));
     }
@@ -282,7 +341,11 @@ fn irregular(m: &mut String, r: &Results) {
             stat(&row.over_transitions, 2),
         );
     }
-    let _ = writeln!(m, "\n{}.\n\n![Fig. 6](fig6.svg)\n", says(r, "irregular-learned-below-dmp"));
+    let _ = writeln!(
+        m,
+        "\n{}.\n\n![Fig. 6](fig6.svg)\n",
+        says(r, "irregular-learned-below-dmp")
+    );
 }
 
 fn hualex(m: &mut String, r: &Results) {
@@ -297,12 +360,14 @@ fn hualex(m: &mut String, r: &Results) {
         let _ = writeln!(m, "{}", curve_summary(c));
     }
     let stopped: Vec<SafeStopRecord> = r.fig8.iter().filter_map(|c| c.safe_stop.clone()).collect();
-    let mut seen = std::collections::BTreeSet::new();
-    let stopped: Vec<SafeStopRecord> = stopped.into_iter().filter(|s| seen.insert(s.session.clone())).collect();
     if !stopped.is_empty() {
         let _ = writeln!(m, "\n† {}.", stops(&stopped));
     }
-    let _ = writeln!(m, "\n{}.\n\n![Fig. 8](fig8.svg)\n", says(r, "hualex-learning-without-safe-stop"));
+    let _ = writeln!(
+        m,
+        "\n{}.\n\n![Fig. 8](fig8.svg)\n",
+        says(r, "hualex-learning-without-safe-stop")
+    );
     let _ = writeln!(
         m,
         "## Table IV — learned Θ on the exoskeleton\n\n\
@@ -324,7 +389,12 @@ fn hualex(m: &mut String, r: &Results) {
     for t in &r.table4 {
         let _ = write!(m, "| {} | {} |", mark(&t.pilot, &t.safe_stops), t.joint);
         for k in 0..4 {
-            let _ = write!(m, " {:.2} | {} |", t.paper_products[k], stat(&t.products[k], 3));
+            let _ = write!(
+                m,
+                " {:.2} | {} |",
+                t.paper_products[k],
+                stat(&t.products[k], 3)
+            );
         }
         let _ = writeln!(m);
     }
@@ -390,7 +460,16 @@ pub fn csvs(r: &Results) -> Result<Vec<(String, Vec<u8>)>, String> {
     let t2 = r
         .table2
         .iter()
-        .map(|p| vec![p.symbol.clone(), p.meaning.clone(), p.paper.clone(), p.ours.clone(), p.same.to_string(), p.note.clone()])
+        .map(|p| {
+            vec![
+                p.symbol.clone(),
+                p.meaning.clone(),
+                p.paper.clone(),
+                p.ours.clone(),
+                p.same.to_string(),
+                p.note.clone(),
+            ]
+        })
         .collect();
     let mut t3 = Vec::new();
     for row in &r.table3 {
@@ -400,7 +479,10 @@ pub fn csvs(r: &Results) -> Result<Vec<(String, Vec<u8>)>, String> {
                 ("9", &c.cycle9, paper.as_ref().map(|p| p.cycle9)),
                 ("steady", &c.steady, None),
             ] {
-                for (k, (what, s)) in [("max", &mm.max), ("mean", &mm.mean)].into_iter().enumerate() {
+                for (k, (what, s)) in [("max", &mm.max), ("mean", &mm.mean)]
+                    .into_iter()
+                    .enumerate()
+                {
                     t3.push(vec![
                         row.id.clone(),
                         row.label.clone(),
@@ -444,7 +526,9 @@ pub fn csvs(r: &Results) -> Result<Vec<(String, Vec<u8>)>, String> {
             ]
         })
         .collect();
-    let names = ["c_k", "c_d", "k_p", "k_d", "c_k*k_p", "c_k*k_d", "c_d*k_p", "c_d*k_d"];
+    let names = [
+        "c_k", "c_d", "k_p", "k_d", "c_k*k_p", "c_k*k_d", "c_d*k_p", "c_d*k_d",
+    ];
     let mut t4 = Vec::new();
     for t in &r.table4 {
         for (k, n) in names.iter().enumerate() {
@@ -453,7 +537,15 @@ pub fn csvs(r: &Results) -> Result<Vec<(String, Vec<u8>)>, String> {
             } else {
                 (t.paper_products[k - 4], &t.products[k - 4])
             };
-            t4.push(vec![t.pilot.clone(), t.joint.clone(), n.to_string(), num(paper), num(s.mean), opt(s.sd), t.safe_stops.len().to_string()]);
+            t4.push(vec![
+                t.pilot.clone(),
+                t.joint.clone(),
+                n.to_string(),
+                num(paper),
+                num(s.mean),
+                opt(s.sd),
+                t.safe_stops.len().to_string(),
+            ]);
         }
     }
     let t5 = r
@@ -477,18 +569,91 @@ pub fn csvs(r: &Results) -> Result<Vec<(String, Vec<u8>)>, String> {
         cs.iter()
             .flat_map(|c| {
                 c.points.iter().map(move |p| {
-                    vec![c.pilot.clone(), c.joint.clone(), c.seed.to_string(), num(p[0]), num(p[1])]
+                    vec![
+                        c.pilot.clone(),
+                        c.joint.clone(),
+                        c.seed.to_string(),
+                        num(p[0]),
+                        num(p[1]),
+                    ]
                 })
             })
             .collect()
     };
     let curve_head = ["pilot", "joint", "seed", "cycle", "r"];
     Ok(vec![
-        ("table2.csv".into(), csv_of(&["symbol", "meaning", "paper", "ours", "same", "note"], t2)?),
-        ("table3.csv".into(), csv_of(&["controller", "label", "quantity", "cycle", "stat", "paper", "mean", "sd", "seeds", "safe_stops"], t3)?),
-        ("fig6.csv".into(), csv_of(&["controller", "label", "mean_nm", "mean_nm_sd", "eq6_mean", "eq6_mean_sd", "ratio_to_dmp", "over_transitions", "paper_over_transitions", "safe_stops"], f6)?),
-        ("table4.csv".into(), csv_of(&["pilot", "joint", "parameter", "paper", "mean", "sd", "safe_stops"], t4)?),
-        ("table5.csv".into(), csv_of(&["pilot", "joint", "controller", "paper_nmse", "nmse", "nmse_sd", "mean_nm", "eq6_mean", "safe_stops"], t5)?),
+        (
+            "table2.csv".into(),
+            csv_of(&["symbol", "meaning", "paper", "ours", "same", "note"], t2)?,
+        ),
+        (
+            "table3.csv".into(),
+            csv_of(
+                &[
+                    "controller",
+                    "label",
+                    "quantity",
+                    "cycle",
+                    "stat",
+                    "paper",
+                    "mean",
+                    "sd",
+                    "seeds",
+                    "safe_stops",
+                ],
+                t3,
+            )?,
+        ),
+        (
+            "fig6.csv".into(),
+            csv_of(
+                &[
+                    "controller",
+                    "label",
+                    "mean_nm",
+                    "mean_nm_sd",
+                    "eq6_mean",
+                    "eq6_mean_sd",
+                    "ratio_to_dmp",
+                    "over_transitions",
+                    "paper_over_transitions",
+                    "safe_stops",
+                ],
+                f6,
+            )?,
+        ),
+        (
+            "table4.csv".into(),
+            csv_of(
+                &[
+                    "pilot",
+                    "joint",
+                    "parameter",
+                    "paper",
+                    "mean",
+                    "sd",
+                    "safe_stops",
+                ],
+                t4,
+            )?,
+        ),
+        (
+            "table5.csv".into(),
+            csv_of(
+                &[
+                    "pilot",
+                    "joint",
+                    "controller",
+                    "paper_nmse",
+                    "nmse",
+                    "nmse_sd",
+                    "mean_nm",
+                    "eq6_mean",
+                    "safe_stops",
+                ],
+                t5,
+            )?,
+        ),
         ("fig3.csv".into(), csv_of(&curve_head, curves(&r.fig3))?),
         ("fig8.csv".into(), csv_of(&curve_head, curves(&r.fig8))?),
     ])

@@ -35,9 +35,8 @@ impl Stat {
     pub fn of(values: Vec<f64>) -> Stat {
         let n = values.len() as f64;
         let mean = values.iter().sum::<f64>() / n;
-        let sd = (values.len() > 1).then(|| {
-            (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-        });
+        let sd = (values.len() > 1)
+            .then(|| (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt());
         Stat { mean, sd, values }
     }
 }
@@ -541,9 +540,10 @@ fn table4(plan: &Plan, inputs: &Inputs) -> Result<Vec<ThetaRow>, String> {
                     .thetas
                     .get(&file)
                     .ok_or_else(|| format!("{file}: not read"))?;
-                let t = f.joints.get(joint).ok_or_else(|| {
-                    format!("{file}: no Θ for joint `{joint}`")
-                })?;
+                let t = f
+                    .joints
+                    .get(joint)
+                    .ok_or_else(|| format!("{file}: no Θ for joint `{joint}`"))?;
                 thetas.push([t.c_k, t.c_d, t.k_p, t.k_d]);
                 stops.extend(inputs.safe_stop(&session, s));
             }
