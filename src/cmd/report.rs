@@ -295,8 +295,11 @@ fn read_all(jobs: &[Job], dir: &Path, shown: &str, parallel: usize) -> Result<Re
             }
         }
     }
+    // Sessions are taken in plan order and no new one is started after a failure, so the
+    // error reported is the first in plan order, however the threads were scheduled.
     let next = Mutex::new(0usize);
-    let out: Mutex<Vec<(String, Result<Digest>)>> = Mutex::new(Vec::new());
+    let failed = std::sync::atomic::AtomicBool::new(false);
+    let out: Mutex<Vec<(usize, String, Result<Digest>)>> = Mutex::new(Vec::new());
     std::thread::scope(|s| {
         for _ in 0..parallel.max(1) {
             s.spawn(|| loop {
@@ -308,9 +311,15 @@ fn read_all(jobs: &[Job], dir: &Path, shown: &str, parallel: usize) -> Result<Re
                 let Some((name, job)) = sessions.get(i) else {
                     return;
                 };
+                if failed.load(std::sync::atomic::Ordering::SeqCst) {
+                    return;
+                }
                 let r = read_session(&dir.join(name), job, shown);
+                if r.is_err() {
+                    failed.store(true, std::sync::atomic::Ordering::SeqCst);
+                }
                 if let Ok(mut o) = out.lock() {
-                    o.push((name.clone(), r));
+                    o.push((i, name.clone(), r));
                 }
             });
         }
@@ -318,18 +327,17 @@ fn read_all(jobs: &[Job], dir: &Path, shown: &str, parallel: usize) -> Result<Re
     let mut list = out
         .into_inner()
         .map_err(|_| anyhow!("a session reader panicked"))?;
-    list.sort_by(|a, b| a.0.cmp(&b.0));
+    list.sort_by_key(|x| x.0);
     let mut digests = BTreeMap::new();
-    for (name, r) in list {
+    for (_, name, r) in list {
         digests.insert(name, r?);
     }
     Ok((digests, thetas))
 }
 
-/// Digests one session and checks that it was made as `job` says (seed, pilot, protocol).
+/// Digests one session, first checking that it was made as `job` says (seed, pilot, protocol).
 fn read_session(path: &Path, job: &Job, shown: &str) -> Result<Digest> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    let d = digest(&bytes).map_err(|e| anyhow!("{}: {e}", path.display()))?;
     let flag = |name: &str| {
         job.args.windows(2).find_map(|w| match (&w[0], &w[1]) {
             (Arg::Lit(f), Arg::Lit(v)) if f == name => Some(v.clone()),
@@ -341,16 +349,18 @@ fn read_session(path: &Path, job: &Job, shown: &str) -> Result<Digest> {
         ("pilot", Some(flag("--pilot").unwrap_or_else(|| "A".into()))),
         ("protocol", flag("--protocol")),
     ];
-    for (key, value) in want {
-        let Some(value) = value else { continue };
-        let found = d.metadata.get(key).map_or("(none)", String::as_str);
-        if found != value {
-            bail!(
-                "{}: made with {key} {found}, but the report's experiment has {key} {value}; remake it with\n  {}",
-                path.display(),
-                job.command(shown, CONFIG_DIR)
-            );
+    let check = |meta: &BTreeMap<String, String>| {
+        for (key, value) in &want {
+            let Some(value) = value else { continue };
+            let found = meta.get(*key).map_or("(none)", String::as_str);
+            if found != value {
+                return Err(format!(
+                    "made with {key} {found}, but the report's experiment has {key} {value}; remake it with\n  {}",
+                    job.command(shown, CONFIG_DIR)
+                ));
+            }
         }
-    }
-    Ok(d)
+        Ok(())
+    };
+    digest(&bytes, check).map_err(|e| anyhow!("{}: {e}", path.display()))
 }

@@ -133,15 +133,20 @@ impl Digest {
     }
 }
 
-/// Reads a complete session. Errors are the reader's (version, truncation, schema) or name
-/// what the session lacks.
-pub fn digest(bytes: &[u8]) -> Result<Digest, String> {
+/// Reads a complete session; `check` judges its `ccp` metadata before the records are read.
+/// Errors are the reader's (version, truncation, schema), `check`'s, or name what the session
+/// lacks.
+pub fn digest(
+    bytes: &[u8],
+    check: impl Fn(&BTreeMap<String, String>) -> Result<(), String>,
+) -> Result<Digest, String> {
     let summary = Summary::from_bytes(bytes).map_err(|e| e.to_string())?;
     let meta = summary
         .metadata
         .get(session::METADATA_NAME)
         .cloned()
         .unwrap_or_default();
+    check(&meta)?;
     let config_text = meta
         .get("config_ron")
         .ok_or("no run configuration in the session's metadata")?;
