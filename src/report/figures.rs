@@ -74,6 +74,19 @@ fn ranges(p: &Panel) -> ((f64, f64), (f64, f64)) {
     ((x0, x1), (y0 - pad, y1 + pad))
 }
 
+/// An axis label without needless decimals.
+fn tick(v: f64) -> String {
+    let s = if v.abs() >= 100.0 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.2}")
+    };
+    match s.contains('.') {
+        true => s.trim_end_matches('0').trim_end_matches('.').to_string(),
+        false => s,
+    }
+}
+
 fn draw_panel(area: &Area, p: &Panel) -> Result<(), String> {
     let ((x0, x1), (y0, y1)) = ranges(p);
     let mut builder = ChartBuilder::on(area);
@@ -88,6 +101,9 @@ fn draw_panel(area: &Area, p: &Panel) -> Result<(), String> {
             let mut chart = $chart;
             chart
                 .configure_mesh()
+                .y_labels(if p.log_y { 4 } else { 10 })
+                .x_label_formatter(&|v| tick(*v))
+                .y_label_formatter(&|v| tick(*v))
                 .x_desc(p.x_desc.as_str())
                 .y_desc(p.y_desc.as_str())
                 .label_style(("sans-serif", 13))

@@ -336,8 +336,11 @@ fn cycle<'a>(cycles: &'a [CycleTorque], c: u32, name: &str) -> Result<&'a CycleT
         .ok_or_else(|| format!("{name}: the session has no gait cycle {c}"))
 }
 
-/// Per seed: [c5 max, c5 mean, c9 max, c9 mean, steady max, steady mean], physical and eq (6).
-fn knee_numbers(j: &JointDigest, name: &str) -> Result<([f64; 6], [f64; 6]), String> {
+/// [c5 max, c5 mean, c9 max, c9 mean, steady max, steady mean] of one session.
+type Six = [f64; 6];
+
+/// Per seed: the [`Six`] of the physical torque and of the eq (6) value.
+fn knee_numbers(j: &JointDigest, name: &str) -> Result<(Six, Six), String> {
     let c5 = cycle(&j.cycles, TRANSITIONS[0], name)?;
     let c9 = cycle(&j.cycles, TRANSITIONS[1], name)?;
     let steady: Vec<&CycleTorque> = j
@@ -398,7 +401,7 @@ fn paper_cycles(t: [paper::Transition; 2]) -> PaperCycles {
 }
 
 fn table3(plan: &Plan, inputs: &Inputs) -> Result<Vec<TorqueRow>, String> {
-    let mut per: BTreeMap<&str, (Vec<[f64; 6]>, Vec<[f64; 6]>)> = BTreeMap::new();
+    let mut per: BTreeMap<&str, (Vec<Six>, Vec<Six>)> = BTreeMap::new();
     let mut rows = Vec::new();
     for c in &KNEE_CONTROLLERS {
         let (mut phys, mut eq6, mut stops) = (Vec::new(), Vec::new(), Vec::new());
