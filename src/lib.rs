@@ -18,6 +18,7 @@
 //! | [`can`] | Sec. III-B1 | CAN frames, E2E protection, the node protocol, field buses |
 //! | [`session`] | — | MCAP sessions: writer thread, reader, schemas |
 //! | [`rt`] | — | absolute deadlines, SCHED_FIFO, timing statistics of the wall-clock loop |
+//! | [`report`] | Sec. III | the paper's tables and figures from sessions |
 //!
 //! # Example: fit a primitive to one cycle and roll it out
 //!
@@ -56,6 +57,7 @@ pub mod learn;
 pub mod model;
 pub mod numeric;
 pub mod rt;
+pub mod report;
 pub mod session;
 pub mod sim;
 pub mod theta;
