@@ -35,6 +35,20 @@ pub fn sleep_until(t_ns: u64) {
     }
 }
 
+/// Sleeps until `spin_ns` before `t_ns`, then polls the clock until `t_ns`: the timer's
+/// wake-up latency (tens of µs on a virtual machine) is spent before the deadline instead of
+/// after it, at the price of a busy core for `spin_ns` per period (`run --rt`).
+pub fn wait_until(t_ns: u64, spin_ns: u64) {
+    if spin_ns > 0 {
+        sleep_until(t_ns.saturating_sub(spin_ns));
+        while now_ns() < t_ns {
+            std::hint::spin_loop();
+        }
+    } else {
+        sleep_until(t_ns);
+    }
+}
+
 /// What `--rt` obtained; each refusal is a warning for the operator.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct RtSetup {
@@ -260,5 +274,8 @@ mod tests {
         sleep_until(t0 + 2_000_000);
         assert!(now_ns() >= t0 + 2_000_000);
         sleep_until(t0); // in the past: returns at once
+        let t1 = now_ns();
+        wait_until(t1 + 1_000_000, 200_000);
+        assert!(now_ns() >= t1 + 1_000_000);
     }
 }

@@ -125,6 +125,9 @@ impl std::error::Error for SafeStateExit {}
 /// How long a signal's controlled stop ramps the torque down, ns (the issue: within 100 ms).
 const SHUTDOWN_RAMP_NS: u64 = 100_000_000;
 
+/// With `--rt`, the loop polls the clock for the last this-many ns before each deadline.
+const RT_SPIN_NS: u64 = 200_000;
+
 /// How long a field run holds the safe state after a fault before it stops, ns.
 const HOLD_SAFE_NS: u64 = 1_000_000_000;
 
@@ -490,6 +493,7 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
         json: writer.json_sink(),
         algorithm: learn_params.map(|p| p.algorithm),
         timing: wall.then(crate::rt::Timing::new),
+        spin_ns: if rt { RT_SPIN_NS } else { 0 },
     };
     // Ctrl-C and SIGTERM are counted by a thread of their own: the first starts the controlled
     // stop (a 100 ms ramp to zero torque), a second sends zero torque at once.
@@ -827,6 +831,8 @@ struct Loop<W: World> {
     wall: bool,
     /// The wall-clock loop's timing over the whole run.
     timing: Option<crate::rt::Timing>,
+    /// With `--rt`: how long before each deadline the loop stops sleeping and polls, ns.
+    spin_ns: u64,
 }
 
 impl<W: World> Loop<W> {
@@ -868,7 +874,7 @@ impl<W: World> Loop<W> {
             }
             let deadline = start + t_ns;
             if self.wall {
-                crate::rt::sleep_until(deadline);
+                crate::rt::wait_until(deadline, self.spin_ns);
             }
             let woke = if self.wall { crate::rt::now_ns() } else { 0 };
             for (j, l) in self.learners.iter().enumerate() {
