@@ -17,7 +17,8 @@
 //!   landing on the next heel strike) is dropped.
 //! - **Trajectory nMSE** = MSE(θ_e − θ_h) / Var(θ_h) over the whole run, θ_h the pilot's true
 //!   angle (`/pilot/truth`), θ_e the encoder.
-//! - **Safe state**: the session does not record it, but the latched safe state has a
+//! - **Safe state**: `/safety/event` records it (reason and time) in sessions that have the
+//!   channel; for older sessions it is inferred: the latched safe state has a
 //!   signature nothing else has: every joint is commanded exactly 0 N·m on every tick from the
 //!   stop to the end. The reason is read back from the joint's state at that tick and the
 //!   session's limits (angle or velocity; otherwise watchdog or emergency stop).
@@ -161,6 +162,7 @@ pub fn digest(
     let n = summary.joints.len();
     let mut acc: Vec<Accumulator> = (0..n).map(|_| Accumulator::default()).collect();
     let mut scan = SafeScan::default();
+    let mut event: Option<(u64, String)> = None;
     for item in session::records(bytes) {
         match item.map_err(|e| e.to_string())? {
             Decoded::Record(Record::JointState(s)) => {
@@ -177,6 +179,14 @@ pub fn digest(
                     }
                 }
             }
+            Decoded::Json { topic, value, .. } if topic == session::schema::SAFETY_EVENT_TOPIC => {
+                // The supervisor's own record of the safe state (sessions since /safety/event).
+                if value["kind"] != "signal" && event.is_none() {
+                    let t = value["t_ns"].as_u64().unwrap_or(0);
+                    let reason = value["reason"].as_str().unwrap_or("?").to_string();
+                    event = Some((t, reason));
+                }
+            }
             Decoded::Json { topic, value, .. } => {
                 let joint = value["joint"].as_str().unwrap_or("");
                 if let Some(j) = summary.joints.iter().position(|x| x == joint) {
@@ -186,9 +196,18 @@ pub fn digest(
             _ => {}
         }
     }
-    let safe_stop = scan
+    let inferred = scan
         .finish()
         .map(|states| safe_reason(&states, &summary.joints, &config));
+    // The logged event is the word of the supervisor; older sessions have only the inference.
+    let safe_stop = match (event, inferred) {
+        (Some((t_ns, reason)), inferred) => Some(SafeStop {
+            t_s: t_ns as f64 * 1e-9,
+            cycle: inferred.map_or(0, |i| i.cycle),
+            reason,
+        }),
+        (None, inferred) => inferred,
+    };
     let per_joint = acc.into_iter().map(Accumulator::finish).collect();
     Ok(Digest {
         metadata: meta,
