@@ -179,14 +179,17 @@ pub fn digest(
                     }
                 }
             }
-            Decoded::Json { topic, value, .. } if topic == session::schema::SAFETY_EVENT_TOPIC => {
-                // The supervisor's own record of the safe state (sessions since /safety/event).
-                if value["kind"] != "signal" && event.is_none() {
-                    let t = value["t_ns"].as_u64().unwrap_or(0);
-                    let reason = value["reason"].as_str().unwrap_or("?").to_string();
-                    event = Some((t, reason));
-                }
+            // The supervisor's own record of the safe state (sessions since /safety/event).
+            Decoded::Json { topic, value, .. }
+                if topic == session::schema::SAFETY_EVENT_TOPIC
+                    && value["kind"] != "signal"
+                    && event.is_none() =>
+            {
+                let t = value["t_ns"].as_u64().unwrap_or(0);
+                let reason = value["reason"].as_str().unwrap_or("?").to_string();
+                event = Some((t, reason));
             }
+            Decoded::Json { topic, .. } if topic == session::schema::SAFETY_EVENT_TOPIC => {}
             Decoded::Json { topic, value, .. } => {
                 let joint = value["joint"].as_str().unwrap_or("");
                 if let Some(j) = summary.joints.iter().position(|x| x == joint) {
