@@ -23,8 +23,30 @@
 //! with one kernel evaluation per step. The matrices are computed once per (Δt, τ) pair, so a
 //! fixed-rate step does no allocation and no matrix exponential, only a handful of
 //! multiply–adds and the N kernel activations.
+//!
+//! **After the cycle** (t > τ) the forcing term fades out linearly over [`FADE_OF_TAU`]·τ and is
+//! zero from then on, so the primitive settles at its goal like the point attractor it is.
+//! The paper is silent here, and it matters: with α_x = 2 the phase is still e⁻² ≈ 0.135 at
+//! t = τ, beyond the last kernel the normalised mixture is the last weight, so f = x·w_N keeps
+//! pushing at velocity level for several more tenths of a second. When a pilot's cycle lasts
+//! longer than the previous one (a change to slower walking), the reference then drifted far
+//! past the demonstration (measured on the exoskeleton: the knee reference at 100° while the
+//! pilot was at 5°), and the jump back at the heel strike drove the knee past its 20 rad/s
+//! limit.
 
 use super::{positive, Dmp, DmpError};
+
+/// After t = τ the forcing fades to zero over this fraction of τ.
+pub const FADE_OF_TAU: f64 = 0.2;
+
+/// The factor on the forcing term at time `t` of a primitive of period `tau`.
+fn gate(t: f64, tau: f64) -> f64 {
+    if t <= tau {
+        1.0
+    } else {
+        (1.0 - (t - tau) / (FADE_OF_TAU * tau)).max(0.0)
+    }
+}
 use nalgebra::SMatrix;
 
 /// The primitive's output at one instant.
@@ -178,7 +200,9 @@ impl Integrator {
         let uz = p.alpha_z * p.beta_z * self.dmp.goal_rad() + ez;
         let u0 = [self.f + ey, uz];
         let x1 = self.x * self.tr.decay;
+        let g1 = gate(self.t + dt, self.dmp.period_s());
         let (f1, df1) = self.dmp.forcing(x1);
+        let (f1, df1) = (f1 * g1, df1 * g1);
         let du = [f1 - self.f, 0.0];
         let a = mul(&self.tr.phi, [self.y, self.z]);
         let b = mul(&self.tr.gamma1, u0);
@@ -370,5 +394,41 @@ mod tests {
             it.step_coupled(0.2, 0.0);
         }
         assert!((it.state().y - 0.2).abs() < 1e-6, "{}", it.state().y);
+    }
+
+    #[test]
+    fn after_the_cycle_the_forcing_fades_and_the_primitive_settles_at_its_goal() {
+        use crate::dmp::{fit, FitOptions, Kernels, Solver};
+        // A knee-like cycle whose end is still moving fast: without the fade, f = x·w_N keeps
+        // driving y long after t = τ.
+        let t: Vec<f64> = (0..=50).map(|i| i as f64 / 50.0).collect();
+        let y: Vec<f64> = t
+            .iter()
+            .map(|t| 0.1 + 0.5 * (std::f64::consts::TAU * t).sin().powi(2) * (1.0 - t))
+            .collect();
+        let opts = FitOptions {
+            params: Default::default(),
+            kernels: Kernels::paper(25, 2.0).unwrap(),
+            solver: Solver::Ls,
+        };
+        let d = fit(&opts, &t, &y).unwrap();
+        let goal = d.goal_rad();
+        let mut it = Integrator::new(d, 0.001).unwrap();
+        let mut worst: f64 = 0.0;
+        for k in 1..=3000 {
+            let s = it.step();
+            if k > 1000 {
+                worst = worst.max((s.y - goal).abs());
+            }
+        }
+        assert!(
+            gate(1.0, 1.0) == 1.0 && (gate(1.1, 1.0) - 0.5).abs() < 1e-9 && gate(1.3, 1.0) == 0.0
+        );
+        assert!(worst < 0.1, "{worst} rad from the goal after the cycle");
+        assert!(
+            (it.state().y - goal).abs() < 0.005,
+            "settled: {}",
+            it.state().y
+        );
     }
 }
