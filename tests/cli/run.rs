@@ -281,8 +281,8 @@ fn a_model_without_a_knee_names_what_it_has() {
 #[test]
 fn ctrl_c_finalises_a_readable_session() {
     let wd = Workdir::new();
-    let child = wd
-        .command(&[
+    let (code, err) = wd.run_then_signal(
+        &[
             "run",
             "--clock",
             "wall",
@@ -290,19 +290,11 @@ fn ctrl_c_finalises_a_readable_session() {
             "paper-sine",
             "-o",
             "s.mcap",
-        ])
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
-    let status = std::process::Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let out = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(0), "{err}");
+        ],
+        "INT",
+        std::time::Duration::from_millis(1500),
+    );
+    assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("interrupted"), "{err}");
     let v = validate(&wd, "s.mcap");
     assert_eq!(

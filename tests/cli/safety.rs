@@ -163,8 +163,8 @@ fn one_safe_state_for_the_whole_exoskeleton() {
 #[test]
 fn a_signal_ramps_the_torque_to_zero_within_100_ms_and_ends_with_a_zero_command() {
     let wd = Workdir::new();
-    let child = wd
-        .command(&[
+    let (code, err) = wd.run_then_signal(
+        &[
             "run",
             "--clock",
             "wall",
@@ -173,19 +173,11 @@ fn a_signal_ramps_the_torque_to_zero_within_100_ms_and_ends_with_a_zero_command(
             "--log-can",
             "-o",
             "s.mcap",
-        ])
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
-    let status = std::process::Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let out = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(0), "{err}");
+        ],
+        "TERM",
+        std::time::Duration::from_millis(1500),
+    );
+    assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("timing:"), "{err}");
     let v = validate(&wd, "s.mcap");
     assert!(v["channels"]["/rt/timing"].as_u64().unwrap() >= 1, "{v}");

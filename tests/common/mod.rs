@@ -128,6 +128,32 @@ impl Workdir {
         c
     }
 
+    /// Starts `ccp args…`, sends it `signal` (`INT`, `TERM`) after `after`, and waits for it:
+    /// its exit code and standard error.
+    pub fn run_then_signal(
+        &self,
+        args: &[&str],
+        signal: &str,
+        after: std::time::Duration,
+    ) -> (Option<i32>, String) {
+        let child = self
+            .command(args)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(after);
+        let status = Command::new("kill")
+            .args([format!("-{signal}"), child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let out = child.wait_with_output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    }
+
     /// Runs `ccp args…` with empty standard input.
     pub fn run(&self, args: &[&str]) -> Run {
         self.run_stdin(args, b"")
