@@ -4,33 +4,25 @@
 //! ρ = 50 steps — against the 1 ms control period; (3) one replay roll-out over 10 recorded
 //! cycles (`learn-ccp --mode replay` runs K + 1 of them per iteration).
 
-use ccp::can::protocol::Foot;
 use ccp::control::lowlevel::LowLevelParams;
 use ccp::control::primitive::{Kind, Motion, MotionParams, Theta};
-use ccp::control::runner::{Controller, JointSetup};
+use ccp::control::runner::Controller;
 use ccp::control::safety::SafetyParams;
-use ccp::dmp::{self, FitOptions, Kernels, Solver};
 use ccp::learn::pi2::{Algorithm, Rollout};
 use ccp::learn::schedule::{apply_update, CostSample, LearnParams, Learner};
 use ccp::sim::bus::SimKneeBus;
-use ccp::sim::knee::{KneeParams, KneePlant};
-use ccp::sim::pilot::{Layout, Pilot, Protocol};
+use ccp::sim::knee::KneeParams;
+use ccp::sim::pilot::Protocol;
 use ccp::sim::sensors::SensorParams;
 use criterion::{criterion_group, criterion_main, Criterion};
 
-/// A 25-kernel primitive fitted to one sine-shaped cycle of `period` seconds.
+mod common;
+
+/// A 25-kernel primitive fitted to one knee-like sine cycle (5° to 60°) of `period` seconds.
 fn sine_model(period: f64) -> ccp::dmp::Dmp {
-    let t: Vec<f64> = (0..=50).map(|i| period * i as f64 / 50.0).collect();
-    let y: Vec<f64> = t
-        .iter()
-        .map(|t| (5.0 + 27.5 * (1.0 - (std::f64::consts::TAU * t / period).cos())).to_radians())
-        .collect();
-    let opts = FitOptions {
-        params: Default::default(),
-        kernels: Kernels::paper(25, 2.0).unwrap(),
-        solver: Solver::Ls,
-    };
-    dmp::fit(&opts, &t, &y).unwrap()
+    common::cycle_model(period, |p| {
+        (5.0 + 27.5 * (1.0 - (std::f64::consts::TAU * p).cos())).to_radians()
+    })
 }
 
 /// The shipped learning set-up (data/config/knee-learn.ron) as library values.
@@ -53,17 +45,7 @@ fn controller(protocol: Protocol, theta: Theta) -> Controller<SimKneeBus> {
         ..MotionParams::default()
     };
     let motion = Motion::new(Kind::Ccp(theta), sine_model(1.1), motion).unwrap();
-    let pilot = Pilot::new(protocol, Layout::Knee).unwrap();
-    let plant = KneePlant::new(KneeParams::default(), pilot.sample(0.0).angle[0]);
-    let bus = SimKneeBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 1);
-    let setup = JointSetup {
-        name: "knee".into(),
-        motion,
-        low_level: LowLevelParams::default(),
-        safety: SafetyParams::default(),
-        foot: Foot::Left,
-    };
-    Controller::new(bus, vec![setup]).unwrap()
+    common::knee_controller(protocol, motion)
 }
 
 /// What `run --learn` does per tick, without the session.

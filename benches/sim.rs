@@ -9,13 +9,13 @@ use ccp::control::lowlevel::LowLevelParams;
 use ccp::control::primitive::{Kind, Motion, MotionParams, Theta};
 use ccp::control::runner::{Controller, JointSetup};
 use ccp::control::safety::SafetyParams;
-use ccp::dmp::{self, FitOptions, Kernels, Solver};
 use ccp::session::{self, Header, Record, SessionWriter, WriterOptions};
 use ccp::sim::bus::SimKneeBus;
-use ccp::sim::knee::{KneeParams, KneePlant};
 use ccp::sim::pilot::{Layout, Pilot, Protocol};
 use ccp::sim::sensors::SensorParams;
 use criterion::{criterion_group, criterion_main, Criterion};
+
+mod common;
 
 /// The hand-set Θ of the benchmarks.
 const THETA: Theta = Theta {
@@ -27,33 +27,12 @@ const THETA: Theta = Theta {
 
 /// A 25-kernel primitive fitted to one sine-shaped cycle of `period` seconds.
 fn sine_model(period: f64) -> ccp::dmp::Dmp {
-    let t: Vec<f64> = (0..=50).map(|i| period * i as f64 / 50.0).collect();
-    let y: Vec<f64> = t
-        .iter()
-        .map(|t| 0.5 - 0.45 * (std::f64::consts::TAU * t / period).cos())
-        .collect();
-    let opts = FitOptions {
-        params: Default::default(),
-        kernels: Kernels::paper(25, 2.0).unwrap(),
-        solver: Solver::Ls,
-    };
-    dmp::fit(&opts, &t, &y).unwrap()
+    common::cycle_model(period, |p| 0.5 - 0.45 * (std::f64::consts::TAU * p).cos())
 }
 
 fn controller() -> Controller<SimKneeBus> {
-    let (model, theta) = (sine_model(1.1), THETA);
-    let motion = Motion::new(Kind::Ccp(theta), model, MotionParams::default()).unwrap();
-    let pilot = Pilot::new(Protocol::learning(1, 200), Layout::Knee).unwrap();
-    let plant = KneePlant::new(KneeParams::default(), pilot.sample(0.0).angle[0]);
-    let bus = SimKneeBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 1);
-    let setup = JointSetup {
-        name: "knee".into(),
-        motion,
-        low_level: LowLevelParams::default(),
-        safety: SafetyParams::default(),
-        foot: Foot::Left,
-    };
-    Controller::new(bus, vec![setup]).unwrap()
+    let motion = Motion::new(Kind::Ccp(THETA), sine_model(1.1), MotionParams::default()).unwrap();
+    common::knee_controller(Protocol::learning(1, 200), motion)
 }
 
 fn one_second(
