@@ -406,6 +406,67 @@ fn run_against_sim_nodes_across_processes_misses_no_state_frame() {
 }
 
 #[test]
+fn a_node_falling_silent_in_another_process_trips_the_controllers_watchdog() {
+    let _t = timing();
+    let wd = Workdir::new();
+    wd.write("relaxed.ron", RELAXED);
+    // The nodes' process stops sending states 1 s into the run, for 1 s: longer than the
+    // relaxed 0.5 s watchdog.
+    wd.write(
+        "silent.ron",
+        "(faults: [(at_s: 1.0, fault: Silence(joint: 0, duration_s: 1.0))])",
+    );
+    let pair = PtyPair::new();
+    let mut nodes = wd
+        .command(&[
+            "sim-nodes",
+            "--bus",
+            &PtyPair::spec(&pair.b),
+            "--config",
+            "silent.ron",
+            "--duration",
+            "4",
+            "--wait",
+            "20",
+        ])
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn sim-nodes");
+    let mut nodes_err = Lines::new(nodes.stderr.take().unwrap());
+    assert!(
+        nodes_err
+            .wait_for("waiting for the controller", Duration::from_secs(20))
+            .is_some(),
+        "sim-nodes did not start:\n{}",
+        nodes_err.seen.join("\n")
+    );
+    let run = wd.run(&[
+        "run",
+        "--bus",
+        &PtyPair::spec(&pair.a),
+        "--clock",
+        "wall",
+        "--duration",
+        "3",
+        "--config",
+        "relaxed.ron",
+        "-o",
+        "s.mcap",
+    ]);
+    let _ = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
+    assert_eq!(run.code(), Some(1), "{}", run.stderr());
+    assert!(
+        run.stderr()
+            .contains("no valid state frame within the watchdog timeout"),
+        "{}",
+        run.stderr()
+    );
+    let v = validate(&wd, "s.mcap");
+    assert_eq!(v["channels"]["/safety/event"], 1, "{v}");
+}
+
+#[test]
 fn sim_nodes_give_up_when_no_controller_speaks() {
     let _t = timing();
     let wd = Workdir::new();

@@ -37,7 +37,9 @@ pub struct Args {
     #[arg(long, default_value = "knee", value_name = "knee|hualex")]
     pub plant: String,
     /// Run configuration (RON, `kind: "run_config"`) for the plant, sensor and pilot
-    /// parameters; its bus and controller are not used. Flags override it.
+    /// parameters, and `faults` to inject into the nodes (`sim::faults`: a controller's
+    /// supervisor tested across processes); its bus and controller are not used. Flags
+    /// override it.
     #[arg(long, value_name = "RUN.ron")]
     pub config: Option<PathBuf>,
     /// Pilot A, B or C.
@@ -91,10 +93,10 @@ pub fn run(args: &Args) -> Result<()> {
     let (start, sensors, seed) = (pilot.sample(0.0), &config.sensors, config.seed);
     if hualex {
         let plant = HualexPlant::new(config.hualex, &body, &start);
-        node.serve(SimBus::new(plant, pilot, sensors, dt_ns, seed))
+        node.serve(SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(&config.faults))
     } else {
         let plant = KneePlant::new(config.knee, start.angle[0]);
-        node.serve(SimBus::new(plant, pilot, sensors, dt_ns, seed))
+        node.serve(SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(&config.faults))
     }
 }
 
