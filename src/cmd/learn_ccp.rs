@@ -79,13 +79,7 @@ pub fn run(args: &Args) -> Result<()> {
         "replay" => return replay(args),
         other => bail!("--mode: unknown mode `{other}` (expected update or replay)"),
     }
-    let inputs: Vec<&std::path::Path> = args
-        .sessions
-        .iter()
-        .chain(&args.params)
-        .map(PathBuf::as_path)
-        .collect();
-    let output = Output::create(args.output.as_deref(), &inputs)?;
+    let output = output(args)?;
     let mut params: Option<LearnParams> = None;
     let mut noisy: BTreeMap<String, Vec<Logged>> = BTreeMap::new();
     let mut sources = Vec::new();
@@ -162,10 +156,7 @@ pub fn run(args: &Args) -> Result<()> {
         );
         eprintln!("{joint}: Θ {theta:?} → {next:?} from {k} roll-outs");
     }
-    let alg = match p.algorithm {
-        Algorithm::Pi2 => "pi2",
-        Algorithm::PiBB => "pibb",
-    };
+    let alg = p.algorithm.name();
     let file = ParamsFile {
         format_version: crate::theta::FORMAT_VERSION,
         kind: crate::theta::KIND.into(),
@@ -184,26 +175,29 @@ pub fn run(args: &Args) -> Result<()> {
     output.commit(file.to_ron().as_bytes())
 }
 
-/// The update rule named by `--algorithm`, if any.
-fn algorithm(args: &Args) -> Result<Option<Algorithm>> {
-    Ok(match args.algorithm.as_deref() {
-        None => None,
-        Some("pi2") => Some(Algorithm::Pi2),
-        Some("pibb") => Some(Algorithm::PiBB),
-        Some(other) => bail!("--algorithm: unknown update rule `{other}` (expected pi2, pibb)"),
-    })
-}
-
-/// `--mode replay`: a whole learning run over the recorded pilot motion.
-fn replay(args: &Args) -> Result<()> {
-    use crate::learn::replay::{learn, recorded_cycles, World};
+/// The Θ file being written, refused if it names one of the inputs.
+fn output(args: &Args) -> Result<Output> {
     let inputs: Vec<&std::path::Path> = args
         .sessions
         .iter()
         .chain(&args.params)
         .map(PathBuf::as_path)
         .collect();
-    let output = Output::create(args.output.as_deref(), &inputs)?;
+    Output::create(args.output.as_deref(), &inputs)
+}
+
+/// The update rule named by `--algorithm`, if any.
+fn algorithm(args: &Args) -> Result<Option<Algorithm>> {
+    args.algorithm
+        .as_deref()
+        .map(|a| Algorithm::parse(a).map_err(|e| anyhow!("--algorithm: {e}")))
+        .transpose()
+}
+
+/// `--mode replay`: a whole learning run over the recorded pilot motion.
+fn replay(args: &Args) -> Result<()> {
+    use crate::learn::replay::{learn, recorded_cycles, World};
+    let output = output(args)?;
     let mut cycles = Vec::new();
     let mut first: Option<(RunConfig, crate::dmp::Dmp)> = None;
     let mut sources = Vec::new();
@@ -351,10 +345,7 @@ fn replay(args: &Args) -> Result<()> {
         "knee: best Θ = {:?} (iteration {}), R {:.1} → {:.1}",
         best.theta, best.iteration, its[0].eval.total, best.eval.total
     );
-    let alg = match p.algorithm {
-        Algorithm::Pi2 => "pi2",
-        Algorithm::PiBB => "pibb",
-    };
+    let alg = p.algorithm.name();
     let mut joints = BTreeMap::new();
     let b = best.theta;
     joints.insert(

@@ -665,11 +665,7 @@ fn configuration(args: &Args) -> Result<RunConfig> {
         if !args.learn && !args.explore {
             bail!("--algorithm chooses the update rule of --learn; add --learn");
         }
-        c.learning.algorithm = match a.as_str() {
-            "pi2" => Algorithm::Pi2,
-            "pibb" => Algorithm::PiBB,
-            other => bail!("--algorithm: unknown update rule `{other}` (expected pi2, pibb)"),
-        };
+        c.learning.algorithm = Algorithm::parse(a).map_err(|e| anyhow!("--algorithm: {e}"))?;
     }
     c.motion.dt_s = 1.0 / c.rate_hz;
     c.validate().map_err(|e| match &args.config {
@@ -969,10 +965,7 @@ impl<W: World> Loop<W> {
                     let _ = self.json.log(schema::CCP_ROLLOUT_TOPIC, r.t_ns, v);
                 }
                 if let Some(u) = upd {
-                    let alg = match self.algorithm {
-                        Some(Algorithm::PiBB) => "pibb",
-                        _ => "pi2",
-                    };
+                    let alg = self.algorithm.unwrap_or(Algorithm::Pi2).name();
                     let v = serde_json::json!({
                         "t_ns": r.t_ns, "joint": name, "iteration": u.iteration, "algorithm": alg,
                         "theta_before": u.before, "theta_after": u.after,
@@ -1025,10 +1018,7 @@ impl<W: World> Loop<W> {
             joints.insert(name.clone(), l.theta());
             history.insert(name, l.evaluations().to_vec());
         }
-        let alg = match self.algorithm {
-            Some(Algorithm::PiBB) => "pibb",
-            _ => "pi2",
-        };
+        let alg = self.algorithm.unwrap_or(Algorithm::Pi2).name();
         ParamsFile {
             format_version: crate::theta::FORMAT_VERSION,
             kind: crate::theta::KIND.into(),

@@ -59,6 +59,27 @@ pub enum Algorithm {
     PiBB,
 }
 
+impl Algorithm {
+    /// Its name on the command line and in files (`pi2`, `pibb`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::Pi2 => "pi2",
+            Algorithm::PiBB => "pibb",
+        }
+    }
+
+    /// The update rule called `name`.
+    pub fn parse(name: &str) -> Result<Self, String> {
+        match name {
+            "pi2" => Ok(Algorithm::Pi2),
+            "pibb" => Ok(Algorithm::PiBB),
+            other => Err(format!(
+                "unknown update rule `{other}` (expected pi2, pibb)"
+            )),
+        }
+    }
+}
+
 /// Settings of the update (Table II defaults).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -5,7 +5,6 @@ use super::paper::{Parameter, TABLE2};
 use super::plan::Plan;
 use super::results::{Inputs, ParameterRow};
 use crate::control::primitive::{BETA1, BETA2};
-use crate::learn::pi2::Algorithm;
 
 /// The rows, in the paper's order, then the learning set-up the paper does not tabulate.
 pub fn rows(plan: &Plan, inputs: &Inputs) -> Result<Vec<ParameterRow>, String> {
@@ -57,10 +56,7 @@ pub fn rows(plan: &Plan, inputs: &Inputs) -> Result<Vec<ParameterRow>, String> {
         .zip(ours)
         .map(|(p, (value, note))| row(p, value, note))
         .collect();
-    let alg = match learning.algorithm {
-        Algorithm::Pi2 => "pi2",
-        Algorithm::PiBB => "pibb",
-    };
+    let alg = learning.algorithm.name();
     rows.push(row(
         &Parameter { symbol: "update rule", value: "PI² (Table I)", meaning: "the learning algorithm" },
         alg.to_string(),
