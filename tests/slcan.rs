@@ -310,34 +310,43 @@ fn received_state_counters(session: &std::path::Path) -> Vec<u8> {
         .collect()
 }
 
+/// Starts `ccp sim-nodes` on the pair's end b for 4 s with `extra` arguments and waits until
+/// it listens for the controller.
+fn start_sim_nodes(wd: &Workdir, pair: &PtyPair, extra: &[&str]) -> (Child, Lines) {
+    let bus = PtyPair::spec(&pair.b);
+    let mut args = vec![
+        "sim-nodes",
+        "--bus",
+        &bus,
+        "--duration",
+        "4",
+        "--wait",
+        "20",
+    ];
+    args.extend_from_slice(extra);
+    let mut nodes = wd
+        .command(&args)
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn sim-nodes");
+    let mut err = Lines::new(nodes.stderr.take().unwrap());
+    assert!(
+        err.wait_for("waiting for the controller", Duration::from_secs(20))
+            .is_some(),
+        "sim-nodes did not start:\n{}",
+        err.seen.join("\n")
+    );
+    (nodes, err)
+}
+
 #[test]
 fn run_against_sim_nodes_across_processes_misses_no_state_frame() {
     let _t = timing();
     let wd = Workdir::new();
     wd.write("relaxed.ron", RELAXED);
     let pair = PtyPair::new();
-    let mut nodes = wd
-        .command(&[
-            "sim-nodes",
-            "--bus",
-            &PtyPair::spec(&pair.b),
-            "--duration",
-            "4",
-            "--wait",
-            "20",
-        ])
-        .stdin(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn sim-nodes");
-    let mut nodes_err = Lines::new(nodes.stderr.take().unwrap());
-    assert!(
-        nodes_err
-            .wait_for("waiting for the controller", Duration::from_secs(20))
-            .is_some(),
-        "sim-nodes did not start:\n{}",
-        nodes_err.seen.join("\n")
-    );
+    let (mut nodes, mut nodes_err) = start_sim_nodes(&wd, &pair, &[]);
     let run = wd
         .run(&[
             "run",
@@ -417,30 +426,7 @@ fn a_node_falling_silent_in_another_process_trips_the_controllers_watchdog() {
         "(faults: [(at_s: 1.0, fault: Silence(joint: 0, duration_s: 1.0))])",
     );
     let pair = PtyPair::new();
-    let mut nodes = wd
-        .command(&[
-            "sim-nodes",
-            "--bus",
-            &PtyPair::spec(&pair.b),
-            "--config",
-            "silent.ron",
-            "--duration",
-            "4",
-            "--wait",
-            "20",
-        ])
-        .stdin(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn sim-nodes");
-    let mut nodes_err = Lines::new(nodes.stderr.take().unwrap());
-    assert!(
-        nodes_err
-            .wait_for("waiting for the controller", Duration::from_secs(20))
-            .is_some(),
-        "sim-nodes did not start:\n{}",
-        nodes_err.seen.join("\n")
-    );
+    let (mut nodes, _) = start_sim_nodes(&wd, &pair, &["--config", "silent.ron"]);
     let run = wd.run(&[
         "run",
         "--bus",
