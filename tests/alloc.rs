@@ -91,12 +91,19 @@ fn a_control_tick_over_the_simulated_bus_does_not_allocate() {
     for k in 0..10 {
         c.tick(k * 1_000_000);
     }
-    // Ticks 10 ms to 1.09 s lie inside the first gait cycle (no heel strike, so no refit).
+    // 12 s of paper-sine from 10 ms: every heel strike refits the primitive (recursive least
+    // squares, a spline through the cycle, a Cholesky solve), the pattern changes at cycles 5
+    // and 9 make cycles longer and shorter, and none of it allocates.
     let before = count();
-    for k in 10..1090 {
+    for k in 10..12_000 {
         c.tick(k * 1_000_000);
     }
-    assert_eq!(count() - before, 0, "allocations in 1080 control ticks");
+    assert_eq!(count() - before, 0, "allocations in 11 990 control ticks");
+    assert!(
+        c.motion(0).refits() >= 8,
+        "refits: {}",
+        c.motion(0).refits()
+    );
 }
 
 #[test]
@@ -157,8 +164,8 @@ fn a_four_joint_tick_over_the_simulated_exoskeleton_does_not_allocate() {
     for k in 0..10 {
         c.tick(k * 1_000_000);
     }
-    // Until the right heel strike at half a cycle no joint refits.
-    let end = (0.45 * period * 1000.0) as u64;
+    // Three gait cycles: both legs' heel strikes refit their joints' primitives.
+    let end = (3.0 * period * 1000.0) as u64;
     let before = count();
     for k in 10..end {
         c.tick(k * 1_000_000);
@@ -169,4 +176,6 @@ fn a_four_joint_tick_over_the_simulated_exoskeleton_does_not_allocate() {
         "allocations in {} four-joint ticks",
         end - 10
     );
+    let refits: u32 = (0..4).map(|j| c.motion(j).refits()).sum();
+    assert!(refits >= 4, "refits: {refits}");
 }

@@ -190,6 +190,8 @@ pub struct Motion {
     kind: Kind,
     params: MotionParams,
     integrator: Integrator,
+    /// The primitive of the next cycle is assembled here at a heel strike, then swapped in.
+    spare: Dmp,
     rls: Rls,
     cycle_t: Vec<f64>,
     cycle_y: Vec<f64>,
@@ -207,15 +209,17 @@ pub struct Motion {
 impl Motion {
     /// A motion hierarchy starting from `model`.
     pub fn new(kind: Kind, model: Dmp, params: MotionParams) -> Result<Self, DmpError> {
-        let rls = Rls::new(
+        let mut rls = Rls::new(
             model.params(),
             model.kernels().clone(),
             params.refit_forgetting,
         )?;
         let cap = (params.max_cycle_s / params.dt_s).ceil() as usize + 2;
+        rls.reserve(cap);
         Ok(Self {
             kind,
             params,
+            spare: model.clone(),
             integrator: Integrator::new(model, params.dt_s)?,
             rls,
             cycle_t: Vec::with_capacity(cap),
@@ -356,17 +360,21 @@ impl Motion {
         let refit = !matches!(self.kind, Kind::Feedback)
             && period >= self.params.min_cycle_s
             && self.cycle_t.len() >= self.rls_min_samples();
+        // The next primitive is built in `spare` and swapped in: no allocation in the tick.
         if refit {
             self.rls.update_cycle(&self.cycle_t, &self.cycle_y)?;
-            if let Some(d) = self.rls.dmp() {
-                let d = d?.with_start_goal(here, here)?;
-                self.integrator = Integrator::new(d, self.params.dt_s)?;
+            if self.rls.write_into(&mut self.spare)? {
+                let tau = self.spare.period_s();
+                self.spare.set_start_goal_period(here, here, tau)?;
+                self.integrator.swap_dmp(&mut self.spare);
                 self.refits += 1;
             }
         } else if !matches!(self.kind, Kind::Feedback) {
             let g = self.integrator.dmp().goal_rad();
-            let d = self.integrator.dmp().clone().with_start_goal(here, g)?;
-            self.integrator = Integrator::new(d, self.params.dt_s)?;
+            self.spare.copy_from(self.integrator.dmp());
+            let tau = self.spare.period_s();
+            self.spare.set_start_goal_period(here, g, tau)?;
+            self.integrator.swap_dmp(&mut self.spare);
         }
         self.cycle_t.clear();
         self.cycle_y.clear();

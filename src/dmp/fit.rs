@@ -65,7 +65,7 @@ pub struct FitOptions {
 }
 
 /// A demonstrated cycle resampled for fitting: phase and forcing target on a uniform grid.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct ForcingTargets {
     /// Phase x at each grid point.
     pub phase: Vec<f64>,
@@ -87,8 +87,22 @@ impl ForcingTargets {
         times_s: &[f64],
         y_rad: &[f64],
     ) -> Result<Self, DmpError> {
+        let mut targets = Self::default();
+        targets.refill(params, &mut CubicSpline::default(), times_s, y_rad)?;
+        Ok(targets)
+    }
+
+    /// [`ForcingTargets::from_cycle`] into these buffers, with `spline` as the spline's
+    /// workspace: no allocation once the buffers have grown to the grid and the longest cycle.
+    pub fn refill(
+        &mut self,
+        params: &DmpParams,
+        spline: &mut CubicSpline,
+        times_s: &[f64],
+        y_rad: &[f64],
+    ) -> Result<(), DmpError> {
         params.validate()?;
-        let spline = CubicSpline::not_a_knot(times_s, y_rad).map_err(|e| match e {
+        spline.refit(times_s, y_rad).map_err(|e| match e {
             crate::numeric::spline::SplineError::TooFewSamples(n) => DmpError::TooFewSamples {
                 samples: n,
                 kernels: 2,
@@ -107,8 +121,8 @@ impl ForcingTargets {
         let g0 = (1.0 - e) / a;
         let g1 = g0 - (1.0 - e * (1.0 + a * h)) / (a * a * h);
         let drive = |y: f64| a * params.beta_z * (goal - y);
-        let mut phase = Vec::with_capacity(m + 1);
-        let mut target = Vec::with_capacity(m + 1);
+        self.phase.clear();
+        self.target.clear();
         let mut z = 0.0;
         let mut prev_v = drive(start);
         for k in 0..=m {
@@ -119,16 +133,13 @@ impl ForcingTargets {
                 z = e * z + g0 * prev_v + g1 * (v - prev_v);
                 prev_v = v;
             }
-            phase.push((-params.alpha_x * t / tau).exp());
-            target.push(tau * dy - z);
+            // exp(−α_x t/τ) with t/τ = k/M formed exactly: every cycle has the same grid phases.
+            self.phase
+                .push((-params.alpha_x * (k as f64 / m as f64)).exp());
+            self.target.push(tau * dy - z);
         }
-        Ok(Self {
-            phase,
-            target,
-            start_rad: start,
-            goal_rad: goal,
-            period_s: tau,
-        })
+        (self.start_rad, self.goal_rad, self.period_s) = (start, goal, tau);
+        Ok(())
     }
 }
 
@@ -254,20 +265,99 @@ pub struct Rls {
     last: Option<(f64, f64, f64)>,
     cycles: usize,
     memo: FeatureMemo,
+    work: RlsWork,
 }
 
-/// The features of the last cycle's fit-grid phases, by grid index. The grid phases
-/// exp(−α_x kh/τ), h = τ/M, are the same for every cycle up to the rounding of kh/τ, so most of
-/// a new cycle's phases are bit for bit the previous one's: their features (a pure function of
-/// the phase) are reused instead of re-evaluating every kernel, and only the others recomputed.
+/// The buffers of an update, kept between cycles so that an update allocates nothing once
+/// they have grown to the longest cycle (a controller refits at every heel strike, inside its
+/// control tick).
+#[derive(Debug, Clone)]
+struct RlsWork {
+    spline: CubicSpline,
+    targets: ForcingTargets,
+    info: DMatrix<f64>,
+    rhs: DVector<f64>,
+    factor: DMatrix<f64>,
+    w: DVector<f64>,
+}
+
+impl RlsWork {
+    fn new(n: usize) -> Self {
+        Self {
+            spline: CubicSpline::default(),
+            targets: ForcingTargets::default(),
+            info: DMatrix::zeros(n, n),
+            rhs: DVector::zeros(n),
+            factor: DMatrix::zeros(n, n),
+            w: DVector::zeros(n),
+        }
+    }
+}
+
+/// Solves (A + δI) w = b by a Cholesky factorisation in `factor` (lower triangle), for a
+/// symmetric A; false when A + δI is not positive definite. In place, allocation-free.
+fn cholesky_solve(
+    a: &DMatrix<f64>,
+    delta: f64,
+    b: &DVector<f64>,
+    factor: &mut DMatrix<f64>,
+    w: &mut DVector<f64>,
+) -> bool {
+    let n = a.nrows();
+    for j in 0..n {
+        let mut d = a[(j, j)] + delta;
+        for k in 0..j {
+            d -= factor[(j, k)] * factor[(j, k)];
+        }
+        if !(d > 0.0) {
+            return false;
+        }
+        let d = d.sqrt();
+        factor[(j, j)] = d;
+        for i in j + 1..n {
+            let mut v = a[(i, j)];
+            for k in 0..j {
+                v -= factor[(i, k)] * factor[(j, k)];
+            }
+            factor[(i, j)] = v / d;
+        }
+    }
+    // L y = b, then Lᵀ w = y.
+    for i in 0..n {
+        let mut v = b[i];
+        for k in 0..i {
+            v -= factor[(i, k)] * w[k];
+        }
+        w[i] = v / factor[(i, i)];
+    }
+    for i in (0..n).rev() {
+        let mut v = w[i];
+        for k in i + 1..n {
+            v -= factor[(k, i)] * w[k];
+        }
+        w[i] = v / factor[(i, i)];
+    }
+    true
+}
+
+/// The features of the fit-grid phases, by grid index, and their Gram matrix Σ_k φ_k φ_kᵀ.
+/// The grid phases exp(−α_x k/M) are the same for every cycle (the grid is uniform in t/τ), so
+/// their features (a pure function of the phase) are computed once, and so is the Gram matrix,
+/// the whole information that a cycle adds: an update only forms Σ_k f_k φ_k. Each row is
+/// checked against its phase bit for bit, and the Gram matrix rebuilt whenever a row changed,
+/// so the result is exactly that of accumulating every cycle's φ φᵀ.
 #[derive(Debug, Clone, Default)]
 struct FeatureMemo {
     phase: Vec<f64>,
     features: Vec<f64>,
+    /// The upper triangle of Σ_k φ_k φ_kᵀ over the rows 0..`gram_rows`, mirrored.
+    gram: Option<DMatrix<f64>>,
+    gram_rows: usize,
 }
 
 impl FeatureMemo {
-    /// The truncated features at grid point `k`, phase `x`.
+    /// The truncated features at grid point `k`, phase `x`; a recomputed row invalidates the
+    /// Gram matrix.
     fn row(&mut self, kernels: &Kernels, k: usize, x: f64) -> &[f64] {
         let n = kernels.len();
         if self.phase.len() <= k {
@@ -278,8 +368,26 @@ impl FeatureMemo {
         if self.phase[k].to_bits() != x.to_bits() {
             kernels.features_truncated(x, row);
             self.phase[k] = x;
+            self.gram_rows = 0;
         }
         row
+    }
+
+    /// Σ_k φ_k φ_kᵀ over the rows 0..`rows` (after [`FeatureMemo::row`] for each of them),
+    /// into `out`; rebuilt only when a row changed since the last call.
+    fn gram(&mut self, n: usize, rows: usize, out: &mut DMatrix<f64>) {
+        if self.gram_rows != rows || self.gram.is_none() {
+            let g = self.gram.get_or_insert_with(|| DMatrix::zeros(n, n));
+            g.fill(0.0);
+            for k in 0..rows {
+                upper_rank_one(g, &self.features[k * n..(k + 1) * n]);
+            }
+            mirror_upper(g);
+            self.gram_rows = rows;
+        }
+        if let Some(g) = &self.gram {
+            out.copy_from(g);
+        }
     }
 }
 
@@ -333,31 +441,58 @@ impl Rls {
             last: None,
             cycles: 0,
             memo: FeatureMemo::default(),
+            work: RlsWork::new(n),
         })
     }
 
-    /// Feeds one observed cycle; start, goal and period follow the latest cycle.
-    pub fn update_cycle(&mut self, times_s: &[f64], y_rad: &[f64]) -> Result<(), DmpError> {
-        let t = ForcingTargets::from_cycle(&self.params, times_s, y_rad)?;
+    /// Grows every buffer for cycles of up to `samples` samples, so that
+    /// [`Rls::update_cycle`] on such cycles allocates nothing, not even the first time.
+    pub fn reserve(&mut self, samples: usize) {
+        let work = &mut self.work;
+        work.spline.reserve(samples);
+        for v in [&mut work.targets.phase, &mut work.targets.target] {
+            v.reserve(FIT_GRID_STEPS + 1);
+        }
         let n = self.kernels.len();
-        let mut info = &self.info * self.forgetting;
-        let mut rhs = &self.rhs * self.forgetting;
+        let m = &mut self.memo;
+        if m.phase.len() < FIT_GRID_STEPS + 1 {
+            m.phase.resize(FIT_GRID_STEPS + 1, f64::NAN);
+            m.features.resize((FIT_GRID_STEPS + 1) * n, 0.0);
+        }
+        m.gram.get_or_insert_with(|| DMatrix::zeros(n, n));
+    }
+
+    /// Feeds one observed cycle; start, goal and period follow the latest cycle. Allocates
+    /// nothing once its buffers have grown to the longest cycle; on an error the fit is left
+    /// as it was.
+    pub fn update_cycle(&mut self, times_s: &[f64], y_rad: &[f64]) -> Result<(), DmpError> {
+        let work = &mut self.work;
+        work.targets
+            .refill(&self.params, &mut work.spline, times_s, y_rad)?;
+        let n = self.kernels.len();
+        let t = &work.targets;
+        let (info, rhs) = (&mut work.info, &mut work.rhs);
+        info.copy_from(&self.info);
+        *info *= self.forgetting;
+        rhs.copy_from(&self.rhs);
+        *rhs *= self.forgetting;
         for (k, (&x, &f)) in t.phase.iter().zip(&t.target).enumerate() {
             let phi = self.memo.row(&self.kernels, k, x);
-            upper_rank_one(&mut info, phi);
             // A view over the feature row: no allocation per sample.
             rhs.axpy(f, &DVectorView::from_slice(phi, n), 1.0);
         }
-        mirror_upper(&mut info);
-        let mut a = info.clone();
-        for i in 0..n {
-            a[(i, i)] += RLS_PRIOR;
+        // info = λ info + Σ_k φ_k φ_kᵀ, the sum being the same for every cycle.
+        let gram = &mut work.factor;
+        self.memo.gram(n, t.phase.len(), gram);
+        *info += &*gram;
+        if !cholesky_solve(info, RLS_PRIOR, rhs, &mut work.factor, &mut work.w) {
+            return Err(DmpError::Singular(
+                "information matrix not positive definite",
+            ));
         }
-        let chol = a.cholesky().ok_or(DmpError::Singular(
-            "information matrix not positive definite",
-        ))?;
-        self.w = chol.solve(&rhs);
-        (self.info, self.rhs) = (info, rhs);
+        std::mem::swap(&mut self.info, &mut work.info);
+        std::mem::swap(&mut self.rhs, &mut work.rhs);
+        std::mem::swap(&mut self.w, &mut work.w);
         self.last = Some((t.start_rad, t.goal_rad, t.period_s));
         self.cycles += 1;
         Ok(())
@@ -371,6 +506,22 @@ impl Rls {
     /// The current weights.
     pub fn weights(&self) -> &[f64] {
         self.w.as_slice()
+    }
+
+    /// Writes the current weights, start, goal and period into `dmp` (which must have this
+    /// fit's kernels) without allocating; false (and `dmp` unchanged) before the first cycle.
+    pub fn write_into(&self, dmp: &mut Dmp) -> Result<bool, DmpError> {
+        let Some((y0, g, tau)) = self.last else {
+            return Ok(false);
+        };
+        if dmp.kernels() != &self.kernels {
+            return Err(DmpError::Singular(
+                "the primitive has other kernels than the fit",
+            ));
+        }
+        dmp.set_weights(self.w.as_slice())?;
+        dmp.set_start_goal_period(y0, g, tau)?;
+        Ok(true)
     }
 
     /// The current primitive, or `None` before the first cycle.

@@ -158,6 +158,14 @@ impl Integrator {
         &self.dmp
     }
 
+    /// Exchanges the primitive with `other` and restarts from the new one's start state, at
+    /// the same Δt (a refit at a heel strike): no allocation, one 6×6 matrix exponential.
+    pub fn swap_dmp(&mut self, other: &mut Dmp) {
+        std::mem::swap(&mut self.dmp, other);
+        self.tr = Transition::new(&self.dmp, self.tr.dt);
+        self.reset();
+    }
+
     /// The current output.
     pub fn state(&self) -> State {
         let p = self.dmp.params();

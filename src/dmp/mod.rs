@@ -185,6 +185,34 @@ impl Dmp {
         Ok(self)
     }
 
+    /// Sets start, goal and period together, all or nothing (the next cycle after a refit).
+    pub fn set_start_goal_period(
+        &mut self,
+        start_rad: f64,
+        goal_rad: f64,
+        period_s: f64,
+    ) -> Result<(), DmpError> {
+        let (y0, g, tau) = (
+            finite("start", start_rad)?,
+            finite("goal", goal_rad)?,
+            positive("period", period_s)?,
+        );
+        (self.start_rad, self.goal_rad, self.period_s) = (y0, g, tau);
+        Ok(())
+    }
+
+    /// Makes this primitive a copy of `other` in its own buffers (no allocation when the
+    /// kernel counts match).
+    pub fn copy_from(&mut self, other: &Dmp) {
+        self.params = other.params;
+        if self.kernels != other.kernels {
+            self.kernels = other.kernels.clone();
+        }
+        self.weights.clone_from(&other.weights);
+        (self.start_rad, self.goal_rad, self.period_s) =
+            (other.start_rad, other.goal_rad, other.period_s);
+    }
+
     /// Replaces the weights (after a refit), keeping the kernels.
     pub fn set_weights(&mut self, weights: &[f64]) -> Result<(), DmpError> {
         if weights.len() != self.weights.len() {

@@ -24,17 +24,61 @@ pub enum SplineError {
 }
 
 /// A piecewise cubic Hermite curve with knot values and knot slopes.
-#[derive(Debug, Clone)]
+///
+/// [`CubicSpline::refit`] builds a new spline in the buffers of an old one, so that a
+/// controller refitting every gait cycle allocates nothing once the buffers have grown to the
+/// longest cycle.
+#[derive(Debug, Clone, Default)]
 pub struct CubicSpline {
     x: Vec<f64>,
     y: Vec<f64>,
     slope: Vec<f64>,
+    scratch: Scratch,
+}
+
+/// The working arrays of a fit: knot spacings, secants and the tridiagonal system.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    dx: Vec<f64>,
+    secant: Vec<f64>,
+    sub: Vec<f64>,
+    diag: Vec<f64>,
+    sup: Vec<f64>,
 }
 
 impl CubicSpline {
     /// Builds the not-a-knot spline through `(x[i], y[i])`. Two samples give a line and three
     /// a parabola, as in SciPy.
     pub fn not_a_knot(x: &[f64], y: &[f64]) -> Result<Self, SplineError> {
+        let mut s = Self::default();
+        s.refit(x, y)?;
+        Ok(s)
+    }
+
+    /// Grows the buffers for splines of up to `samples` knots, so that refits of that size
+    /// allocate nothing.
+    pub fn reserve(&mut self, samples: usize) {
+        let w = &mut self.scratch;
+        for v in [
+            &mut self.x,
+            &mut self.y,
+            &mut self.slope,
+            &mut w.dx,
+            &mut w.secant,
+            &mut w.sub,
+            &mut w.diag,
+            &mut w.sup,
+        ] {
+            v.reserve(samples.saturating_sub(v.len()));
+        }
+    }
+
+    /// [`CubicSpline::not_a_knot`] in this spline's buffers: no allocation when they are
+    /// already as long as `x`. On an error the spline is left empty.
+    pub fn refit(&mut self, x: &[f64], y: &[f64]) -> Result<(), SplineError> {
+        for v in [&mut self.x, &mut self.y, &mut self.slope] {
+            v.clear();
+        }
         if x.len() != y.len() {
             return Err(SplineError::LengthMismatch(x.len(), y.len()));
         }
@@ -45,18 +89,20 @@ impl CubicSpline {
         if let Some(i) = (1..n).find(|&i| !(x[i] > x[i - 1])) {
             return Err(SplineError::NotIncreasing(i));
         }
-        let dx: Vec<f64> = x.windows(2).map(|w| w[1] - w[0]).collect();
-        let secant: Vec<f64> = (0..n - 1).map(|i| (y[i + 1] - y[i]) / dx[i]).collect();
-        let slope = match n {
-            2 => vec![secant[0]; 2],
-            3 => parabola_slopes(x, &dx, &secant),
-            _ => not_a_knot_slopes(x, &dx, &secant),
-        };
-        Ok(Self {
-            x: x.to_vec(),
-            y: y.to_vec(),
-            slope,
-        })
+        let w = &mut self.scratch;
+        w.dx.clear();
+        w.dx.extend(x.windows(2).map(|p| p[1] - p[0]));
+        w.secant.clear();
+        w.secant
+            .extend((0..n - 1).map(|i| (y[i + 1] - y[i]) / w.dx[i]));
+        match n {
+            2 => self.slope.extend([w.secant[0]; 2]),
+            3 => self.slope.extend(parabola_slopes(x, &w.dx, &w.secant)),
+            _ => not_a_knot_slopes(x, w, &mut self.slope),
+        }
+        self.x.extend_from_slice(x);
+        self.y.extend_from_slice(y);
+        Ok(())
     }
 
     /// First and last abscissa.
@@ -110,20 +156,26 @@ impl CubicSpline {
     }
 }
 
-fn parabola_slopes(x: &[f64], dx: &[f64], secant: &[f64]) -> Vec<f64> {
+fn parabola_slopes(x: &[f64], dx: &[f64], secant: &[f64]) -> [f64; 3] {
     // The parabola through three points: its second derivative is constant.
     let curvature = (secant[1] - secant[0]) / (x[2] - x[0]);
-    vec![
+    [
         secant[0] - curvature * dx[0],
         secant[0] + curvature * dx[0],
         secant[1] + curvature * dx[1],
     ]
 }
 
-fn not_a_knot_slopes(x: &[f64], dx: &[f64], secant: &[f64]) -> Vec<f64> {
+/// The knot slopes of the not-a-knot spline, into `rhs` (empty on entry).
+fn not_a_knot_slopes(x: &[f64], w: &mut Scratch, rhs: &mut Vec<f64>) {
     let n = x.len();
-    let (mut sub, mut diag, mut sup, mut rhs) =
-        (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let (dx, secant) = (&w.dx, &w.secant);
+    for v in [&mut w.sub, &mut w.diag, &mut w.sup] {
+        v.clear();
+        v.resize(n, 0.0);
+    }
+    rhs.resize(n, 0.0);
+    let (sub, diag, sup) = (&mut w.sub, &mut w.diag, &mut w.sup);
     let d = x[2] - x[0];
     diag[0] = dx[1];
     sup[0] = d;
@@ -140,8 +192,7 @@ fn not_a_knot_slopes(x: &[f64], dx: &[f64], secant: &[f64]) -> Vec<f64> {
     rhs[n - 1] = (dx[n - 2] * dx[n - 2] * secant[n - 3]
         + (2.0 * d + dx[n - 2]) * dx[n - 3] * secant[n - 2])
         / d;
-    solve_tridiagonal(&sub, &mut diag, &sup, &mut rhs);
-    rhs
+    solve_tridiagonal(sub, diag, sup, rhs);
 }
 
 /// Thomas algorithm; the solution replaces `rhs`. The not-a-knot system is not diagonally

@@ -414,9 +414,16 @@ fn temp_file_beside(path: &Path) -> Result<tempfile::NamedTempFile, SessionError
         .map_err(create_err)
 }
 
+/// The zstd level of the session chunks (see `mcap_options`).
+pub const ZSTD_LEVEL: u32 = 1;
+
 fn mcap_options(streaming: bool) -> mcap::WriteOptions {
     mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
+        // Level 1 ("fast"): at the default level 3 the writer thread spent two thirds of its
+        // time in zstd and could not keep up with a 4-joint simulation; level 1 compresses
+        // about twice as fast, and the JSON joint states still shrink several-fold.
+        .compression_level(ZSTD_LEVEL)
         // Multithreaded zstd output depends on the worker count (the default is the number of
         // physical CPUs): single-threaded keeps the bytes identical on every machine.
         .compression_threads(0)
