@@ -9,6 +9,8 @@ mod bad_input;
 mod fit_dmp;
 #[path = "cli/learn.rs"]
 mod learn;
+#[path = "cli/recover.rs"]
+mod recover;
 #[path = "cli/report.rs"]
 mod report;
 #[path = "cli/rollout.rs"]

@@ -891,3 +891,104 @@ fn every_schema_file_is_catalogued_embedded_and_documented() {
         );
     }
 }
+
+// ---------------------------------------------------------------- crashes and write errors
+
+/// A stream that takes `limit` bytes, then fails as a full disk does (ENOSPC).
+struct FullAfter {
+    buf: SharedBuf,
+    limit: usize,
+}
+
+impl Write for FullAfter {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        if self.buf.0.lock().unwrap().len() + b.len() > self.limit {
+            return Err(std::io::Error::from_raw_os_error(28));
+        }
+        self.buf.write(b)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+#[test]
+fn a_write_error_keeps_what_was_flushed_and_counts_every_record_lost() {
+    let (complete, _) = streamed_session();
+    let buf = SharedBuf::default();
+    let out = FullAfter {
+        buf: buf.clone(),
+        limit: complete.len() / 2,
+    };
+    let (writer, mut sink) = SessionWriter::create(
+        &header(),
+        Output::Stream(Box::new(out)),
+        WriterOptions::default(),
+    )
+    .unwrap();
+    let mut sent = 0u64;
+    for tick in 0..TICKS {
+        for r in tick_records(tick) {
+            sink.push_or_wait(r);
+            sent += 1;
+        }
+        if tick % CYCLE_TICKS == 0 {
+            let t = tick * TICK_NS;
+            let _ = writer.log_json(LOG_TOPIC, t, log_line(t, tick / CYCLE_TICKS));
+            sent += 1;
+        }
+    }
+    let err = writer.finish().unwrap_err();
+    assert!(sink.writer_failed());
+    let SessionError::Failed { loss, .. } = &err else {
+        panic!("expected a failure with its loss: {err}");
+    };
+    let (readable, cut) = Summary::from_readable_bytes(&buf.bytes()).unwrap();
+    assert!(cut.is_some(), "the stream was cut");
+    assert!(readable.messages > 0);
+    // The flushed chunks are readable; a chunk completed by the write that failed may be too.
+    assert!(loss.kept_messages <= readable.messages, "{err}");
+    assert!(loss.kept_until_t_ns <= readable.time_range_ns.map(|r| r.1));
+    assert_eq!(loss.kept_messages + loss.lost, sent, "{err}");
+    assert_eq!(loss.partial, None);
+    assert!(err.to_string().contains("No space left on device"), "{err}");
+}
+
+#[test]
+fn recover_rebuilds_a_cut_stream_into_a_complete_session_of_its_readable_part() {
+    let (complete, stats) = streamed_session();
+    // Cut anywhere after the first message chunk: inside a chunk, between records.
+    for cut in [complete.len() / 3, complete.len() / 2, complete.len() - 100] {
+        let bytes = &complete[..cut];
+        let (readable, _) = Summary::from_readable_bytes(bytes).unwrap();
+        let (rec, out) = session::recover(bytes, std::io::Cursor::new(Vec::new())).unwrap();
+        assert!(rec.cut.is_some());
+        assert_eq!(rec.input_bytes, cut as u64);
+        assert!(rec.discarded_bytes() > 0 && rec.discarded_bytes() < cut as u64);
+        let fixed = Summary::from_bytes(out.get_ref()).expect("a complete session");
+        assert_eq!(fixed.messages, readable.messages);
+        assert_eq!(rec.messages(), readable.messages);
+        assert_eq!(fixed.channels, readable.channels);
+        assert_eq!(fixed.attachments, readable.attachments);
+        assert_eq!(fixed.metadata, readable.metadata);
+        assert!(fixed.messages <= stats.messages());
+        // The same records, in the same order, as far as the cut.
+        let a: Vec<_> = session::records(out.get_ref())
+            .map(Result::unwrap)
+            .collect();
+        let b: Vec<_> = session::records(bytes).map_while(Result::ok).collect();
+        assert_eq!(a, b);
+    }
+    let (rec, out) = session::recover(&complete, std::io::Cursor::new(Vec::new())).unwrap();
+    assert!(rec.cut.is_none());
+    assert_eq!(rec.discarded_bytes(), 0);
+    assert_eq!(
+        out.into_inner(),
+        complete,
+        "a complete session comes out the same"
+    );
+    assert!(matches!(
+        session::recover(b"not mcap", std::io::Cursor::new(Vec::new())),
+        Err(session::RecoverError::Read(ReadError::NotMcap))
+    ));
+}

@@ -30,6 +30,8 @@ enum Command {
     LearnCcp(ccp::cmd::learn_ccp::Args),
     /// Describe an artifact: kind, version, joints, channels, counts, time range.
     Inspect(ccp::cmd::inspect::Args),
+    /// Rebuild a valid, indexed session from one cut short (a killed run's SESSION.mcap.partial).
+    Recover(ccp::cmd::recover::Args),
     /// Reproduce the paper's tables and figures (runs the experiments, or reads --from).
     Report(ccp::cmd::report::Args),
 }
@@ -43,6 +45,7 @@ fn main() -> ExitCode {
         Command::SimNodes(a) => ccp::cmd::sim_nodes::run(a),
         Command::Inspect(a) => ccp::cmd::inspect::run(a),
         Command::LearnCcp(a) => ccp::cmd::learn_ccp::run(a),
+        Command::Recover(a) => ccp::cmd::recover::run(a),
         Command::Report(a) => ccp::cmd::report::run(a),
     };
     match result {

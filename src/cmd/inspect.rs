@@ -42,7 +42,7 @@ pub fn run(args: &Args) -> Result<()> {
     }
     let input = read_input(&args.file)?;
     let text = if input.bytes.starts_with(MCAP_MAGIC) {
-        session(&input.bytes).map_err(|e| anyhow!("{}: {e}", input.name))?
+        session(&input.name, &input.bytes).map_err(|e| anyhow!("{}: {e}", input.name))?
     } else {
         ron_artifact(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?
     };
@@ -50,8 +50,11 @@ pub fn run(args: &Args) -> Result<()> {
     Ok(())
 }
 
-fn session(bytes: &[u8]) -> Result<String> {
+fn session(name: &str, bytes: &[u8]) -> Result<String> {
     let (s, truncated) = Summary::from_readable_bytes(bytes)?;
+    if let Some(e) = &truncated {
+        warn_truncated(name, e);
+    }
     let mut o = String::new();
     writeln!(
         o,
@@ -109,6 +112,13 @@ fn session(bytes: &[u8]) -> Result<String> {
         writeln!(o, "  {} ({}, {} bytes)", a.name, a.media_type, a.bytes)?;
     }
     Ok(o)
+}
+
+/// A session cut short is read up to the cut; standard error says how much that is.
+fn warn_truncated(name: &str, e: &session::ReadError) {
+    super::warn(&format!(
+        "{name}: {e}; the readable part is used (`ccp recover {name} -o FIXED.mcap` rebuilds a complete file)"
+    ));
 }
 
 fn ron_artifact(text: &str) -> Result<String> {
@@ -172,12 +182,16 @@ fn candump(args: &Args) -> Result<()> {
             input.name
         );
     }
-    let log = candump_log(&input.bytes, &args.iface).map_err(|e| anyhow!("{}: {e}", input.name))?;
+    let log = candump_log(&input.name, &input.bytes, &args.iface)
+        .map_err(|e| anyhow!("{}: {e}", input.name))?;
     out.commit(log.as_bytes())
 }
 
-fn candump_log(bytes: &[u8], iface: &str) -> Result<String> {
-    let summary = Summary::from_bytes(bytes)?;
+fn candump_log(name: &str, bytes: &[u8], iface: &str) -> Result<String> {
+    let (summary, truncated) = Summary::from_readable_bytes(bytes)?;
+    if let Some(e) = &truncated {
+        warn_truncated(name, e);
+    }
     if summary.channel(schema::CAN_FRAME_TOPIC).is_none() {
         bail!(
             "no {} channel: record the session with `ccp run --log-can`",
@@ -186,8 +200,12 @@ fn candump_log(bytes: &[u8], iface: &str) -> Result<String> {
     }
     let mut log = String::new();
     for item in session::records(bytes).only(&[RecordKind::CanFrame]) {
-        if let Decoded::Record(Record::CanFrame(f)) = item? {
-            candump_line(&mut log, &f, iface);
+        match item {
+            Ok(Decoded::Record(Record::CanFrame(f))) => candump_line(&mut log, &f, iface),
+            Ok(_) => {}
+            // Reported above: the frames before the cut are the log.
+            Err(session::ReadError::Truncated { .. }) => break,
+            Err(e) => return Err(e.into()),
         }
     }
     Ok(log)

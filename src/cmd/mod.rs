@@ -6,6 +6,7 @@ pub mod fit_dmp;
 pub mod inspect;
 pub mod io;
 pub mod learn_ccp;
+pub mod recover;
 pub mod report;
 pub mod rollout;
 pub mod run;

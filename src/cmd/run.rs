@@ -6,6 +6,11 @@
 //! fast as the machine goes and is deterministic; with `--clock wall` each tick waits for its
 //! absolute deadline. Ctrl-C ends the loop early; the session is still finalised. At the end a
 //! summary goes to standard error. Exit code 1 means the run ended in the safe state (0: a normal end or a signal, 2: bad input).
+//!
+//! A file session is written to `SESSION.mcap.partial` and renamed at the end: a killed run
+//! leaves that file for `ccp recover`. When the session cannot be written (disk full) the loop
+//! stops as on a signal (the ramp to zero torque, a zero command), the partial file is kept,
+//! and the run fails (exit code 2) saying what the file holds and how many records were lost.
 
 use super::io::read_input;
 use super::warn;
@@ -240,8 +245,9 @@ pub fn run(args: &Args) -> Result<()> {
     } else {
         WriterOptions::default()
     };
+    // The error names the target (and the partial file); each cause once.
     let (writer, sink) = SessionWriter::create(&header, session::Output::from_arg(output), options)
-        .with_context(|| format!("{}: cannot write the session", output.display()))?;
+        .map_err(|e| anyhow!("{}", session::with_causes(&e)))?;
     let dt_ns = (1e9 / config.rate_hz).round() as u64;
     let mut motion_params = config.motion;
     motion_params.dt_s = dt_ns as f64 * 1e-9;
@@ -494,6 +500,7 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
         algorithm: learn_params.map(|p| p.algorithm),
         timing: wall.then(crate::rt::Timing::new),
         spin_ns: if rt { RT_SPIN_NS } else { 0 },
+        write_failed_at: None,
     };
     // Ctrl-C and SIGTERM are counted by a thread of their own: the first starts the controlled
     // stop (a 100 ms ramp to zero torque), a second sends zero torque at once.
@@ -523,15 +530,31 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
     // Until Ctrl-C: as many ticks as a u64 of nanoseconds holds.
     let ticks = duration_ns.unwrap_or(u64::MAX - dt_ns) / dt_ns;
     let progress = progress_bar(ticks);
-    let interrupted = run.run(ticks, dt_ns, &signals, &progress);
+    if wall && output.as_os_str() != "-" {
+        eprintln!(
+            "session: writing {} (renamed to {} at the end; if the run is killed, `ccp recover` rebuilds it)",
+            session::partial_path(output).display(),
+            output.display()
+        );
+    }
+    let stopped = run.run(ticks, dt_ns, &signals, &progress);
     progress.finish_and_clear();
+    let interrupted = stopped && run.write_failed_at.is_none();
     let dropped_tap = run.controller.bus().dropped();
     let mut extra = std::collections::BTreeMap::new();
     extra.insert("ticks".into(), run.summary.ticks.to_string());
     extra.insert("interrupted".into(), interrupted.to_string());
-    let stats = writer
-        .finish_with(extra)
-        .with_context(|| format!("{}: finishing the session", output.display()))?;
+    let stats = match writer.finish_with(extra) {
+        Ok(stats) => stats,
+        Err(e @ session::SessionError::Failed { .. }) => {
+            bail!("{e}{}", run.write_failure_stop())
+        }
+        Err(e) => bail!(
+            "{}: finishing the session: {}",
+            output.display(),
+            session::with_causes(&e)
+        ),
+    };
     run.summary.print(
         &run.controller,
         stats.dropped.total() + dropped_tap,
@@ -829,14 +852,17 @@ struct Loop<W: World> {
     timing: Option<crate::rt::Timing>,
     /// With `--rt`: how long before each deadline the loop stops sleeping and polls, ns.
     spin_ns: u64,
+    /// Tick time at which the loop saw that the session writer had failed.
+    write_failed_at: Option<u64>,
 }
 
 impl<W: World> Loop<W> {
-    /// Runs `ticks` ticks; returns whether a signal cut it short.
+    /// Runs `ticks` ticks; returns whether a signal or a session write error cut it short.
     ///
     /// A first signal starts the controlled stop: the commanded torque ramps to zero over
     /// [`SHUTDOWN_RAMP_NS`], then every joint gets a final zero command; a second signal sends
-    /// it at once. When the supervisor latches the safe state, the event is logged; on a field
+    /// it at once. A failed session writer (disk full) starts the same stop: a run is not
+    /// continued unrecorded. When the supervisor latches the safe state, the event is logged; on a field
     /// bus the safe state is held for [`HOLD_SAFE_NS`], then the run stops (a simulated walk
     /// goes on to its end, so the session shows what the safe state did). With the wall clock
     /// every tick waits for its absolute deadline and its timing is recorded.
@@ -858,6 +884,10 @@ impl<W: World> Loop<W> {
             if n > 0 && stopping.is_none() {
                 stopping = Some(t_ns);
                 self.safety_event(t_ns, &SafeReason::Signal, "ramp_down");
+            }
+            if stopping.is_none() && self.sink.writer_failed() {
+                stopping = Some(t_ns);
+                self.write_failed_at = Some(t_ns);
             }
             if let Some(t0) = stopping {
                 let elapsed = t_ns - t0;
@@ -912,6 +942,18 @@ impl<W: World> Loop<W> {
         }
         self.send_zero(ticks * dt_ns);
         false
+    }
+
+    /// How the loop reacted to a failed session writer, for the error message.
+    fn write_failure_stop(&self) -> String {
+        match self.write_failed_at {
+            Some(t) => format!(
+                "; the controller saw it at t = {:.3} s and stopped with the {} ms ramp to zero torque",
+                t as f64 * 1e-9,
+                SHUTDOWN_RAMP_NS / 1_000_000
+            ),
+            None => String::new(),
+        }
     }
 
     /// Logs a safety event (outside the tick's work: the JSON sink allocates).

@@ -17,6 +17,7 @@
 //! | `writer` | [`SessionWriter`], [`SessionSink`] (lock-free, allocation-free), [`JsonSink`] |
 //! | `worker` | the writer thread: ordering and flushing rules |
 //! | `scan`, `reader` | [`Summary`], [`records`], [`Trajectories`], [`attachment`] |
+//! | `recover` | [`recover`]: a valid, indexed file from the readable part of a broken one |
 //!
 //! # Example
 //!
@@ -55,6 +56,7 @@ mod json;
 mod options;
 mod reader;
 mod record;
+mod recover;
 mod scan;
 pub mod schema;
 mod worker;
@@ -73,7 +75,8 @@ pub use record::{
     CanDir, CanFrame, Foot, GaitEvent, GaitEventKind, JointState, PilotTruth, Record, RecordKind,
     CAN_MAX_DLC, CAN_MAX_EXTENDED_ID, CAN_MAX_STANDARD_ID, MAX_JOINTS,
 };
-pub use writer::{JsonSink, KindCounts, SessionSink, SessionWriter, Stats};
+pub use recover::{recover, ChannelRecovered, RecoverError, Recovered};
+pub use writer::{partial_path, JsonSink, KindCounts, Loss, SessionSink, SessionWriter, Stats};
 
 use std::path::{Path, PathBuf};
 
@@ -130,6 +133,24 @@ pub enum SessionError {
         /// The registered JSON topics.
         registered: String,
     },
+    /// The partial file of the target exists: a run to it was killed, or one is writing.
+    #[error(
+        "{} exists: a run to this output was killed (or one is still writing); rebuild it with \
+         `ccp recover {} -o FIXED.mcap`, or delete it",
+        path.display(), path.display()
+    )]
+    PartialExists {
+        /// The partial file.
+        path: PathBuf,
+    },
+    /// The writer failed during the run (disk full, an I/O error).
+    #[error("{}; {loss}", with_causes(error.as_ref()))]
+    Failed {
+        /// What failed.
+        error: Box<SessionError>,
+        /// What the output holds, and what was lost.
+        loss: Loss,
+    },
     /// The writer has finished or stopped.
     #[error("the session writer has stopped")]
     Stopped,
@@ -139,6 +160,22 @@ pub enum SessionError {
     /// The writer thread could not be started.
     #[error("cannot start the session writer thread: {0}")]
     Spawn(std::io::Error),
+}
+
+/// `e` and its causes, each once: a message that already shows its cause (as
+/// [`SessionError::Write`] does) does not repeat it.
+pub fn with_causes(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let m = c.to_string();
+        if !text.contains(&m) {
+            text.push_str(": ");
+            text.push_str(&m);
+        }
+        cause = c.source();
+    }
+    text
 }
 
 /// Why a session could not be read.

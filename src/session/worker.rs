@@ -9,6 +9,10 @@
 //! - with a wall clock configured, the writer also flushes (and writes pending JSON) once per
 //!   wall period while messages flow; that trades byte-identity for bounded data loss.
 //!
+//! On a write error (disk full) the thread keeps the partial output (a file's `.partial`),
+//! marks the session failed (the control loop sees it through the sink and stops), and counts
+//! what the run still sends until it finishes, so that `finish` can say what was lost.
+//!
 //! When the queue is empty the thread sleeps 1 ms: the producer never signals it (a wake-up
 //! would be a system call in the tick), and a 16 k-record queue covers seconds of data.
 
@@ -44,6 +48,37 @@ pub(crate) struct Outcome {
     pub chunks: u32,
 }
 
+/// Why the thread stopped without a finished session, and what its output holds.
+pub(crate) struct Failure {
+    pub error: SessionError,
+    /// False when there is nothing to report beyond the error (abandoned, commit failed).
+    pub wrote: bool,
+    /// Messages in the chunks flushed before the failure, and their latest log time.
+    pub kept_messages: u64,
+    pub kept_until_t_ns: Option<u64>,
+    /// Messages written into the chunk that failed, records left in the queue or sent after
+    /// the failure, JSON messages never written.
+    pub unwritten: u64,
+    /// The partial file kept.
+    pub partial: Option<PathBuf>,
+}
+
+impl Failure {
+    pub(crate) fn bare(error: SessionError) -> Box<Self> {
+        Box::new(Self {
+            error,
+            wrote: false,
+            kept_messages: 0,
+            kept_until_t_ns: None,
+            unwritten: 0,
+            partial: None,
+        })
+    }
+}
+
+/// After a write error: keeps what was written (a file's partial file), returns its path.
+pub(crate) type Keep<W> = Box<dyn FnOnce(W) -> Option<PathBuf> + Send>;
+
 /// Puts the finished output in place (rename a temporary file, flush a stream); returns its
 /// size in bytes.
 pub(crate) type Commit<W> = Box<dyn FnOnce(W) -> Result<u64, SessionError> + Send>;
@@ -51,6 +86,11 @@ pub(crate) type Commit<W> = Box<dyn FnOnce(W) -> Result<u64, SessionError> + Sen
 /// Records handled between two looks at the control channel and the wall clock.
 const BATCH: usize = 1024;
 const IDLE: Duration = Duration::from_millis(1);
+/// A chunk is closed before a message once it holds more than this, uncompressed: the `mcap`
+/// crate's default, applied here so that every chunk is closed by [`Worker::flush`].
+const CHUNK_MAX_BYTES: u64 = mcap::WriteOptions::DEFAULT_CHUNK_SIZE;
+/// A message record's bytes besides its data: opcode, length, channel id, sequence, two times.
+const MESSAGE_RECORD_OVERHEAD: u64 = 1 + 8 + 2 + 4 + 8 + 8;
 
 struct WallFlush {
     clock: Box<dyn WallClock>,
@@ -67,11 +107,21 @@ pub(crate) struct Worker<W: Write + Seek> {
     shared: Arc<Shared>,
     target: String,
     commit: Commit<W>,
+    keep: Keep<W>,
+    /// Messages written, and the latest log time among them.
+    written: u64,
+    last_t_ns: Option<u64>,
+    /// `written` and `last_t_ns` at the last successful flush: what the output surely holds.
+    kept: (u64, Option<u64>),
+    /// Records and messages taken for writing when a write failed.
+    in_flight: u64,
     /// MCAP sequence number per channel id: the message's index in its channel.
     sequence: BTreeMap<u16, u32>,
     buf: Vec<u8>,
     chunk_period_ns: u64,
     chunk_start_ns: Option<u64>,
+    /// Uncompressed bytes in the open chunk.
+    chunk_bytes: u64,
     /// JSON messages waiting for their turn, by (log time, submission number).
     pending: BTreeMap<(u64, u64), (u16, serde_json::Value)>,
     submitted: u64,
@@ -99,7 +149,7 @@ impl<W: Write + Seek> Worker<W> {
         shared: Arc<Shared>,
         options: WriterOptions,
         target: String,
-        commit: Commit<W>,
+        (commit, keep): (Commit<W>, Keep<W>),
     ) -> Self {
         let wall = options.wall_clock.map(|mut clock| WallFlush {
             last: clock.elapsed(),
@@ -115,10 +165,16 @@ impl<W: Write + Seek> Worker<W> {
             shared,
             target,
             commit,
+            keep,
+            written: 0,
+            last_t_ns: None,
+            kept: (0, None),
+            in_flight: 0,
             sequence: BTreeMap::new(),
             buf: Vec::with_capacity(1024),
             chunk_period_ns: options.chunk_period_ns,
             chunk_start_ns: None,
+            chunk_bytes: 0,
             pending: BTreeMap::new(),
             submitted: 0,
             wall,
@@ -127,21 +183,57 @@ impl<W: Write + Seek> Worker<W> {
         }
     }
 
-    /// Runs until finished or abandoned; on any failure the output is discarded.
-    pub(crate) fn run(mut self) -> Result<Outcome, SessionError> {
+    /// Runs until finished or abandoned. Abandoned, the output is discarded; after a write
+    /// error it is kept (see [`Self::fail`]).
+    pub(crate) fn run(mut self) -> Result<Outcome, Box<Failure>> {
         match self.write_all() {
             Ok(Some(extra)) => self.close(extra),
             Ok(None) => {
                 self.discard();
-                Err(SessionError::Stopped)
+                Err(Failure::bare(SessionError::Stopped))
             }
-            Err(e) => {
-                self.shared.failed.store(true, Ordering::Release);
-                self.shared.closed.store(true, Ordering::Release);
-                self.discard();
-                Err(e)
-            }
+            Err(e) => Err(self.fail(e)),
         }
+    }
+
+    /// A write failed: refuse further records, count what the run still sends until it
+    /// finishes, keep the partial output.
+    fn fail(mut self, error: SessionError) -> Box<Failure> {
+        self.shared.failed.store(true, Ordering::Release);
+        self.shared.closed.store(true, Ordering::Release);
+        let unwritten = self.written - self.kept.0 + self.in_flight + self.drain();
+        let keep = std::mem::replace(&mut self.keep, Box::new(|_| None));
+        let partial = keep(self.mcap.into_inner());
+        Box::new(Failure {
+            error,
+            wrote: true,
+            kept_messages: self.kept.0,
+            kept_until_t_ns: self.kept.1,
+            unwritten,
+            partial,
+        })
+    }
+
+    /// After a failure: takes and counts every record and JSON message until `finish` (or the
+    /// handle is dropped). Pushes after the failure are refused and counted by the sink.
+    fn drain(&mut self) -> u64 {
+        let mut n = 0u64;
+        loop {
+            while self.consumer.pop().is_ok() {
+                n += 1;
+            }
+            self.receive();
+            if self.finish.is_some() || self.shared.abandoned.load(Ordering::Acquire) {
+                break;
+            }
+            std::thread::sleep(IDLE);
+        }
+        // Everything pushed before `finish` is visible now.
+        while self.consumer.pop().is_ok() {
+            n += 1;
+        }
+        self.receive();
+        n + self.pending.len() as u64
     }
 
     /// The main loop: `Some(extra)` when finishing, `None` when abandoned.
@@ -206,7 +298,18 @@ impl<W: Write + Seek> Worker<W> {
         // A JSON message sent before this record was pushed is visible now (the queue's
         // release/acquire orders them), so the placement rule does not depend on timing.
         self.receive();
-        self.write_pending(record.t_ns(), false)?;
+        let result = match self.write_pending(record.t_ns(), false) {
+            Ok(()) => self.write_record(record),
+            Err(e) => Err(e),
+        };
+        if result.is_err() {
+            // Taken from the queue, never written.
+            self.in_flight += 1;
+        }
+        result
+    }
+
+    fn write_record(&mut self, record: Record) -> Result<(), SessionError> {
         let channel = self.channel_of(&record)?;
         self.buf.clear();
         json::encode(&record, &self.joints, &mut self.buf)
@@ -222,9 +325,15 @@ impl<W: Write + Seek> Worker<W> {
             }
             let ((t, _), (channel, value)) = entry.remove_entry();
             self.buf.clear();
-            serde_json::to_writer(&mut self.buf, &value)
-                .map_err(|e| self.encode_err(channel, e.to_string()))?;
-            self.write_message(channel, t)?;
+            let result = match serde_json::to_writer(&mut self.buf, &value) {
+                Ok(()) => self.write_message(channel, t),
+                Err(e) => Err(self.encode_err(channel, e.to_string())),
+            };
+            if result.is_err() {
+                // Taken from `pending`, never written.
+                self.in_flight += 1;
+                return result;
+            }
         }
         Ok(())
     }
@@ -244,10 +353,17 @@ impl<W: Write + Seek> Worker<W> {
     }
 
     fn write_message(&mut self, channel: u16, t_ns: u64) -> Result<(), SessionError> {
-        if let Some(start) = self.chunk_start_ns {
-            if t_ns >= start.saturating_add(self.chunk_period_ns) {
-                self.flush()?;
-            }
+        let late = self
+            .chunk_start_ns
+            .is_some_and(|start| t_ns >= start.saturating_add(self.chunk_period_ns));
+        if late {
+            self.flush()?;
+        } else if self.chunk_bytes > CHUNK_MAX_BYTES {
+            // The log-time rule still counts from the first chunk of the second, as it did
+            // when the crate closed such chunks: chunks end on whole seconds of log time.
+            let start = self.chunk_start_ns;
+            self.flush()?;
+            self.chunk_start_ns = start;
         }
         let sequence = self.sequence.entry(channel).or_insert(0);
         let header = mcap::records::MessageHeader {
@@ -261,14 +377,19 @@ impl<W: Write + Seek> Worker<W> {
             .write_to_known_channel(&header, &self.buf)
             .map_err(|e| self.write_err(e))?;
         self.chunk_start_ns.get_or_insert(t_ns);
+        self.chunk_bytes += MESSAGE_RECORD_OVERHEAD + self.buf.len() as u64;
         self.dirty = true;
+        self.written += 1;
+        self.last_t_ns = Some(self.last_t_ns.map_or(t_ns, |t| t.max(t_ns)));
         Ok(())
     }
 
     /// Closes the current chunk and flushes the output.
     fn flush(&mut self) -> Result<(), SessionError> {
         self.mcap.flush().map_err(|e| self.write_err(e))?;
+        self.kept = (self.written, self.last_t_ns);
         self.chunk_start_ns = None;
+        self.chunk_bytes = 0;
         self.dirty = false;
         if let Some(w) = &mut self.wall {
             w.last = w.clock.elapsed();
@@ -289,15 +410,10 @@ impl<W: Write + Seek> Worker<W> {
     }
 
     /// Writes the `ccp_end` record, the summary and footer, and commits the output.
-    fn close(mut self, extra: BTreeMap<String, String>) -> Result<Outcome, SessionError> {
-        let result = self.write_end(extra);
-        let summary = match result {
+    fn close(mut self, extra: BTreeMap<String, String>) -> Result<Outcome, Box<Failure>> {
+        let summary = match self.write_end(extra) {
             Ok(s) => s,
-            Err(e) => {
-                self.shared.failed.store(true, Ordering::Release);
-                self.discard();
-                return Err(e);
-            }
+            Err(e) => return Err(self.fail(e)),
         };
         let stats = summary.stats.unwrap_or_default();
         let written = self
@@ -312,7 +428,7 @@ impl<W: Write + Seek> Worker<W> {
             })
             .collect();
         let commit = std::mem::replace(&mut self.commit, Box::new(|_| Ok(0)));
-        let bytes = commit(self.mcap.into_inner())?;
+        let bytes = commit(self.mcap.into_inner()).map_err(Failure::bare)?;
         Ok(Outcome {
             written,
             bytes,
@@ -387,6 +503,16 @@ pub(crate) fn commit_file(path: PathBuf) -> Commit<std::io::BufWriter<tempfile::
         tmp.as_file().sync_all().map_err(io_err)?;
         tmp.persist(&path).map_err(|e| io_err(e.error))?;
         Ok(bytes)
+    })
+}
+
+/// Keep for a file: the partial file stays for `ccp recover` (the bytes still buffered are
+/// the start of the chunk that failed, of no use).
+/// `name` is the partial file as the user would write it (relative if the target was).
+pub(crate) fn keep_file(name: PathBuf) -> Keep<std::io::BufWriter<tempfile::NamedTempFile>> {
+    Box::new(move |w| {
+        let (tmp, _) = w.into_parts();
+        tmp.keep().ok().map(|_| name)
     })
 }
 

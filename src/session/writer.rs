@@ -9,15 +9,17 @@
 //! Messages written outside the tick (at gait-cycle boundaries) go through [`JsonSink`], a
 //! std mpsc channel, on channels registered in the header.
 //!
-//! A file is written to a temporary file beside the target and renamed over it by `finish`;
-//! a writer dropped without `finish` (a failed run) leaves no file. Standard output and other
+//! A file is written to `<target>.partial` beside the target and renamed over it by `finish`;
+//! a writer dropped without `finish` (a failed run) leaves no file; a process killed leaves
+//! the partial file, which `ccp recover` rebuilds; a write error (disk full) keeps it too, and
+//! `finish` reports what it holds and what was lost ([`Loss`]). Standard output and other
 //! streams are written without seeking (the MCAP writer buffers each chunk and writes it whole).
 
 use super::header::{Header, JsonChannel};
 use super::options::{Output, WriterOptions};
 use super::record::{Record, RecordKind};
 use super::schema::{self, SchemaDef};
-use super::worker::{self, Control, Outcome, Worker};
+use super::worker::{self, Control, Failure, Outcome, Worker};
 use super::SessionError;
 use std::collections::{BTreeMap, HashMap};
 use std::io::{BufWriter, Seek, Write};
@@ -66,6 +68,44 @@ impl Stats {
     }
 }
 
+/// What a session whose writer failed (disk full, an I/O error) holds, and what it lost.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Loss {
+    /// Messages in the chunks flushed before the failure: `ccp recover` gets at least these
+    /// back from the partial file (more when the write that failed came after a chunk's end).
+    pub kept_messages: u64,
+    /// Latest log time among them, ns.
+    pub kept_until_t_ns: Option<u64>,
+    /// Records and messages not in the flushed chunks: written into the chunk that failed,
+    /// waiting in the queue, pushed or logged after the failure, or dropped earlier.
+    /// `kept_messages + lost` is everything the run sent.
+    pub lost: u64,
+    /// The partial file kept for `ccp recover` (a file output; a stream keeps what it got).
+    pub partial: Option<PathBuf>,
+}
+
+impl std::fmt::Display for Loss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "at most {} records lost; ", self.lost)?;
+        match &self.partial {
+            Some(p) => write!(f, "{} keeps", p.display())?,
+            None => write!(f, "the output received")?,
+        }
+        write!(f, " at least the {} messages", self.kept_messages)?;
+        if let Some(t) = self.kept_until_t_ns {
+            write!(f, " up to t = {:.3} s", t as f64 * 1e-9)?;
+        }
+        if let Some(p) = &self.partial {
+            write!(
+                f,
+                " (`ccp recover {} -o FIXED.mcap` rebuilds them into a session)",
+                p.display()
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// State shared by the sink, the JSON sinks, the handle and the thread.
 pub(crate) struct Shared {
     /// Set by `finish` and when the thread fails: pushes are refused from then on.
@@ -76,6 +116,8 @@ pub(crate) struct Shared {
     pub failed: AtomicBool,
     pub dropped: [AtomicU64; 4],
     pub rejected: [AtomicU64; 4],
+    /// JSON messages refused because the writer had stopped.
+    pub json_refused: AtomicU64,
 }
 
 impl Shared {
@@ -86,6 +128,7 @@ impl Shared {
             failed: AtomicBool::new(false),
             dropped: Default::default(),
             rejected: Default::default(),
+            json_refused: AtomicU64::new(0),
         }
     }
 
@@ -198,6 +241,7 @@ impl JsonSink {
             });
         };
         if self.shared.closed.load(Ordering::Relaxed) {
+            self.shared.json_refused.fetch_add(1, Ordering::Relaxed);
             return Err(SessionError::Stopped);
         }
         self.tx
@@ -214,7 +258,7 @@ impl JsonSink {
 pub struct SessionWriter {
     shared: Arc<Shared>,
     json: JsonSink,
-    thread: Option<JoinHandle<Result<Outcome, SessionError>>>,
+    thread: Option<JoinHandle<Result<Outcome, Box<Failure>>>>,
 }
 
 /// The channel ids the worker writes to.
@@ -245,14 +289,15 @@ impl SessionWriter {
         let target = output.describe();
         match output {
             Output::File(path) => {
-                let tmp = temp_file_beside(&path)?;
+                let tmp = partial_file_beside(&path)?;
                 Self::start(
                     header,
                     BufWriter::new(tmp),
                     false,
                     options,
                     target,
-                    worker::commit_file(path),
+                    worker::commit_file(path.clone()),
+                    worker::keep_file(partial_path(&path)),
                 )
             }
             Output::Stdout => {
@@ -270,7 +315,15 @@ impl SessionWriter {
         target: String,
     ) -> Result<(SessionWriter, SessionSink), SessionError> {
         let out: worker::StreamOut = mcap::write::NoSeek::new(BufWriter::new(w));
-        Self::start(header, out, true, options, target, worker::commit_stream())
+        Self::start(
+            header,
+            out,
+            true,
+            options,
+            target,
+            worker::commit_stream(),
+            Box::new(|_| None),
+        )
     }
 
     fn start<W: Write + Seek + Send + 'static>(
@@ -280,6 +333,7 @@ impl SessionWriter {
         options: WriterOptions,
         target: String,
         commit: worker::Commit<W>,
+        keep: worker::Keep<W>,
     ) -> Result<(SessionWriter, SessionSink), SessionError> {
         let io_err = |e| SessionError::Write {
             target: target.clone(),
@@ -309,7 +363,7 @@ impl SessionWriter {
             shared.clone(),
             options,
             target,
-            commit,
+            (commit, keep),
         );
         let thread = std::thread::Builder::new()
             .name("ccp-session".to_string())
@@ -365,7 +419,10 @@ impl SessionWriter {
         self.shared.closed.store(true, Ordering::Release);
         // A send error means the thread has already stopped; joining tells why.
         let _ = self.json.tx.send(Control::Finish { extra });
-        let outcome = self.join()?;
+        let outcome = match self.join() {
+            Ok(o) => o,
+            Err(f) => return Err(self.failed(*f)),
+        };
         Ok(Stats {
             written: outcome.written,
             dropped: self.shared.dropped_counts(),
@@ -375,9 +432,32 @@ impl SessionWriter {
         })
     }
 
-    fn join(&mut self) -> Result<Outcome, SessionError> {
-        let thread = self.thread.take().ok_or(SessionError::Stopped)?;
-        thread.join().map_err(|_| SessionError::Panicked)?
+    fn join(&mut self) -> Result<Outcome, Box<Failure>> {
+        let thread = self
+            .thread
+            .take()
+            .ok_or_else(|| Failure::bare(SessionError::Stopped))?;
+        thread
+            .join()
+            .map_err(|_| Failure::bare(SessionError::Panicked))?
+    }
+
+    /// The error of a writer that failed, with what its output holds and what was lost: the
+    /// records it could not write plus every record dropped or refused.
+    fn failed(&self, f: Failure) -> SessionError {
+        if !f.wrote {
+            return f.error;
+        }
+        let refused = self.shared.json_refused.load(Ordering::Relaxed);
+        SessionError::Failed {
+            error: Box::new(f.error),
+            loss: Loss {
+                kept_messages: f.kept_messages,
+                kept_until_t_ns: f.kept_until_t_ns,
+                lost: f.unwritten + self.shared.dropped_counts().total() + refused,
+                partial: f.partial,
+            },
+        }
     }
 }
 
@@ -393,33 +473,62 @@ impl Drop for SessionWriter {
     }
 }
 
-fn temp_file_beside(path: &Path) -> Result<tempfile::NamedTempFile, SessionError> {
-    let create_err = |source| SessionError::Create {
-        path: path.to_path_buf(),
-        source,
-    };
+/// `<path>.partial`, created new: an existing one is the data of a run that was killed (or of
+/// one still writing), which is never overwritten.
+fn partial_file_beside(path: &Path) -> Result<tempfile::NamedTempFile, SessionError> {
     if path.is_dir() {
-        return Err(create_err(std::io::Error::other(
-            "is a directory, expected an output file name",
-        )));
+        return Err(SessionError::Create {
+            path: path.to_path_buf(),
+            source: std::io::Error::other("is a directory, expected an output file name"),
+        });
     }
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
+    let partial = partial_path(path);
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&partial);
+    let file = match file {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            return Err(SessionError::PartialExists { path: partial })
+        }
+        Err(source) => {
+            return Err(SessionError::Create {
+                path: path.to_path_buf(),
+                source,
+            })
+        }
     };
-    tempfile::Builder::new()
-        .prefix(".ccp-session-")
-        .suffix(".tmp")
-        .tempfile_in(dir)
-        .map_err(create_err)
+    // Only now that the file is ours may a guard delete it (a guard over an existing partial
+    // file would remove another run's data).
+    match tempfile::TempPath::try_from_path(&partial) {
+        Ok(guard) => Ok(tempfile::NamedTempFile::from_parts(file, guard)),
+        Err(source) => {
+            let _ = std::fs::remove_file(&partial);
+            Err(SessionError::Create {
+                path: path.to_path_buf(),
+                source,
+            })
+        }
+    }
 }
 
-fn mcap_options(streaming: bool) -> mcap::WriteOptions {
+/// Where a session to `path` is written until `finish` renames it: `<path>.partial`.
+pub fn partial_path(path: &Path) -> PathBuf {
+    let mut name = path.as_os_str().to_os_string();
+    name.push(".partial");
+    PathBuf::from(name)
+}
+
+pub(crate) fn mcap_options(streaming: bool) -> mcap::WriteOptions {
     mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         // Multithreaded zstd output depends on the worker count (the default is the number of
         // physical CPUs): single-threaded keeps the bytes identical on every machine.
         .compression_threads(0)
+        // The worker closes chunks itself (at 1 s of log time and at the same 1 MiB the crate
+        // would), so that it knows what each flush made durable.
+        .chunk_size(None)
         .library(format!(
             "ccp {} ({})",
             crate::VERSION,
