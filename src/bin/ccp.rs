@@ -1,6 +1,7 @@
 //! The `ccp` command: parses the command line and dispatches to a stage in `ccp::cmd`.
-//! Exit codes: 0 success (also when a downstream reader closed the pipe), 2 any error,
-//! 3 a run that ended in the safe state.
+//! Exit codes: 0 success (also when a downstream reader closed the pipe, or a run stopped by a
+//! signal), 1 a run that ended in the safe state (a safety stop), 2 any error (bad input,
+//! unwritable output, a session write error).
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
