@@ -1,13 +1,14 @@
-//! What the benchmarks share: a primitive fitted to one sine-shaped cycle, and the knee
-//! platform's controller on the simulated bus.
+//! What the benchmarks share: a primitive fitted to one sine-shaped cycle, the knee
+//! platform's and the exoskeleton's CCP controllers on the simulated bus, and a timing loop
+//! that only ever measures walking.
 
 use ccp::can::protocol::Foot;
 use ccp::control::lowlevel::LowLevelParams;
-use ccp::control::primitive::Motion;
+use ccp::control::primitive::{Kind, Motion, MotionParams, Theta};
 use ccp::control::runner::{Controller, JointSetup};
 use ccp::control::safety::SafetyParams;
 use ccp::dmp::{self, Dmp, FitOptions, Kernels, Solver};
-use ccp::sim::bus::SimKneeBus;
+use ccp::sim::bus::{SimHualexBus, SimKneeBus};
 use ccp::sim::knee::{KneeParams, KneePlant};
 use ccp::sim::pilot::{Layout, Pilot, Protocol};
 use ccp::sim::sensors::SensorParams;
@@ -38,4 +39,89 @@ pub fn knee_controller(protocol: Protocol, motion: Motion) -> Controller<SimKnee
         foot: Foot::Left,
     };
     Controller::new(bus, vec![setup]).unwrap()
+}
+
+/// The hand-set Θ of the benchmarks.
+#[allow(dead_code)]
+pub const THETA: Theta = Theta {
+    c_k: 2.0,
+    c_d: 0.0,
+    k_p: 40.0,
+    k_d: 0.0,
+};
+
+/// The primitive of the speed benchmarks: a sine-shaped knee cycle of `period` s.
+#[allow(dead_code)]
+pub fn sine_model(period: f64) -> Dmp {
+    cycle_model(period, |p| 0.5 - 0.45 * (std::f64::consts::TAU * p).cos())
+}
+
+/// The knee platform under the CCP ([`THETA`]) walking the learning protocol (200 cycles),
+/// and the protocol's duration, s.
+#[allow(dead_code)]
+pub fn knee_ccp() -> (Controller<SimKneeBus>, f64) {
+    let motion = Motion::new(Kind::Ccp(THETA), sine_model(1.1), MotionParams::default()).unwrap();
+    let protocol = Protocol::learning(1, 200);
+    let duration = protocol.duration_s();
+    (knee_controller(protocol, motion), duration)
+}
+
+/// The 4-joint exoskeleton with pilot B walking 100 free and 100 fast cycles, every joint
+/// under the CCP ([`THETA`]), and the protocol's duration, s.
+#[allow(dead_code)]
+pub fn hualex_ccp() -> (Controller<SimHualexBus>, f64) {
+    use ccp::sim::hualex::{HualexParams, HualexPlant};
+    use ccp::sim::pilot::PilotBody;
+    let body = PilotBody::parse("B").unwrap();
+    let protocol = Protocol::walk("free*100,fast*100", body.leg_length_m()).unwrap();
+    let period = protocol.cycles[0].period_s;
+    let duration = protocol.duration_s();
+    let pilot = Pilot::new(protocol, Layout::TwoLegs).unwrap();
+    let plant = HualexPlant::new(HualexParams::default(), &body, &pilot.sample(0.0));
+    let bus = SimHualexBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 1);
+    let model = sine_model(period);
+    let setups = (0..4)
+        .map(|j| JointSetup {
+            name: ["left_hip", "left_knee", "right_hip", "right_knee"][j].into(),
+            motion: Motion::new(Kind::Ccp(THETA), model.clone(), MotionParams::default()).unwrap(),
+            low_level: if j % 2 == 0 {
+                LowLevelParams::hip()
+            } else {
+                LowLevelParams::default()
+            },
+            safety: if j % 2 == 0 {
+                SafetyParams::hip()
+            } else {
+                SafetyParams::default()
+            },
+            foot: if j < 2 { Foot::Left } else { Foot::Right },
+        })
+        .collect();
+    (Controller::new(bus, setups).unwrap(), duration)
+}
+
+/// Times `iters` simulated seconds at 1 kHz for criterion's `iter_custom`, each second one
+/// call of `second(controller, first_tick)`. A controller is replaced by a fresh `make()`
+/// (outside the timing) before its protocol would end, so that every timed second is walking:
+/// after the protocol the pilot stands still, no heel strike comes, and a tick costs less.
+#[allow(dead_code)]
+pub fn walking_seconds<C>(
+    iters: u64,
+    protocol_s: f64,
+    make: impl Fn() -> C,
+    mut second: impl FnMut(&mut C, u64),
+) -> std::time::Duration {
+    let seconds = (protocol_s.floor() as u64).saturating_sub(1).max(1);
+    let mut total = std::time::Duration::ZERO;
+    let (mut c, mut s) = (make(), 0u64);
+    for _ in 0..iters {
+        if s == seconds {
+            (c, s) = (make(), 0);
+        }
+        let start = std::time::Instant::now();
+        second(&mut c, s * 1000);
+        total += start.elapsed();
+        s += 1;
+    }
+    total
 }

@@ -125,9 +125,10 @@ impl ForcingTargets {
         self.target.clear();
         let mut z = 0.0;
         let mut prev_v = drive(start);
+        let mut cursor = 0;
         for k in 0..=m {
             let t = k as f64 * h;
-            let (y, dy) = spline.eval(t0 + t);
+            let (y, dy) = spline.eval_sweep(t0 + t, &mut cursor);
             if k > 0 {
                 let v = drive(y);
                 z = e * z + g0 * prev_v + g1 * (v - prev_v);

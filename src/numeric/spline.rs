@@ -112,7 +112,27 @@ impl CubicSpline {
 
     /// Value and first derivative at `t` (the end pieces are extended outside the domain).
     pub fn eval(&self, t: f64) -> (f64, f64) {
-        let i = self.segment(t);
+        self.eval_in(self.segment(t), t)
+    }
+
+    /// [`CubicSpline::eval`] for increasing `t` across calls: `cursor` (start it at 0) keeps
+    /// the segment of the last call, so a sweep costs O(1) per point instead of a binary
+    /// search. Any `t` gives the same result as `eval`.
+    pub fn eval_sweep(&self, t: f64, cursor: &mut usize) -> (f64, f64) {
+        let last = self.x.len() - 2;
+        let mut i = (*cursor).min(last);
+        if t < self.x[i] {
+            i = self.segment(t);
+        } else {
+            while i < last && self.x[i + 1] <= t {
+                i += 1;
+            }
+        }
+        *cursor = i;
+        self.eval_in(i, t)
+    }
+
+    fn eval_in(&self, i: usize, t: f64) -> (f64, f64) {
         let h = self.x[i + 1] - self.x[i];
         let s = (t - self.x[i]) / h;
         let (y0, y1) = (self.y[i], self.y[i + 1]);
@@ -214,6 +234,18 @@ fn solve_tridiagonal(sub: &[f64], diag: &mut [f64], sup: &[f64], rhs: &mut [f64]
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_sweep_evaluates_exactly_as_single_evaluations() {
+        let x = [0.0, 0.1, 0.35, 0.4, 0.8, 1.3, 1.31, 2.0];
+        let y = [0.3, -0.2, 0.5, 0.1, 0.9, -0.4, 0.0, 0.7];
+        let s = CubicSpline::not_a_knot(&x, &y).unwrap();
+        let mut cursor = 0;
+        // Before, inside (on and between knots) and after the domain, then a step back.
+        for t in [-0.5, 0.0, 0.05, 0.1, 0.37, 1.3, 1.305, 2.0, 2.5, 0.2] {
+            assert_eq!(s.eval_sweep(t, &mut cursor), s.eval(t), "t = {t}");
+        }
+    }
 
     #[test]
     fn reproduces_a_cubic_exactly_on_a_nonuniform_grid() {

@@ -135,12 +135,12 @@ impl PilotCache {
         }
     }
 
-    fn at(&mut self, pilot: &Pilot, t: f64) -> PilotSample {
+    fn at(&mut self, pilot: &Pilot, t: f64) -> &PilotSample {
         if t.to_bits() != self.t.to_bits() {
             self.sample = pilot.sample(t);
             self.t = t;
         }
-        self.sample
+        &self.sample
     }
 }
 
@@ -262,10 +262,11 @@ impl<P: Plant> SimBus<P> {
             let step = self.dt_ns.min(now_ns - self.t_ns);
             let (t, dt) = (self.t_ns as f64 * 1e-9, step as f64 * 1e-9);
             let tau = self.applied_torque();
-            let p0 = self.pilot_cache.at(&self.pilot, t);
+            // The start of this step is the end of the last one: sampled once, kept.
+            let p0 = *self.pilot_cache.at(&self.pilot, t);
             let pm = self.pilot.sample(t + dt / 2.0);
             let p1 = self.pilot_cache.at(&self.pilot, t + dt);
-            self.truth.applied_torque_nm = self.plant.step(dt, tau, [&p0, &pm, &p1]);
+            self.truth.applied_torque_nm = self.plant.step(dt, tau, [&p0, &pm, p1]);
             let prev = self.t_ns;
             self.t_ns += step;
             self.node_watchdog();
@@ -310,7 +311,7 @@ impl<P: Plant> SimBus<P> {
 
     fn sample(&mut self) {
         let t = self.t_ns as f64 * 1e-9;
-        let p = self.pilot_cache.at(&self.pilot, t);
+        let p = *self.pilot_cache.at(&self.pilot, t);
         let dt = self.dt_ns as f64 * 1e-9;
         let interaction = self.plant.interaction(&p);
         let mut exo = [0.0; 4];

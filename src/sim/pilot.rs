@@ -697,10 +697,11 @@ impl Pilot {
                 amplitude_rad,
             } => {
                 let a = amplitude_rad / 2.0;
+                let (sin, cos) = (TAU * phi).sin_cos();
                 let knee = (
-                    offset_rad + a * (1.0 - (TAU * phi).cos()),
-                    a * TAU * (TAU * phi).sin(),
-                    a * TAU * TAU * (TAU * phi).cos(),
+                    offset_rad + a * (1.0 - cos),
+                    a * TAU * sin,
+                    a * TAU * TAU * cos,
                 );
                 [(0.0, 0.0, 0.0), knee]
             }
