@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench clean fit-table reproduce learn-table
+.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench bench-peers clean fit-table reproduce learn-table
 
 all: build
 
@@ -69,6 +69,18 @@ learn-table: build
 ## bench: criterion benchmarks (release build of the benches only).
 bench:
 	$(CARGO) bench --bench dmp --bench sim --bench learn
+
+## bench-peers: ccp's 25-kernel DMP (fit, 1 s rollout at 1 kHz, step, reproduction RMSE) against
+## movement-primitives and pydmps from PyPI, timed in one run on the same knee cycle
+## (scripts/bench_peers.py; the packages in target/bench-peers-venv; docs/performance.md).
+PEERS_VENV := target/bench-peers-venv
+bench-peers: $(PEERS_VENV)/.installed
+	CARGO="$(CARGO)" $(PEERS_VENV)/bin/python scripts/bench_peers.py
+
+$(PEERS_VENV)/.installed: scripts/bench_peers_requirements.txt
+	python3 -m venv $(PEERS_VENV)
+	$(PEERS_VENV)/bin/python -m pip install --quiet --disable-pip-version-check -r $<
+	touch $@
 
 clean:
 	$(CARGO) clean

@@ -1,5 +1,7 @@
-//! DMP benchmarks: one integration step at N = 10, 25, 50 kernels, and a 25-kernel fit (LS and
-//! LWR) of one 51-sample cycle of the shipped knee curve. Run with `make bench`.
+//! DMP benchmarks: one integration step at N = 10, 25, 50 kernels, a 25-kernel fit (LS and
+//! LWR) of one 51-sample cycle of the shipped knee curve, and a 1 s rollout at 1 kHz (1000 steps
+//! from the start state, positions collected). Run with `make bench`; the numbers are in
+//! docs/performance.md.
 
 use ccp::dmp::{self, Dmp, DmpParams, FitOptions, Integrator, Kernels, Solver};
 use ccp::gait::{cycles::demonstration, parse_csv};
@@ -59,5 +61,22 @@ fn fit(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, step, fit);
+fn rollout(c: &mut Criterion) {
+    let mut g = c.benchmark_group("dmp_rollout_1s_1khz");
+    let mut it = Integrator::new(fitted(25), 0.001).unwrap();
+    g.bench_function("25", |b| {
+        b.iter(|| {
+            it.reset();
+            let mut y = Vec::with_capacity(1001);
+            y.push(it.state().y);
+            for _ in 0..1000 {
+                y.push(it.step().y);
+            }
+            black_box(y)
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, step, fit, rollout);
 criterion_main!(benches);

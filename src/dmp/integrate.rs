@@ -21,8 +21,9 @@
 //! Dynamic Systems*, §6.3). The scheme is unconditionally stable (Φ has the continuous system's
 //! eigenvalues mapped inside the unit circle) and second-order accurate in the variation of f,
 //! with one kernel evaluation per step. The matrices are computed once per (Δt, τ) pair, so a
-//! fixed-rate step does no allocation and no matrix exponential, only a handful of
-//! multiply–adds and the N kernel activations.
+//! fixed-rate step does no allocation, no matrix exponential and no division, only a handful of
+//! multiply–adds and the activations of the kernels near the phase ([`super::kernels`]); after
+//! the forcing term has faded out (below) no kernel is evaluated at all.
 //!
 //! **After the cycle** (t > τ) the forcing term fades out linearly over [`FADE_OF_TAU`]·τ and is
 //! zero from then on, so the primitive settles at its goal like the point attractor it is.
@@ -75,6 +76,10 @@ struct Transition {
     gamma1: [[f64; 2]; 2],
     gamma2: [[f64; 2]; 2],
     decay: f64,
+    /// 1/τ, α_x/τ and α_z β_z g (the constant input of eq 1), so that a step divides by nothing.
+    inv_tau: f64,
+    alpha_x_per_tau: f64,
+    goal_input: f64,
 }
 
 impl Transition {
@@ -98,6 +103,9 @@ impl Transition {
             gamma1: block(2),
             gamma2: block(4),
             decay: (-p.alpha_x * dt / tau).exp(),
+            inv_tau: 1.0 / tau,
+            alpha_x_per_tau: p.alpha_x / tau,
+            goal_input: p.alpha_z * p.beta_z * dmp.goal_rad(),
         }
     }
 }
@@ -161,16 +169,16 @@ impl Integrator {
     /// The current output.
     pub fn state(&self) -> State {
         let p = self.dmp.params();
-        let tau = self.dmp.period_s();
+        let inv_tau = self.tr.inv_tau;
         let dz = (p.alpha_z * (p.beta_z * (self.dmp.goal_rad() - self.y) - self.z) + self.extra[1])
-            / tau;
-        let dx = -p.alpha_x * self.x / tau;
+            * inv_tau;
+        let dx = -self.tr.alpha_x_per_tau * self.x;
         State {
             t_s: self.t,
             phase: self.x,
             y: self.y,
-            dy: (self.z + self.f + self.extra[0]) / tau,
-            ddy: (dz + self.df * dx) / tau,
+            dy: (self.z + self.f + self.extra[0]) * inv_tau,
+            ddy: (dz + self.df * dx) * inv_tau,
             z: self.z,
         }
     }
@@ -196,13 +204,16 @@ impl Integrator {
         if dt != self.tr.dt || self.dmp.period_s() != self.tr.tau {
             self.tr = Transition::new(&self.dmp, dt);
         }
-        let p = self.dmp.params();
-        let uz = p.alpha_z * p.beta_z * self.dmp.goal_rad() + ez;
-        let u0 = [self.f + ey, uz];
+        let u0 = [self.f + ey, self.tr.goal_input + ez];
         let x1 = self.x * self.tr.decay;
         let g1 = gate(self.t + dt, self.dmp.period_s());
-        let (f1, df1) = self.dmp.forcing(x1);
-        let (f1, df1) = (f1 * g1, df1 * g1);
+        // After the fade the forcing term is zero: no kernel need be evaluated.
+        let (f1, df1) = if g1 > 0.0 {
+            let (f1, df1) = self.dmp.forcing(x1);
+            (f1 * g1, df1 * g1)
+        } else {
+            (0.0, 0.0)
+        };
         let du = [f1 - self.f, 0.0];
         let a = mul(&self.tr.phi, [self.y, self.z]);
         let b = mul(&self.tr.gamma1, u0);

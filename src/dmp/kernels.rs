@@ -34,10 +34,31 @@
 //! activation, about 6·10⁻¹⁷ of the steepest slope √(2h_i/e) a kernel of that width and peak has
 //! (this is for e_min ≲ 1, a phase among the centres; far outside them the slopes of all
 //! kernels grow alike, as √e_min).
-//! The kernels kept are normalised exactly as before (the same activations, summed in the same
-//! order), and the tiny-sum fallback re-evaluates the same kept set with the shifted exponent.
 //! For the paper's N = 25 (neighbours at e ≈ 0.58 k² for k kernels apart) about 8 kernels each
 //! side of the nearest are kept, so the ends of the cycle evaluate 9 kernels instead of 25.
+//!
+//! # Finding the kept kernels without computing every exponent
+//! e_min needs all N exponents, so [`Kernels::forcing`] first looks the phase up in precomputed
+//! *windows*: kernel i's window is where e_i ≤ `WINDOW_EXPONENT` = 42, i.e.
+//! |x − c_i| ≤ √(42/h_i); the 2N window ends, sorted, cut the phase axis into intervals, and
+//! each interval stores the index range of the kernels whose window covers it (a binary search
+//! finds the interval). Only that range is evaluated, keeping the kernels with e_i ≤ 42. When
+//! their activations sum to s ≥ e^−2 (every phase among the centres, where e_min ≲ 1), each
+//! skipped kernel has Ψ_j < e^−42 ≤ e^−40 s, the same bound as above, now relative to the sum
+//! (s ≥ the largest activation, and the error of the normalised mixture ΣwΨ/ΣΨ is
+//! Σ_skipped Ψ_j |w_j − φ| / s, so this is the quantity that matters): f changes by at most
+//! x · N e^−40 · 2 max|w_i| and the slope term by 2√(42 h_j) e^−40 of s. Where e_min ≤ 2 the
+//! kept set is that of the rule relative to e_min plus the kernels with e_min + 40 < e_i ≤ 42,
+//! so it only adds terms. Otherwise (a phase far from every centre: s < e^−2) the rule relative
+//! to e_min is used, computing every exponent.
+//!
+//! In the windowed path the activations come from an inlined e^−e (Taylor polynomial after
+//! reduction by ln 2, within 4 ulp of `f64::exp`, tested) instead of a call into libm, and the
+//! kernels are summed in four interleaved partial sums, so that the compiler evaluates several
+//! kernels at once; that changes the result only by rounding. The unit test
+//! `windowed_forcing_is_within_the_documented_bound_of_the_full_sum` checks the bound above
+//! against the exact full sum (every kernel, `f64::exp`) for N = 10, 25, 50, 200 and an unsorted
+//! set. `Kernels::features_truncated` (the online fit's features) keeps the same kernels.
 
 use super::DmpError;
 
@@ -53,6 +74,14 @@ const TINY_SUM: f64 = 1e-200;
 /// (see the module doc for the bound on the sums and slopes).
 const SKIP_EXPONENT: f64 = 40.0;
 
+/// Each kernel's phase window is where its exponent h_i (x − c_i)² is at most this. Where the
+/// kept activations sum to at least [`MIN_WINDOW_SUM`] = e^−(`WINDOW_EXPONENT` − `SKIP_EXPONENT`),
+/// every kernel outside its window is below e^−`SKIP_EXPONENT` of that sum.
+const WINDOW_EXPONENT: f64 = SKIP_EXPONENT + 2.0;
+
+/// e^−2: the smallest activation sum for which the windows alone decide the kept kernels.
+const MIN_WINDOW_SUM: f64 = 0.135_335_283_236_612_7;
+
 /// The paper's σ for N kernels: 0.0386 at N = 25, scaled with the spacing 1/(N−1) otherwise.
 pub fn paper_sigma(n: usize) -> f64 {
     PAPER_SIGMA * 24.0 / n.saturating_sub(1).max(1) as f64
@@ -63,6 +92,57 @@ pub fn paper_sigma(n: usize) -> f64 {
 pub struct Kernels {
     centres: Vec<f64>,
     widths: Vec<f64>,
+    /// Derived from the centres and widths: which kernels can be kept at a phase.
+    windows: Windows,
+}
+
+/// The phase windows |x − c_i| ≤ √(`WINDOW_EXPONENT`/h_i) of all kernels, as a partition of
+/// the phase axis: `spans[k]` is the smallest index range holding every kernel whose window
+/// covers the phase interval (`breaks[k−1]`, `breaks[k]`) (with `breaks[−1]` = −∞ and
+/// `breaks[len]` = +∞).
+#[derive(Debug, Clone, PartialEq)]
+struct Windows {
+    breaks: Vec<f64>,
+    spans: Vec<(usize, usize)>,
+}
+
+impl Windows {
+    fn new(centres: &[f64], widths: &[f64]) -> Self {
+        let window = |i: usize| {
+            let r = (WINDOW_EXPONENT / widths[i]).sqrt();
+            (centres[i] - r, centres[i] + r)
+        };
+        let mut breaks: Vec<f64> = (0..centres.len())
+            .flat_map(|i| {
+                let (lo, hi) = window(i);
+                [lo, hi]
+            })
+            .collect();
+        breaks.sort_by(f64::total_cmp);
+        breaks.dedup();
+        let spans = (0..=breaks.len())
+            .map(|k| {
+                if k == 0 || k == breaks.len() {
+                    return (0, 0);
+                }
+                let (from, to) = (breaks[k - 1], breaks[k]);
+                let mut covering = (0..centres.len()).filter(|&i| {
+                    let (lo, hi) = window(i);
+                    lo <= from && to <= hi
+                });
+                match covering.next() {
+                    None => (0, 0),
+                    Some(first) => (first, covering.next_back().unwrap_or(first) + 1),
+                }
+            })
+            .collect();
+        Self { breaks, spans }
+    }
+
+    /// The index range of the kernels that can have h_i (x − c_i)² ≤ `WINDOW_EXPONENT`.
+    fn span(&self, x: f64) -> (usize, usize) {
+        self.spans[self.breaks.partition_point(|&b| b < x)]
+    }
 }
 
 impl Kernels {
@@ -94,7 +174,7 @@ impl Kernels {
             .iter()
             .map(|&c| 1.0 / (2.0 * (alpha_x * c * sigma).powi(2)))
             .collect();
-        Ok(Self { centres, widths })
+        Ok(Self::with_windows(centres, widths))
     }
 
     /// Kernels from stored centres and widths (as read from an artifact), validated.
@@ -115,7 +195,16 @@ impl Kernels {
         if let Some(&h) = widths.iter().find(|h| !(**h > 0.0 && h.is_finite())) {
             return Err(DmpError::Invalid("kernel width", h));
         }
-        Ok(Self { centres, widths })
+        Ok(Self::with_windows(centres, widths))
+    }
+
+    fn with_windows(centres: Vec<f64>, widths: Vec<f64>) -> Self {
+        let windows = Windows::new(&centres, &widths);
+        Self {
+            centres,
+            widths,
+            windows,
+        }
     }
 
     /// Number of kernels N.
@@ -154,6 +243,27 @@ impl Kernels {
     /// doc) set to exactly 0 and left out of the normalisation, so that a caller can skip them
     /// too (the online fit's rank-one updates).
     pub(super) fn features_truncated(&self, x: f64, out: &mut [f64]) {
+        let (lo, hi) = self.windows.span(x);
+        out.fill(0.0);
+        let mut sum = 0.0;
+        for i in lo..hi.min(out.len()) {
+            let e = self.widths[i] * (x - self.centres[i]) * (x - self.centres[i]);
+            if e <= WINDOW_EXPONENT {
+                out[i] = (-e).exp();
+                sum += out[i];
+            }
+        }
+        if sum >= MIN_WINDOW_SUM {
+            let scale = x / sum;
+            out.iter_mut().for_each(|o| *o *= scale);
+        } else {
+            self.features_scanned(x, out);
+        }
+    }
+
+    /// [`Kernels::features_truncated`] far from every centre: the skipping rule relative to the
+    /// nearest kernel (every exponent computed).
+    fn features_scanned(&self, x: f64, out: &mut [f64]) {
         let nearest = self.exponent_shift(x);
         let cutoff = nearest + SKIP_EXPONENT;
         let mut activations = |shift: f64| {
@@ -165,7 +275,7 @@ impl Kernels {
             }
             sum
         };
-        // As in `forcing`: unshifted exponents unless their sum is tiny.
+        // As in `forcing_scanned`: unshifted exponents unless their sum is tiny.
         let mut sum = activations(0.0);
         if sum < TINY_SUM {
             sum = activations(nearest);
@@ -176,6 +286,22 @@ impl Kernels {
 
     /// The forcing term f(x), eq (3), and its derivative df/dx, for weights `w`.
     pub fn forcing(&self, w: &[f64], x: f64) -> (f64, f64) {
+        let (lo, hi) = self.windows.span(x);
+        if let Some(w) = w.get(lo..hi) {
+            let (a, s, da, ds) = window_sums(&self.centres[lo..hi], &self.widths[lo..hi], w, x);
+            if s >= MIN_WINDOW_SUM {
+                let inv = 1.0 / s;
+                let phi = a * inv;
+                let dphi = (da - phi * ds) * inv;
+                return (x * phi, phi + x * dphi);
+            }
+        }
+        self.forcing_scanned(w, x)
+    }
+
+    /// [`Kernels::forcing`] far from every centre (or for too few weights): every exponent is
+    /// computed and the kernels are kept relative to the nearest one.
+    fn forcing_scanned(&self, w: &[f64], x: f64) -> (f64, f64) {
         let nearest = self.exponent_shift(x);
         let (mut a, mut s, mut da, mut ds) = self.sums(w, x, 0.0, nearest + SKIP_EXPONENT);
         if s < TINY_SUM {
@@ -214,6 +340,99 @@ impl Kernels {
             .map(|(&c, &h)| h * (x - c) * (x - c))
             .fold(f64::INFINITY, f64::min)
     }
+}
+
+/// Kernels evaluated side by side in [`window_sums`] (two SSE2 registers of f64).
+const LANES: usize = 4;
+
+/// Σ wΨ, ΣΨ and their derivatives in x over the kernels of one window whose exponent is at most
+/// `WINDOW_EXPONENT`, with [`exp_neg`] for the activations. The kernels go through in groups of
+/// [`LANES`] with one partial sum per lane, added at the end: without that order of summation
+/// the compiler must add one kernel after the other and cannot evaluate several at once.
+fn window_sums(centres: &[f64], widths: &[f64], w: &[f64], x: f64) -> (f64, f64, f64, f64) {
+    let mut acc = [[0.0; LANES]; 4];
+    let (cs, hs, ws) = (
+        centres.chunks_exact(LANES),
+        widths.chunks_exact(LANES),
+        w.chunks_exact(LANES),
+    );
+    let (c_rest, h_rest, w_rest) = (cs.remainder(), hs.remainder(), ws.remainder());
+    for ((c, h), wi) in cs.zip(hs).zip(ws) {
+        let lane = |v: &[f64]| -> [f64; LANES] { v.try_into().unwrap_or([0.0; LANES]) };
+        add_lanes(&mut acc, x, lane(c), lane(h), lane(wi));
+    }
+    if !c_rest.is_empty() {
+        // Padding kernels 10 below x with h = 1: exponent 100, beyond the window, so Ψ = 0.
+        let (mut c, mut h, mut wi) = ([x - 10.0; LANES], [1.0; LANES], [0.0; LANES]);
+        c[..c_rest.len()].copy_from_slice(c_rest);
+        h[..h_rest.len()].copy_from_slice(h_rest);
+        wi[..w_rest.len()].copy_from_slice(w_rest);
+        add_lanes(&mut acc, x, c, h, wi);
+    }
+    let total = |v: [f64; LANES]| (v[0] + v[2]) + (v[1] + v[3]);
+    (total(acc[0]), total(acc[1]), total(acc[2]), total(acc[3]))
+}
+
+/// Adds [`LANES`] kernels' wΨ, Ψ, w dΨ/dx and dΨ/dx to the lanes of `acc`.
+#[inline(always)]
+fn add_lanes(
+    acc: &mut [[f64; LANES]; 4],
+    x: f64,
+    c: [f64; LANES],
+    h: [f64; LANES],
+    w: [f64; LANES],
+) {
+    for j in 0..LANES {
+        let d = x - c[j];
+        let e = h[j] * d * d;
+        let psi = exp_neg(e.min(WINDOW_EXPONENT));
+        let psi = if e <= WINDOW_EXPONENT { psi } else { 0.0 };
+        let dpsi = -2.0 * h[j] * d * psi;
+        acc[0][j] += w[j] * psi;
+        acc[1][j] += psi;
+        acc[2][j] += w[j] * dpsi;
+        acc[3][j] += dpsi;
+    }
+}
+
+/// 1/k! for k = 0…12: the Taylor polynomial of e^r, whose remainder on |r| ≤ ln 2/2 is below
+/// (ln 2/2)¹³/13! ≈ 1.7·10⁻¹⁶ (relative to e^r ≥ 2^−½: 2.4·10⁻¹⁶).
+const EXP_TAYLOR: [f64; 13] = [
+    1.0,
+    1.0,
+    1.0 / 2.0,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5040.0,
+    1.0 / 40320.0,
+    1.0 / 362880.0,
+    1.0 / 3628800.0,
+    1.0 / 39916800.0,
+    1.0 / 479001600.0,
+];
+
+/// e^−e for 0 ≤ e ≤ 700, without a call into libm: −e = n ln 2 + r with n an integer and
+/// |r| ≤ ln 2/2, e^r from its Taylor polynomial and the factor 2ⁿ added to the exponent bits.
+/// Relative error within a few units in the last place of `f64::exp` (tested below); all plain
+/// arithmetic, so it inlines into the kernel loop.
+#[inline(always)]
+fn exp_neg(e: f64) -> f64 {
+    // Adding 1.5·2⁵² rounds to an integer, which then sits in the low bits of the sum.
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    // ln 2 split so that n·LN2_HI is exact for |n| < 2²⁰ (fdlibm's constants).
+    const LN2_HI: f64 = 0.693_147_180_369_123_8;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    let t = -e * std::f64::consts::LOG2_E + ROUND;
+    let n = t - ROUND;
+    let r = (-e - n * LN2_HI) - n * LN2_LO;
+    let p = EXP_TAYLOR[..12]
+        .iter()
+        .rev()
+        .fold(EXP_TAYLOR[12], |p, &k| p * r + k);
+    let n_bits = t.to_bits().wrapping_sub(ROUND.to_bits());
+    f64::from_bits(p.to_bits().wrapping_add(n_bits << 52))
 }
 
 #[cfg(test)]
@@ -298,6 +517,95 @@ mod tests {
             k.features_truncated(x, &mut phi);
             let sum: f64 = phi.iter().sum();
             assert!((sum - x).abs() < 1e-14, "x = {x}: Σφ = {sum}");
+        }
+    }
+
+    /// f and df/dx from every kernel, with no skipping and `f64::exp`: the exact full sum.
+    fn full_sum(k: &Kernels, w: &[f64], x: f64) -> (f64, f64) {
+        let (mut a, mut s, mut da, mut ds) = (0.0, 0.0, 0.0, 0.0);
+        for ((&c, &h), &wi) in k.centres().iter().zip(k.widths()).zip(w) {
+            let psi = (-h * (x - c) * (x - c)).exp();
+            let dpsi = -2.0 * h * (x - c) * psi;
+            (a, s, da, ds) = (a + wi * psi, s + psi, da + wi * dpsi, ds + dpsi);
+        }
+        (x * a / s, a / s + x * (da * s - a * ds) / (s * s))
+    }
+
+    #[test]
+    fn the_inlined_exponential_matches_libm() {
+        let mut worst: f64 = 0.0;
+        for i in 0..=200_000 {
+            let e = 700.0 * (i as f64 / 200_000.0).powi(3);
+            let exact = (-e).exp();
+            worst = worst.max((exp_neg(e) - exact).abs() / exact);
+        }
+        assert!(worst <= 4.0 * f64::EPSILON, "relative error {worst:e}");
+        assert_eq!(exp_neg(0.0), 1.0);
+        assert_eq!(MIN_WINDOW_SUM, (SKIP_EXPONENT - WINDOW_EXPONENT).exp());
+    }
+
+    #[test]
+    fn every_kernel_outside_the_window_span_is_beyond_the_window_exponent() {
+        let sets = [
+            Kernels::paper(10, 2.0).unwrap(),
+            Kernels::paper(25, 2.0).unwrap(),
+            Kernels::paper(50, 2.0).unwrap(),
+            // Unsorted, with a wide kernel among narrow ones.
+            Kernels::from_parts(vec![0.5, 0.9, 0.2, 0.6], vec![3e3, 50.0, 1e4, 1e5]).unwrap(),
+        ];
+        for k in &sets {
+            for i in 0..=5000 {
+                let x = -0.1 + 1.3 * i as f64 / 5000.0;
+                let (lo, hi) = k.windows.span(x);
+                for j in (0..lo).chain(hi..k.len()) {
+                    let e = k.widths()[j] * (x - k.centres()[j]).powi(2);
+                    assert!(
+                        e > WINDOW_EXPONENT * (1.0 - 1e-12),
+                        "x = {x}, kernel {j}: {e}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// The bound of the module doc, against the exact full sum: skipped kernels change f by at
+    /// most x · N e^−40 · 2 max|w| and df/dx by the slope bound, to which the rounding of ~N
+    /// terms (the inlined exponential's and the sums') is added.
+    #[test]
+    fn windowed_forcing_is_within_the_documented_bound_of_the_full_sum() {
+        let sets = [
+            Kernels::paper(10, 2.0).unwrap(),
+            Kernels::paper(25, 2.0).unwrap(),
+            Kernels::paper(50, 2.0).unwrap(),
+            Kernels::paper(200, 2.0).unwrap(),
+            Kernels::from_parts(vec![0.5, 0.9, 0.2, 0.6], vec![3e3, 50.0, 1e4, 1e5]).unwrap(),
+        ];
+        for k in &sets {
+            let n = k.len();
+            let w: Vec<f64> = (0..n).map(|i| 100.0 * (i as f64 * 0.9).sin()).collect();
+            let w_max = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let h_max = k.widths().iter().fold(0.0f64, |m, v| m.max(*v));
+            let rounding = 64.0 * n as f64 * f64::EPSILON;
+            // Among the centres (e_min ≲ 1), as the bound says; beyond them the full sum's own
+            // slope loses digits to cancellation (measured: 1e-7 relative at N = 200).
+            let (c_lo, c_hi) = (k.centres().iter().fold(1.0f64, |m, v| m.min(*v)), 1.0);
+            for i in 0..=4000 {
+                let x = c_lo + (c_hi - c_lo) * i as f64 / 4000.0;
+                let (f, d) = k.forcing(&w, x);
+                let (f_full, d_full) = full_sum(k, &w, x);
+                let trunc = n as f64 * (-SKIP_EXPONENT).exp() * 2.0 * w_max;
+                let f_bound = x * (trunc + rounding * w_max);
+                let slope = 2.0 * (WINDOW_EXPONENT * h_max).sqrt() * trunc;
+                let d_bound = f_bound / x + x * (slope + rounding * w_max * h_max.sqrt() * 4.0);
+                assert!(
+                    (f - f_full).abs() <= f_bound,
+                    "N = {n}, x = {x}: {f} vs {f_full}"
+                );
+                assert!(
+                    (d - d_full).abs() <= d_bound,
+                    "N = {n}, x = {x}: {d} vs {d_full}"
+                );
+            }
         }
     }
 
