@@ -20,6 +20,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import statistics
 import subprocess
 import sys
@@ -51,8 +52,8 @@ def rmse_deg(t_demo, y_demo, t_out, y_out):
 
 
 def run_ccp(kernels, period):
-    cargo = os.environ.get("CARGO", "cargo")
-    cmd = [cargo, "run", "--release", "-q", "--example", "bench_peers", "--",
+    cargo = shlex.split(os.environ.get("CARGO", "cargo"))
+    cmd = [*cargo, "run", "--release", "-q", "--example", "bench_peers", "--",
            "--kernels", str(kernels), "--period", str(period)]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     return json.loads(out)
