@@ -68,7 +68,7 @@ learn-table: build
 
 ## bench: criterion benchmarks (release build of the benches only).
 bench:
-	$(CARGO) bench --bench dmp --bench sim --bench learn
+	$(CARGO) bench --bench dmp --bench tick --bench sim --bench learn
 
 ## bench-peers: ccp's 25-kernel DMP (fit, 1 s rollout at 1 kHz, step, reproduction RMSE) against
 ## movement-primitives and pydmps from PyPI, timed in one run on the same knee cycle

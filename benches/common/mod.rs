@@ -26,19 +26,27 @@ pub fn cycle_model(period: f64, curve: impl Fn(f64) -> f64) -> Dmp {
     dmp::fit(&opts, &t, &y).unwrap()
 }
 
-/// The knee platform walking `protocol` at 1 kHz under `motion`, sensors seeded 1.
-pub fn knee_controller(protocol: Protocol, motion: Motion) -> Controller<SimKneeBus> {
-    let pilot = Pilot::new(protocol, Layout::Knee).unwrap();
-    let plant = KneePlant::new(KneeParams::default(), pilot.sample(0.0).angle[0]);
-    let bus = SimKneeBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 1);
-    let setup = JointSetup {
+/// The knee joint's setup under `motion`.
+pub fn knee_setup(motion: Motion) -> JointSetup {
+    JointSetup {
         name: "knee".into(),
         motion,
         low_level: LowLevelParams::default(),
         safety: SafetyParams::default(),
         foot: Foot::Left,
-    };
-    Controller::new(bus, vec![setup]).unwrap()
+    }
+}
+
+/// The knee platform's simulated bus walking `protocol` at 1 kHz, sensors seeded 1.
+pub fn knee_bus(protocol: Protocol) -> SimKneeBus {
+    let pilot = Pilot::new(protocol, Layout::Knee).unwrap();
+    let plant = KneePlant::new(KneeParams::default(), pilot.sample(0.0).angle[0]);
+    SimKneeBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 1)
+}
+
+/// The knee platform walking `protocol` at 1 kHz under `motion`, sensors seeded 1.
+pub fn knee_controller(protocol: Protocol, motion: Motion) -> Controller<SimKneeBus> {
+    Controller::new(knee_bus(protocol), vec![knee_setup(motion)]).unwrap()
 }
 
 /// The hand-set Θ of the benchmarks.
@@ -66,21 +74,26 @@ pub fn knee_ccp() -> (Controller<SimKneeBus>, f64) {
     (knee_controller(protocol, motion), duration)
 }
 
-/// The 4-joint exoskeleton with pilot B walking 100 free and 100 fast cycles, every joint
-/// under the CCP ([`THETA`]), and the protocol's duration, s.
+/// The 4-joint exoskeleton's simulated bus, pilot B walking 100 free and 100 fast cycles,
+/// the first cycle's period and the protocol's duration, s.
 #[allow(dead_code)]
-pub fn hualex_ccp() -> (Controller<SimHualexBus>, f64) {
+pub fn hualex_bus() -> (SimHualexBus, f64, f64) {
     use ccp::sim::hualex::{HualexParams, HualexPlant};
     use ccp::sim::pilot::PilotBody;
     let body = PilotBody::parse("B").unwrap();
     let protocol = Protocol::walk("free*100,fast*100", body.leg_length_m()).unwrap();
-    let period = protocol.cycles[0].period_s;
-    let duration = protocol.duration_s();
+    let (period, duration) = (protocol.cycles[0].period_s, protocol.duration_s());
     let pilot = Pilot::new(protocol, Layout::TwoLegs).unwrap();
     let plant = HualexPlant::new(HualexParams::default(), &body, &pilot.sample(0.0));
     let bus = SimHualexBus::new(plant, pilot, &SensorParams::default(), 1_000_000, 1);
+    (bus, period, duration)
+}
+
+/// The four joints under the CCP ([`THETA`]) with a primitive of `period` s.
+#[allow(dead_code)]
+pub fn hualex_setups(period: f64) -> Vec<JointSetup> {
     let model = sine_model(period);
-    let setups = (0..4)
+    (0..4)
         .map(|j| JointSetup {
             name: ["left_hip", "left_knee", "right_hip", "right_knee"][j].into(),
             motion: Motion::new(Kind::Ccp(THETA), model.clone(), MotionParams::default()).unwrap(),
@@ -96,8 +109,18 @@ pub fn hualex_ccp() -> (Controller<SimHualexBus>, f64) {
             },
             foot: if j < 2 { Foot::Left } else { Foot::Right },
         })
-        .collect();
-    (Controller::new(bus, setups).unwrap(), duration)
+        .collect()
+}
+
+/// The 4-joint exoskeleton of [`hualex_bus`] under [`hualex_setups`], and the protocol's
+/// duration, s.
+#[allow(dead_code)]
+pub fn hualex_ccp() -> (Controller<SimHualexBus>, f64) {
+    let (bus, period, duration) = hualex_bus();
+    (
+        Controller::new(bus, hualex_setups(period)).unwrap(),
+        duration,
+    )
 }
 
 /// Times `iters` simulated seconds at 1 kHz for criterion's `iter_custom`, each second one
