@@ -311,8 +311,19 @@ const COMMENTS: &[(&str, &str)] = &[
 impl RunConfig {
     /// Parses a RON configuration (every field optional, unknown fields refused).
     pub fn parse(text: &str) -> Result<Self, String> {
-        let c: RunConfig = ron::from_str(text)
-            .map_err(|e| format!("{}:{}: {}", e.position.line, e.position.col, e.code))?;
+        // The kind first, so that another artifact is named as such rather than by the first
+        // of its fields that a configuration does not have.
+        #[derive(serde::Deserialize)]
+        struct Kind {
+            #[serde(default)]
+            kind: String,
+        }
+        if let Ok(Kind { kind: k }) = ron::from_str::<Kind>(text) {
+            if !k.is_empty() && k != KIND {
+                return Err(format!("this is a `{k}` artifact, not a `{KIND}`"));
+            }
+        }
+        let c: RunConfig = ron::from_str(text).map_err(|e| crate::ron_error::describe(text, &e))?;
         if c.kind != KIND {
             return Err(format!("this is a `{}` artifact, not a `{KIND}`", c.kind));
         }

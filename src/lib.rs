@@ -57,6 +57,7 @@ pub mod learn;
 pub mod model;
 pub mod numeric;
 pub mod report;
+pub mod ron_error;
 pub mod rt;
 pub mod session;
 pub mod sim;

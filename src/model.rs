@@ -189,11 +189,13 @@ struct Header {
     kind: Option<String>,
 }
 
-fn syntax(e: ron::error::SpannedError) -> ModelError {
+fn syntax(text: &str, e: ron::error::SpannedError) -> ModelError {
+    let full = crate::ron_error::describe(text, &e);
+    let prefix = format!("{}:{}: ", e.position.line, e.position.col);
     ModelError::Syntax {
         line: e.position.line,
         col: e.position.col,
-        message: e.code.to_string(),
+        message: full.strip_prefix(&prefix).unwrap_or(&full).to_string(),
     }
 }
 
@@ -203,7 +205,7 @@ impl ModelFile {
         let header: Header = ron::Options::default()
             .with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
             .from_str(text)
-            .map_err(syntax)?;
+            .map_err(|e| syntax(text, e))?;
         let kind = header.kind.ok_or(ModelError::MissingHeader("kind"))?;
         if kind != KIND {
             return Err(ModelError::WrongKind(kind));
@@ -214,7 +216,7 @@ impl ModelFile {
         if version != FORMAT_VERSION {
             return Err(ModelError::WrongVersion(version));
         }
-        let m: ModelFile = ron::from_str(text).map_err(syntax)?;
+        let m: ModelFile = ron::from_str(text).map_err(|e| syntax(text, e))?;
         m.primitives()?;
         Ok(m)
     }

@@ -54,9 +54,7 @@ struct Header {
 impl ParamsFile {
     /// Parses and validates (header first, then every field, then every Θ finite).
     pub fn parse(text: &str) -> Result<Self, String> {
-        let syntax = |e: ron::error::SpannedError| {
-            format!("{}:{}: {}", e.position.line, e.position.col, e.code)
-        };
+        let syntax = |e: ron::error::SpannedError| crate::ron_error::describe(text, &e);
         let h: Header = ron::Options::default()
             .with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
             .from_str(text)

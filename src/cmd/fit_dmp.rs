@@ -2,7 +2,7 @@
 //! as one `dmp_model` RON artifact (standard output unless `-o` names a file). Prints each fit's
 //! quality on standard error.
 
-use super::io::{read_input, Input, Output};
+use super::io::{read_artifact, Input, Output};
 use super::{positive_f64, warn};
 use crate::dmp::{self, FitOptions, Kernels, Solver};
 use crate::gait::conditions::Speed;
@@ -34,7 +34,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = SolverArg::Ls)]
     pub solver: SolverArg,
     /// Gait-cycle period τ in seconds (percent curves; cuts a time series without heel strikes).
-    #[arg(long, value_name = "S", value_parser = positive_f64, allow_negative_numbers = true, conflicts_with_all = ["speed", "leg_length"])]
+    #[arg(long, value_name = "S", value_parser = super::period_s, allow_negative_numbers = true, conflicts_with_all = ["speed", "leg_length"])]
     pub period: Option<f64>,
     /// Walking-speed group of Schwartz et al. (2008): very_slow, slow, free, fast, very_fast;
     /// with --leg-length it gives the period.
@@ -69,7 +69,7 @@ impl From<SolverArg> for Solver {
 /// Runs the stage.
 pub fn run(args: &Args) -> Result<()> {
     let output = Output::create(args.output.as_deref(), &[&args.csv])?;
-    let input = read_input(&args.csv)?;
+    let input = read_artifact(&args.csv)?;
     let data = gait::parse_csv(&input.bytes[..], &input.name, &args.columns)?;
     data.warnings.iter().for_each(|w| warn(w));
     let (period, period_from) = period(args, &data)?;

@@ -22,6 +22,42 @@ impl Input {
     }
 }
 
+/// The largest gait CSV or RON artifact read, bytes (64 MiB): the shipped curves are a few KiB
+/// and a long recorded time series a few MiB. A larger file is refused before it is read, so a
+/// wrong or hostile file cannot exhaust memory. Sessions (MCAP) are not limited.
+pub const MAX_ARTIFACT_BYTES: u64 = 64 << 20;
+
+/// Reads a gait CSV or RON artifact (`-`: standard input) whole, refusing one larger than
+/// [`MAX_ARTIFACT_BYTES`].
+pub fn read_artifact(path: &Path) -> Result<Input> {
+    let name = path.display().to_string();
+    let too_big = |size: u64| {
+        anyhow::anyhow!(
+            "{name}: the file is {size} bytes; a gait CSV or RON artifact may be at most {} MiB \
+             (is it the right file?)",
+            MAX_ARTIFACT_BYTES >> 20
+        )
+    };
+    if name == "-" {
+        let mut bytes = Vec::new();
+        std::io::stdin()
+            .lock()
+            .take(MAX_ARTIFACT_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .context("reading standard input")?;
+        if bytes.len() as u64 > MAX_ARTIFACT_BYTES {
+            return Err(too_big(bytes.len() as u64).context("standard input"));
+        }
+        return Ok(Input { name, bytes });
+    }
+    if let Ok(meta) = std::fs::metadata(path) {
+        if meta.is_file() && meta.len() > MAX_ARTIFACT_BYTES {
+            return Err(too_big(meta.len()));
+        }
+    }
+    read_input(path)
+}
+
 /// Reads `path` (`-`: standard input) whole.
 pub fn read_input(path: &Path) -> Result<Input> {
     let name = path.display().to_string();
@@ -58,14 +94,7 @@ impl Output {
             Some(p) if p.as_os_str() == "-" => return Ok(Output::Stdout),
             Some(p) => p,
         };
-        for input in inputs {
-            if same_file(path, input) {
-                bail!(
-                    "{}: the output is also an input; choose another output file",
-                    path.display()
-                );
-            }
-        }
+        refuse_inputs(path, inputs)?;
         if path.is_dir() {
             bail!(
                 "{}: is a directory, expected an output file name",
@@ -107,6 +136,28 @@ impl Output {
             }
         }
     }
+}
+
+/// `file:line:col: message` for a message that starts with its position, else
+/// `file: message`.
+pub fn located(file: &str, message: &str) -> String {
+    match message.starts_with(|c: char| c.is_ascii_digit()) {
+        true => format!("{file}:{message}"),
+        false => format!("{file}: {message}"),
+    }
+}
+
+/// Refuses `output` when it is one of `inputs` (writing over an input would destroy it).
+pub fn refuse_inputs(output: &Path, inputs: &[&Path]) -> Result<()> {
+    for input in inputs {
+        if same_file(output, input) {
+            bail!(
+                "{}: the output is also an input; choose another output file",
+                output.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {

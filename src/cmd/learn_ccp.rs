@@ -9,7 +9,7 @@
 //!   sessions measured ([`crate::learn::replay`]): every roll-out walks the same recorded
 //!   stretch, so the costs compare Θ and not the pilot's cycles. The knee platform only.
 
-use super::io::{read_input, Output};
+use super::io::{read_artifact, read_input, Output};
 use crate::config::RunConfig;
 use crate::learn::pi2::{Algorithm, Rollout, N_THETA};
 use crate::learn::schedule::{apply_update, LearnParams};
@@ -105,7 +105,7 @@ pub fn run(args: &Args) -> Result<()> {
     }
     let given = match &args.params {
         Some(path) => {
-            let input = read_input(path)?;
+            let input = read_artifact(path)?;
             let text = std::str::from_utf8(&input.bytes)
                 .map_err(|_| anyhow!("{}: not UTF-8 text", input.name))?;
             let file = ParamsFile::parse(text).map_err(|e| anyhow!("{}: {e}", input.name))?;
@@ -282,7 +282,7 @@ fn replay(args: &Args) -> Result<()> {
     }
     let start = match &args.params {
         Some(path) => {
-            let input = read_input(path)?;
+            let input = read_artifact(path)?;
             let file =
                 ParamsFile::parse(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?;
             *file.joints.get("knee").ok_or_else(|| {

@@ -25,3 +25,18 @@ pub fn positive_f64(s: &str) -> Result<f64, String> {
         Err(_) => Err(format!("\"{s}\" is not a number")),
     }
 }
+
+/// The longest gait-cycle period accepted on the command line, s (the slowest walking in the
+/// shipped clinical data is about 1.5 s).
+pub const MAX_PERIOD_S: f64 = 60.0;
+
+/// A clap value parser for a gait-cycle period: a finite number in (0, [`MAX_PERIOD_S`]] s.
+pub fn period_s(s: &str) -> Result<f64, String> {
+    let v = positive_f64(s)?;
+    match v <= MAX_PERIOD_S {
+        true => Ok(v),
+        false => Err(format!(
+            "a gait cycle of {v:e} s? expected at most {MAX_PERIOD_S} s"
+        )),
+    }
+}

@@ -2,7 +2,7 @@
 //! over one period and writes the trajectory as CSV: `time_s,phase`, then per joint
 //! `<joint>_rad,<joint>_rad_s,<joint>_rad_s2`.
 
-use super::io::{read_input, Output};
+use super::io::{read_artifact, Output};
 use super::positive_f64;
 use crate::dmp::{Dmp, Integrator, State};
 use crate::model::{sha256_hex, ModelFile};
@@ -31,7 +31,7 @@ pub struct Args {
     #[arg(long, value_name = "S", value_parser = positive_f64, allow_negative_numbers = true)]
     pub dt: Option<f64>,
     /// Roll out with this period τ instead of the model's (temporal scaling).
-    #[arg(long, value_name = "S", value_parser = positive_f64, allow_negative_numbers = true)]
+    #[arg(long, value_name = "S", value_parser = super::period_s, allow_negative_numbers = true)]
     pub period: Option<f64>,
     /// Refuse a model whose input file changed (or is missing) since it was fitted.
     #[arg(long)]
@@ -44,7 +44,7 @@ pub struct Args {
 /// Runs the stage.
 pub fn run(args: &Args) -> Result<()> {
     let output = Output::create(args.output.as_deref(), &[&args.model])?;
-    let input = read_input(&args.model)?;
+    let input = read_artifact(&args.model)?;
     let model =
         ModelFile::parse(input.text()?).map_err(|e| anyhow::anyhow!("{}: {e}", input.name))?;
     if args.check_inputs {
@@ -110,7 +110,7 @@ fn grid(args: &Args, period: f64) -> Result<(Vec<f64>, f64)> {
     let steps = (period / dt + 1e-9).floor();
     if steps + 1.0 > MAX_ROWS as f64 {
         bail!(
-            "--dt {dt} over a period of {period} s gives {} rows, more than {MAX_ROWS}",
+            "--dt {dt:e} s over a period of {period} s gives {:e} rows, more than {MAX_ROWS}",
             steps + 1.0
         );
     }

@@ -12,7 +12,7 @@
 //! stops as on a signal (the ramp to zero torque, a zero command), the partial file is kept,
 //! and the run fails (exit code 2) saying what the file holds and how many records were lost.
 
-use super::io::read_input;
+use super::io::read_artifact;
 use super::warn;
 use crate::can::field::FieldBus;
 use crate::can::protocol::Foot;
@@ -146,6 +146,18 @@ pub fn run(args: &Args) -> Result<()> {
     let output = args.output.as_deref().ok_or_else(|| {
         anyhow!("no session file: give -o SESSION.mcap (or -o - for standard output)")
     })?;
+    // Neither the session nor the learned Θ may overwrite a file the run reads.
+    let protocol_file = args.protocol.as_deref().map(std::path::Path::new);
+    let inputs: Vec<&std::path::Path> = [args.config.as_deref(), args.model.as_deref()]
+        .into_iter()
+        .chain([args.params.as_deref(), protocol_file])
+        .flatten()
+        .collect();
+    super::io::refuse_inputs(output, &inputs)?;
+    if let Some(out) = &args.params_out {
+        super::io::refuse_inputs(out, &inputs)?;
+        super::io::refuse_inputs(out, &[output])?;
+    }
     let spec = BusSpec::parse(&config.bus).map_err(|e| anyhow!("{e}"))?;
     let hualex = is_hualex(args, &spec)?;
     if spec.is_field() {
@@ -577,7 +589,7 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
 /// which the session attaches).
 fn protocol(config: &RunConfig, body: &PilotBody) -> Result<(Protocol, Option<String>)> {
     if config.protocol.ends_with(".ron") {
-        let input = read_input(std::path::Path::new(&config.protocol))?;
+        let input = read_artifact(std::path::Path::new(&config.protocol))?;
         let text = input.text()?.to_string();
         let p = Protocol::from_ron(&text, body.leg_length_m())
             .map_err(|e| anyhow!("{}:{e}", input.name))?;
@@ -647,8 +659,9 @@ impl JointPlan {
 fn configuration(args: &Args) -> Result<RunConfig> {
     let mut c = match &args.config {
         Some(p) => {
-            let input = read_input(p)?;
-            RunConfig::parse(input.text()?).map_err(|e| anyhow!("{}:{e}", input.name))?
+            let input = read_artifact(p)?;
+            RunConfig::parse(input.text()?)
+                .map_err(|e| anyhow!(super::io::located(&input.name, &e)))?
         }
         None => RunConfig::default(),
     };
@@ -704,7 +717,7 @@ fn configuration(args: &Args) -> Result<RunConfig> {
 fn models(args: &Args, body: &PilotBody, plan: &[JointPlan]) -> Result<(Vec<Dmp>, String)> {
     let (prims, text, name) = match &args.model {
         Some(path) => {
-            let input = read_input(path)?;
+            let input = read_artifact(path)?;
             let text = input.text()?.to_string();
             let m = ModelFile::parse(&text).map_err(|e| anyhow!("{}: {e}", input.name))?;
             let prims = m.primitives().map_err(|e| anyhow!("{}: {e}", input.name))?;
@@ -807,7 +820,7 @@ fn motion_kinds(
             let Some(path) = &args.params else {
                 return Ok((vec![Kind::Ccp(c.theta); plan.len()], None));
             };
-            let input = read_input(path)?;
+            let input = read_artifact(path)?;
             let text = input.text()?.to_string();
             let p = ParamsFile::parse(&text).map_err(|e| anyhow!("{}: {e}", input.name))?;
             let kinds = plan

@@ -12,7 +12,7 @@
 //! no stale states when the controller starts. The process ends at the end of the protocol or
 //! of `--duration`, at Ctrl-C or SIGTERM, or when the bus closes, and prints its counts.
 
-use super::io::read_input;
+use super::io::read_artifact;
 use crate::can::field::FieldBus;
 use crate::can::spec::BusSpec;
 use crate::can::{Bus, BusError, Frame};
@@ -104,8 +104,9 @@ pub fn run(args: &Args) -> Result<()> {
 fn configuration(args: &Args, hualex: bool) -> Result<RunConfig> {
     let mut c = match &args.config {
         Some(p) => {
-            let input = read_input(p)?;
-            RunConfig::parse(input.text()?).map_err(|e| anyhow!("{}:{e}", input.name))?
+            let input = read_artifact(p)?;
+            RunConfig::parse(input.text()?)
+                .map_err(|e| anyhow!(super::io::located(&input.name, &e)))?
         }
         None => RunConfig::default(),
     };

@@ -50,6 +50,11 @@ impl Theta {
             if !v.is_finite() {
                 return Err(format!("Θ.{n} must be finite, got {v}"));
             }
+            if v.abs() > MAX_THETA {
+                return Err(format!(
+                    "Θ.{n} = {v:e} is beyond any usable gain (expected |Θ.{n}| ≤ {MAX_THETA:e})"
+                ));
+            }
         }
         Ok(())
     }
@@ -64,6 +69,12 @@ impl Theta {
         ]
     }
 }
+
+/// The largest |component| of a Θ read from a file or a configuration: with k_p = 10⁶ per rad
+/// a milliradian of strap deflection would already ask for 10³ of coupling, far beyond any
+/// motor; such a value is a typo or a hostile file, refused before the run rather than left
+/// to the torque limits.
+pub const MAX_THETA: f64 = 1e6;
 
 /// β₁ of eq (11), Table II.
 pub const BETA1: f64 = 1000.0;

@@ -24,6 +24,8 @@ pub const PERCENT_COLUMN: &str = "percent_gait_cycle";
 pub const TIME_COLUMN: &str = "time_s";
 /// The optional heel-strike marker column of a time series.
 pub const HEEL_STRIKE_COLUMN: &str = "heel_strike";
+/// The largest |value| of an angle column, in its own unit (degrees or radians): a full turn.
+pub const MAX_ANGLE_VALUE: f64 = 360.0;
 
 /// A problem in a gait CSV, located by file and (where there is one) line.
 #[derive(Debug, Clone, PartialEq)]
@@ -121,13 +123,11 @@ pub fn parse_csv<R: Read>(reader: R, file: &str, wanted: &[String]) -> Result<Ga
     };
     let mut rdr = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
-        .from_reader(reader);
-    let headers: Vec<String> = rdr
-        .headers()
-        .map_err(|e| err(csv_line(&e), csv_message(&e)))?
-        .iter()
-        .map(str::to_string)
-        .collect();
+        .from_reader(Newlines::new(reader));
+    let headers: Vec<String> = match rdr.headers() {
+        Ok(h) => h.iter().map(str::to_string).collect(),
+        Err(e) => return Err(err(csv_line(&e, rdr.get_ref()), csv_message(&e))),
+    };
     if headers.iter().all(|h| h.is_empty()) {
         return Err(err(
             None,
@@ -203,9 +203,14 @@ pub fn parse_csv<R: Read>(reader: R, file: &str, wanted: &[String]) -> Result<Ga
     let mut abscissa = Vec::new();
     let mut values: Vec<Vec<f64>> = vec![Vec::new(); chosen.len()];
     let mut heel = hs_col.map(|_| Vec::new());
-    for rec in rdr.records() {
-        let rec = rec.map_err(|e| err(csv_line(&e), csv_message(&e)))?;
-        let line = rec.position().map(|p| p.line());
+    let mut rec = csv::StringRecord::new();
+    loop {
+        match rdr.read_record(&mut rec) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => return Err(err(csv_line(&e, rdr.get_ref()), csv_message(&e))),
+        }
+        let line = rec.position().map(|p| rdr.get_ref().line_of(p.byte()));
         let cell = |i: usize| -> Result<f64, GaitError> {
             let text = rec.get(i).unwrap_or("");
             let v: f64 = text.parse().map_err(|_| {
@@ -237,6 +242,18 @@ pub fn parse_csv<R: Read>(reader: R, file: &str, wanted: &[String]) -> Result<Ga
         abscissa.push(x);
         for (k, (i, _, unit)) in chosen.iter().enumerate() {
             let v = cell(*i)?;
+            // A full turn in either unit: no joint goes further, and a degree column labelled
+            // radians (which `unit_warning` reports) stays below it.
+            if v.abs() > MAX_ANGLE_VALUE {
+                return Err(err(
+                    line,
+                    format!(
+                        "column {}: {} is beyond any joint angle (expected |value| ≤ {MAX_ANGLE_VALUE}, in the column's unit)",
+                        headers[*i],
+                        rec.get(*i).unwrap_or("").trim()
+                    ),
+                ));
+            }
             values[k].push(match unit {
                 AngleUnit::Degrees => v.to_radians(),
                 AngleUnit::Radians => v,
@@ -310,8 +327,50 @@ fn unit_warning(header: &str, unit: AngleUnit, rad: &[f64]) -> Option<String> {
     }
 }
 
-fn csv_line(e: &csv::Error) -> Option<u64> {
-    e.position().map(|p| p.line())
+fn csv_line<R>(e: &csv::Error, lines: &Newlines<R>) -> Option<u64> {
+    e.position().map(|p| lines.line_of(p.byte()))
+}
+
+/// A reader that notes where every `\n` is, so that a byte offset gives its line. The csv
+/// crate's own line count is one short per CRLF line ending before the record
+/// (BurntSushi/rust-csv#395), and the shipped curves have CRLF endings.
+struct Newlines<R> {
+    inner: R,
+    offset: u64,
+    at: Vec<u64>,
+}
+
+impl<R> Newlines<R> {
+    fn new(inner: R) -> Self {
+        Self {
+            inner,
+            offset: 0,
+            at: Vec::new(),
+        }
+    }
+
+    /// The 1-based line of the record starting at byte offset `byte`. With CRLF endings the
+    /// csv crate starts a record at the `\n` of the one before, so a newline *at* the offset
+    /// ends the previous line too.
+    fn line_of(&self, byte: u64) -> u64 {
+        1 + self.at.partition_point(|&n| n <= byte) as u64
+    }
+}
+
+impl<R: Read> Read for Newlines<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        let start = self.offset;
+        self.at.extend(
+            buf[..n]
+                .iter()
+                .enumerate()
+                .filter(|(_, &b)| b == b'\n')
+                .map(|(i, _)| start + i as u64),
+        );
+        self.offset += n as u64;
+        Ok(n)
+    }
 }
 
 fn csv_message(e: &csv::Error) -> String {
@@ -361,6 +420,28 @@ mod tests {
         let names: Vec<_> = d.columns.iter().map(|c| c.joint.as_str()).collect();
         assert_eq!(names, ["a", "b"]);
         assert!((d.columns[0].values_rad[1] - std::f64::consts::PI).abs() < 1e-15);
+    }
+
+    #[test]
+    fn lines_are_counted_alike_with_crlf_and_lf_endings() {
+        let lf = "percent_gait_cycle,k_deg\n0,1\n2,2\n50,NaN\n100,3\n";
+        for text in [lf.to_string(), lf.replace('\n', "\r\n")] {
+            let e = parse(&text, &[]).unwrap_err();
+            assert!(e.to_string().starts_with("g.csv:4: "), "{e}");
+            let e = parse(&text.replacen("2,2", "2,2,9", 1), &[]).unwrap_err();
+            assert!(e.to_string().starts_with("g.csv:3: "), "{e}");
+        }
+    }
+
+    #[test]
+    fn angles_beyond_a_full_turn_are_refused() {
+        let e = parse("percent_gait_cycle,k_deg\n0,1\n50,1e300\n100,3\n", &[]).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("g.csv:3: column k_deg: 1e300 is beyond any joint angle"),
+            "{e}"
+        );
+        assert!(parse("percent_gait_cycle,k_deg\n0,-360\n50,360\n100,3\n", &[]).is_ok());
     }
 
     #[test]

@@ -440,8 +440,8 @@ impl Protocol {
     /// a list of cycles, each a sine (`period_s` required) or a clinical curve (`period_s`
     /// optional: from the speed group's cadence and `leg_length_m`), repeated `repeat` times.
     pub fn from_ron(text: &str, leg_length_m: f64) -> Result<Self, String> {
-        let f: ProtocolFile = ron::from_str(text)
-            .map_err(|e| format!("{}:{}: {}", e.position.line, e.position.col, e.code))?;
+        let f: ProtocolFile =
+            ron::from_str(text).map_err(|e| crate::ron_error::describe(text, &e))?;
         if f.kind != PROTOCOL_KIND {
             return Err(format!(
                 "this is a `{}` artifact, not a `{PROTOCOL_KIND}`",

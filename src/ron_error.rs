@@ -1,0 +1,92 @@
+//! One wording for RON syntax and type errors across the artifact readers (models, Θ files,
+//! run configurations, pilot protocols): `line:col: what the reader said`, and, where the
+//! position is inside a `field: value` pair, which field and what value, since the RON reader
+//! names neither for a value of the wrong type ("6:13: Expected float").
+
+use ron::error::SpannedError;
+
+/// `line:col: message`, plus ` (field `name`, got `value`)` for a value of the wrong type whose
+/// line has a field before the error's column.
+pub fn describe(text: &str, e: &SpannedError) -> String {
+    let (line, col) = (e.position.line, e.position.col);
+    let message = e.code.to_string();
+    let base = format!("{line}:{col}: {message}");
+    // Only for a value of the wrong type: the other messages name the field or concern the
+    // syntax around it.
+    if !message.starts_with("Expected") || message.contains("field") {
+        return base;
+    }
+    match field_at(text, line, col) {
+        Some((field, value)) if !value.is_empty() => {
+            format!("{base} (field `{field}`, got `{value}`)")
+        }
+        _ => base,
+    }
+}
+
+/// The field whose value is at (1-based) `line`, `col`, and the value's text there.
+fn field_at(text: &str, line: usize, col: usize) -> Option<(String, String)> {
+    let l = text.lines().nth(line.checked_sub(1)?)?;
+    // Columns count characters; the field is the identifier before the last `:` before it.
+    let at = l
+        .char_indices()
+        .nth(col.saturating_sub(1))
+        .map_or(l.len(), |(i, _)| i);
+    let (before, after) = l.split_at(at);
+    let colon = before.rfind(':')?;
+    let name: String = before[..colon]
+        .trim_end()
+        .chars()
+        .rev()
+        .take_while(|c| c.is_alphanumeric() || *c == '_')
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
+        .collect();
+    if name.is_empty() || name.chars().next().is_some_and(|c| c.is_ascii_digit()) {
+        return None;
+    }
+    let value: String = before[colon + 1..]
+        .trim_start()
+        .chars()
+        .chain(after.chars())
+        .take_while(|c| !matches!(c, ',' | ')' | ']' | '}'))
+        .collect();
+    let value = value.split("//").next().unwrap_or("").trim().to_string();
+    Some((name, value))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn error(text: &str) -> String {
+        #[derive(Debug, serde::Deserialize)]
+        #[serde(deny_unknown_fields)]
+        #[allow(dead_code)]
+        struct T {
+            period_s: f64,
+            n: u32,
+        }
+        describe(text, &ron::from_str::<T>(text).unwrap_err())
+    }
+
+    #[test]
+    fn a_value_of_the_wrong_type_names_its_field_and_value() {
+        assert_eq!(
+            error("(\n  period_s: \"fast\", // s\n  n: 1,\n)"),
+            "2:13: Expected float (field `period_s`, got `\"fast\"`)"
+        );
+        assert_eq!(
+            error("(period_s: 1.0, n: -3)"),
+            "1:20: Expected integer (field `n`, got `-3`)"
+        );
+    }
+
+    #[test]
+    fn messages_that_name_a_field_or_have_none_are_left_alone() {
+        let e = error("(period_s: 1.0, n: 1, m: 2)");
+        assert!(e.starts_with("1:24: Unexpected field named `m`"), "{e}");
+        assert_eq!(error("(period_s: 1.0,"), "1:16: Unexpected end of RON");
+    }
+}
