@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench bench-peers clean fit-table reproduce learn-table
+.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench bench-peers clean fit-table reproduce learn-table faults
 
 all: build
 
@@ -65,6 +65,11 @@ knee-demo: build
 ## knee, seeds 1-5, against DMP-HIL, feedback and hand-set Θ (README, "Learning Θ on the knee").
 learn-table: build
 	python3 scripts/learn_table.py 5 target/learn-table
+
+## faults: every fault scenario of data/faults/ on the simulated bus, and the table of fault,
+## expected and observed outcome (from the sessions) in target/faults/summary.md (docs/faults.md).
+faults: build venv
+	$(PYTHON) scripts/faults_table.py $(CCP) target/faults
 
 ## bench: criterion benchmarks (release build of the benches only).
 bench:

@@ -69,7 +69,8 @@ pub struct RunConfig {
     pub hip_safety: SafetyParams,
     /// Online learning of Θ (`run --learn`).
     pub learning: LearnParams,
-    /// Faults injected into the simulated nodes (`sim::faults`); none by default.
+    /// Faults injected into the simulated nodes and link (`sim::faults`); none by default.
+    /// Their randomness is seeded by `seed`.
     pub faults: Vec<crate::sim::faults::FaultSpec>,
 }
 
@@ -296,7 +297,7 @@ const COMMENTS: &[(&str, &str)] = &[
     ),
     (
         "faults",
-        "faults injected into the simulated nodes (sim::faults): Silence, CorruptCrc, EStop, Inclinometer",
+        "faults injected into the simulated nodes and link (sim::faults, docs/faults.md): FrameLoss, LossBurst, Delay, Reorder, BitFlip, CorruptCrc, Silence, EStop, Stuck, NoisySensor, NanSensor, Inclinometer",
     ),
     (
         "soft_angle_rad",

@@ -7,7 +7,9 @@
 //!
 //! Each entry carries the time at which it becomes visible to the receiver. A CAN bus
 //! serialises frames, so arrival times are pushed in non-decreasing order and the queue only
-//! ever needs to look at its head.
+//! ever needs to look at its head. A simulated link that delays some senders' frames (the
+//! fault injection of `sim::faults`) uses [`FrameQueue::insert`] instead, which keeps the
+//! entries sorted by arrival time, so the head is still the first to arrive.
 
 use super::{Bus, BusError, Frame};
 use thiserror::Error;
@@ -52,6 +54,26 @@ impl FrameQueue {
         }
         let tail = (self.head + self.len) % self.slots.len();
         self.slots[tail] = (arrival_ns, frame);
+        self.len += 1;
+        true
+    }
+
+    /// Inserts a frame that becomes visible at `arrival_ns` after every entry that arrives no
+    /// later (entries stay sorted by arrival, equal times in insertion order). Returns false,
+    /// and counts an overflow, when the queue is full. Costs a shift of the entries that
+    /// arrive later; appending in arrival order costs what [`FrameQueue::push`] does.
+    pub fn insert(&mut self, arrival_ns: u64, frame: Frame) -> bool {
+        if self.len == self.slots.len() {
+            self.overflows += 1;
+            return false;
+        }
+        let cap = self.slots.len();
+        let mut at = self.len;
+        while at > 0 && self.slots[(self.head + at - 1) % cap].0 > arrival_ns {
+            self.slots[(self.head + at) % cap] = self.slots[(self.head + at - 1) % cap];
+            at -= 1;
+        }
+        self.slots[(self.head + at) % cap] = (arrival_ns, frame);
         self.len += 1;
         true
     }
@@ -210,6 +232,25 @@ mod tests {
         assert!(q.pop_ready(249).is_none());
         assert_eq!(q.peek().map(|(t, _)| t), Some(250));
         assert_eq!(q.pop_ready(1000).map(|f| f.can_id()), Some(2));
+    }
+
+    #[test]
+    fn insert_keeps_arrival_order_across_the_wrap_and_counts_overflows() {
+        let mut q = FrameQueue::new(4).unwrap();
+        // Move the head so that the ring wraps.
+        q.push(0, frame(9));
+        q.push(0, frame(9));
+        q.pop();
+        q.pop();
+        assert!(q.insert(300, frame(1)) && q.insert(100, frame(2)));
+        assert!(q.insert(300, frame(3)) && q.insert(200, frame(4)));
+        assert!(!q.insert(50, frame(5)));
+        assert_eq!(q.overflows(), 1);
+        let order: Vec<(u64, u16)> = std::iter::from_fn(|| q.pop())
+            .map(|(t, f)| (t, f.can_id()))
+            .collect();
+        // Sorted by arrival; the two frames of 300 ns in the order they were inserted.
+        assert_eq!(order, [(100, 2), (200, 4), (300, 1), (300, 3)]);
     }
 
     #[test]

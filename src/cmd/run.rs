@@ -431,7 +431,7 @@ impl<P: Plant> World for SimBus<P> {
         &self.pilot().protocol().cycles
     }
     fn link(&self) -> Option<String> {
-        None
+        self.fault_report()
     }
 }
 

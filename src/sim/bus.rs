@@ -17,6 +17,7 @@
 //! true motion and the physical strap torque), which no real bus has: the controller never
 //! reads it; `run` logs it.
 
+use super::faults::{FaultSpec, Faults, Injected, Link, Sensor};
 use super::hualex::HualexPlant;
 use super::knee::KneePlant;
 use super::pilot::{Pilot, PilotSample};
@@ -33,6 +34,9 @@ pub const SAFE_DAMPING_NMS_PER_RAD: f64 = 2.0;
 pub const NODE_WATCHDOG_NS: u64 = 20_000_000;
 /// Diagnostic frame period, ns.
 pub const DIAGNOSTIC_PERIOD_NS: u64 = 10_000_000;
+/// Frames the receive queue holds: `faults::MAX_DELAY_S` of the 4-joint exoskeleton's traffic
+/// at 1 kHz (about 4.5 frames per ms) fits.
+pub const RX_QUEUE_FRAMES: usize = 1024;
 /// Heartbeat period, ns.
 pub const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
 /// Motor torque constant times gear ratio, N·m/A: a 90 W dc motor of k_t ≈ 27.6 mN·m/A (the
@@ -159,7 +163,10 @@ pub struct SimBus<P: Plant> {
     truth: Truth,
     estopped: bool,
     unexpected: u64,
-    faults: super::faults::Faults,
+    faults: Faults,
+    seed: u64,
+    /// A state frame held back by `Reorder`, per joint (sent after the next one).
+    held: [Option<Frame>; 4],
 }
 
 /// The single-DOF knee platform on a bus.
@@ -199,20 +206,39 @@ impl<P: Plant> SimBus<P> {
             dt_ns,
             t_ns: 0,
             started: false,
-            rx: FrameQueue::new(256).expect("a queue of 256 frames"),
+            rx: FrameQueue::new(RX_QUEUE_FRAMES).expect("a queue of frames"),
             shoe_counter: [counter0(); 2],
             shoe_events: [0; 2],
             truth: Truth::default(),
             estopped: false,
             unexpected: 0,
-            faults: super::faults::Faults::default(),
+            faults: Faults::default(),
+            seed,
+            held: [None; 4],
         }
     }
 
-    /// The same bus with `faults` injected into its nodes ([`super::faults`]).
-    pub fn with_faults(mut self, faults: &[super::faults::FaultSpec]) -> Self {
-        self.faults = super::faults::Faults::new(faults);
+    /// The same bus with `faults` injected into its nodes and link ([`super::faults`]),
+    /// their randomness seeded by the bus's seed.
+    pub fn with_faults(mut self, faults: &[FaultSpec]) -> Self {
+        self.faults = Faults::new(faults, self.seed);
         self
+    }
+
+    /// What the injected faults did so far (frames lost, delayed, reordered, corrupted).
+    pub fn injected(&self) -> Injected {
+        self.faults.injected()
+    }
+
+    /// The injected faults' counts as one line, or None when no fault is configured.
+    pub fn fault_report(&self) -> Option<String> {
+        let i = self.faults.injected();
+        self.faults.any().then(|| {
+            format!(
+                "faults injected: {} frames lost, {} delayed, {} reordered, {} corrupted",
+                i.lost, i.delayed, i.reordered, i.corrupted
+            )
+        })
     }
 
     /// The pilot.
@@ -298,15 +324,64 @@ impl<P: Plant> SimBus<P> {
                     count: self.shoe_events[i],
                 });
                 self.shoe_counter[i] = self.shoe_counter[i].next();
-                self.queue(ev, self.shoe_counter[i]);
+                self.queue(None, ev, self.shoe_counter[i]);
             }
         }
     }
 
-    fn queue(&mut self, msg: Message, counter: AliveCounter) {
+    /// Encodes `msg` from `sender` (a joint index; None: a shoe) and puts it on the link.
+    fn queue(&mut self, sender: Option<usize>, msg: Message, counter: AliveCounter) {
         if let Ok(enc) = msg.encode(counter) {
-            self.rx.push(self.t_ns, enc.frame);
+            self.emit(sender, enc.frame);
         }
+    }
+
+    /// Puts a frame from `sender` on the link: lost, or queued for its arrival time.
+    fn emit(&mut self, sender: Option<usize>, frame: Frame) {
+        if let Link::Arrives(at_ns) = self.faults.link(sender, self.t_ns) {
+            self.rx.insert(at_ns, frame);
+        }
+    }
+
+    /// Sends joint `j`'s state frame, in swapped pairs while a `Reorder` is active.
+    fn emit_state(&mut self, j: usize, frame: Frame) {
+        let t_s = self.t_ns as f64 * 1e-9;
+        if self.faults.reorder(j, t_s) {
+            match self.held[j].take() {
+                None => {
+                    self.held[j] = Some(frame);
+                    self.faults.count_reordered();
+                }
+                Some(older) => {
+                    self.emit(Some(j), frame);
+                    self.emit(Some(j), older);
+                }
+            }
+        } else {
+            if let Some(older) = self.held[j].take() {
+                self.emit(Some(j), older);
+            }
+            self.emit(Some(j), frame);
+        }
+    }
+
+    /// The state frame of `state`, with its CRC corrupted or a payload bit flipped when a
+    /// fault says so (the frame is otherwise sound).
+    fn state_frame(&mut self, j: usize, state: Message, c: AliveCounter) -> Option<Frame> {
+        let t_s = self.t_ns as f64 * 1e-9;
+        let enc = state.encode(c).ok()?;
+        let n = enc.frame.len();
+        let mut data = [0u8; 8];
+        data[..n].copy_from_slice(enc.frame.bytes());
+        if self.faults.corrupt(j, t_s) {
+            // The CRC (byte 0 of the E2E header) is flipped; everything else is sound.
+            data[0] ^= 0xFF;
+        } else if let Some(bit) = self.faults.bit_flip(j, t_s, n) {
+            data[bit / 8] ^= 1 << (bit % 8);
+        } else {
+            return Some(enc.frame);
+        }
+        Frame::new(enc.frame.can_id(), &data[..n]).ok()
     }
 
     fn sample(&mut self) {
@@ -337,24 +412,39 @@ impl<P: Plant> SimBus<P> {
                     source_node: node,
                     reason: crate::can::protocol::EStopReason::Operator,
                 });
-                self.queue(e, counter0());
+                let sender = node.checked_sub(0x10).map(usize::from).filter(|&k| k < 4);
+                self.queue(sender, e, counter0());
             }
         }
         let safe = self.nodes[j].safe || self.estopped;
         let silent = self.faults.silent(j, t_s);
-        let corrupt = !silent && self.faults.corrupt(j, t_s);
-        let stuck = self.faults.inclinometer(j, t_s);
+        let fixed = self.faults.inclinometer(j, t_s);
         let n = &mut self.nodes[j];
         let (angle, vel) = n.encoder.read(theta, omega);
         let measured = n.incl.read(dt, pilot_angle);
-        let measured = stuck.unwrap_or(measured);
+        let measured = fixed.unwrap_or(measured);
+        let angle = self.faults.sensor(j, Sensor::Encoder, t_s, angle);
+        let measured = self.faults.sensor(j, Sensor::Inclinometer, t_s, measured);
         let mut flags = StatusFlags::CALIBRATED;
         if safe {
             flags = flags.with(StatusFlags::ESTOP_LATCHED);
         }
+        // A non-finite reading has no fixed-point code: the node flags a sensor fault (the
+        // DBC's `Fault`) and sends the signal at its full scale (the encoder clamps it).
+        let (angle, measured) = if angle.is_finite() && measured.is_finite() {
+            (angle, measured)
+        } else {
+            flags = flags.with(StatusFlags::FAULT);
+            let full = |v: f64| if v.is_finite() { v } else { f64::MAX };
+            (full(angle), full(measured))
+        };
+        let n = &mut self.nodes[j];
         n.counter = n.counter.next();
         let joint = n.joint;
         let (c, dc, hc) = (n.counter, n.diag_counter.next(), n.hb_counter.next());
+        if silent {
+            return;
+        }
         let state = Message::State(State {
             joint,
             angle_rad: angle,
@@ -362,22 +452,8 @@ impl<P: Plant> SimBus<P> {
             pilot_angle_rad: measured,
             flags,
         });
-        if corrupt {
-            // The CRC (byte 0 of the E2E header) is flipped; everything else is sound.
-            if let Ok(enc) = state.encode(c) {
-                let mut data = [0u8; 8];
-                let n = enc.frame.len();
-                data[..n].copy_from_slice(enc.frame.bytes());
-                data[0] ^= 0xFF;
-                if let Ok(f) = crate::can::Frame::new(enc.frame.can_id(), &data[..n]) {
-                    self.rx.push(self.t_ns, f);
-                }
-            }
-        } else if !silent {
-            self.queue(state, c);
-        }
-        if silent {
-            return;
+        if let Some(frame) = self.state_frame(j, state, c) {
+            self.emit_state(j, frame);
         }
         if self.t_ns % DIAGNOSTIC_PERIOD_NS == 0 {
             self.nodes[j].diag_counter = dc;
@@ -388,7 +464,7 @@ impl<P: Plant> SimBus<P> {
                 proximal_incl_rad: 0.0,
                 distal_incl_rad: measured,
             };
-            self.queue(Message::Diagnostic(d), dc);
+            self.queue(Some(j), Message::Diagnostic(d), dc);
         }
         if self.t_ns % HEARTBEAT_PERIOD_NS == 0 {
             self.nodes[j].hb_counter = hc;
@@ -402,7 +478,7 @@ impl<P: Plant> SimBus<P> {
                 state,
                 uptime_ms: (self.t_ns / 1_000_000) as u32,
             };
-            self.queue(Message::Heartbeat(hb), hc);
+            self.queue(Some(j), Message::Heartbeat(hb), hc);
         }
     }
 }
