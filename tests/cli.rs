@@ -5,6 +5,8 @@ mod common;
 
 #[path = "cli/bad_input.rs"]
 mod bad_input;
+#[path = "cli/bad_input_matrix.rs"]
+mod bad_input_matrix;
 #[path = "cli/faults.rs"]
 mod faults;
 #[path = "cli/fit_dmp.rs"]
