@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench bench-peers clean fit-table reproduce learn-table faults
+.PHONY: soak all build venv tools test check fmt-check clippy doc demo knee-demo bench bench-peers clean fit-table reproduce learn-table faults
 
 all: build
 
@@ -70,6 +70,11 @@ learn-table: build
 ## expected and observed outcome (from the sessions) in target/faults/summary.md (docs/faults.md).
 faults: build venv
 	$(PYTHON) scripts/faults_table.py $(CCP) target/faults
+
+## soak: an hour of simulated 4-joint walking with full logging (release build): memory flat,
+## no record lost (tests/cli/soak.rs; the test suite runs 2 simulated minutes of it).
+soak: venv
+	CCP_SOAK_MINUTES=60 $(CARGO) test --release --test cli soak -- --nocapture
 
 ## bench: criterion benchmarks (release build of the benches only).
 bench:

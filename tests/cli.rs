@@ -25,3 +25,5 @@ mod run;
 mod safety;
 #[path = "cli/shipped_data.rs"]
 mod shipped_data;
+#[path = "cli/soak.rs"]
+mod soak;

@@ -1251,6 +1251,9 @@ impl Summary {
         if let Some(link) = c.bus().inner().link() {
             eprintln!("link: {link}");
         }
+        if let Some(kib) = peak_rss_kib() {
+            eprintln!("memory: peak resident set {:.1} MiB", kib as f64 / 1024.0);
+        }
         if dropped > 0 {
             warn(&format!(
                 "{dropped} session records were dropped (the writer could not keep up)"
@@ -1295,4 +1298,12 @@ impl Summary {
             );
         }
     }
+}
+
+/// The process's peak resident set size, KiB (`getrusage`), for the end-of-run summary: a long
+/// run whose peak keeps growing is leaking (`make soak` checks it stays flat).
+fn peak_rss_kib() -> Option<u64> {
+    use nix::sys::resource::{getrusage, UsageWho};
+    let u = getrusage(UsageWho::RUSAGE_SELF).ok()?;
+    u64::try_from(u.as_ref().ru_maxrss).ok()
 }
