@@ -427,3 +427,99 @@ fn encode_decode_check_and_bus_do_not_allocate() {
     }
     assert_eq!(allocations() - before, 0, "the per-tick CAN path allocated");
 }
+
+// ---------------------------------------------------------------------------------------------
+// Frames nobody asked for.
+
+/// The simulated knee bus, plus every tick a frame with an identifier the protocol does not
+/// define and a well-formed state frame from joint 3, which the knee platform does not have.
+struct Intruded<B: Bus> {
+    inner: B,
+    counter: AliveCounter,
+}
+
+impl<B: Bus> Bus for Intruded<B> {
+    fn receive(&mut self, now_ns: u64, out: &mut [Frame]) -> Result<usize, ccp::can::BusError> {
+        let mut n = self.inner.receive(now_ns, out)?;
+        let stranger = Frame::new(0x7A5, &[0xDE, 0xAD, 0xBE, 0xEF]).expect("frame");
+        let ghost = Message::State(State {
+            joint: ccp::can::protocol::Joint::new(3).expect("joint 3"),
+            angle_rad: 1.0,
+            velocity_rad_s: 5.0,
+            pilot_angle_rad: -1.0,
+            flags: StatusFlags::FAULT,
+        })
+        .encode(self.counter)
+        .expect("encode")
+        .frame;
+        self.counter = self.counter.next();
+        for f in [stranger, ghost] {
+            if n < out.len() {
+                out[n] = f;
+                n += 1;
+            }
+        }
+        Ok(n)
+    }
+
+    fn send(&mut self, now_ns: u64, frame: &Frame) -> Result<(), ccp::can::BusError> {
+        self.inner.send(now_ns, frame)
+    }
+}
+
+fn knee<B: Bus>(
+    wrap: impl FnOnce(ccp::sim::bus::SimKneeBus) -> B,
+) -> ccp::control::runner::Controller<B> {
+    use ccp::control::primitive::{Kind, Motion, MotionParams};
+    use ccp::sim::knee::{KneeParams, KneePlant};
+    use ccp::sim::pilot::{Layout, Pilot, Protocol};
+    let text = std::fs::read_to_string(common::repo().join("schemas/dmp_model.ron")).unwrap();
+    let (_, dmp) = ccp::model::ModelFile::parse(&text)
+        .unwrap()
+        .primitives()
+        .unwrap()
+        .remove(0);
+    let pilot = Pilot::new(Protocol::paper_sine(), Layout::Knee).unwrap();
+    let plant = KneePlant::new(KneeParams::default(), pilot.sample(0.0).angle[0]);
+    let bus = ccp::sim::bus::SimKneeBus::new(
+        plant,
+        pilot,
+        &ccp::sim::sensors::SensorParams::default(),
+        1_000_000,
+        1,
+    );
+    let setup = ccp::control::runner::JointSetup {
+        name: "knee".into(),
+        motion: Motion::new(Kind::Dmp, dmp, MotionParams::default()).unwrap(),
+        low_level: Default::default(),
+        safety: Default::default(),
+        foot: ccp::can::protocol::Foot::Left,
+    };
+    ccp::control::runner::Controller::new(wrap(bus), vec![setup]).unwrap()
+}
+
+#[test]
+fn frames_the_protocol_does_not_expect_are_counted_and_never_acted_on() {
+    let mut plain = knee(|b| b);
+    let mut intruded = knee(|b| Intruded {
+        inner: b,
+        counter: AliveCounter::ZERO,
+    });
+    for k in 0..3000u64 {
+        let (a, b) = (plain.tick(k * 1_000_000), intruded.tick(k * 1_000_000));
+        assert_eq!(
+            a.joints[0], b.joints[0],
+            "tick {k}: the intruders changed the control"
+        );
+        assert_eq!(a.safe, b.safe, "tick {k}");
+    }
+    let (p, i) = (plain.stats(), intruded.stats());
+    assert_eq!(p.unknown_frames, 0);
+    assert_eq!(
+        i.unknown_frames,
+        2 * 3000,
+        "both intruders counted every tick"
+    );
+    assert_eq!(i.rx_frames, p.rx_frames + 2 * 3000);
+    assert_eq!((i.bad_frames, i.lost), (p.bad_frames, p.lost));
+}
