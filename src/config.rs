@@ -307,6 +307,15 @@ const COMMENTS: &[(&str, &str)] = &[
         "soft_velocity_frac",
         "soft limit: torque along the motion ramps to 0 above this fraction of the velocity limit",
     ),
+    (
+        "encoder_window_s",
+        "encoder plausibility: the angle's change over each window must match ∫ velocity (0: off)",
+    ),
+    (
+        "encoder_tolerance_rad",
+        "allowed mismatch per window: this plus encoder_tolerance_frac of the integrated motion",
+    ),
+    ("encoder_tolerance_frac", "see encoder_tolerance_rad"),
 ];
 
 impl RunConfig {

@@ -46,6 +46,15 @@ pub struct SafetyParams {
     /// Soft velocity limit: above this fraction of `velocity_limit_rad_s`, torque in the
     /// direction of motion ramps down linearly to zero at the limit (1: none).
     pub soft_velocity_frac: f64,
+    /// Encoder plausibility: over every window of this length the angle's change must match
+    /// the integral of the reported velocity, s (0: no check). A stuck or slipping angle
+    /// sensor whose velocity channel (motor side) still moves is caught here.
+    pub encoder_window_s: f64,
+    /// Allowed mismatch over a window: this much, rad, plus `encoder_tolerance_frac` of the
+    /// integrated motion.
+    pub encoder_tolerance_rad: f64,
+    /// See `encoder_tolerance_rad`.
+    pub encoder_tolerance_frac: f64,
 }
 
 /// The safe state's command.
@@ -74,6 +83,9 @@ impl Default for SafetyParams {
             ramp_in_s: 0.2,
             soft_angle_rad: 5f64.to_radians(),
             soft_velocity_frac: 0.8,
+            encoder_window_s: 0.05,
+            encoder_tolerance_rad: 0.02,
+            encoder_tolerance_frac: 0.2,
         }
     }
 }
@@ -139,6 +151,18 @@ impl SafetyParams {
             return Err(format!(
                 "safety.{joint}.soft_velocity_frac must be in (0, 1], got {}",
                 self.soft_velocity_frac
+            ));
+        }
+        if !(self.encoder_window_s >= 0.0
+            && self.encoder_window_s.is_finite()
+            && self.encoder_tolerance_rad > 0.0
+            && self.encoder_tolerance_rad.is_finite()
+            && self.encoder_tolerance_frac >= 0.0
+            && self.encoder_tolerance_frac.is_finite())
+        {
+            return Err(format!(
+                "safety.{joint}: encoder_window_s ({}) and encoder_tolerance_frac ({}) must be finite and ≥ 0, encoder_tolerance_rad ({}) finite and > 0",
+                self.encoder_window_s, self.encoder_tolerance_frac, self.encoder_tolerance_rad
             ));
         }
         if self.max_link_errors == 0 {
@@ -210,6 +234,15 @@ pub enum SafeReason {
         /// The reading, rad.
         value: f64,
     },
+    /// Over a plausibility window the encoder angle moved otherwise than its velocity says.
+    EncoderMismatch {
+        /// Joint index.
+        joint: usize,
+        /// The angle's change over the window, rad.
+        moved: f64,
+        /// The integral of the reported velocity over it, rad.
+        integrated: f64,
+    },
     /// A node was not up (heartbeat and valid state) within the start-up timeout.
     Startup {
         /// Joint index.
@@ -230,6 +263,7 @@ impl SafeReason {
             SafeReason::NodeFault { .. } => "node_fault",
             SafeReason::LinkErrors { .. } => "link_errors",
             SafeReason::PilotSensor { .. } => "pilot_sensor",
+            SafeReason::EncoderMismatch { .. } => "encoder_mismatch",
             SafeReason::Startup { .. } => "startup",
             SafeReason::Signal => "signal",
         }
@@ -244,6 +278,7 @@ impl SafeReason {
             | SafeReason::NodeFault { joint }
             | SafeReason::LinkErrors { joint, .. }
             | SafeReason::PilotSensor { joint, .. }
+            | SafeReason::EncoderMismatch { joint, .. }
             | SafeReason::Startup { joint } => Some(joint),
             SafeReason::EStop { .. } | SafeReason::Signal => None,
         }
@@ -281,6 +316,16 @@ impl fmt::Display for SafeReason {
                 "joint {joint}: strap inclinometer reads {:.1}°, not a plausible pilot angle",
                 value.to_degrees()
             ),
+            SafeReason::EncoderMismatch {
+                joint,
+                moved,
+                integrated,
+            } => write!(
+                f,
+                "joint {joint}: the encoder angle moved {:.2}° while its velocity integrates to {:.2}° (stuck or slipping angle sensor)",
+                moved.to_degrees(),
+                integrated.to_degrees()
+            ),
             SafeReason::Startup { joint } => write!(
                 f,
                 "joint {joint}: its node sent no heartbeat and valid state within the start-up timeout"
@@ -314,6 +359,51 @@ pub struct JointView {
 pub struct Supervisor {
     latched: Option<(u64, SafeReason)>,
     start_ns: Option<u64>,
+    encoder: [EncoderWindow; MAX_JOINTS],
+}
+
+/// The most joints a supervisor watches.
+const MAX_JOINTS: usize = 4;
+
+/// One joint's encoder plausibility window: where the angle was at its start, and the
+/// velocity integrated since.
+#[derive(Debug, Clone, Copy, Default)]
+struct EncoderWindow {
+    /// Start time and angle; `None` until a state frame has arrived.
+    start: Option<(u64, f64)>,
+    last_ns: u64,
+    integrated: f64,
+}
+
+impl EncoderWindow {
+    /// Takes in the joint's latest state frame (its time `t_ns`, angle and velocity): the
+    /// velocity is integrated over the time since the previous frame, so a lost frame is
+    /// bridged and a stale one (no new frame since the last tick: the watchdog's case) adds
+    /// nothing. At the end of a window, the mismatch if it is beyond the tolerance (and a new
+    /// window begins).
+    fn check(&mut self, t_ns: u64, v: &JointView, l: &SafetyParams) -> Option<(f64, f64)> {
+        let Some((t0, a0)) = self.start else {
+            *self = Self {
+                start: Some((t_ns, v.angle_rad)),
+                last_ns: t_ns,
+                integrated: 0.0,
+            };
+            return None;
+        };
+        if t_ns <= self.last_ns {
+            return None;
+        }
+        self.integrated += v.velocity_rad_s * (t_ns - self.last_ns) as f64 * 1e-9;
+        self.last_ns = t_ns;
+        if (t_ns.saturating_sub(t0) as f64) < l.encoder_window_s * 1e9 {
+            return None;
+        }
+        let (moved, integrated) = (v.angle_rad - a0, self.integrated);
+        self.start = Some((t_ns, v.angle_rad));
+        self.integrated = 0.0;
+        let tolerance = l.encoder_tolerance_rad + l.encoder_tolerance_frac * integrated.abs();
+        ((moved - integrated).abs() > tolerance).then_some((moved, integrated))
+    }
 }
 
 impl Default for Supervisor {
@@ -328,6 +418,7 @@ impl Supervisor {
         Self {
             latched: None,
             start_ns: None,
+            encoder: [EncoderWindow::default(); MAX_JOINTS],
         }
     }
 
@@ -405,6 +496,19 @@ impl Supervisor {
                         value: v.velocity_rad_s,
                     },
                 );
+            } else if let (true, Some(t), true) = (v.up, v.last_state_ns, l.encoder_window_s > 0.0)
+            {
+                let check = self.encoder.get_mut(j).and_then(|w| w.check(t, v, l));
+                if let Some((moved, integrated)) = check {
+                    self.latch(
+                        now_ns,
+                        SafeReason::EncoderMismatch {
+                            joint: j,
+                            moved,
+                            integrated,
+                        },
+                    );
+                }
             }
         }
         self.safe()
@@ -415,10 +519,91 @@ impl Supervisor {
 mod tests {
     use super::*;
 
+    /// A knee at `angle` with `velocity`, fresh every tick.
+    fn view(now_ns: u64, angle: f64, velocity: f64) -> JointView {
+        JointView {
+            angle_rad: angle,
+            velocity_rad_s: velocity,
+            last_state_ns: Some(now_ns),
+            fault: false,
+            pilot_rad: angle,
+            link_errors: 0,
+            up: true,
+        }
+    }
+
+    #[test]
+    fn an_angle_that_stops_while_the_velocity_moves_is_an_encoder_mismatch() {
+        let l = [SafetyParams::default()];
+        // A sine at 3 rad/s amplitude: angle and velocity agree, no fault in 2 s.
+        let mut s = Supervisor::new();
+        for k in 0..2000u64 {
+            let t = k as f64 * 1e-3;
+            let v = view(
+                k * 1_000_000,
+                0.5 + 0.5 * (6.0 * t).sin(),
+                3.0 * (6.0 * t).cos(),
+            );
+            assert!(
+                !s.check(k * 1_000_000, &[v], &l),
+                "tick {k}: {:?}",
+                s.latched()
+            );
+        }
+        // The angle freezes at 1 s while the velocity goes on: caught within two windows.
+        let mut s = Supervisor::new();
+        let mut frozen = None;
+        for k in 0..2000u64 {
+            let t = k as f64 * 1e-3;
+            let live = 0.5 + 0.5 * (6.0 * t).sin();
+            let angle = if k >= 1000 {
+                *frozen.get_or_insert(live)
+            } else {
+                live
+            };
+            if s.check(
+                k * 1_000_000,
+                &[view(k * 1_000_000, angle, 3.0 * (6.0 * t).cos())],
+                &l,
+            ) {
+                break;
+            }
+        }
+        let (at, reason) = s.latched().expect("a fault");
+        assert_eq!(reason.kind(), "encoder_mismatch", "{reason}");
+        assert!(
+            (1_000_000_000..=1_100_000_000).contains(&at),
+            "latched at {at} ns"
+        );
+        // A node falling silent while moving: its last frame goes stale and nothing more is
+        // integrated (the watchdog's case, not a mismatch).
+        let relaxed = [SafetyParams {
+            state_timeout_s: 10.0,
+            ..SafetyParams::default()
+        }];
+        let mut s = Supervisor::new();
+        for k in 0..2000u64 {
+            let f = k.min(500);
+            let mut v = view(f * 1_000_000, 0.4 + 3.0 * f as f64 * 1e-3, 3.0);
+            v.pilot_rad = 0.4;
+            assert!(
+                !s.check(k * 1_000_000, &[v], &relaxed),
+                "tick {k}: {:?}",
+                s.latched()
+            );
+        }
+        // Standing still with velocity noise of the simulated encoder: no fault.
+        let mut s = Supervisor::new();
+        for k in 0..2000u64 {
+            let noise = 0.005 * ((k * 7919 % 13) as f64 / 6.0 - 1.0);
+            assert!(!s.check(k * 1_000_000, &[view(k * 1_000_000, 0.3, noise)], &l));
+        }
+    }
+
     fn ok(t: u64) -> JointView {
         JointView {
             angle_rad: 0.3,
-            velocity_rad_s: 1.0,
+            velocity_rad_s: 0.0,
             last_state_ns: Some(t),
             fault: false,
             pilot_rad: 0.3,

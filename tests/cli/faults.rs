@@ -327,7 +327,7 @@ fn a_nan_reading_is_a_node_fault() {
 }
 
 #[test]
-fn stuck_sensors_are_not_detected_and_the_torque_stays_limited() {
+fn a_stuck_encoder_is_caught_by_its_velocity_and_a_stuck_inclinometer_is_not_detected() {
     for name in ["stuck-encoder", "stuck-inclinometer"] {
         scenario(name);
     }
