@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench clean fit-table reproduce learn-table
+.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench clean fit-table reproduce learn-table fuzz
 
 all: build
 
@@ -72,6 +72,24 @@ bench:
 
 clean:
 	$(CARGO) clean
+
+FUZZ_SECONDS ?= 60
+FUZZ_CARGO ?= cargo +nightly
+FUZZ_TARGET_DIR ?= fuzz/target
+FUZZ_TARGETS := $(notdir $(basename $(wildcard fuzz/fuzz_targets/*.rs)))
+
+## fuzz: every fuzz target of fuzz/ (docs/fuzzing.md) for FUZZ_SECONDS (default 60) each, one after
+## the other, from the seeds in fuzz/seeds/<target> (new inputs go to fuzz/corpus/<target>, crashes
+## to fuzz/artifacts/<target>); installs the nightly toolchain and cargo-fuzz when missing. Not in CI.
+fuzz:
+	@rustup toolchain list | grep -q '^nightly' || rustup toolchain install nightly --profile minimal
+	@command -v cargo-fuzz >/dev/null 2>&1 || cargo install cargo-fuzz
+	@failed=; for t in $(FUZZ_TARGETS); do echo "== fuzz $$t ($(FUZZ_SECONDS) s)"; \
+	  mkdir -p fuzz/corpus/$$t; \
+	  $(FUZZ_CARGO) fuzz run --target-dir $(abspath $(FUZZ_TARGET_DIR)) $$t fuzz/corpus/$$t fuzz/seeds/$$t -- \
+	    -max_total_time=$(FUZZ_SECONDS) -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=512 \
+	    || failed="$$failed $$t"; done; \
+	[ -z "$$failed" ] || { echo "fuzz: failed:$$failed (inputs in fuzz/artifacts)"; exit 1; }
 
 SPEEDS := very_slow slow free fast very_fast
 

@@ -3,15 +3,25 @@
 //! The reader does not rely on the summary section: it walks the records from the start, so
 //! a streamed session and one cut short read the same way, and a truncated file is reported
 //! with how much of it was readable (the offset after the last complete record). Records are
-//! parsed by the `mcap` crate (`parse_record`, `ChunkReader`, which checks chunk CRCs); this
-//! file only frames them (opcode, length, body) and tracks where it is.
+//! parsed by the `mcap` crate (`parse_record`; a chunk's records by its `LinearReader`, which
+//! checks chunk CRCs); this file only frames them (opcode, length, body) and tracks where it is.
+//!
+//! What a file can make the reader allocate is bounded: a top-level record is a slice of the
+//! input, and a chunk is unpacked only when its uncompressed size is at most
+//! [`MAX_CHUNK_BYTES`], with no record inside it longer than the chunk. (`mcap`'s own
+//! `ChunkReader` sets no record length limit, so a corrupt length inside a compressed chunk
+//! made it reserve that many bytes; found by the session_reader fuzz target.)
 
 use super::ReadError;
 use mcap::records::Record;
-use std::borrow::Cow;
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 /// Bytes of a record's opcode and length.
 const RECORD_PREFIX: usize = 9;
+
+/// Largest uncompressed size of a chunk the reader unpacks, bytes. The session writer closes
+/// its chunks at 1 MiB; a larger size is corruption, or not a file of ours.
+pub(crate) const MAX_CHUNK_BYTES: u64 = 64 << 20;
 
 /// What the scan has seen so far, for a truncation report.
 #[derive(Debug, Default, Clone, Copy)]
@@ -29,7 +39,7 @@ pub(crate) struct Progress {
 pub(crate) struct Scanner<'a> {
     bytes: &'a [u8],
     pos: usize,
-    chunk: Option<(usize, mcap::read::ChunkReader<'a>)>,
+    chunk: Option<(usize, ChunkRecords<'a>)>,
     progress: Progress,
     done: bool,
 }
@@ -141,25 +151,20 @@ impl<'a> Scanner<'a> {
         }
     }
 
+    /// Starts on the records of the chunk at `offset`, the top-level record just read.
     fn open_chunk(
         &mut self,
         offset: usize,
         header: mcap::records::ChunkHeader,
-        data: Cow<'a, [u8]>,
     ) -> Result<(), ReadError> {
-        let corrupt = |source| ReadError::Corrupt {
-            offset: offset as u64,
-            source,
-        };
-        // `parse_record` borrows the chunk's data from the input; the arm for an owned copy
-        // only keeps this total.
-        let Cow::Borrowed(data) = data else {
-            return Err(corrupt(mcap::McapError::BadIndex));
-        };
-        self.chunk = Some((
-            offset,
-            mcap::read::ChunkReader::new(header, data).map_err(corrupt)?,
-        ));
+        let record = &self.bytes[offset..self.pos];
+        let records = ChunkRecords::new(record, header.uncompressed_size).map_err(|source| {
+            ReadError::Corrupt {
+                offset: offset as u64,
+                source,
+            }
+        })?;
+        self.chunk = Some((offset, records));
         self.progress.chunks += 1;
         Ok(())
     }
@@ -188,7 +193,7 @@ impl<'a> Scanner<'a> {
             let (offset, record) = self.top_level()?;
             self.progress.readable_bytes = self.pos as u64;
             match record {
-                Record::Chunk { header, data } => self.open_chunk(offset, header, data)?,
+                Record::Chunk { header, .. } => self.open_chunk(offset, header)?,
                 Record::DataEnd(_) => {
                     self.skip_summary()?;
                     return Ok(None);
@@ -198,6 +203,55 @@ impl<'a> Scanner<'a> {
                     return Ok(None);
                 }
                 other => return Ok(Some(other)),
+            }
+        }
+    }
+}
+
+/// The records of one chunk, decompressed, with every length bounded by the chunk's size.
+struct ChunkRecords<'a> {
+    reader: LinearReader,
+    /// The part of the chunk record not yet given to the reader.
+    rest: &'a [u8],
+}
+
+impl<'a> ChunkRecords<'a> {
+    /// `record`: the whole chunk record (opcode, length, header, data).
+    fn new(record: &'a [u8], uncompressed_size: u64) -> Result<Self, mcap::McapError> {
+        if uncompressed_size > MAX_CHUNK_BYTES {
+            return Err(mcap::McapError::ChunkTooLarge(uncompressed_size));
+        }
+        // No record inside is longer than the chunk; the limit also bounds the chunk itself.
+        let limit = (uncompressed_size as usize).max(record.len());
+        let options = LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(limit);
+        Ok(Self {
+            reader: LinearReader::new_with_options(options),
+            rest: record,
+        })
+    }
+}
+
+impl Iterator for ChunkRecords<'_> {
+    type Item = Result<Record<'static>, mcap::McapError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            match self.reader.next_event()? {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    // Giving 0 bytes (the chunk is all given) tells the reader it has ended.
+                    let n = need.min(self.rest.len());
+                    self.reader.insert(n)[..n].copy_from_slice(&self.rest[..n]);
+                    self.reader.notify_read(n);
+                    self.rest = &self.rest[n..];
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => {
+                    return Some(mcap::parse_record(opcode, data).map(Record::into_owned))
+                }
+                Err(e) => return Some(Err(e)),
             }
         }
     }
