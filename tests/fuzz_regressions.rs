@@ -143,6 +143,30 @@ fn slcan_seeds_are_adapter_lines() {
 
 // ---- findings, one test each ----
 
+/// gait_csv: a period far shorter than a time series (here 1.1 s against 10⁹ s, as when
+/// time_s is in ns) cut it into 9·10⁸ cycles and allocated for every one; `fit-dmp --period
+/// 1e-9` on a 2 s series grew to 18 GB. Seen while writing the target (whose 0.01 s period
+/// asks exactly this), confirmed with the CLI; now refused, naming the period and the series.
+#[test]
+fn a_period_cutting_more_cycles_than_samples_is_refused() {
+    let bytes = std::fs::read(repo(
+        "tests/data/fuzz/gait_csv/period-cuts-a-1e9-s-series.csv",
+    ))
+    .unwrap();
+    let g = ccp::gait::parse_csv(&bytes[..], "g.csv", &[]).unwrap();
+    let e = ccp::gait::cycles::demonstration(&g, Some(1.1)).unwrap_err();
+    assert!(
+        e.contains("a period of 1.1 s cuts the 1000000000 s series into 909090909 cycles"),
+        "{e}"
+    );
+    assert!(e.contains("more than its 3 samples"), "{e}");
+    // Without a period the series is one cycle.
+    assert_eq!(
+        ccp::gait::cycles::demonstration(&g, None).unwrap().cycles,
+        1
+    );
+}
+
 /// session_reader: one flipped bit in a zstd chunk's data decompresses to garbage whose first
 /// "record length" was 3.6e18; the `mcap` chunk reader reserved that much and aborted the
 /// process ("memory allocation of … bytes failed"). Now a record longer than its chunk is a
@@ -168,6 +192,39 @@ fn a_record_longer_than_its_chunk_is_corrupt_not_an_allocation() {
     let (r, _) = recover(&bytes, Cursor::new(Vec::new())).unwrap();
     assert!(r.cut.is_some());
     assert_eq!(r.used_bytes, 15086);
+}
+
+/// session_reader and session_recover: a `ccp` metadata record whose first string claims
+/// 572 MB (541 MB) in a record of a few hundred bytes. `mcap` reserved the declared length
+/// before reading the string (libFuzzer: out-of-memory, malloc(572662306)); now every string of
+/// a record is checked against the record first, and the file is corrupt at that record.
+#[test]
+fn a_string_longer_than_its_record_is_corrupt_not_an_allocation() {
+    for (file, len) in [
+        (
+            "session_reader/metadata-string-length-572-mb.mcap",
+            572_662_306,
+        ),
+        (
+            "session_recover/metadata-string-length-541-mb.mcap",
+            541_347_872,
+        ),
+    ] {
+        let bytes = std::fs::read(repo(&format!("tests/data/fuzz/{file}"))).unwrap();
+        let e = Summary::from_readable_bytes(&bytes).unwrap_err();
+        let ccp::session::ReadError::Corrupt { offset: 53, source } = &e else {
+            panic!("{file}: {e}");
+        };
+        assert!(
+            matches!(source, mcap::McapError::RecordTooLarge { opcode: 0x0C, len: l } if *l == len),
+            "{file}: {source:?}"
+        );
+        let e = recover(&bytes, Cursor::new(Vec::new())).unwrap_err();
+        assert!(
+            e.to_string().contains("corrupt MCAP record at byte 53"),
+            "{e}"
+        );
+    }
 }
 
 // ---- every crash input, through its target's checks ----

@@ -91,7 +91,7 @@ fn time_series(data: &GaitData, period_s: Option<f64>) -> Result<Demonstration, 
             .map(|(&t, _)| t)
             .collect(),
         (None, Some(p)) => {
-            let n = ((t_last - t_first) / p + 1e-9).floor() as usize;
+            let n = period_cycles(t_last - t_first, p, t.len())?;
             (0..=n).map(|k| t_first + k as f64 * p).collect()
         }
         (None, None) => vec![t_first, t_last],
@@ -159,6 +159,22 @@ fn time_series(data: &GaitData, period_s: Option<f64>) -> Result<Demonstration, 
         period_sd_s: variance(&periods).sqrt(),
         dropped_samples: dropped,
     })
+}
+
+/// The complete cycles of `period_s` in a series lasting `duration_s` with `samples` samples.
+/// More cycles than sample intervals would be cycles without data, and a period far too short
+/// for the series (a period in ms, times in ns) would make that many cycles: refused, before
+/// anything is allocated for them (found by the gait_csv fuzz target).
+fn period_cycles(duration_s: f64, period_s: f64, samples: usize) -> Result<usize, String> {
+    let n = (duration_s / period_s + 1e-9).floor();
+    let most = samples.saturating_sub(1);
+    if !(n <= most as f64) {
+        return Err(format!(
+            "a period of {period_s} s cuts the {duration_s} s series into {n} cycles, more than \
+             its {samples} samples can hold (at most {most}); are the period and time_s in seconds?"
+        ));
+    }
+    Ok(n.max(0.0) as usize)
 }
 
 fn median(v: &[usize]) -> usize {
@@ -235,6 +251,25 @@ mod tests {
         assert!(demonstration(&d, None).unwrap_err().contains("--period"));
         let demo = demonstration(&d, Some(2.0)).unwrap();
         assert_eq!(demo.times_s, [0.0, 2.0]);
+    }
+
+    #[test]
+    fn a_period_far_shorter_than_the_samples_is_refused_not_allocated() {
+        let d = parse_csv("time_s,k_deg\n0,1\n1,2\n2,1\n".as_bytes(), "s.csv", &[]).unwrap();
+        let e = demonstration(&d, Some(0.25)).unwrap_err();
+        assert!(
+            e.contains(
+                "a period of 0.25 s cuts the 2 s series into 8 cycles, more than its 3 samples"
+            ),
+            "{e}"
+        );
+        // What took 18 GB and did not finish: `fit-dmp --period 1e-9` on a 2 s series.
+        assert!(demonstration(&d, Some(1e-9)).is_err());
+        assert_eq!(demonstration(&d, Some(1.0)).unwrap().cycles, 2);
+        assert!(
+            demonstration(&d, Some(0.5)).is_err(),
+            "4 cycles in 3 samples"
+        );
     }
 
     #[test]

@@ -10,7 +10,9 @@
 //! input, and a chunk is unpacked only when its uncompressed size is at most
 //! [`MAX_CHUNK_BYTES`], with no record inside it longer than the chunk. (`mcap`'s own
 //! `ChunkReader` sets no record length limit, so a corrupt length inside a compressed chunk
-//! made it reserve that many bytes; found by the session_reader fuzz target.)
+//! made it reserve that many bytes; found by the session_reader fuzz target.) Nor does a
+//! string inside a record: [`parse_record`] checks every string's length against the record
+//! before `mcap` parses it, which reserves a string's declared length (up to 4 GiB) first.
 
 use super::ReadError;
 use mcap::records::Record;
@@ -102,7 +104,7 @@ impl<'a> Scanner<'a> {
         let offset = self.pos;
         let body = &rest[RECORD_PREFIX..RECORD_PREFIX + len as usize];
         self.pos += RECORD_PREFIX + len as usize;
-        let record = mcap::parse_record(op, body).map_err(|source| ReadError::Corrupt {
+        let record = parse_record(op, body).map_err(|source| ReadError::Corrupt {
             offset: offset as u64,
             source,
         })?;
@@ -208,6 +210,92 @@ impl<'a> Scanner<'a> {
     }
 }
 
+/// `mcap::parse_record`, once every string of the record is known to fit in it.
+fn parse_record(op: u8, body: &[u8]) -> Result<Record<'_>, mcap::McapError> {
+    strings_fit(op, body)?;
+    mcap::parse_record(op, body)
+}
+
+/// A field of a record, as far as its strings are concerned (MCAP spec, "Records").
+#[derive(Clone, Copy)]
+enum Field {
+    /// Bytes of fixed-size fields.
+    Fixed(usize),
+    /// A u32 length and that many bytes.
+    Str,
+    /// A u32 byte length, then string keys and values.
+    StrMap,
+    /// A u32 byte length, then fixed-size entries (no strings).
+    Skip,
+}
+
+/// Checks that no string of the record `op` claims more bytes than the record has left. A
+/// body too short for its fixed fields passes: `mcap` refuses it without a large allocation.
+fn strings_fit(op: u8, body: &[u8]) -> Result<(), mcap::McapError> {
+    use mcap::records::op;
+    use Field::{Fixed, Skip, Str, StrMap};
+    let fields: &[Field] = match op {
+        op::HEADER => &[Str, Str],
+        op::SCHEMA => &[Fixed(2), Str, Str],
+        op::CHANNEL => &[Fixed(4), Str, Str, StrMap],
+        op::CHUNK => &[Fixed(28), Str],
+        op::CHUNK_INDEX => &[Fixed(32), Skip, Fixed(8), Str],
+        op::ATTACHMENT => &[Fixed(16), Str, Str],
+        op::ATTACHMENT_INDEX => &[Fixed(40), Str, Str],
+        op::METADATA => &[Str, StrMap],
+        op::METADATA_INDEX => &[Fixed(16), Str],
+        _ => &[],
+    };
+    let too_long = |len: u32| mcap::McapError::RecordTooLarge {
+        opcode: op,
+        len: u64::from(len),
+    };
+    let mut at = 0usize;
+    let u32_at = |at: usize| -> Option<u32> {
+        let b = body.get(at..at + 4)?;
+        Some(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    };
+    // One string at `at`: its end, `None` when the body ends first (mcap's error to give).
+    let string = |at: usize| -> Result<Option<usize>, mcap::McapError> {
+        let Some(len) = u32_at(at) else {
+            return Ok(None);
+        };
+        let end = at + 4 + len as usize;
+        if end > body.len() {
+            return Err(too_long(len));
+        }
+        Ok(Some(end))
+    };
+    for field in fields {
+        at = match *field {
+            Fixed(n) => at + n,
+            Str => match string(at)? {
+                Some(end) => end,
+                None => return Ok(()),
+            },
+            Skip => match u32_at(at) {
+                Some(len) => at + 4 + len as usize,
+                None => return Ok(()),
+            },
+            StrMap => {
+                let Some(len) = u32_at(at) else {
+                    return Ok(());
+                };
+                let end = (at + 4).saturating_add(len as usize).min(body.len());
+                let mut pos = at + 4;
+                while pos < end {
+                    match string(pos)? {
+                        Some(next) => pos = next,
+                        None => return Ok(()),
+                    }
+                }
+                end
+            }
+        };
+    }
+    Ok(())
+}
+
 /// The records of one chunk, decompressed, with every length bounded by the chunk's size.
 struct ChunkRecords<'a> {
     reader: LinearReader,
@@ -249,7 +337,7 @@ impl Iterator for ChunkRecords<'_> {
                     self.rest = &self.rest[n..];
                 }
                 Ok(LinearReadEvent::Record { data, opcode }) => {
-                    return Some(mcap::parse_record(opcode, data).map(Record::into_owned))
+                    return Some(parse_record(opcode, data).map(Record::into_owned))
                 }
                 Err(e) => return Some(Err(e)),
             }

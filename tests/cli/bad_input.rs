@@ -401,3 +401,13 @@ fn stdin_model_cannot_be_input_checked() {
     wd.run_stdin(&["rollout", "-", "--check-inputs"], stdin_model.as_bytes())
         .fails_with("fitted from standard input");
 }
+
+#[test]
+fn a_period_far_too_short_for_a_time_series_is_refused_not_allocated() {
+    // It grew to 18 GB before (docs/fuzzing.md).
+    fit_fails(
+        "time_s,knee_deg\n0,1\n1,2\n2,1\n",
+        &["--period", "1e-9"],
+        "g.csv: a period of 0.000000001 s cuts the 2 s series into",
+    );
+}
