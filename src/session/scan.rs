@@ -3,15 +3,27 @@
 //! The reader does not rely on the summary section: it walks the records from the start, so
 //! a streamed session and one cut short read the same way, and a truncated file is reported
 //! with how much of it was readable (the offset after the last complete record). Records are
-//! parsed by the `mcap` crate (`parse_record`, `ChunkReader`, which checks chunk CRCs); this
-//! file only frames them (opcode, length, body) and tracks where it is.
+//! parsed by the `mcap` crate (`parse_record`; a chunk's records by its `LinearReader`, which
+//! checks chunk CRCs); this file only frames them (opcode, length, body) and tracks where it is.
+//!
+//! What a file can make the reader allocate is bounded: a top-level record is a slice of the
+//! input, and a chunk is unpacked only when its uncompressed size is at most
+//! [`MAX_CHUNK_BYTES`], with no record inside it longer than the chunk. (`mcap`'s own
+//! `ChunkReader` sets no record length limit, so a corrupt length inside a compressed chunk
+//! made it reserve that many bytes; found by the session_reader fuzz target.) Nor does a
+//! string inside a record: [`parse_record`] checks every string's length against the record
+//! before `mcap` parses it, which reserves a string's declared length (up to 4 GiB) first.
 
 use super::ReadError;
 use mcap::records::Record;
-use std::borrow::Cow;
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 /// Bytes of a record's opcode and length.
 const RECORD_PREFIX: usize = 9;
+
+/// Largest uncompressed size of a chunk the reader unpacks, bytes. The session writer closes
+/// its chunks at 1 MiB; a larger size is corruption, or not a file of ours.
+pub(crate) const MAX_CHUNK_BYTES: u64 = 64 << 20;
 
 /// What the scan has seen so far, for a truncation report.
 #[derive(Debug, Default, Clone, Copy)]
@@ -29,7 +41,7 @@ pub(crate) struct Progress {
 pub(crate) struct Scanner<'a> {
     bytes: &'a [u8],
     pos: usize,
-    chunk: Option<(usize, mcap::read::ChunkReader<'a>)>,
+    chunk: Option<(usize, ChunkRecords<'a>)>,
     progress: Progress,
     done: bool,
 }
@@ -92,7 +104,7 @@ impl<'a> Scanner<'a> {
         let offset = self.pos;
         let body = &rest[RECORD_PREFIX..RECORD_PREFIX + len as usize];
         self.pos += RECORD_PREFIX + len as usize;
-        let record = mcap::parse_record(op, body).map_err(|source| ReadError::Corrupt {
+        let record = parse_record(op, body).map_err(|source| ReadError::Corrupt {
             offset: offset as u64,
             source,
         })?;
@@ -141,25 +153,20 @@ impl<'a> Scanner<'a> {
         }
     }
 
+    /// Starts on the records of the chunk at `offset`, the top-level record just read.
     fn open_chunk(
         &mut self,
         offset: usize,
         header: mcap::records::ChunkHeader,
-        data: Cow<'a, [u8]>,
     ) -> Result<(), ReadError> {
-        let corrupt = |source| ReadError::Corrupt {
-            offset: offset as u64,
-            source,
-        };
-        // `parse_record` borrows the chunk's data from the input; the arm for an owned copy
-        // only keeps this total.
-        let Cow::Borrowed(data) = data else {
-            return Err(corrupt(mcap::McapError::BadIndex));
-        };
-        self.chunk = Some((
-            offset,
-            mcap::read::ChunkReader::new(header, data).map_err(corrupt)?,
-        ));
+        let record = &self.bytes[offset..self.pos];
+        let records = ChunkRecords::new(record, header.uncompressed_size).map_err(|source| {
+            ReadError::Corrupt {
+                offset: offset as u64,
+                source,
+            }
+        })?;
+        self.chunk = Some((offset, records));
         self.progress.chunks += 1;
         Ok(())
     }
@@ -188,7 +195,7 @@ impl<'a> Scanner<'a> {
             let (offset, record) = self.top_level()?;
             self.progress.readable_bytes = self.pos as u64;
             match record {
-                Record::Chunk { header, data } => self.open_chunk(offset, header, data)?,
+                Record::Chunk { header, .. } => self.open_chunk(offset, header)?,
                 Record::DataEnd(_) => {
                     self.skip_summary()?;
                     return Ok(None);
@@ -198,6 +205,141 @@ impl<'a> Scanner<'a> {
                     return Ok(None);
                 }
                 other => return Ok(Some(other)),
+            }
+        }
+    }
+}
+
+/// `mcap::parse_record`, once every string of the record is known to fit in it.
+fn parse_record(op: u8, body: &[u8]) -> Result<Record<'_>, mcap::McapError> {
+    strings_fit(op, body)?;
+    mcap::parse_record(op, body)
+}
+
+/// A field of a record, as far as its strings are concerned (MCAP spec, "Records").
+#[derive(Clone, Copy)]
+enum Field {
+    /// Bytes of fixed-size fields.
+    Fixed(usize),
+    /// A u32 length and that many bytes.
+    Str,
+    /// A u32 byte length, then string keys and values.
+    StrMap,
+    /// A u32 byte length, then fixed-size entries (no strings).
+    Skip,
+}
+
+/// Checks that no string of the record `op` claims more bytes than the record has left. A
+/// body too short for its fixed fields passes: `mcap` refuses it without a large allocation.
+fn strings_fit(op: u8, body: &[u8]) -> Result<(), mcap::McapError> {
+    use mcap::records::op;
+    use Field::{Fixed, Skip, Str, StrMap};
+    let fields: &[Field] = match op {
+        op::HEADER => &[Str, Str],
+        op::SCHEMA => &[Fixed(2), Str, Str],
+        op::CHANNEL => &[Fixed(4), Str, Str, StrMap],
+        op::CHUNK => &[Fixed(28), Str],
+        op::CHUNK_INDEX => &[Fixed(32), Skip, Fixed(8), Str],
+        op::ATTACHMENT => &[Fixed(16), Str, Str],
+        op::ATTACHMENT_INDEX => &[Fixed(40), Str, Str],
+        op::METADATA => &[Str, StrMap],
+        op::METADATA_INDEX => &[Fixed(16), Str],
+        _ => &[],
+    };
+    let too_long = |len: u32| mcap::McapError::RecordTooLarge {
+        opcode: op,
+        len: u64::from(len),
+    };
+    let mut at = 0usize;
+    let u32_at = |at: usize| -> Option<u32> {
+        let b = body.get(at..at + 4)?;
+        Some(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    };
+    // One string at `at`: its end, `None` when the body ends first (mcap's error to give).
+    let string = |at: usize| -> Result<Option<usize>, mcap::McapError> {
+        let Some(len) = u32_at(at) else {
+            return Ok(None);
+        };
+        let end = at + 4 + len as usize;
+        if end > body.len() {
+            return Err(too_long(len));
+        }
+        Ok(Some(end))
+    };
+    for field in fields {
+        at = match *field {
+            Fixed(n) => at + n,
+            Str => match string(at)? {
+                Some(end) => end,
+                None => return Ok(()),
+            },
+            Skip => match u32_at(at) {
+                Some(len) => at + 4 + len as usize,
+                None => return Ok(()),
+            },
+            StrMap => {
+                let Some(len) = u32_at(at) else {
+                    return Ok(());
+                };
+                let end = (at + 4).saturating_add(len as usize).min(body.len());
+                let mut pos = at + 4;
+                while pos < end {
+                    match string(pos)? {
+                        Some(next) => pos = next,
+                        None => return Ok(()),
+                    }
+                }
+                end
+            }
+        };
+    }
+    Ok(())
+}
+
+/// The records of one chunk, decompressed, with every length bounded by the chunk's size.
+struct ChunkRecords<'a> {
+    reader: LinearReader,
+    /// The part of the chunk record not yet given to the reader.
+    rest: &'a [u8],
+}
+
+impl<'a> ChunkRecords<'a> {
+    /// `record`: the whole chunk record (opcode, length, header, data).
+    fn new(record: &'a [u8], uncompressed_size: u64) -> Result<Self, mcap::McapError> {
+        if uncompressed_size > MAX_CHUNK_BYTES {
+            return Err(mcap::McapError::ChunkTooLarge(uncompressed_size));
+        }
+        // No record inside is longer than the chunk; the limit also bounds the chunk itself.
+        let limit = (uncompressed_size as usize).max(record.len());
+        let options = LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(limit);
+        Ok(Self {
+            reader: LinearReader::new_with_options(options),
+            rest: record,
+        })
+    }
+}
+
+impl Iterator for ChunkRecords<'_> {
+    type Item = Result<Record<'static>, mcap::McapError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            match self.reader.next_event()? {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    // Giving 0 bytes (the chunk is all given) tells the reader it has ended.
+                    let n = need.min(self.rest.len());
+                    self.reader.insert(n)[..n].copy_from_slice(&self.rest[..n]);
+                    self.reader.notify_read(n);
+                    self.rest = &self.rest[n..];
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => {
+                    return Some(parse_record(opcode, data).map(Record::into_owned))
+                }
+                Err(e) => return Some(Err(e)),
             }
         }
     }
