@@ -362,5 +362,15 @@ fn read_session(path: &Path, job: &Job, shown: &str) -> Result<Digest> {
         }
         Ok(())
     };
-    digest(&bytes, check).map_err(|e| anyhow!("{}: {e}", path.display()))
+    // A table from part of a walk would be wrong, so a truncated session is refused rather than
+    // read in part (as `inspect` and `learn-ccp` do); the message says how to mend it.
+    digest(&bytes, check).map_err(|e| match e.contains("truncated session") {
+        true => anyhow!(
+            "{}: {e}; the report does not use part of a walk: rebuild the file with `ccp recover {} -o FIXED.mcap` (what was recorded) or remake it with\n  {}",
+            path.display(),
+            path.display(),
+            job.command(shown, CONFIG_DIR)
+        ),
+        false => anyhow!("{}: {e}", path.display()),
+    })
 }
