@@ -112,27 +112,17 @@ struct Outcome {
 impl Outcome {
     /// A count of the end-of-run `bus:` line (`received`, `bad`, `lost`, …).
     fn bus(&self, what: &str) -> u64 {
-        let line = self
-            .stderr
-            .lines()
-            .find(|l| l.starts_with("bus: "))
-            .unwrap();
-        let at = line.find(&format!(" {what}")).unwrap();
-        line[..at]
-            .rsplit([' ', ','])
-            .next()
-            .unwrap()
-            .parse()
-            .unwrap()
+        self.count(|l| l.starts_with("bus: "), what)
     }
 
     /// A count of the `faults injected:` line.
     fn injected(&self, what: &str) -> u64 {
-        let line = self
-            .stderr
-            .lines()
-            .find(|l| l.contains("faults injected: "))
-            .unwrap();
+        self.count(|l| l.contains("faults injected: "), what)
+    }
+
+    /// The number before ` what` on the first stderr line that `line` picks.
+    fn count(&self, line: impl Fn(&str) -> bool, what: &str) -> u64 {
+        let line = self.stderr.lines().find(|l| line(l)).unwrap();
         let at = line.find(&format!(" {what}")).unwrap();
         line[..at]
             .rsplit([' ', ','])
