@@ -1248,6 +1248,12 @@ impl Summary {
             "bus: {} frames received, {} unknown, {} bad, {} lost, {} tx errors; session: {} records dropped",
             st.rx_frames, st.unknown_frames, st.bad_frames, st.lost, st.tx_errors, dropped
         );
+        if st.repeated + st.wrong_sequence > 0 {
+            eprintln!(
+                "bus: {} state frames repeated, {} out of sequence (alive counter)",
+                st.repeated, st.wrong_sequence
+            );
+        }
         if let Some(link) = c.bus().inner().link() {
             eprintln!("link: {link}");
         }

@@ -110,6 +110,9 @@ pub struct BusStats {
     pub repeated: u64,
     /// State frames lost, by the alive counter.
     pub lost: u64,
+    /// State frames whose alive counter jumped too far (a reordering, a long gap): the checker
+    /// re-synchronises on them, each a link error.
+    pub wrong_sequence: u64,
     /// Receive errors of the bus.
     pub rx_errors: u64,
     /// Command frames the bus refused.
@@ -346,7 +349,10 @@ impl<B: Bus> Controller<B> {
                         return;
                     }
                     // The checker re-synchronises on it: the data is used, the jump counted.
-                    E2eStatus::WrongSequence => slot.link_errors += 1,
+                    E2eStatus::WrongSequence => {
+                        self.stats.wrong_sequence += 1;
+                        slot.link_errors += 1;
+                    }
                     E2eStatus::Ok | E2eStatus::OkSomeLost => slot.link_errors = 0,
                 }
                 self.stats.lost += slot.checker.counts().lost - before;

@@ -289,6 +289,9 @@ fn reordered_states_are_counted_as_losses_but_not_a_fault() {
     // Each pair: the newer frame is a jump of 2 (1 lost), the older a wrong sequence from
     // which the next pair's newer is a jump of 3 (2 lost).
     assert!(o.bus("lost") >= pairs, "{}", o.stderr);
+    // The older frame of every pair is out of sequence, and the summary says so.
+    let out_of_sequence = o.count(|l| l.contains(" out of sequence"), "out of sequence");
+    assert_eq!(out_of_sequence, pairs, "{}", o.stderr);
 }
 
 #[test]
