@@ -210,9 +210,16 @@ impl<'a> Scanner<'a> {
     }
 }
 
-/// `mcap::parse_record`, once every string of the record is known to fit in it.
+/// `mcap::parse_record`, once every string of the record is known to fit in it (and, for an
+/// attachment, its data length and CRC).
 fn parse_record(op: u8, body: &[u8]) -> Result<Record<'_>, mcap::McapError> {
-    strings_fit(op, body)?;
+    let end = strings_fit(op, body)?;
+    // `mcap` slices an attachment's data as `body[header..len − 4]` before it checks the
+    // length, so an attachment whose header reaches into its last 12 bytes panics there
+    // (found by the session_reader fuzz target): its u64 data length and u32 CRC must fit.
+    if op == mcap::records::op::ATTACHMENT && end.is_some_and(|at| at + 12 > body.len()) {
+        return Err(mcap::McapError::UnexpectedEof);
+    }
     mcap::parse_record(op, body)
 }
 
@@ -229,9 +236,10 @@ enum Field {
     Skip,
 }
 
-/// Checks that no string of the record `op` claims more bytes than the record has left. A
-/// body too short for its fixed fields passes: `mcap` refuses it without a large allocation.
-fn strings_fit(op: u8, body: &[u8]) -> Result<(), mcap::McapError> {
+/// Checks that no string of the record `op` claims more bytes than the record has left, and
+/// returns where the checked fields end (`None` when the body ends first). A body too short
+/// for its fixed fields passes: `mcap` refuses it without a large allocation.
+fn strings_fit(op: u8, body: &[u8]) -> Result<Option<usize>, mcap::McapError> {
     use mcap::records::op;
     use Field::{Fixed, Skip, Str, StrMap};
     let fields: &[Field] = match op {
@@ -271,29 +279,29 @@ fn strings_fit(op: u8, body: &[u8]) -> Result<(), mcap::McapError> {
             Fixed(n) => at + n,
             Str => match string(at)? {
                 Some(end) => end,
-                None => return Ok(()),
+                None => return Ok(None),
             },
             Skip => match u32_at(at) {
                 Some(len) => at + 4 + len as usize,
-                None => return Ok(()),
+                None => return Ok(None),
             },
             StrMap => {
                 let Some(len) = u32_at(at) else {
-                    return Ok(());
+                    return Ok(None);
                 };
                 let end = (at + 4).saturating_add(len as usize).min(body.len());
                 let mut pos = at + 4;
                 while pos < end {
                     match string(pos)? {
                         Some(next) => pos = next,
-                        None => return Ok(()),
+                        None => return Ok(None),
                     }
                 }
                 end
             }
         };
     }
-    Ok(())
+    Ok(Some(at))
 }
 
 /// The records of one chunk, decompressed, with every length bounded by the chunk's size.
