@@ -400,15 +400,10 @@ impl<'a> Session<'a> {
                     id: header.channel_id,
                 })?;
         channel.messages += 1;
-        let t = header.log_time;
-        channel.time_range_ns = Some(
-            channel
-                .time_range_ns
-                .map_or((t, t), |(a, b)| (a.min(t), b.max(t))),
-        );
+        widen(&mut channel.time_range_ns, header.log_time);
         Ok(Item::Message(Message {
             channel: header.channel_id,
-            log_time: t,
+            log_time: header.log_time,
             data,
         }))
     }
@@ -525,4 +520,9 @@ fn parse_ccp_metadata(
         )));
     }
     Ok((version, toolkit, joints))
+}
+
+/// Widens a channel's (first, last) log time to include `t`.
+pub(crate) fn widen(range: &mut Option<(u64, u64)>, t: u64) {
+    *range = Some(range.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
 }

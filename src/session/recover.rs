@@ -222,12 +222,7 @@ impl Rebuild {
                     .into());
                 };
                 channel.messages += 1;
-                let t = header.log_time;
-                channel.time_range_ns = Some(
-                    channel
-                        .time_range_ns
-                        .map_or((t, t), |(a, b)| (a.min(t), b.max(t))),
-                );
+                super::reader::widen(&mut channel.time_range_ns, header.log_time);
                 self.follow_chunk(w, chunk)?;
                 w.write_to_known_channel(&header, &data)?;
             }
