@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench bench-peers clean fit-table reproduce learn-table faults soak fuzz
+.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench bench-peers clean fit-table reproduce learn-table cma-table transfer-table faults soak fuzz
 
 all: build
 
@@ -65,6 +65,16 @@ knee-demo: build
 ## knee, seeds 1-5, against DMP-HIL, feedback and hand-set Θ (README, "Learning Θ on the knee").
 learn-table: build
 	python3 scripts/learn_table.py 5 target/learn-table
+
+## cma-table: covariance adaptation against σ decay, online and by replay, both
+## parameterisations, knee, seeds 1-5 (docs/learning.md).
+cma-table: build
+	python3 scripts/cma_table.py 5 target/cma-table
+
+## transfer-table: pilots B and C learning 50 cycles from Θ = 0 and from A's Θ on sim:hualex,
+## seeds 1-5 (docs/learning.md, the paper's Fig. 8).
+transfer-table: build
+	python3 scripts/transfer_table.py 5 target/transfer-table
 
 ## faults: every fault scenario of data/faults/ on the simulated bus, and the table of fault,
 ## expected and observed outcome (from the sessions) in target/faults/summary.md (docs/faults.md).

@@ -214,12 +214,27 @@ const COMMENTS: &[(&str, &str)] = &[
     ("control_cost", "c of H = c·I in eq (13)"),
     ("sigma", "exploration SD of [c_k, c_d, k_p, k_d]"),
     ("sigma_decay", "σ is multiplied by this after each update"),
+    (
+        "adaptation",
+        "decay (σ × sigma_decay) or cma (covariance matrix adaptation, learn::noise)",
+    ),
+    ("cma_rate", "cma: C ← (1 − rate) C + rate · weighted covariance"),
+    ("sigma_floor", "cma: no SD below this fraction of its initial σ"),
+    ("sigma_ceiling", "cma: no SD above this multiple of its initial σ"),
     ("theta_min", "lower bounds of Θ"),
     ("theta_max", "upper bounds of Θ"),
     ("eta", "η: an evaluation with R below it ends learning"),
     (
         "tolerance",
         "converged when the last 3 evaluations are within this of the best",
+    ),
+    (
+        "min_updates",
+        "no convergence by the tolerance rule before this many updates (0: the paper's)",
+    ),
+    (
+        "converge_on_steady",
+        "only evaluations with surprise S ≤ baseline count for convergence",
     ),
     (
         "guard_factor",

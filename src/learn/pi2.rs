@@ -236,16 +236,8 @@ fn check(rollouts: &[Rollout], steps: usize) -> Result<(), UpdateError> {
     Ok(())
 }
 
-/// The paper's update, eqs (12)–(16): ΔΘ from the roll-outs around `theta`.
-pub fn pi2_update(
-    theta: &[f64; N_THETA],
-    rollouts: &[Rollout],
-    p: &Pi2Params,
-) -> Result<[f64; N_THETA], UpdateError> {
-    check(rollouts, p.steps)?;
-    let rho = p.steps;
-    let g = basis(rho);
-    // M ε for every roll-out and step (H = c·I, so H⁻¹ cancels in eq 12).
+/// M_{i,k} ε_{i,k} of eq (12) for every roll-out and step (H = c·I, so H⁻¹ cancels).
+fn projected(rollouts: &[Rollout], g: &[[f64; N_THETA]]) -> Vec<Vec<[f64; N_THETA]>> {
     let project = |gi: &[f64; N_THETA], e: &[f64; N_THETA]| {
         let gg: f64 = gi.iter().map(|v| v * v).sum();
         let ge: f64 = gi.iter().zip(e).map(|(a, b)| a * b).sum();
@@ -255,14 +247,23 @@ pub fn pi2_update(
         }
         out
     };
-    let me: Vec<Vec<[f64; N_THETA]>> = rollouts
+    rollouts
         .iter()
-        .map(|r| (0..rho).map(|i| project(&g[i], &r.eps[i])).collect())
-        .collect();
-    // Cost-to-go S_{i,k}, eq (13).
+        .map(|r| r.eps.iter().zip(g).map(|(e, gi)| project(gi, e)).collect())
+        .collect()
+}
+
+/// The probabilities P_{i,k} of eq (14) from the cost-to-go of eq (13): `[i][k]`.
+fn step_probabilities(
+    theta: &[f64; N_THETA],
+    rollouts: &[Rollout],
+    me: &[Vec<[f64; N_THETA]>],
+    p: &Pi2Params,
+) -> Vec<Vec<f64>> {
+    let rho = p.steps;
     let s: Vec<Vec<f64>> = rollouts
         .iter()
-        .zip(&me)
+        .zip(me)
         .map(|(r, m)| {
             let mut acc = 0.0;
             let mut out = vec![0.0; rho];
@@ -278,11 +279,28 @@ pub fn pi2_update(
             out
         })
         .collect();
-    // Per step: probabilities (14) and ΔΘ_i (15); then the time average (16).
+    (0..rho)
+        .map(|i| {
+            let col: Vec<f64> = s.iter().map(|sk| sk[i]).collect();
+            weights(&col, p.temperature_h)
+        })
+        .collect()
+}
+
+/// The paper's update, eqs (12)–(16): ΔΘ from the roll-outs around `theta`.
+pub fn pi2_update(
+    theta: &[f64; N_THETA],
+    rollouts: &[Rollout],
+    p: &Pi2Params,
+) -> Result<[f64; N_THETA], UpdateError> {
+    check(rollouts, p.steps)?;
+    let rho = p.steps;
+    let g = basis(rho);
+    let me = projected(rollouts, &g);
+    let probs = step_probabilities(theta, rollouts, &me, p);
+    // Per step: ΔΘ_i (15); then the time average (16).
     let (mut num, mut den) = ([0.0; N_THETA], [0.0; N_THETA]);
-    for i in 0..rho {
-        let col: Vec<f64> = s.iter().map(|sk| sk[i]).collect();
-        let pk = weights(&col, p.temperature_h);
+    for (i, pk) in probs.iter().enumerate() {
         let mut d = [0.0; N_THETA];
         for (k, w) in pk.iter().enumerate() {
             for (dj, mj) in d.iter_mut().zip(&me[k][i]) {
@@ -300,6 +318,53 @@ pub fn pi2_update(
         out[j] = num[j] / den[j];
     }
     Ok(out)
+}
+
+/// A 4 × 4 covariance matrix of Θ's exploration.
+pub type Covariance = [[f64; N_THETA]; N_THETA];
+
+/// The reward-weighted covariance of the exploration (PI²-CMA and PI^BB-CMA, Stulp & Sigaud
+/// 2012): Σ_k P_k ε_k ε_kᵀ for PI^BB (P_k from the total costs, as in its update), and for the
+/// paper's PI² the same per step with the probabilities of eq (14), time-averaged with the
+/// weights ρ − i of eq (16): Σ_i (ρ − i) Σ_k P_{i,k} ε_{i,k} ε_{i,k}ᵀ / Σ_i (ρ − i). ε is the
+/// raw exploration (not projected by M), so the matrix estimates where in Θ-space the cheap
+/// roll-outs lay.
+pub fn weighted_covariance(
+    algorithm: Algorithm,
+    theta: &[f64; N_THETA],
+    rollouts: &[Rollout],
+    p: &Pi2Params,
+) -> Result<Covariance, UpdateError> {
+    check(rollouts, p.steps)?;
+    let mut c = [[0.0; N_THETA]; N_THETA];
+    let mut add = |w: f64, e: &[f64; N_THETA]| {
+        for a in 0..N_THETA {
+            for b in 0..N_THETA {
+                c[a][b] += w * e[a] * e[b];
+            }
+        }
+    };
+    match algorithm {
+        Algorithm::PiBB => {
+            let totals: Vec<f64> = rollouts.iter().map(Rollout::total_cost).collect();
+            for (w, r) in weights(&totals, p.temperature_h).iter().zip(rollouts) {
+                add(*w, &r.eps[0]);
+            }
+        }
+        Algorithm::Pi2 => {
+            let rho = p.steps;
+            let me = projected(rollouts, &basis(rho));
+            let probs = step_probabilities(theta, rollouts, &me, p);
+            let norm: f64 = (0..rho).map(|i| (rho - i) as f64).sum();
+            for (i, pk) in probs.iter().enumerate() {
+                let tw = (rho - i) as f64 / norm;
+                for (k, w) in pk.iter().enumerate() {
+                    add(tw * w, &rollouts[k].eps[i]);
+                }
+            }
+        }
+    }
+    Ok(c)
 }
 
 /// PI^BB: ΔΘ = Σ_k P_k ε_k with P_k from the total costs (ε_k is the roll-out's constant noise,

@@ -28,7 +28,9 @@
 //!   within `tolerance` of the best, as online.
 
 use super::pi2::{Rollout, N_THETA};
-use super::schedule::{apply_update, explore, CostSample, CostSignal, LearnParams, StepCosts};
+use super::schedule::{
+    apply_update, explore, within_tolerance_of_best, CostSample, CostSignal, LearnParams, StepCosts,
+};
 use crate::can::protocol::Foot;
 use crate::control::lowlevel::LowLevelParams;
 use crate::control::primitive::{Kind, Motion, MotionParams, Theta};
@@ -225,7 +227,7 @@ pub fn learn(
     let rho = p.update.steps;
     let sensor_seed = seed;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5e7_1a7);
-    let (mut theta, mut sigma) = (*start, p.sigma);
+    let (mut theta, mut noise) = (*start, super::noise::Exploration::new(p));
     let zero = vec![[0.0; N_THETA]; rho];
     // Earlier roll-outs as (Θ + ε per step, cost per step, R), the cheapest `elites` kept.
     let mut archive: Vec<(Vec<[f64; N_THETA]>, Vec<f64>, f64)> = Vec::new();
@@ -239,7 +241,7 @@ pub fn learn(
         let mut rollouts = Vec::with_capacity(p.update.rollouts);
         for _ in 0..p.update.rollouts {
             let mut eps = vec![[0.0; N_THETA]; rho];
-            explore(&theta, &sigma, p, &mut rng, &mut eps);
+            explore(&theta, &noise, p, &mut rng, &mut eps);
             let o = world.rollout(&theta, &eps, p.cost_signal, sensor_seed)?;
             rollouts.push(Rollout { eps, cost: o.cost });
         }
@@ -265,8 +267,11 @@ pub fn learn(
             archive.sort_by(|a, b| a.2.total_cmp(&b.2));
             archive.truncate(elites);
         }
-        theta = apply_update(&theta, &rollouts, p).map_err(|e| e.to_string())?;
-        sigma.iter_mut().for_each(|s| *s *= p.sigma_decay);
+        let next = apply_update(&theta, &rollouts, p).map_err(|e| e.to_string())?;
+        noise
+            .adapt(&theta, &rollouts, p)
+            .map_err(|e| e.to_string())?;
+        theta = next;
         let eval = world.rollout(&theta, &zero, p.cost_signal, sensor_seed)?;
         out.push(Iteration {
             iteration: it,
@@ -281,19 +286,16 @@ pub fn learn(
     Ok(out)
 }
 
-/// R < η, or the last three evaluations within `tolerance` of the best.
+/// R < η, or (after at least three updates and at least `min_updates`) the last three
+/// evaluations within `tolerance` of the best. Every evaluation replays the same walk, so all
+/// of them count (`converge_on_steady` is for online learning).
 fn converged(its: &[Iteration], p: &LearnParams) -> bool {
     let r: Vec<f64> = its.iter().map(|i| i.eval.total).collect();
-    let last = r[r.len() - 1];
-    if last < p.eta {
+    if r[r.len() - 1] < p.eta {
         return true;
     }
-    if r.len() < 4 {
-        return false;
-    }
-    let best = r.iter().copied().fold(f64::INFINITY, f64::min);
-    let recent = r[r.len() - 3..].iter().sum::<f64>() / 3.0;
-    recent <= best * (1.0 + p.tolerance)
+    let updates = r.len() - 1;
+    updates >= 3.max(p.min_updates) && within_tolerance_of_best(&r, p.tolerance)
 }
 
 fn to_theta(a: &[f64; N_THETA]) -> Theta {

@@ -34,7 +34,8 @@
 //! pilot, so its costs say nothing about Θ.
 //!
 //! Exploration ε ~ N(0, diag σ²): `pi2` draws it afresh at every step, `pibb` once per cycle;
-//! σ decays by `sigma_decay` after every update. Θ after an update, and Θ + ε while exploring,
+//! σ decays by `sigma_decay` after every update, or, with `adaptation: cma`, the covariance
+//! of ε adapts to the cheap roll-outs ([`super::noise`]). Θ after an update, and Θ + ε while exploring,
 //! are clamped to the bounds (default: every component ≥ 0, since negative products c·k feed
 //! back positively and saturate the motor). Convergence (Table I line 14): the mean of the last three evaluations
 //! within `tolerance` (relative) of the best, or R < η (η = 10, Sec. III-B2) — learning then
@@ -53,11 +54,12 @@
 //! [`Learner::tick`] does not allocate; [`Learner::heel_strike`] computes the update (a few
 //! thousand flops) and allocates only when it records an update.
 
+pub use super::noise::Adaptation;
+use super::noise::Exploration;
 use super::pi2::{pi2_update, pibb_update, Algorithm, Pi2Params, Rollout, N_THETA};
 use crate::control::primitive::Theta;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 /// How each normalised step's immediate cost (eq 11) is formed (see the module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -107,8 +109,17 @@ pub struct LearnParams {
     pub baseline: f64,
     /// Exploration standard deviation of [c_k, c_d, k_p, k_d].
     pub sigma: [f64; N_THETA],
-    /// σ is multiplied by this after every update.
+    /// σ is multiplied by this after every update (with `adaptation: decay`).
     pub sigma_decay: f64,
+    /// How the exploration changes between updates: `decay` (σ × `sigma_decay`) or `cma`
+    /// (covariance matrix adaptation, [`super::noise`]).
+    pub adaptation: Adaptation,
+    /// With `cma`: the weight of the new roll-outs' covariance, C ← (1 − rate) C + rate Σ P ε εᵀ.
+    pub cma_rate: f64,
+    /// With `cma`: no parameter's SD falls below this fraction of its initial σ.
+    pub sigma_floor: f64,
+    /// With `cma`: no parameter's SD grows beyond this multiple of its initial σ.
+    pub sigma_ceiling: f64,
     /// Lower bounds of Θ.
     pub theta_min: [f64; N_THETA],
     /// Upper bounds of Θ.
@@ -117,6 +128,17 @@ pub struct LearnParams {
     pub eta: f64,
     /// Relative tolerance of "the last three evaluations are at the best".
     pub tolerance: f64,
+    /// No convergence by the tolerance rule before this many updates (0: the paper's rule as
+    /// it stands). Three similar evaluations around the starting Θ otherwise end learning
+    /// before it has moved (measured on `sim:hualex` from Θ = 0: a hip converged after 3
+    /// updates at c_k ≈ 3.6 while the other hip learned c_k ≈ 30). η still applies.
+    pub min_updates: usize,
+    /// Only *steady* evaluations count for the tolerance rule: those whose pilot surprise S
+    /// is at most the `baseline` b (cost weight ≥ ½). With pattern changes in the walk a
+    /// noiseless cycle that meets one costs ten to a hundred times a steady one whatever Θ
+    /// is, so "the last three within tolerance of the best" compares the pilot, not Θ.
+    /// Needs `baseline` > 0; false is the paper's rule.
+    pub converge_on_steady: bool,
     /// Guard: an evaluation worse than `guard_factor` × the best so far reverts Θ to the best
     /// Θ and shrinks σ by `guard_shrink` (0 disables the guard).
     pub guard_factor: f64,
@@ -133,10 +155,16 @@ impl Default for LearnParams {
             update: Pi2Params::default(),
             sigma: [0.5, 0.1, 10.0, 0.5],
             sigma_decay: 0.98,
+            adaptation: Adaptation::Decay,
+            cma_rate: 0.5,
+            sigma_floor: 0.1,
+            sigma_ceiling: 2.0,
             theta_min: [0.0; N_THETA],
             theta_max: [10.0, 5.0, 200.0, 20.0],
             eta: 10.0,
             tolerance: 0.05,
+            min_updates: 0,
+            converge_on_steady: false,
             guard_factor: 0.0,
             guard_shrink: 0.5,
         }
@@ -170,6 +198,22 @@ impl LearnParams {
             return Err(format!(
                 "learning.sigma_decay must be in (0, 1], got {}",
                 self.sigma_decay
+            ));
+        }
+        if !(self.cma_rate > 0.0 && self.cma_rate <= 1.0) {
+            return Err(format!(
+                "learning.cma_rate must be in (0, 1], got {}",
+                self.cma_rate
+            ));
+        }
+        if !(self.sigma_floor >= 0.0
+            && self.sigma_floor <= 1.0
+            && self.sigma_ceiling >= 1.0
+            && self.sigma_ceiling.is_finite())
+        {
+            return Err(format!(
+                "learning.sigma_floor must be in [0, 1] and learning.sigma_ceiling a finite number ≥ 1, got {} and {}",
+                self.sigma_floor, self.sigma_ceiling
             ));
         }
         if !(self.eta >= 0.0
@@ -250,7 +294,7 @@ pub struct UpdateRecord {
 pub struct Learner {
     params: LearnParams,
     theta: [f64; N_THETA],
-    sigma: [f64; N_THETA],
+    noise: Exploration,
     rng: ChaCha8Rng,
     kind: CycleKind,
     eps: Vec<[f64; N_THETA]>,
@@ -262,6 +306,8 @@ pub struct Learner {
     dt_s: f64,
     history: Vec<UpdateRecord>,
     evals: Vec<f64>,
+    /// Whether each evaluation was steady (surprise S ≤ b).
+    steady: Vec<bool>,
     best: Option<(f64, [f64; N_THETA])>,
     reverts: usize,
     converged: bool,
@@ -274,17 +320,15 @@ pub struct Learner {
 /// is the clamped offset, which the update then uses.
 pub fn explore(
     theta: &[f64; N_THETA],
-    sigma: &[f64; N_THETA],
+    noise: &Exploration,
     p: &LearnParams,
     rng: &mut ChaCha8Rng,
     eps: &mut [[f64; N_THETA]],
 ) {
     let (lo, hi) = (p.theta_min, p.theta_max);
     let mut draw = || -> [f64; N_THETA] {
-        std::array::from_fn(|j| {
-            let z: f64 = StandardNormal.sample(rng);
-            (theta[j] + sigma[j] * z).clamp(lo[j], hi[j]) - theta[j]
-        })
+        let e = noise.draw(rng);
+        std::array::from_fn(|j| (theta[j] + e[j]).clamp(lo[j], hi[j]) - theta[j])
     };
     match p.algorithm {
         Algorithm::Pi2 => eps.iter_mut().for_each(|e| *e = draw()),
@@ -367,6 +411,17 @@ impl StepCosts {
     }
 }
 
+/// Table I line 14's test: the mean of the last three of `evals` within `tolerance`
+/// (relative) of the best of them all (false with fewer than three).
+pub fn within_tolerance_of_best(evals: &[f64], tolerance: f64) -> bool {
+    if evals.len() < 3 {
+        return false;
+    }
+    let best = evals.iter().copied().fold(f64::INFINITY, f64::min);
+    let recent = evals[evals.len() - 3..].iter().sum::<f64>() / 3.0;
+    recent <= best * (1.0 + tolerance)
+}
+
 /// The comparable-roll-out factor 1 / (1 + S/b) (1 when b = 0).
 pub fn weight(baseline: f64, surprise: f64) -> f64 {
     if baseline > 0.0 {
@@ -415,7 +470,7 @@ impl Learner {
         Self {
             params,
             theta: to_array(&start),
-            sigma: params.sigma,
+            noise: Exploration::new(&params),
             rng: ChaCha8Rng::seed_from_u64(seed),
             kind: CycleKind::WarmUp,
             eps: vec![[0.0; N_THETA]; rho],
@@ -427,6 +482,7 @@ impl Learner {
             dt_s,
             history: Vec::new(),
             evals: Vec::new(),
+            steady: Vec::new(),
             best: None,
             reverts: 0,
             converged: false,
@@ -540,6 +596,7 @@ impl Learner {
             CycleKind::Noiseless => {
                 let r: f64 = cost.iter().sum();
                 self.evals.push(r);
+                self.steady.push(weight >= 0.5);
                 if let Some(last) = self.history.last_mut() {
                     last.eval_cost = Some(r);
                 }
@@ -590,12 +647,14 @@ impl Learner {
 
     fn update(&mut self) -> Option<UpdateRecord> {
         let p = self.params;
-        let next = apply_update(&self.theta, &self.rollouts, &p);
+        let next = apply_update(&self.theta, &self.rollouts, &p).and_then(|next| {
+            self.noise.adapt(&self.theta, &self.rollouts, &p)?;
+            Ok(next)
+        });
         self.rollouts.clear();
         let next = next.ok()?;
         let before = self.theta;
         self.theta = next;
-        self.sigma.iter_mut().for_each(|s| *s *= p.sigma_decay);
         let rec = UpdateRecord {
             iteration: self.history.len() + 1,
             before,
@@ -617,7 +676,7 @@ impl Learner {
             Some((best, theta)) if p.guard_factor > 0.0 && r > p.guard_factor * best => {
                 let before = self.theta;
                 self.theta = theta;
-                self.sigma.iter_mut().for_each(|s| *s *= p.guard_shrink);
+                self.noise.shrink(p.guard_shrink);
                 self.reverts += 1;
                 return Some(UpdateRecord {
                     iteration: self.history.len(),
@@ -630,6 +689,11 @@ impl Learner {
             Some(_) => {}
         }
         None
+    }
+
+    /// The exploration distribution now.
+    pub fn exploration(&self) -> &Exploration {
+        &self.noise
     }
 
     /// How often the guard reverted Θ.
@@ -649,12 +713,20 @@ impl Learner {
         if last < self.params.eta {
             return true;
         }
-        if self.evals.len() < 3 {
+        if self.history.len() < self.params.min_updates {
             return false;
         }
-        let best = self.evals.iter().copied().fold(f64::INFINITY, f64::min);
-        let recent = self.evals[self.evals.len() - 3..].iter().sum::<f64>() / 3.0;
-        recent <= best * (1.0 + self.params.tolerance)
+        let counted: Vec<f64> = self
+            .evals
+            .iter()
+            .zip(&self.steady)
+            .filter(|(_, &steady)| steady || !self.params.converge_on_steady)
+            .map(|(&r, _)| r)
+            .collect();
+        // The newest evaluation must be one that counts, or an unsteady cycle would re-test
+        // the same three steady ones.
+        let newest_counts = self.steady.last() == Some(&true) || !self.params.converge_on_steady;
+        newest_counts && within_tolerance_of_best(&counted, self.params.tolerance)
     }
 
     fn start_cycle(&mut self) {
@@ -664,7 +736,7 @@ impl Learner {
             CycleKind::Noisy(_) => {
                 explore(
                     &self.theta,
-                    &self.sigma,
+                    &self.noise,
                     &self.params,
                     &mut self.rng,
                     &mut self.eps,
@@ -775,6 +847,109 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A walk of `cycles` cycles with a constant cost per tick; on the cycles for which
+    /// `surprise(cycle)` is true the pilot's angle jumps by 0.3 rad (a pattern change: S ≫ b).
+    fn flat_walk(l: &mut Learner, cycles: usize, surprise: impl Fn(usize) -> bool) {
+        for k in 0..cycles {
+            let h = if surprise(k) { 0.3 } else { 0.0 };
+            for _ in 0..1000 {
+                l.tick(CostSample {
+                    r: 1.0,
+                    theta_e: h,
+                    theta_h: h,
+                });
+            }
+            l.heel_strike();
+        }
+    }
+
+    #[test]
+    fn min_updates_keeps_a_flat_start_from_converging() {
+        // A flat cost: the paper's rule fires at the third evaluation (3 updates).
+        let paper = LearnParams {
+            eta: 0.0,
+            ..defaults()
+        };
+        let mut l = Learner::new(paper, Theta::default(), 0.001, 1.0, 3);
+        flat_walk(&mut l, 1 + 5 * 8, |_| false);
+        assert!(l.converged());
+        assert_eq!(l.history().len(), 3);
+        let late = LearnParams {
+            min_updates: 6,
+            ..paper
+        };
+        let mut l = Learner::new(late, Theta::default(), 0.001, 1.0, 3);
+        flat_walk(&mut l, 1 + 5 * 8, |_| false);
+        assert!(l.converged());
+        assert_eq!(l.history().len(), 6);
+    }
+
+    #[test]
+    fn converging_on_steady_evaluations_ignores_the_surprised_ones() {
+        // Every evaluation (cycles 5, 10, …) is steady except that of the 2nd update (cycle
+        // 10), which meets a pattern change (and so does the cycle before it: S compares
+        // consecutive cycles). Costs are flat, so the 3rd steady evaluation converges.
+        let p = LearnParams {
+            eta: 0.0,
+            baseline: 1.0,
+            converge_on_steady: true,
+            ..defaults()
+        };
+        let mut l = Learner::new(p, Theta::default(), 0.001, 1.0, 3);
+        flat_walk(&mut l, 1 + 5 * 8, |k| k == 10);
+        assert!(l.converged());
+        assert_eq!(
+            l.history().len(),
+            4,
+            "the surprised evaluation did not count"
+        );
+        // Without it the paper's rule converges at the 3rd evaluation, surprise or not.
+        let mut l = Learner::new(
+            LearnParams {
+                converge_on_steady: false,
+                ..p
+            },
+            Theta::default(),
+            0.001,
+            1.0,
+            3,
+        );
+        flat_walk(&mut l, 1 + 5 * 8, |k| k == 10);
+        assert_eq!(l.history().len(), 3);
+    }
+
+    #[test]
+    fn cma_adapts_the_exploration_and_still_learns() {
+        let p = LearnParams {
+            algorithm: Algorithm::PiBB,
+            adaptation: Adaptation::Cma,
+            update: Pi2Params {
+                temperature_h: 10.0,
+                ..Pi2Params::default()
+            },
+            sigma: [0.5, 0.5, 5.0, 0.5],
+            eta: 0.0,
+            tolerance: 0.0,
+            ..defaults()
+        };
+        let start = Theta {
+            c_k: 0.5,
+            c_d: 0.5,
+            k_p: 5.0,
+            k_d: 0.5,
+        };
+        let mut l = Learner::new(p, start, 0.001, 1.0, 2);
+        walk(&mut l, 1 + 5 * 30, [3.0, 1.0, 60.0, 2.0]);
+        let e = l.evaluations();
+        assert!(e[29] < 0.5 * e[0], "{} → {}", e[0], e[29]);
+        let (s, c) = (l.exploration().sigma(), l.exploration().covariance());
+        assert_ne!(s, p.sigma, "the exploration adapted");
+        for (sj, s0) in s.iter().zip(&p.sigma) {
+            assert!(*sj >= p.sigma_floor * s0 - 1e-12 && *sj <= p.sigma_ceiling * s0 + 1e-12);
+        }
+        assert!(c[0][2] != 0.0, "correlations are learned");
     }
 
     #[test]
