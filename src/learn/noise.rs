@@ -17,11 +17,10 @@
 //!   on a noisy cost nor grows into gains the bounds on Θ would clip anyway; a parameter with
 //!   σ_j = 0 stays pinned. `sigma_decay` does not apply.
 //!
-//! Measured (`make cma-table`, docs/learning.md): in replay, where roll-outs are comparable,
-//! `cma` learns as well as `decay`; online on the knee it learns less (cycle 5 mean 7.6 against
-//! 4.7 N·m with the reduced parameterisation), because c_k starts at its lower bound 0, where
-//! half the draws are clamped to ε = 0, and the covariance of the clamped ε shrinks C in
-//! every update. Using the unclamped draws for C is the next thing to try.
+//! C is estimated from the draws as drawn, not from the ε the bounds clamped them to: c_k
+//! starts at its lower bound 0, where half the draws are clamped to ε = 0, and the covariance
+//! of the clamped ε shrank C in every update (measured with it: online on the knee, cycle 5
+//! mean 7.6 against `decay`'s 4.7 N·m; docs/learning.md).
 //!
 //! Both draw four standard normals per ε in the same order, and `decay` computes σ_j z_j
 //! exactly as before the matrix existed, so seeded runs with `decay` are unchanged.
@@ -98,18 +97,20 @@ impl Exploration {
         }
     }
 
-    /// The change after an update from `rollouts` (explored around `theta`): σ decays, or C
-    /// adapts to their weighted covariance.
+    /// The change after an update from `rollouts` (explored around `theta`; `draws`: each
+    /// one's ε per step as drawn, before clamping): σ decays, or C adapts to their weighted
+    /// covariance.
     pub fn adapt(
         &mut self,
         theta: &[f64; N_THETA],
         rollouts: &[Rollout],
+        draws: &[Vec<[f64; N_THETA]>],
         p: &LearnParams,
     ) -> Result<(), UpdateError> {
         match self.adaptation {
             Adaptation::Decay => self.sigma.iter_mut().for_each(|s| *s *= p.sigma_decay),
             Adaptation::Cma => {
-                let w = weighted_covariance(p.algorithm, theta, rollouts, &p.update)?;
+                let w = weighted_covariance(p.algorithm, theta, rollouts, draws, &p.update)?;
                 for (row, wrow) in self.cov.iter_mut().zip(&w) {
                     for (c, wv) in row.iter_mut().zip(wrow) {
                         *c = (1.0 - p.cma_rate) * *c + p.cma_rate * wv;
@@ -263,7 +264,8 @@ mod tests {
             algorithm: super::super::pi2::Algorithm::PiBB,
             ..p
         };
-        e.adapt(&[0.0; N_THETA], &rollouts, &p).unwrap();
+        let draws: Vec<_> = rollouts.iter().map(|r| r.eps.clone()).collect();
+        e.adapt(&[0.0; N_THETA], &rollouts, &draws, &p).unwrap();
         let c = e.covariance();
         // c_k and k_d became negatively correlated, c_k and c_d positively.
         assert!(c[0][3] < 0.0 && c[0][1] > 0.0, "{c:?}");
@@ -310,12 +312,14 @@ mod tests {
             cost: vec![1.0; 50],
         };
         let mut e = Exploration::new(&p);
-        e.adapt(&[0.0; 4], &[huge.clone(), huge], &p).unwrap();
+        let d = vec![huge.eps.clone(), huge.eps.clone()];
+        e.adapt(&[0.0; 4], &[huge.clone(), huge], &d, &p).unwrap();
         let s = e.sigma();
         for j in [0, 1, 3] {
             assert!((s[j] - p.sigma_ceiling * p.sigma[j]).abs() < 1e-9, "{s:?}");
         }
-        e.adapt(&[0.0; 4], &[tiny.clone(), tiny], &p).unwrap();
+        let d = vec![tiny.eps.clone(), tiny.eps.clone()];
+        e.adapt(&[0.0; 4], &[tiny.clone(), tiny], &d, &p).unwrap();
         let s = e.sigma();
         for j in [0, 1, 3] {
             assert!((s[j] - p.sigma_floor * p.sigma[j]).abs() < 1e-9, "{s:?}");

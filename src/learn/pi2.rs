@@ -324,18 +324,37 @@ pub fn pi2_update(
 pub type Covariance = [[f64; N_THETA]; N_THETA];
 
 /// The reward-weighted covariance of the exploration (PI²-CMA and PI^BB-CMA, Stulp & Sigaud
-/// 2012): Σ_k P_k ε_k ε_kᵀ for PI^BB (P_k from the total costs, as in its update), and for the
+/// 2012): Σ_k P_k d_k d_kᵀ for PI^BB (P_k from the total costs, as in its update), and for the
 /// paper's PI² the same per step with the probabilities of eq (14), time-averaged with the
-/// weights ρ − i of eq (16): Σ_i (ρ − i) Σ_k P_{i,k} ε_{i,k} ε_{i,k}ᵀ / Σ_i (ρ − i). ε is the
-/// raw exploration (not projected by M), so the matrix estimates where in Θ-space the cheap
-/// roll-outs lay.
+/// weights ρ − i of eq (16): Σ_i (ρ − i) Σ_k P_{i,k} d_{i,k} d_{i,k}ᵀ / Σ_i (ρ − i). The
+/// probabilities come from the roll-outs (their ε and costs); d is `draws` — roll-out k's
+/// exploration per step as drawn, before the bounds clamped it (the clamped ε of a Θ at its
+/// bound would shrink the estimate every update) — not projected by M, so the matrix
+/// estimates where in Θ-space the cheap roll-outs were aimed.
 pub fn weighted_covariance(
     algorithm: Algorithm,
     theta: &[f64; N_THETA],
     rollouts: &[Rollout],
+    draws: &[Vec<[f64; N_THETA]>],
     p: &Pi2Params,
 ) -> Result<Covariance, UpdateError> {
     check(rollouts, p.steps)?;
+    for (k, d) in draws.iter().enumerate() {
+        if d.len() != p.steps {
+            return Err(UpdateError::Steps {
+                index: k,
+                got: d.len(),
+                expected: p.steps,
+            });
+        }
+    }
+    if draws.len() != rollouts.len() {
+        return Err(UpdateError::Steps {
+            index: draws.len(),
+            got: 0,
+            expected: p.steps,
+        });
+    }
     let mut c = [[0.0; N_THETA]; N_THETA];
     let mut add = |w: f64, e: &[f64; N_THETA]| {
         for a in 0..N_THETA {
@@ -347,8 +366,8 @@ pub fn weighted_covariance(
     match algorithm {
         Algorithm::PiBB => {
             let totals: Vec<f64> = rollouts.iter().map(Rollout::total_cost).collect();
-            for (w, r) in weights(&totals, p.temperature_h).iter().zip(rollouts) {
-                add(*w, &r.eps[0]);
+            for (w, d) in weights(&totals, p.temperature_h).iter().zip(draws) {
+                add(*w, &d[0]);
             }
         }
         Algorithm::Pi2 => {
@@ -359,7 +378,7 @@ pub fn weighted_covariance(
             for (i, pk) in probs.iter().enumerate() {
                 let tw = (rho - i) as f64 / norm;
                 for (k, w) in pk.iter().enumerate() {
-                    add(tw * w, &rollouts[k].eps[i]);
+                    add(tw * w, &draws[k][i]);
                 }
             }
         }
@@ -491,6 +510,50 @@ mod tests {
         let paper = learn(Algorithm::PiBB, 1.0 / 0.9, 30);
         let sharp = learn(Algorithm::PiBB, 10.0, 30);
         assert!(sharp < paper, "h = 10: {sharp}, h = 1/0.9: {paper}");
+    }
+
+    #[test]
+    fn the_weighted_covariance_weights_the_draws_by_the_rollouts_costs() {
+        let p = Pi2Params {
+            temperature_h: 10.0,
+            ..Pi2Params::default()
+        };
+        // Two roll-outs whose executed ε were clamped to 0 in c_k; the draws were ±2.
+        let cheap = Rollout {
+            eps: vec![[0.0, 1.0, 0.0, 0.0]; 50],
+            cost: vec![1.0; 50],
+        };
+        let dear = Rollout {
+            eps: vec![[0.0, -1.0, 0.0, 0.0]; 50],
+            cost: vec![2.0; 50],
+        };
+        let draws = vec![
+            vec![[2.0, 1.0, 0.0, 0.0]; 50],
+            vec![[-2.0, -1.0, 0.0, 0.0]; 50],
+        ];
+        let rollouts = [cheap, dear];
+        let w = weights(&[50.0, 100.0], 10.0);
+        for alg in [Algorithm::PiBB, Algorithm::Pi2] {
+            let c = weighted_covariance(alg, &[0.0; 4], &rollouts, &draws, &p).unwrap();
+            // Both draws are ±[2, 1]: the covariance is [2, 1][2, 1]ᵀ whatever the weights
+            // (they sum to 1), and the clamped ε (zero in c_k) play no part.
+            assert!(
+                (c[0][0] - 4.0).abs() < 1e-12 && (c[0][1] - 2.0).abs() < 1e-12,
+                "{alg:?}: {c:?}"
+            );
+            assert_eq!(c[2], [0.0; 4]);
+        }
+        // The weights are the update's: P^BB's of the total costs.
+        assert!(w[0] > 0.99);
+        let lopsided = vec![
+            vec![[2.0, 0.0, 0.0, 0.0]; 50],
+            vec![[0.0, 0.0, 0.0, 10.0]; 50],
+        ];
+        let c = weighted_covariance(Algorithm::PiBB, &[0.0; 4], &rollouts, &lopsided, &p).unwrap();
+        assert!((c[0][0] - 4.0 * w[0]).abs() < 1e-12 && (c[3][3] - 100.0 * w[1]).abs() < 1e-12);
+        assert!(
+            weighted_covariance(Algorithm::PiBB, &[0.0; 4], &rollouts, &lopsided[..1], &p).is_err()
+        );
     }
 
     #[test]

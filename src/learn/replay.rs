@@ -239,9 +239,12 @@ pub fn learn(
     report(&out[0]);
     for it in 1..=iterations {
         let mut rollouts = Vec::with_capacity(p.update.rollouts);
+        let mut draws = Vec::with_capacity(p.update.rollouts + archive.len());
         for _ in 0..p.update.rollouts {
             let mut eps = vec![[0.0; N_THETA]; rho];
-            explore(&theta, &noise, p, &mut rng, &mut eps);
+            let mut drawn = vec![[0.0; N_THETA]; rho];
+            explore(&theta, &noise, p, &mut rng, &mut eps, &mut drawn);
+            draws.push(drawn);
             let o = world.rollout(&theta, &eps, p.cost_signal, sensor_seed)?;
             rollouts.push(Rollout { eps, cost: o.cost });
         }
@@ -268,8 +271,10 @@ pub fn learn(
             archive.truncate(elites);
         }
         let next = apply_update(&theta, &rollouts, p).map_err(|e| e.to_string())?;
+        // The elites' offsets from Θ stand in for their draws.
+        draws.extend(rollouts[fresh..].iter().map(|r| r.eps.clone()));
         noise
-            .adapt(&theta, &rollouts, p)
+            .adapt(&theta, &rollouts, &draws, p)
             .map_err(|e| e.to_string())?;
         theta = next;
         let eval = world.rollout(&theta, &zero, p.cost_signal, sensor_seed)?;

@@ -298,6 +298,9 @@ pub struct Learner {
     rng: ChaCha8Rng,
     kind: CycleKind,
     eps: Vec<[f64; N_THETA]>,
+    /// This cycle's draws before clamping, and those of the roll-outs of this update.
+    draws: Vec<[f64; N_THETA]>,
+    rollout_draws: Vec<Vec<[f64; N_THETA]>>,
     steps: StepCosts,
     prev_h: Option<Vec<f64>>,
     rollouts: Vec<Rollout>,
@@ -318,23 +321,31 @@ pub struct Learner {
 /// every step for `pi2`, once for the whole roll-out for `pibb`. Explored values respect the
 /// bounds too (a negative c·k explored for one cycle feeds back positively just the same); ε
 /// is the clamped offset, which the update then uses.
+///
+/// `draws` receives the same draws before clamping (for covariance adaptation).
 pub fn explore(
     theta: &[f64; N_THETA],
     noise: &Exploration,
     p: &LearnParams,
     rng: &mut ChaCha8Rng,
     eps: &mut [[f64; N_THETA]],
+    draws: &mut [[f64; N_THETA]],
 ) {
     let (lo, hi) = (p.theta_min, p.theta_max);
-    let mut draw = || -> [f64; N_THETA] {
+    let mut draw = || -> ([f64; N_THETA], [f64; N_THETA]) {
         let e = noise.draw(rng);
-        std::array::from_fn(|j| (theta[j] + e[j]).clamp(lo[j], hi[j]) - theta[j])
+        let clamped = std::array::from_fn(|j| (theta[j] + e[j]).clamp(lo[j], hi[j]) - theta[j]);
+        (clamped, e)
     };
     match p.algorithm {
-        Algorithm::Pi2 => eps.iter_mut().for_each(|e| *e = draw()),
+        Algorithm::Pi2 => eps
+            .iter_mut()
+            .zip(draws.iter_mut())
+            .for_each(|(e, d)| (*e, *d) = draw()),
         Algorithm::PiBB => {
-            let e = draw();
+            let (e, d) = draw();
             eps.iter_mut().for_each(|x| *x = e);
+            draws.iter_mut().for_each(|x| *x = d);
         }
     }
 }
@@ -474,6 +485,8 @@ impl Learner {
             rng: ChaCha8Rng::seed_from_u64(seed),
             kind: CycleKind::WarmUp,
             eps: vec![[0.0; N_THETA]; rho],
+            draws: vec![[0.0; N_THETA]; rho],
+            rollout_draws: Vec::with_capacity(params.update.rollouts),
             steps: StepCosts::new(rho),
             prev_h: None,
             rollouts: Vec::with_capacity(params.update.rollouts),
@@ -582,11 +595,13 @@ impl Learner {
                     eps: self.eps.clone(),
                     cost: cost.iter().map(|c| c * weight).collect(),
                 });
+                self.rollout_draws.push(self.draws.clone());
                 if k + 1 < self.params.update.rollouts {
                     self.kind = CycleKind::Noisy(k + 1);
                 } else {
                     if self.explore_only {
                         self.rollouts.clear();
+                        self.rollout_draws.clear();
                     } else {
                         update = self.update();
                     }
@@ -648,10 +663,12 @@ impl Learner {
     fn update(&mut self) -> Option<UpdateRecord> {
         let p = self.params;
         let next = apply_update(&self.theta, &self.rollouts, &p).and_then(|next| {
-            self.noise.adapt(&self.theta, &self.rollouts, &p)?;
+            self.noise
+                .adapt(&self.theta, &self.rollouts, &self.rollout_draws, &p)?;
             Ok(next)
         });
         self.rollouts.clear();
+        self.rollout_draws.clear();
         let next = next.ok()?;
         let before = self.theta;
         self.theta = next;
@@ -740,6 +757,7 @@ impl Learner {
                     &self.params,
                     &mut self.rng,
                     &mut self.eps,
+                    &mut self.draws,
                 );
             }
             _ => self.eps.iter_mut().for_each(|x| *x = [0.0; N_THETA]),
