@@ -179,3 +179,58 @@ fn a_four_joint_tick_over_the_simulated_exoskeleton_does_not_allocate() {
     let refits: u32 = (0..4).map(|j| c.motion(j).refits()).sum();
     assert!(refits >= 4, "refits: {refits}");
 }
+
+#[test]
+fn learning_at_heel_strikes_does_not_allocate() {
+    use ccp::control::primitive::Theta;
+    use ccp::learn::pi2::{Algorithm, Pi2Params};
+    use ccp::learn::schedule::{Adaptation, CostSample, LearnParams, Learner};
+
+    for (algorithm, adaptation) in [
+        (Algorithm::Pi2, Adaptation::Decay),
+        (Algorithm::PiBB, Adaptation::Decay),
+        (Algorithm::Pi2, Adaptation::Cma),
+        (Algorithm::PiBB, Adaptation::Cma),
+    ] {
+        let p = LearnParams {
+            algorithm,
+            adaptation,
+            baseline: 100.0,
+            update: Pi2Params {
+                temperature_h: 10.0,
+                ..Pi2Params::default()
+            },
+            eta: 0.0,
+            tolerance: 0.0,
+            ..LearnParams::default()
+        };
+        let cycles = 1 + 5 * 12;
+        let mut l = Learner::new(p, Theta::default(), 0.001, 1.0, 7);
+        l.reserve_cycles(cycles);
+        let mut acc = 0.0;
+        let before = count();
+        for k in 0..cycles {
+            for i in 0..1000 {
+                let t = l.tick_theta();
+                let phase = i as f64 * 0.001 * std::f64::consts::TAU;
+                let theta_h = 0.5 * phase.sin() * (1.0 + 0.1 * (k % 3) as f64);
+                let theta_e = theta_h + 0.01 * (t.c_k - 3.0);
+                l.tick(CostSample {
+                    r: 0.0,
+                    theta_e,
+                    theta_h,
+                });
+            }
+            let (rec, upd) = l.heel_strike();
+            acc += rec.map_or(0.0, |r| r.total) + upd.map_or(0.0, |u| u.after[0]);
+            acc += l.last_eps()[0][0] + l.last_cost()[0];
+        }
+        let allocations = count() - before;
+        assert!(acc.is_finite());
+        assert_eq!(l.history().len(), 12, "{algorithm:?} {adaptation:?}");
+        assert_eq!(
+            allocations, 0,
+            "{algorithm:?} {adaptation:?}: allocations in {cycles} learning cycles"
+        );
+    }
+}

@@ -992,3 +992,149 @@ fn recover_rebuilds_a_cut_stream_into_a_complete_session_of_its_readable_part() 
         Err(session::RecoverError::Read(ReadError::NotMcap))
     ));
 }
+
+#[test]
+fn loop_events_become_their_messages_and_a_full_event_queue_counts_its_drops() {
+    use ccp::session::{Event, Reason};
+    let buf = SharedBuf::default();
+    let open = Arc::new((Mutex::new(true), Condvar::new()));
+    let (tx, waiting) = mpsc::channel();
+    let gate = Gate {
+        inner: buf.clone(),
+        open: open.clone(),
+        waiting: tx,
+    };
+    let mut h = Header::new(&["knee"], "()");
+    for (topic, def) in [
+        (schema::CCP_ROLLOUT_TOPIC, &schema::CCP_ROLLOUT),
+        (schema::CCP_UPDATE_TOPIC, &schema::CCP_UPDATE),
+        (schema::RT_TIMING_TOPIC, &schema::RT_TIMING),
+        (schema::SAFETY_EVENT_TOPIC, &schema::SAFETY_EVENT),
+    ] {
+        h.json_channels.push(JsonChannel::new(topic, def));
+    }
+    let options = WriterOptions {
+        event_capacity: 8,
+        ..WriterOptions::default()
+    };
+    let (writer, mut sink) =
+        SessionWriter::create(&h, Output::Stream(Box::new(gate)), options).unwrap();
+    set_gate(&open, false);
+    let state = |seq: u64, t_ns: u64| {
+        Record::JointState(JointState {
+            seq,
+            t_ns,
+            ..joint_state(seq, 0)
+        })
+    };
+    // As in the record test: the writer stalls on the shut gate with both records taken.
+    assert!(sink.push(state(0, 0)));
+    assert!(sink.push(state(1, 2_000_000_000)));
+    waiting
+        .recv_timeout(Duration::from_secs(30))
+        .expect("the writer never reached the gate");
+    let t = 2_000_000_000;
+    let step = |i: u16| Event::RolloutStep {
+        joint: 0,
+        step: i,
+        eps: [f64::from(i), 0.0, 1.0, 0.0],
+        cost: 10.0 * f64::from(i),
+    };
+    let end = Event::RolloutEnd {
+        t_ns: t,
+        joint: 0,
+        noisy: true,
+        index: 1,
+        steps: 3,
+        theta: [2.0, 0.0, 1.0, 0.0],
+        total: 30.0,
+        surprise: 4.0,
+        weight: 0.5,
+    };
+    let reason = Reason::of(&format_args!("no valid state frame within {} ms", 20));
+    let events = [
+        step(0),
+        step(1),
+        step(2),
+        end,
+        Event::Update {
+            t_ns: t,
+            joint: 0,
+            iteration: 3,
+            algorithm: "pibb",
+            before: [1.0; 4],
+            after: [2.0; 4],
+            guard: false,
+        },
+        Event::Timing {
+            t_ns: t,
+            ticks: 1000,
+            wake_us: [1.0, 2.0, 3.0],
+            compute_us: [4.0, 5.0, 6.0],
+            overruns: 0,
+            longest_overrun_us: 0.0,
+        },
+        Event::Safety {
+            t_ns: t,
+            kind: "watchdog",
+            joint: Some(0),
+            reason,
+            safe_state: "damping",
+        },
+        // The queue holds 8: the second roll-out's first step fits, the rest is dropped.
+        step(0),
+        step(1),
+        step(2),
+        end,
+    ];
+    let mut accepted = [false; 11];
+    let before = allocations();
+    for (a, e) in accepted.iter_mut().zip(&events) {
+        *a = sink.push_event(*e);
+    }
+    let allocated = allocations() - before;
+    // Open before asserting: a failed assertion must not leave the writer stuck at the gate.
+    set_gate(&open, true);
+    assert_eq!(allocated, 0, "allocations while pushing events");
+    assert_eq!(
+        accepted,
+        [true, true, true, true, true, true, true, true, false, false, false]
+    );
+    assert_eq!(sink.events_dropped(), 3);
+    assert!(sink.push(state(2, 3_000_000_000)));
+    let stats = writer.finish().unwrap();
+    assert_eq!(stats.events_dropped, 3);
+    let bytes = buf.bytes();
+    let summary = Summary::from_bytes(&bytes).unwrap();
+    assert_eq!(summary.metadata["ccp_end"]["events_dropped"], "3");
+    let mut got: BTreeMap<String, Vec<serde_json::Value>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic.starts_with("/joint") {
+            continue;
+        }
+        got.entry(m.channel.topic.clone())
+            .or_default()
+            .push(serde_json::from_slice(&m.data).unwrap());
+    }
+    let rollout = &got[schema::CCP_ROLLOUT_TOPIC];
+    assert_eq!(rollout.len(), 1, "the incomplete roll-out is not written");
+    assert_eq!(
+        rollout[0],
+        serde_json::json!({"t_ns": t, "joint": "knee", "kind": "noisy", "index": 1,
+            "theta": [2.0, 0.0, 1.0, 0.0], "total": 30.0, "surprise": 4.0, "weight": 0.5,
+            "eps": [[0.0, 0.0, 1.0, 0.0], [1.0, 0.0, 1.0, 0.0], [2.0, 0.0, 1.0, 0.0]],
+            "cost": [0.0, 10.0, 20.0]})
+    );
+    assert_eq!(
+        got[schema::CCP_UPDATE_TOPIC][0]["theta_after"],
+        serde_json::json!([2.0, 2.0, 2.0, 2.0])
+    );
+    assert_eq!(got[schema::RT_TIMING_TOPIC][0]["compute_p99_us"], 5.0);
+    let safety = &got[schema::SAFETY_EVENT_TOPIC][0];
+    assert_eq!(safety["reason"], "no valid state frame within 20 ms");
+    assert_eq!(
+        (&safety["joint"], &safety["safe_state"]),
+        (&serde_json::json!("knee"), &serde_json::json!("damping"))
+    );
+}

@@ -29,6 +29,7 @@ use crate::learn::pi2::Algorithm;
 use crate::learn::schedule::{CostSample, CycleKind, LearnParams, Learner};
 use crate::model::ModelFile;
 use crate::session::{self, schema, Header, Record, SessionWriter, WriterOptions};
+use crate::session::{Event, Reason};
 use crate::sim::bus::{Plant, SimBus, Truth};
 use crate::sim::hualex::HualexPlant;
 use crate::sim::knee::KneePlant;
@@ -491,7 +492,11 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
                     _ => Theta::default(),
                 };
                 let dt = dt_ns as f64 * 1e-9;
-                let l = Learner::new(p, start, dt, period, seed ^ (0x1ea7_0000 + j as u64));
+                let mut l = Learner::new(p, start, dt, period, seed ^ (0x1ea7_0000 + j as u64));
+                // Room for every cycle of the walk (at half the expected period), or of four
+                // hours until Ctrl-C, so that no heel strike allocates.
+                let walk_s = duration_ns.map_or(4.0 * 3600.0, |d| d as f64 * 1e-9);
+                l.reserve_cycles((walk_s / (0.5 * period)).ceil() as usize + 1);
                 if explore {
                     l.explore_only()
                 } else {
@@ -508,7 +513,6 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
         summary: Summary::new(),
         wall,
         learners,
-        json: writer.json_sink(),
         algorithm: learn_params.map(|p| p.algorithm),
         timing: wall.then(crate::rt::Timing::new),
         spin_ns: if rt { RT_SPIN_NS } else { 0 },
@@ -541,7 +545,7 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
     }
     // Until Ctrl-C: as many ticks as a u64 of nanoseconds holds.
     let ticks = duration_ns.unwrap_or(u64::MAX - dt_ns) / dt_ns;
-    let progress = progress_bar(ticks);
+    let progress = progress_bar(ticks, wall);
     if wall && output.as_os_str() != "-" {
         eprintln!(
             "session: writing {} (renamed to {} at the end; if the run is killed, `ccp recover` rebuilds it)",
@@ -574,6 +578,12 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
     );
     if let Some(t) = &run.timing {
         eprintln!("{}", t.summary());
+    }
+    if stats.events_dropped > 0 {
+        warn(&format!(
+            "{} loop events were lost (roll-outs, updates, timing or safety messages: the event queue was full or a roll-out lost a step); `learn-ccp` sees only the roll-outs written",
+            stats.events_dropped
+        ));
     }
     run.print_learning();
     if let Some(out) = params_out {
@@ -844,9 +854,11 @@ fn motion_kinds(
     }
 }
 
-fn progress_bar(ticks: u64) -> indicatif::ProgressBar {
+/// A progress bar on a terminal for a simulated-clock run. Never with the wall clock: drawing
+/// locks, formats and writes to the terminal from the control loop's thread.
+fn progress_bar(ticks: u64, wall: bool) -> indicatif::ProgressBar {
     use std::io::IsTerminal;
-    if std::io::stderr().is_terminal() {
+    if !wall && std::io::stderr().is_terminal() {
         indicatif::ProgressBar::new(ticks)
     } else {
         indicatif::ProgressBar::hidden()
@@ -855,7 +867,6 @@ fn progress_bar(ticks: u64) -> indicatif::ProgressBar {
 
 struct Loop<W: World> {
     learners: Vec<Learner>,
-    json: session::JsonSink,
     algorithm: Option<Algorithm>,
     controller: Controller<Tap<W>>,
     sink: session::SessionSink,
@@ -969,64 +980,93 @@ impl<W: World> Loop<W> {
         }
     }
 
-    /// Logs a safety event (outside the tick's work: the JSON sink allocates).
-    fn safety_event(&mut self, t_ns: u64, reason: &SafeReason, state: &str) {
-        let joint = reason
-            .joint()
-            .and_then(|j| self.controller.joint_names().nth(j).map(str::to_string));
-        let v = serde_json::json!({
-            "t_ns": t_ns, "kind": reason.kind(), "joint": joint,
-            "reason": reason.to_string(), "safe_state": state,
+    /// Logs a safety event on the event queue (its reason formatted into a fixed buffer: no
+    /// allocation).
+    fn safety_event(&mut self, t_ns: u64, reason: &SafeReason, state: &'static str) {
+        self.push_event(Event::Safety {
+            t_ns,
+            kind: reason.kind(),
+            joint: reason.joint().and_then(|j| u8::try_from(j).ok()),
+            reason: Reason::of(reason),
+            safe_state: state,
         });
-        let _ = self.json.log(schema::SAFETY_EVENT_TOPIC, t_ns, v);
     }
 
     /// Logs one second of loop timing on `/rt/timing`.
     fn timing_record(&mut self, t_ns: u64, t: &crate::rt::Timing) {
-        let v = serde_json::json!({
-            "t_ns": t_ns, "ticks": t.wake.count(),
-            "wake_p50_us": t.wake.quantile_us(0.5), "wake_p99_us": t.wake.quantile_us(0.99),
-            "wake_max_us": t.wake.max_ns() as f64 / 1000.0,
-            "compute_p50_us": t.compute.quantile_us(0.5), "compute_p99_us": t.compute.quantile_us(0.99),
-            "compute_max_us": t.compute.max_ns() as f64 / 1000.0,
-            "overruns": t.overruns, "longest_overrun_us": t.longest_overrun_ns as f64 / 1000.0,
+        let us = |ns: u64| ns as f64 / 1000.0;
+        self.push_event(Event::Timing {
+            t_ns,
+            ticks: t.wake.count(),
+            wake_us: [
+                t.wake.quantile_us(0.5),
+                t.wake.quantile_us(0.99),
+                us(t.wake.max_ns()),
+            ],
+            compute_us: [
+                t.compute.quantile_us(0.5),
+                t.compute.quantile_us(0.99),
+                us(t.compute.max_ns()),
+            ],
+            overruns: t.overruns,
+            longest_overrun_us: us(t.longest_overrun_ns),
         });
-        let _ = self.json.log(schema::RT_TIMING_TOPIC, t_ns, v);
+    }
+
+    fn push_event(&mut self, e: Event) {
+        if self.wall {
+            self.sink.push_event(e);
+        } else {
+            self.sink.push_event_or_wait(e);
+        }
     }
 
     /// Feeds each joint's learner its tick cost; at a heel strike, finishes the cycle and logs
-    /// the roll-out and any update.
+    /// the roll-out and any update as events (no allocation: `tests/alloc.rs`).
     fn learn(&mut self, r: &TickReport) {
         for j in 0..self.learners.len() {
             let tick = &r.joints[j];
+            let joint = j as u8;
             if tick.heel_strike {
                 let (rec, upd) = self.learners[j].heel_strike();
-                let name = self
-                    .controller
-                    .joint_names()
-                    .nth(j)
-                    .unwrap_or("?")
-                    .to_string();
                 if let Some(rec) = rec {
-                    let (kind, index) = match rec.kind {
-                        CycleKind::Noisy(k) => ("noisy", k),
-                        _ => ("noiseless", 0),
+                    let (noisy, index) = match rec.kind {
+                        CycleKind::Noisy(k) => (true, k as u16),
+                        _ => (false, 0),
                     };
-                    let v = serde_json::json!({
-                        "t_ns": r.t_ns, "joint": name, "kind": kind, "index": index,
-                        "theta": rec.theta, "eps": rec.eps, "cost": rec.cost, "total": rec.total,
-                        "surprise": rec.surprise, "weight": rec.weight,
+                    let steps = self.learners[j].last_cost().len();
+                    for i in 0..steps {
+                        let l = &self.learners[j];
+                        let e = Event::RolloutStep {
+                            joint,
+                            step: i as u16,
+                            eps: l.last_eps()[i],
+                            cost: l.last_cost()[i],
+                        };
+                        self.push_event(e);
+                    }
+                    self.push_event(Event::RolloutEnd {
+                        t_ns: r.t_ns,
+                        joint,
+                        noisy,
+                        index,
+                        steps: steps as u16,
+                        theta: rec.theta,
+                        total: rec.total,
+                        surprise: rec.surprise,
+                        weight: rec.weight,
                     });
-                    let _ = self.json.log(schema::CCP_ROLLOUT_TOPIC, r.t_ns, v);
                 }
                 if let Some(u) = upd {
-                    let alg = self.algorithm.unwrap_or(Algorithm::Pi2).name();
-                    let v = serde_json::json!({
-                        "t_ns": r.t_ns, "joint": name, "iteration": u.iteration, "algorithm": alg,
-                        "theta_before": u.before, "theta_after": u.after,
-                        "cause": if u.guard { "guard" } else { "update" },
+                    self.push_event(Event::Update {
+                        t_ns: r.t_ns,
+                        joint,
+                        iteration: u.iteration as u32,
+                        algorithm: self.algorithm.unwrap_or(Algorithm::Pi2).name(),
+                        before: u.before,
+                        after: u.after,
+                        guard: u.guard,
                     });
-                    let _ = self.json.log(schema::CCP_UPDATE_TOPIC, r.t_ns, v);
                 }
             }
             self.learners[j].tick(CostSample::of(tick));

@@ -25,13 +25,13 @@
 //! Both draw four standard normals per ε in the same order, and `decay` computes σ_j z_j
 //! exactly as before the matrix existed, so seeded runs with `decay` are unchanged.
 //!
-//! [`Exploration::draw`] does not allocate; [`Exploration::adapt`] allocates inside
-//! [`super::pi2::weighted_covariance`] (with `cma` only).
+//! [`Exploration::draw`] does not allocate; [`Exploration::adapt`] computes in the learner's
+//! [`Workspace`] and does not allocate either once its buffers fit.
 //!
 //! [`sigma_floor`]: super::schedule::LearnParams::sigma_floor
 //! [`sigma_ceiling`]: super::schedule::LearnParams::sigma_ceiling
 
-use super::pi2::{weighted_covariance, Covariance, Rollout, UpdateError, N_THETA};
+use super::pi2::{weighted_covariance_in, Covariance, Rollout, UpdateError, Workspace, N_THETA};
 use super::schedule::LearnParams;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -102,6 +102,7 @@ impl Exploration {
     /// covariance.
     pub fn adapt(
         &mut self,
+        ws: &mut Workspace,
         theta: &[f64; N_THETA],
         rollouts: &[Rollout],
         draws: &[Vec<[f64; N_THETA]>],
@@ -110,7 +111,7 @@ impl Exploration {
         match self.adaptation {
             Adaptation::Decay => self.sigma.iter_mut().for_each(|s| *s *= p.sigma_decay),
             Adaptation::Cma => {
-                let w = weighted_covariance(p.algorithm, theta, rollouts, draws, &p.update)?;
+                let w = weighted_covariance_in(ws, p.algorithm, theta, rollouts, draws, &p.update)?;
                 for (row, wrow) in self.cov.iter_mut().zip(&w) {
                     for (c, wv) in row.iter_mut().zip(wrow) {
                         *c = (1.0 - p.cma_rate) * *c + p.cma_rate * wv;
@@ -265,7 +266,14 @@ mod tests {
             ..p
         };
         let draws: Vec<_> = rollouts.iter().map(|r| r.eps.clone()).collect();
-        e.adapt(&[0.0; N_THETA], &rollouts, &draws, &p).unwrap();
+        e.adapt(
+            &mut Workspace::default(),
+            &[0.0; N_THETA],
+            &rollouts,
+            &draws,
+            &p,
+        )
+        .unwrap();
         let c = e.covariance();
         // c_k and k_d became negatively correlated, c_k and c_d positively.
         assert!(c[0][3] < 0.0 && c[0][1] > 0.0, "{c:?}");
@@ -313,13 +321,27 @@ mod tests {
         };
         let mut e = Exploration::new(&p);
         let d = vec![huge.eps.clone(), huge.eps.clone()];
-        e.adapt(&[0.0; 4], &[huge.clone(), huge], &d, &p).unwrap();
+        e.adapt(
+            &mut Workspace::default(),
+            &[0.0; 4],
+            &[huge.clone(), huge],
+            &d,
+            &p,
+        )
+        .unwrap();
         let s = e.sigma();
         for j in [0, 1, 3] {
             assert!((s[j] - p.sigma_ceiling * p.sigma[j]).abs() < 1e-9, "{s:?}");
         }
         let d = vec![tiny.eps.clone(), tiny.eps.clone()];
-        e.adapt(&[0.0; 4], &[tiny.clone(), tiny], &d, &p).unwrap();
+        e.adapt(
+            &mut Workspace::default(),
+            &[0.0; 4],
+            &[tiny.clone(), tiny],
+            &d,
+            &p,
+        )
+        .unwrap();
         let s = e.sigma();
         for j in [0, 1, 3] {
             assert!((s[j] - p.sigma_floor * p.sigma[j]).abs() < 1e-9, "{s:?}");

@@ -174,24 +174,28 @@ pub fn basis(steps: usize) -> Vec<[f64; N_THETA]> {
 
 /// Normalised exponential weights of eq (14) over `costs` (uniform when all are equal).
 pub fn weights(costs: &[f64], h: f64) -> Vec<f64> {
+    let mut out = vec![0.0; costs.len()];
+    weights_into(costs, h, &mut out);
+    out
+}
+
+/// [`weights`] into `out` (the length of `costs`), without allocating.
+pub fn weights_into(costs: &[f64], h: f64, out: &mut [f64]) {
     let (lo, hi) = costs
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &c| {
             (a.min(c), b.max(c))
         });
     let span = hi - lo;
-    let raw: Vec<f64> = costs
-        .iter()
-        .map(|&c| {
-            if span > 0.0 {
-                (-h * (c - lo) / span).exp()
-            } else {
-                1.0
-            }
-        })
-        .collect();
-    let sum: f64 = raw.iter().sum();
-    raw.iter().map(|w| w / sum).collect()
+    for (o, &c) in out.iter_mut().zip(costs) {
+        *o = if span > 0.0 {
+            (-h * (c - lo) / span).exp()
+        } else {
+            1.0
+        };
+    }
+    let sum: f64 = out.iter().sum();
+    out.iter_mut().for_each(|w| *w /= sum);
 }
 
 /// Why an update could not be computed.
@@ -236,37 +240,76 @@ fn check(rollouts: &[Rollout], steps: usize) -> Result<(), UpdateError> {
     Ok(())
 }
 
-/// M_{i,k} ε_{i,k} of eq (12) for every roll-out and step (H = c·I, so H⁻¹ cancels).
-fn projected(rollouts: &[Rollout], g: &[[f64; N_THETA]]) -> Vec<Vec<[f64; N_THETA]>> {
-    let project = |gi: &[f64; N_THETA], e: &[f64; N_THETA]| {
-        let gg: f64 = gi.iter().map(|v| v * v).sum();
-        let ge: f64 = gi.iter().zip(e).map(|(a, b)| a * b).sum();
-        let mut out = [0.0; N_THETA];
-        for (o, gv) in out.iter_mut().zip(gi) {
-            *o = gv * ge / gg;
-        }
-        out
-    };
-    rollouts
-        .iter()
-        .map(|r| r.eps.iter().zip(g).map(|(e, gi)| project(gi, e)).collect())
-        .collect()
+/// The buffers of an update, so that the online learner updates without allocating: sized
+/// for ρ steps and K roll-outs on construction, grown (allocating) only when an update has
+/// more roll-outs or steps than any before it.
+#[derive(Debug, Clone, Default)]
+pub struct Workspace {
+    /// The basis G of eq (10) for `g.len()` steps.
+    g: Vec<[f64; N_THETA]>,
+    /// M_{i,k} ε_{i,k}, `[k][i]`.
+    me: Vec<Vec<[f64; N_THETA]>>,
+    /// Cost-to-go S_{i,k} of eq (13), `[k][i]`.
+    s: Vec<Vec<f64>>,
+    /// P_{i,k} of eq (14), `[i][k]`.
+    probs: Vec<Vec<f64>>,
+    /// One step's S over the roll-outs, and the roll-outs' totals.
+    col: Vec<f64>,
+    /// P^BB's weights.
+    w: Vec<f64>,
 }
 
-/// The probabilities P_{i,k} of eq (14) from the cost-to-go of eq (13): `[i][k]`.
-fn step_probabilities(
-    theta: &[f64; N_THETA],
-    rollouts: &[Rollout],
-    me: &[Vec<[f64; N_THETA]>],
-    p: &Pi2Params,
-) -> Vec<Vec<f64>> {
-    let rho = p.steps;
-    let s: Vec<Vec<f64>> = rollouts
-        .iter()
-        .zip(me)
-        .map(|(r, m)| {
+impl Workspace {
+    /// Buffers for updates of `rollouts` roll-outs of `steps` steps.
+    pub fn new(steps: usize, rollouts: usize) -> Self {
+        let mut ws = Self::default();
+        ws.fit(steps, rollouts);
+        ws
+    }
+
+    fn fit(&mut self, steps: usize, k: usize) {
+        if self.g.len() != steps {
+            self.g = basis(steps);
+        }
+        if self.me.len() < k {
+            self.me.resize(k, Vec::new());
+            self.s.resize(k, Vec::new());
+        }
+        for (m, s) in self.me.iter_mut().zip(&mut self.s) {
+            m.resize(steps, [0.0; N_THETA]);
+            s.resize(steps, 0.0);
+        }
+        if self.probs.len() < steps {
+            self.probs.resize(steps, Vec::new());
+        }
+        for p in &mut self.probs {
+            if p.len() < k {
+                p.resize(k, 0.0);
+            }
+        }
+        if self.col.len() < k {
+            self.col.resize(k, 0.0);
+            self.w.resize(k, 0.0);
+        }
+    }
+
+    /// M ε of eq (12) for every roll-out and step (H = c·I, so H⁻¹ cancels), then the
+    /// probabilities P_{i,k} of eq (14) from the cost-to-go of eq (13).
+    fn probabilities(&mut self, theta: &[f64; N_THETA], rollouts: &[Rollout], p: &Pi2Params) {
+        let rho = p.steps;
+        let k = rollouts.len();
+        self.fit(rho, k);
+        for (r, m) in rollouts.iter().zip(&mut self.me) {
+            for ((o, e), gi) in m.iter_mut().zip(&r.eps).zip(&self.g) {
+                let gg: f64 = gi.iter().map(|v| v * v).sum();
+                let ge: f64 = gi.iter().zip(e).map(|(a, b)| a * b).sum();
+                for (oj, gv) in o.iter_mut().zip(gi) {
+                    *oj = gv * ge / gg;
+                }
+            }
+        }
+        for ((r, m), out) in rollouts.iter().zip(&self.me).zip(&mut self.s) {
             let mut acc = 0.0;
-            let mut out = vec![0.0; rho];
             for i in (0..rho).rev() {
                 let ctl: f64 = theta
                     .iter()
@@ -276,15 +319,24 @@ fn step_probabilities(
                 acc += r.cost[i] + 0.5 * p.control_cost * ctl;
                 out[i] = acc;
             }
-            out
-        })
-        .collect();
-    (0..rho)
-        .map(|i| {
-            let col: Vec<f64> = s.iter().map(|sk| sk[i]).collect();
-            weights(&col, p.temperature_h)
-        })
-        .collect()
+        }
+        for i in 0..rho {
+            for (c, sk) in self.col[..k].iter_mut().zip(&self.s) {
+                *c = sk[i];
+            }
+            weights_into(&self.col[..k], p.temperature_h, &mut self.probs[i][..k]);
+        }
+    }
+
+    /// P^BB's weights from the roll-outs' total costs, into `w[..K]`.
+    fn total_weights(&mut self, rollouts: &[Rollout], p: &Pi2Params) {
+        let k = rollouts.len();
+        self.fit(p.steps, k);
+        for (c, r) in self.col[..k].iter_mut().zip(rollouts) {
+            *c = r.total_cost();
+        }
+        weights_into(&self.col[..k], p.temperature_h, &mut self.w[..k]);
+    }
 }
 
 /// The paper's update, eqs (12)–(16): ΔΘ from the roll-outs around `theta`.
@@ -293,24 +345,38 @@ pub fn pi2_update(
     rollouts: &[Rollout],
     p: &Pi2Params,
 ) -> Result<[f64; N_THETA], UpdateError> {
+    pi2_update_in(
+        &mut Workspace::new(p.steps, rollouts.len()),
+        theta,
+        rollouts,
+        p,
+    )
+}
+
+/// [`pi2_update`] in the buffers of `ws` (no allocation once they fit).
+pub fn pi2_update_in(
+    ws: &mut Workspace,
+    theta: &[f64; N_THETA],
+    rollouts: &[Rollout],
+    p: &Pi2Params,
+) -> Result<[f64; N_THETA], UpdateError> {
     check(rollouts, p.steps)?;
     let rho = p.steps;
-    let g = basis(rho);
-    let me = projected(rollouts, &g);
-    let probs = step_probabilities(theta, rollouts, &me, p);
+    ws.probabilities(theta, rollouts, p);
+    let k = rollouts.len();
     // Per step: ΔΘ_i (15); then the time average (16).
     let (mut num, mut den) = ([0.0; N_THETA], [0.0; N_THETA]);
-    for (i, pk) in probs.iter().enumerate() {
+    for (i, pk) in ws.probs[..rho].iter().enumerate() {
         let mut d = [0.0; N_THETA];
-        for (k, w) in pk.iter().enumerate() {
-            for (dj, mj) in d.iter_mut().zip(&me[k][i]) {
+        for (w, m) in pk[..k].iter().zip(&ws.me) {
+            for (dj, mj) in d.iter_mut().zip(&m[i]) {
                 *dj += w * mj;
             }
         }
         let tw = (rho - i) as f64;
         for j in 0..N_THETA {
-            num[j] += tw * g[i][j] * d[j];
-            den[j] += tw * g[i][j];
+            num[j] += tw * ws.g[i][j] * d[j];
+            den[j] += tw * ws.g[i][j];
         }
     }
     let mut out = [0.0; N_THETA];
@@ -332,6 +398,19 @@ pub type Covariance = [[f64; N_THETA]; N_THETA];
 /// bound would shrink the estimate every update) — not projected by M, so the matrix
 /// estimates where in Θ-space the cheap roll-outs were aimed.
 pub fn weighted_covariance(
+    algorithm: Algorithm,
+    theta: &[f64; N_THETA],
+    rollouts: &[Rollout],
+    draws: &[Vec<[f64; N_THETA]>],
+    p: &Pi2Params,
+) -> Result<Covariance, UpdateError> {
+    let mut ws = Workspace::new(p.steps, rollouts.len());
+    weighted_covariance_in(&mut ws, algorithm, theta, rollouts, draws, p)
+}
+
+/// [`weighted_covariance`] in the buffers of `ws`.
+pub fn weighted_covariance_in(
+    ws: &mut Workspace,
     algorithm: Algorithm,
     theta: &[f64; N_THETA],
     rollouts: &[Rollout],
@@ -363,22 +442,22 @@ pub fn weighted_covariance(
             }
         }
     };
+    let k = rollouts.len();
     match algorithm {
         Algorithm::PiBB => {
-            let totals: Vec<f64> = rollouts.iter().map(Rollout::total_cost).collect();
-            for (w, d) in weights(&totals, p.temperature_h).iter().zip(draws) {
+            ws.total_weights(rollouts, p);
+            for (w, d) in ws.w[..k].iter().zip(draws) {
                 add(*w, &d[0]);
             }
         }
         Algorithm::Pi2 => {
             let rho = p.steps;
-            let me = projected(rollouts, &basis(rho));
-            let probs = step_probabilities(theta, rollouts, &me, p);
+            ws.probabilities(theta, rollouts, p);
             let norm: f64 = (0..rho).map(|i| (rho - i) as f64).sum();
-            for (i, pk) in probs.iter().enumerate() {
+            for (i, pk) in ws.probs[..rho].iter().enumerate() {
                 let tw = (rho - i) as f64 / norm;
-                for (k, w) in pk.iter().enumerate() {
-                    add(tw * w, &draws[k][i]);
+                for (w, d) in pk[..k].iter().zip(draws) {
+                    add(tw * w, &d[i]);
                 }
             }
         }
@@ -389,11 +468,19 @@ pub fn weighted_covariance(
 /// PI^BB: ΔΘ = Σ_k P_k ε_k with P_k from the total costs (ε_k is the roll-out's constant noise,
 /// its first step's ε).
 pub fn pibb_update(rollouts: &[Rollout], p: &Pi2Params) -> Result<[f64; N_THETA], UpdateError> {
+    pibb_update_in(&mut Workspace::new(p.steps, rollouts.len()), rollouts, p)
+}
+
+/// [`pibb_update`] in the buffers of `ws`.
+pub fn pibb_update_in(
+    ws: &mut Workspace,
+    rollouts: &[Rollout],
+    p: &Pi2Params,
+) -> Result<[f64; N_THETA], UpdateError> {
     check(rollouts, p.steps)?;
-    let totals: Vec<f64> = rollouts.iter().map(Rollout::total_cost).collect();
-    let w = weights(&totals, p.temperature_h);
+    ws.total_weights(rollouts, p);
     let mut d = [0.0; N_THETA];
-    for (wk, r) in w.iter().zip(rollouts) {
+    for (wk, r) in ws.w[..rollouts.len()].iter().zip(rollouts) {
         for (dj, e) in d.iter_mut().zip(&r.eps[0]) {
             *dj += wk * e;
         }

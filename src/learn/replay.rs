@@ -19,8 +19,8 @@
 //!   over the stretch's cycles (the first, before the DMP is fitted to the pilot, is a warm-up
 //!   and not counted). The cost is eq (11) per step as online ([`CostSignal`]).
 //! - **An iteration** ([`learn`]): K noisy roll-outs around Θ, the update of the online
-//!   schedule ([`apply_update`], bounds included), σ decay, and one noiseless evaluation.
-//!   Sensor noise is seeded once for the whole run, so evaluations are comparable and the
+//!   schedule ([`apply_update_in`], bounds included), σ decay or covariance adaptation, and
+//!   one noiseless evaluation. Sensor noise is seeded once for the whole run, so evaluations are comparable and the
 //!   run is deterministic. With `elites` = E > 0 the E cheapest roll-outs of earlier
 //!   iterations join each update beside the K new ones, re-expressed around the current Θ
 //!   (ε′ = Θ_old + ε_old − Θ): elitism, which only makes sense where costs compare (online, an
@@ -29,7 +29,8 @@
 
 use super::pi2::{Rollout, N_THETA};
 use super::schedule::{
-    apply_update, explore, within_tolerance_of_best, CostSample, CostSignal, LearnParams, StepCosts,
+    apply_update_in, explore, within_tolerance_of_best, CostSample, CostSignal, LearnParams,
+    StepCosts,
 };
 use crate::can::protocol::Foot;
 use crate::control::lowlevel::LowLevelParams;
@@ -228,6 +229,7 @@ pub fn learn(
     let sensor_seed = seed;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5e7_1a7);
     let (mut theta, mut noise) = (*start, super::noise::Exploration::new(p));
+    let mut ws = super::pi2::Workspace::new(rho, p.update.rollouts + elites);
     let zero = vec![[0.0; N_THETA]; rho];
     // Earlier roll-outs as (Θ + ε per step, cost per step, R), the cheapest `elites` kept.
     let mut archive: Vec<(Vec<[f64; N_THETA]>, Vec<f64>, f64)> = Vec::new();
@@ -270,11 +272,11 @@ pub fn learn(
             archive.sort_by(|a, b| a.2.total_cmp(&b.2));
             archive.truncate(elites);
         }
-        let next = apply_update(&theta, &rollouts, p).map_err(|e| e.to_string())?;
+        let next = apply_update_in(&mut ws, &theta, &rollouts, p).map_err(|e| e.to_string())?;
         // The elites' offsets from Θ stand in for their draws.
         draws.extend(rollouts[fresh..].iter().map(|r| r.eps.clone()));
         noise
-            .adapt(&theta, &rollouts, &draws, p)
+            .adapt(&mut ws, &theta, &rollouts, &draws, p)
             .map_err(|e| e.to_string())?;
         theta = next;
         let eval = world.rollout(&theta, &zero, p.cost_signal, sensor_seed)?;
@@ -300,7 +302,7 @@ fn converged(its: &[Iteration], p: &LearnParams) -> bool {
         return true;
     }
     let updates = r.len() - 1;
-    updates >= 3.max(p.min_updates) && within_tolerance_of_best(&r, p.tolerance)
+    updates >= 3.max(p.min_updates) && within_tolerance_of_best(r, p.tolerance)
 }
 
 fn to_theta(a: &[f64; N_THETA]) -> Theta {

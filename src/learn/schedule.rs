@@ -51,12 +51,19 @@
 //! learned without it; the bounds on Θ already keep the explored gains from feeding back
 //! positively. It is for evaluations that are comparable (repeated motion, replay).
 //!
-//! [`Learner::tick`] does not allocate; [`Learner::heel_strike`] computes the update (a few
-//! thousand flops) and allocates only when it records an update.
+//! [`Learner::tick`] does not allocate; nor does [`Learner::heel_strike`], which computes
+//! the update (a few thousand flops) in buffers sized on construction (the roll-outs, the step
+//! costs, the update's [`Workspace`]): only the update history and the list of evaluations
+//! grow, and [`Learner::reserve_cycles`] reserves them for the walk (`run` does, for the
+//! protocol's length or four hours). `tests/alloc.rs` counts the allocations of 61 learning
+//! cycles for both update rules and both adaptations: none. The cycle just ended is read
+//! through [`Learner::last_eps`] and [`Learner::last_cost`].
 
 pub use super::noise::Adaptation;
 use super::noise::Exploration;
-use super::pi2::{pi2_update, pibb_update, Algorithm, Pi2Params, Rollout, N_THETA};
+use super::pi2::{
+    pi2_update_in, pibb_update_in, Algorithm, Pi2Params, Rollout, Workspace, N_THETA,
+};
 use crate::control::primitive::Theta;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -245,26 +252,34 @@ pub fn apply_update(
     rollouts: &[Rollout],
     p: &LearnParams,
 ) -> Result<[f64; N_THETA], super::pi2::UpdateError> {
+    let mut ws = Workspace::new(p.update.steps, rollouts.len());
+    apply_update_in(&mut ws, theta, rollouts, p)
+}
+
+/// [`apply_update`] in the buffers of `ws` (no allocation once they fit).
+pub fn apply_update_in(
+    ws: &mut Workspace,
+    theta: &[f64; N_THETA],
+    rollouts: &[Rollout],
+    p: &LearnParams,
+) -> Result<[f64; N_THETA], super::pi2::UpdateError> {
     let delta = match p.algorithm {
-        Algorithm::Pi2 => pi2_update(theta, rollouts, &p.update)?,
-        Algorithm::PiBB => pibb_update(rollouts, &p.update)?,
+        Algorithm::Pi2 => pi2_update_in(ws, theta, rollouts, &p.update)?,
+        Algorithm::PiBB => pibb_update_in(ws, rollouts, &p.update)?,
     };
     Ok(std::array::from_fn(|j| {
         (theta[j] + delta[j]).clamp(p.theta_min[j], p.theta_max[j])
     }))
 }
 
-/// A finished cycle, for logging (`/ccp/rollout`).
-#[derive(Debug, Clone, PartialEq)]
+/// A finished cycle, for logging (`/ccp/rollout`); its ε and r per step are
+/// [`Learner::last_eps`] and [`Learner::last_cost`] until the next heel strike.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CycleRecord {
     /// Its kind.
     pub kind: CycleKind,
     /// Θ around which it explored.
     pub theta: [f64; N_THETA],
-    /// ε per step.
-    pub eps: Vec<[f64; N_THETA]>,
-    /// r per step.
-    pub cost: Vec<f64>,
     /// R = Σ r.
     pub total: f64,
     /// The pilot's surprise S of this cycle (module doc; 0 without a previous cycle).
@@ -298,12 +313,21 @@ pub struct Learner {
     rng: ChaCha8Rng,
     kind: CycleKind,
     eps: Vec<[f64; N_THETA]>,
-    /// This cycle's draws before clamping, and those of the roll-outs of this update.
+    /// This cycle's draws before clamping, and those of the roll-outs of this update
+    /// (`n_rollouts` of the K preallocated ones are filled).
     draws: Vec<[f64; N_THETA]>,
     rollout_draws: Vec<Vec<[f64; N_THETA]>>,
     steps: StepCosts,
-    prev_h: Option<Vec<f64>>,
+    /// The last cycle's step means of θ_h (valid with `has_prev`).
+    prev_h: Vec<f64>,
+    has_prev: bool,
     rollouts: Vec<Rollout>,
+    n_rollouts: usize,
+    /// The cycle just ended: ε and r per step (for its record).
+    last_eps: Vec<[f64; N_THETA]>,
+    last_cost: Vec<f64>,
+    scratch: Scratch,
+    workspace: Workspace,
     t_in_cycle: f64,
     period_s: f64,
     dt_s: f64,
@@ -389,47 +413,101 @@ impl StepCosts {
         self.count.iter_mut().for_each(|c| *c = 0);
     }
 
-    /// The step means of `sums`, empty steps copying their predecessor.
-    fn means(&self, sums: &[f64]) -> Vec<f64> {
-        let mut out = Vec::with_capacity(sums.len());
+    /// The step means of `sums` into `out`, empty steps copying their predecessor.
+    fn means_into(&self, sums: &[f64], out: &mut [f64]) {
         let mut prev = 0.0;
-        for (s, &n) in sums.iter().zip(&self.count) {
+        for ((o, s), &n) in out.iter_mut().zip(sums).zip(&self.count) {
             let v = if n > 0 { s / n as f64 } else { prev };
-            out.push(v);
+            *o = v;
             prev = v;
         }
-        out
     }
 
     /// The step means of θ_h.
     pub fn means_h(&self) -> Vec<f64> {
-        self.means(&self.sum_h)
+        let mut out = vec![0.0; self.sum_h.len()];
+        self.means_h_into(&mut out);
+        out
+    }
+
+    /// [`Self::means_h`] into `out` (ρ long).
+    pub fn means_h_into(&self, out: &mut [f64]) {
+        self.means_into(&self.sum_h, out);
     }
 
     /// r per step, for steps of `period_s / ρ`.
     pub fn costs(&self, signal: CostSignal, period_s: f64) -> Vec<f64> {
+        let rho = self.sum.len();
+        let mut out = vec![0.0; rho];
+        self.costs_into(signal, period_s, &mut Scratch::new(rho), &mut out);
+        out
+    }
+
+    /// [`Self::costs`] into `out` (ρ long), with `scratch` for the intermediate means and
+    /// derivatives: no allocation.
+    pub fn costs_into(
+        &self,
+        signal: CostSignal,
+        period_s: f64,
+        scratch: &mut Scratch,
+        out: &mut [f64],
+    ) {
         match signal {
-            CostSignal::Tick => self.means(&self.sum),
+            CostSignal::Tick => self.means_into(&self.sum, out),
             CostSignal::Step => {
-                let (e, h) = (self.means(&self.sum_e), self.means(&self.sum_h));
+                let Scratch {
+                    a: e,
+                    b: h,
+                    da: de,
+                    db: dh,
+                } = scratch;
+                self.means_into(&self.sum_e, e);
+                self.means_into(&self.sum_h, h);
                 let dt = period_s / e.len() as f64;
-                let (de, dh) = (differentiate(&e, dt), differentiate(&h, dt));
-                (0..e.len())
-                    .map(|k| step_cost(e[k] - h[k], de[k] - dh[k]))
-                    .collect()
+                differentiate_into(e, dt, de);
+                differentiate_into(h, dt, dh);
+                for (k, o) in out.iter_mut().enumerate() {
+                    *o = step_cost(e[k] - h[k], de[k] - dh[k]);
+                }
             }
         }
     }
 }
 
+/// Buffers of ρ values for [`StepCosts::costs_into`] and the pilot's surprise.
+#[derive(Debug, Clone)]
+pub struct Scratch {
+    a: Vec<f64>,
+    b: Vec<f64>,
+    da: Vec<f64>,
+    db: Vec<f64>,
+}
+
+impl Scratch {
+    /// Buffers for ρ steps.
+    pub fn new(rho: usize) -> Self {
+        Self {
+            a: vec![0.0; rho],
+            b: vec![0.0; rho],
+            da: vec![0.0; rho],
+            db: vec![0.0; rho],
+        }
+    }
+}
+
 /// Table I line 14's test: the mean of the last three of `evals` within `tolerance`
-/// (relative) of the best of them all (false with fewer than three).
-pub fn within_tolerance_of_best(evals: &[f64], tolerance: f64) -> bool {
-    if evals.len() < 3 {
+/// (relative) of the best of them all (false with fewer than three). Does not allocate.
+pub fn within_tolerance_of_best(evals: impl IntoIterator<Item = f64>, tolerance: f64) -> bool {
+    let (mut n, mut best, mut last) = (0usize, f64::INFINITY, [0.0; 3]);
+    for r in evals {
+        best = best.min(r);
+        last = [last[1], last[2], r];
+        n += 1;
+    }
+    if n < 3 {
         return false;
     }
-    let best = evals.iter().copied().fold(f64::INFINITY, f64::min);
-    let recent = evals[evals.len() - 3..].iter().sum::<f64>() / 3.0;
+    let recent = (last[0] + last[1] + last[2]) / 3.0;
     recent <= best * (1.0 + tolerance)
 }
 
@@ -448,17 +526,17 @@ fn step_cost(e: f64, de: f64) -> f64 {
     BETA1 * e * e + BETA2 * de * de
 }
 
-/// Central differences of equally spaced samples, one-sided at the ends.
-fn differentiate(x: &[f64], dt: f64) -> Vec<f64> {
+/// Central differences of equally spaced samples into `out`, one-sided at the ends.
+fn differentiate_into(x: &[f64], dt: f64, out: &mut [f64]) {
     let n = x.len();
-    (0..n)
-        .map(|k| match (k.checked_sub(1), (k + 1 < n).then_some(k + 1)) {
+    for (k, o) in out.iter_mut().enumerate().take(n) {
+        *o = match (k.checked_sub(1), (k + 1 < n).then_some(k + 1)) {
             (Some(a), Some(b)) => (x[b] - x[a]) / (2.0 * dt),
             (None, Some(b)) => (x[b] - x[k]) / dt,
             (Some(a), None) => (x[k] - x[a]) / dt,
             (None, None) => 0.0,
-        })
-        .collect()
+        };
+    }
 }
 
 fn to_array(t: &Theta) -> [f64; N_THETA] {
@@ -486,10 +564,22 @@ impl Learner {
             kind: CycleKind::WarmUp,
             eps: vec![[0.0; N_THETA]; rho],
             draws: vec![[0.0; N_THETA]; rho],
-            rollout_draws: Vec::with_capacity(params.update.rollouts),
+            rollout_draws: vec![vec![[0.0; N_THETA]; rho]; params.update.rollouts],
             steps: StepCosts::new(rho),
-            prev_h: None,
-            rollouts: Vec::with_capacity(params.update.rollouts),
+            prev_h: vec![0.0; rho],
+            has_prev: false,
+            rollouts: vec![
+                Rollout {
+                    eps: vec![[0.0; N_THETA]; rho],
+                    cost: vec![0.0; rho],
+                };
+                params.update.rollouts
+            ],
+            n_rollouts: 0,
+            last_eps: vec![[0.0; N_THETA]; rho],
+            last_cost: vec![0.0; rho],
+            scratch: Scratch::new(rho),
+            workspace: Workspace::new(rho, params.update.rollouts),
             t_in_cycle: 0.0,
             period_s,
             dt_s,
@@ -571,37 +661,48 @@ impl Learner {
 
     /// A heel strike ends the cycle: returns what it was (none for the warm-up) and the update
     /// it completed or the guard's revert, if any, and starts the next cycle.
+    ///
+    /// It does not allocate, apart from the growth of the update history and the list of
+    /// evaluations beyond what [`Learner::reserve_cycles`] reserved.
     pub fn heel_strike(&mut self) -> (Option<CycleRecord>, Option<UpdateRecord>) {
         let period = self.t_in_cycle;
-        let cost = self.step_costs();
+        self.steps.costs_into(
+            self.params.cost_signal,
+            self.period_s,
+            &mut self.scratch,
+            &mut self.last_cost,
+        );
         let surprise = self.surprise();
         let weight = self.weight(surprise);
         let kind = self.kind;
-        let record = (kind != CycleKind::WarmUp).then(|| CycleRecord {
+        self.last_eps.copy_from_slice(&self.eps);
+        let total: f64 = self.last_cost.iter().sum();
+        let record = (kind != CycleKind::WarmUp).then_some(CycleRecord {
             kind,
             theta: self.theta,
-            eps: self.eps.clone(),
-            total: cost.iter().sum(),
-            cost: cost.clone(),
+            total,
             surprise,
             weight,
         });
-        self.prev_h = Some(self.steps.means_h());
+        self.steps.means_h_into(&mut self.prev_h);
+        self.has_prev = true;
         let mut update = None;
         match kind {
             CycleKind::WarmUp => self.kind = self.first_kind(),
             CycleKind::Noisy(k) => {
-                self.rollouts.push(Rollout {
-                    eps: self.eps.clone(),
-                    cost: cost.iter().map(|c| c * weight).collect(),
-                });
-                self.rollout_draws.push(self.draws.clone());
+                let n = self.n_rollouts;
+                let r = &mut self.rollouts[n];
+                r.eps.copy_from_slice(&self.eps);
+                for (c, l) in r.cost.iter_mut().zip(&self.last_cost) {
+                    *c = l * weight;
+                }
+                self.rollout_draws[n].copy_from_slice(&self.draws);
+                self.n_rollouts += 1;
                 if k + 1 < self.params.update.rollouts {
                     self.kind = CycleKind::Noisy(k + 1);
                 } else {
                     if self.explore_only {
-                        self.rollouts.clear();
-                        self.rollout_draws.clear();
+                        self.n_rollouts = 0;
                     } else {
                         update = self.update();
                     }
@@ -609,7 +710,7 @@ impl Learner {
                 }
             }
             CycleKind::Noiseless => {
-                let r: f64 = cost.iter().sum();
+                let r = total;
                 self.evals.push(r);
                 self.steady.push(weight >= 0.5);
                 if let Some(last) = self.history.last_mut() {
@@ -639,16 +740,44 @@ impl Learner {
 
     /// The pilot's surprise S: eq (11) on the inclinometer's step means, this cycle against
     /// the last (0 without a last cycle).
-    fn surprise(&self) -> f64 {
-        let Some(prev) = &self.prev_h else {
+    fn surprise(&mut self) -> f64 {
+        if !self.has_prev {
             return 0.0;
-        };
-        let h = self.steps.means_h();
+        }
+        let Scratch {
+            a: h,
+            da: dh,
+            db: dp,
+            ..
+        } = &mut self.scratch;
+        let prev = &self.prev_h;
+        self.steps.means_h_into(h);
         let dt = self.period_s / h.len() as f64;
-        let (dh, dp) = (differentiate(&h, dt), differentiate(prev, dt));
+        differentiate_into(h, dt, dh);
+        differentiate_into(prev, dt, dp);
         (0..h.len())
             .map(|k| step_cost(h[k] - prev[k], dh[k] - dp[k]))
             .sum()
+    }
+
+    /// ε per step of the cycle that the last heel strike ended.
+    pub fn last_eps(&self) -> &[[f64; N_THETA]] {
+        &self.last_eps
+    }
+
+    /// r per step (unweighted) of the cycle that the last heel strike ended.
+    pub fn last_cost(&self) -> &[f64] {
+        &self.last_cost
+    }
+
+    /// Reserves the update history and the evaluations for a walk of up to `cycles` gait
+    /// cycles, so that no heel strike of such a walk allocates.
+    pub fn reserve_cycles(&mut self, cycles: usize) {
+        let n = cycles / (self.params.update.rollouts + 1) + 2;
+        self.history.reserve(n);
+        // Once converged, every cycle is an evaluation.
+        self.evals.reserve(cycles + 2);
+        self.steady.reserve(cycles + 2);
     }
 
     /// The factor applied to a cycle's costs with surprise `s`.
@@ -656,19 +785,17 @@ impl Learner {
         weight(self.params.baseline, s)
     }
 
-    fn step_costs(&self) -> Vec<f64> {
-        self.steps.costs(self.params.cost_signal, self.period_s)
-    }
-
     fn update(&mut self) -> Option<UpdateRecord> {
         let p = self.params;
-        let next = apply_update(&self.theta, &self.rollouts, &p).and_then(|next| {
-            self.noise
-                .adapt(&self.theta, &self.rollouts, &self.rollout_draws, &p)?;
-            Ok(next)
-        });
-        self.rollouts.clear();
-        self.rollout_draws.clear();
+        let n = self.n_rollouts;
+        self.n_rollouts = 0;
+        let (rollouts, draws) = (&self.rollouts[..n], &self.rollout_draws[..n]);
+        let next =
+            apply_update_in(&mut self.workspace, &self.theta, rollouts, &p).and_then(|next| {
+                self.noise
+                    .adapt(&mut self.workspace, &self.theta, rollouts, draws, &p)?;
+                Ok(next)
+            });
         let next = next.ok()?;
         let before = self.theta;
         self.theta = next;
@@ -733,17 +860,19 @@ impl Learner {
         if self.history.len() < self.params.min_updates {
             return false;
         }
-        let counted: Vec<f64> = self
+        let on_steady = self.params.converge_on_steady;
+        // The newest evaluation must be one that counts, or an unsteady cycle would re-test
+        // the same three steady ones.
+        if on_steady && self.steady.last() != Some(&true) {
+            return false;
+        }
+        let counted = self
             .evals
             .iter()
             .zip(&self.steady)
-            .filter(|(_, &steady)| steady || !self.params.converge_on_steady)
-            .map(|(&r, _)| r)
-            .collect();
-        // The newest evaluation must be one that counts, or an unsteady cycle would re-test
-        // the same three steady ones.
-        let newest_counts = self.steady.last() == Some(&true) || !self.params.converge_on_steady;
-        newest_counts && within_tolerance_of_best(&counted, self.params.tolerance)
+            .filter(|(_, &steady)| steady || !on_steady)
+            .map(|(&r, _)| r);
+        within_tolerance_of_best(counted, self.params.tolerance)
     }
 
     fn start_cycle(&mut self) {
@@ -1036,7 +1165,8 @@ mod tests {
             l.tick(r(k as f64));
         }
         let (rec, _) = l.heel_strike();
-        let c = rec.unwrap().cost;
+        assert!(rec.is_some());
+        let c = l.last_cost().to_vec();
         assert_eq!(c.len(), 50);
         assert!(c[19] > 0.0 && c[20] == c[19] && c[49] == c[19], "{c:?}");
     }
@@ -1058,7 +1188,8 @@ mod tests {
             });
         }
         let (rec, _) = l.heel_strike();
-        let c = rec.unwrap().cost;
+        assert!(rec.is_some());
+        let c = l.last_cost().to_vec();
         for (k, v) in c.iter().enumerate() {
             assert!((v - 0.1).abs() < 0.02, "step {k}: {v}");
         }

@@ -14,6 +14,7 @@
 //! | `json` | records ⇄ JSON messages |
 //! | `header` | the session header and its validation, metadata keys |
 //! | `options` | [`Output`] (file or stream), [`WriterOptions`], the injectable [`WallClock`] |
+//! | `event` | the loop's [`Event`]s (roll-outs, updates, timing, safety) and their JSON form |
 //! | `writer` | [`SessionWriter`], [`SessionSink`] (lock-free, allocation-free), [`JsonSink`] |
 //! | `worker` | the writer thread: ordering and flushing rules |
 //! | `scan`, `reader` | [`Summary`], [`records`], [`Trajectories`], [`attachment`] |
@@ -51,6 +52,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+mod event;
 mod header;
 mod json;
 mod options;
@@ -62,6 +64,7 @@ pub mod schema;
 mod worker;
 mod writer;
 
+pub use event::{Event, Reason, REASON_BYTES};
 pub use header::{
     Attachment, Header, JsonChannel, END_METADATA_NAME, FORMAT_VERSION, METADATA_NAME,
     RESERVED_KEYS, RON_MEDIA_TYPE,

@@ -66,6 +66,9 @@ pub struct WriterOptions {
     /// Records the queue holds, at least 1. At 1 kHz with four joints (plus events and
     /// truth) the default holds about three seconds.
     pub queue_capacity: usize,
+    /// Loop events ([`Event`](super::Event)) the event queue holds (default 4096): a heel
+    /// strike of four learning joints sends 4 × (ρ + 2), 208 with ρ = 50.
+    pub event_capacity: usize,
     /// A chunk is closed once it spans this much log time, ns (default 1 s).
     pub chunk_period_ns: u64,
     /// With a clock, the writer also flushes at least every `wall_flush_period` while records
@@ -80,6 +83,7 @@ impl Default for WriterOptions {
     fn default() -> Self {
         Self {
             queue_capacity: 1 << 14,
+            event_capacity: 1 << 12,
             chunk_period_ns: 1_000_000_000,
             wall_clock: None,
             wall_flush_period: Duration::from_secs(1),
@@ -108,6 +112,7 @@ impl std::fmt::Debug for WriterOptions {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("WriterOptions")
             .field("queue_capacity", &self.queue_capacity)
+            .field("event_capacity", &self.event_capacity)
             .field("chunk_period_ns", &self.chunk_period_ns)
             .field("wall_clock", &self.wall_clock.is_some())
             .field("wall_flush_period", &self.wall_flush_period)

@@ -16,6 +16,7 @@
 //! When the queue is empty the thread sleeps 1 ms: the producer never signals it (a wake-up
 //! would be a system call in the tick), and a 16 k-record queue covers seconds of data.
 
+use super::event::{Assembler, Event};
 use super::header::END_METADATA_NAME;
 use super::json;
 use super::options::{WallClock, WriterOptions};
@@ -103,6 +104,10 @@ pub(crate) struct Worker<W: Write + Seek> {
     ids: ChannelIds,
     joints: Vec<String>,
     consumer: rtrb::Consumer<Record>,
+    events: rtrb::Consumer<Event>,
+    assembler: Assembler,
+    /// The channel of each registered JSON topic.
+    topics: BTreeMap<String, u16>,
     rx: mpsc::Receiver<Control>,
     shared: Arc<Shared>,
     target: String,
@@ -144,7 +149,7 @@ impl<W: Write + Seek> Worker<W> {
         mcap: mcap::Writer<W>,
         ids: ChannelIds,
         joints: Vec<String>,
-        consumer: rtrb::Consumer<Record>,
+        (consumer, events): (rtrb::Consumer<Record>, rtrb::Consumer<Event>),
         rx: mpsc::Receiver<Control>,
         shared: Arc<Shared>,
         options: WriterOptions,
@@ -156,11 +161,15 @@ impl<W: Write + Seek> Worker<W> {
             clock,
             period: options.wall_flush_period,
         });
+        let topics = ids.topics.iter().map(|(&id, t)| (t.clone(), id)).collect();
         Self {
             mcap,
             ids,
             joints,
             consumer,
+            events,
+            assembler: Assembler::default(),
+            topics,
             rx,
             shared,
             target,
@@ -276,8 +285,31 @@ impl<W: Write + Seek> Worker<W> {
         })
     }
 
-    /// Moves what the control channel holds into `pending` (or notes the finish request).
+    /// Moves what the event queue and the control channel hold into `pending` (or notes the
+    /// finish request). Events first: the loop's own messages keep their order whatever the
+    /// moment the thread looks (a JSON message from another thread has no place among them).
     fn receive(&mut self) {
+        while let Ok(e) = self.events.pop() {
+            let before = self.assembler.incomplete;
+            let message = self.assembler.take(e, &self.joints);
+            let lost = self.assembler.incomplete - before;
+            if lost > 0 {
+                self.shared
+                    .events_dropped
+                    .fetch_add(lost, Ordering::Relaxed);
+            }
+            let Some(m) = message else { continue };
+            match self.topics.get(m.topic) {
+                Some(&channel) => {
+                    self.pending
+                        .insert((m.t_ns, self.submitted), (channel, m.value));
+                    self.submitted += 1;
+                }
+                None => {
+                    self.shared.events_dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
         while let Ok(c) = self.rx.try_recv() {
             match c {
                 Control::Json {
@@ -458,6 +490,13 @@ impl<W: Write + Seek> Worker<W> {
         m.insert("messages_written".into(), messages.to_string());
         m.insert("records_dropped".into(), dropped.total().to_string());
         m.insert("records_rejected".into(), rejected.total().to_string());
+        m.insert(
+            "events_dropped".into(),
+            self.shared
+                .events_dropped
+                .load(Ordering::Relaxed)
+                .to_string(),
+        );
         for kind in RecordKind::ALL {
             m.insert(
                 format!("dropped_{}", kind.name()),

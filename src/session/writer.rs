@@ -15,6 +15,7 @@
 //! `finish` reports what it holds and what was lost ([`Loss`]). Standard output and other
 //! streams are written without seeking (the MCAP writer buffers each chunk and writes it whole).
 
+use super::event::Event;
 use super::header::{Header, JsonChannel};
 use super::options::{Output, WriterOptions};
 use super::record::{Record, RecordKind};
@@ -55,6 +56,9 @@ pub struct Stats {
     /// Records refused as invalid (a joint index out of range, a channel the header did not
     /// create, a malformed CAN frame or truth), per kind.
     pub rejected: KindCounts,
+    /// Loop events lost: dropped by a full event queue, or a roll-out that lost a step and so
+    /// was not written (see `session::event`).
+    pub events_dropped: u64,
     /// Size of the session, bytes.
     pub bytes: u64,
     /// Chunks written.
@@ -118,6 +122,9 @@ pub(crate) struct Shared {
     pub rejected: [AtomicU64; 4],
     /// JSON messages refused because the writer had stopped.
     pub json_refused: AtomicU64,
+    /// Loop events lost: the event queue full or the writer stopped (counted by the sink),
+    /// a topic the header did not register, or a roll-out missing a step (by the thread).
+    pub events_dropped: AtomicU64,
 }
 
 impl Shared {
@@ -129,6 +136,7 @@ impl Shared {
             dropped: Default::default(),
             rejected: Default::default(),
             json_refused: AtomicU64::new(0),
+            events_dropped: AtomicU64::new(0),
         }
     }
 
@@ -148,6 +156,7 @@ impl Shared {
 /// The control loop's end of the session: push records, never blocking, never allocating.
 pub struct SessionSink {
     producer: rtrb::Producer<Record>,
+    events: rtrb::Producer<Event>,
     shared: Arc<Shared>,
     n_joints: usize,
     pilot_truth: bool,
@@ -190,9 +199,42 @@ impl SessionSink {
         }
     }
 
+    /// Queues a loop event (a roll-out step or end, an update, a second of timing, a safety
+    /// event) on the event queue; false when it was dropped (queue full, writer stopped),
+    /// which is counted. Neither blocks nor allocates.
+    ///
+    /// Placement: as a [`JsonSink`] message logged by the loop itself, the event's message is
+    /// written after every record with a log time up to its own and before any later one.
+    pub fn push_event(&mut self, event: Event) -> bool {
+        if self.shared.closed.load(Ordering::Relaxed) || self.events.push(event).is_err() {
+            self.shared.events_dropped.fetch_add(1, Ordering::Relaxed);
+            return false;
+        }
+        true
+    }
+
+    /// Like [`push_event`](Self::push_event), but waits while the event queue is full (a
+    /// simulation running faster than real time; never in a realtime tick).
+    pub fn push_event_or_wait(&mut self, event: Event) -> bool {
+        while self.events.is_full() && !self.shared.closed.load(Ordering::Relaxed) {
+            std::thread::sleep(Duration::from_micros(50));
+        }
+        self.push_event(event)
+    }
+
+    /// Free places in the event queue.
+    pub fn free_event_slots(&self) -> usize {
+        self.events.slots()
+    }
+
     /// Records dropped so far (queue full or writer stopped), all kinds.
     pub fn dropped(&self) -> u64 {
         self.shared.dropped_counts().total()
+    }
+
+    /// Loop events lost so far (see [`Stats::events_dropped`]).
+    pub fn events_dropped(&self) -> u64 {
+        self.shared.events_dropped.load(Ordering::Relaxed)
     }
 
     /// Records rejected so far, all kinds.
@@ -348,6 +390,7 @@ impl SessionWriter {
 
         let shared = Arc::new(Shared::new());
         let (producer, consumer) = rtrb::RingBuffer::new(options.queue_capacity);
+        let (events, event_consumer) = rtrb::RingBuffer::new(options.event_capacity.max(1));
         let (tx, rx) = mpsc::channel();
         let json = JsonSink {
             tx,
@@ -358,7 +401,7 @@ impl SessionWriter {
             mcap,
             ids,
             header.joints.clone(),
-            consumer,
+            (consumer, event_consumer),
             rx,
             shared.clone(),
             options,
@@ -371,6 +414,7 @@ impl SessionWriter {
             .map_err(SessionError::Spawn)?;
         let sink = SessionSink {
             producer,
+            events,
             shared: shared.clone(),
             n_joints: header.joints.len(),
             pilot_truth: header.pilot_truth,
@@ -427,6 +471,7 @@ impl SessionWriter {
             written: outcome.written,
             dropped: self.shared.dropped_counts(),
             rejected: self.shared.rejected_counts(),
+            events_dropped: self.shared.events_dropped.load(Ordering::Relaxed),
             bytes: outcome.bytes,
             chunks: outcome.chunks,
         })
@@ -454,7 +499,10 @@ impl SessionWriter {
             loss: Loss {
                 kept_messages: f.kept_messages,
                 kept_until_t_ns: f.kept_until_t_ns,
-                lost: f.unwritten + self.shared.dropped_counts().total() + refused,
+                lost: f.unwritten
+                    + self.shared.dropped_counts().total()
+                    + refused
+                    + self.shared.events_dropped.load(Ordering::Relaxed),
                 partial: f.partial,
             },
         }
