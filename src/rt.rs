@@ -168,13 +168,21 @@ impl Histogram {
     }
 }
 
-/// The loop's timing: wake-up latency, compute time and overruns.
+/// The loop's timing: wake-up latency, compute time (split into the time inside the bus and
+/// the rest, the controller's) and overruns.
 #[derive(Debug, Clone)]
 pub struct Timing {
     /// Woken − deadline.
     pub wake: Histogram,
     /// Woken → done (tick, learning, logging).
     pub compute: Histogram,
+    /// The part of `compute` spent inside the bus's receive and send: the system calls of a
+    /// field bus, or the simulated nodes and plant behind `sim:` (which in the field run on
+    /// the node controllers, not on the main controller).
+    pub bus: Histogram,
+    /// `compute` − `bus`: the controller's own work (primitives, coupling, low level, safety,
+    /// codec, learning, logging).
+    pub control: Histogram,
     /// Ticks that finished after the next deadline.
     pub overruns: u64,
     /// The longest overrun past the next deadline, ns.
@@ -187,15 +195,28 @@ impl Timing {
         Self {
             wake: Histogram::new(10_000),
             compute: Histogram::new(10_000),
+            bus: Histogram::new(10_000),
+            control: Histogram::new(10_000),
             overruns: 0,
             longest_overrun_ns: 0,
         }
     }
 
-    /// Records one tick: its deadline, when it woke and when it was done, for `period_ns`.
-    pub fn record(&mut self, deadline_ns: u64, woke_ns: u64, done_ns: u64, period_ns: u64) {
+    /// Records one tick: its deadline, when it woke and when it was done, of which `bus_ns`
+    /// inside the bus, for `period_ns`.
+    pub fn record(
+        &mut self,
+        deadline_ns: u64,
+        woke_ns: u64,
+        done_ns: u64,
+        bus_ns: u64,
+        period_ns: u64,
+    ) {
+        let compute = done_ns.saturating_sub(woke_ns);
         self.wake.record(woke_ns.saturating_sub(deadline_ns));
-        self.compute.record(done_ns.saturating_sub(woke_ns));
+        self.compute.record(compute);
+        self.bus.record(bus_ns.min(compute));
+        self.control.record(compute.saturating_sub(bus_ns));
         let next = deadline_ns + period_ns;
         if done_ns > next {
             self.overruns += 1;
@@ -207,21 +228,29 @@ impl Timing {
     pub fn clear(&mut self) {
         self.wake.clear();
         self.compute.clear();
+        self.bus.clear();
+        self.control.clear();
         self.overruns = 0;
         self.longest_overrun_ns = 0;
     }
 
     /// One line for the end-of-run summary.
     pub fn summary(&self) -> String {
+        let q = |h: &Histogram| {
+            format!(
+                "p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+                h.quantile_us(0.5),
+                h.quantile_us(0.99),
+                h.max_ns() as f64 / 1000.0
+            )
+        };
         format!(
-            "timing: {} ticks; wake-up latency p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; compute p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} overruns (longest {:.0} µs past the next deadline)",
+            "timing: {} ticks; wake-up latency {}; compute {} (controller {}; inside the bus {}); {} overruns (longest {:.0} µs past the next deadline)",
             self.wake.count(),
-            self.wake.quantile_us(0.5),
-            self.wake.quantile_us(0.99),
-            self.wake.max_ns() as f64 / 1000.0,
-            self.compute.quantile_us(0.5),
-            self.compute.quantile_us(0.99),
-            self.compute.max_ns() as f64 / 1000.0,
+            q(&self.wake),
+            q(&self.compute),
+            q(&self.control),
+            q(&self.bus),
             self.overruns,
             self.longest_overrun_ns as f64 / 1000.0
         )
@@ -261,11 +290,17 @@ mod tests {
     #[test]
     fn overruns_count_ticks_that_end_after_the_next_deadline() {
         let mut t = Timing::new();
-        t.record(0, 50_000, 300_000, 1_000_000);
-        t.record(1_000_000, 1_010_000, 2_400_000, 1_000_000);
+        t.record(0, 50_000, 300_000, 100_000, 1_000_000);
+        t.record(1_000_000, 1_010_000, 2_400_000, 0, 1_000_000);
         assert_eq!(t.overruns, 1);
         assert_eq!(t.longest_overrun_ns, 400_000);
         assert_eq!(t.wake.max_ns(), 50_000);
+        // The first tick: 250 µs of compute, 100 µs of it inside the bus.
+        assert_eq!(
+            (t.bus.max_ns(), t.control.quantile_us(0.5)),
+            (100_000, 151.0)
+        );
+        assert_eq!(t.control.max_ns(), 1_390_000);
     }
 
     #[test]

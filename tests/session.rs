@@ -1071,6 +1071,8 @@ fn loop_events_become_their_messages_and_a_full_event_queue_counts_its_drops() {
             ticks: 1000,
             wake_us: [1.0, 2.0, 3.0],
             compute_us: [4.0, 5.0, 6.0],
+            control_us: [1.0, 2.0, 3.0],
+            bus_us: [3.0, 3.0, 3.0],
             overruns: 0,
             longest_overrun_us: 0.0,
         },

@@ -506,7 +506,8 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
             .collect(),
         None => Vec::new(),
     };
-    let controller = Controller::new(Tap::new(bus, log_can), setups).map_err(|e| anyhow!(e))?;
+    let controller =
+        Controller::new(Tap::new(bus, log_can).timed(wall), setups).map_err(|e| anyhow!(e))?;
     let mut run = Loop {
         controller,
         sink,
@@ -951,10 +952,11 @@ impl<W: World> Loop<W> {
             }
             if self.wall {
                 let done = crate::rt::now_ns();
+                let bus_ns = self.controller.bus_mut().take_bus_ns();
                 if let Some(timing) = &mut self.timing {
-                    timing.record(deadline, woke, done, dt_ns);
+                    timing.record(deadline, woke, done, bus_ns, dt_ns);
                 }
-                second.record(deadline, woke, done, dt_ns);
+                second.record(deadline, woke, done, bus_ns, dt_ns);
                 if second.wake.count() >= 1_000_000_000 / dt_ns.max(1) {
                     self.timing_record(t_ns, &second);
                     second.clear();
@@ -1007,6 +1009,16 @@ impl<W: World> Loop<W> {
                 t.compute.quantile_us(0.5),
                 t.compute.quantile_us(0.99),
                 us(t.compute.max_ns()),
+            ],
+            control_us: [
+                t.control.quantile_us(0.5),
+                t.control.quantile_us(0.99),
+                us(t.control.max_ns()),
+            ],
+            bus_us: [
+                t.bus.quantile_us(0.5),
+                t.bus.quantile_us(0.99),
+                us(t.bus.max_ns()),
             ],
             overruns: t.overruns,
             longest_overrun_us: us(t.longest_overrun_ns),

@@ -18,12 +18,14 @@ pub struct Tapped {
     pub frame: Frame,
 }
 
-/// Wraps a bus and copies its traffic.
+/// Wraps a bus and copies its traffic; [`Tap::timed`] also measures the time spent inside it.
 pub struct Tap<B: Bus> {
     inner: B,
     enabled: bool,
     buf: Vec<Tapped>,
     dropped: u64,
+    timed: bool,
+    bus_ns: u64,
 }
 
 impl<B: Bus> Tap<B> {
@@ -34,6 +36,28 @@ impl<B: Bus> Tap<B> {
             enabled,
             buf: Vec::with_capacity(TAP_CAPACITY),
             dropped: 0,
+            timed: false,
+            bus_ns: 0,
+        }
+    }
+
+    /// Also measures the monotonic time spent inside the wrapped bus's `receive` and `send`
+    /// (two clock reads per call), for the wall-clock loop's timing.
+    pub fn timed(mut self, timed: bool) -> Self {
+        self.timed = timed;
+        self
+    }
+
+    /// The time spent inside the wrapped bus since the last call, ns (0 unless timed).
+    pub fn take_bus_ns(&mut self) -> u64 {
+        std::mem::take(&mut self.bus_ns)
+    }
+
+    fn clock(&self) -> u64 {
+        if self.timed {
+            crate::rt::now_ns()
+        } else {
+            0
         }
     }
 
@@ -67,7 +91,10 @@ impl<B: Bus> Tap<B> {
 
 impl<B: Bus> Bus for Tap<B> {
     fn receive(&mut self, now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError> {
-        let n = self.inner.receive(now_ns, out)?;
+        let t0 = self.clock();
+        let n = self.inner.receive(now_ns, out);
+        self.bus_ns += self.clock() - t0;
+        let n = n?;
         for f in &out[..n] {
             self.keep(Tapped {
                 t_ns: now_ns,
@@ -84,6 +111,9 @@ impl<B: Bus> Bus for Tap<B> {
             tx: true,
             frame: *frame,
         });
-        self.inner.send(now_ns, frame)
+        let t0 = self.clock();
+        let sent = self.inner.send(now_ns, frame);
+        self.bus_ns += self.clock() - t0;
+        sent
     }
 }

@@ -127,6 +127,10 @@ pub enum Event {
         wake_us: [f64; 3],
         /// Compute time p50, p99, max, µs.
         compute_us: [f64; 3],
+        /// The controller's part of it (compute minus the time inside the bus), µs.
+        control_us: [f64; 3],
+        /// The time inside the bus (system calls; simulated nodes and plant), µs.
+        bus_us: [f64; 3],
         /// Ticks that finished after the next deadline.
         overruns: u64,
         /// The longest of them past the deadline, µs.
@@ -238,6 +242,8 @@ impl Assembler {
                 ticks,
                 wake_us,
                 compute_us,
+                control_us,
+                bus_us,
                 overruns,
                 longest_overrun_us,
             } => Some(Message {
@@ -248,6 +254,9 @@ impl Assembler {
                     "wake_p50_us": wake_us[0], "wake_p99_us": wake_us[1], "wake_max_us": wake_us[2],
                     "compute_p50_us": compute_us[0], "compute_p99_us": compute_us[1],
                     "compute_max_us": compute_us[2],
+                    "control_p50_us": control_us[0], "control_p99_us": control_us[1],
+                    "control_max_us": control_us[2],
+                    "bus_p50_us": bus_us[0], "bus_p99_us": bus_us[1], "bus_max_us": bus_us[2],
                     "overruns": overruns, "longest_overrun_us": longest_overrun_us,
                 }),
             }),
