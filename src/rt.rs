@@ -160,6 +160,15 @@ impl Histogram {
         self.max_ns as f64 / 1000.0
     }
 
+    /// p50, p99 and the maximum, µs.
+    pub fn p50_p99_max_us(&self) -> [f64; 3] {
+        [
+            self.quantile_us(0.5),
+            self.quantile_us(0.99),
+            self.max_ns as f64 / 1000.0,
+        ]
+    }
+
     /// Empties it.
     pub fn clear(&mut self) {
         self.bins.iter_mut().for_each(|b| *b = 0);
@@ -237,12 +246,8 @@ impl Timing {
     /// One line for the end-of-run summary.
     pub fn summary(&self) -> String {
         let q = |h: &Histogram| {
-            format!(
-                "p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
-                h.quantile_us(0.5),
-                h.quantile_us(0.99),
-                h.max_ns() as f64 / 1000.0
-            )
+            let [p50, p99, max] = h.p50_p99_max_us();
+            format!("p50 {p50:.0} µs, p99 {p99:.0} µs, max {max:.0} µs")
         };
         format!(
             "timing: {} ticks; wake-up latency {}; compute {} (controller {}; inside the bus {}); {} overruns (longest {:.0} µs past the next deadline)",

@@ -408,8 +408,19 @@ fn set_gate(open: &(Mutex<bool>, Condvar), value: bool) {
     open.1.notify_all();
 }
 
-#[test]
-fn a_full_queue_drops_and_counts_records_never_silently() {
+/// A session of `header` on a gated stream whose writer is stalled: two records, a second
+/// apart, are pushed, so the writer closes the first chunk and blocks on the shut gate holding
+/// both; the queues are then empty. Returns the writer, the sink, the written bytes and the
+/// gate (open it with `set_gate(&open, true)`).
+fn stalled_writer(
+    header: &Header,
+    options: WriterOptions,
+) -> (
+    SessionWriter,
+    session::SessionSink,
+    SharedBuf,
+    Arc<(Mutex<bool>, Condvar)>,
+) {
     let buf = SharedBuf::default();
     let open = Arc::new((Mutex::new(true), Condvar::new()));
     let (tx, waiting) = mpsc::channel();
@@ -418,31 +429,35 @@ fn a_full_queue_drops_and_counts_records_never_silently() {
         open: open.clone(),
         waiting: tx,
     };
+    let (writer, mut sink) =
+        SessionWriter::create(header, Output::Stream(Box::new(gate)), options).unwrap();
+    set_gate(&open, false);
+    assert!(sink.push(knee_state(0, 0)));
+    assert!(sink.push(knee_state(1, 2_000_000_000)));
+    waiting
+        .recv_timeout(Duration::from_secs(30))
+        .expect("the writer never reached the gate");
+    (writer, sink, buf, open)
+}
+
+/// Joint 0's state at tick `seq`, logged at `t_ns`.
+fn knee_state(seq: u64, t_ns: u64) -> Record {
+    Record::JointState(JointState {
+        seq,
+        t_ns,
+        ..joint_state(seq, 0)
+    })
+}
+
+#[test]
+fn a_full_queue_drops_and_counts_records_never_silently() {
     let options = WriterOptions {
         queue_capacity: 4,
         ..WriterOptions::default()
     };
-    let (writer, mut sink) = SessionWriter::create(
-        &Header::new(&["knee"], "()"),
-        Output::Stream(Box::new(gate)),
-        options,
-    )
-    .unwrap();
-    set_gate(&open, false);
-    // The second record is a second later: the writer closes the first chunk and stalls on
-    // the shut gate, holding both records; the queue is then empty with room for four.
-    let state = |seq: u64, t_ns: u64| {
-        Record::JointState(JointState {
-            seq,
-            t_ns,
-            ..joint_state(seq, 0)
-        })
-    };
-    assert!(sink.push(state(0, 0)));
-    assert!(sink.push(state(1, 2_000_000_000)));
-    waiting
-        .recv_timeout(Duration::from_secs(30))
-        .expect("the writer never reached the gate");
+    // The queue is then empty with room for four.
+    let (writer, mut sink, buf, open) = stalled_writer(&Header::new(&["knee"], "()"), options);
+    let state = knee_state;
     let accepted: Vec<bool> = (2..12)
         .map(|seq| sink.push(state(seq, 2_000_000_000 + seq)))
         .collect();
@@ -996,14 +1011,6 @@ fn recover_rebuilds_a_cut_stream_into_a_complete_session_of_its_readable_part() 
 #[test]
 fn loop_events_become_their_messages_and_a_full_event_queue_counts_its_drops() {
     use ccp::session::{Event, Reason};
-    let buf = SharedBuf::default();
-    let open = Arc::new((Mutex::new(true), Condvar::new()));
-    let (tx, waiting) = mpsc::channel();
-    let gate = Gate {
-        inner: buf.clone(),
-        open: open.clone(),
-        waiting: tx,
-    };
     let mut h = Header::new(&["knee"], "()");
     for (topic, def) in [
         (schema::CCP_ROLLOUT_TOPIC, &schema::CCP_ROLLOUT),
@@ -1017,22 +1024,8 @@ fn loop_events_become_their_messages_and_a_full_event_queue_counts_its_drops() {
         event_capacity: 8,
         ..WriterOptions::default()
     };
-    let (writer, mut sink) =
-        SessionWriter::create(&h, Output::Stream(Box::new(gate)), options).unwrap();
-    set_gate(&open, false);
-    let state = |seq: u64, t_ns: u64| {
-        Record::JointState(JointState {
-            seq,
-            t_ns,
-            ..joint_state(seq, 0)
-        })
-    };
-    // As in the record test: the writer stalls on the shut gate with both records taken.
-    assert!(sink.push(state(0, 0)));
-    assert!(sink.push(state(1, 2_000_000_000)));
-    waiting
-        .recv_timeout(Duration::from_secs(30))
-        .expect("the writer never reached the gate");
+    let (writer, mut sink, buf, open) = stalled_writer(&h, options);
+    let state = knee_state;
     let t = 2_000_000_000;
     let step = |i: u16| Event::RolloutStep {
         joint: 0,

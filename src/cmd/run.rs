@@ -996,32 +996,15 @@ impl<W: World> Loop<W> {
 
     /// Logs one second of loop timing on `/rt/timing`.
     fn timing_record(&mut self, t_ns: u64, t: &crate::rt::Timing) {
-        let us = |ns: u64| ns as f64 / 1000.0;
         self.push_event(Event::Timing {
             t_ns,
             ticks: t.wake.count(),
-            wake_us: [
-                t.wake.quantile_us(0.5),
-                t.wake.quantile_us(0.99),
-                us(t.wake.max_ns()),
-            ],
-            compute_us: [
-                t.compute.quantile_us(0.5),
-                t.compute.quantile_us(0.99),
-                us(t.compute.max_ns()),
-            ],
-            control_us: [
-                t.control.quantile_us(0.5),
-                t.control.quantile_us(0.99),
-                us(t.control.max_ns()),
-            ],
-            bus_us: [
-                t.bus.quantile_us(0.5),
-                t.bus.quantile_us(0.99),
-                us(t.bus.max_ns()),
-            ],
+            wake_us: t.wake.p50_p99_max_us(),
+            compute_us: t.compute.p50_p99_max_us(),
+            control_us: t.control.p50_p99_max_us(),
+            bus_us: t.bus.p50_p99_max_us(),
             overruns: t.overruns,
-            longest_overrun_us: us(t.longest_overrun_ns),
+            longest_overrun_us: t.longest_overrun_ns as f64 / 1000.0,
         });
     }
 
