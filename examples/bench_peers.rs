@@ -1,6 +1,7 @@
 //! The `ccp` side of `make bench-peers` (scripts/bench_peers.py): fits one cycle of the shipped
 //! knee curve with N kernels (least squares and LWR), rolls the primitive out at 1 kHz and prints
-//! one JSON object with the timings, the reproduction error and the demonstration itself, so that
+//! one JSON object with the timings, the reproduction error (and the largest deviation of the
+//! forcing term from the sum of every kernel) and the demonstration itself, so that
 //! the peer libraries are timed on exactly the same samples in the same run.
 //!
 //! ```text
@@ -104,6 +105,26 @@ fn rmse_deg(d: &Dmp, t: &[f64], y: &[f64]) -> Result<f64> {
     Ok((sq / t.len() as f64).sqrt().to_degrees())
 }
 
+/// The largest |f − f_full| over 10 001 phases among the centres, where f_full sums every
+/// kernel with `f64::exp` (no skipping, no inlined exponential): what the fast forcing term
+/// gives up.
+fn forcing_max_abs_error(d: &Dmp) -> f64 {
+    let k = d.kernels();
+    let x_min = k.centres().iter().fold(1.0f64, |m, &c| m.min(c));
+    let full = |x: f64| {
+        let (mut a, mut s) = (0.0, 0.0);
+        for ((&c, &h), &w) in k.centres().iter().zip(k.widths()).zip(d.weights()) {
+            let psi = (-h * (x - c) * (x - c)).exp();
+            (a, s) = (a + w * psi, s + psi);
+        }
+        x * a / s
+    };
+    (0..=10_000)
+        .map(|i| x_min + (1.0 - x_min) * i as f64 / 10_000.0)
+        .map(|x| (d.forcing(x).0 - full(x)).abs())
+        .fold(0.0, f64::max)
+}
+
 /// Steps a fresh integrator `n` times, restarting at the end of each cycle.
 fn step_loop(it: &mut Integrator, n: usize, period_s: f64) {
     for _ in 0..n {
@@ -179,6 +200,8 @@ fn main() -> Result<()> {
         "step_s": step_s,
         "rmse_ls_deg": rmse_deg(&d, &t, &y)?,
         "rmse_lwr_deg": rmse_deg(&d_lwr, &t, &y)?,
+        "forcing_max_abs_error": forcing_max_abs_error(&d),
+        "forcing_max_abs_weight": d.weights().iter().fold(0.0f64, |m, w| m.max(w.abs())),
         "libm_exp_s": exp_s,
         "dependent_add_s": add_latency_s,
         "demo": {

@@ -26,36 +26,46 @@
 //!
 //! # Skipping negligible kernels in the forcing term
 //! [`Kernels::forcing`] evaluates only the kernels whose exponent e_i = h_i (x − c_i)² is within
-//! `SKIP_EXPONENT` = 40 of the smallest, e_min. A skipped kernel's activation is then below
-//! e^−40 ≈ 4.2·10⁻¹⁸ of the largest one's, so even N = 200 skipped kernels change ΣΨ and ΣwΨ
-//! by less than 10⁻¹⁵ relative to that largest term (times max |w_i| for ΣwΨ). Its slope term
-//! 2h_i |x − c_i| Ψ_i = 2√(h_i e_i) Ψ_i is negligible for the same reason: √e·e^−e falls
-//! for e > ½, so with e_i ≥ 40 it is below 2√(40 h_i)·e^−40 ≈ 5.3·10⁻¹⁷ √h_i of the largest
-//! activation, about 6·10⁻¹⁷ of the steepest slope √(2h_i/e) a kernel of that width and peak has
+//! `SKIP_EXPONENT` = 30 of the smallest, e_min. A skipped kernel's activation is then below
+//! e^−30 ≈ 9.4·10⁻¹⁴ of the largest one's, so even N = 200 skipped kernels change ΣΨ and ΣwΨ
+//! by less than 2·10⁻¹¹ relative to that largest term (times max |w_i| for ΣwΨ). That is far
+//! below anything the primitive drives: the knee reference is about 1 rad and the reproduction
+//! error of the fit 1.6·10⁻⁴ rad (docs/performance.md). Its slope
+//! term 2h_i |x − c_i| Ψ_i = 2√(h_i e_i) Ψ_i is negligible for the same reason: √e·e^−e falls
+//! for e > ½, so with e_i ≥ 30 it is below 2√(30 h_i)·e^−30 ≈ 1.0·10⁻¹² √h_i of the largest
+//! activation, about 10⁻¹² of the steepest slope √(2h_i/e) a kernel of that width and peak has
 //! (this is for e_min ≲ 1, a phase among the centres; far outside them the slopes of all
 //! kernels grow alike, as √e_min).
-//! For the paper's N = 25 (neighbours at e ≈ 0.58 k² for k kernels apart) about 8 kernels each
-//! side of the nearest are kept, so the ends of the cycle evaluate 9 kernels instead of 25.
+//! For the paper's N = 25 (neighbours at e ≈ 0.58 k² for k kernels apart) about 7 kernels each
+//! side of the nearest are kept, so the ends of the cycle evaluate 8 kernels instead of 25.
+//! (Until the `dmp-speed` branch the bound was e^−40, 8 kernels each side; e^−30 keeps 16
+//! kernels, one group of four fewer, at N = 25.)
 //!
 //! # Finding the kept kernels without computing every exponent
 //! e_min needs all N exponents, so [`Kernels::forcing`] first looks the phase up in precomputed
-//! *windows*: kernel i's window is where e_i ≤ `WINDOW_EXPONENT` = 42, i.e.
-//! |x − c_i| ≤ √(42/h_i); the 2N window ends, sorted, cut the phase axis into intervals, and
-//! each interval stores the index range of the kernels whose window covers it (a binary search
-//! finds the interval). Only that range is evaluated, keeping the kernels with e_i ≤ 42. When
+//! *windows*: kernel i's window is where e_i ≤ `WINDOW_EXPONENT` = 32, i.e.
+//! |x − c_i| ≤ √(32/h_i); the 2N window ends, sorted, cut the phase axis into intervals, and
+//! each interval stores the index range of the kernels whose window covers it (a uniform grid
+//! over the window ends finds the interval in one step and a short walk, not a binary search).
+//! Only that range is evaluated, keeping the kernels with e_i ≤ 32. When
 //! their activations sum to s ≥ e^−2 (every phase among the centres, where e_min ≲ 1), each
-//! skipped kernel has Ψ_j < e^−42 ≤ e^−40 s, the same bound as above, now relative to the sum
+//! skipped kernel has Ψ_j < e^−32 ≤ e^−30 s, the same bound as above, now relative to the sum
 //! (s ≥ the largest activation, and the error of the normalised mixture ΣwΨ/ΣΨ is
 //! Σ_skipped Ψ_j |w_j − φ| / s, so this is the quantity that matters): f changes by at most
-//! x · N e^−40 · 2 max|w_i| and the slope term by 2√(42 h_j) e^−40 of s. Where e_min ≤ 2 the
-//! kept set is that of the rule relative to e_min plus the kernels with e_min + 40 < e_i ≤ 42,
+//! x · N e^−30 · 2 max|w_i| and the slope term by 2√(32 h_j) e^−30 of s. Where e_min ≤ 2 the
+//! kept set is that of the rule relative to e_min plus the kernels with e_min + 30 < e_i ≤ 32,
 //! so it only adds terms. Otherwise (a phase far from every centre: s < e^−2) the rule relative
 //! to e_min is used, computing every exponent.
 //!
-//! In the windowed path the activations come from an inlined e^−e (Taylor polynomial after
-//! reduction by ln 2, within 4 ulp of `f64::exp`, tested) instead of a call into libm, and the
-//! kernels are summed in four interleaved partial sums, so that the compiler evaluates several
-//! kernels at once; that changes the result only by rounding. The unit test
+//! # Evaluating the kept kernels
+//! The index range is widened with its neighbours to a multiple of four kernels (those beyond
+//! the window exponent add exactly 0), and the kernels go through four at a time with one
+//! partial sum per lane. The activations come from an inlined e^−e (a 64-entry table of
+//! 2^−j/64 and a degree-5 polynomial, as glibc's `exp`; within 4 ulp of `f64::exp`, tested)
+//! instead of a call into libm. On a CPU with AVX2 the same operations run four lanes to a
+//! register (selected at run time, bit-identical to the SSE2 code, tested); that is the one
+//! `unsafe` of this module, measured in docs/performance.md. All of this changes the
+//! result only by rounding. The unit test
 //! `windowed_forcing_is_within_the_documented_bound_of_the_full_sum` checks the bound above
 //! against the exact full sum (every kernel, `f64::exp`) for N = 10, 25, 50, 200 and an unsorted
 //! set. `Kernels::features_truncated` (the online fit's features) keeps the same kernels.
@@ -70,9 +80,9 @@ pub const PAPER_SIGMA: f64 = 0.0386;
 const TINY_SUM: f64 = 1e-200;
 
 /// A kernel whose exponent exceeds the smallest by more than this is skipped by
-/// [`Kernels::forcing`]: its activation relative to the nearest kernel's is below e^−40 ≈ 4e-18
+/// [`Kernels::forcing`]: its activation relative to the nearest kernel's is below e^−30 ≈ 9e-14
 /// (see the module doc for the bound on the sums and slopes).
-const SKIP_EXPONENT: f64 = 40.0;
+const SKIP_EXPONENT: f64 = 30.0;
 
 /// Each kernel's phase window is where its exponent h_i (x − c_i)² is at most this. Where the
 /// kept activations sum to at least [`MIN_WINDOW_SUM`] = e^−(`WINDOW_EXPONENT` − `SKIP_EXPONENT`),
@@ -104,7 +114,17 @@ pub struct Kernels {
 struct Windows {
     breaks: Vec<f64>,
     spans: Vec<(usize, usize)>,
+    /// A uniform grid over the breaks, so that [`Windows::span`] need not search them: grid
+    /// cell k starts at `origin` + k/`cells_per_unit`, and `below[k]` counts the breaks below
+    /// the start of cell k − 1 (one cell back, so that the rounding of x to its cell cannot
+    /// overcount).
+    origin: f64,
+    cells_per_unit: f64,
+    below: Vec<usize>,
 }
+
+/// Grid cells per break in [`Windows`]: enough that a cell holds about one break.
+const CELLS_PER_BREAK: usize = 4;
 
 impl Windows {
     fn new(centres: &[f64], widths: &[f64]) -> Self {
@@ -136,12 +156,46 @@ impl Windows {
                 }
             })
             .collect();
-        Self { breaks, spans }
+        let (origin, last) = (breaks[0], breaks[breaks.len() - 1]);
+        let cells = CELLS_PER_BREAK * breaks.len();
+        let mut cells_per_unit = cells as f64 / (last - origin);
+        if !cells_per_unit.is_finite() {
+            // One break, or a range too wide for f64: a single cell, searched from the start.
+            cells_per_unit = 0.0;
+        }
+        let below = (0..cells)
+            .map(|k| {
+                let start = origin + k.saturating_sub(1) as f64 / cells_per_unit;
+                if k == 0 {
+                    0
+                } else {
+                    breaks.partition_point(|&b| b < start)
+                }
+            })
+            .collect();
+        Self {
+            breaks,
+            spans,
+            origin,
+            cells_per_unit,
+            below,
+        }
     }
 
     /// The index range of the kernels that can have h_i (x − c_i)² ≤ `WINDOW_EXPONENT`.
     fn span(&self, x: f64) -> (usize, usize) {
-        self.spans[self.breaks.partition_point(|&b| b < x)]
+        self.spans[self.breaks_below(x)]
+    }
+
+    /// The number of breaks below x (0 for a NaN), from the grid and a short walk.
+    fn breaks_below(&self, x: f64) -> usize {
+        // `as` saturates: a phase below the origin (or NaN) is cell 0.
+        let cell = (((x - self.origin) * self.cells_per_unit) as usize).min(self.below.len() - 1);
+        let mut k = self.below[cell];
+        while self.breaks.get(k).is_some_and(|&b| b < x) {
+            k += 1;
+        }
+        k
     }
 }
 
@@ -287,8 +341,23 @@ impl Kernels {
     /// The forcing term f(x), eq (3), and its derivative df/dx, for weights `w`.
     pub fn forcing(&self, w: &[f64], x: f64) -> (f64, f64) {
         let (lo, hi) = self.windows.span(x);
-        if let Some(w) = w.get(lo..hi) {
-            let (a, s, da, ds) = window_sums(&self.centres[lo..hi], &self.widths[lo..hi], w, x);
+        // Widened to a multiple of LANES with the neighbouring kernels (beyond the window
+        // exponent they add exactly 0), so that no group needs padding; a set of fewer kernels
+        // is taken whole.
+        let n = self.centres.len();
+        let len = (hi - lo).div_ceil(LANES) * LANES;
+        let range = if len <= n {
+            let lo = lo.min(n - len);
+            lo..lo + len
+        } else {
+            0..n
+        };
+        if let (Some(c), Some(h), Some(w)) = (
+            self.centres.get(range.clone()),
+            self.widths.get(range.clone()),
+            w.get(range),
+        ) {
+            let (a, s, da, ds) = window_sums(c, h, w, x);
             if s >= MIN_WINDOW_SUM {
                 let inv = 1.0 / s;
                 let phi = a * inv;
@@ -346,93 +415,233 @@ impl Kernels {
 const LANES: usize = 4;
 
 /// Σ wΨ, ΣΨ and their derivatives in x over the kernels of one window whose exponent is at most
-/// `WINDOW_EXPONENT`, with [`exp_neg`] for the activations. The kernels go through in groups of
-/// [`LANES`] with one partial sum per lane, added at the end: without that order of summation
-/// the compiler must add one kernel after the other and cannot evaluate several at once.
+/// `WINDOW_EXPONENT`, with [`exp_neg`] for the activations; the window's length is a multiple
+/// of [`LANES`]. The kernels go through in groups of [`LANES`] with one partial sum per lane,
+/// added at the end: without that order of summation the compiler must add one kernel after
+/// the other and cannot evaluate several at once.
 fn window_sums(centres: &[f64], widths: &[f64], w: &[f64], x: f64) -> (f64, f64, f64, f64) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, the only requirement of `avx2::window_sums`.
+        return unsafe { avx2::window_sums(centres, widths, w, x) };
+    }
+    window_sums_portable(centres, widths, w, x)
+}
+
+/// [`window_sums_portable`] written out in AVX2 intrinsics: the same operations in the same
+/// order, four kernels to a register, so the same bits (tested), and no FMA, which would round
+/// differently. Selected at run time because the baseline x86-64 target has only SSE2, whose
+/// two lanes and two-operand instructions make the step twice as slow (docs/performance.md);
+/// the compiler does not vectorise the portable code for AVX2 by itself (it splits the
+/// exponential into scalar lanes around the table lookup).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{totals, EXP2_NEG, LANES, TABLE_BITS, WINDOW_EXPONENT};
+    use std::arch::x86_64::*;
+
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn window_sums(
+        centres: &[f64],
+        widths: &[f64],
+        w: &[f64],
+        x: f64,
+    ) -> (f64, f64, f64, f64) {
+        let n = centres.len().min(widths.len()).min(w.len()) / LANES * LANES;
+        let (xv, window) = (_mm256_set1_pd(x), _mm256_set1_pd(WINDOW_EXPONENT));
+        let mut acc = [_mm256_setzero_pd(); 4];
+        for i in (0..n).step_by(LANES) {
+            // In bounds: i + LANES ≤ n ≤ the length of each slice.
+            let c = _mm256_loadu_pd(centres.as_ptr().add(i));
+            let h = _mm256_loadu_pd(widths.as_ptr().add(i));
+            let wi = _mm256_loadu_pd(w.as_ptr().add(i));
+            let d = _mm256_sub_pd(xv, c);
+            let hd = _mm256_mul_pd(h, d);
+            let e = _mm256_mul_pd(hd, d);
+            // min_pd returns its second operand for a NaN, as f64::min does.
+            let psi = exp_neg(_mm256_min_pd(e, window));
+            let psi = _mm256_and_pd(psi, _mm256_cmp_pd::<_CMP_LE_OQ>(e, window));
+            let half_slope = _mm256_mul_pd(hd, psi);
+            acc[0] = _mm256_add_pd(acc[0], _mm256_mul_pd(wi, psi));
+            acc[1] = _mm256_add_pd(acc[1], psi);
+            acc[2] = _mm256_add_pd(acc[2], _mm256_mul_pd(wi, half_slope));
+            acc[3] = _mm256_add_pd(acc[3], half_slope);
+        }
+        let mut lanes = [[0.0; LANES]; 4];
+        for (out, v) in lanes.iter_mut().zip(acc) {
+            _mm256_storeu_pd(out.as_mut_ptr(), v);
+        }
+        totals(lanes, centres, widths, w, x)
+    }
+
+    /// [`super::exp_neg`] on four lanes.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn exp_neg(e: __m256d) -> __m256d {
+        use super::exp_consts::*;
+        let splat = _mm256_set1_pd;
+        let t = _mm256_add_pd(_mm256_mul_pd(e, splat(SCALE)), splat(ROUND));
+        let n = _mm256_sub_pd(t, splat(ROUND));
+        let r = _mm256_add_pd(
+            _mm256_sub_pd(_mm256_mul_pd(n, splat(STEP_HI)), e),
+            _mm256_mul_pd(n, splat(STEP_LO)),
+        );
+        let r2 = _mm256_mul_pd(r, r);
+        let low = _mm256_add_pd(splat(0.5), _mm256_mul_pd(r, splat(1.0 / 6.0)));
+        let high = _mm256_add_pd(splat(1.0 / 24.0), _mm256_mul_pd(r, splat(1.0 / 120.0)));
+        let q = _mm256_add_pd(
+            _mm256_add_pd(r, _mm256_mul_pd(r2, low)),
+            _mm256_mul_pd(_mm256_mul_pd(r2, r2), high),
+        );
+        let bits = _mm256_sub_epi64(_mm256_castpd_si256(t), _mm256_set1_epi64x(ROUND_BITS));
+        let index = _mm256_and_si256(bits, _mm256_set1_epi64x((1 << TABLE_BITS) - 1));
+        // In bounds: every index is below 2^TABLE_BITS, the table's length.
+        let scale = _mm256_i64gather_pd::<8>(EXP2_NEG.as_ptr(), index);
+        let m = _mm256_srli_epi64::<{ TABLE_BITS as i32 }>(bits);
+        let p = _mm256_add_pd(scale, _mm256_mul_pd(scale, q));
+        _mm256_castsi256_pd(_mm256_sub_epi64(
+            _mm256_castpd_si256(p),
+            _mm256_slli_epi64::<52>(m),
+        ))
+    }
+}
+
+/// [`window_sums`] for any x86-64 (SSE2) or other target.
+#[inline(always)]
+fn window_sums_portable(
+    centres: &[f64],
+    widths: &[f64],
+    w: &[f64],
+    x: f64,
+) -> (f64, f64, f64, f64) {
     let mut acc = [[0.0; LANES]; 4];
-    let (cs, hs, ws) = (
-        centres.chunks_exact(LANES),
-        widths.chunks_exact(LANES),
-        w.chunks_exact(LANES),
-    );
-    let (c_rest, h_rest, w_rest) = (cs.remainder(), hs.remainder(), ws.remainder());
-    for ((c, h), wi) in cs.zip(hs).zip(ws) {
+    let groups = centres
+        .chunks_exact(LANES)
+        .zip(widths.chunks_exact(LANES))
+        .zip(w.chunks_exact(LANES));
+    for ((c, h), wi) in groups {
         let lane = |v: &[f64]| -> [f64; LANES] { v.try_into().unwrap_or([0.0; LANES]) };
         add_lanes(&mut acc, x, lane(c), lane(h), lane(wi));
     }
-    if !c_rest.is_empty() {
-        // Padding kernels 10 below x with h = 1: exponent 100, beyond the window, so Ψ = 0.
-        let (mut c, mut h, mut wi) = ([x - 10.0; LANES], [1.0; LANES], [0.0; LANES]);
-        c[..c_rest.len()].copy_from_slice(c_rest);
-        h[..h_rest.len()].copy_from_slice(h_rest);
-        wi[..w_rest.len()].copy_from_slice(w_rest);
-        add_lanes(&mut acc, x, c, h, wi);
-    }
-    let total = |v: [f64; LANES]| (v[0] + v[2]) + (v[1] + v[3]);
-    (total(acc[0]), total(acc[1]), total(acc[2]), total(acc[3]))
+    totals(acc, centres, widths, w, x)
 }
 
-/// Adds [`LANES`] kernels' wΨ, Ψ, w dΨ/dx and dΨ/dx to the lanes of `acc`.
+/// The sums of [`window_sums`] from the lanes of `acc`, plus the kernels after the last whole
+/// group of [`LANES`] (a set of fewer kernels than a window), one at a time.
 #[inline(always)]
-fn add_lanes(
-    acc: &mut [[f64; LANES]; 4],
+fn totals(
+    acc: [[f64; LANES]; 4],
+    centres: &[f64],
+    widths: &[f64],
+    w: &[f64],
     x: f64,
-    c: [f64; LANES],
-    h: [f64; LANES],
-    w: [f64; LANES],
+) -> (f64, f64, f64, f64) {
+    let n = centres.len().min(widths.len()).min(w.len());
+    let mut tail = [[0.0; LANES]; 4];
+    for i in n / LANES * LANES..n {
+        let mut one = [[0.0; 1]; 4];
+        add_lanes::<1>(&mut one, x, [centres[i]], [widths[i]], [w[i]]);
+        for (t, o) in tail.iter_mut().zip(one) {
+            t[0] += o[0];
+        }
+    }
+    let total = |v: [f64; LANES], t: [f64; LANES]| (v[0] + v[2]) + (v[1] + v[3]) + t[0];
+    let slope = |v, t| -2.0 * total(v, t);
+    (
+        total(acc[0], tail[0]),
+        total(acc[1], tail[1]),
+        slope(acc[2], tail[2]),
+        slope(acc[3], tail[3]),
+    )
+}
+
+/// Adds L kernels' wΨ, Ψ, w dΨ/dx and dΨ/dx to the lanes of `acc`.
+#[inline(always)]
+fn add_lanes<const L: usize>(
+    acc: &mut [[f64; L]; 4],
+    x: f64,
+    c: [f64; L],
+    h: [f64; L],
+    w: [f64; L],
 ) {
-    for j in 0..LANES {
+    for j in 0..L {
         let d = x - c[j];
-        let e = h[j] * d * d;
+        let hd = h[j] * d;
+        let e = hd * d;
         let psi = exp_neg(e.min(WINDOW_EXPONENT));
         let psi = if e <= WINDOW_EXPONENT { psi } else { 0.0 };
-        let dpsi = -2.0 * h[j] * d * psi;
+        // −dΨ/dx / 2; the factor −2 (exact) is applied to the sums.
+        let half_slope = hd * psi;
         acc[0][j] += w[j] * psi;
         acc[1][j] += psi;
-        acc[2][j] += w[j] * dpsi;
-        acc[3][j] += dpsi;
+        acc[2][j] += w[j] * half_slope;
+        acc[3][j] += half_slope;
     }
 }
 
-/// 1/k! for k = 0…12: the Taylor polynomial of e^r, whose remainder on |r| ≤ ln 2/2 is below
-/// (ln 2/2)¹³/13! ≈ 1.7·10⁻¹⁶ (relative to e^r ≥ 2^−½: 2.4·10⁻¹⁶).
-const EXP_TAYLOR: [f64; 13] = [
-    1.0,
-    1.0,
-    1.0 / 2.0,
-    1.0 / 6.0,
-    1.0 / 24.0,
-    1.0 / 120.0,
-    1.0 / 720.0,
-    1.0 / 5040.0,
-    1.0 / 40320.0,
-    1.0 / 362880.0,
-    1.0 / 3628800.0,
-    1.0 / 39916800.0,
-    1.0 / 479001600.0,
+/// log2 of the number of entries of [`EXP2_NEG`].
+const TABLE_BITS: u32 = 6;
+
+/// 2^(−j/64) for j = 0…63, correctly rounded (from 50-digit decimal arithmetic; tested against
+/// `f64::exp2`).
+#[rustfmt::skip]
+#[allow(clippy::approx_constant)] // 2^−32/64 is 1/√2: the table spells it out like the rest.
+static EXP2_NEG: [f64; 1 << TABLE_BITS] = [
+    1.0, 0.9892280131939755, 0.9785720620877001, 0.9680308967461472,
+    0.9576032806985737, 0.9472879907934828, 0.93708381705515, 0.9269895625416927,
+    0.9170040432046712, 0.9071260877501994, 0.8973545375015536, 0.8876882462632606,
+    0.8781260801866497, 0.8686669176368531, 0.859309649061239, 0.8500531768592617,
+    0.8408964152537145, 0.8318382901633682, 0.8228777390769825, 0.8140137109286739,
+    0.8052451659746271, 0.7965710756711335, 0.7879904225539432, 0.7795022001189185,
+    0.7711054127039704, 0.7627990753722692, 0.7545822137967114, 0.7464538641456324,
+    0.7384130729697497, 0.7304588970903235, 0.7225904034885233, 0.714806669195985,
+    0.7071067811865476, 0.6994898362691556, 0.691954940981916, 0.6845012114872953,
+    0.6771277734684463, 0.6698337620266515, 0.6626183215798707, 0.6554806057623822,
+    0.6484197773255048, 0.6414350080393891, 0.6345254785958666, 0.6276903785123455,
+    0.620928906036742, 0.614240268053435, 0.6076236799902345, 0.6010783657263515,
+    0.5946035575013605, 0.5881984958251406, 0.5818624293887887, 0.5755946149764913,
+    0.5693943173783458, 0.5632608093041209, 0.5571933712979462, 0.5511912916539204,
+    0.5452538663326288, 0.5393803988785599, 0.5335702003384118, 0.5278225891802786,
+    0.5221368912137069, 0.5165124395106142, 0.5109485743270583, 0.5054446430258502,
 ];
 
-/// e^−e for 0 ≤ e ≤ 700, without a call into libm: −e = n ln 2 + r with n an integer and
-/// |r| ≤ ln 2/2, e^r from its Taylor polynomial and the factor 2ⁿ added to the exponent bits.
+/// The constants of [`exp_neg`].
+mod exp_consts {
+    use super::TABLE_BITS;
+    /// Adding 1.5·2⁵² rounds to an integer, which then sits in the low bits of the sum.
+    pub const ROUND: f64 = 6_755_399_441_055_744.0;
+    /// The bits of [`ROUND`], as the AVX2 code subtracts them.
+    #[cfg(target_arch = "x86_64")]
+    pub const ROUND_BITS: i64 = 0x4338_0000_0000_0000;
+    /// 64/ln 2.
+    pub const SCALE: f64 = (1 << TABLE_BITS) as f64 * std::f64::consts::LOG2_E;
+    /// ln 2/64 split so that n·STEP_HI is exact for n < 2²⁰ (fdlibm's ln 2, divided by 64).
+    pub const STEP_HI: f64 = 0.693_147_180_369_123_8 / (1 << TABLE_BITS) as f64;
+    /// The rest of ln 2/64.
+    pub const STEP_LO: f64 = 1.908_214_929_270_587_7e-10 / (1 << TABLE_BITS) as f64;
+}
+
+/// e^−e for 0 ≤ e ≤ 700, without a call into libm (the table-driven reduction of Tang, ACM
+/// TOMS 15(2), 1989, as in glibc's `exp`): −e = −n ln 2/64 + r with n an integer and
+/// |r| ≤ ln 2/128, so e^−e = 2^−⌊n/64⌋ · 2^−(n mod 64)/64 · e^r, the middle factor from
+/// [`EXP2_NEG`], e^r − 1 from its degree-5 Taylor polynomial (remainder below
+/// (ln 2/128)⁶/6! ≈ 3.5·10⁻¹⁷) and the power of two subtracted from the exponent bits.
 /// Relative error within a few units in the last place of `f64::exp` (tested below); all plain
-/// arithmetic, so it inlines into the kernel loop.
+/// arithmetic and one table load, so it inlines into the kernel loop.
 #[inline(always)]
 fn exp_neg(e: f64) -> f64 {
-    // Adding 1.5·2⁵² rounds to an integer, which then sits in the low bits of the sum.
-    const ROUND: f64 = 6_755_399_441_055_744.0;
-    // ln 2 split so that n·LN2_HI is exact for |n| < 2²⁰ (fdlibm's constants).
-    const LN2_HI: f64 = 0.693_147_180_369_123_8;
-    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
-    let t = -e * std::f64::consts::LOG2_E + ROUND;
+    use exp_consts::*;
+    let t = e * SCALE + ROUND;
     let n = t - ROUND;
-    let r = (-e - n * LN2_HI) - n * LN2_LO;
-    let p = EXP_TAYLOR[..12]
-        .iter()
-        .rev()
-        .fold(EXP_TAYLOR[12], |p, &k| p * r + k);
-    let n_bits = t.to_bits().wrapping_sub(ROUND.to_bits());
-    f64::from_bits(p.to_bits().wrapping_add(n_bits << 52))
+    let r = (n * STEP_HI - e) + n * STEP_LO;
+    // e^r − 1 = r + r²/2 + r³/6 + r⁴/24 + r⁵/120, by Estrin's scheme (short dependency chains).
+    let r2 = r * r;
+    let q = r + r2 * (0.5 + r * (1.0 / 6.0)) + (r2 * r2) * (1.0 / 24.0 + r * (1.0 / 120.0));
+    let bits = t.to_bits().wrapping_sub(ROUND.to_bits());
+    let scale = EXP2_NEG[(bits & ((1 << TABLE_BITS) - 1)) as usize];
+    let m = bits >> TABLE_BITS;
+    f64::from_bits((scale + scale * q).to_bits().wrapping_sub(m << 52))
 }
 
 #[cfg(test)]
@@ -505,13 +714,18 @@ mod tests {
             }
             let full = (x * a / s, a / s + x * (da * s - a * ds) / (s * s));
             let (f, d) = k.forcing(&w, x);
+            // Rounding, plus the skipped kernels' share of the module doc's bound.
+            let trunc = 25.0 * (-SKIP_EXPONENT).exp() * 2.0 * 100.0;
+            let slope = 2.0 * (WINDOW_EXPONENT * k.widths()[24]).sqrt() * trunc;
             assert!(
-                (f - full.0).abs() <= 1e-13 * full.0.abs().max(1.0),
-                "x = {x}"
+                (f - full.0).abs() <= 1e-13 * full.0.abs().max(1.0) + x * trunc,
+                "x = {x}: {f} vs {}",
+                full.0
             );
             assert!(
-                (d - full.1).abs() <= 1e-12 * full.1.abs().max(1.0),
-                "x = {x}"
+                (d - full.1).abs() <= 1e-12 * full.1.abs().max(1.0) + trunc + x * slope,
+                "x = {x}: {d} vs {}",
+                full.1
             );
             let mut phi = vec![0.0; 25];
             k.features_truncated(x, &mut phi);
@@ -545,6 +759,58 @@ mod tests {
     }
 
     #[test]
+    fn the_exponential_table_is_within_an_ulp_of_exp2() {
+        for (j, &t) in EXP2_NEG.iter().enumerate() {
+            let exact = (-(j as f64) / EXP2_NEG.len() as f64).exp2();
+            assert!(
+                (t - exact).abs() <= exact * f64::EPSILON,
+                "j = {j}: {t} vs {exact}"
+            );
+        }
+    }
+
+    /// The AVX2 path must give the bits of the portable one, or results would depend on the CPU.
+    #[test]
+    fn the_avx2_sums_are_bit_identical_to_the_portable_ones() {
+        if !cfg!(target_arch = "x86_64") || !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        for n in [1, 2, 5, 10, 25, 50] {
+            let k = Kernels::paper(n, 2.0).unwrap();
+            let w: Vec<f64> = (0..n).map(|i| 100.0 * (i as f64 * 0.9).sin()).collect();
+            for i in 0..=3000 {
+                let x = -0.05 + 1.1 * i as f64 / 3000.0;
+                let (c, h) = (k.centres(), k.widths());
+                let fast = window_sums(c, h, &w, x);
+                let portable = window_sums_portable(c, h, &w, x);
+                let bits = |v: (f64, f64, f64, f64)| {
+                    [v.0.to_bits(), v.1.to_bits(), v.2.to_bits(), v.3.to_bits()]
+                };
+                assert_eq!(bits(fast), bits(portable), "N = {n}, x = {x}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_grid_finds_the_same_window_as_a_search_of_the_breaks() {
+        let sets = [
+            Kernels::paper(1, 2.0).unwrap(),
+            Kernels::paper(25, 2.0).unwrap(),
+            Kernels::paper(50, 2.0).unwrap(),
+            Kernels::from_parts(vec![0.5, 0.9, 0.2, 0.6], vec![3e3, 50.0, 1e4, 1e5]).unwrap(),
+            Kernels::from_parts(vec![-1e300, 1e300], vec![1.0, 1.0]).unwrap(),
+        ];
+        for k in &sets {
+            let b = &k.windows.breaks;
+            let xs = (0..=20_000).map(|i| -0.2 + 1.4 * i as f64 / 20_000.0);
+            for x in xs.chain(b.iter().copied()).chain([f64::NAN, -1e308, 1e308]) {
+                let searched = b.partition_point(|&v| v < x);
+                assert_eq!(k.windows.breaks_below(x), searched, "x = {x}");
+            }
+        }
+    }
+
+    #[test]
     fn every_kernel_outside_the_window_span_is_beyond_the_window_exponent() {
         let sets = [
             Kernels::paper(10, 2.0).unwrap(),
@@ -569,7 +835,7 @@ mod tests {
     }
 
     /// The bound of the module doc, against the exact full sum: skipped kernels change f by at
-    /// most x · N e^−40 · 2 max|w| and df/dx by the slope bound, to which the rounding of ~N
+    /// most x · N e^−30 · 2 max|w| and df/dx by the slope bound, to which the rounding of ~N
     /// terms (the inlined exponential's and the sums') is added.
     #[test]
     fn windowed_forcing_is_within_the_documented_bound_of_the_full_sum() {
