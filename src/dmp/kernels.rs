@@ -340,6 +340,23 @@ impl Kernels {
 
     /// The forcing term f(x), eq (3), and its derivative df/dx, for weights `w`.
     pub fn forcing(&self, w: &[f64], x: f64) -> (f64, f64) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, the only requirement of `avx2::forcing`.
+            return unsafe { avx2::forcing(self, w, x) };
+        }
+        self.forcing_with(w, x, window_sums_portable)
+    }
+
+    /// [`Kernels::forcing`] with `sums` for [`window_sums_portable`] (or its AVX2 twin): inlined
+    /// into each, so that the AVX2 build of the whole step is one function.
+    #[inline(always)]
+    fn forcing_with(
+        &self,
+        w: &[f64],
+        x: f64,
+        sums: impl Fn(&[f64], &[f64], &[f64], f64) -> (f64, f64, f64, f64),
+    ) -> (f64, f64) {
         let (lo, hi) = self.windows.span(x);
         // Widened to a multiple of LANES with the neighbouring kernels (beyond the window
         // exponent they add exactly 0), so that no group needs padding; a set of fewer kernels
@@ -357,7 +374,7 @@ impl Kernels {
             self.widths.get(range.clone()),
             w.get(range),
         ) {
-            let (a, s, da, ds) = window_sums(c, h, w, x);
+            let (a, s, da, ds) = sums(c, h, w, x);
             if s >= MIN_WINDOW_SUM {
                 let inv = 1.0 / s;
                 let phi = a * inv;
@@ -411,38 +428,39 @@ impl Kernels {
     }
 }
 
-/// Kernels evaluated side by side in [`window_sums`] (two SSE2 registers of f64).
+/// Kernels evaluated side by side in [`window_sums_portable`] (two SSE2 registers of f64, one
+/// AVX2 register).
 const LANES: usize = 4;
 
-/// Σ wΨ, ΣΨ and their derivatives in x over the kernels of one window whose exponent is at most
-/// `WINDOW_EXPONENT`, with [`exp_neg`] for the activations; the window's length is a multiple
-/// of [`LANES`]. The kernels go through in groups of [`LANES`] with one partial sum per lane,
-/// added at the end: without that order of summation the compiler must add one kernel after
-/// the other and cannot evaluate several at once.
-fn window_sums(centres: &[f64], widths: &[f64], w: &[f64], x: f64) -> (f64, f64, f64, f64) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, the only requirement of `avx2::window_sums`.
-        return unsafe { avx2::window_sums(centres, widths, w, x) };
-    }
-    window_sums_portable(centres, widths, w, x)
-}
-
-/// [`window_sums_portable`] written out in AVX2 intrinsics: the same operations in the same
-/// order, four kernels to a register, so the same bits (tested), and no FMA, which would round
-/// differently. Selected at run time because the baseline x86-64 target has only SSE2, whose
-/// two lanes and two-operand instructions make the step twice as slow (docs/performance.md);
-/// the compiler does not vectorise the portable code for AVX2 by itself (it splits the
-/// exponential into scalar lanes around the table lookup).
+/// The AVX2 build of [`Kernels::forcing`], with [`window_sums_portable`] written out in AVX2
+/// intrinsics: the same operations in the same order, four kernels to a register, so the same
+/// bits (tested), and no FMA, which would round differently. Selected at run time because the
+/// baseline x86-64 target has only SSE2, whose two lanes and two-operand instructions make the
+/// step about 1.5 times slower (docs/performance.md); the compiler does not vectorise the
+/// portable code for AVX2 by itself (it splits the exponential into scalar lanes around the
+/// table lookup).
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{totals, EXP2_NEG, LANES, TABLE_BITS, WINDOW_EXPONENT};
+    use super::{totals, Kernels, EXP2_NEG, LANES, TABLE_BITS, WINDOW_EXPONENT};
     use std::arch::x86_64::*;
 
+    /// [`Kernels::forcing`] compiled for AVX2, with [`window_sums`] inlined.
+    ///
     /// # Safety
     /// The CPU must support AVX2.
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn window_sums(
+    pub(super) unsafe fn forcing(k: &Kernels, w: &[f64], x: f64) -> (f64, f64) {
+        // SAFETY: the caller guarantees AVX2, and this function is compiled with it.
+        k.forcing_with(w, x, |c, h, w, x| unsafe { window_sums(c, h, w, x) })
+    }
+
+    /// [`super::window_sums_portable`] in AVX2 intrinsics. Not itself marked for AVX2 (an
+    /// `inline(always)` function cannot be), it is inlined into [`forcing`], which is.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[inline(always)]
+    unsafe fn window_sums(
         centres: &[f64],
         widths: &[f64],
         w: &[f64],
@@ -475,9 +493,8 @@ mod avx2 {
         totals(lanes, centres, widths, w, x)
     }
 
-    /// [`super::exp_neg`] on four lanes.
-    #[inline]
-    #[target_feature(enable = "avx2")]
+    /// [`super::exp_neg`] on four lanes (inlined into [`forcing`] like [`window_sums`]).
+    #[inline(always)]
     unsafe fn exp_neg(e: __m256d) -> __m256d {
         use super::exp_consts::*;
         let splat = _mm256_set1_pd;
@@ -507,7 +524,12 @@ mod avx2 {
     }
 }
 
-/// [`window_sums`] for any x86-64 (SSE2) or other target.
+/// Σ wΨ, ΣΨ and their derivatives in x over the kernels of one window whose exponent is at most
+/// `WINDOW_EXPONENT`, with [`exp_neg`] for the activations; the window's length is a multiple
+/// of [`LANES`] (or the whole set). The kernels go through in groups of [`LANES`] with one
+/// partial sum per lane, added at the end: without that order of summation the compiler must
+/// add one kernel after the other and cannot evaluate several at once. For any x86-64 (SSE2)
+/// or other target; `avx2::window_sums` is its twin.
 #[inline(always)]
 fn window_sums_portable(
     centres: &[f64],
@@ -527,7 +549,7 @@ fn window_sums_portable(
     totals(acc, centres, widths, w, x)
 }
 
-/// The sums of [`window_sums`] from the lanes of `acc`, plus the kernels after the last whole
+/// The sums of [`window_sums_portable`] from the lanes of `acc`, plus the kernels after the last whole
 /// group of [`LANES`] (a set of fewer kernels than a window), one at a time.
 #[inline(always)]
 fn totals(
@@ -771,7 +793,7 @@ mod tests {
 
     /// The AVX2 path must give the bits of the portable one, or results would depend on the CPU.
     #[test]
-    fn the_avx2_sums_are_bit_identical_to_the_portable_ones() {
+    fn the_avx2_forcing_is_bit_identical_to_the_portable_one() {
         if !cfg!(target_arch = "x86_64") || !std::arch::is_x86_feature_detected!("avx2") {
             return;
         }
@@ -780,13 +802,10 @@ mod tests {
             let w: Vec<f64> = (0..n).map(|i| 100.0 * (i as f64 * 0.9).sin()).collect();
             for i in 0..=3000 {
                 let x = -0.05 + 1.1 * i as f64 / 3000.0;
-                let (c, h) = (k.centres(), k.widths());
-                let fast = window_sums(c, h, &w, x);
-                let portable = window_sums_portable(c, h, &w, x);
-                let bits = |v: (f64, f64, f64, f64)| {
-                    [v.0.to_bits(), v.1.to_bits(), v.2.to_bits(), v.3.to_bits()]
-                };
-                assert_eq!(bits(fast), bits(portable), "N = {n}, x = {x}");
+                let (f, d) = k.forcing(&w, x);
+                let (f_portable, d_portable) = k.forcing_with(&w, x, window_sums_portable);
+                assert_eq!(f.to_bits(), f_portable.to_bits(), "N = {n}, x = {x}");
+                assert_eq!(d.to_bits(), d_portable.to_bits(), "N = {n}, x = {x}");
             }
         }
     }
