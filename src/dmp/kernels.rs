@@ -436,7 +436,7 @@ const LANES: usize = 4;
 /// intrinsics: the same operations in the same order, four kernels to a register, so the same
 /// bits (tested), and no FMA, which would round differently. Selected at run time because the
 /// baseline x86-64 target has only SSE2, whose two lanes and two-operand instructions make the
-/// step about 1.5 times slower (docs/performance.md); the compiler does not vectorise the
+/// step almost twice as slow (docs/performance.md); the compiler does not vectorise the
 /// portable code for AVX2 by itself (it splits the exponential into scalar lanes around the
 /// table lookup).
 #[cfg(target_arch = "x86_64")]
