@@ -408,19 +408,30 @@ fn set_gate(open: &(Mutex<bool>, Condvar), value: bool) {
     open.1.notify_all();
 }
 
+/// Opens the gate when told to, and at the latest when dropped: a failed assertion while the
+/// writer is stalled must fail the test, not leave it waiting at the gate for ever.
+struct GateKey(Arc<(Mutex<bool>, Condvar)>);
+
+impl GateKey {
+    fn open(&self) {
+        set_gate(&self.0, true);
+    }
+}
+
+impl Drop for GateKey {
+    fn drop(&mut self) {
+        self.open();
+    }
+}
+
 /// A session of `header` on a gated stream whose writer is stalled: two records, a second
 /// apart, are pushed, so the writer closes the first chunk and blocks on the shut gate holding
 /// both; the queues are then empty. Returns the writer, the sink, the written bytes and the
-/// gate (open it with `set_gate(&open, true)`).
+/// key of the gate (declare it after the writer, so that it is dropped first).
 fn stalled_writer(
     header: &Header,
     options: WriterOptions,
-) -> (
-    SessionWriter,
-    session::SessionSink,
-    SharedBuf,
-    Arc<(Mutex<bool>, Condvar)>,
-) {
+) -> (SessionWriter, session::SessionSink, SharedBuf, GateKey) {
     let buf = SharedBuf::default();
     let open = Arc::new((Mutex::new(true), Condvar::new()));
     let (tx, waiting) = mpsc::channel();
@@ -437,7 +448,7 @@ fn stalled_writer(
     waiting
         .recv_timeout(Duration::from_secs(30))
         .expect("the writer never reached the gate");
-    (writer, sink, buf, open)
+    (writer, sink, buf, GateKey(open))
 }
 
 /// Joint 0's state at tick `seq`, logged at `t_ns`.
@@ -466,7 +477,7 @@ fn a_full_queue_drops_and_counts_records_never_silently() {
         [true, true, true, true, false, false, false, false, false, false]
     );
     assert_eq!(sink.dropped(), 6);
-    set_gate(&open, true);
+    open.open();
     let stats = writer.finish().unwrap();
     assert_eq!(stats.dropped.get(RecordKind::JointState), 6);
     assert_eq!(stats.written["/joint/knee/state"], 6);
@@ -1088,8 +1099,7 @@ fn loop_events_become_their_messages_and_a_full_event_queue_counts_its_drops() {
         *a = sink.push_event(*e);
     }
     let allocated = allocations() - before;
-    // Open before asserting: a failed assertion must not leave the writer stuck at the gate.
-    set_gate(&open, true);
+    open.open();
     assert_eq!(allocated, 0, "allocations while pushing events");
     assert_eq!(
         accepted,
