@@ -43,6 +43,10 @@ pub struct ParamsFile {
     /// Where the learning data came from: session files and their SHA-256, if learned offline.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub sources: Vec<String>,
+    /// Per joint, the exploration distribution learning left off at, so that the next
+    /// `run --explore --params` / `run --learn --params` continues from it (learn::noise).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub exploration: BTreeMap<String, crate::learn::noise::ExplorationState>,
 }
 
 #[derive(Deserialize)]
@@ -81,6 +85,12 @@ impl ParamsFile {
         let f: ParamsFile = ron::from_str(text).map_err(syntax)?;
         for (joint, th) in &f.joints {
             th.validate().map_err(|e| format!("joint {joint}: {e}"))?;
+        }
+        for (joint, e) in &f.exploration {
+            if !f.joints.contains_key(joint) {
+                return Err(format!("exploration for joint {joint}, which has no Θ"));
+            }
+            e.validate().map_err(|m| format!("joint {joint}: {m}"))?;
         }
         Ok(f)
     }
@@ -137,6 +147,7 @@ mod tests {
             products: BTreeMap::new(),
             settings: None,
             sources: Vec::new(),
+            exploration: BTreeMap::new(),
         }
     }
 

@@ -1042,6 +1042,7 @@ fn loop_events_become_their_messages_and_a_full_event_queue_counts_its_drops() {
         joint: 0,
         step: i,
         eps: [f64::from(i), 0.0, 1.0, 0.0],
+        draw: [-f64::from(i), 0.0, 1.0, 0.0],
         cost: 10.0 * f64::from(i),
     };
     let end = Event::RolloutEnd {
@@ -1129,6 +1130,7 @@ fn loop_events_become_their_messages_and_a_full_event_queue_counts_its_drops() {
         serde_json::json!({"t_ns": t, "joint": "knee", "kind": "noisy", "index": 1,
             "theta": [2.0, 0.0, 1.0, 0.0], "total": 30.0, "surprise": 4.0, "weight": 0.5,
             "eps": [[0.0, 0.0, 1.0, 0.0], [1.0, 0.0, 1.0, 0.0], [2.0, 0.0, 1.0, 0.0]],
+            "draws": [[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 1.0, 0.0], [-2.0, 0.0, 1.0, 0.0]],
             "cost": [0.0, 10.0, 20.0]})
     );
     assert_eq!(

@@ -11,7 +11,8 @@
 
 use super::io::{read_artifact, read_input, Output};
 use crate::config::RunConfig;
-use crate::learn::pi2::{Algorithm, Rollout, N_THETA};
+use crate::learn::noise::Exploration;
+use crate::learn::pi2::{Algorithm, Rollout, Workspace, N_THETA};
 use crate::learn::schedule::{apply_update, LearnParams};
 use crate::model::sha256_hex;
 use crate::session::{self, Decoded, Summary};
@@ -59,6 +60,8 @@ pub struct Args {
 struct Logged {
     theta: [f64; N_THETA],
     rollout: Rollout,
+    /// The exploration as drawn, before clamping (ε where the session has no `draws`).
+    draws: Vec<[f64; N_THETA]>,
 }
 
 /// Runs the stage.
@@ -122,6 +125,7 @@ pub fn run(args: &Args) -> Result<()> {
         None => None,
     };
     let mut joints = BTreeMap::new();
+    let mut exploration = BTreeMap::new();
     for (joint, logged) in &noisy {
         let k = p.update.rollouts;
         if logged.len() < k {
@@ -143,8 +147,24 @@ pub fn run(args: &Args) -> Result<()> {
             }
         }
         let rollouts: Vec<Rollout> = batch.iter().map(|l| l.rollout.clone()).collect();
+        let draws: Vec<_> = batch.iter().map(|l| l.draws.clone()).collect();
         let next =
             apply_update(&theta, &rollouts, &p).map_err(|e| anyhow!("joint {joint}: {e}"))?;
+        // The exploration continues from the one the roll-outs were drawn from: the Θ file's,
+        // else the configuration's σ (as the online learner's first batch).
+        let mut noise = match given
+            .as_ref()
+            .and_then(|(n, f)| f.exploration.get(joint).map(|e| (n, e)))
+        {
+            Some((name, state)) => {
+                Exploration::resume(&p, state).map_err(|e| anyhow!("{name}: joint {joint}: {e}"))?
+            }
+            None => Exploration::new(&p),
+        };
+        noise
+            .adapt(&mut Workspace::default(), &theta, &rollouts, &draws, &p)
+            .map_err(|e| anyhow!("joint {joint}: {e}"))?;
+        exploration.insert(joint.clone(), noise.state());
         joints.insert(
             joint.clone(),
             crate::control::primitive::Theta {
@@ -170,6 +190,7 @@ pub fn run(args: &Args) -> Result<()> {
         products: BTreeMap::new(),
         settings: Some(p),
         sources,
+        exploration,
     }
     .with_products();
     output.commit(file.to_ron().as_bytes())
@@ -377,6 +398,7 @@ fn replay(args: &Args) -> Result<()> {
         products: BTreeMap::new(),
         settings: Some(p),
         sources,
+        exploration: BTreeMap::new(),
     }
     .with_products();
     output.commit(file.to_ron().as_bytes())
@@ -436,12 +458,24 @@ fn read_session(bytes: &[u8]) -> Result<(LearnParams, BTreeMap<String, Vec<Logge
                 eps.len()
             );
         }
+        let draws: Vec<[f64; N_THETA]> = match value.get("draws") {
+            Some(d) => serde_json::from_value(d.clone()).context("a roll-out's draws")?,
+            None => eps.clone(),
+        };
+        if draws.len() != eps.len() {
+            bail!(
+                "joint {joint}: a roll-out has {} draws but {} exploration steps",
+                draws.len(),
+                eps.len()
+            );
+        }
         // The comparable-roll-out factor the online learner applied (absent: 1).
         let weight = value.get("weight").and_then(|w| w.as_f64()).unwrap_or(1.0);
         let cost = cost.iter().map(|c| c * weight).collect();
         out.entry(joint).or_default().push(Logged {
             theta,
             rollout: Rollout { eps, cost },
+            draws,
         });
     }
     Ok((config.learning, out))

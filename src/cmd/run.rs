@@ -25,6 +25,7 @@ use crate::control::safety::{SafeReason, SafeState};
 use crate::control::tap::Tap;
 use crate::dmp::{self, Dmp, FitOptions, Kernels, Solver};
 use crate::gait::conditions::Speed;
+use crate::learn::noise::{Exploration, ExplorationState};
 use crate::learn::pi2::Algorithm;
 use crate::learn::schedule::{CostSample, CycleKind, LearnParams, Learner};
 use crate::model::ModelFile;
@@ -173,7 +174,7 @@ pub fn run(args: &Args) -> Result<()> {
     };
     let duration_ns = duration_ns(args, pilot.as_ref())?;
     let (models, model_ron) = models(args, &body, plan)?;
-    let (kinds, params_ron) = motion_kinds(args, &config, plan)?;
+    let (kinds, params_ron, explorations) = motion_kinds(args, &config, plan)?;
     // The learners' expected first period: the protocol's, else the primitive's.
     let period_s = match &pilot {
         Some(p) => p.protocol().cycles[0].period_s,
@@ -290,6 +291,7 @@ pub fn run(args: &Args) -> Result<()> {
         wall: config.clock == "wall",
         log_can: args.log_can,
         learning,
+        explorations,
         explore: args.explore,
         rt: args.rt,
         cpu: args.cpu,
@@ -413,6 +415,8 @@ struct Parts<'a> {
     wall: bool,
     log_can: bool,
     learning: Learning,
+    /// Per joint, the exploration to resume from (a Θ file's).
+    explorations: Explorations,
     explore: bool,
     rt: bool,
     cpu: Option<usize>,
@@ -472,6 +476,7 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
         wall,
         log_can,
         learning,
+        explorations,
         explore,
         rt,
         cpu,
@@ -493,17 +498,19 @@ fn execute<W: World>(bus: W, parts: Parts) -> Result<()> {
                 };
                 let dt = dt_ns as f64 * 1e-9;
                 let mut l = Learner::new(p, start, dt, period, seed ^ (0x1ea7_0000 + j as u64));
+                if let Some(state) = &explorations[j] {
+                    // Checked by `motion_kinds` before the session was opened.
+                    l = l
+                        .resume_exploration(state)
+                        .map_err(|e| anyhow!("--params: {e}"))?;
+                }
                 // Room for every cycle of the walk (at half the expected period), or of four
                 // hours until Ctrl-C, so that no heel strike allocates.
                 let walk_s = duration_ns.map_or(4.0 * 3600.0, |d| d as f64 * 1e-9);
                 l.reserve_cycles((walk_s / (0.5 * period)).ceil() as usize + 1);
-                if explore {
-                    l.explore_only()
-                } else {
-                    l
-                }
+                Ok(if explore { l.explore_only() } else { l })
             })
-            .collect(),
+            .collect::<Result<Vec<_>>>()?,
         None => Vec::new(),
     };
     let controller =
@@ -817,19 +824,27 @@ fn default_model(body: &PilotBody) -> Result<Primitives> {
     Ok((prims, file_model.to_ron(), "the default model".into()))
 }
 
+/// Per joint, the exploration distribution a Θ file kept for learning to continue from.
+type Explorations = Vec<Option<ExplorationState>>;
+
 /// The motion hierarchy of every joint; Θ of a CCP joint comes from `--params` (its own name,
-/// else the generic `hip` or `knee` entry) or the configuration's `theta`.
+/// else the generic `hip` or `knee` entry) or the configuration's `theta`. With `--explore`
+/// the exploration distribution learning left off at comes from there too (checked against
+/// the configuration's `learning.adaptation` here, before anything is opened): an offline step
+/// continues the optimisation. `--learn --params` starts a new learning run (another pilot,
+/// as in the paper's transfer) with the configuration's σ.
 fn motion_kinds(
     args: &Args,
     c: &RunConfig,
     plan: &[JointPlan],
-) -> Result<(Vec<Kind>, Option<String>)> {
+) -> Result<(Vec<Kind>, Option<String>, Explorations)> {
+    let none = vec![None; plan.len()];
     match c.controller.as_str() {
-        "dmp" => Ok((vec![Kind::Dmp; plan.len()], None)),
-        "feedback" => Ok((vec![Kind::Feedback; plan.len()], None)),
+        "dmp" => Ok((vec![Kind::Dmp; plan.len()], None, none)),
+        "feedback" => Ok((vec![Kind::Feedback; plan.len()], None, none)),
         _ => {
             let Some(path) = &args.params else {
-                return Ok((vec![Kind::Ccp(c.theta); plan.len()], None));
+                return Ok((vec![Kind::Ccp(c.theta); plan.len()], None, none));
             };
             let input = read_artifact(path)?;
             let text = input.text()?.to_string();
@@ -850,7 +865,18 @@ fn motion_kinds(
                     })
                 })
                 .collect::<Result<Vec<_>>>()?;
-            Ok((kinds, Some(text)))
+            let mut explorations = none;
+            if args.explore {
+                for (e, j) in explorations.iter_mut().zip(plan) {
+                    let Some(state) = p.exploration.get(j.name) else {
+                        continue;
+                    };
+                    Exploration::resume(&c.learning, state)
+                        .map_err(|m| anyhow!("{}: joint {}: {m}", input.name, j.name))?;
+                    *e = Some(*state);
+                }
+            }
+            Ok((kinds, Some(text), explorations))
         }
     }
 }
@@ -1036,6 +1062,7 @@ impl<W: World> Loop<W> {
                             joint,
                             step: i as u16,
                             eps: l.last_eps()[i],
+                            draw: l.last_draws()[i],
                             cost: l.last_cost()[i],
                         };
                         self.push_event(e);
@@ -1098,6 +1125,7 @@ impl<W: World> Loop<W> {
     fn params_file(&self) -> ParamsFile {
         let mut joints = std::collections::BTreeMap::new();
         let mut history = std::collections::BTreeMap::new();
+        let mut exploration = std::collections::BTreeMap::new();
         for (j, l) in self.learners.iter().enumerate() {
             let name = self
                 .controller
@@ -1106,6 +1134,7 @@ impl<W: World> Loop<W> {
                 .unwrap_or("?")
                 .to_string();
             joints.insert(name.clone(), l.theta());
+            exploration.insert(name.clone(), l.exploration().state());
             history.insert(name, l.evaluations().to_vec());
         }
         let alg = self.algorithm.unwrap_or(Algorithm::Pi2).name();
@@ -1119,6 +1148,7 @@ impl<W: World> Loop<W> {
             products: std::collections::BTreeMap::new(),
             settings: self.learners.first().map(|l| *l.params()),
             sources: Vec::new(),
+            exploration,
         }
         .with_products()
     }

@@ -57,6 +57,64 @@ impl Adaptation {
     }
 }
 
+/// An exploration distribution as the Θ file keeps it between offline steps (`run --explore`
+/// → `learn-ccp --mode update` → `run --explore --params …`), as dmpbbo's step-wise scripts
+/// keep theirs: the SDs with `decay`, the covariance with `cma`. (`run --learn --params`
+/// starts afresh from the configuration's σ: a new learning run, say of another pilot.)
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExplorationState {
+    /// `decay` or `cma`: how it was adapted, and how it is drawn from.
+    pub adaptation: Adaptation,
+    /// Each parameter's SD (with `cma`: √C_jj).
+    pub sigma: [f64; N_THETA],
+    /// With `cma`: C.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covariance: Option<Covariance>,
+}
+
+impl ExplorationState {
+    /// Checks it: finite, SDs ≥ 0, a covariance symmetric (to 10⁻⁹ of its scale) with
+    /// non-negative diagonal (and only with `cma`), every value within ±1e12.
+    pub fn validate(&self) -> Result<(), String> {
+        let ok = |v: f64| v.is_finite() && v.abs() <= 1e12;
+        if !self.sigma.iter().all(|&s| ok(s) && s >= 0.0) {
+            return Err(format!(
+                "exploration sigma must be finite numbers ≥ 0, got {:?}",
+                self.sigma
+            ));
+        }
+        match (self.adaptation, &self.covariance) {
+            (Adaptation::Decay, Some(_)) => {
+                Err("exploration: a covariance belongs to `adaptation: cma`".into())
+            }
+            (Adaptation::Cma, None) => {
+                Err("exploration: `adaptation: cma` needs its covariance".into())
+            }
+            (Adaptation::Cma, Some(c)) => {
+                for a in 0..N_THETA {
+                    if !(ok(c[a][a]) && c[a][a] >= 0.0) {
+                        return Err(format!(
+                            "exploration covariance[{a}][{a}] must be finite and ≥ 0, got {}",
+                            c[a][a]
+                        ));
+                    }
+                    for b in 0..N_THETA {
+                        // Symmetric up to rounding: the weighted sum forms c_ab and c_ba as
+                        // (w ε_a) ε_b and (w ε_b) ε_a; the Cholesky factor reads the lower half.
+                        let tol = 1e-9 * (c[a][a] * c[b][b]).abs().sqrt() + 1e-300;
+                        if !ok(c[a][b]) || (c[a][b] - c[b][a]).abs() > tol {
+                            return Err(format!("exploration covariance must be finite and symmetric, got [{a}][{b}] = {} and [{b}][{a}] = {}", c[a][b], c[b][a]));
+                        }
+                    }
+                }
+                Ok(())
+            }
+            (Adaptation::Decay, None) => Ok(()),
+        }
+    }
+}
+
 /// The exploration distribution of one joint's learner.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Exploration {
@@ -83,6 +141,37 @@ impl Exploration {
             sigma: p.sigma,
             chol: cholesky(&cov),
             cov,
+        }
+    }
+
+    /// The distribution `state` left off at (a Θ file's), continued with the settings `p`
+    /// (its bounds on the SDs refer to `p.sigma`). A state of the other adaptation is refused.
+    pub fn resume(p: &LearnParams, state: &ExplorationState) -> Result<Self, String> {
+        state.validate()?;
+        if state.adaptation != p.adaptation {
+            return Err(format!(
+                "the exploration was adapted with `{}`, the configuration's learning uses `{}`",
+                state.adaptation.name(),
+                p.adaptation.name()
+            ));
+        }
+        let mut e = Self::new(p);
+        match state.covariance {
+            Some(c) => {
+                e.cov = c;
+                e.chol = cholesky(&c);
+            }
+            None => e.sigma = state.sigma,
+        }
+        Ok(e)
+    }
+
+    /// The distribution now, for the Θ file.
+    pub fn state(&self) -> ExplorationState {
+        ExplorationState {
+            adaptation: self.adaptation,
+            sigma: self.sigma(),
+            covariance: (self.adaptation == Adaptation::Cma).then_some(self.cov),
         }
     }
 
@@ -213,6 +302,45 @@ mod tests {
             sigma: [1.0, 0.5, 0.0, 2.0],
             ..LearnParams::default()
         }
+    }
+
+    #[test]
+    fn a_kept_state_resumes_exactly_and_bad_ones_are_refused() {
+        let p = cma();
+        let mut e = Exploration::new(&p);
+        let draws = vec![vec![[1.0, 0.5, 0.0, -1.0]; 50]; 2];
+        let rollouts: Vec<Rollout> = (0..2)
+            .map(|k| Rollout {
+                eps: draws[k].clone(),
+                cost: vec![k as f64; 50],
+            })
+            .collect();
+        e.adapt(&mut Workspace::default(), &[0.0; 4], &rollouts, &draws, &p)
+            .unwrap();
+        let state = e.state();
+        let resumed = Exploration::resume(&p, &state).unwrap();
+        assert_eq!(resumed.state(), state);
+        assert_eq!(
+            resumed.draw(&mut ChaCha8Rng::seed_from_u64(1)),
+            e.draw(&mut ChaCha8Rng::seed_from_u64(1))
+        );
+        let decay = LearnParams::default();
+        let err = Exploration::resume(&decay, &state).unwrap_err();
+        assert!(err.contains("adapted with `cma`"), "{err}");
+        let mut bad = state;
+        bad.covariance.as_mut().unwrap()[0][1] += 1.0;
+        assert!(bad.validate().unwrap_err().contains("symmetric"));
+        let mut bad = state;
+        bad.sigma[2] = f64::NAN;
+        assert!(bad.validate().is_err());
+        let mut bad = state;
+        bad.covariance = None;
+        assert!(bad.validate().unwrap_err().contains("needs its covariance"));
+        let d = Exploration::new(&decay).state();
+        assert_eq!(
+            (d.adaptation, d.sigma, d.covariance),
+            (Adaptation::Decay, decay.sigma, None)
+        );
     }
 
     #[test]

@@ -325,6 +325,7 @@ pub struct Learner {
     n_rollouts: usize,
     /// The cycle just ended: ε and r per step (for its record).
     last_eps: Vec<[f64; N_THETA]>,
+    last_draws: Vec<[f64; N_THETA]>,
     last_cost: Vec<f64>,
     scratch: Scratch,
     workspace: Workspace,
@@ -577,6 +578,7 @@ impl Learner {
             ],
             n_rollouts: 0,
             last_eps: vec![[0.0; N_THETA]; rho],
+            last_draws: vec![[0.0; N_THETA]; rho],
             last_cost: vec![0.0; rho],
             scratch: Scratch::new(rho),
             workspace: Workspace::new(rho, params.update.rollouts),
@@ -676,6 +678,7 @@ impl Learner {
         let weight = self.weight(surprise);
         let kind = self.kind;
         self.last_eps.copy_from_slice(&self.eps);
+        self.last_draws.copy_from_slice(&self.draws);
         let total: f64 = self.last_cost.iter().sum();
         let record = (kind != CycleKind::WarmUp).then_some(CycleRecord {
             kind,
@@ -765,6 +768,11 @@ impl Learner {
         &self.last_eps
     }
 
+    /// The draws before clamping per step of the cycle that the last heel strike ended.
+    pub fn last_draws(&self) -> &[[f64; N_THETA]] {
+        &self.last_draws
+    }
+
     /// r per step (unweighted) of the cycle that the last heel strike ended.
     pub fn last_cost(&self) -> &[f64] {
         &self.last_cost
@@ -840,6 +848,16 @@ impl Learner {
         &self.noise
     }
 
+    /// Starts from the exploration distribution a Θ file kept (see [`Exploration::resume`]),
+    /// before the first cycle.
+    pub fn resume_exploration(
+        mut self,
+        state: &super::noise::ExplorationState,
+    ) -> Result<Self, String> {
+        self.noise = Exploration::resume(&self.params, state)?;
+        Ok(self)
+    }
+
     /// How often the guard reverted Θ.
     pub fn reverts(&self) -> usize {
         self.reverts
@@ -889,7 +907,10 @@ impl Learner {
                     &mut self.draws,
                 );
             }
-            _ => self.eps.iter_mut().for_each(|x| *x = [0.0; N_THETA]),
+            _ => {
+                self.eps.iter_mut().for_each(|x| *x = [0.0; N_THETA]);
+                self.draws.iter_mut().for_each(|x| *x = [0.0; N_THETA]);
+            }
         }
     }
 }

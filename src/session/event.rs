@@ -76,6 +76,8 @@ pub enum Event {
         step: u16,
         /// ε at the step.
         eps: [f64; 4],
+        /// The exploration as drawn, before clamping to the bounds.
+        draw: [f64; 4],
         /// r at the step.
         cost: f64,
     },
@@ -158,11 +160,14 @@ pub(crate) struct Message {
     pub value: Value,
 }
 
+/// A received roll-out step: (step, ε, draw, r).
+type Step = (u16, [f64; 4], [f64; 4], f64);
+
 /// The writer thread's half: collects roll-out steps and turns events into messages.
 #[derive(Debug, Default)]
 pub(crate) struct Assembler {
     /// Per joint: the steps received since its last roll-out.
-    steps: Vec<Vec<(u16, [f64; 4], f64)>>,
+    steps: Vec<Vec<Step>>,
     /// Roll-outs not written because a step was missing.
     pub incomplete: u64,
 }
@@ -176,13 +181,14 @@ impl Assembler {
                 joint,
                 step,
                 eps,
+                draw,
                 cost,
             } => {
                 let j = usize::from(joint);
                 if self.steps.len() <= j {
                     self.steps.resize(j + 1, Vec::new());
                 }
-                self.steps[j].push((step, eps, cost));
+                self.steps[j].push((step, eps, draw, cost));
                 None
             }
             Event::RolloutEnd {
@@ -208,14 +214,15 @@ impl Assembler {
                     return None;
                 }
                 let eps: Vec<[f64; 4]> = got.iter().map(|s| s.1).collect();
-                let cost: Vec<f64> = got.iter().map(|s| s.2).collect();
+                let draws: Vec<[f64; 4]> = got.iter().map(|s| s.2).collect();
+                let cost: Vec<f64> = got.iter().map(|s| s.3).collect();
                 let kind = if noisy { "noisy" } else { "noiseless" };
                 Some(Message {
                     topic: schema::CCP_ROLLOUT_TOPIC,
                     t_ns,
                     value: json!({
                         "t_ns": t_ns, "joint": name(joint), "kind": kind, "index": index,
-                        "theta": theta, "eps": eps, "cost": cost, "total": total,
+                        "theta": theta, "eps": eps, "draws": draws, "cost": cost, "total": total,
                         "surprise": surprise, "weight": weight,
                     }),
                 })
@@ -311,6 +318,7 @@ mod tests {
             joint: 1,
             step: i,
             eps: [f64::from(i); 4],
+            draw: [2.0 * f64::from(i); 4],
             cost: 10.0 + f64::from(i),
         }
     }
@@ -325,7 +333,8 @@ mod tests {
         assert_eq!(
             m.value,
             json!({"t_ns": 7, "joint": "knee", "kind": "noisy", "index": 2,
-                "theta": [1.0, 2.0, 3.0, 4.0], "eps": [[0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 1.0, 1.0]], "cost": [10.0, 11.0],
+                "theta": [1.0, 2.0, 3.0, 4.0], "eps": [[0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 1.0, 1.0]],
+                "draws": [[0.0, 0.0, 0.0, 0.0], [2.0, 2.0, 2.0, 2.0]], "cost": [10.0, 11.0],
                 "total": 5.0, "surprise": 6.0, "weight": 0.5})
         );
         assert_eq!(a.incomplete, 0);

@@ -518,3 +518,102 @@ fn replay_learns_theta_over_a_recorded_walk_deterministically() {
         .fails_with("replay drives the knee platform model");
     assert!(!wd.exists("c.ron"));
 }
+
+#[test]
+fn the_theta_file_carries_the_exploration_between_offline_steps_as_online() {
+    let wd = Workdir::new();
+    let shipped = std::fs::read_to_string(repo().join("data/config/knee-learn.ron")).unwrap();
+    wd.write("decay.ron", &shipped);
+    wd.write(
+        "cma.ron",
+        shipped.replace("algorithm: pibb,", "algorithm: pibb,\n    adaptation: cma,"),
+    );
+    for cfg in ["decay.ron", "cma.ron"] {
+        // 7 cycles, 6 heel strikes: warm-up, 4 noisy, the evaluation: one update.
+        let (online, session, offline) = (
+            format!("on-{cfg}"),
+            format!("{cfg}.mcap"),
+            format!("off-{cfg}"),
+        );
+        wd.run(&[
+            "run",
+            "--config",
+            cfg,
+            "--learn",
+            "--protocol",
+            "learning:7",
+            "--params-out",
+            &online,
+            "-o",
+            &session,
+        ])
+        .ok();
+        wd.run(&["learn-ccp", &session, "-o", &offline]).ok();
+        let on = ccp::theta::ParamsFile::parse(&wd.read(&online)).unwrap();
+        let off = ccp::theta::ParamsFile::parse(&wd.read(&offline)).unwrap();
+        assert_eq!(
+            on.history["knee"].len(),
+            1,
+            "{cfg}: one evaluation, one update"
+        );
+        assert_eq!(off.exploration, on.exploration, "{cfg}: bit for bit");
+        let e = off.exploration["knee"];
+        assert_ne!(
+            e.sigma,
+            [40.0, 4.0, 0.0, 0.01],
+            "{cfg}: the exploration changed"
+        );
+        assert_eq!(e.covariance.is_some(), cfg == "cma.ron");
+        if cfg == "decay.ron" {
+            assert_eq!(e.sigma, [40.0 * 0.98, 4.0 * 0.98, 0.0, 0.01 * 0.98]);
+        }
+    }
+    // The next step explores with the file's distribution: σ = 0 draws nothing.
+    let mut still = ccp::theta::ParamsFile::parse(&wd.read("off-decay.ron")).unwrap();
+    still.exploration.get_mut("knee").unwrap().sigma = [0.0; 4];
+    wd.write("still.ron", still.to_ron());
+    wd.run(&[
+        "run",
+        "--config",
+        "decay.ron",
+        "--explore",
+        "--params",
+        "still.ron",
+        "--protocol",
+        "learning:7",
+        "-o",
+        "still.mcap",
+    ])
+    .ok();
+    let bytes = std::fs::read(wd.path("still.mcap")).unwrap();
+    let draws: Vec<serde_json::Value> = ccp::session::records(&bytes)
+        .filter_map(|d| match d.unwrap() {
+            ccp::session::Decoded::Json { topic, value, .. }
+                if topic == "/ccp/rollout" && value["kind"] == "noisy" =>
+            {
+                Some(value["draws"].clone())
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(draws.len(), 4);
+    assert!(draws
+        .iter()
+        .flat_map(|d| d.as_array().unwrap())
+        .all(|s| s == &serde_json::json!([0.0, 0.0, 0.0, 0.0])));
+    // An exploration adapted one way is refused by a configuration that adapts the other.
+    wd.run(&[
+        "run",
+        "--config",
+        "cma.ron",
+        "--explore",
+        "--params",
+        "off-decay.ron",
+        "-o",
+        "x.mcap",
+    ])
+    .fails_with(
+        "the exploration was adapted with `decay`, the configuration's learning uses `cma`",
+    );
+    assert!(!wd.exists("x.mcap"));
+}
