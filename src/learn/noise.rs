@@ -144,8 +144,10 @@ impl Exploration {
         }
     }
 
-    /// The distribution `state` left off at (a Θ file's), continued with the settings `p`
-    /// (its bounds on the SDs refer to `p.sigma`). A state of the other adaptation is refused.
+    /// The distribution `state` left off at (a Θ file's), continued with the settings `p`. A
+    /// state of the other adaptation is refused. A file is not trusted with the exploration's
+    /// size: each SD is held within `sigma_ceiling` × the configuration's σ (and, with `cma`,
+    /// above `sigma_floor` × it, as after every update); the bounds on Θ apply as always.
     pub fn resume(p: &LearnParams, state: &ExplorationState) -> Result<Self, String> {
         state.validate()?;
         if state.adaptation != p.adaptation {
@@ -159,9 +161,12 @@ impl Exploration {
         match state.covariance {
             Some(c) => {
                 e.cov = c;
-                e.chol = cholesky(&c);
+                e.bound(p);
+                e.chol = cholesky(&e.cov);
             }
-            None => e.sigma = state.sigma,
+            None => {
+                e.sigma = std::array::from_fn(|j| state.sigma[j].min(p.sigma_ceiling * p.sigma[j]))
+            }
         }
         Ok(e)
     }
@@ -341,6 +346,25 @@ mod tests {
             (d.adaptation, d.sigma, d.covariance),
             (Adaptation::Decay, decay.sigma, None)
         );
+        // A file cannot widen the exploration beyond the configuration's ceiling.
+        let wide = ExplorationState {
+            sigma: [1e6; 4],
+            ..d
+        };
+        let r = Exploration::resume(&decay, &wide).unwrap().sigma();
+        assert_eq!(r, decay.sigma.map(|s| s * decay.sigma_ceiling));
+        let mut wide = state;
+        let big = [
+            [1e6, 0.0, 0.0, 0.0],
+            [0.0, 1e6, 0.0, 0.0],
+            [0.0; 4],
+            [0.0, 0.0, 0.0, 1e6],
+        ];
+        wide.covariance = Some(big);
+        let r = Exploration::resume(&p, &wide).unwrap().sigma();
+        for j in [0, 1, 3] {
+            assert!((r[j] - p.sigma_ceiling * p.sigma[j]).abs() < 1e-12, "{r:?}");
+        }
     }
 
     #[test]
