@@ -424,14 +424,7 @@ impl StepCosts {
         }
     }
 
-    /// The step means of θ_h.
-    pub fn means_h(&self) -> Vec<f64> {
-        let mut out = vec![0.0; self.sum_h.len()];
-        self.means_h_into(&mut out);
-        out
-    }
-
-    /// [`Self::means_h`] into `out` (ρ long).
+    /// The step means of θ_h into `out` (ρ long).
     pub fn means_h_into(&self, out: &mut [f64]) {
         self.means_into(&self.sum_h, out);
     }

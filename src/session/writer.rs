@@ -222,11 +222,6 @@ impl SessionSink {
         self.push_event(event)
     }
 
-    /// Free places in the event queue.
-    pub fn free_event_slots(&self) -> usize {
-        self.events.slots()
-    }
-
     /// Records dropped so far (queue full or writer stopped), all kinds.
     pub fn dropped(&self) -> u64 {
         self.shared.dropped_counts().total()
