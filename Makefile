@@ -71,8 +71,9 @@ learn-table: build
 cma-table: build
 	python3 scripts/cma_table.py 5 target/cma-table
 
-## transfer-table: pilots B and C learning 50 cycles from Θ = 0 and from A's Θ on sim:hualex,
-## seeds 1-5 (docs/learning.md, the paper's Fig. 8).
+## transfer-table: pilots B and C learning 15 and 50 cycles from A's Θ and from Θ = 0 on
+## sim:hualex, every Θ evaluated without learning (strap torque) against a 130-cycle reference,
+## and the online stopping test; seeds 1-5 (docs/learning.md, the paper's Fig. 8).
 transfer-table: build
 	python3 scripts/transfer_table.py 5 target/transfer-table
 
