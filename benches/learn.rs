@@ -103,7 +103,7 @@ fn update(cr: &mut Criterion) {
 }
 
 fn replay(cr: &mut Criterion) {
-    use ccp::learn::replay::World;
+    use ccp::learn::replay::{PlantModel, ReplayJoint, World};
     use ccp::learn::schedule::CostSignal;
     // Ten recorded cycles: sine cycles of 1.1 s sampled at 51 phases.
     let cycles = (0..10)
@@ -114,29 +114,33 @@ fn replay(cr: &mut Criterion) {
                     (5.0 + 27.5 * (1.0 - (std::f64::consts::TAU * phi).cos())).to_radians()
                 })
                 .collect();
-            (1.1, y)
+            (1.1, vec![y])
         })
         .collect();
     let world = World {
-        knee: KneeParams::default(),
+        plant: PlantModel::Knee(KneeParams::default()),
         sensors: SensorParams::default(),
         motion: MotionParams {
             coupling_lag_s: 0.025,
             ..MotionParams::default()
         },
-        low_level: LowLevelParams::default(),
-        safety: SafetyParams::default(),
-        model: sine_model(1.1),
+        joints: vec![ReplayJoint {
+            name: "knee".into(),
+            model: sine_model(1.1),
+            low_level: LowLevelParams::default(),
+            safety: SafetyParams::default(),
+            foot: ccp::can::protocol::Foot::Left,
+        }],
         protocol: Protocol::recorded("bench", cycles).unwrap(),
         dt_ns: 1_000_000,
     };
-    let eps = vec![[0.0; 4]; 50];
+    let eps = vec![vec![[0.0; 4]; 50]];
     let mut g = cr.benchmark_group("learn_replay");
     g.sample_size(10);
     g.bench_function("one_rollout_10_cycles", |b| {
         b.iter(|| {
             world
-                .rollout(&[80.0, 0.0, 1.0, 0.02], &eps, CostSignal::Step, 1)
+                .rollout(&[[80.0, 0.0, 1.0, 0.02]], &eps, CostSignal::Step, 1)
                 .unwrap()
         })
     });

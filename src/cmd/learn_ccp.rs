@@ -7,7 +7,8 @@
 //!   equals the one the online learner computed from the same roll-outs, to the bit.
 //! - `--mode replay` runs a whole learning run in simulation over the pilot motion the
 //!   sessions measured ([`crate::learn::replay`]): every roll-out walks the same recorded
-//!   stretch, so the costs compare Θ and not the pilot's cycles. The knee platform only.
+//!   stretch, so the costs compare Θ and not the pilot's cycles; the knee platform's sessions
+//!   and the exoskeleton's (all four joints learn together).
 
 use super::io::{read_artifact, read_input, Output};
 use crate::config::RunConfig;
@@ -217,10 +218,12 @@ fn algorithm(args: &Args) -> Result<Option<Algorithm>> {
 
 /// `--mode replay`: a whole learning run over the recorded pilot motion.
 fn replay(args: &Args) -> Result<()> {
-    use crate::learn::replay::{learn, recorded_cycles, World};
+    use crate::learn::replay::{learn, recorded_cycles, PlantModel, ReplayJoint, World};
     let output = output(args)?;
     let mut cycles = Vec::new();
-    let mut first: Option<(RunConfig, crate::dmp::Dmp)> = None;
+    // The first session's configuration, joint names and primitives, and the right leg's
+    // shift (half the first replayed cycle, `learn::replay`).
+    let mut first: Option<(RunConfig, Vec<String>, Vec<crate::dmp::Dmp>, f64)> = None;
     let mut sources = Vec::new();
     for path in &args.sessions {
         let input = read_input(path)?;
@@ -230,11 +233,23 @@ fn replay(args: &Args) -> Result<()> {
         if let Some(t) = &truncation {
             eprintln!("warning: {name}: {t}; the cycles before the cut are used");
         }
-        if summary.joints != ["knee"] {
+        let hualex = summary.joints.len() != 1;
+        let plan = super::run::joint_plan(hualex);
+        let want: Vec<&str> = plan.iter().map(|j| j.name).collect();
+        if summary.joints != want {
             bail!(
-                "{name}: replay drives the knee platform model; the session's joints are {:?}",
+                "{name}: replay drives the knee platform (joint `knee`) or the exoskeleton (joints {}); the session's joints are {:?}",
+                super::run::joint_plan(true).iter().map(|j| j.name).collect::<Vec<_>>().join(", "),
                 summary.joints
             );
+        }
+        if let Some((_, names, _, _)) = &first {
+            if *names != summary.joints {
+                bail!(
+                    "{name}: joints {:?}, but the first session's are {names:?}; replay one plant's sessions",
+                    summary.joints
+                );
+            }
         }
         let config = summary
             .metadata
@@ -243,13 +258,21 @@ fn replay(args: &Args) -> Result<()> {
             .ok_or_else(|| anyhow!("{name}: no run configuration in the session's metadata"))?;
         let config =
             RunConfig::parse(config).map_err(|e| anyhow!("{name}: its configuration: {e}"))?;
-        let (mut t_s, mut theta, mut strikes) = (Vec::new(), Vec::new(), Vec::new());
+        let n = plan.len();
+        let (mut t_s, mut theta, mut strikes) = (Vec::new(), vec![Vec::new(); n], Vec::new());
+        // Ticks are logged joint by joint; a tick's time is taken once, from joint 0, and a
+        // tick counts only once every joint's record of it has come (a truncated tail).
+        let mut pending = vec![0usize; n];
         for item in session::records(bytes) {
             let Ok(item) = item else { break };
             match item {
-                Decoded::Record(session::Record::JointState(s)) if s.joint == 0 => {
-                    t_s.push(s.t_ns as f64 * 1e-9);
-                    theta.push(s.theta_h_meas_rad);
+                Decoded::Record(session::Record::JointState(s)) if (s.joint as usize) < n => {
+                    let j = s.joint as usize;
+                    if j == 0 {
+                        t_s.push(s.t_ns as f64 * 1e-9);
+                    }
+                    theta[j].push(s.theta_h_meas_rad);
+                    pending[j] += 1;
                 }
                 Decoded::Record(session::Record::GaitEvent(e))
                     if e.kind == session::GaitEventKind::HeelStrike
@@ -260,9 +283,27 @@ fn replay(args: &Args) -> Result<()> {
                 _ => {}
             }
         }
+        let ticks = pending.iter().copied().min().unwrap_or(0);
+        t_s.truncate(ticks);
+        theta.iter_mut().for_each(|v| v.truncate(ticks));
+        let shift = match &first {
+            Some((_, _, _, shift)) => *shift,
+            None => strikes
+                .windows(2)
+                .next()
+                .map_or(0.0, |w| 0.5 * (w[1] - w[0])),
+        };
+        let series: Vec<(&[f64], f64)> = theta
+            .iter()
+            .zip(plan)
+            .map(|(v, j)| {
+                let right = hualex && j.foot == crate::can::protocol::Foot::Right;
+                (v.as_slice(), if right { shift } else { 0.0 })
+            })
+            .collect();
         let got = recorded_cycles(
             &t_s,
-            &theta,
+            &series,
             &strikes,
             config.sensors.inclinometer_lag_s,
             51,
@@ -284,16 +325,14 @@ fn replay(args: &Args) -> Result<()> {
             let prims = m
                 .primitives()
                 .map_err(|e| anyhow!("{name}: its model.ron: {e}"))?;
-            let knee = prims
-                .into_iter()
-                .find(|(n, _)| n == "knee_flexion" || n == "knee")
-                .map(|(_, d)| d)
-                .ok_or_else(|| anyhow!("{name}: its model.ron has no knee primitive"))?;
-            first = Some((config, knee));
+            let models = super::run::pick_models(&prims, plan, &format!("{name}: its model.ron"))?;
+            first = Some((config, summary.joints.clone(), models, shift));
         }
         sources.push(format!("{name} (sha256 {})", sha256_hex(bytes)));
     }
-    let (config, model) = first.ok_or_else(|| anyhow!("no session given"))?;
+    let (config, names, models, _) = first.ok_or_else(|| anyhow!("no session given"))?;
+    let hualex = names.len() > 1;
+    let plan = super::run::joint_plan(hualex);
     if let Some(n) = args.cycles {
         cycles.truncate(n);
     }
@@ -301,88 +340,138 @@ fn replay(args: &Args) -> Result<()> {
     if let Some(a) = algorithm(args)? {
         p.algorithm = a;
     }
-    let start = match &args.params {
+    let start: Vec<[f64; N_THETA]> = match &args.params {
         Some(path) => {
             let input = read_artifact(path)?;
             let file =
                 ParamsFile::parse(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?;
-            *file.joints.get("knee").ok_or_else(|| {
-                anyhow!(
-                    "{}: no Θ for joint `knee` (it has {:?})",
-                    input.name,
-                    file.joints.keys().collect::<Vec<_>>()
-                )
-            })?
+            plan.iter()
+                .map(|j| {
+                    let t = file
+                        .joints
+                        .get(j.name)
+                        .or_else(|| file.joints.get(j.kind_name()))
+                        .ok_or_else(|| {
+                            anyhow!(
+                                "{}: no Θ for joint `{}` (it has {:?})",
+                                input.name,
+                                j.name,
+                                file.joints.keys().collect::<Vec<_>>()
+                            )
+                        })?;
+                    Ok([t.c_k, t.c_d, t.k_p, t.k_d])
+                })
+                .collect::<Result<_>>()?
         }
-        None => config.theta,
+        None => {
+            let t = config.theta;
+            vec![[t.c_k, t.c_d, t.k_p, t.k_d]; plan.len()]
+        }
     };
     let n_cycles = cycles.len();
     let protocol = crate::sim::pilot::Protocol::recorded("replay", cycles)
         .map_err(|e| anyhow!("the recorded walk: {e}"))?;
+    let plant = if hualex {
+        let body = crate::sim::pilot::PilotBody::parse(&config.pilot)
+            .map_err(|e| anyhow!("the session's pilot: {e}"))?;
+        PlantModel::Hualex {
+            params: config.hualex,
+            body,
+        }
+    } else {
+        PlantModel::Knee(config.knee)
+    };
+    let joints = plan
+        .iter()
+        .zip(models)
+        .map(|(j, model)| {
+            let (low_level, safety) = if j.hip {
+                (config.hip_low_level, config.hip_safety)
+            } else {
+                (config.low_level, config.safety)
+            };
+            ReplayJoint {
+                name: j.name.into(),
+                model,
+                low_level,
+                safety,
+                foot: j.foot,
+            }
+        })
+        .collect();
     let world = World {
-        knee: config.knee,
+        plant,
         sensors: config.sensors,
         motion: config.motion,
-        low_level: config.low_level,
-        safety: config.safety,
-        model,
+        joints,
         protocol,
         dt_ns: (1e9 / config.rate_hz).round() as u64,
     };
     let iterations = args.iterations.unwrap_or(20);
     let seed = args.seed.unwrap_or(1);
-    eprintln!("replaying {n_cycles} cycles; iteration: R, mean / max strap torque N·m, Θ");
+    eprintln!(
+        "replaying {n_cycles} cycles; iteration: R, mean / max strap torque N·m, Θ (per joint)"
+    );
     let its = learn(
         &world,
-        &[start.c_k, start.c_d, start.k_p, start.k_d],
+        &start,
         &p,
         iterations,
         args.elites.unwrap_or(0),
         seed,
         |it| {
-            eprintln!(
-                "{:4}: R {:10.1}  {:6.2} / {:6.2}{}  Θ {:?}",
-                it.iteration,
-                it.eval.total,
-                it.eval.mean_torque_nm,
-                it.eval.max_torque_nm,
-                if it.eval.safe_stop {
-                    " (safe stop)"
+            for (j, (e, th)) in it.eval.iter().zip(&it.theta).enumerate() {
+                let label = if hualex {
+                    format!("{:>10} ", plan[j].name)
                 } else {
-                    ""
-                },
-                it.theta
-            )
+                    String::new()
+                };
+                eprintln!(
+                    "{:4}: {label}R {:10.1}  {:6.2} / {:6.2}{}{}  Θ {:?}",
+                    it.iteration,
+                    e.total,
+                    e.mean_torque_nm,
+                    e.max_torque_nm,
+                    if e.safe_stop { " (safe stop)" } else { "" },
+                    if it.converged[j] { " (converged)" } else { "" },
+                    th
+                )
+            }
         },
     )
     .map_err(|e| anyhow!(e))?;
-    // Evaluations compare (the same walk, the same noise): the best evaluated Θ is the result.
+    // Evaluations compare (the same walk, the same noise): the best evaluated Θ is the result,
+    // by the sum of the joints' R (the joints were evaluated together: their legs couple).
     let best = its
         .iter()
-        .filter(|i| !i.eval.safe_stop)
-        .min_by(|a, b| a.eval.total.total_cmp(&b.eval.total))
+        .filter(|i| !i.safe_stop())
+        .min_by(|a, b| a.total().total_cmp(&b.total()))
         .ok_or_else(|| anyhow!("every evaluation ended in the safe state; no Θ is safe"))?;
-    eprintln!(
-        "knee: best Θ = {:?} (iteration {}), R {:.1} → {:.1}",
-        best.theta, best.iteration, its[0].eval.total, best.eval.total
-    );
+    for (j, joint) in plan.iter().enumerate() {
+        eprintln!(
+            "{}: best Θ = {:?} (iteration {}), R {:.1} → {:.1}",
+            joint.name, best.theta[j], best.iteration, its[0].eval[j].total, best.eval[j].total
+        );
+    }
     let alg = p.algorithm.name();
     let mut joints = BTreeMap::new();
-    let b = best.theta;
-    joints.insert(
-        "knee".to_string(),
-        crate::control::primitive::Theta {
-            c_k: b[0],
-            c_d: b[1],
-            k_p: b[2],
-            k_d: b[3],
-        },
-    );
     let mut history = BTreeMap::new();
-    history.insert(
-        "knee".to_string(),
-        its.iter().map(|i| i.eval.total).collect::<Vec<f64>>(),
-    );
+    for (j, joint) in plan.iter().enumerate() {
+        let b = best.theta[j];
+        joints.insert(
+            joint.name.to_string(),
+            crate::control::primitive::Theta {
+                c_k: b[0],
+                c_d: b[1],
+                k_p: b[2],
+                k_d: b[3],
+            },
+        );
+        history.insert(
+            joint.name.to_string(),
+            its.iter().map(|i| i.eval[j].total).collect::<Vec<f64>>(),
+        );
+    }
     let file = ParamsFile {
         format_version: crate::theta::FORMAT_VERSION,
         kind: crate::theta::KIND.into(),

@@ -165,7 +165,7 @@ pub fn run(args: &Args) -> Result<()> {
     if spec.is_field() {
         check_bus_load(hualex, config.rate_hz)?;
     }
-    let plan: &[JointPlan] = if hualex { &HUALEX_PLAN } else { &KNEE_PLAN };
+    let plan = joint_plan(hualex);
     let body = PilotBody::parse(&config.pilot).map_err(|e| anyhow!("--pilot: {e}"))?;
     // A field bus has a real pilot: no simulated one, no protocol.
     let (pilot, protocol_ron) = match spec.is_field() {
@@ -619,10 +619,19 @@ fn protocol(config: &RunConfig, body: &PilotBody) -> Result<(Protocol, Option<St
 }
 
 /// One joint of a plant: its name, whether it is a hip, and the foot that ends its cycles.
-struct JointPlan {
-    name: &'static str,
-    hip: bool,
-    foot: Foot,
+pub(crate) struct JointPlan {
+    pub(crate) name: &'static str,
+    pub(crate) hip: bool,
+    pub(crate) foot: Foot,
+}
+
+/// The joints of the exoskeleton (`hualex`) or of the knee platform, in plant order.
+pub(crate) fn joint_plan(hualex: bool) -> &'static [JointPlan] {
+    if hualex {
+        &HUALEX_PLAN
+    } else {
+        &KNEE_PLAN
+    }
 }
 
 const KNEE_PLAN: [JointPlan; 1] = [JointPlan {
@@ -665,7 +674,7 @@ impl JointPlan {
     }
 
     /// The generic Θ key of this joint's kind.
-    fn kind_name(&self) -> &'static str {
+    pub(crate) fn kind_name(&self) -> &'static str {
         if self.hip {
             "hip"
         } else {
@@ -743,6 +752,16 @@ fn models(args: &Args, body: &PilotBody, plan: &[JointPlan]) -> Result<(Vec<Dmp>
         }
         None => default_model(body)?,
     };
+    pick_models(&prims, plan, &name).map(|v| (v, text))
+}
+
+/// The primitive of each planned joint from a model's named primitives (`name`: the model's
+/// source, for messages).
+pub(crate) fn pick_models(
+    prims: &[(String, Dmp)],
+    plan: &[JointPlan],
+    name: &str,
+) -> Result<Vec<Dmp>> {
     let names: Vec<&str> = prims.iter().map(|(n, _)| n.as_str()).collect();
     plan.iter()
         .map(|j| {
@@ -759,7 +778,6 @@ fn models(args: &Args, body: &PilotBody, plan: &[JointPlan]) -> Result<(Vec<Dmp>
             })
         })
         .collect::<Result<Vec<_>>>()
-        .map(|v| (v, text))
 }
 
 /// Named primitives, the RON text they came from, and how to name that source in messages.

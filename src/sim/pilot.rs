@@ -177,10 +177,10 @@ pub enum Shape {
         /// Terrain.
         terrain: Terrain,
     },
-    /// A recorded knee cycle: curve `index` of [`Protocol::recorded`] (`learn-ccp --mode
-    /// replay`).
+    /// A recorded cycle: curve set `index` of [`Protocol::recorded`] (`learn-ccp --mode
+    /// replay`), the knee alone or the four joints of both legs.
     Recorded {
-        /// Index into the protocol's recorded curves.
+        /// Index into the protocol's recorded curve sets.
         index: usize,
     },
 }
@@ -201,9 +201,13 @@ pub struct Protocol {
     pub name: String,
     /// The cycles, in order.
     pub cycles: Vec<CycleSpec>,
-    /// Recorded knee curves, rad, each sampled evenly over the cycle phase 0..=1 (at least 4
-    /// samples), for [`Shape::Recorded`] cycles; empty otherwise.
-    pub recorded: Vec<Vec<f64>>,
+    /// Recorded curves for [`Shape::Recorded`] cycles, empty otherwise: per cycle one curve
+    /// per joint in plant order (the knee alone, or left_hip, left_knee, right_hip,
+    /// right_knee), rad, each sampled evenly over the cycle phase 0..=1 (at least 4 samples).
+    /// The right leg walks half a first cycle behind the left (as every two-leg protocol), so
+    /// a right-leg curve of cycle k spans the cycle's window shifted by half the first
+    /// cycle's period.
+    pub recorded: Vec<Vec<Vec<f64>>>,
 }
 
 fn sine(period_s: f64, amp_deg: f64) -> CycleSpec {
@@ -355,28 +359,44 @@ impl Protocol {
         self.cycles.iter().map(|c| c.period_s).sum()
     }
 
-    /// A knee walk replaying recorded cycles: `(period, samples)` per cycle, the samples
-    /// evenly spaced over the cycle phase 0..=1, rad.
-    pub fn recorded(name: &str, cycles: Vec<(f64, Vec<f64>)>) -> Result<Self, String> {
+    /// A walk replaying recorded cycles: `(period, curves)` per cycle, one curve per joint
+    /// (1: the knee; 4: left_hip, left_knee, right_hip, right_knee, see
+    /// [`Protocol::recorded`](field@Protocol::recorded)), the samples evenly spaced over the
+    /// cycle phase 0..=1, rad.
+    pub fn recorded(name: &str, cycles: Vec<(f64, Vec<Vec<f64>>)>) -> Result<Self, String> {
         let mut specs = Vec::with_capacity(cycles.len());
         let mut recorded = Vec::with_capacity(cycles.len());
-        for (k, (period_s, samples)) in cycles.into_iter().enumerate() {
+        let joints = cycles.first().map_or(1, |c| c.1.len());
+        if joints != 1 && joints != MAX_JOINTS {
+            return Err(format!(
+                "recorded cycles need 1 (knee) or {MAX_JOINTS} (both legs) curves, got {joints}"
+            ));
+        }
+        for (k, (period_s, curves)) in cycles.into_iter().enumerate() {
             if !(period_s > 0.0 && period_s.is_finite()) {
                 return Err(format!(
                     "recorded cycle {k}: period {period_s} s is not positive"
                 ));
             }
-            if samples.len() < 4 || samples.iter().any(|v| !v.is_finite()) {
+            if curves.len() != joints {
                 return Err(format!(
-                    "recorded cycle {k}: needs at least 4 finite samples, got {}",
-                    samples.len()
+                    "recorded cycle {k}: {} curves, the first cycle has {joints}",
+                    curves.len()
                 ));
+            }
+            for samples in &curves {
+                if samples.len() < 4 || samples.iter().any(|v| !v.is_finite()) {
+                    return Err(format!(
+                        "recorded cycle {k}: needs at least 4 finite samples, got {}",
+                        samples.len()
+                    ));
+                }
             }
             specs.push(CycleSpec {
                 period_s,
                 shape: Shape::Recorded { index: k },
             });
-            recorded.push(samples);
+            recorded.push(curves);
         }
         Ok(Self {
             name: name.into(),
@@ -385,11 +405,14 @@ impl Protocol {
         })
     }
 
-    /// Whether every cycle is clinical (needed by a plant with hips).
+    /// Whether every cycle moves the hips too (clinical, or recorded on both legs): needed
+    /// by a plant with hips.
     pub fn has_hips(&self) -> bool {
-        self.cycles
-            .iter()
-            .all(|c| matches!(c.shape, Shape::Clinical { .. }))
+        self.cycles.iter().all(|c| match c.shape {
+            Shape::Clinical { .. } => true,
+            Shape::Recorded { index } => self.recorded.get(index).map(Vec::len) == Some(MAX_JOINTS),
+            Shape::Sine { .. } => false,
+        })
     }
 }
 
@@ -595,9 +618,11 @@ pub struct Pilot {
     layout: Layout,
     starts: Vec<f64>,
     clinical: Vec<Option<Clinical>>,
-    recorded: Vec<CubicSpline>,
-    /// Per cycle and joint: the continuity offset at the cycle's start (rad).
-    offsets: Vec<[f64; 2]>,
+    /// Per recorded cycle, one spline per joint (as [`Protocol::recorded`](field@Protocol::recorded)).
+    recorded: Vec<Vec<CubicSpline>>,
+    /// Per cycle, leg (left, right) and joint (hip, knee): the continuity offset at the
+    /// cycle's start (rad).
+    offsets: Vec<[[f64; 2]; 2]>,
 }
 
 impl Pilot {
@@ -626,13 +651,18 @@ impl Pilot {
             starts.push(starts[starts.len() - 1] + c.period_s);
         }
         let mut recorded = Vec::with_capacity(protocol.recorded.len());
-        for (k, y) in protocol.recorded.iter().enumerate() {
-            let x: Vec<f64> = (0..y.len())
-                .map(|i| i as f64 / (y.len() - 1) as f64)
-                .collect();
-            recorded.push(
-                CubicSpline::not_a_knot(&x, y).map_err(|e| format!("recorded cycle {k}: {e}"))?,
-            );
+        for (k, curves) in protocol.recorded.iter().enumerate() {
+            let mut splines = Vec::with_capacity(curves.len());
+            for y in curves {
+                let x: Vec<f64> = (0..y.len())
+                    .map(|i| i as f64 / (y.len() - 1) as f64)
+                    .collect();
+                splines.push(
+                    CubicSpline::not_a_knot(&x, y)
+                        .map_err(|e| format!("recorded cycle {k}: {e}"))?,
+                );
+            }
+            recorded.push(splines);
         }
         for (k, c) in protocol.cycles.iter().enumerate() {
             if let Shape::Recorded { index } = c.shape {
@@ -679,18 +709,21 @@ impl Pilot {
         self.starts[self.starts.len() - 1]
     }
 
-    fn continuity_offsets(&self) -> Vec<[f64; 2]> {
-        let mut out = vec![[0.0; 2]];
+    fn continuity_offsets(&self) -> Vec<[[f64; 2]; 2]> {
+        let mut out = vec![[[0.0; 2]; 2]];
         for k in 1..self.protocol.cycles.len() {
-            let prev = self.shape_at(k - 1, 1.0);
-            let next = self.shape_at(k, 0.0);
-            out.push([prev[0].0 - next[0].0, prev[1].0 - next[1].0]);
+            out.push(std::array::from_fn(|leg| {
+                let prev = self.shape_at(k - 1, 1.0, leg);
+                let next = self.shape_at(k, 0.0, leg);
+                [prev[0].0 - next[0].0, prev[1].0 - next[1].0]
+            }));
         }
         out
     }
 
-    /// (value, d/dφ, d²/dφ²) of [hip, knee] of cycle `k` at phase φ, without continuity offsets.
-    fn shape_at(&self, k: usize, phi: f64) -> [(f64, f64, f64); 2] {
+    /// (value, d/dφ, d²/dφ²) of [hip, knee] of `leg` (0 left, 1 right) in cycle `k` at phase
+    /// φ, without continuity offsets.
+    fn shape_at(&self, k: usize, phi: f64, leg: usize) -> [(f64, f64, f64); 2] {
         match self.protocol.cycles[k].shape {
             Shape::Sine {
                 offset_rad,
@@ -725,12 +758,15 @@ impl Pilot {
                 }
                 [hip, knee]
             }
-            Shape::Recorded { index } => [(0.0, 0.0, 0.0), self.recorded[index].eval2(phi)],
+            Shape::Recorded { index } => match self.recorded[index].as_slice() {
+                [knee] => [(0.0, 0.0, 0.0), knee.eval2(phi)],
+                legs => [legs[2 * leg].eval2(phi), legs[2 * leg + 1].eval2(phi)],
+            },
         }
     }
 
-    /// Leg `(hip, knee)` at time `t` for a leg whose cycles start `shift` cycles late.
-    fn leg(&self, t: f64, shift: f64) -> ([(f64, f64, f64); 2], usize, f64) {
+    /// Leg `leg`'s `(hip, knee)` at time `t`, its cycles starting `shift` first cycles late.
+    fn leg(&self, t: f64, shift: f64, leg: usize) -> ([(f64, f64, f64); 2], usize, f64) {
         let first = self.protocol.cycles[0].period_s;
         let t = t - shift * first;
         // Before the first (shifted) start the leg walks the first cycle's end, periodically.
@@ -747,12 +783,12 @@ impl Pilot {
             )
         };
         let period = self.protocol.cycles[k].period_s;
-        let mut out = self.shape_at(k, phi);
+        let mut out = self.shape_at(k, phi, leg);
         let s = phi * phi * (3.0 - 2.0 * phi);
         let ds = 6.0 * phi * (1.0 - phi);
         let dds = 6.0 - 12.0 * phi;
         for (j, o) in out.iter_mut().enumerate() {
-            let off = self.offsets[k][j];
+            let off = self.offsets[k][leg][j];
             *o = (
                 o.0 + off * (1.0 - s),
                 (o.1 - off * ds) / period,
@@ -766,13 +802,13 @@ impl Pilot {
     pub fn sample(&self, t: f64) -> PilotSample {
         let mut s = PilotSample::default();
         let t = t.min(self.duration_s());
-        let (left, k, phi) = self.leg(t, 0.0);
+        let (left, k, phi) = self.leg(t, 0.0, 0);
         s.cycle = k;
         s.phase = phi;
         match self.layout {
             Layout::Knee => set(&mut s, 0, left[1]),
             Layout::TwoLegs => {
-                let (right, _, _) = self.leg(t, 0.5);
+                let (right, _, _) = self.leg(t, 0.5, 1);
                 set(&mut s, 0, left[0]);
                 set(&mut s, 1, left[1]);
                 set(&mut s, 2, right[0]);
@@ -788,8 +824,11 @@ impl Pilot {
         let shift = 0.5 * self.protocol.cycles[0].period_s;
         let last = self.starts.len() - 1;
         // Only cycle starts in (t0 − shift, t1] can give a strike in (t0, t1]: a binary search
-        // keeps this O(log n) per tick however long the protocol.
-        let first = self.starts.partition_point(|&s| s <= t0 - shift);
+        // keeps this O(log n) per tick however long the protocol. The test is the one below,
+        // s + shift > t0, not s > t0 − shift: the two round differently, and a right strike
+        // that lands on a window's end by one rounding and past it by the other was lost
+        // (found replaying a recorded walk: s = 2.184, shift = 0.546, t0 = 2.73).
+        let first = self.starts.partition_point(|&s| s + shift <= t0);
         for (k, &s) in self.starts.iter().enumerate().skip(first) {
             if s > t1 {
                 break;
@@ -848,6 +887,29 @@ mod tests {
         fd_check(&pilot, 1);
         let peak = pilot.sample(0.55).angle[0].to_degrees();
         assert!((peak - 60.0).abs() < 1e-9, "{peak}");
+    }
+
+    #[test]
+    fn no_heel_strike_is_lost_between_windows() {
+        // Recorded periods whose sums round awkwardly (the case that lost a right strike:
+        // start 2.184, shift 0.546, a window ending at 2.73 in nanoseconds).
+        let cycles = [1.092, 1.092, 1.092, 1.092, 0.932, 0.931]
+            .iter()
+            .map(|&p| (p, vec![vec![0.1, 0.2, 0.3, 0.2, 0.1]; 4]))
+            .collect();
+        let pilot = Pilot::new(Protocol::recorded("r", cycles).unwrap(), Layout::TwoLegs).unwrap();
+        let mut all = Vec::new();
+        pilot.heel_strikes(0.0, pilot.duration_s(), |t, r, _| all.push((t, r)));
+        let mut ticked = Vec::new();
+        let end_ns = (pilot.duration_s() * 1e9) as u64;
+        for k in 0..end_ns / 1_000_000 {
+            let (a, b) = (k * 1_000_000, (k + 1) * 1_000_000);
+            pilot.heel_strikes(a as f64 * 1e-9, b as f64 * 1e-9, |t, r, _| {
+                ticked.push((t, r))
+            });
+        }
+        assert_eq!(ticked, all);
+        assert_eq!(all.iter().filter(|s| s.1).count(), 6, "{all:?}");
     }
 
     #[test]

@@ -503,7 +503,7 @@ fn replay_learns_theta_over_a_recorded_walk_deterministically() {
     b.extend(["-o", "b.ron"]);
     wd.run(&b).ok();
     assert_eq!(wd.read("a.ron"), wd.read("b.ron"), "deterministic");
-    // The exoskeleton's sessions cannot drive the knee platform model.
+    // Sessions of two plants cannot make one recorded walk.
     wd.run(&[
         "run",
         "--bus",
@@ -514,9 +514,121 @@ fn replay_learns_theta_over_a_recorded_walk_deterministically() {
         "exo.mcap",
     ])
     .ok();
-    wd.run(&["learn-ccp", "exo.mcap", "--mode", "replay", "-o", "c.ron"])
-        .fails_with("replay drives the knee platform model");
+    wd.run(&[
+        "learn-ccp",
+        "walk.mcap",
+        "exo.mcap",
+        "--mode",
+        "replay",
+        "-o",
+        "c.ron",
+    ])
+    .fails_with("but the first session's are [\"knee\"]; replay one plant's sessions");
     assert!(!wd.exists("c.ron"));
+}
+
+#[test]
+fn replay_on_the_exoskeleton_replays_the_recorded_walk_of_both_legs_and_learns() {
+    let wd = Workdir::new();
+    // Pilot B walks without coupling (Θ = 0 of the transfer set-up): 4 complete cycles
+    // between 5 heel strikes, the first a warm-up.
+    let config = repo().join("data/config/hualex-transfer.ron");
+    wd.run(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--pilot",
+        "B",
+        "--protocol",
+        "walk:free*4,fast*2",
+        "-o",
+        "walk.mcap",
+    ])
+    .ok();
+    // What the recording's strap torque was over the stretch the replay counts: each joint
+    // from the cycle after its warm-up (the left leg's second heel strike, the right leg's
+    // third: its first strike ends a half cycle) to the last left heel strike.
+    let bytes = std::fs::read(wd.path("walk.mcap")).unwrap();
+    let tr = ccp::session::Trajectories::from_bytes(&bytes).unwrap();
+    let strikes = |foot| -> Vec<u64> {
+        tr.gait_events
+            .iter()
+            .filter(|e| e.foot == foot && e.kind == ccp::session::GaitEventKind::HeelStrike)
+            .map(|e| e.t_ns)
+            .collect()
+    };
+    let (left, right) = (
+        strikes(ccp::session::Foot::Left),
+        strikes(ccp::session::Foot::Right),
+    );
+    let end = *left.last().unwrap();
+    let recorded: Vec<f64> = (0..4)
+        .map(|j| {
+            let from = if j < 2 { left[1] } else { right[2] };
+            let v: Vec<f64> = tr.states[j]
+                .iter()
+                .filter(|s| s.t_ns >= from && s.t_ns < end)
+                .map(|s| s.torque_interaction_nm.unwrap().abs())
+                .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        })
+        .collect();
+    let r = wd
+        .run(&[
+            "learn-ccp",
+            "walk.mcap",
+            "--mode",
+            "replay",
+            "--iterations",
+            "2",
+            "-o",
+            "t.ron",
+        ])
+        .ok();
+    let err = r.stderr();
+    assert!(err.contains("replaying 4 cycles"), "{err}");
+    // Iteration 0 replays the recording's Θ: the replayed walk (from the inclinometers, cut
+    // at the heel strikes) must cost the exoskeleton what the recorded one did. Measured:
+    // −1.7 % and −2.8 % on the left joints, +6.3 % and +5.7 % on the right (whose first
+    // counted cycle follows a warm-up that began half a cycle in); a right leg that lost a
+    // heel strike (the bug this found in `Pilot::heel_strikes`) was off by 35 %.
+    let names = ["left_hip", "left_knee", "right_hip", "right_knee"];
+    for (j, name) in names.iter().enumerate() {
+        let line = err
+            .lines()
+            .find(|l| l.starts_with("   0:") && l.contains(&format!(" {name} R")))
+            .unwrap_or_else(|| panic!("no iteration 0 line for {name}:\n{err}"));
+        let mean: f64 = line
+            .split(" R ")
+            .nth(1)
+            .unwrap()
+            .split_whitespace()
+            .nth(1)
+            .unwrap()
+            .parse()
+            .unwrap();
+        let rel = (mean - recorded[j]) / recorded[j];
+        assert!(
+            rel.abs() < 0.1,
+            "{name}: replayed {mean:.2} N·m against the recorded {:.2}",
+            recorded[j]
+        );
+    }
+    // All four joints learn together, and the sum of their costs falls.
+    let t = ccp::theta::ParamsFile::parse(&wd.read("t.ron")).unwrap();
+    assert_eq!(t.joints.keys().collect::<Vec<_>>(), {
+        let mut n = names.to_vec();
+        n.sort();
+        n
+    });
+    let total = |i: usize| names.iter().map(|n| t.history[*n][i]).sum::<f64>();
+    let best = (1..t.history["left_hip"].len())
+        .map(total)
+        .fold(f64::INFINITY, f64::min);
+    assert!(best < total(0), "no iteration beat Θ = 0: {:?}", t.history);
+    for n in names {
+        assert!(t.joints[n].c_k > 0.0, "{n}: {:?}", t.joints[n]);
+    }
 }
 
 #[test]
