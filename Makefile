@@ -71,9 +71,9 @@ learn-table: build
 cma-table: build
 	python3 scripts/cma_table.py 5 target/cma-table
 
-## transfer-table: pilots B and C learning 15 and 50 cycles from A's Θ and from Θ = 0 on
-## sim:hualex, every Θ evaluated without learning (strap torque) against a 130-cycle reference,
-## and the online stopping test; seeds 1-5 (docs/learning.md, the paper's Fig. 8).
+## transfer-table: pilots B and C learning 15, 50 and 130 cycles from A's Θ and from Θ = 0 on
+## sim:hualex, every Θ evaluated without learning (strap torque) against the pilot's plateau
+## (130 cycles from Θ = 0), and the online stopping test; seeds 1-5 (docs/learning.md, Fig. 8).
 transfer-table: build
 	python3 scripts/transfer_table.py 5 target/transfer-table
 

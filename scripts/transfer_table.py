@@ -3,16 +3,20 @@
 Θ does rather than by the online stopping test.
 
 Per learning seed 1-N: pilot A learns 130 cycles from Θ = 0 (data/config/hualex-learn.ron).
-Pilots B and C then learn with data/config/hualex-transfer.ron for 15 and for 50 cycles, from
-A's Θ and from Θ = 0, and for 130 cycles from each start with the same configuration but the
-tolerance rule switched off (min_updates: 1000, written to OUTDIR/reference.ron), so that
-learning runs to the end: the reference Θ. Every Θ (also Θ = 0 and A's Θ unchanged) is then
-evaluated without learning on the same walk (EVAL_WALK) with sensor-noise seeds EVAL_SEEDS:
-the physical strap torque |τ| (simulation truth, the per-cycle table `ccp run` prints),
-per joint, over all cycles but the first WARMUP. Θ after N cycles "has converged" when its
-evaluated mean |τ| is at most (1 + TOL) × the reference's, per joint and learning seed.
-A second table keeps the online stopping test of the 50-cycle runs (first / last R,
-converged, cycle), as before.
+Pilots B and C then learn for 15, 50 and 130 cycles from A's Θ (data/config/hualex-transfer.ron)
+and, as a new pilot would alone, from Θ = 0 (hualex-learn.ron, as A). The 130-cycle runs have
+the tolerance rule switched off (min_updates: 1000; OUTDIR/ref-*.ron), so that learning runs to
+the end. Every Θ (also Θ = 0 and A's Θ unchanged) is then evaluated without learning on the
+same walk (EVAL_WALK) with sensor-noise seeds EVAL_SEEDS: the physical strap torque |τ|
+(simulation truth, the per-cycle table `ccp run` prints), per joint, over all cycles but the
+first WARMUP.
+
+The pilot's *plateau* per joint is the mean over learning seeds of the evaluated mean |τ|
+after 130 cycles from Θ = 0 (what the pilot reaches learning alone for as long as A did).
+Θ after N cycles "has converged" when its evaluated mean |τ| is at most (1 + TOL) × the
+plateau. The 130-cycle runs from Θ = 0 themselves spread around the plateau over seeds, so
+their own count is the ceiling of any count. A last table keeps the online stopping test of
+the 50-cycle runs (first / last R, converged, cycle).
 
 Runs target/debug/ccp (or $CCP), one process at a time; no packages needed. Sessions go to
 standard output and are discarded (only Θ files are kept in OUTDIR).
@@ -23,7 +27,7 @@ CCP = os.environ.get("CCP", "target/debug/ccp")
 SEEDS = int(sys.argv[1]) if len(sys.argv) > 1 else 5
 OUT = sys.argv[2] if len(sys.argv) > 2 else "target/transfer-table"
 LEARN_A = "data/config/hualex-learn.ron"
-TRANSFER = "data/config/hualex-transfer.ron"
+TRANSFER = os.environ.get("TRANSFER", "data/config/hualex-transfer.ron")  # for experiments
 EVAL_WALK = "walk:free*10,fast*5,free*5"  # 20 cycles: 2 speed changes, steady cycles between
 EVAL_SEEDS = (101, 102, 103)  # sensor noise of the evaluations (not the learning seeds)
 WARMUP = 2  # cycles left out: the right leg, half a cycle behind, is still starting in cycle 2
@@ -89,15 +93,20 @@ def evaluate(pilot, theta):
     return out, stops
 
 
-# Reference configuration: hualex-transfer.ron with the tolerance rule never firing.
-text = open(TRANSFER).read()
-REFCFG = f"{OUT}/reference.ron"
-ref_text, n = re.subn(r"\bmin_updates: 5,", "min_updates: 1000,", text)
-if n != 1:
-    sys.exit(f"{TRANSFER}: expected one `min_updates: 5,`")
-open(REFCFG, "w").write(ref_text)
+def no_stop(path):
+    """`path` with the tolerance rule never firing (min_updates: 1000), written to OUTDIR."""
+    text, n = re.subn(r"\bmin_updates: \d+,", "min_updates: 1000,", open(path).read())
+    if n != 1:
+        sys.exit(f"{path}: expected one `min_updates: N,`")
+    out = f"{OUT}/ref-{os.path.basename(path)}"
+    open(out, "w").write(text)
+    return out
+
 
 STARTS = ("A's Θ", "Θ = 0")
+# The configuration of each start, short and long (130 cycles, no early stop).
+CONFIG = {("A's Θ", False): TRANSFER, ("A's Θ", True): no_stop(TRANSFER),
+          ("Θ = 0", False): LEARN_A, ("Θ = 0", True): no_stop(LEARN_A)}
 RUNS = [(start, n) for start in STARTS for n in (15, 50, 130)]  # (start, cycles)
 ev = {}  # (pilot, start, cycles, seed) -> evaluation; cycles 0 = the start itself
 online = {}  # (pilot, start) -> [stopping-test results of the 50-cycle runs]
@@ -120,7 +129,7 @@ for s in range(1, SEEDS + 1):
             tag = f"{pilot}-{'fromA' if start == STARTS[0] else 'zero'}-{n}-{s}"
             theta = f"{OUT}/{tag}.theta.ron"
             extra = ["--params", a] if start == STARTS[0] else []
-            r = learn("--config", REFCFG if n == 130 else TRANSFER, "--pilot", pilot,
+            r = learn("--config", CONFIG[(start, n == 130)], "--pilot", pilot,
                       "--cycles", str(n), "--seed", str(s), *extra, "--params-out", theta)
             if n == 50:
                 online.setdefault((pilot, start), []).append(r)
@@ -135,8 +144,8 @@ COLS = [("Θ = 0", 0, "Θ = 0"), ("A's Θ", 0, "A's Θ"), ("A's Θ", 15, "A's Θ
         ("Θ = 0", 50, "Θ = 0 +50"), ("Θ = 0", 130, "Θ = 0 +130")]
 cvs = [100 * e["sd"] / e["mean"] for x in ev.values() for e in x.values()]
 print(f"sim:hualex. Learning seeds 1-{SEEDS}: A learned 130 cycles from Θ = 0 ({LEARN_A}); "
-      f"B and C learned N cycles (+N) from A's Θ or Θ = 0 ({TRANSFER}; +130: the same with "
-      f"min_updates: 1000, no early stop). Each Θ evaluated without learning on "
+      f"B and C learned N cycles (+N) from A's Θ ({TRANSFER}) or from Θ = 0 ({LEARN_A}); +130: "
+      f"the same with min_updates: 1000, no early stop. Each Θ evaluated without learning on "
       f"`{EVAL_WALK}`, sensor-noise seeds {', '.join(map(str, EVAL_SEEDS))}, cycles "
       f"{WARMUP + 1}-20 (cycles 1-{WARMUP}: warm-up). Physical strap torque |τ|, N·m.\n")
 print("Evaluation noise: SD over the evaluation seeds of one Θ's mean |τ|, as % of it, over "
@@ -168,40 +177,52 @@ for key, title in (("mean", "mean |τ| over the evaluated cycles"),
     print()
 
 SHORT = dict(zip(JOINTS, ("lh", "lk", "rh", "rk")))
-for ref in STARTS:
-    print(f"Table: converged by Θ, reference {ref} +130 — joints × learning seeds (of "
-          f"{4 * SEEDS}) whose Θ after N cycles has an evaluated mean |τ| ≤ {1 + TOL:.2f} × "
-          f"the reference's (same pilot, joint and learning seed); per joint in brackets (of "
-          f"{SEEDS}); N = 0 is the start itself.\n")
-    print("| pilot | start | N = 0 | N = 15 | N = 50 | N = 130 |")
-    print("|---|---|---|---|---|---|")
-    for pilot in ("B", "C"):
-        for start in STARTS:
-            cells = []
-            for n in (0, 15, 50, 130):
-                if (start, n) == (ref, 130):
-                    cells.append("ref")
-                    continue
-                k = {j: sum(ev[(pilot, start, n, s)][j]["mean"]
-                            <= (1 + TOL) * ev[(pilot, ref, 130, s)][j]["mean"] for s in S)
-                     for j in JOINTS}
-                cells.append(f"**{sum(k.values())}/{4 * SEEDS}** ("
-                             + ", ".join(f"{SHORT[j]} {k[j]}" for j in JOINTS) + ")")
-            print(f"| {pilot} | {start} | " + " | ".join(cells) + " |")
-    print()
+plateau = {(p, j): statistics.mean(ev[(p, "Θ = 0", 130, s)][j]["mean"] for s in S)
+           for p in ("B", "C") for j in JOINTS}
+ratio = lambda p, st, n, s, j: ev[(p, st, n, s)][j]["mean"] / plateau[(p, j)]
+print("Table: the plateau (mean |τ| after 130 cycles from Θ = 0, mean over learning seeds) and, "
+      "per start and N, the evaluated mean |τ| as a ratio to it, mean ± SD over learning seeds "
+      f"(converged: ≤ {1 + TOL:.2f}).\n")
+NS = (0, 15, 50, 130)
+print("| pilot | joint | plateau, N·m | " + " | ".join(
+    f"{st} +{n}" if n else st for st in STARTS for n in NS) + " |")
+print("|---|---|---|" + "---|" * (2 * len(NS)))
+for pilot in ("B", "C"):
+    for j in JOINTS:
+        cells = []
+        for st in STARTS:
+            for n in NS:
+                cells.append(pm([ratio(pilot, st, n, s, j) for s in S]))
+        print(f"| {pilot} | {j} | {plateau[(pilot, j)]:.2f} | " + " | ".join(cells) + " |")
+print()
+print(f"Table: converged — joints × learning seeds (of {4 * SEEDS}) whose Θ after N cycles has "
+      f"an evaluated mean |τ| ≤ {1 + TOL:.2f} × the pilot's plateau; per joint in brackets (of "
+      f"{SEEDS}); N = 0 is the start itself. The row Θ = 0, N = 130 is the plateau's own runs: "
+      "the ceiling.\n")
+print("| pilot | start | " + " | ".join(f"N = {n}" for n in NS) + " |")
+print("|---|---|" + "---|" * len(NS))
+for pilot in ("B", "C"):
+    for start in STARTS:
+        cells = []
+        for n in NS:
+            k = {j: sum(ratio(pilot, start, n, s, j) <= 1 + TOL for s in S) for j in JOINTS}
+            cells.append(f"**{sum(k.values())}/{4 * SEEDS}** ("
+                         + ", ".join(f"{SHORT[j]} {k[j]}" for j in JOINTS) + ")")
+        print(f"| {pilot} | {start} | " + " | ".join(cells) + " |")
+print()
 
-print("Table: per learning seed, evaluated mean |τ| of A's Θ after N = 0 / 15 / 50 cycles as a "
-      f"ratio to the reference's (A's Θ +130); > {1 + TOL:.2f}: not converged.\n")
+print("Table: per learning seed, evaluated mean |τ| of the runs from A's Θ after N = 0 / 15 / 50 "
+      f"cycles as a ratio to the pilot's plateau; > {1 + TOL:.2f}: not converged.\n")
 print("| pilot | joint | " + " | ".join(f"seed {s}" for s in S) + " |")
 print("|---|---|" + "---|" * SEEDS)
 for pilot in ("B", "C"):
     for j in JOINTS:
         print(f"| {pilot} | {j} | " + " | ".join(" / ".join(
-            f"{ev[(pilot, STARTS[0], n, s)][j]['mean'] / ev[(pilot, STARTS[0], 130, s)][j]['mean']:.2f}"
-            for n in (0, 15, 50)) for s in S) + " |")
+            f"{ratio(pilot, STARTS[0], n, s, j):.2f}" for n in (0, 15, 50)) for s in S) + " |")
 print()
 
-print(f"Table: the online stopping test ({TRANSFER}) in the 50-cycle runs. R: the noiseless "
+print(f"Table: the online stopping test in the 50-cycle runs ({TRANSFER} from A's Θ, "
+      f"{LEARN_A} from Θ = 0). R: the noiseless "
       "evaluations' cost (eq 17), per joint, mean ± SD over seeds; converged: joints × seeds "
       "whose test fired within the 50 cycles, and at which cycle (1 warm-up + 5 per update).\n")
 print("| pilot | start | joint | first R | last R | converged | cycle of convergence (median) |")
