@@ -156,7 +156,8 @@ SESSIONS := $(foreach s,$(SEEDS), \
   $(S)/knee-learn-s$(s).mcap $(S)/knee-learn-s$(s).theta.ron $(S)/knee-walk-s$(s).mcap \
   $(S)/knee-replay-s$(s).theta.ron \
   $(foreach p,A B C,$(S)/hualex-learn-$(p)-s$(s).mcap $(S)/hualex-learn-$(p)-s$(s).theta.ron) \
-  $(foreach p,B C,$(foreach w,before after dmp feedback,$(S)/hualex-$(w)-$(p)-s$(s).mcap)))
+  $(foreach p,B C,$(S)/hualex-learn-alone-$(p)-s$(s).mcap $(S)/hualex-learn-alone-$(p)-s$(s).theta.ron) \
+  $(foreach p,B C,$(foreach w,before after alone dmp feedback,$(S)/hualex-$(w)-$(p)-s$(s).mcap)))
 
 reproduce: $(REPRO)/report.md
 
@@ -221,6 +222,14 @@ $(S)/hualex-after-B-s%.mcap: $(S)/hualex-learn-B-s%.theta.ron
 $(S)/hualex-before-C-s%.mcap: $(S)/hualex-learn-B-s%.theta.ron
 	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot C --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
 $(S)/hualex-after-C-s%.mcap: $(S)/hualex-learn-C-s%.theta.ron
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot C --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+$(S)/hualex-learn-alone-B-s%.mcap $(S)/hualex-learn-alone-B-s%.theta.ron: $(RCCP) $(CFG)/hualex-learn.ron | $(S)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot B --params-out $(S)/hualex-learn-alone-B-s$*.theta.ron --seed $* -o $(S)/hualex-learn-alone-B-s$*.mcap $(SAFE)
+$(S)/hualex-learn-alone-C-s%.mcap $(S)/hualex-learn-alone-C-s%.theta.ron: $(RCCP) $(CFG)/hualex-learn.ron | $(S)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot C --params-out $(S)/hualex-learn-alone-C-s$*.theta.ron --seed $* -o $(S)/hualex-learn-alone-C-s$*.mcap $(SAFE)
+$(S)/hualex-alone-B-s%.mcap: $(S)/hualex-learn-alone-B-s%.theta.ron
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot B --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+$(S)/hualex-alone-C-s%.mcap: $(S)/hualex-learn-alone-C-s%.theta.ron
 	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot C --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
 $(S)/hualex-dmp-%.mcap: $(RCCP) | $(S)
 	$(RCCP) run --bus sim:hualex --controller dmp --pilot $(word 1,$(subst -s, ,$*)) --protocol '$(EVAL_WALK)' --seed $(word 2,$(subst -s, ,$*)) -o $@ $(SAFE)

@@ -26,8 +26,14 @@ fn claim(id: &str, text: &str, holds: bool) -> Claim {
         id: id.into(),
         text: text.into(),
         holds,
+        averaged: false,
     }
 }
+
+/// The tolerance of "as low as": the transfer claim's `after` ≤ (1 + this) × `alone`. Two
+/// learning runs of one pilot from different seeds end at Θ whose strap torque differs by
+/// 14–34 % (SD over seeds, docs/learning.md), so the claim is judged on the mean over seeds.
+pub const PLATEAU_TOLERANCE: f64 = 0.10;
 
 /// The claims, in report order.
 pub fn check(r: &Results) -> Vec<Claim> {
@@ -134,5 +140,28 @@ pub fn check(r: &Results) -> Vec<Claim> {
         "on pilots B and C, the trajectory nMSE of the right knee and hip after learning is lower than DMP-HIL's",
         after_below_dmp,
     ));
+    // Fig. 8: from the previous pilot's Θ, 50 cycles reach what 130 from Θ = 0 reach.
+    let torque = |p: &str, j: &str, c: &str| {
+        r.table5
+            .iter()
+            .find(|x| x.pilot == p && x.joint == j && x.controller == c)
+            .map(|x| x.mean_nm.mean)
+    };
+    let at_plateau = ["B", "C"].iter().all(|p| {
+        super::results::HUALEX_JOINTS.iter().all(|j| {
+            match (torque(p, j, "after"), torque(p, j, "alone")) {
+                (Some(a), Some(b)) => a <= (1.0 + PLATEAU_TOLERANCE) * b,
+                _ => false,
+            }
+        })
+    });
+    out.push(Claim {
+        averaged: true,
+        ..claim(
+            "hualex-transfer-at-plateau",
+            "on pilots B and C, the right knee and hip have a mean physical torque after 50 cycles of learning from the previous pilot's Θ at most 1.10 × that after 130 cycles of learning alone from Θ = 0",
+            at_plateau,
+        )
+    });
     out
 }

@@ -20,6 +20,8 @@
 //! | `hualex-learn-P-sS.mcap`, `hualex-learn-P-sS.theta.ron` | online learning on the exoskeleton, A from Θ = 0, B from A's Θ, C from B's (Fig. 8, Table IV) | `run --config hualex-learn.ron --learn --pilot P` |
 //! | `hualex-before-P-sS.mcap`, `hualex-after-P-sS.mcap` | the evaluation walk with the previous pilot's and with P's own Θ (Table V, Fig. 9), P = B, C | `run --config hualex-learn.ron --params --protocol walk:…` |
 //! | `hualex-dmp-P-sS.mcap`, `hualex-feedback-P-sS.mcap` | the same walk under DMP-HIL and feedback | `run --bus sim:hualex --controller …` |
+//! | `hualex-learn-alone-P-sS.mcap`, `hualex-learn-alone-P-sS.theta.ron` | P = B, C learning alone, 130 cycles from Θ = 0 as A did: the plateau the transfer is judged against (Fig. 8) | `run --config hualex-learn.ron --learn --pilot P` |
+//! | `hualex-alone-P-sS.mcap` | the evaluation walk with that Θ (Table V) | as `hualex-after` |
 //!
 //! `--quick` shortens the learning (knee `learning:30`, a 10-cycle recording replayed over 6
 //! cycles for 4 iterations; exoskeleton 15 cycles for A and 10 for B and C) and the evaluation
@@ -213,7 +215,15 @@ impl Plan {
         )
     }
 
-    /// An evaluation-walk session: `what` is `before`, `after`, `dmp` or `feedback`.
+    /// Pilot `p` learning alone from Θ = 0 (as A does): its session and Θ file.
+    pub fn hualex_alone(p: &str, seed: u64) -> (String, String) {
+        (
+            format!("hualex-learn-alone-{p}-s{seed}.mcap"),
+            format!("hualex-learn-alone-{p}-s{seed}.theta.ron"),
+        )
+    }
+
+    /// An evaluation-walk session: `what` is `before`, `after`, `alone`, `dmp` or `feedback`.
     pub fn hualex_eval(what: &str, p: &str, seed: u64) -> String {
         format!("hualex-{what}-{p}-s{seed}.mcap")
     }
@@ -343,8 +353,26 @@ impl Plan {
                 args,
             });
             if let Some(prev) = &previous {
+                // The same pilot learning alone from Θ = 0 for as long as A: what the
+                // transfer saves (Fig. 8).
+                let (alone, alone_theta) = Self::hualex_alone(p, s);
+                let mut args = lit(&["run", "--config"]);
+                args.push(Arg::Config("hualex-learn.ron"));
+                args.extend(lit(&["--learn", "--pilot", p]));
+                if self.quick {
+                    args.extend(lit(&["--cycles", "15"]));
+                }
+                args.push(Arg::Lit("--params-out".into()));
+                args.push(Arg::File(alone_theta.clone()));
+                args.extend(seed_args(s, &alone));
+                jobs.push(Job {
+                    outputs: vec![alone, alone_theta.clone()],
+                    inputs: Vec::new(),
+                    args,
+                });
                 jobs.push(self.hualex_eval_job("before", p, Some(prev), s));
                 jobs.push(self.hualex_eval_job("after", p, Some(&theta), s));
+                jobs.push(self.hualex_eval_job("alone", p, Some(&alone_theta), s));
                 jobs.push(self.hualex_eval_job("dmp", p, None, s));
                 jobs.push(self.hualex_eval_job("feedback", p, None, s));
             }

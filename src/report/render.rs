@@ -32,12 +32,22 @@ fn claim<'a>(r: &'a Results, id: &str) -> Option<&'a Claim> {
 
 fn says(r: &Results, id: &str) -> String {
     match claim(r, id) {
-        Some(c) if c.holds => format!("{} (holds on every seed)", c.text),
+        Some(c) if c.holds => format!("{} (holds {})", c.text, scope(c)),
         Some(c) => format!(
-            "it is **not** the case that {} on every seed",
-            lower_first(&c.text)
+            "it is **not** the case that {} {}",
+            lower_first(&c.text),
+            scope(c)
         ),
         None => String::new(),
+    }
+}
+
+/// How a claim was judged: on every seed, or on the mean over seeds.
+fn scope(c: &Claim) -> &'static str {
+    if c.averaged {
+        "on the mean over seeds"
+    } else {
+        "on every seed"
     }
 }
 
@@ -103,14 +113,15 @@ pub fn markdown(r: &Results, commands: &[String], made_by: &str) -> String {
     hualex(&mut m, r);
     let _ = writeln!(
         m,
-        "## Claims, checked\n\n| claim | holds on every seed |\n|---|---|"
+        "## Claims, checked\n\n| claim | holds | judged |\n|---|---|---|"
     );
     for c in &r.claims {
         let _ = writeln!(
             m,
-            "| {} | {} |",
+            "| {} | {} | {} |",
             c.text,
-            if c.holds { "yes" } else { "**no**" }
+            if c.holds { "yes" } else { "**no**" },
+            scope(c)
         );
     }
     let _ = writeln!(m, "\n## The commands that made the sessions\n\n```");
@@ -353,7 +364,10 @@ fn hualex(m: &mut String, r: &Results) {
         m,
         "## Fig. 8 — learning on the exoskeleton, pilots A → B → C\n\n\
          `sim:hualex`, `data/config/hualex-learn.ron`: A learns from Θ = 0, B starts from A's Θ, \
-         C from B's. Paper: A needs almost 130 cycles, B and C fewer than 50.\n\n\
+         C from B's. Paper: A needs almost 130 cycles, B and C fewer than 50. R of single \
+         evaluations is noisy (the sensors'; docs/learning.md), so what the transfer saves is \
+         judged in Table V: B's and C's Θ after 50 cycles from the previous pilot's against the \
+         Θ they learn alone in 130 cycles from Θ = 0.\n\n\
          | pilot | joint | seed | first R | best R | last R | updates | last evaluated cycle |\n|---|---|---|---|---|---|---|---|"
     );
     for c in &r.fig8 {
@@ -408,7 +422,9 @@ fn hualex(m: &mut String, r: &Results) {
         m,
         "## Table V and Fig. 9 — tracking before and after learning\n\n\
          The evaluation walk (`{}`), {}. *Before*: the pilot with the previous pilot's Θ (B with \
-         A's, C with B's); *after*: with its own learned Θ. The paper does not name the joint.\n\n\
+         A's, C with B's); *after*: with its own learned Θ (50 cycles from the previous pilot's); \
+         *alone*: with the Θ it learned alone, 130 cycles from Θ = 0 as A did. The paper does not \
+         name the joint.\n\n\
          | pilot | joint | controller | nMSE, paper | nMSE, ours | mean physical torque (N·m) | mean eq (6) value |\n|---|---|---|---|---|---|---|",
         super::plan::EVAL_WALK,
         seeds_text(r)
@@ -432,9 +448,10 @@ fn hualex(m: &mut String, r: &Results) {
     }
     let _ = writeln!(
         m,
-        "\n{}; {}.\n\n![Fig. 9](fig9.svg)\n",
+        "\n{}; {}; {}.\n\n![Fig. 9](fig9.svg)\n",
         says(r, "hualex-after-below-before"),
-        says(r, "hualex-after-below-dmp")
+        says(r, "hualex-after-below-dmp"),
+        says(r, "hualex-transfer-at-plateau")
     );
 }
 

@@ -201,7 +201,8 @@ pub struct TrackingRow {
     pub pilot: String,
     /// Joint.
     pub joint: String,
-    /// `dmp`, `feedback`, `before` (the previous pilot's Θ) or `after` (the pilot's own).
+    /// `dmp`, `feedback`, `before` (the previous pilot's Θ), `after` (the pilot's own) or
+    /// `alone` (the pilot's own, learned from Θ = 0 for as long as A).
     pub controller: String,
     /// nMSE over seeds.
     pub nmse: Stat,
@@ -222,8 +223,10 @@ pub struct Claim {
     pub id: String,
     /// The sentence.
     pub text: String,
-    /// Whether it holds (every seed).
+    /// Whether it holds (on every seed, or on the mean over seeds with `averaged`).
     pub holds: bool,
+    /// Judged on the mean over seeds, not seed by seed.
+    pub averaged: bool,
 }
 
 /// Everything.
@@ -575,6 +578,7 @@ fn table5(plan: &Plan, inputs: &Inputs) -> Result<Vec<TrackingRow>, String> {
                 ("feedback", None),
                 ("before", Some(before)),
                 ("after", Some(after)),
+                ("alone", None),
             ] {
                 let (mut nmse, mut mean, mut eq6, mut stops) =
                     (Vec::new(), Vec::new(), Vec::new(), Vec::new());

@@ -106,7 +106,7 @@ fn quick_report_reproduces_every_table_and_figure_and_reads_its_sessions_back() 
         ["dmp", "feedback", "ccp", "ccp-lag", "learned", "replayed"]
     );
     assert_eq!(r["table4"].as_array().unwrap().len(), 6);
-    assert_eq!(r["table5"].as_array().unwrap().len(), 16);
+    assert_eq!(r["table5"].as_array().unwrap().len(), 20);
     assert_eq!(r["fig8"].as_array().unwrap().len(), 6);
     assert_eq!(
         r["table3"][0]["paper"]["cycle5"],
