@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench bench-peers clean fit-table reproduce learn-table cma-table transfer-table faults soak fuzz
+.PHONY: all build venv tools test check fmt-check clippy doc demo knee-demo bench bench-peers clean fit-table reproduce learn-table cma-table transfer-table hualex-replay-table faults soak fuzz
 
 all: build
 
@@ -76,6 +76,11 @@ cma-table: build
 ## (130 cycles from Θ = 0), and the online stopping test; seeds 1-5 (docs/learning.md, Fig. 8).
 transfer-table: build
 	python3 scripts/transfer_table.py 5 target/transfer-table
+
+## hualex-replay-table: pilot B's recorded walk replayed (learn-ccp --mode replay) on the
+## exoskeleton against B learning online alone for 130 cycles; seeds 1-5 (docs/learning.md).
+hualex-replay-table: build
+	python3 scripts/hualex_replay_table.py 5 target/hualex-replay-table
 
 ## faults: every fault scenario of data/faults/ on the simulated bus, and the table of fault,
 ## expected and observed outcome (from the sessions) in target/faults/summary.md (docs/faults.md).
