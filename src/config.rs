@@ -331,6 +331,10 @@ const COMMENTS: &[(&str, &str)] = &[
         "allowed mismatch per window: this plus encoder_tolerance_frac of the integrated motion",
     ),
     ("encoder_tolerance_frac", "see encoder_tolerance_rad"),
+    (
+        "pilot_freeze_travel_rad",
+        "inclinometer plausibility: a reading unchanged over an encoder window in which the joint travels more than this is stuck (0: off)",
+    ),
 ];
 
 impl RunConfig {

@@ -55,6 +55,13 @@ pub struct SafetyParams {
     pub encoder_tolerance_rad: f64,
     /// See `encoder_tolerance_rad`.
     pub encoder_tolerance_frac: f64,
+    /// Inclinometer plausibility, over the same windows: a strap inclinometer whose reading
+    /// does not change at all during a window in which the joint travels more than this
+    /// (∫ |velocity|), rad, is stuck (0: no check). The pilot's limb is strapped to the link,
+    /// so it moves with it; a live sensor's noise and the frame's 10⁻⁴ rad resolution change
+    /// the reading many times over such a travel, while a constant, in-range reading passes
+    /// every other rule. The sensor must report a new value at least once per window.
+    pub pilot_freeze_travel_rad: f64,
 }
 
 /// The safe state's command.
@@ -86,6 +93,7 @@ impl Default for SafetyParams {
             encoder_window_s: 0.05,
             encoder_tolerance_rad: 0.02,
             encoder_tolerance_frac: 0.2,
+            pilot_freeze_travel_rad: 2f64.to_radians(),
         }
     }
 }
@@ -163,6 +171,12 @@ impl SafetyParams {
             return Err(format!(
                 "safety.{joint}: encoder_window_s ({}) and encoder_tolerance_frac ({}) must be finite and ≥ 0, encoder_tolerance_rad ({}) finite and > 0",
                 self.encoder_window_s, self.encoder_tolerance_frac, self.encoder_tolerance_rad
+            ));
+        }
+        if !(self.pilot_freeze_travel_rad >= 0.0 && self.pilot_freeze_travel_rad.is_finite()) {
+            return Err(format!(
+                "safety.{joint}.pilot_freeze_travel_rad must be a finite number ≥ 0, got {}",
+                self.pilot_freeze_travel_rad
             ));
         }
         if self.max_link_errors == 0 {
@@ -243,6 +257,16 @@ pub enum SafeReason {
         /// The integral of the reported velocity over it, rad.
         integrated: f64,
     },
+    /// Over a plausibility window the joint travelled while the strap inclinometer's reading
+    /// did not change at all.
+    PilotSensorStuck {
+        /// Joint index.
+        joint: usize,
+        /// The frozen reading, rad.
+        value: f64,
+        /// The joint's travel over the window (∫ |velocity|), rad.
+        travel: f64,
+    },
     /// A node was not up (heartbeat and valid state) within the start-up timeout.
     Startup {
         /// Joint index.
@@ -264,6 +288,7 @@ impl SafeReason {
             SafeReason::LinkErrors { .. } => "link_errors",
             SafeReason::PilotSensor { .. } => "pilot_sensor",
             SafeReason::EncoderMismatch { .. } => "encoder_mismatch",
+            SafeReason::PilotSensorStuck { .. } => "pilot_sensor_stuck",
             SafeReason::Startup { .. } => "startup",
             SafeReason::Signal => "signal",
         }
@@ -279,6 +304,7 @@ impl SafeReason {
             | SafeReason::LinkErrors { joint, .. }
             | SafeReason::PilotSensor { joint, .. }
             | SafeReason::EncoderMismatch { joint, .. }
+            | SafeReason::PilotSensorStuck { joint, .. }
             | SafeReason::Startup { joint } => Some(joint),
             SafeReason::EStop { .. } | SafeReason::Signal => None,
         }
@@ -325,6 +351,16 @@ impl fmt::Display for SafeReason {
                 "joint {joint}: the encoder angle moved {:.2}° while its velocity integrates to {:.2}° (stuck or slipping angle sensor)",
                 moved.to_degrees(),
                 integrated.to_degrees()
+            ),
+            SafeReason::PilotSensorStuck {
+                joint,
+                value,
+                travel,
+            } => write!(
+                f,
+                "joint {joint}: strap inclinometer stuck at {:.2}° while the joint travelled {:.1}° (a frozen pilot-angle sensor)",
+                value.to_degrees(),
+                travel.to_degrees()
             ),
             SafeReason::Startup { joint } => write!(
                 f,
@@ -373,36 +409,68 @@ struct EncoderWindow {
     start: Option<(u64, f64)>,
     last_ns: u64,
     integrated: f64,
+    /// ∫ |velocity| over the window.
+    travel: f64,
+    /// The inclinometer's reading at the window's start, and whether it has changed since.
+    pilot0: f64,
+    pilot_changed: bool,
+}
+
+/// What a plausibility window found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum WindowFault {
+    /// The encoder angle moved (first) otherwise than its velocity integrates to (second).
+    Encoder(f64, f64),
+    /// The inclinometer read this all window long while the joint travelled this far.
+    PilotStuck(f64, f64),
 }
 
 impl EncoderWindow {
     /// Takes in the joint's latest state frame (its time `t_ns`, angle and velocity): the
     /// velocity is integrated over the time since the previous frame, so a lost frame is
     /// bridged and a stale one (no new frame since the last tick: the watchdog's case) adds
-    /// nothing. At the end of a window, the mismatch if it is beyond the tolerance (and a new
-    /// window begins).
-    fn check(&mut self, t_ns: u64, v: &JointView, l: &SafetyParams) -> Option<(f64, f64)> {
+    /// nothing. At the end of a window, the encoder mismatch if it is beyond the tolerance, or
+    /// else a stuck inclinometer (and a new window begins).
+    fn check(&mut self, t_ns: u64, v: &JointView, l: &SafetyParams) -> Option<WindowFault> {
         let Some((t0, a0)) = self.start else {
-            *self = Self {
-                start: Some((t_ns, v.angle_rad)),
-                last_ns: t_ns,
-                integrated: 0.0,
-            };
+            self.restart(t_ns, v);
             return None;
         };
         if t_ns <= self.last_ns {
             return None;
         }
-        self.integrated += v.velocity_rad_s * (t_ns - self.last_ns) as f64 * 1e-9;
+        let dt = (t_ns - self.last_ns) as f64 * 1e-9;
+        self.integrated += v.velocity_rad_s * dt;
+        self.travel += v.velocity_rad_s.abs() * dt;
+        self.pilot_changed |= v.pilot_rad != self.pilot0;
         self.last_ns = t_ns;
         if (t_ns.saturating_sub(t0) as f64) < l.encoder_window_s * 1e9 {
             return None;
         }
-        let (moved, integrated) = (v.angle_rad - a0, self.integrated);
-        self.start = Some((t_ns, v.angle_rad));
-        self.integrated = 0.0;
+        let (moved, integrated, travel) = (v.angle_rad - a0, self.integrated, self.travel);
+        let (pilot, changed) = (self.pilot0, self.pilot_changed);
+        self.restart(t_ns, v);
         let tolerance = l.encoder_tolerance_rad + l.encoder_tolerance_frac * integrated.abs();
-        ((moved - integrated).abs() > tolerance).then_some((moved, integrated))
+        if (moved - integrated).abs() > tolerance {
+            Some(WindowFault::Encoder(moved, integrated))
+        } else if l.pilot_freeze_travel_rad > 0.0 && travel > l.pilot_freeze_travel_rad && !changed
+        {
+            Some(WindowFault::PilotStuck(pilot, travel))
+        } else {
+            None
+        }
+    }
+
+    /// A new window from this frame.
+    fn restart(&mut self, t_ns: u64, v: &JointView) {
+        *self = Self {
+            start: Some((t_ns, v.angle_rad)),
+            last_ns: t_ns,
+            integrated: 0.0,
+            travel: 0.0,
+            pilot0: v.pilot_rad,
+            pilot_changed: false,
+        };
     }
 }
 
@@ -498,16 +566,24 @@ impl Supervisor {
                 );
             } else if let (true, Some(t), true) = (v.up, v.last_state_ns, l.encoder_window_s > 0.0)
             {
-                let check = self.encoder.get_mut(j).and_then(|w| w.check(t, v, l));
-                if let Some((moved, integrated)) = check {
-                    self.latch(
+                match self.encoder.get_mut(j).and_then(|w| w.check(t, v, l)) {
+                    Some(WindowFault::Encoder(moved, integrated)) => self.latch(
                         now_ns,
                         SafeReason::EncoderMismatch {
                             joint: j,
                             moved,
                             integrated,
                         },
-                    );
+                    ),
+                    Some(WindowFault::PilotStuck(value, travel)) => self.latch(
+                        now_ns,
+                        SafeReason::PilotSensorStuck {
+                            joint: j,
+                            value,
+                            travel,
+                        },
+                    ),
+                    None => {}
                 }
             }
         }
@@ -529,6 +605,74 @@ mod tests {
             pilot_rad: angle,
             link_errors: 0,
             up: true,
+        }
+    }
+
+    #[test]
+    fn an_inclinometer_that_freezes_while_the_joint_moves_is_stuck() {
+        let l = [SafetyParams::default()];
+        let walk = |k: u64| {
+            let t = k as f64 * 1e-3;
+            (0.5 + 0.5 * (6.0 * t).sin(), 3.0 * (6.0 * t).cos())
+        };
+        // The reading freezes at 1 s while the joint walks on: caught within two windows.
+        let mut s = Supervisor::new();
+        let mut frozen = None;
+        for k in 0..2000u64 {
+            let (angle, velocity) = walk(k);
+            let mut v = view(k * 1_000_000, angle, velocity);
+            if k >= 1000 {
+                v.pilot_rad = *frozen.get_or_insert(angle);
+            }
+            if s.check(k * 1_000_000, &[v], &l) {
+                break;
+            }
+        }
+        let (at, reason) = s.latched().expect("a fault");
+        assert_eq!(reason.kind(), "pilot_sensor_stuck", "{reason}");
+        assert!(
+            (1_000_000_000..=1_100_000_000).contains(&at),
+            "latched at {at} ns"
+        );
+        // The same walk with a live reading quantised to the frame's 10⁻⁴ rad: no fault.
+        let mut s = Supervisor::new();
+        for k in 0..2000u64 {
+            let (angle, velocity) = walk(k);
+            let mut v = view(k * 1_000_000, angle, velocity);
+            v.pilot_rad = (angle * 1e4).round() * 1e-4;
+            assert!(
+                !s.check(k * 1_000_000, &[v], &l),
+                "tick {k}: {:?}",
+                s.latched()
+            );
+        }
+        // Standing still, the reading constant and the velocity only noise: no fault; nor with
+        // the check off while the frozen reading walks on.
+        let mut s = Supervisor::new();
+        for k in 0..2000u64 {
+            let noise = 0.005 * ((k * 7919 % 13) as f64 / 6.0 - 1.0);
+            let mut v = view(k * 1_000_000, 0.3 + noise * 1e-3, noise);
+            v.pilot_rad = 0.3;
+            assert!(
+                !s.check(k * 1_000_000, &[v], &l),
+                "tick {k}: {:?}",
+                s.latched()
+            );
+        }
+        let off = [SafetyParams {
+            pilot_freeze_travel_rad: 0.0,
+            ..SafetyParams::default()
+        }];
+        let mut s = Supervisor::new();
+        for k in 0..2000u64 {
+            let (angle, velocity) = walk(k);
+            let mut v = view(k * 1_000_000, angle, velocity);
+            v.pilot_rad = 0.5;
+            assert!(
+                !s.check(k * 1_000_000, &[v], &off),
+                "tick {k}: {:?}",
+                s.latched()
+            );
         }
     }
 
@@ -584,8 +728,7 @@ mod tests {
         let mut s = Supervisor::new();
         for k in 0..2000u64 {
             let f = k.min(500);
-            let mut v = view(f * 1_000_000, 0.4 + 3.0 * f as f64 * 1e-3, 3.0);
-            v.pilot_rad = 0.4;
+            let v = view(f * 1_000_000, 0.4 + 3.0 * f as f64 * 1e-3, 3.0);
             assert!(
                 !s.check(k * 1_000_000, &[v], &relaxed),
                 "tick {k}: {:?}",

@@ -320,7 +320,7 @@ fn a_nan_reading_is_a_node_fault() {
 }
 
 #[test]
-fn a_stuck_encoder_is_caught_by_its_velocity_and_a_stuck_inclinometer_is_not_detected() {
+fn a_stuck_encoder_is_caught_by_its_velocity_and_a_stuck_inclinometer_by_the_joint_s_travel() {
     for name in ["stuck-encoder", "stuck-inclinometer"] {
         scenario(name);
     }
