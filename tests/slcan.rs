@@ -576,8 +576,38 @@ fn a_python_node_speaks_the_protocol_the_dbc_describes() {
         + report["heel_strikes_sent"].as_u64().unwrap()
         + report["heartbeats_sent"].as_u64().unwrap();
     let received = count(&err, "bus:", "frames received");
+    // Frame for frame (the session logs every received frame, --log-can): what the controller
+    // received is what the peer sent, in order, up to the frames that came after its last
+    // tick. (Counting alone allowed two of those; a host stall before the last ticks leaves
+    // more answers unread, and the count failed a healthy run.)
+    assert_eq!(count(&err, "bus:", "records dropped"), 0, "{err}");
+    let rx: Vec<(u64, String)> = ccp::session::records(&bytes)
+        .filter_map(|d| match d.unwrap() {
+            ccp::session::Decoded::Record(ccp::session::Record::CanFrame(f))
+                if f.dir == ccp::session::CanDir::Rx =>
+            {
+                let hex: String = f.payload().iter().map(|b| format!("{b:02x}")).collect();
+                Some((u64::from(f.id), hex))
+            }
+            _ => None,
+        })
+        .collect();
+    let sent_frames: Vec<(u64, String)> = report["sent_frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| (f[0].as_u64().unwrap(), f[1].as_str().unwrap().to_string()))
+        .collect();
+    assert_eq!(sent_frames.len() as u64, sent, "{report}");
+    assert_eq!(rx.len() as u64, received, "{err}");
     assert!(
-        received <= sent && received + 2 >= sent,
+        rx.len() <= sent_frames.len() && rx[..] == sent_frames[..rx.len()],
+        "received {received} of {sent}, not a prefix of what the peer sent\n{err}"
+    );
+    // What it did not receive came after its last tick: at least the answer to the final
+    // zero command, and not a whole cycle of frames.
+    assert!(
+        received < sent && sent - received < 100,
         "received {received} of {sent}\n{err}"
     );
     let heel = report["heel_strikes_sent"].as_u64().unwrap();

@@ -416,6 +416,12 @@ struct EncoderWindow {
     pilot_changed: bool,
 }
 
+/// The longest gap between two state frames that a plausibility window bridges by integrating
+/// the later frame's velocity over it, ns: a few lost frames at 1 kHz or 500 Hz. A longer gap
+/// (a stalled host: measured on this project's VM, 57 ms, which once tripped `encoder_mismatch`
+/// on a healthy run over SLCAN) starts a new window.
+const MAX_BRIDGE_NS: u64 = 5_000_000;
+
 /// What a plausibility window found.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum WindowFault {
@@ -437,6 +443,12 @@ impl EncoderWindow {
             return None;
         };
         if t_ns <= self.last_ns {
+            return None;
+        }
+        if t_ns - self.last_ns > MAX_BRIDGE_NS {
+            // Over a longer gap the velocity of one frame says little about the motion: start
+            // afresh rather than fault on it (the watchdog judges gaps).
+            self.restart(t_ns, v);
             return None;
         }
         let dt = (t_ns - self.last_ns) as f64 * 1e-9;
@@ -740,6 +752,25 @@ mod tests {
         for k in 0..2000u64 {
             let noise = 0.005 * ((k * 7919 % 13) as f64 / 6.0 - 1.0);
             assert!(!s.check(k * 1_000_000, &[view(k * 1_000_000, 0.3, noise)], &l));
+        }
+        // A host that stalls for 57 ms now and then (frames arrive after the gap): the healthy
+        // sine is no fault, since a gap longer than MAX_BRIDGE_NS starts a new window. Bridged,
+        // the last frame's velocity times the gap misses the angle's change by degrees.
+        let mut s = Supervisor::new();
+        let mut k = 0u64;
+        while k < 2000 {
+            let t = k as f64 * 1e-3;
+            let v = view(
+                k * 1_000_000,
+                0.5 + 0.5 * (6.0 * t).sin(),
+                3.0 * (6.0 * t).cos(),
+            );
+            assert!(
+                !s.check(k * 1_000_000, &[v], &l),
+                "tick {k}: {:?}",
+                s.latched()
+            );
+            k += if k % 300 == 150 { 57 } else { 1 };
         }
     }
 

@@ -78,6 +78,9 @@ class Peer:
             "heel_strikes_sent": 0,
             "other_frames": 0,
             "longest_gap_s": 0.0,
+            # Every frame sent, in order, as [id, payload hex]: the controller must have
+            # received a prefix of this list (everything but what came after its last tick).
+            "sent_frames": [],
         }
         self.last_counter = None
         self.state_counter = 0
@@ -89,6 +92,7 @@ class Peer:
 
     def send(self, frame_id, data):
         self.bus.send(can.Message(arbitration_id=frame_id, is_extended_id=False, data=data))
+        self.report["sent_frames"].append([frame_id, bytes(data).hex()])
 
     def on_command(self, msg):
         r = self.report
