@@ -156,6 +156,17 @@ impl Drop for PtyPair {
 
 /// The number just before `label` on the first line of `text` that starts with `prefix` and
 /// holds `label`.
+/// The longest overrun `run` reported on its `timing:` line, µs (0 without one).
+fn longest_overrun_us(text: &str) -> u64 {
+    text.lines()
+        .filter(|l| l.starts_with("timing:"))
+        .find_map(|l| {
+            let rest = &l[l.find("(longest ")? + "(longest ".len()..];
+            rest.split_whitespace().next()?.parse::<f64>().ok()
+        })
+        .map_or(0, |us| us.ceil() as u64)
+}
+
 fn count(text: &str, prefix: &str, label: &str) -> u64 {
     let (line, at) = text
         .lines()
@@ -388,9 +399,12 @@ fn run_against_sim_nodes_across_processes_misses_no_state_frame() {
     // No state frame missed: the alive counters the controller received are contiguous, and
     // (after the nodes' start, one tick behind) there is one per tick.
     let counters = received_state_counters(&wd.path("s.mcap"));
+    // The answers to the last commands come after the last tick: a few, and as many more as
+    // the ticks a host stall made run late (the loop catches up, commands go out back to back).
+    let late_ticks = longest_overrun_us(&err) / 1000;
     assert!(
-        counters.len() as u64 >= ticks - 5,
-        "{} state frames in {ticks} ticks",
+        counters.len() as u64 + 5 + late_ticks >= ticks,
+        "{} state frames in {ticks} ticks ({late_ticks} ticks of overrun)\n{err}",
         counters.len()
     );
     let gaps = counters
