@@ -620,112 +620,130 @@ mod tests {
         }
     }
 
+    fn ok(t: u64) -> JointView {
+        JointView {
+            angle_rad: 0.3,
+            velocity_rad_s: 0.0,
+            last_state_ns: Some(t),
+            fault: false,
+            pilot_rad: 0.3,
+            link_errors: 0,
+            up: true,
+        }
+    }
+
+    /// The knee of these tests, tick k at 1 kHz: a sine of 3 rad/s amplitude, (angle, velocity).
+    fn sine(k: u64) -> (f64, f64) {
+        let t = k as f64 * 1e-3;
+        (0.5 + 0.5 * (6.0 * t).sin(), 3.0 * (6.0 * t).cos())
+    }
+
+    /// Velocity noise of the simulated encoder at tick k, rad/s.
+    fn encoder_noise(k: u64) -> f64 {
+        0.005 * ((k * 7919 % 13) as f64 / 6.0 - 1.0)
+    }
+
+    /// Checks a fresh supervisor every tick of `ticks` (time and view) and asserts it never
+    /// latches.
+    fn never_latches(l: &[SafetyParams], ticks: impl Iterator<Item = (u64, JointView)>) {
+        let mut s = Supervisor::new();
+        for (now_ns, v) in ticks {
+            assert!(
+                !s.check(now_ns, &[v], l),
+                "at {now_ns} ns: {:?}",
+                s.latched()
+            );
+        }
+    }
+
+    /// Checks a fresh supervisor over 2000 ticks of `at(k)` until it latches: when and why.
+    fn first_latch(
+        l: &[SafetyParams],
+        mut at: impl FnMut(u64) -> JointView,
+    ) -> Option<(u64, SafeReason)> {
+        let mut s = Supervisor::new();
+        (0..2000u64).any(|k| s.check(k * 1_000_000, &[at(k)], l));
+        s.latched()
+    }
+
     #[test]
     fn an_inclinometer_that_freezes_while_the_joint_moves_is_stuck() {
         let l = [SafetyParams::default()];
-        let walk = |k: u64| {
-            let t = k as f64 * 1e-3;
-            (0.5 + 0.5 * (6.0 * t).sin(), 3.0 * (6.0 * t).cos())
-        };
         // The reading freezes at 1 s while the joint walks on: caught within two windows.
-        let mut s = Supervisor::new();
         let mut frozen = None;
-        for k in 0..2000u64 {
-            let (angle, velocity) = walk(k);
+        let (at, reason) = first_latch(&l, |k| {
+            let (angle, velocity) = sine(k);
             let mut v = view(k * 1_000_000, angle, velocity);
             if k >= 1000 {
                 v.pilot_rad = *frozen.get_or_insert(angle);
             }
-            if s.check(k * 1_000_000, &[v], &l) {
-                break;
-            }
-        }
-        let (at, reason) = s.latched().expect("a fault");
+            v
+        })
+        .expect("a fault");
         assert_eq!(reason.kind(), "pilot_sensor_stuck", "{reason}");
         assert!(
             (1_000_000_000..=1_100_000_000).contains(&at),
             "latched at {at} ns"
         );
         // The same walk with a live reading quantised to the frame's 10⁻⁴ rad: no fault.
-        let mut s = Supervisor::new();
-        for k in 0..2000u64 {
-            let (angle, velocity) = walk(k);
-            let mut v = view(k * 1_000_000, angle, velocity);
-            v.pilot_rad = (angle * 1e4).round() * 1e-4;
-            assert!(
-                !s.check(k * 1_000_000, &[v], &l),
-                "tick {k}: {:?}",
-                s.latched()
-            );
-        }
+        never_latches(
+            &l,
+            (0..2000u64).map(|k| {
+                let (angle, velocity) = sine(k);
+                let mut v = view(k * 1_000_000, angle, velocity);
+                v.pilot_rad = (angle * 1e4).round() * 1e-4;
+                (k * 1_000_000, v)
+            }),
+        );
         // Standing still, the reading constant and the velocity only noise: no fault; nor with
         // the check off while the frozen reading walks on.
-        let mut s = Supervisor::new();
-        for k in 0..2000u64 {
-            let noise = 0.005 * ((k * 7919 % 13) as f64 / 6.0 - 1.0);
-            let mut v = view(k * 1_000_000, 0.3 + noise * 1e-3, noise);
-            v.pilot_rad = 0.3;
-            assert!(
-                !s.check(k * 1_000_000, &[v], &l),
-                "tick {k}: {:?}",
-                s.latched()
-            );
-        }
+        never_latches(
+            &l,
+            (0..2000u64).map(|k| {
+                let noise = encoder_noise(k);
+                let mut v = view(k * 1_000_000, 0.3 + noise * 1e-3, noise);
+                v.pilot_rad = 0.3;
+                (k * 1_000_000, v)
+            }),
+        );
         let off = [SafetyParams {
             pilot_freeze_travel_rad: 0.0,
             ..SafetyParams::default()
         }];
-        let mut s = Supervisor::new();
-        for k in 0..2000u64 {
-            let (angle, velocity) = walk(k);
-            let mut v = view(k * 1_000_000, angle, velocity);
-            v.pilot_rad = 0.5;
-            assert!(
-                !s.check(k * 1_000_000, &[v], &off),
-                "tick {k}: {:?}",
-                s.latched()
-            );
-        }
+        never_latches(
+            &off,
+            (0..2000u64).map(|k| {
+                let (angle, velocity) = sine(k);
+                let mut v = view(k * 1_000_000, angle, velocity);
+                v.pilot_rad = 0.5;
+                (k * 1_000_000, v)
+            }),
+        );
     }
 
     #[test]
     fn an_angle_that_stops_while_the_velocity_moves_is_an_encoder_mismatch() {
         let l = [SafetyParams::default()];
-        // A sine at 3 rad/s amplitude: angle and velocity agree, no fault in 2 s.
-        let mut s = Supervisor::new();
-        for k in 0..2000u64 {
-            let t = k as f64 * 1e-3;
-            let v = view(
-                k * 1_000_000,
-                0.5 + 0.5 * (6.0 * t).sin(),
-                3.0 * (6.0 * t).cos(),
-            );
-            assert!(
-                !s.check(k * 1_000_000, &[v], &l),
-                "tick {k}: {:?}",
-                s.latched()
-            );
-        }
+        // Angle and velocity agree: no fault in 2 s.
+        never_latches(
+            &l,
+            (0..2000u64).map(|k| {
+                let (angle, velocity) = sine(k);
+                (k * 1_000_000, view(k * 1_000_000, angle, velocity))
+            }),
+        );
         // The angle freezes at 1 s while the velocity goes on: caught within two windows.
-        let mut s = Supervisor::new();
         let mut frozen = None;
-        for k in 0..2000u64 {
-            let t = k as f64 * 1e-3;
-            let live = 0.5 + 0.5 * (6.0 * t).sin();
+        let (at, reason) = first_latch(&l, |k| {
+            let (live, velocity) = sine(k);
             let angle = if k >= 1000 {
                 *frozen.get_or_insert(live)
             } else {
                 live
             };
-            if s.check(
-                k * 1_000_000,
-                &[view(k * 1_000_000, angle, 3.0 * (6.0 * t).cos())],
-                &l,
-            ) {
-                break;
-            }
-        }
-        let (at, reason) = s.latched().expect("a fault");
+            view(k * 1_000_000, angle, velocity)
+        })
+        .expect("a fault");
         assert_eq!(reason.kind(), "encoder_mismatch", "{reason}");
         assert!(
             (1_000_000_000..=1_100_000_000).contains(&at),
@@ -737,53 +755,35 @@ mod tests {
             state_timeout_s: 10.0,
             ..SafetyParams::default()
         }];
-        let mut s = Supervisor::new();
-        for k in 0..2000u64 {
-            let f = k.min(500);
-            let v = view(f * 1_000_000, 0.4 + 3.0 * f as f64 * 1e-3, 3.0);
-            assert!(
-                !s.check(k * 1_000_000, &[v], &relaxed),
-                "tick {k}: {:?}",
-                s.latched()
-            );
-        }
+        never_latches(
+            &relaxed,
+            (0..2000u64).map(|k| {
+                let f = k.min(500);
+                (
+                    k * 1_000_000,
+                    view(f * 1_000_000, 0.4 + 3.0 * f as f64 * 1e-3, 3.0),
+                )
+            }),
+        );
         // Standing still with velocity noise of the simulated encoder: no fault.
-        let mut s = Supervisor::new();
-        for k in 0..2000u64 {
-            let noise = 0.005 * ((k * 7919 % 13) as f64 / 6.0 - 1.0);
-            assert!(!s.check(k * 1_000_000, &[view(k * 1_000_000, 0.3, noise)], &l));
-        }
+        never_latches(
+            &l,
+            (0..2000u64).map(|k| (k * 1_000_000, view(k * 1_000_000, 0.3, encoder_noise(k)))),
+        );
         // A host that stalls for 57 ms now and then (frames arrive after the gap): the healthy
         // sine is no fault, since a gap longer than MAX_BRIDGE_NS starts a new window. Bridged,
         // the last frame's velocity times the gap misses the angle's change by degrees.
-        let mut s = Supervisor::new();
-        let mut k = 0u64;
-        while k < 2000 {
-            let t = k as f64 * 1e-3;
-            let v = view(
-                k * 1_000_000,
-                0.5 + 0.5 * (6.0 * t).sin(),
-                3.0 * (6.0 * t).cos(),
-            );
-            assert!(
-                !s.check(k * 1_000_000, &[v], &l),
-                "tick {k}: {:?}",
-                s.latched()
-            );
-            k += if k % 300 == 150 { 57 } else { 1 };
-        }
-    }
-
-    fn ok(t: u64) -> JointView {
-        JointView {
-            angle_rad: 0.3,
-            velocity_rad_s: 0.0,
-            last_state_ns: Some(t),
-            fault: false,
-            pilot_rad: 0.3,
-            link_errors: 0,
-            up: true,
-        }
+        let stalled = std::iter::successors(Some(0u64), |&k| {
+            Some(k + if k % 300 == 150 { 57 } else { 1 })
+        })
+        .take_while(|&k| k < 2000);
+        never_latches(
+            &l,
+            stalled.map(|k| {
+                let (angle, velocity) = sine(k);
+                (k * 1_000_000, view(k * 1_000_000, angle, velocity))
+            }),
+        );
     }
 
     #[test]
