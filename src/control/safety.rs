@@ -395,7 +395,7 @@ pub struct JointView {
 pub struct Supervisor {
     latched: Option<(u64, SafeReason)>,
     start_ns: Option<u64>,
-    encoder: [EncoderWindow; MAX_JOINTS],
+    windows: [PlausibilityWindow; MAX_JOINTS],
 }
 
 /// The most joints a supervisor watches.
@@ -404,7 +404,7 @@ const MAX_JOINTS: usize = 4;
 /// One joint's encoder plausibility window: where the angle was at its start, and the
 /// velocity integrated since.
 #[derive(Debug, Clone, Copy, Default)]
-struct EncoderWindow {
+struct PlausibilityWindow {
     /// Start time and angle; `None` until a state frame has arrived.
     start: Option<(u64, f64)>,
     last_ns: u64,
@@ -431,7 +431,7 @@ enum WindowFault {
     PilotStuck(f64, f64),
 }
 
-impl EncoderWindow {
+impl PlausibilityWindow {
     /// Takes in the joint's latest state frame (its time `t_ns`, angle and velocity): the
     /// velocity is integrated over the time since the previous frame, so a lost frame is
     /// bridged and a stale one (no new frame since the last tick: the watchdog's case) adds
@@ -498,7 +498,7 @@ impl Supervisor {
         Self {
             latched: None,
             start_ns: None,
-            encoder: [EncoderWindow::default(); MAX_JOINTS],
+            windows: [PlausibilityWindow::default(); MAX_JOINTS],
         }
     }
 
@@ -578,7 +578,7 @@ impl Supervisor {
                 );
             } else if let (true, Some(t), true) = (v.up, v.last_state_ns, l.encoder_window_s > 0.0)
             {
-                match self.encoder.get_mut(j).and_then(|w| w.check(t, v, l)) {
+                match self.windows.get_mut(j).and_then(|w| w.check(t, v, l)) {
                     Some(WindowFault::Encoder(moved, integrated)) => self.latch(
                         now_ns,
                         SafeReason::EncoderMismatch {

@@ -113,53 +113,45 @@ pub fn check(r: &Results) -> Vec<Claim> {
         "no learning run on the exoskeleton ends in the safe state",
         r.fig8.iter().all(|c| c.safe_stop.is_none()),
     ));
-    let nmse = |p: &str, j: &str, c: &str| {
+    // Table V's row of a pilot, joint and controller, and a test over B and C × both joints.
+    let tracking = |p: &str, j: &str, c: &str| {
         r.table5
             .iter()
             .find(|x| x.pilot == p && x.joint == j && x.controller == c)
+    };
+    let every_row = |f: &dyn Fn(&str, &str) -> bool| {
+        ["B", "C"]
+            .iter()
+            .all(|p| super::results::HUALEX_JOINTS.iter().all(|j| f(p, j)))
+    };
+    let nmse = |p: &str, j: &str, c: &str| {
+        tracking(p, j, c)
             .map(|x| x.nmse.values.clone())
             .unwrap_or_default()
     };
-    let after_below = ["B", "C"].iter().all(|p| {
-        super::results::HUALEX_JOINTS
-            .iter()
-            .all(|j| below(&nmse(p, j, "after"), &nmse(p, j, "before")))
-    });
     out.push(claim(
         "hualex-after-below-before",
         "on pilots B and C, the trajectory nMSE of the right knee and hip is lower after learning than before (with the previous pilot's Θ)",
-        after_below,
+        every_row(&|p, j| below(&nmse(p, j, "after"), &nmse(p, j, "before"))),
     ));
-    let after_below_dmp = ["B", "C"].iter().all(|p| {
-        super::results::HUALEX_JOINTS
-            .iter()
-            .all(|j| below(&nmse(p, j, "after"), &nmse(p, j, "dmp")))
-    });
     out.push(claim(
         "hualex-after-below-dmp",
         "on pilots B and C, the trajectory nMSE of the right knee and hip after learning is lower than DMP-HIL's",
-        after_below_dmp,
+        every_row(&|p, j| below(&nmse(p, j, "after"), &nmse(p, j, "dmp"))),
     ));
     // Fig. 8: from the previous pilot's Θ, 50 cycles reach what 130 from Θ = 0 reach.
-    let torque = |p: &str, j: &str, c: &str| {
-        r.table5
-            .iter()
-            .find(|x| x.pilot == p && x.joint == j && x.controller == c)
-            .map(|x| x.mean_nm.mean)
-    };
-    let at_plateau = ["B", "C"].iter().all(|p| {
-        super::results::HUALEX_JOINTS.iter().all(|j| {
-            match (torque(p, j, "after"), torque(p, j, "alone")) {
-                (Some(a), Some(b)) => a <= (1.0 + PLATEAU_TOLERANCE) * b,
-                _ => false,
-            }
-        })
-    });
+    let torque = |p: &str, j: &str, c: &str| tracking(p, j, c).map(|x| x.mean_nm.mean);
+    let at_plateau = every_row(
+        &|p, j| match (torque(p, j, "after"), torque(p, j, "alone")) {
+            (Some(a), Some(b)) => a <= (1.0 + PLATEAU_TOLERANCE) * b,
+            _ => false,
+        },
+    );
     out.push(Claim {
         averaged: true,
         ..claim(
             "hualex-transfer-at-plateau",
-            "on pilots B and C, the right knee and hip have a mean physical torque after 50 cycles of learning from the previous pilot's Θ at most 1.10 × that after 130 cycles of learning alone from Θ = 0",
+            &format!("on pilots B and C, the right knee and hip have a mean physical torque after 50 cycles of learning from the previous pilot's Θ at most {:.2} × that after 130 cycles of learning alone from Θ = 0", 1.0 + PLATEAU_TOLERANCE),
             at_plateau,
         )
     });
