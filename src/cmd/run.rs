@@ -16,25 +16,25 @@ use super::io::read_artifact;
 use super::{warn, ChoiceParser};
 use anyhow::{anyhow, bail, Context, Result};
 use ccp::can::field::FieldBus;
-use ccp::can::spec::{BusSpec, SimPlant};
-use ccp::config::{Choice, Choices, ClockKind, ControllerKind, RunConfig};
+use ccp::can::spec::BusSpec;
+use ccp::config::{Choices, ClockKind, ControllerKind, RunConfig};
 use ccp::control::controller::JointSetup;
-use ccp::control::primitive::{Kind, Motion, Theta};
+use ccp::control::primitive::Kind;
 use ccp::dmp::Dmp;
 use ccp::drive::{DriveBus, DriveKind};
-use ccp::learn::noise::{Exploration, ExplorationState};
 use ccp::learn::pi2::Algorithm;
 use ccp::model::ModelFile;
 use ccp::platform::{JointPlan, Platform};
+use ccp::runtime::plan;
 use ccp::runtime::stop::StopCause;
 use ccp::runtime::{clock, Clock, End, LearnPlan, Runtime, RuntimeError, Setup, SimClock};
 use ccp::runtime::{WallClock, World};
-use ccp::session::{self, schema, Header, SessionWriter, WriterOptions};
+use ccp::session::{self, schema, SessionWriter, WriterOptions};
 use ccp::sim::bus::SimBus;
 use ccp::sim::drives::DriveEmulator;
 use ccp::sim::hualex::HualexPlant;
 use ccp::sim::knee::KneePlant;
-use ccp::sim::pilot::{Layout, Pilot, PilotBody, Protocol};
+use ccp::sim::pilot::{Pilot, PilotBody, Protocol};
 use ccp::sim::profile::PilotProfile;
 use ccp::theta::ParamsFile;
 use std::path::PathBuf;
@@ -192,12 +192,12 @@ pub fn run(args: &Args) -> Result<()> {
     }
     let spec = choices.bus.clone();
     let platform = platform_of(args, &spec)?;
-    let plan = platform.joints();
+    let joints = platform.joints();
     let (profile, pilot_ron) = super::pilot::resolve(&config.pilot)?;
     let mut config = config;
     profile.apply(&mut config);
     let body = profile.body.clone();
-    let names: Vec<&str> = plan.iter().map(|j| j.name).collect();
+    let names: Vec<&str> = joints.iter().map(|j| j.name).collect();
     if let Some(d) = &args.drive {
         config.drives =
             uniform_drives(parse_drive(d).map_err(|e| anyhow!("--drive: {e}"))?, &names);
@@ -205,7 +205,7 @@ pub fn run(args: &Args) -> Result<()> {
     let drives = ccp::drive::plan::plans(
         &config.drives,
         &names,
-        &state_timeouts(&config, plan),
+        &state_timeouts(&config, joints),
         config.rate_hz,
     )
     .map_err(|e| match &args.config {
@@ -214,7 +214,7 @@ pub fn run(args: &Args) -> Result<()> {
     })?;
     if spec.is_field() {
         match &drives {
-            None => check_bus_load(platform, config.rate_hz)?,
+            None => plan::check_bus_load(platform, config.rate_hz)?,
             Some(d) => check_drive_load(d[0].kind(), d.len(), config.rate_hz)?,
         }
     }
@@ -225,7 +225,7 @@ pub fn run(args: &Args) -> Result<()> {
     };
     let duration_ns = duration_ns(args, pilot.as_ref())?;
     let (models, model_ron) = models(args, &body, platform)?;
-    let (kinds, params_ron, explorations) = motion_kinds(args, &config, &choices, plan)?;
+    let (kinds, params_ron, explorations) = motion_kinds(args, &config, &choices, joints)?;
     // The learners' expected first period: the protocol's, else the primitive's.
     let period_s = match &pilot {
         Some(p) => p.protocol().cycles[0].period_s,
@@ -243,81 +243,31 @@ pub fn run(args: &Args) -> Result<()> {
         ),
         (f, _) => (f, None),
     };
-    let mut header = Header::new(&names, config.to_commented_ron());
-    header.pilot_truth = pilot.is_some();
-    header.can_frames = args.log_can;
-    for (k, v) in [
-        ("bus", config.bus.clone()),
-        ("controller", config.controller.clone()),
-        ("pilot", config.pilot.clone()),
-        ("seed", config.seed.to_string()),
-    ] {
-        header.metadata.insert(k.into(), v);
-    }
-    if let Some(p) = &pilot {
-        header
-            .metadata
-            .insert("protocol".into(), p.protocol().name.clone());
-    }
-    session::provenance::stamp_run(&mut header.metadata, config.clock == "wall", &args.meta)?;
-    header.attachments.push(session::Attachment {
-        name: "model.ron".into(),
-        media_type: session::RON_MEDIA_TYPE.into(),
-        data: model_ron.into_bytes(),
-    });
-    if let Some(p) = protocol_ron {
-        header.attachments.push(session::Attachment {
-            name: "protocol.ron".into(),
-            media_type: session::RON_MEDIA_TYPE.into(),
-            data: p.into_bytes(),
-        });
-    }
-    if let Some(p) = pilot_ron {
-        header.attachments.push(session::Attachment {
-            name: "pilot.ron".into(),
-            media_type: session::RON_MEDIA_TYPE.into(),
-            data: p.into_bytes(),
-        });
-    }
-    if let Some(p) = params_ron {
-        header.attachments.push(session::Attachment {
-            name: "params.ron".into(),
-            media_type: session::RON_MEDIA_TYPE.into(),
-            data: p.into_bytes(),
-        });
-    }
-    header.json_channels.push(session::JsonChannel::new(
-        schema::SAFETY_EVENT_TOPIC,
-        &schema::SAFETY_EVENT,
-    ));
-    if wall {
-        header.json_channels.push(session::JsonChannel::new(
-            schema::RT_TIMING_TOPIC,
-            &schema::RT_TIMING,
-        ));
-        // Every warning `run` prints, also in the session (a simulated session stays as it
-        // was, byte for byte: its warnings are on standard error only).
-        header
-            .json_channels
-            .push(session::JsonChannel::new(schema::LOG_TOPIC, &schema::LOG));
-    }
-    let epoch_ns = epoch_ns(&header);
-    let learning = if args.learn || args.explore {
-        header.json_channels.push(session::JsonChannel::new(
-            schema::CCP_ROLLOUT_TOPIC,
-            &schema::CCP_ROLLOUT,
-        ));
-        header.json_channels.push(session::JsonChannel::new(
-            schema::CCP_UPDATE_TOPIC,
-            &schema::CCP_UPDATE,
-        ));
+    let learning = args.learn || args.explore;
+    let recording = plan::Recording {
+        joints: &names,
+        protocol: pilot.as_ref().map(|p| p.protocol().name.as_str()),
+        wall,
+        can_frames: args.log_can,
+        learning,
+        meta: &args.meta,
+    };
+    let files = plan::Attachments {
+        model: model_ron,
+        protocol: protocol_ron,
+        pilot: pilot_ron,
+        params: params_ron,
+    };
+    let header = plan::session_header(&config, recording, files)?;
+    let epoch_ns = plan::epoch_ns(&header);
+    let learning = if learning {
         let out = super::io::Output::create(args.params_out.as_deref(), &[])?;
-        let plan = LearnPlan {
+        let learn = LearnPlan {
             params: config.learning,
             explorations,
             explore_only: args.explore,
         };
-        Some((plan, args.params_out.is_some().then_some(out)))
+        Some((learn, args.params_out.is_some().then_some(out)))
     } else {
         None
     };
@@ -350,28 +300,9 @@ pub fn run(args: &Args) -> Result<()> {
     let (writer, sink) = SessionWriter::create(&header, session::Output::from_arg(output), options)
         .map_err(|e| anyhow!("{}", session::with_causes(&e)))?;
     let dt_ns = (1e9 / config.rate_hz).round() as u64;
-    let mut motion_params = config.motion;
-    motion_params.dt_s = dt_ns as f64 * 1e-9;
-    let mut setups = Vec::new();
-    for ((j, model), kind) in plan.iter().zip(models).zip(kinds) {
-        let (low_level, safety) = if j.hip {
-            (config.hip_low_level, config.hip_safety)
-        } else {
-            (config.low_level, config.safety)
-        };
-        let motion = Motion::new(kind, model, motion_params)?
-            .with_phase_source(choices.phase)
-            .map_err(|e| anyhow!("phase: {e}"))?;
-        setups.push(JointSetup {
-            name: j.name.into(),
-            motion,
-            low_level,
-            safety,
-            foot: j.foot,
-        });
-    }
+    let setups = plan::joint_setups(&config, &choices, joints, models, kinds, dt_ns)?;
     let (learning, params_out) = match learning {
-        Some((plan, out)) => (Some(plan), out),
+        Some((learn, out)) => (Some(learn), out),
         None => (None, None),
     };
     let parts = Parts {
@@ -456,48 +387,9 @@ pub(crate) fn pilot(
     profile: &PilotProfile,
     platform: Platform,
 ) -> Result<(Pilot, Option<String>)> {
-    let (mut protocol, protocol_ron) = protocol(config, &profile.body)?;
-    if let Some(n) = config.cycles {
-        if n > protocol.cycles.len() {
-            bail!(
-                "--cycles {n}: protocol `{}` has only {} cycles",
-                protocol.name,
-                protocol.cycles.len()
-            );
-        }
-        protocol.cycles.truncate(n);
-    }
-    let gains = profile.vary(&mut protocol, config.seed);
-    let pilot = Pilot::with_gait(protocol, Layout::of(platform), &profile.gait, gains)
-        .map_err(|e| anyhow!("--protocol: {e}"))?;
+    let (protocol, protocol_ron) = protocol(config, &profile.body)?;
+    let pilot = plan::simulated_pilot(config, profile, platform, protocol)?;
     Ok((pilot, protocol_ron))
-}
-
-/// Refuses a field run whose steady CAN traffic would load a 1 Mbit/s bus above the target
-/// (`can::load`, `schemas/can.md`): the 4-joint exoskeleton at 1 kHz would take 98 %; at
-/// 500 Hz it takes 52 %.
-fn check_bus_load(platform: Platform, rate_hz: f64) -> Result<()> {
-    use ccp::can::load::{bus_load, node_traffic, BITRATE_BPS, TARGET_LOAD};
-    let nodes = platform.nodes();
-    let load = bus_load(&node_traffic(&nodes, rate_hz)?, BITRATE_BPS)?;
-    if load > TARGET_LOAD {
-        let fits = [1000.0, 500.0, 250.0, 200.0, 100.0]
-            .into_iter()
-            .find(|&r| {
-                node_traffic(&nodes, r)
-                    .and_then(|t| bus_load(&t, BITRATE_BPS))
-                    .is_ok_and(|l| l <= TARGET_LOAD)
-            })
-            .unwrap_or(100.0);
-        bail!(
-            "--rate {rate_hz}: the {} would load the 1 Mbit/s bus to {:.1} %, above the {:.0} % target \
-             (schemas/can.md, Bus load); use --rate {fits} or lower",
-            nodes.name,
-            100.0 * load,
-            100.0 * TARGET_LOAD
-        );
-    }
-    Ok(())
 }
 
 /// Each joint's `safety.state_timeout_s`: its drive's default timeout.
@@ -589,15 +481,7 @@ fn check_flags(args: &Args, wall: bool) -> Result<()> {
 
 /// The platform the run drives: a simulated bus names its plant, a field bus takes `--plant`.
 fn platform_of(args: &Args, spec: &BusSpec) -> Result<Platform> {
-    match (spec, args.plant.as_deref()) {
-        (BusSpec::Sim(SimPlant::Hualex), None) => Ok(Platform::Exoskeleton),
-        (BusSpec::Sim(_), None) => Ok(Platform::Knee),
-        (BusSpec::Sim(_), Some(_)) => {
-            bail!("--plant is for field buses: a simulated bus names its plant (sim:knee, sim:hualex)")
-        }
-        (_, None) => Ok(Platform::Knee),
-        (_, Some(p)) => Platform::parse(p).map_err(|e| anyhow!("--plant: {e}")),
-    }
+    Ok(plan::platform_of(spec, args.plant.as_deref())?)
 }
 
 /// How long the loop runs: the simulated pilot's protocol, or `--duration` on a field bus
@@ -815,55 +699,21 @@ fn configuration(args: &Args) -> Result<RunConfig> {
         }
         None => RunConfig::shipped_default(default_platform(args)),
     };
-    let set = |dst: &mut String, v: &Option<String>| {
-        if let Some(v) = v {
-            dst.clone_from(v);
-        }
+    let overrides = plan::Overrides {
+        bus: args.bus.clone(),
+        controller: args.controller,
+        protocol: args.protocol.clone(),
+        pilot: args.pilot.clone(),
+        clock: args.clock,
+        phase: args.phase,
+        cycles: args.cycles,
+        seed: args.seed,
+        rate_hz: args.rate,
+        learn: args.learn,
+        explore: args.explore,
+        algorithm: args.algorithm,
     };
-    set(&mut c.bus, &args.bus);
-    if let Some(v) = args.controller {
-        c.controller = v.name().into();
-    }
-    set(&mut c.protocol, &args.protocol);
-    set(&mut c.pilot, &args.pilot);
-    if let Some(v) = args.clock {
-        c.clock = v.name().into();
-    }
-    if let Some(v) = args.phase {
-        c.phase = v.name().into();
-    }
-    if let Some(n) = args.cycles {
-        c.cycles = Some(n as usize);
-    }
-    if let Some(s) = args.seed {
-        c.seed = s;
-    }
-    if let Some(r) = args.rate {
-        c.rate_hz = r;
-    }
-    if args.learn || args.explore {
-        let flag = if args.learn {
-            "--learn learns"
-        } else {
-            "--explore explores"
-        };
-        match args.controller {
-            Some(other) if other != ControllerKind::Ccp => {
-                bail!(
-                    "{flag} the CCP's Θ: it needs --controller ccp, not `{}`",
-                    other.name()
-                )
-            }
-            _ => c.controller = ControllerKind::Ccp.name().into(),
-        }
-    }
-    if let Some(a) = args.algorithm {
-        if !args.learn && !args.explore {
-            bail!("--algorithm chooses the update rule of --learn; add --learn");
-        }
-        c.learning.algorithm = a;
-    }
-    c.motion.dt_s = 1.0 / c.rate_hz;
+    overrides.apply(&mut c)?;
     c.validate().map_err(|e| match &args.config {
         Some(p) => anyhow!("{}: {e}", p.display()),
         None => anyhow!("{e}"),
@@ -902,67 +752,29 @@ fn default_model(body: &PilotBody) -> Result<Primitives> {
     Ok((prims, file.to_ron(), "the default model".into()))
 }
 
-/// Per joint, the exploration distribution a Θ file kept for learning to continue from.
-type Explorations = Vec<Option<ExplorationState>>;
-
-/// The motion hierarchy of every joint; Θ of a CCP joint comes from `--params` (its own name,
-/// else the generic `hip` or `knee` entry) or the configuration's `theta`. With `--explore`
-/// the exploration distribution learning left off at comes from there too (checked against
-/// the configuration's `learning.adaptation` here, before anything is opened): an offline step
-/// continues the optimisation. `--learn --params` starts a new learning run (another pilot,
-/// as in the paper's transfer) with the configuration's σ.
+/// The motion hierarchy of every joint (`plan::motion_kinds`), with the `--params` file's
+/// text (attached to the session) when it gave Θ.
 fn motion_kinds(
     args: &Args,
     c: &RunConfig,
     choices: &Choices,
-    plan: &[JointPlan],
-) -> Result<(Vec<Kind>, Option<String>, Explorations)> {
-    let none = vec![None; plan.len()];
-    match choices.controller {
-        ControllerKind::Dmp => Ok((vec![Kind::Dmp; plan.len()], None, none)),
-        ControllerKind::Feedback => Ok((vec![Kind::Feedback; plan.len()], None, none)),
-        ControllerKind::Ccp => {
-            let Some(path) = &args.params else {
-                let theta = if args.learn {
-                    c.learning_start_theta()
-                } else {
-                    c.theta
-                };
-                return Ok((vec![Kind::Ccp(theta); plan.len()], None, none));
-            };
+    joints: &[JointPlan],
+) -> Result<(Vec<Kind>, Option<String>, plan::Explorations)> {
+    let read = match (&args.params, choices.controller) {
+        (Some(path), ControllerKind::Ccp) => {
             let input = read_artifact(path)?;
             let text = input.text()?.to_string();
-            let p = ParamsFile::parse(&text).map_err(|e| anyhow!("{}: {e}", input.name))?;
-            let kinds = plan
-                .iter()
-                .map(|j| {
-                    let th: Option<&Theta> =
-                        p.joints.get(j.name).or_else(|| p.joints.get(j.kind_name()));
-                    th.map(|t| Kind::Ccp(*t)).ok_or_else(|| {
-                        let names: Vec<&str> = p.joints.keys().map(String::as_str).collect();
-                        anyhow!(
-                            "{}: no Θ for joint `{}` (the file has: {})",
-                            input.name,
-                            j.name,
-                            names.join(", ")
-                        )
-                    })
-                })
-                .collect::<Result<Vec<_>>>()?;
-            let mut explorations = none;
-            if args.explore {
-                for (e, j) in explorations.iter_mut().zip(plan) {
-                    let Some(state) = p.exploration.get(j.name) else {
-                        continue;
-                    };
-                    Exploration::resume(&c.learning, state)
-                        .map_err(|m| anyhow!("{}: joint {}: {m}", input.name, j.name))?;
-                    *e = Some(*state);
-                }
-            }
-            Ok((kinds, Some(text), explorations))
+            let file = ParamsFile::parse(&text).map_err(|e| anyhow!("{}: {e}", input.name))?;
+            Some((input.name, text, file))
         }
-    }
+        _ => None,
+    };
+    let params = read
+        .as_ref()
+        .map(|(name, _, file)| plan::ParamsInput { name, file });
+    let (kinds, explorations) =
+        plan::motion_kinds(choices, c, args.learn, args.explore, params, joints)?;
+    Ok((kinds, read.map(|(_, text, _)| text), explorations))
 }
 
 /// A progress bar on a terminal for a simulated-clock run. Never with the wall clock: drawing
@@ -974,17 +786,6 @@ fn progress_bar(ticks: u64, wall: bool) -> indicatif::ProgressBar {
     } else {
         indicatif::ProgressBar::hidden()
     }
-}
-
-/// The UTC time of the session's origin, ns since the epoch: `start_utc` of a wall-clock run
-/// (stamped just before), 0 without one.
-fn epoch_ns(header: &Header) -> u64 {
-    header
-        .metadata
-        .get(session::provenance::START_UTC_KEY)
-        .and_then(|s| session::provenance::parse_rfc3339_utc(s).ok())
-        .and_then(|t| u64::try_from(t).ok())
-        .unwrap_or(0)
 }
 
 /// `--encoding`: json or protobuf.

@@ -15,6 +15,7 @@ use ccp::can::spec::BusSpec;
 use ccp::config::RunConfig;
 use ccp::platform::Platform;
 use ccp::runtime::bridge::{Bridge, BridgeEnd, StartError};
+use ccp::runtime::plan;
 use ccp::runtime::WallClock;
 use ccp::sim::bus::{Plant, SimBus};
 use ccp::sim::drives::DriveEmulator;
@@ -147,19 +148,14 @@ fn configuration(args: &Args, platform: Platform) -> Result<RunConfig> {
         Platform::Exoskeleton => "sim:hualex",
     }
     .into();
-    if let Some(p) = &args.pilot {
-        c.pilot.clone_from(p);
-    }
-    if let Some(p) = &args.protocol {
-        c.protocol.clone_from(p);
-    }
-    if let Some(s) = args.seed {
-        c.seed = s;
-    }
-    if let Some(r) = args.rate {
-        c.rate_hz = r;
-    }
-    c.motion.dt_s = 1.0 / c.rate_hz;
+    let overrides = plan::Overrides {
+        pilot: args.pilot.clone(),
+        protocol: args.protocol.clone(),
+        seed: args.seed,
+        rate_hz: args.rate,
+        ..plan::Overrides::default()
+    };
+    overrides.apply(&mut c)?;
     c.validate().map_err(|e| match &args.config {
         Some(p) => anyhow!("{}: {e}", p.display()),
         None => anyhow!("{e}"),

@@ -29,6 +29,7 @@ pub mod bridge;
 pub mod clock;
 pub mod learning;
 pub mod logger;
+pub mod plan;
 pub mod stop;
 pub mod summary;
 pub mod world;

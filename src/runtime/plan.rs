@@ -1,0 +1,646 @@
+//! The run plan: what `ccp run` (and `sim-nodes`) make of the command line and the run
+//! configuration before anything is opened — the flags over the configuration, the platform,
+//! the simulated pilot, each joint's motion hierarchy and Θ, the joints' set-ups, the session's
+//! header, and the bus-load check of a field run.
+//!
+//! Every function here is pure (no file, no device, no clock): the command reads the files and
+//! hands their text in, so a flag combination that makes no sense, a Θ file without a joint's
+//! entry or a rate the bus cannot carry is reported before a device or an output is opened.
+
+use crate::can::load::{bus_load, node_traffic, LoadError, BITRATE_BPS, TARGET_LOAD};
+use crate::can::spec::{BusSpec, SimPlant};
+use crate::config::{Choice, Choices, ClockKind, ControllerKind, RunConfig};
+use crate::control::controller::JointSetup;
+use crate::control::primitive::{Kind, Motion};
+use crate::dmp::{Dmp, DmpError};
+use crate::learn::noise::{Exploration, ExplorationState};
+use crate::learn::pi2::Algorithm;
+use crate::phase::PhaseSource;
+use crate::platform::{JointPlan, Platform, UnknownPlatform};
+use crate::session::{self, schema, Attachment, Header, JsonChannel};
+use crate::sim::pilot::{Layout, Pilot, Protocol};
+use crate::sim::profile::PilotProfile;
+use crate::theta::ParamsFile;
+
+/// A cause carried as an error, whatever its module's error type.
+type Cause = Box<dyn std::error::Error + Send + Sync>;
+
+/// Why a run cannot be planned. Each message names the flag or the file it is about.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    /// `--learn` or `--explore` with another controller than the CCP.
+    #[error("{flag} the CCP's Θ: it needs --controller ccp, not `{controller}`")]
+    LearnNeedsCcp {
+        /// `--learn learns` or `--explore explores`.
+        flag: &'static str,
+        /// The controller asked for.
+        controller: &'static str,
+    },
+    /// `--algorithm` without `--learn` or `--explore`.
+    #[error("--algorithm chooses the update rule of --learn; add --learn")]
+    AlgorithmWithoutLearn,
+    /// `--plant` with a simulated bus.
+    #[error("--plant is for field buses: a simulated bus names its plant (sim:knee, sim:hualex)")]
+    PlantOnSimBus,
+    /// `--plant` names no platform.
+    #[error("--plant: {0}")]
+    Plant(#[source] UnknownPlatform),
+    /// `--cycles` beyond the protocol's length.
+    #[error("--cycles {asked}: protocol `{protocol}` has only {has} cycles")]
+    CyclesBeyondProtocol {
+        /// Cycles asked for.
+        asked: usize,
+        /// The protocol's name.
+        protocol: String,
+        /// Its cycles.
+        has: usize,
+    },
+    /// The protocol cannot be walked by the pilot.
+    #[error("--protocol: {0}")]
+    Protocol(#[source] Cause),
+    /// The steady traffic of a field run would load the bus above the target.
+    #[error(
+        "--rate {rate_hz}: the {nodes} would load the 1 Mbit/s bus to {:.1} %, above the {:.0} % target \
+         (schemas/can.md, Bus load); use --rate {fits} or lower",
+        100.0 * load,
+        100.0 * TARGET_LOAD
+    )]
+    BusLoad {
+        /// The rate asked for, Hz.
+        rate_hz: f64,
+        /// The platform's nodes, by name.
+        nodes: &'static str,
+        /// The load at that rate, 0–1.
+        load: f64,
+        /// The highest usual rate that fits, Hz.
+        fits: f64,
+    },
+    /// The bus load could not be computed (a rate out of range).
+    #[error(transparent)]
+    Load(#[from] LoadError),
+    /// A Θ file without an entry for a joint.
+    #[error("{file}: no Θ for joint `{joint}` (the file has: {has})")]
+    NoTheta {
+        /// The Θ file, as given.
+        file: String,
+        /// The joint.
+        joint: &'static str,
+        /// The joints the file has, comma-separated.
+        has: String,
+    },
+    /// A Θ file's exploration state that the configuration's learning cannot resume.
+    #[error("{file}: joint {joint}: {source}")]
+    Resume {
+        /// The Θ file, as given.
+        file: String,
+        /// The joint.
+        joint: &'static str,
+        /// Why.
+        source: Cause,
+    },
+    /// A joint's primitive cannot be built.
+    #[error(transparent)]
+    Motion(#[from] DmpError),
+    /// The phase source cannot drive a joint's primitive.
+    #[error("phase: {0}")]
+    Phase(#[source] Cause),
+}
+
+/// What the command line sets over a run configuration; `None` (or `false`) leaves the
+/// configuration's value.
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    /// `--bus`.
+    pub bus: Option<String>,
+    /// `--controller`.
+    pub controller: Option<ControllerKind>,
+    /// `--protocol`.
+    pub protocol: Option<String>,
+    /// `--pilot`.
+    pub pilot: Option<String>,
+    /// `--clock`.
+    pub clock: Option<ClockKind>,
+    /// `--phase`.
+    pub phase: Option<PhaseSource>,
+    /// `--cycles`.
+    pub cycles: Option<u32>,
+    /// `--seed`.
+    pub seed: Option<u64>,
+    /// `--rate`, Hz.
+    pub rate_hz: Option<f64>,
+    /// `--learn`: learning needs the CCP, which it selects.
+    pub learn: bool,
+    /// `--explore`: likewise.
+    pub explore: bool,
+    /// `--algorithm`, with `--learn` or `--explore` only.
+    pub algorithm: Option<Algorithm>,
+}
+
+impl Overrides {
+    /// Sets the flags over `c` (the caller validates the result). Learning selects the CCP;
+    /// a flag that makes no sense with the others is refused.
+    pub fn apply(&self, c: &mut RunConfig) -> Result<(), PlanError> {
+        let set = |dst: &mut String, v: &Option<String>| {
+            if let Some(v) = v {
+                dst.clone_from(v);
+            }
+        };
+        set(&mut c.bus, &self.bus);
+        if let Some(v) = self.controller {
+            c.controller = v.name().into();
+        }
+        set(&mut c.protocol, &self.protocol);
+        set(&mut c.pilot, &self.pilot);
+        if let Some(v) = self.clock {
+            c.clock = v.name().into();
+        }
+        if let Some(v) = self.phase {
+            c.phase = v.name().into();
+        }
+        if let Some(n) = self.cycles {
+            c.cycles = Some(n as usize);
+        }
+        if let Some(s) = self.seed {
+            c.seed = s;
+        }
+        if let Some(r) = self.rate_hz {
+            c.rate_hz = r;
+        }
+        if self.learn || self.explore {
+            let flag = match self.learn {
+                true => "--learn learns",
+                false => "--explore explores",
+            };
+            match self.controller {
+                Some(other) if other != ControllerKind::Ccp => {
+                    return Err(PlanError::LearnNeedsCcp {
+                        flag,
+                        controller: other.name(),
+                    })
+                }
+                _ => c.controller = ControllerKind::Ccp.name().into(),
+            }
+        }
+        if let Some(a) = self.algorithm {
+            if !self.learn && !self.explore {
+                return Err(PlanError::AlgorithmWithoutLearn);
+            }
+            c.learning.algorithm = a;
+        }
+        c.motion.dt_s = 1.0 / c.rate_hz;
+        Ok(())
+    }
+}
+
+/// The platform a run drives: a simulated bus names its plant, a field bus takes `plant`
+/// (`--plant`; the knee without it).
+pub fn platform_of(spec: &BusSpec, plant: Option<&str>) -> Result<Platform, PlanError> {
+    match (spec, plant) {
+        (BusSpec::Sim(SimPlant::Hualex), None) => Ok(Platform::Exoskeleton),
+        (BusSpec::Sim(_), None) => Ok(Platform::Knee),
+        (BusSpec::Sim(_), Some(_)) => Err(PlanError::PlantOnSimBus),
+        (_, None) => Ok(Platform::Knee),
+        (_, Some(p)) => Platform::parse(p).map_err(PlanError::Plant),
+    }
+}
+
+/// The simulated pilot `profile` walking `protocol` for the joints of `platform`: cut to the
+/// configuration's `cycles`, with the pilot's step-to-step variability (seeded).
+pub fn simulated_pilot(
+    config: &RunConfig,
+    profile: &PilotProfile,
+    platform: Platform,
+    mut protocol: Protocol,
+) -> Result<Pilot, PlanError> {
+    if let Some(n) = config.cycles {
+        if n > protocol.cycles.len() {
+            return Err(PlanError::CyclesBeyondProtocol {
+                asked: n,
+                protocol: protocol.name,
+                has: protocol.cycles.len(),
+            });
+        }
+        protocol.cycles.truncate(n);
+    }
+    let gains = profile.vary(&mut protocol, config.seed);
+    Pilot::with_gait(protocol, Layout::of(platform), &profile.gait, gains)
+        .map_err(|e| PlanError::Protocol(e.into()))
+}
+
+/// Refuses a field run whose steady CAN traffic would load a 1 Mbit/s bus above the target
+/// (`can::load`, `schemas/can.md`): the 4-joint exoskeleton at 1 kHz would take 98 %; at
+/// 500 Hz it takes 52 %.
+pub fn check_bus_load(platform: Platform, rate_hz: f64) -> Result<(), PlanError> {
+    let nodes = platform.nodes();
+    let load = bus_load(&node_traffic(&nodes, rate_hz)?, BITRATE_BPS)?;
+    if load <= TARGET_LOAD {
+        return Ok(());
+    }
+    let fits = [1000.0, 500.0, 250.0, 200.0, 100.0]
+        .into_iter()
+        .find(|&r| {
+            node_traffic(&nodes, r)
+                .and_then(|t| bus_load(&t, BITRATE_BPS))
+                .is_ok_and(|l| l <= TARGET_LOAD)
+        })
+        .unwrap_or(100.0);
+    Err(PlanError::BusLoad {
+        rate_hz,
+        nodes: nodes.name,
+        load,
+        fits,
+    })
+}
+
+/// A Θ file as the command read it: its name in messages, and its content.
+#[derive(Debug, Clone, Copy)]
+pub struct ParamsInput<'a> {
+    /// The file, as given (`--params`).
+    pub name: &'a str,
+    /// Its content.
+    pub file: &'a ParamsFile,
+}
+
+/// Per joint, the exploration distribution a Θ file kept for learning to continue from.
+pub type Explorations = Vec<Option<ExplorationState>>;
+
+/// The motion hierarchy of every joint of `plan`. Θ of a CCP joint comes from `params` (its
+/// own name, else the generic `hip` or `knee` entry) or the configuration: `theta`, or
+/// `learning_start` when `learn`. With `explore` the exploration distribution learning left
+/// off at comes from the Θ file too (checked against the configuration's
+/// `learning.adaptation`): an offline step continues the optimisation. `learn` with a Θ file
+/// starts a new learning run (another pilot, as in the paper's transfer) with the
+/// configuration's σ.
+pub fn motion_kinds(
+    choices: &Choices,
+    c: &RunConfig,
+    learn: bool,
+    explore: bool,
+    params: Option<ParamsInput>,
+    plan: &[JointPlan],
+) -> Result<(Vec<Kind>, Explorations), PlanError> {
+    let none = vec![None; plan.len()];
+    let kind = match choices.controller {
+        ControllerKind::Dmp => Kind::Dmp,
+        ControllerKind::Feedback => Kind::Feedback,
+        ControllerKind::Ccp => {
+            let Some(p) = params else {
+                let theta = match learn {
+                    true => c.learning_start_theta(),
+                    false => c.theta,
+                };
+                return Ok((vec![Kind::Ccp(theta); plan.len()], none));
+            };
+            let kinds = plan
+                .iter()
+                .map(|j| {
+                    let joints = &p.file.joints;
+                    let theta = joints.get(j.name).or_else(|| joints.get(j.kind_name()));
+                    theta
+                        .map(|t| Kind::Ccp(*t))
+                        .ok_or_else(|| PlanError::NoTheta {
+                            file: p.name.into(),
+                            joint: j.name,
+                            has: joints
+                                .keys()
+                                .map(String::as_str)
+                                .collect::<Vec<_>>()
+                                .join(", "),
+                        })
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let mut explorations = none;
+            if explore {
+                for (e, j) in explorations.iter_mut().zip(plan) {
+                    let Some(state) = p.file.exploration.get(j.name) else {
+                        continue;
+                    };
+                    Exploration::resume(&c.learning, state).map_err(|m| PlanError::Resume {
+                        file: p.name.into(),
+                        joint: j.name,
+                        source: m.into(),
+                    })?;
+                    *e = Some(*state);
+                }
+            }
+            return Ok((kinds, explorations));
+        }
+    };
+    Ok((vec![kind; plan.len()], none))
+}
+
+/// Each joint's set-up: its primitive (`models`, `kinds`, with the configuration's motion
+/// parameters at the period `dt_ns` and the phase source of `choices`), the low level and the
+/// limits of a hip or a knee, and its foot.
+pub fn joint_setups(
+    config: &RunConfig,
+    choices: &Choices,
+    plan: &[JointPlan],
+    models: Vec<Dmp>,
+    kinds: Vec<Kind>,
+    dt_ns: u64,
+) -> Result<Vec<JointSetup>, PlanError> {
+    let mut motion_params = config.motion;
+    motion_params.dt_s = dt_ns as f64 * 1e-9;
+    let mut setups = Vec::with_capacity(plan.len());
+    for ((j, model), kind) in plan.iter().zip(models).zip(kinds) {
+        let (low_level, safety) = match j.hip {
+            true => (config.hip_low_level, config.hip_safety),
+            false => (config.low_level, config.safety),
+        };
+        let motion = Motion::new(kind, model, motion_params)?
+            .with_phase_source(choices.phase)
+            .map_err(|e| PlanError::Phase(e.into()))?;
+        setups.push(JointSetup {
+            name: j.name.into(),
+            motion,
+            low_level,
+            safety,
+            foot: j.foot,
+        });
+    }
+    Ok(setups)
+}
+
+/// The RON files a session stores, by their attachment name.
+#[derive(Debug, Clone, Default)]
+pub struct Attachments {
+    /// The DMP model (`model.ron`), always.
+    pub model: String,
+    /// The protocol file (`protocol.ron`), when the protocol came from one.
+    pub protocol: Option<String>,
+    /// The pilot file (`pilot.ron`), when the pilot came from one.
+    pub pilot: Option<String>,
+    /// The Θ file (`params.ron`), when `--params` gave one.
+    pub params: Option<String>,
+}
+
+/// What the session of a run records besides the ticks.
+#[derive(Debug, Clone, Copy)]
+pub struct Recording<'a> {
+    /// The run's joints.
+    pub joints: &'a [&'a str],
+    /// The simulated pilot's protocol, by name (`None`: a field run, no pilot truth).
+    pub protocol: Option<&'a str>,
+    /// With the wall clock: `/rt/timing`, `/session/log` and the UTC start time.
+    pub wall: bool,
+    /// `/can/frames` (`--log-can`).
+    pub can_frames: bool,
+    /// The learning channels (`--learn`, `--explore`).
+    pub learning: bool,
+    /// `--meta KEY=VALUE`.
+    pub meta: &'a [(String, String)],
+}
+
+/// The session header of a run of `config`: its joints and configuration, the metadata
+/// (bus, controller, pilot, seed, protocol, provenance and `--meta`), the attached RON files and
+/// the channels written outside the tick.
+pub fn session_header(
+    config: &RunConfig,
+    rec: Recording,
+    files: Attachments,
+) -> Result<Header, session::provenance::ProvenanceError> {
+    let mut header = Header::new(rec.joints, config.to_commented_ron());
+    header.pilot_truth = rec.protocol.is_some();
+    header.can_frames = rec.can_frames;
+    for (k, v) in [
+        ("bus", config.bus.clone()),
+        ("controller", config.controller.clone()),
+        ("pilot", config.pilot.clone()),
+        ("seed", config.seed.to_string()),
+    ] {
+        header.metadata.insert(k.into(), v);
+    }
+    if let Some(p) = rec.protocol {
+        header.metadata.insert("protocol".into(), p.into());
+    }
+    session::provenance::stamp_run(&mut header.metadata, rec.wall, rec.meta)?;
+    let files = [
+        ("model.ron", Some(files.model)),
+        ("protocol.ron", files.protocol),
+        ("pilot.ron", files.pilot),
+        ("params.ron", files.params),
+    ];
+    for (name, text) in files {
+        if let Some(text) = text {
+            header.attachments.push(Attachment {
+                name: name.into(),
+                media_type: session::RON_MEDIA_TYPE.into(),
+                data: text.into_bytes(),
+            });
+        }
+    }
+    let channel = JsonChannel::new;
+    header
+        .json_channels
+        .push(channel(schema::SAFETY_EVENT_TOPIC, &schema::SAFETY_EVENT));
+    if rec.wall {
+        header
+            .json_channels
+            .push(channel(schema::RT_TIMING_TOPIC, &schema::RT_TIMING));
+        // Every warning `run` prints, also in the session (a simulated session stays as it
+        // was, byte for byte: its warnings are on standard error only).
+        header
+            .json_channels
+            .push(channel(schema::LOG_TOPIC, &schema::LOG));
+    }
+    if rec.learning {
+        header
+            .json_channels
+            .push(channel(schema::CCP_ROLLOUT_TOPIC, &schema::CCP_ROLLOUT));
+        header
+            .json_channels
+            .push(channel(schema::CCP_UPDATE_TOPIC, &schema::CCP_UPDATE));
+    }
+    Ok(header)
+}
+
+/// The UTC time of the session's origin, ns since the epoch: `start_utc` of a wall-clock run
+/// (stamped by [`session_header`]), 0 without one.
+pub fn epoch_ns(header: &Header) -> u64 {
+    header
+        .metadata
+        .get(session::provenance::START_UTC_KEY)
+        .and_then(|s| session::provenance::parse_rfc3339_utc(s).ok())
+        .and_then(|t| u64::try_from(t).ok())
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn knee_choices(c: &RunConfig) -> Choices {
+        c.choices().expect("valid choices")
+    }
+
+    #[test]
+    fn learning_selects_the_ccp_and_refuses_another_controller() {
+        let mut c = RunConfig::default();
+        let o = Overrides {
+            learn: true,
+            ..Overrides::default()
+        };
+        o.apply(&mut c).expect("--learn alone");
+        assert_eq!(c.controller, "ccp");
+        let o = Overrides {
+            explore: true,
+            controller: Some(ControllerKind::Feedback),
+            ..Overrides::default()
+        };
+        let e = o.apply(&mut RunConfig::default()).unwrap_err();
+        assert!(matches!(
+            e,
+            PlanError::LearnNeedsCcp {
+                flag: "--explore explores",
+                controller: "feedback"
+            }
+        ));
+        let o = Overrides {
+            algorithm: Some(Algorithm::PiBB),
+            ..Overrides::default()
+        };
+        assert!(matches!(
+            o.apply(&mut RunConfig::default()),
+            Err(PlanError::AlgorithmWithoutLearn)
+        ));
+    }
+
+    #[test]
+    fn flags_override_the_configuration_and_set_the_step() {
+        let mut c = RunConfig::default();
+        let o = Overrides {
+            rate_hz: Some(500.0),
+            seed: Some(7),
+            cycles: Some(3),
+            clock: Some(ClockKind::Wall),
+            ..Overrides::default()
+        };
+        o.apply(&mut c).unwrap();
+        assert_eq!((c.rate_hz, c.seed, c.cycles), (500.0, 7, Some(3)));
+        assert_eq!(c.clock, "wall");
+        assert_eq!(c.motion.dt_s, 1.0 / 500.0);
+    }
+
+    #[test]
+    fn a_simulated_bus_names_its_platform_and_refuses_plant() {
+        let hualex = BusSpec::parse("sim:hualex").unwrap();
+        assert_eq!(platform_of(&hualex, None).unwrap(), Platform::Exoskeleton);
+        assert!(matches!(
+            platform_of(&hualex, Some("knee")),
+            Err(PlanError::PlantOnSimBus)
+        ));
+        let field = BusSpec::parse("socketcan:can0").unwrap();
+        assert_eq!(
+            platform_of(&field, Some("hualex")).unwrap(),
+            Platform::Exoskeleton
+        );
+        assert!(matches!(
+            platform_of(&field, Some("ankle")),
+            Err(PlanError::Plant(_))
+        ));
+    }
+
+    #[test]
+    fn the_exoskeleton_at_1_khz_overloads_one_bus_and_500_hz_fits() {
+        match check_bus_load(Platform::Exoskeleton, 1000.0) {
+            Err(PlanError::BusLoad { load, fits, .. }) => {
+                assert!(load > TARGET_LOAD, "{load}");
+                assert_eq!(fits, 500.0);
+            }
+            other => panic!("expected a bus-load refusal, got {other:?}"),
+        }
+        check_bus_load(Platform::Exoskeleton, 500.0).expect("500 Hz fits");
+        check_bus_load(Platform::Knee, 1000.0).expect("the knee fits at 1 kHz");
+    }
+
+    #[test]
+    fn a_theta_file_without_the_joint_is_refused_by_name() {
+        let mut c = RunConfig::default();
+        c.controller = "ccp".into();
+        let choices = knee_choices(&c);
+        let mut file = ParamsFile::parse(include_str!("../../schemas/ccp_params.ron")).unwrap();
+        file.joints.clear();
+        file.joints.insert("left_hip".into(), c.theta);
+        let input = ParamsInput {
+            name: "theta.ron",
+            file: &file,
+        };
+        let e = motion_kinds(
+            &choices,
+            &c,
+            false,
+            false,
+            Some(input),
+            Platform::Knee.joints(),
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "theta.ron: no Θ for joint `knee` (the file has: left_hip)"
+        );
+        // The generic entry of the joint's kind serves every joint of that kind.
+        file.joints.insert("knee".into(), c.theta);
+        let input = ParamsInput {
+            name: "theta.ron",
+            file: &file,
+        };
+        let (kinds, _) = motion_kinds(
+            &choices,
+            &c,
+            false,
+            false,
+            Some(input),
+            Platform::Knee.joints(),
+        )
+        .expect("the knee's entry");
+        assert_eq!(kinds, vec![Kind::Ccp(c.theta)]);
+    }
+
+    #[test]
+    fn learning_without_a_theta_file_starts_from_learning_start() {
+        let mut c = RunConfig::shipped_default(Platform::Knee);
+        c.controller = "ccp".into();
+        let choices = knee_choices(&c);
+        let plan = Platform::Knee.joints();
+        let (walk, _) = motion_kinds(&choices, &c, false, false, None, plan).unwrap();
+        let (learn, _) = motion_kinds(&choices, &c, true, false, None, plan).unwrap();
+        assert_eq!(walk, vec![Kind::Ccp(c.theta)]);
+        assert_eq!(learn, vec![Kind::Ccp(c.learning_start_theta())]);
+        assert_ne!(walk, learn, "the shipped default learns from another Θ");
+    }
+
+    #[test]
+    fn the_header_records_what_the_run_records() {
+        let c = RunConfig::default();
+        let rec = Recording {
+            joints: &["knee"],
+            protocol: Some("paper-sine"),
+            wall: false,
+            can_frames: true,
+            learning: true,
+            meta: &[("subject".into(), "S01".into())],
+        };
+        let files = Attachments {
+            model: "(model)".into(),
+            params: Some("(params)".into()),
+            ..Attachments::default()
+        };
+        let h = session_header(&c, rec, files).unwrap();
+        assert!(h.pilot_truth && h.can_frames);
+        assert_eq!(h.metadata["protocol"], "paper-sine");
+        assert_eq!(h.metadata["subject"], "S01");
+        let names: Vec<&str> = h.attachments.iter().map(|a| a.name.as_str()).collect();
+        assert_eq!(names, ["model.ron", "params.ron"]);
+        let topics: Vec<&str> = h.json_channels.iter().map(|c| c.topic.as_str()).collect();
+        assert_eq!(
+            topics,
+            [
+                schema::SAFETY_EVENT_TOPIC,
+                schema::CCP_ROLLOUT_TOPIC,
+                schema::CCP_UPDATE_TOPIC
+            ]
+        );
+        assert_eq!(epoch_ns(&h), 0, "a simulated session has no UTC origin");
+    }
+}
