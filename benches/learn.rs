@@ -1,20 +1,26 @@
 //! Learning speed: (1) a whole 100-cycle online learning run on the knee platform in simulated
 //! time, without logging (the goal: ≤ 0.2 s wall); (2) the work a heel strike adds to
 //! the control tick when it completes a batch — one PI² / PI^BB update from K = 4 roll-outs of
-//! ρ = 50 steps — against the 1 ms control period; (3) one replay roll-out over 10 recorded
-//! cycles (`learn-ccp --mode replay` runs K + 1 of them per iteration).
+//! ρ = 50 steps — against the 1 ms control period, with a fresh workspace per call (what
+//! `learn-ccp --mode update` does) and in a reused one (what the online learner does); (3) the
+//! heel strike itself as the runtime calls it (`Learner::heel_strike`: the cycle's costs, the
+//! roll-out record and, at the end of a batch, the update and the next cycle's exploration),
+//! for an ordinary cycle end and for the one that completes a batch; (4) one replay roll-out
+//! over 10 recorded cycles (`learn-ccp --mode replay` runs K + 1 of them per iteration).
+//! A whole `ccp run --learn` with its session is timed by `make bench-logging`.
 
 use ccp::control::controller::Controller;
 use ccp::control::lowlevel::LowLevelParams;
 use ccp::control::primitive::{Kind, Motion, MotionParams, Theta};
 use ccp::control::safety::SafetyParams;
+use ccp::learn::pi2::Workspace;
 use ccp::learn::pi2::{Algorithm, Rollout};
-use ccp::learn::schedule::{apply_update, CostSample, LearnParams, Learner};
+use ccp::learn::schedule::{apply_update, apply_update_in, CostSample, LearnParams, Learner};
 use ccp::sim::bus::SimKneeBus;
 use ccp::sim::knee::KneeParams;
 use ccp::sim::pilot::Protocol;
 use ccp::sim::sensors::SensorParams;
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
 mod common;
 
@@ -98,6 +104,68 @@ fn update(cr: &mut Criterion) {
         g.bench_function(format!("{alg:?}"), |b| {
             b.iter(|| apply_update(&theta, &rollouts, &p).unwrap())
         });
+        let mut ws = Workspace::new(p.update.steps, rollouts.len());
+        g.bench_function(format!("{alg:?}_reused_workspace"), |b| {
+            b.iter(|| apply_update_in(&mut ws, &theta, &rollouts, &p).unwrap())
+        });
+    }
+    g.finish();
+}
+
+/// A knee learner fed `cycles` synthetic gait cycles of `period` seconds (a cost that varies
+/// with the step, angles a few degrees apart), each ended by its heel strike; returns it just
+/// before the next heel strike, and whether that one ended the batch with an update.
+fn learner_before_heel_strike(cycles: usize, period: f64) -> (Learner, bool) {
+    let start = Theta {
+        c_k: 0.0,
+        c_d: 0.0,
+        k_p: 1.0,
+        k_d: 0.0,
+    };
+    let mut l = Learner::new(learn_params(), start, 0.001, period, 1);
+    let ticks = (period * 1000.0) as usize;
+    let feed = |l: &mut Learner, c: usize| {
+        for i in 0..ticks {
+            let phase = i as f64 / ticks as f64;
+            let theta_h = (30.0 * (std::f64::consts::TAU * phase).sin()).to_radians();
+            l.tick(CostSample {
+                r: 1.0 + (c + i % 7) as f64,
+                theta_e: theta_h + 0.02 * (1.0 + phase),
+                theta_h,
+            });
+        }
+    };
+    for c in 0..cycles {
+        feed(&mut l, c);
+        l.heel_strike();
+    }
+    feed(&mut l, cycles);
+    let updates = l.clone().heel_strike().1.is_some();
+    (l, updates)
+}
+
+fn heel_strike(cr: &mut Criterion) {
+    let mut g = cr.benchmark_group("learn_heel_strike");
+    let period = 1.1;
+    // The first cycle end that completes a batch (warm-up and K noisy roll-outs before it),
+    // and an ordinary one (the first noisy roll-out's end).
+    let update_at = (1..20)
+        .find(|&n| learner_before_heel_strike(n, period).1)
+        .expect("a batch completes within 20 cycles");
+    for (name, cycles) in [("cycle_end", 1), ("batch_end_update", update_at)] {
+        let (l, updates) = learner_before_heel_strike(cycles, period);
+        assert_eq!(updates, name == "batch_end_update", "{name}");
+        g.bench_function(name, |b| {
+            // The learner is returned, so that its drop (a free of its buffers) is not timed.
+            b.iter_batched(
+                || l.clone(),
+                |mut l| {
+                    let r = l.heel_strike();
+                    (l, r)
+                },
+                BatchSize::SmallInput,
+            )
+        });
     }
     g.finish();
 }
@@ -147,5 +215,5 @@ fn replay(cr: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, online, update, replay);
+criterion_group!(benches, online, update, heel_strike, replay);
 criterion_main!(benches);

@@ -13,12 +13,13 @@
 use super::io::{read_artifact, read_input, Output};
 use anyhow::{anyhow, bail, Context, Result};
 use ccp::config::RunConfig;
-use ccp::learn::noise::Exploration;
-use ccp::learn::pi2::{Algorithm, Rollout, Workspace, N_THETA};
-use ccp::learn::schedule::{apply_update, LearnParams};
+use ccp::learn::offline::{self, GivenTheta, LoggedRollout};
+use ccp::learn::pi2::{Algorithm, N_THETA};
+use ccp::learn::schedule::LearnParams;
 use ccp::model::sha256_hex;
 use ccp::platform::Platform;
-use ccp::session::{self, Decoded, Summary};
+use ccp::runtime::plan;
+use ccp::session::{self, rollouts};
 use ccp::theta::ParamsFile;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -31,8 +32,8 @@ pub struct Args {
     pub sessions: Vec<PathBuf>,
     /// `update`: one update from the last logged batch of roll-outs; `replay`: a whole
     /// learning run in simulation over the pilot motion recorded in the sessions.
-    #[arg(long, default_value = "update")]
-    pub mode: String,
+    #[arg(long, default_value = "update", value_parser = super::ChoiceParser::<Mode>::new())]
+    pub mode: Mode,
     /// `replay`: most updates [default: 20].
     #[arg(long, value_name = "N")]
     pub iterations: Option<usize>,
@@ -58,41 +59,65 @@ pub struct Args {
     pub output: Option<PathBuf>,
 }
 
-/// One logged roll-out.
-struct Logged {
-    theta: [f64; N_THETA],
-    rollout: Rollout,
-    /// The exploration as drawn, before clamping (ε where the session has no `draws`).
-    draws: Vec<[f64; N_THETA]>,
+/// What `learn-ccp` does with the sessions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// One update from the last logged batch of roll-outs.
+    Update,
+    /// A whole learning run in simulation over the recorded pilot motion.
+    Replay,
+}
+
+impl ccp::config::Choice for Mode {
+    const ALL: &'static [Self] = &[Mode::Update, Mode::Replay];
+    fn name(self) -> &'static str {
+        match self {
+            Mode::Update => "update",
+            Mode::Replay => "replay",
+        }
+    }
+    fn parse(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .iter()
+            .copied()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| format!("unknown mode `{s}` (expected update or replay)"))
+    }
 }
 
 /// Runs the stage.
 pub fn run(args: &Args) -> Result<()> {
-    match args.mode.as_str() {
-        "update" => {
-            for (set, flag) in [
-                (args.iterations.is_some(), "--iterations"),
-                (args.seed.is_some(), "--seed"),
-                (args.cycles.is_some(), "--cycles"),
-                (args.elites.is_some(), "--elites"),
-            ] {
-                if set {
-                    bail!("{flag} belongs to --mode replay");
-                }
-            }
+    if args.mode == Mode::Replay {
+        return replay(args);
+    }
+    for (set, flag) in [
+        (args.iterations.is_some(), "--iterations"),
+        (args.seed.is_some(), "--seed"),
+        (args.cycles.is_some(), "--cycles"),
+        (args.elites.is_some(), "--elites"),
+    ] {
+        if set {
+            bail!("{flag} belongs to --mode replay");
         }
-        "replay" => return replay(args),
-        other => bail!("--mode: unknown mode `{other}` (expected update or replay)"),
     }
     let output = output(args)?;
     let mut params: Option<LearnParams> = None;
-    let mut noisy: BTreeMap<String, Vec<Logged>> = BTreeMap::new();
+    let mut noisy: BTreeMap<String, Vec<LoggedRollout>> = BTreeMap::new();
     let mut sources = Vec::new();
     for path in &args.sessions {
         let input = read_input(path)?;
-        let (p, per_joint) = read_session(&input.bytes).with_context(|| input.name.clone())?;
-        params.get_or_insert(p);
-        for (j, v) in per_joint {
+        let logged = rollouts::read(&input.bytes).with_context(|| input.name.clone())?;
+        if let Some(t) = &logged.truncation {
+            eprintln!("warning: {t}; the roll-outs before the cut are used, the rest is dropped");
+        }
+        if let Some((read, e)) = &logged.damaged {
+            eprintln!(
+                "warning: the session is damaged after {read} complete records ({e}); \
+                 the roll-outs before it are used, the rest is dropped"
+            );
+        }
+        params.get_or_insert(logged.learning);
+        for (j, v) in logged.joints {
             noisy.entry(j).or_default().extend(v);
         }
         sources.push(format!(
@@ -114,64 +139,27 @@ pub fn run(args: &Args) -> Result<()> {
             let text = std::str::from_utf8(&input.bytes)
                 .map_err(|_| anyhow!("{}: not UTF-8 text", input.name))?;
             let file = ParamsFile::parse(text).map_err(|e| anyhow!("{}: {e}", input.name))?;
-            let (have, want): (Vec<&String>, Vec<&String>) =
-                (file.joints.keys().collect(), noisy.keys().collect());
-            if have != want {
-                bail!(
-                    "{}: Θ for joints {have:?}, but the sessions explored joints {want:?}",
-                    input.name
-                );
-            }
             Some((input.name, file))
         }
         None => None,
     };
+    let given = given.as_ref().map(|(name, file)| GivenTheta { name, file });
+    if let Some(g) = given {
+        offline::check_joints(g, noisy.keys())?;
+    }
     let mut joints = BTreeMap::new();
     let mut exploration = BTreeMap::new();
     for (joint, logged) in &noisy {
-        let k = p.update.rollouts;
-        if logged.len() < k {
-            bail!(
-                "joint {joint}: an update needs K = {k} noisy roll-outs, the sessions log {}",
-                logged.len()
-            );
-        }
-        let batch = &logged[logged.len() - k..];
-        let theta = batch[0].theta;
-        if batch.iter().any(|l| l.theta != theta) {
-            bail!("joint {joint}: the last {k} noisy roll-outs explored around different Θ; record a complete batch");
-        }
-        if let Some((name, file)) = &given {
-            let t = file.joints[joint];
-            let want = t.to_array();
-            if want != theta {
-                bail!("{name}: joint {joint}: Θ {want:?}, but the last roll-outs explored around {theta:?}");
-            }
-        }
-        let rollouts: Vec<Rollout> = batch.iter().map(|l| l.rollout.clone()).collect();
-        let draws: Vec<_> = batch.iter().map(|l| l.draws.clone()).collect();
-        let next =
-            apply_update(&theta, &rollouts, &p).map_err(|e| anyhow!("joint {joint}: {e}"))?;
-        // The exploration continues from the one the roll-outs were drawn from: the Θ file's,
-        // else the configuration's σ (as the online learner's first batch).
-        let mut noise = match given
-            .as_ref()
-            .and_then(|(n, f)| f.exploration.get(joint).map(|e| (n, e)))
-        {
-            Some((name, state)) => {
-                Exploration::resume(&p, state).map_err(|e| anyhow!("{name}: joint {joint}: {e}"))?
-            }
-            None => Exploration::new(&p),
-        };
-        noise
-            .adapt(&mut Workspace::default(), &theta, &rollouts, &draws, &p)
-            .map_err(|e| anyhow!("joint {joint}: {e}"))?;
-        exploration.insert(joint.clone(), noise.state());
+        let u = offline::update_joint(joint, logged, given, &p)?;
+        exploration.insert(joint.clone(), u.exploration);
         joints.insert(
             joint.clone(),
-            ccp::control::primitive::Theta::from_array(next),
+            ccp::control::primitive::Theta::from_array(u.next),
         );
-        eprintln!("{joint}: Θ {theta:?} → {next:?} from {k} roll-outs");
+        eprintln!(
+            "{joint}: Θ {:?} → {:?} from {} roll-outs",
+            u.from, u.next, u.rollouts
+        );
     }
     let alg = p.algorithm.name();
     let file = ParamsFile {
@@ -290,23 +278,14 @@ fn replay(args: &Args) -> Result<()> {
             let input = read_artifact(path)?;
             let file =
                 ParamsFile::parse(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?;
-            plan.iter()
-                .map(|j| {
-                    let t = file
-                        .joints
-                        .get(j.name)
-                        .or_else(|| file.joints.get(j.kind_name()))
-                        .ok_or_else(|| {
-                            anyhow!(
-                                "{}: no Θ for joint `{}` (it has {:?})",
-                                input.name,
-                                j.name,
-                                file.joints.keys().collect::<Vec<_>>()
-                            )
-                        })?;
-                    Ok(t.to_array())
-                })
-                .collect::<Result<_>>()?
+            let params = plan::ParamsInput {
+                name: &input.name,
+                file: &file,
+            };
+            plan::thetas(params, plan)?
+                .iter()
+                .map(|t| t.to_array())
+                .collect()
         }
         None => {
             vec![config.learning_start_theta().to_array(); plan.len()]
@@ -331,11 +310,7 @@ fn replay(args: &Args) -> Result<()> {
         .iter()
         .zip(models)
         .map(|(j, model)| {
-            let (low_level, safety) = if j.hip {
-                (config.hip_low_level, config.hip_safety)
-            } else {
-                (config.low_level, config.safety)
-            };
+            let (low_level, safety) = plan::joint_params(&config, j);
             ReplayJoint {
                 name: j.name.into(),
                 model,
@@ -432,81 +407,4 @@ fn replay(args: &Args) -> Result<()> {
     }
     .with_products();
     output.commit(file.to_ron().as_bytes())
-}
-
-/// The learning settings a session ran with, and its noisy roll-outs per joint, in order.
-fn read_session(bytes: &[u8]) -> Result<(LearnParams, BTreeMap<String, Vec<Logged>>)> {
-    // A session cut short (power lost, disk full) still holds its complete records.
-    let (summary, truncation) = Summary::from_readable_bytes(bytes)?;
-    if let Some(t) = &truncation {
-        eprintln!("warning: {t}; the roll-outs before the cut are used, the rest is dropped");
-    }
-    let config = summary
-        .metadata
-        .get(session::METADATA_NAME)
-        .and_then(|m| m.get("config_ron"))
-        .ok_or_else(|| anyhow!("no run configuration in the session's metadata"))?;
-    let config = RunConfig::parse(config).map_err(|e| anyhow!("its configuration: {e}"))?;
-    let mut out: BTreeMap<String, Vec<Logged>> = BTreeMap::new();
-    for (read, item) in session::records(bytes).enumerate() {
-        let item = match item {
-            Ok(item) => item,
-            Err(e) => {
-                if truncation.is_none() {
-                    eprintln!(
-                        "warning: the session is damaged after {read} complete records ({e}); \
-                         the roll-outs before it are used, the rest is dropped"
-                    );
-                }
-                break;
-            }
-        };
-        let Decoded::Json { topic, value, .. } = item else {
-            continue;
-        };
-        if topic != session::schema::CCP_ROLLOUT_TOPIC || value["kind"] != "noisy" {
-            continue;
-        }
-        let joint = value["joint"].as_str().unwrap_or("?").to_string();
-        let theta: [f64; N_THETA] =
-            serde_json::from_value(value["theta"].clone()).context("a roll-out's theta")?;
-        let eps: Vec<[f64; N_THETA]> =
-            serde_json::from_value(value["eps"].clone()).context("a roll-out's eps")?;
-        let cost: Vec<f64> = serde_json::from_value(value["cost"].clone()).with_context(|| {
-            format!(
-                "joint {joint}: a roll-out's cost is not a list of finite numbers: {}",
-                value["cost"]
-            )
-        })?;
-        if let Some((k, c)) = cost.iter().enumerate().find(|(_, c)| !c.is_finite()) {
-            bail!("joint {joint}: a roll-out's cost at step {k} is {c}, not a finite number");
-        }
-        if cost.len() != eps.len() {
-            bail!(
-                "joint {joint}: a roll-out has {} costs but {} exploration steps",
-                cost.len(),
-                eps.len()
-            );
-        }
-        let draws: Vec<[f64; N_THETA]> = match value.get("draws") {
-            Some(d) => serde_json::from_value(d.clone()).context("a roll-out's draws")?,
-            None => eps.clone(),
-        };
-        if draws.len() != eps.len() {
-            bail!(
-                "joint {joint}: a roll-out has {} draws but {} exploration steps",
-                draws.len(),
-                eps.len()
-            );
-        }
-        // The comparable-roll-out factor the online learner applied (absent: 1).
-        let weight = value.get("weight").and_then(|w| w.as_f64()).unwrap_or(1.0);
-        let cost = cost.iter().map(|c| c * weight).collect();
-        out.entry(joint).or_default().push(Logged {
-            theta,
-            rollout: Rollout { eps, cost },
-            draws,
-        });
-    }
-    Ok((config.learning, out))
 }

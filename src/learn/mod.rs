@@ -16,6 +16,7 @@
 pub mod costs;
 pub mod cycle;
 pub mod noise;
+pub mod offline;
 pub mod params;
 pub mod pi2;
 pub mod replay;

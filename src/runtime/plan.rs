@@ -11,7 +11,9 @@ use crate::can::load::{bus_load, node_traffic, LoadError, BITRATE_BPS, TARGET_LO
 use crate::can::spec::{BusSpec, SimPlant};
 use crate::config::{Choice, Choices, ClockKind, ControllerKind, RunConfig};
 use crate::control::controller::JointSetup;
-use crate::control::primitive::{Kind, Motion};
+use crate::control::lowlevel::LowLevelParams;
+use crate::control::primitive::{Kind, Motion, Theta};
+use crate::control::safety::SafetyParams;
 use crate::dmp::{Dmp, DmpError};
 use crate::learn::noise::{Exploration, ExplorationState};
 use crate::learn::pi2::Algorithm;
@@ -261,6 +263,26 @@ pub struct ParamsInput<'a> {
     pub file: &'a ParamsFile,
 }
 
+/// Θ of every joint of `plan` from a Θ file: the joint's own entry, else the generic one of
+/// its kind (`hip`, `knee`).
+pub fn thetas(params: ParamsInput, plan: &[JointPlan]) -> Result<Vec<Theta>, PlanError> {
+    let joints = &params.file.joints;
+    plan.iter()
+        .map(|j| {
+            let theta = joints.get(j.name).or_else(|| joints.get(j.kind_name()));
+            theta.copied().ok_or_else(|| PlanError::NoTheta {
+                file: params.name.into(),
+                joint: j.name,
+                has: joints
+                    .keys()
+                    .map(String::as_str)
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
+        })
+        .collect()
+}
+
 /// Per joint, the exploration distribution a Θ file kept for learning to continue from.
 pub type Explorations = Vec<Option<ExplorationState>>;
 
@@ -291,24 +313,7 @@ pub fn motion_kinds(
                 };
                 return Ok((vec![Kind::Ccp(theta); plan.len()], none));
             };
-            let kinds = plan
-                .iter()
-                .map(|j| {
-                    let joints = &p.file.joints;
-                    let theta = joints.get(j.name).or_else(|| joints.get(j.kind_name()));
-                    theta
-                        .map(|t| Kind::Ccp(*t))
-                        .ok_or_else(|| PlanError::NoTheta {
-                            file: p.name.into(),
-                            joint: j.name,
-                            has: joints
-                                .keys()
-                                .map(String::as_str)
-                                .collect::<Vec<_>>()
-                                .join(", "),
-                        })
-                })
-                .collect::<Result<Vec<_>, _>>()?;
+            let kinds = thetas(p, plan)?.into_iter().map(Kind::Ccp).collect();
             let mut explorations = none;
             if explore {
                 for (e, j) in explorations.iter_mut().zip(plan) {
@@ -329,6 +334,14 @@ pub fn motion_kinds(
     Ok((vec![kind; plan.len()], none))
 }
 
+/// The low level and the limits of joint `j`: the configuration's hip or knee values.
+pub fn joint_params(config: &RunConfig, j: &JointPlan) -> (LowLevelParams, SafetyParams) {
+    match j.hip {
+        true => (config.hip_low_level, config.hip_safety),
+        false => (config.low_level, config.safety),
+    }
+}
+
 /// Each joint's set-up: its primitive (`models`, `kinds`, with the configuration's motion
 /// parameters at the period `dt_ns` and the phase source of `choices`), the low level and the
 /// limits of a hip or a knee, and its foot.
@@ -344,10 +357,7 @@ pub fn joint_setups(
     motion_params.dt_s = dt_ns as f64 * 1e-9;
     let mut setups = Vec::with_capacity(plan.len());
     for ((j, model), kind) in plan.iter().zip(models).zip(kinds) {
-        let (low_level, safety) = match j.hip {
-            true => (config.hip_low_level, config.hip_safety),
-            false => (config.low_level, config.safety),
-        };
+        let (low_level, safety) = joint_params(config, j);
         let motion = Motion::new(kind, model, motion_params)?
             .with_phase_source(choices.phase)
             .map_err(|e| PlanError::Phase(e.into()))?;

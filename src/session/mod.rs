@@ -69,6 +69,7 @@ pub mod provenance;
 mod reader;
 mod record;
 mod recover;
+pub mod rollouts;
 mod scan;
 pub mod schema;
 pub mod walk;
