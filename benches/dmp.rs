@@ -5,7 +5,8 @@
 
 use ccp::dmp::{self, Dmp, DmpParams, FitOptions, Integrator, Kernels, Solver};
 use ccp::gait::{cycles::demonstration, parse_csv};
-use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use std::hint::black_box;
 
 fn knee_cycle() -> (Vec<f64>, Vec<f64>) {
     let path = concat!(

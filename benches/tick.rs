@@ -78,7 +78,7 @@ fn ticks(iters: u64, replay: &Replay, setups: &[JointSetup]) -> Duration {
         let n = left.min(TICKS as u64 - k);
         let start = Instant::now();
         for t in k..k + n {
-            criterion::black_box(c.tick(t * 1_000_000));
+            std::hint::black_box(c.tick(t * 1_000_000));
         }
         total += start.elapsed();
         (k, left) = (k + n, left - n);

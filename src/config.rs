@@ -647,7 +647,7 @@ impl RunConfig {
     pub fn to_commented_ron(&self) -> String {
         let cfg = ron::ser::PrettyConfig::new()
             .struct_names(false)
-            .indentor("  ".into());
+            .indentor("  ");
         let body =
             ron::ser::to_string_pretty(self, cfg).expect("a configuration always serialises");
         let mut out =

@@ -191,10 +191,10 @@ struct Header {
 
 fn syntax(text: &str, e: ron::error::SpannedError) -> ModelError {
     let full = crate::ron_error::describe(text, &e);
-    let prefix = format!("{}:{}: ", e.position.line, e.position.col);
+    let prefix = format!("{}:{}: ", e.span.start.line, e.span.start.col);
     ModelError::Syntax {
-        line: e.position.line,
-        col: e.position.col,
+        line: e.span.start.line,
+        col: e.span.start.col,
         message: full.strip_prefix(&prefix).unwrap_or(&full).to_string(),
     }
 }
@@ -226,7 +226,7 @@ impl ModelFile {
         let cfg = ron::ser::PrettyConfig::new()
             .struct_names(false)
             .compact_arrays(true)
-            .indentor("  ".into());
+            .indentor("  ");
         let body = ron::ser::to_string_pretty(self, cfg).expect("a model always serialises");
         format!("// ccp dmp_model artifact; format: schemas/dmp_model.ron\n{body}\n")
     }

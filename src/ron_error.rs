@@ -8,7 +8,7 @@ use ron::error::SpannedError;
 /// `line:col: message`, plus ` (field `name`, got `value`)` for a value of the wrong type whose
 /// line has a field before the error's column.
 pub fn describe(text: &str, e: &SpannedError) -> String {
-    let (line, col) = (e.position.line, e.position.col);
+    let (line, col) = (e.span.start.line, e.span.start.col);
     let message = e.code.to_string();
     let base = format!("{line}:{col}: {message}");
     // Only for a value of the wrong type: the other messages name the field or concern the

@@ -116,7 +116,7 @@ impl ParamsFile {
     pub fn to_ron(&self) -> String {
         let cfg = ron::ser::PrettyConfig::new()
             .struct_names(false)
-            .indentor("  ".into());
+            .indentor("  ");
         let body = ron::ser::to_string_pretty(self, cfg).expect("params always serialise");
         format!(
             "// ccp ccp_params artifact (Θ per joint); format: schemas/ccp_params.ron\n{body}\n"

@@ -70,7 +70,7 @@ fn joint_state(tick: u64, joint: u8) -> JointState {
         dy_rad_s: 0.99 * t.cos(),
         coupling: 1e-3 * t,
         torque_cmd_nm: 10.0 * (3.0 * t).sin(),
-        torque_interaction_nm: (joint % 2 == 0).then_some(0.1 * t.cos()),
+        torque_interaction_nm: joint.is_multiple_of(2).then_some(0.1 * t.cos()),
         cost: 1.0 / 3.0 + t,
     }
 }
@@ -105,7 +105,7 @@ fn tick_records(tick: u64) -> Vec<Record> {
             }));
         }
     }
-    if tick % 5 == 0 {
+    if tick.is_multiple_of(5) {
         let b = (tick % 256) as u8;
         v.push(Record::CanFrame(CanFrame {
             t_ns,

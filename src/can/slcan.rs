@@ -657,7 +657,7 @@ mod port {
     use serialport::{ClearBuffer, SerialPort};
     use std::fs::File;
     use std::io::IsTerminal;
-    use std::os::fd::{AsRawFd, FromRawFd, IntoRawFd};
+    use std::os::fd::{FromRawFd, IntoRawFd};
     use std::os::unix::fs::{FileTypeExt, OpenOptionsExt};
     use std::path::Path;
 
@@ -676,10 +676,9 @@ mod port {
         // SAFETY: `into_raw_fd` hands over the descriptor without closing it, so the `File`
         // becomes its only owner.
         let file = unsafe { File::from_raw_fd(port.into_raw_fd()) };
-        let fd = file.as_raw_fd();
-        let flags = fcntl(fd, FcntlArg::F_GETFL).map_err(|e| io(e.into()))?;
+        let flags = fcntl(&file, FcntlArg::F_GETFL).map_err(|e| io(e.into()))?;
         let flags = OFlag::from_bits_truncate(flags) | OFlag::O_NONBLOCK;
-        fcntl(fd, FcntlArg::F_SETFL(flags)).map_err(|e| io(e.into()))?;
+        fcntl(&file, FcntlArg::F_SETFL(flags)).map_err(|e| io(e.into()))?;
         Ok(file)
     }
 

@@ -178,7 +178,7 @@ impl<W: World, C: Clock> Runtime<W, C> {
             if let Some(end) = self.step(signals.load(Ordering::Relaxed)) {
                 return end;
             }
-            if k % 1024 == 0 {
+            if k.is_multiple_of(1024) {
                 progress(k);
             }
         }

@@ -455,7 +455,7 @@ impl<P: Plant> SimBus<P> {
         if let Some(frame) = self.state_frame(j, state, c) {
             self.emit_state(j, frame);
         }
-        if self.t_ns % DIAGNOSTIC_PERIOD_NS == 0 {
+        if self.t_ns.is_multiple_of(DIAGNOSTIC_PERIOD_NS) {
             self.nodes[j].diag_counter = dc;
             let current = self.truth.applied_torque_nm[j] / TORQUE_PER_AMP_NM;
             let d = Diagnostic {
@@ -466,7 +466,7 @@ impl<P: Plant> SimBus<P> {
             };
             self.queue(Some(j), Message::Diagnostic(d), dc);
         }
-        if self.t_ns % HEARTBEAT_PERIOD_NS == 0 {
+        if self.t_ns.is_multiple_of(HEARTBEAT_PERIOD_NS) {
             self.nodes[j].hb_counter = hc;
             let state = if safe {
                 NodeState::Safe

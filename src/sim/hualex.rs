@@ -293,7 +293,7 @@ impl HualexPlant {
     /// Joint angle and velocity of joint `j` (0–3).
     pub fn joint(&self, j: usize) -> (f64, f64) {
         let s = &self.state[j / 2];
-        if j % 2 == 0 {
+        if j.is_multiple_of(2) {
             (s[0], s[2])
         } else {
             (s[0] - s[1], s[2] - s[3])

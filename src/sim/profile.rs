@@ -185,7 +185,7 @@ impl PilotProfile {
     pub fn to_ron(&self) -> String {
         let cfg = ron::ser::PrettyConfig::new()
             .struct_names(false)
-            .indentor("  ".into());
+            .indentor("  ");
         let mut out = String::from("// a ccp pilot (schemas/pilot.md)\n");
         out.push_str(
             &ron::ser::to_string_pretty(&file::PilotFile::from_profile(self), cfg)
