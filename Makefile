@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build install man venv tools test check fmt-check clippy doc demo knee-demo bench bench-peers bench-worst-tick bench-logging clean fit-table reproduce learn-table cma-table transfer-table hualex-replay-table phase-table population faults soak fuzz
+.PHONY: all build install man venv tools test check msrv fmt-check clippy doc demo knee-demo bench bench-peers bench-worst-tick bench-logging clean fit-table reproduce learn-table cma-table transfer-table hualex-replay-table phase-table population faults soak fuzz
 
 all: build
 
@@ -49,6 +49,21 @@ test: venv tools
 
 ## check: formatting, lints with warnings denied, docs with warnings denied, tests.
 check: fmt-check clippy doc test
+
+## msrv: the declared minimum Rust version (Cargo.toml's rust-version) is one that CI builds
+## with. `make check` builds with the machine's toolchain (rustup's 1.95; Debian's rustc-web 1.96
+## builds the aarch64 binary); when that toolchain is the declared version, this only says so,
+## and when it is newer, `cargo +VERSION check --all-targets --locked` builds with the declared
+## one (rustup cannot download toolchains here: a missing one fails, naming it). Why 1.95:
+## nalgebra 0.35 and socketcan 4 need 1.89, and the only older toolchain Debian has is 1.85
+## (CHANGELOG.md, "Unreleased", Changed).
+MSRV := $(shell sed -n 's/^rust-version = "\(.*\)"$$/\1/p' Cargo.toml)
+msrv:
+	@v=$$($(CARGO) --version | cut -d' ' -f2); \
+	case "$$v" in $(MSRV)|$(MSRV).*) echo "msrv: rust-version $(MSRV) is the toolchain make check builds with (cargo $$v)";; \
+	*) echo "msrv: cargo is $$v; checking with rust-version $(MSRV)"; \
+	   $(CARGO) +$(MSRV) check --all-targets --locked || \
+	   { echo "msrv: no working toolchain $(MSRV) (rust-version in Cargo.toml): install it or raise rust-version to one CI builds with" >&2; exit 1; };; esac
 
 fmt-check:
 	$(CARGO) fmt --all -- --check

@@ -191,10 +191,10 @@ struct Header {
 
 fn syntax(text: &str, e: ron::error::SpannedError) -> ModelError {
     let full = crate::ron_error::describe(text, &e);
-    let prefix = format!("{}:{}: ", e.span.start.line, e.span.start.col);
+    let prefix = format!("{}:{}: ", e.span.end.line, e.span.end.col);
     ModelError::Syntax {
-        line: e.span.start.line,
-        col: e.span.start.col,
+        line: e.span.end.line,
+        col: e.span.end.col,
         message: full.strip_prefix(&prefix).unwrap_or(&full).to_string(),
     }
 }

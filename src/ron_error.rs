@@ -8,12 +8,19 @@ use ron::error::SpannedError;
 /// `line:col: message`, plus ` (field `name`, got `value`)` for a value of the wrong type whose
 /// line has a field before the error's column.
 pub fn describe(text: &str, e: &SpannedError) -> String {
-    let (line, col) = (e.span.start.line, e.span.start.col);
+    let (line, col) = (e.span.end.line, e.span.end.col);
     let message = e.code.to_string();
     let base = format!("{line}:{col}: {message}");
-    // Only for a value of the wrong type: the other messages name the field or concern the
-    // syntax around it.
-    if !message.starts_with("Expected") || message.contains("field") {
+    // A file cut short: ron 0.12 reports what it expected next ("Expected comma" inside a cut
+    // list) where 0.8 said "Unexpected end of RON"; say that the text ends there.
+    if !message.starts_with("Unexpected end") && rest_is_blank(text, line, col) {
+        return format!("{base}, at the end of the text (is the file cut short?)");
+    }
+    // Only for a value of the wrong type or out of its type's range (ron 0.12 says "Integer is
+    // out of bounds" for `-3` where a `u32` is expected, at the end of the value): the other
+    // messages name the field or concern the syntax around it.
+    let wrong_value = message.starts_with("Expected") || message.ends_with("out of bounds");
+    if !wrong_value || message.contains("field") {
         return base;
     }
     match field_at(text, line, col) {
@@ -22,6 +29,19 @@ pub fn describe(text: &str, e: &SpannedError) -> String {
         }
         _ => base,
     }
+}
+
+/// Nothing but white space follows (1-based) `line`, `col`.
+fn rest_is_blank(text: &str, line: usize, col: usize) -> bool {
+    let mut lines = text.lines().skip(line.saturating_sub(1));
+    let Some(l) = lines.next() else {
+        return true;
+    };
+    let at = l
+        .char_indices()
+        .nth(col.saturating_sub(1))
+        .map_or(l.len(), |(i, _)| i);
+    l[at..].trim().is_empty() && lines.all(|l| l.trim().is_empty())
 }
 
 /// The field whose value is at (1-based) `line`, `col`, and the value's text there.
@@ -79,7 +99,7 @@ mod tests {
         );
         assert_eq!(
             error("(period_s: 1.0, n: -3)"),
-            "1:20: Expected integer (field `n`, got `-3`)"
+            "1:22: Integer is out of bounds (field `n`, got `-3`)"
         );
     }
 
@@ -88,5 +108,18 @@ mod tests {
         let e = error("(period_s: 1.0, n: 1, m: 2)");
         assert!(e.starts_with("1:24: Unexpected field named `m`"), "{e}");
         assert_eq!(error("(period_s: 1.0,"), "1:16: Unexpected end of RON");
+        // A list cut short (ron 0.12 expects a comma there).
+        #[derive(Debug, serde::Deserialize)]
+        #[allow(dead_code)]
+        struct L {
+            v: Vec<f64>,
+        }
+        let text = "(\n  v: [1.0, 2.0";
+        let e = describe(text, &ron::from_str::<L>(text).unwrap_err());
+        assert!(e.starts_with("2:"), "{e}");
+        assert!(
+            e.ends_with(", at the end of the text (is the file cut short?)"),
+            "{e}"
+        );
     }
 }

@@ -310,7 +310,12 @@ mod tests {
             }
             fn wait_until(&mut self, deadline_ns: u64) {
                 self.1 += 1;
-                self.0 = self.0.max(deadline_ns) + if self.1.is_multiple_of(5) { 3_000_000 } else { 0 };
+                self.0 = self.0.max(deadline_ns)
+                    + if self.1.is_multiple_of(5) {
+                        3_000_000
+                    } else {
+                        0
+                    };
             }
         }
         let stop = AtomicBool::new(false);

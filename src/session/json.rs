@@ -385,33 +385,41 @@ impl TryFrom<CanFrameWire> for CanFrame {
     type Error = String;
 
     fn try_from(w: CanFrameWire) -> Result<Self, String> {
-        let mut f = CanFrame {
-            t_ns: w.t_ns,
-            dir: w.dir,
-            id: w.id,
-            extended: w.extended,
-            dlc: w.dlc,
-            data: [0; 8],
-        };
-        if !f.is_valid() {
-            return Err(format!(
-                "id {:#x} (extended: {}) with dlc {} is not a classic CAN frame",
-                w.id, w.extended, w.dlc
-            ));
-        }
-        let digits = w.data.as_bytes();
-        if digits.len() != 2 * usize::from(w.dlc) {
-            return Err(format!(
-                "data {:?} is not {} bytes of hex (dlc)",
-                w.data, w.dlc
-            ));
-        }
-        for (byte, pair) in f.data.iter_mut().zip(digits.chunks_exact(2)) {
-            *byte =
-                hex_byte(pair).ok_or_else(|| format!("data {:?} is not lowercase hex", w.data))?;
-        }
-        Ok(f)
+        can_frame(w.t_ns, w.dir, w.id, w.extended, w.dlc, &w.data)
     }
+}
+
+/// A CAN frame from its fields as both encodings carry them (`data` in lowercase hex), checked:
+/// a classic frame whose payload is `dlc` bytes.
+pub(crate) fn can_frame(
+    t_ns: u64,
+    dir: CanDir,
+    id: u32,
+    extended: bool,
+    dlc: u8,
+    data: &str,
+) -> Result<CanFrame, String> {
+    let mut f = CanFrame {
+        t_ns,
+        dir,
+        id,
+        extended,
+        dlc,
+        data: [0; 8],
+    };
+    if !f.is_valid() {
+        return Err(format!(
+            "id {id:#x} (extended: {extended}) with dlc {dlc} is not a classic CAN frame"
+        ));
+    }
+    let digits = data.as_bytes();
+    if digits.len() != 2 * usize::from(dlc) {
+        return Err(format!("data {data:?} is not {dlc} bytes of hex (dlc)"));
+    }
+    for (byte, pair) in f.data.iter_mut().zip(digits.chunks_exact(2)) {
+        *byte = hex_byte(pair).ok_or_else(|| format!("data {data:?} is not lowercase hex"))?;
+    }
+    Ok(f)
 }
 
 fn hex_byte(pair: &[u8]) -> Option<u8> {

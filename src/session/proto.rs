@@ -21,7 +21,9 @@
 //! (`encode_record`); the channels written outside the tick go through their JSON value
 //! (`encode_value`). Both run on the writer thread.
 
-use super::record::{CanDir, Foot, GaitEventKind, Record, RecordKind};
+use super::record::{
+    CanDir, Foot, GaitEvent, GaitEventKind, JointState, PilotTruth, Record, RecordKind, MAX_JOINTS,
+};
 use serde_json::{Map, Value};
 
 /// MCAP schema and message encoding of a protobuf session.
@@ -611,6 +613,276 @@ pub(crate) fn decode_value(data: &[u8], desc: &Desc) -> Result<Value, String> {
     Ok(Value::Object(obj))
 }
 
+// --- decoding a realtime record directly ----------------------------------------------------
+
+/// One field's value on the wire.
+#[derive(Clone, Copy)]
+enum Wire<'a> {
+    Varint(u64),
+    Fixed64(f64),
+    Len(&'a [u8]),
+    /// No schema field has this wire type: an error on a known field, skipped on another.
+    Fixed32,
+}
+
+impl Wire<'_> {
+    fn code(self) -> u32 {
+        match self {
+            Wire::Varint(_) => VARINT,
+            Wire::Fixed64(_) => FIXED64,
+            Wire::Len(_) => LEN,
+            Wire::Fixed32 => 5,
+        }
+    }
+}
+
+/// Calls `f` with the number and value of every field of `data`, in wire order.
+fn each_field<'a>(
+    data: &'a [u8],
+    mut f: impl FnMut(u32, Wire<'a>) -> Result<(), String>,
+) -> Result<(), String> {
+    let mut r = Reader { data, at: 0 };
+    while r.at < data.len() {
+        let key = r.varint()?;
+        let (num, wire) = ((key >> 3) as u32, (key & 7) as u32);
+        let value = match wire {
+            VARINT => Wire::Varint(r.varint()?),
+            FIXED64 => {
+                let b: [u8; 8] = r.take(8)?.try_into().map_err(|_| "a short fixed64")?;
+                Wire::Fixed64(f64::from_le_bytes(b))
+            }
+            LEN => {
+                let n = r.varint()? as usize;
+                Wire::Len(r.take(n)?)
+            }
+            5 => {
+                r.take(4)?;
+                Wire::Fixed32
+            }
+            w => return Err(format!("wire type {w} of field {num} is not supported")),
+        };
+        f(num, value)?;
+    }
+    Ok(())
+}
+
+/// A value as the JSON encoding reads it back: a float that is not finite is written as
+/// `null` there and read as NaN, so it is NaN here too (the same record from both encodings).
+fn json_float(v: f64) -> f64 {
+    if v.is_finite() {
+        v
+    } else {
+        f64::NAN
+    }
+}
+
+/// The fields of one message, by their slot in a `*_FIELDS` list: what [`decode_record`]
+/// fills before it builds the record. Allocates nothing.
+struct Slots<'a, const N: usize> {
+    names: &'a [&'a str; N],
+    numbers: &'a [u32],
+    values: [Option<Wire<'a>>; N],
+}
+
+impl<'a, const N: usize> Slots<'a, N> {
+    fn read(names: &'a [&'a str; N], numbers: &'a [u32], data: &'a [u8]) -> Result<Self, String> {
+        let mut s = Self {
+            names,
+            numbers,
+            values: [None; N],
+        };
+        each_field(data, |num, w| {
+            // An unknown field is skipped, as protobuf readers do; a repeated one (the truth's
+            // `joints`) is read by its caller, so only the last value of a field stays here.
+            if let Some(k) = s.numbers.iter().position(|&x| x == num) {
+                s.values[k] = Some(w);
+            }
+            Ok(())
+        })?;
+        Ok(s)
+    }
+
+    fn wrong(&self, k: usize, w: Wire<'_>) -> String {
+        format!(
+            "{}: wire type {} does not fit the field",
+            self.names[k],
+            w.code()
+        )
+    }
+
+    fn missing(&self, k: usize) -> String {
+        format!("missing field `{}`", self.names[k])
+    }
+
+    fn u64(&self, k: usize) -> Result<u64, String> {
+        match self.values[k] {
+            Some(Wire::Varint(v)) => Ok(v),
+            Some(w) => Err(self.wrong(k, w)),
+            None => Err(self.missing(k)),
+        }
+    }
+
+    fn narrow<T: TryFrom<u64>>(&self, k: usize) -> Result<T, String> {
+        let v = self.u64(k)?;
+        T::try_from(v).map_err(|_| {
+            format!(
+                "{}: {v} is out of range for {}",
+                self.names[k],
+                std::any::type_name::<T>()
+            )
+        })
+    }
+
+    /// A nullable float: absent (or not finite) is NaN, as the JSON encoding's `null`.
+    fn f64(&self, k: usize) -> Result<f64, String> {
+        Ok(self.f64_opt(k)?.unwrap_or(f64::NAN))
+    }
+
+    fn f64_opt(&self, k: usize) -> Result<Option<f64>, String> {
+        match self.values[k] {
+            Some(Wire::Fixed64(v)) => Ok(Some(json_float(v))),
+            Some(w) => Err(self.wrong(k, w)),
+            None => Ok(None),
+        }
+    }
+
+    fn str(&self, k: usize) -> Result<&'a str, String> {
+        match self.values[k] {
+            Some(Wire::Len(b)) => {
+                std::str::from_utf8(b).map_err(|_| format!("{}: not UTF-8", self.names[k]))
+            }
+            Some(w) => Err(self.wrong(k, w)),
+            None => Err(self.missing(k)),
+        }
+    }
+}
+
+/// Decodes a protobuf message of a realtime channel straight into its record (no JSON value
+/// in between); `numbers` are the channel's ([`MessageType`]), `joints` maps names back to
+/// indices. The record is the one the JSON encoding of the same record reads back as, bit for
+/// bit: a float that is not finite is NaN, an absent float is NaN (JSON's `null`) but for the
+/// optional `torque_interaction_nm`, which stays absent.
+pub(crate) fn decode_record(
+    kind: RecordKind,
+    data: &[u8],
+    numbers: &Numbers,
+    joints: &[String],
+) -> Result<Record, String> {
+    let n = numbers.0.as_slice();
+    let index = |name: &str| {
+        joints
+            .iter()
+            .position(|j| j == name)
+            .and_then(|i| u8::try_from(i).ok())
+            .ok_or_else(|| format!("joint {name:?} is not one of the session's joints {joints:?}"))
+    };
+    let need = |len: usize| {
+        if n.len() == len {
+            Ok(())
+        } else {
+            Err("the channel's message type does not fit this record".to_string())
+        }
+    };
+    Ok(match kind {
+        RecordKind::JointState => {
+            need(JOINT_FIELDS.len())?;
+            let s = Slots::read(&JOINT_FIELDS, n, data)?;
+            Record::JointState(JointState {
+                t_ns: s.u64(0)?,
+                seq: s.u64(1)?,
+                joint: index(s.str(2)?)?,
+                cycle: s.narrow(3)?,
+                phase: s.f64(4)?,
+                theta_e_rad: s.f64(5)?,
+                dtheta_e_rad_s: s.f64(6)?,
+                theta_h_meas_rad: s.f64(7)?,
+                dtheta_h_meas_rad_s: s.f64(8)?,
+                y_rad: s.f64(9)?,
+                dy_rad_s: s.f64(10)?,
+                coupling: s.f64(11)?,
+                torque_cmd_nm: s.f64(12)?,
+                torque_interaction_nm: s.f64_opt(13)?,
+                cost: s.f64(14)?,
+            })
+        }
+        RecordKind::GaitEvent => {
+            need(GAIT_FIELDS.len())?;
+            let s = Slots::read(&GAIT_FIELDS, n, data)?;
+            let foot = match s.str(1)? {
+                "left" => Foot::Left,
+                "right" => Foot::Right,
+                x => return Err(format!("foot {x:?} is not one of left, right")),
+            };
+            let kind = match s.str(2)? {
+                "heel_strike" => GaitEventKind::HeelStrike,
+                "toe_off" => GaitEventKind::ToeOff,
+                x => return Err(format!("kind {x:?} is not one of heel_strike, toe_off")),
+            };
+            Record::GaitEvent(GaitEvent {
+                t_ns: s.u64(0)?,
+                foot,
+                kind,
+                cycle: s.narrow(3)?,
+            })
+        }
+        RecordKind::PilotTruth => {
+            need(TRUTH_FIELDS.len())?;
+            const OUTER: [&str; 2] = [TRUTH_FIELDS[0], TRUTH_FIELDS[1]];
+            const INNER: [&str; 3] = [TRUTH_FIELDS[2], TRUTH_FIELDS[3], TRUTH_FIELDS[4]];
+            let s = Slots::read(&OUTER, &n[..2], data)?;
+            let mut t = PilotTruth::new(s.u64(0)?);
+            let (mut entries, mut over) = (0usize, false);
+            let mut bad = None;
+            // `joints` is repeated: every occurrence is an entry, in wire order.
+            each_field(data, |num, w| {
+                if num != n[1] || bad.is_some() {
+                    return Ok(());
+                }
+                let Wire::Len(body) = w else {
+                    return Err(s.wrong(1, w));
+                };
+                entries += 1;
+                let e = Slots::read(&INNER, &n[2..], body)?;
+                let joint = e.str(0)?;
+                let (theta, dtheta) = (e.f64(1)?, e.f64(2)?);
+                match index(joint) {
+                    Ok(j) => over |= !t.push(j, theta, dtheta),
+                    Err(x) => bad = Some(x),
+                }
+                Ok(())
+            })?;
+            if entries > MAX_JOINTS || over {
+                return Err(format!("{entries} joints, at most {MAX_JOINTS} expected"));
+            }
+            if let Some(x) = bad {
+                return Err(x);
+            }
+            if !t.is_valid_for(joints.len()) {
+                return Err("a joint appears more than once".to_string());
+            }
+            Record::PilotTruth(t)
+        }
+        RecordKind::CanFrame => {
+            need(CAN_FIELDS.len())?;
+            let s = Slots::read(&CAN_FIELDS, n, data)?;
+            let dir = match s.str(1)? {
+                "rx" => CanDir::Rx,
+                "tx" => CanDir::Tx,
+                x => return Err(format!("dir {x:?} is not one of rx, tx")),
+            };
+            let extended = s.u64(3)? != 0;
+            Record::CanFrame(super::json::can_frame(
+                s.u64(0)?,
+                dir,
+                s.narrow(2)?,
+                extended,
+                s.narrow(4)?,
+                s.str(5)?,
+            )?)
+        }
+    })
+}
+
 // --- descriptors ---------------------------------------------------------------------------
 
 /// `google.protobuf.FieldDescriptorProto.Type`.
@@ -772,6 +1044,176 @@ mod tests {
         for k in ["theta", "eps", "cost", "total", "joint", "kind", "index"] {
             assert_eq!(back[k], v[k], "{k}");
         }
+    }
+
+    /// The reader's former protobuf path: the message decoded into the JSON value, written as
+    /// JSON and read by the JSON decoder.
+    fn via_json(
+        kind: RecordKind,
+        data: &[u8],
+        desc: &Desc,
+        joints: &[String],
+    ) -> Result<Record, String> {
+        let v = decode_value(data, desc)?;
+        crate::session::json::decode(kind, &serde_json::to_vec(&v).unwrap(), joints)
+    }
+
+    /// Both decoders, compared bit for bit (`Debug` shows -0.0 and NaN; the floats' bits are
+    /// compared as well).
+    fn assert_same(r: &Record, t: &MessageType, joints: &[String]) {
+        let mut buf = Vec::new();
+        encode_record(r, &t.numbers, joints, &mut buf).unwrap();
+        let direct = decode_record(r.kind(), &buf, &t.numbers, joints).unwrap();
+        let old = via_json(r.kind(), &buf, &t.desc, joints).unwrap();
+        assert_eq!(format!("{direct:?}"), format!("{old:?}"));
+        if let (Record::JointState(a), Record::JointState(b)) = (&direct, &old) {
+            let bits = |s: &JointState| {
+                [
+                    s.phase,
+                    s.theta_e_rad,
+                    s.dtheta_e_rad_s,
+                    s.theta_h_meas_rad,
+                    s.dtheta_h_meas_rad_s,
+                    s.y_rad,
+                    s.dy_rad_s,
+                    s.coupling,
+                    s.torque_cmd_nm,
+                    s.torque_interaction_nm.unwrap_or(0.5),
+                    s.cost,
+                ]
+                .map(f64::to_bits)
+            };
+            assert_eq!(bits(a), bits(b));
+        }
+    }
+
+    #[test]
+    fn the_direct_decoder_gives_the_json_paths_records_bit_for_bit() {
+        let joints: Vec<String> = vec!["left_hip".into(), "left_knee".into(), "right_hip".into()];
+        let js = message_type(&schema::JOINT_STATE).unwrap();
+        for torque in [None, Some(-3.25), Some(f64::NAN), Some(f64::INFINITY)] {
+            let mut s = joint_state(torque);
+            assert_same(&Record::JointState(s), &js, &joints);
+            // Not finite, subnormal, signed zero, the largest and smallest: as JSON reads them.
+            s.phase = f64::NEG_INFINITY;
+            s.theta_e_rad = f64::from_bits(1);
+            s.y_rad = f64::MAX;
+            s.dy_rad_s = -f64::MIN_POSITIVE;
+            s.cost = f64::from_bits(0x7ff8_0000_dead_beef);
+            s.cycle = u32::MAX;
+            s.t_ns = u64::MAX;
+            assert_same(&Record::JointState(s), &js, &joints);
+        }
+        let g = message_type(&schema::GAIT_EVENT).unwrap();
+        for (foot, kind) in [
+            (Foot::Left, GaitEventKind::HeelStrike),
+            (Foot::Right, GaitEventKind::ToeOff),
+        ] {
+            let e = Record::GaitEvent(GaitEvent {
+                t_ns: 5,
+                foot,
+                kind,
+                cycle: 2,
+            });
+            assert_same(&e, &g, &joints);
+        }
+        let truth = message_type(&schema::PILOT_TRUTH).unwrap();
+        let mut t = PilotTruth::new(77);
+        assert_same(&Record::PilotTruth(t), &truth, &joints);
+        t.push(2, 0.1 + 0.2, f64::NAN);
+        t.push(0, -0.0, 1e-310);
+        assert_same(&Record::PilotTruth(t), &truth, &joints);
+        let can = message_type(&schema::CAN_FRAME).unwrap();
+        for (id, extended, dlc) in [(0x123, false, 8), (0x1FFF_FFFF, true, 0), (0x7FF, false, 3)] {
+            let f = crate::session::record::CanFrame {
+                t_ns: 9,
+                dir: CanDir::Tx,
+                id,
+                extended,
+                dlc,
+                data: [0xde, 0xad, 0xbe, 0xef, 0, 1, 0x7f, 0xff],
+            };
+            assert_same(&Record::CanFrame(f), &can, &joints);
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(512))]
+        /// Any bit pattern of the floats, any integers: the two decoders agree.
+        #[test]
+        fn the_two_decoders_agree_on_any_joint_state(
+            bits in proptest::array::uniform11(proptest::prelude::any::<u64>()),
+            ints in (proptest::prelude::any::<u64>(), proptest::prelude::any::<u64>(), proptest::prelude::any::<u32>(), 0u8..3),
+            torque in proptest::prelude::any::<bool>(),
+        ) {
+            let joints: Vec<String> = vec!["a".into(), "b".into(), "c".into()];
+            let f = bits.map(f64::from_bits);
+            let s = JointState {
+                t_ns: ints.0, seq: ints.1, joint: ints.3, cycle: ints.2,
+                phase: f[0], theta_e_rad: f[1], dtheta_e_rad_s: f[2], theta_h_meas_rad: f[3],
+                dtheta_h_meas_rad_s: f[4], y_rad: f[5], dy_rad_s: f[6], coupling: f[7],
+                torque_cmd_nm: f[8], torque_interaction_nm: torque.then_some(f[9]), cost: f[10],
+            };
+            assert_same(&Record::JointState(s), &message_type(&schema::JOINT_STATE).unwrap(), &joints);
+        }
+    }
+
+    #[test]
+    fn the_direct_decoder_refuses_what_the_json_path_refuses() {
+        let joints: Vec<String> = vec!["a".into(), "b".into()];
+        let t = message_type(&schema::JOINT_STATE).unwrap();
+        let mut buf = Vec::new();
+        encode_record(
+            &Record::JointState(joint_state(None)),
+            &t.numbers,
+            &joints,
+            &mut buf,
+        )
+        .unwrap();
+        for cut in 0..buf.len() {
+            let direct = decode_record(RecordKind::JointState, &buf[..cut], &t.numbers, &joints);
+            let old = via_json(RecordKind::JointState, &buf[..cut], &t.desc, &joints);
+            assert_eq!(
+                direct.is_ok(),
+                old.is_ok(),
+                "cut at {cut}: {direct:?} against {old:?}"
+            );
+        }
+        // A joint the session does not have, a cycle beyond u32, a wrong wire type.
+        let mut other = Vec::new();
+        encode_record(
+            &Record::JointState(joint_state(None)),
+            &t.numbers,
+            &["a".into(), "zz".into()],
+            &mut other,
+        )
+        .unwrap();
+        let e = decode_record(RecordKind::JointState, &other, &t.numbers, &joints).unwrap_err();
+        assert!(
+            e.contains("\"zz\" is not one of the session's joints"),
+            "{e}"
+        );
+        let n = &t.numbers.0;
+        let mut big = Vec::new();
+        put_u64(&mut big, n[3], u64::from(u32::MAX) + 1);
+        let e = decode_record(
+            RecordKind::JointState,
+            &[buf.clone(), big].concat(),
+            &t.numbers,
+            &joints,
+        )
+        .unwrap_err();
+        assert!(e.starts_with("cycle: 4294967296 is out of range"), "{e}");
+        let mut wrong = Vec::new();
+        put_u64(&mut wrong, n[5], 1);
+        let e = decode_record(
+            RecordKind::JointState,
+            &[buf, wrong].concat(),
+            &t.numbers,
+            &joints,
+        )
+        .unwrap_err();
+        assert_eq!(e, "theta_e_rad: wire type 0 does not fit the field");
     }
 
     #[test]

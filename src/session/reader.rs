@@ -298,7 +298,7 @@ struct Channel {
     encoding: String,
     kind: ChannelKind,
     /// A protobuf channel's message type (`None`: JSON).
-    proto: Option<super::proto::Desc>,
+    proto: Option<super::proto::MessageType>,
     /// For a joint-state channel: the joint index its topic names.
     joint: Option<u8>,
     messages: u64,
@@ -412,7 +412,7 @@ impl<'a> Session<'a> {
             {
                 match super::proto::message_type(def) {
                     Ok(t) => {
-                        proto = Some(t.desc);
+                        proto = Some(t);
                         def.kind.map_or(ChannelKind::Json, ChannelKind::Realtime)
                     }
                     Err(_) => ChannelKind::Unknown,
@@ -471,32 +471,31 @@ impl<'a> Session<'a> {
             t_ns: m.log_time,
             reason,
         };
-        // A protobuf message is decoded into the JSON the JSON encoding writes, then read
-        // as that: the same records, bit for bit, from either encoding.
-        let proto_json;
-        let data: &[u8] = match &channel.proto {
-            Some(desc) => {
-                let v = super::proto::decode_value(&m.data, desc).map_err(bad)?;
-                proto_json = serde_json::to_vec(&v).map_err(|e| bad(e.to_string()))?;
-                &proto_json
-            }
-            None => &m.data,
-        };
-        match channel.kind {
-            ChannelKind::Realtime(kind) => {
-                let record = json::decode(kind, data, &self.joints).map_err(bad)?;
+        // A protobuf message is decoded straight into its record (`proto::decode_record`), or
+        // into the JSON value the JSON encoding writes for the other channels: the same
+        // records and values, bit for bit, from either encoding.
+        match (channel.kind, &channel.proto) {
+            (ChannelKind::Realtime(kind), proto) => {
+                let record = match proto {
+                    Some(t) => super::proto::decode_record(kind, &m.data, &t.numbers, &self.joints),
+                    None => json::decode(kind, &m.data, &self.joints),
+                }
+                .map_err(bad)?;
                 check_record(&record, m.log_time, channel.joint).map_err(bad)?;
                 Ok(Decoded::Record(record))
             }
-            ChannelKind::Json => {
-                let value = serde_json::from_slice(data).map_err(|e| bad(e.to_string()))?;
+            (ChannelKind::Json, proto) => {
+                let value = match proto {
+                    Some(t) => super::proto::decode_value(&m.data, &t.desc).map_err(bad)?,
+                    None => serde_json::from_slice(&m.data).map_err(|e| bad(e.to_string()))?,
+                };
                 Ok(Decoded::Json {
                     topic: channel.topic.clone(),
                     t_ns: m.log_time,
                     value,
                 })
             }
-            ChannelKind::Unknown => Err(ReadError::UnknownSchema {
+            (ChannelKind::Unknown, _) => Err(ReadError::UnknownSchema {
                 topic: channel.topic.clone(),
                 schema: channel.schema.clone(),
                 encoding: channel.encoding.clone(),

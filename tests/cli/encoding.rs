@@ -38,6 +38,21 @@ fn a_protobuf_session_holds_the_json_sessions_values_for_python_and_for_ccp() {
     ] {
         assert!(counts[topic].as_u64().unwrap_or(0) > 0, "{topic}: {counts}");
     }
+    // ccp's reader decodes a protobuf message straight into its record: the records and JSON
+    // values of the two files are the same, bit for bit (`Debug` shows every float's digits,
+    // -0.0 and NaN), in the same order.
+    let read = |f: &str| -> Vec<String> {
+        let bytes = std::fs::read(wd.path(f)).unwrap();
+        ccp::session::records(&bytes)
+            .map(|d| format!("{:?}", d.unwrap()))
+            .collect()
+    };
+    let (p, j) = (read("p.mcap"), read("j.mcap"));
+    assert!(p.len() > 10_000, "{} messages", p.len());
+    if let Some(i) = (0..p.len().min(j.len())).find(|&i| p[i] != j[i]) {
+        panic!("message {i} differs:\n{}\n{}", p[i], j[i]);
+    }
+    assert_eq!(p.len(), j.len());
     // ccp's readers: the CSV export and the learning update are the same.
     wd.run(&["export", "p.mcap", "-o", "p.csv"]).ok();
     wd.run(&["export", "j.mcap", "-o", "j.csv"]).ok();
