@@ -166,6 +166,32 @@ mod tests {
         assert_eq!(ParamsFile::parse(&learned.to_ron()).unwrap(), learned);
     }
 
+    /// ron 0.12 writes very small and very large floats in exponent notation
+    /// (`3.8758891677494764e-5`, where 0.8 wrote `0.000038758891677494764`): read back the same,
+    /// bit for bit.
+    #[test]
+    fn tiny_and_large_values_round_trip_bit_for_bit() {
+        let mut f = sample();
+        let t = f.joints.get_mut("knee").unwrap();
+        (t.c_k, t.c_d, t.k_p, t.k_d) = (
+            3.8758891677494764e-5,
+            5e-324,
+            123456.789,
+            1.8720996933642177e-6,
+        );
+        let f = f.with_products();
+        let text = f.to_ron();
+        assert!(text.contains("3.8758891677494764e-5"), "{text}");
+        let back = ParamsFile::parse(&text).unwrap();
+        let bits = |p: &ParamsFile| {
+            let t = &p.joints["knee"];
+            let mut v: Vec<u64> = [t.c_k, t.c_d, t.k_p, t.k_d].map(f64::to_bits).to_vec();
+            v.extend(p.products["knee"].map(f64::to_bits));
+            v
+        };
+        assert_eq!(bits(&back), bits(&f));
+    }
+
     #[test]
     fn refuses_other_kinds_versions_and_non_finite_values() {
         let t = sample().to_ron();
