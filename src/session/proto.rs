@@ -835,13 +835,17 @@ pub(crate) fn decode_record(
             let mut bad = None;
             // `joints` is repeated: every occurrence is an entry, in wire order.
             each_field(data, |num, w| {
-                if num != n[1] || bad.is_some() {
+                if num != n[1] {
                     return Ok(());
                 }
                 let Wire::Len(body) = w else {
                     return Err(s.wrong(1, w));
                 };
+                // Counted first: too many entries is the error, whatever their joints.
                 entries += 1;
+                if bad.is_some() {
+                    return Ok(());
+                }
                 let e = Slots::read(&INNER, &n[2..], body)?;
                 let joint = e.str(0)?;
                 let (theta, dtheta) = (e.f64(1)?, e.f64(2)?);
@@ -1214,6 +1218,24 @@ mod tests {
         )
         .unwrap_err();
         assert_eq!(e, "theta_e_rad: wire type 0 does not fit the field");
+        // A truth with more entries than joints can be, or a joint twice: both refuse.
+        let truth = message_type(&schema::PILOT_TRUTH).unwrap();
+        let n = &truth.numbers.0;
+        for names in [&["a", "b", "zz", "a", "b"][..], &["a", "a"][..]] {
+            let mut m = Vec::new();
+            put_u64(&mut m, n[0], 5);
+            for name in names {
+                put_nested(&mut m, n[1], |o| {
+                    put_bytes(o, n[2], name.as_bytes());
+                    put_f64(o, n[3], 1.0);
+                    put_f64(o, n[4], 2.0);
+                });
+            }
+            let direct = decode_record(RecordKind::PilotTruth, &m, &truth.numbers, &joints);
+            let old = via_json(RecordKind::PilotTruth, &m, &truth.desc, &joints);
+            assert_eq!(direct, old, "{names:?}");
+            assert!(direct.is_err());
+        }
     }
 
     #[test]
