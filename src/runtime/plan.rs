@@ -566,8 +566,10 @@ mod tests {
 
     #[test]
     fn a_theta_file_without_the_joint_is_refused_by_name() {
-        let mut c = RunConfig::default();
-        c.controller = "ccp".into();
+        let c = RunConfig {
+            controller: "ccp".into(),
+            ..RunConfig::default()
+        };
         let choices = knee_choices(&c);
         let mut file = ParamsFile::parse(include_str!("../../schemas/ccp_params.ron")).unwrap();
         file.joints.clear();
