@@ -12,10 +12,16 @@
 //! configuration a run would use, commented; unknown fields are refused, and
 //! [`RunConfig::validate`] names the field and value that is wrong.
 
+use crate::control::ccp::ThetaError;
 use crate::control::lowlevel::LowLevelParams;
 use crate::control::primitive::{MotionParams, Theta};
 use crate::control::safety::SafetyParams;
+use crate::control::safety::SafetyParamsError;
+use crate::invalid::{ArtifactError, InvalidValue};
+use crate::learn::params::LearnParamsError;
 use crate::learn::schedule::LearnParams;
+use crate::ron_error::RonError;
+use crate::sim::faults::FaultError;
 use crate::sim::hualex::HualexParams;
 use crate::sim::knee::KneeParams;
 use crate::sim::sensors::SensorParams;
@@ -39,8 +45,8 @@ pub trait Choice: Sized + Copy + PartialEq + Send + Sync + 'static {
     const ALL: &'static [Self];
     /// The value's name in files and on the command line.
     fn name(self) -> &'static str;
-    /// The value called `s`, or a message that names it and lists the valid ones.
-    fn parse(s: &str) -> Result<Self, String>;
+    /// The value called `s`, or an error that names it and lists the valid ones.
+    fn parse(s: &str) -> Result<Self, InvalidValue>;
 }
 
 /// The loop's time source.
@@ -60,11 +66,15 @@ impl Choice for ClockKind {
             ClockKind::Wall => "wall",
         }
     }
-    fn parse(s: &str) -> Result<Self, String> {
+    fn parse(s: &str) -> Result<Self, InvalidValue> {
         match s {
             "sim" => Ok(ClockKind::Sim),
             "wall" => Ok(ClockKind::Wall),
-            _ => Err(format!("unknown clock `{s}` (expected sim or wall)")),
+            _ => Err(InvalidValue::UnknownName {
+                what: "clock",
+                value: s.to_string(),
+                expected: "sim or wall",
+            }),
         }
     }
 }
@@ -93,12 +103,16 @@ impl Choice for ControllerKind {
             ControllerKind::Feedback => "feedback",
         }
     }
-    fn parse(s: &str) -> Result<Self, String> {
+    fn parse(s: &str) -> Result<Self, InvalidValue> {
         Self::ALL
             .iter()
             .copied()
             .find(|c| c.name() == s)
-            .ok_or_else(|| format!("unknown controller `{s}` (expected one of: {CONTROLLERS})"))
+            .ok_or_else(|| InvalidValue::UnknownName {
+                what: "controller",
+                value: s.to_string(),
+                expected: "one of: dmp, ccp, feedback",
+            })
     }
 }
 
@@ -107,7 +121,7 @@ impl Choice for crate::phase::PhaseSource {
     fn name(self) -> &'static str {
         crate::phase::PhaseSource::name(self)
     }
-    fn parse(s: &str) -> Result<Self, String> {
+    fn parse(s: &str) -> Result<Self, InvalidValue> {
         crate::phase::PhaseSource::parse(s)
     }
 }
@@ -120,7 +134,7 @@ impl Choice for crate::learn::pi2::Algorithm {
     fn name(self) -> &'static str {
         crate::learn::pi2::Algorithm::name(self)
     }
-    fn parse(s: &str) -> Result<Self, String> {
+    fn parse(s: &str) -> Result<Self, InvalidValue> {
         crate::learn::pi2::Algorithm::parse(s)
     }
 }
@@ -498,6 +512,95 @@ const SHIPPED_DEFAULTS: [(crate::platform::Platform, &str, &str); 2] = [
     ),
 ];
 
+/// Why a run configuration was refused: it does not parse, is another artifact, or a field
+/// is out of range (the variant names the field and carries the value).
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum ConfigError {
+    /// The RON does not parse, or a field has the wrong type or is unknown.
+    #[error(transparent)]
+    Syntax(#[from] RonError),
+    /// Another kind of artifact, or another format version.
+    #[error(transparent)]
+    Artifact(#[from] ArtifactError),
+    /// `bus` is not a bus spec.
+    #[error(transparent)]
+    Bus(#[from] crate::can::spec::SpecError),
+    /// `clock`, `controller` or `phase` names no value of its set.
+    #[error("{field}: {source}")]
+    Choice {
+        /// The field.
+        field: &'static str,
+        /// The name and the valid ones.
+        #[source]
+        source: InvalidValue,
+    },
+    /// A field bus with the simulated clock.
+    #[error("clock: a field bus ({bus}) runs in real time: clock must be wall (--clock wall), not `{clock}`")]
+    FieldBusClock {
+        /// The bus.
+        bus: crate::can::spec::BusSpec,
+        /// The clock given.
+        clock: String,
+    },
+    /// `pilot` is neither a built-in pilot nor a file.
+    #[error("pilot: {source} or a FILE.ron")]
+    Pilot {
+        /// The name and the built-in ones.
+        #[source]
+        source: InvalidValue,
+    },
+    /// A number (or count) out of its range: `rate_hz`, `cycles`, `plant.*`, `sensors.*`,
+    /// `hualex.*`, `low_level.*`, `motion.*`.
+    #[error(transparent)]
+    Value(#[from] InvalidValue),
+    /// `theta` or `learning_start` is not a usable Θ.
+    #[error("{field}: {source}")]
+    Theta {
+        /// `theta` or `learning_start`.
+        field: &'static str,
+        /// The component and its value.
+        #[source]
+        source: ThetaError,
+    },
+    /// A `safety` or `hip_safety` value.
+    #[error(transparent)]
+    Safety(#[from] SafetyParamsError),
+    /// The knee's and the hip's safe states differ.
+    #[error("safety.safe_state ({knee:?}) and hip_safety.safe_state ({hip:?}) differ: the safe state is one for the whole exoskeleton")]
+    SafeStates {
+        /// `safety.safe_state`.
+        knee: crate::control::safety::SafeState,
+        /// `hip_safety.safe_state`.
+        hip: crate::control::safety::SafeState,
+    },
+    /// A `learning` value.
+    #[error(transparent)]
+    Learning(#[from] LearnParamsError),
+    /// Faults with a field bus.
+    #[error("faults are injected into the simulated nodes; bus `{bus}` is a field bus")]
+    FaultsOnFieldBus {
+        /// The bus given.
+        bus: String,
+    },
+    /// A fault's values, or its joint.
+    #[error(transparent)]
+    Fault(#[from] FaultError),
+}
+
+impl ConfigError {
+    /// The field a range error names (`rate_hz`, `low_level.knee.kp_nm_per_rad`), if it is
+    /// one.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            ConfigError::Value(v) => v.field(),
+            ConfigError::Safety(SafetyParamsError::Value(v)) => v.field(),
+            ConfigError::Learning(LearnParamsError::Value(v)) => v.field(),
+            ConfigError::Choice { field, .. } | ConfigError::Theta { field, .. } => Some(field),
+            _ => None,
+        }
+    }
+}
+
 /// The paper's set-up for the CCP, every field written out (`data/config/paper.ron`).
 pub const PAPER: &str = include_str!("../data/config/paper.ron");
 
@@ -523,7 +626,7 @@ impl RunConfig {
     }
 
     /// Parses a RON configuration (every field optional, unknown fields refused).
-    pub fn parse(text: &str) -> Result<Self, String> {
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
         // The kind first, so that another artifact is named as such rather than by the first
         // of its fields that a configuration does not have.
         #[derive(serde::Deserialize)]
@@ -533,45 +636,40 @@ impl RunConfig {
         }
         if let Ok(Kind { kind: k }) = ron::from_str::<Kind>(text) {
             if !k.is_empty() && k != KIND {
-                return Err(format!("this is a `{k}` artifact, not a `{KIND}`"));
+                return Err(ArtifactError::wrong_kind(k, KIND).into());
             }
         }
-        let c: RunConfig = ron::from_str(text).map_err(|e| crate::ron_error::describe(text, &e))?;
+        let c: RunConfig = ron::from_str(text).map_err(|e| RonError::new(text, e))?;
         if c.kind != KIND {
-            return Err(format!("this is a `{}` artifact, not a `{KIND}`", c.kind));
+            return Err(ArtifactError::wrong_kind(c.kind, KIND).into());
         }
         if c.format_version != FORMAT_VERSION {
-            return Err(format!(
-                "format_version {} is not supported (this ccp {} reads format_version {FORMAT_VERSION})",
-                c.format_version,
-                crate::VERSION
-            ));
+            return Err(ArtifactError::version(c.format_version, FORMAT_VERSION).into());
         }
         Ok(c)
     }
 
     /// The configuration's choices, typed (checked as [`validate`](Self::validate) checks
     /// them, with the same messages).
-    pub fn choices(&self) -> Result<Choices, String> {
-        let bus = crate::can::spec::BusSpec::parse(&self.bus).map_err(|e| e.to_string())?;
-        let clock = ClockKind::parse(&self.clock).map_err(|e| format!("clock: {e}"))?;
+    pub fn choices(&self) -> Result<Choices, ConfigError> {
+        let choice = |field: &'static str| move |source| ConfigError::Choice { field, source };
+        let bus = crate::can::spec::BusSpec::parse(&self.bus)?;
+        let clock = ClockKind::parse(&self.clock).map_err(choice("clock"))?;
         if bus.is_field() && clock != ClockKind::Wall {
-            return Err(format!(
-                "clock: a field bus ({bus}) runs in real time: clock must be wall (--clock wall), not `{}`",
-                self.clock
-            ));
+            return Err(ConfigError::FieldBusClock {
+                bus,
+                clock: self.clock.clone(),
+            });
         }
-        let controller =
-            ControllerKind::parse(&self.controller).map_err(|e| format!("controller: {e}"))?;
+        let controller = ControllerKind::parse(&self.controller).map_err(choice("controller"))?;
         let pilot = match self.pilot.ends_with(".ron") {
             true => None,
             false => Some(
                 crate::sim::pilot::PilotBody::parse(&self.pilot)
-                    .map_err(|e| format!("pilot: {e} or a FILE.ron"))?,
+                    .map_err(|source| ConfigError::Pilot { source })?,
             ),
         };
-        let phase =
-            crate::phase::PhaseSource::parse(&self.phase).map_err(|e| format!("phase: {e}"))?;
+        let phase = crate::phase::PhaseSource::parse(&self.phase).map_err(choice("phase"))?;
         Ok(Choices {
             bus,
             clock,
@@ -582,20 +680,26 @@ impl RunConfig {
     }
 
     /// Checks every value, naming the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let choices = self.choices()?;
         if !(self.rate_hz >= 10.0 && self.rate_hz <= 100_000.0) {
-            return Err(format!(
-                "rate_hz must be between 10 and 100000, got {}",
-                self.rate_hz
-            ));
+            return Err(InvalidValue::out_of_range(
+                "rate_hz",
+                self.rate_hz,
+                "between 10 and 100000",
+            )
+            .into());
         }
         if self.cycles == Some(0) {
-            return Err("cycles must be at least 1".into());
+            return Err(InvalidValue::AtLeastOne {
+                field: "cycles".into(),
+            }
+            .into());
         }
-        self.theta.validate().map_err(|e| format!("theta: {e}"))?;
+        let theta = |field: &'static str| move |source| ConfigError::Theta { field, source };
+        self.theta.validate().map_err(theta("theta"))?;
         if let Some(t) = &self.learning_start {
-            t.validate().map_err(|e| format!("learning_start: {e}"))?;
+            t.validate().map_err(theta("learning_start"))?;
         }
         self.knee.validate()?;
         self.sensors.validate()?;
@@ -605,17 +709,16 @@ impl RunConfig {
         self.hip_low_level.validate("hip")?;
         self.hip_safety.validate("hip")?;
         if self.hip_safety.safe_state != self.safety.safe_state {
-            return Err(format!(
-                "safety.safe_state ({:?}) and hip_safety.safe_state ({:?}) differ: the safe state is one for the whole exoskeleton",
-                self.safety.safe_state, self.hip_safety.safe_state
-            ));
+            return Err(ConfigError::SafeStates {
+                knee: self.safety.safe_state,
+                hip: self.hip_safety.safe_state,
+            });
         }
         self.learning.validate()?;
         if !self.faults.is_empty() && choices.bus.is_field() {
-            return Err(format!(
-                "faults are injected into the simulated nodes; bus `{}` is a field bus",
-                self.bus
-            ));
+            return Err(ConfigError::FaultsOnFieldBus {
+                bus: self.bus.clone(),
+            });
         }
         let joints = match choices.bus {
             crate::can::spec::BusSpec::Sim(crate::can::spec::SimPlant::Hualex) => 4,
@@ -630,16 +733,9 @@ impl RunConfig {
             ("min_cycle_s", self.motion.min_cycle_s),
             ("coupling_lag_s", self.motion.coupling_lag_s),
         ] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(format!("motion.{n} must be a finite number ≥ 0, got {v}"));
-            }
+            InvalidValue::non_negative(format_args!("motion.{n}"), v)?;
         }
-        if !(self.motion.refit_forgetting > 0.0 && self.motion.refit_forgetting <= 1.0) {
-            return Err(format!(
-                "motion.refit_forgetting must be in (0, 1], got {}",
-                self.motion.refit_forgetting
-            ));
-        }
+        InvalidValue::unit("motion.refit_forgetting", self.motion.refit_forgetting)?;
         Ok(())
     }
 

@@ -56,6 +56,7 @@ pub mod control;
 pub mod dmp;
 pub mod drive;
 pub mod gait;
+pub mod invalid;
 pub mod learn;
 pub mod model;
 pub mod numeric;

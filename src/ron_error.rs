@@ -5,6 +5,36 @@
 
 use ron::error::SpannedError;
 
+/// A RON artifact that does not parse: where, and what the reader said (with the field and
+/// value, as [`describe`] words it).
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{line}:{col}: {message}")]
+pub struct RonError {
+    /// 1-based line.
+    pub line: usize,
+    /// 1-based column.
+    pub col: usize,
+    /// The reader's message, with ` (field `name`, got `value`)` where [`describe`] adds it.
+    pub message: String,
+    /// The reader's error.
+    #[source]
+    pub source: SpannedError,
+}
+
+impl RonError {
+    /// The error `e` of reading `text`.
+    pub fn new(text: &str, e: SpannedError) -> Self {
+        let full = describe(text, &e);
+        let prefix = format!("{}:{}: ", e.position.line, e.position.col);
+        RonError {
+            line: e.position.line,
+            col: e.position.col,
+            message: full.strip_prefix(&prefix).unwrap_or(&full).to_string(),
+            source: e,
+        }
+    }
+}
+
 /// `line:col: message`, plus ` (field `name`, got `value`)` for a value of the wrong type whose
 /// line has a field before the error's column.
 pub fn describe(text: &str, e: &SpannedError) -> String {

@@ -154,7 +154,8 @@ impl Output {
 
 /// `file:line:col: message` for a message that starts with its position, else
 /// `file: message`.
-pub fn located(file: &str, message: &str) -> String {
+pub fn located(file: &str, message: impl std::fmt::Display) -> String {
+    let message = message.to_string();
     match message.starts_with(|c: char| c.is_ascii_digit()) {
         true => format!("{file}:{message}"),
         false => format!("{file}: {message}"),

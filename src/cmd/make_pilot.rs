@@ -9,7 +9,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use ccp::gait::conditions::Speed;
 use ccp::gait::cycles::demonstration;
 use ccp::gait::{self, Shape};
-use ccp::sim::profile::{PilotProfile, SpeedCurves};
+use ccp::sim::profile::{PilotProfile, ProfileError, SpeedCurves};
 use std::path::PathBuf;
 
 /// Arguments of `ccp make-pilot`.
@@ -149,12 +149,11 @@ fn from_gait(args: &Args, gait: &std::path::Path, mass: f64, height: f64) -> Res
         demo.cycles,
         if demo.cycles == 1 { "" } else { "s" }
     );
-    let p =
-        PilotProfile::from_curves(&name, height, mass, vec![curves], source).map_err(
-            |e| match e.starts_with("body.") {
-                true => anyhow!("--mass {mass} --height {height}: {e}"),
-                false => anyhow!("{}: {e}", input.name),
-            },
-        )?;
+    let p = PilotProfile::from_curves(&name, height, mass, vec![curves], source).map_err(
+        |e| match matches!(&e, ProfileError::Range { field, .. } if field.starts_with("body.")) {
+            true => anyhow!("--mass {mass} --height {height}: {e}"),
+            false => anyhow!("{}: {e}", input.name),
+        },
+    )?;
     output.commit(p.to_ron().as_bytes())
 }

@@ -13,6 +13,30 @@
 //! integration with the extra inputs is `dmp::Integrator::step_coupled`, and the joint's motion
 //! hierarchy that puts them together is `control::primitive::Motion`.
 
+/// A Θ that [`Theta::validate`] refuses.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum ThetaError {
+    /// A component is NaN or infinite.
+    #[error("Θ.{component} must be finite, got {value}")]
+    NotFinite {
+        /// `c_k`, `c_d`, `k_p` or `k_d`.
+        component: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// A component is beyond [`MAX_THETA`] in magnitude.
+    #[error(
+        "Θ.{component} = {value:e} is beyond any usable gain (expected |Θ.{component}| ≤ {:e})",
+        MAX_THETA
+    )]
+    BeyondUsable {
+        /// `c_k`, `c_d`, `k_p` or `k_d`.
+        component: &'static str,
+        /// Its value.
+        value: f64,
+    },
+}
+
 /// Θ = [c_k, c_d, k_p, k_d] of eqs (6)–(8).
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -29,20 +53,18 @@ pub struct Theta {
 
 impl Theta {
     /// Checks that every component is finite.
-    pub fn validate(&self) -> Result<(), String> {
-        for (n, v) in [
+    pub fn validate(&self) -> Result<(), ThetaError> {
+        for (component, value) in [
             ("c_k", self.c_k),
             ("c_d", self.c_d),
             ("k_p", self.k_p),
             ("k_d", self.k_d),
         ] {
-            if !v.is_finite() {
-                return Err(format!("Θ.{n} must be finite, got {v}"));
+            if !value.is_finite() {
+                return Err(ThetaError::NotFinite { component, value });
             }
-            if v.abs() > MAX_THETA {
-                return Err(format!(
-                    "Θ.{n} = {v:e} is beyond any usable gain (expected |Θ.{n}| ≤ {MAX_THETA:e})"
-                ));
+            if value.abs() > MAX_THETA {
+                return Err(ThetaError::BeyondUsable { component, value });
             }
         }
         Ok(())

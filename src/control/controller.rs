@@ -155,14 +155,31 @@ pub struct Controller<B: Bus> {
     armed_ns: Option<u64>,
 }
 
+/// Why a [`Controller`] could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControllerError {
+    /// No joint, or more than [`MAX_JOINTS`].
+    #[error("a controller drives 1 to {} joints, got {got}", MAX_JOINTS)]
+    JointCount {
+        /// How many joints were given.
+        got: usize,
+    },
+    /// A joint's index has no protocol joint.
+    #[error("joint index out of range")]
+    JointIndex(usize),
+    /// A joint's E2E checker could not be set up.
+    #[error("{0}")]
+    E2e(#[from] crate::can::e2e::E2eError),
+    /// The alive counter could not be set up.
+    #[error("alive counter")]
+    AliveCounter,
+}
+
 impl<B: Bus> Controller<B> {
     /// A controller for `joints` (1 to 4, in protocol joint order) on `bus`.
-    pub fn new(bus: B, joints: Vec<JointSetup>) -> Result<Self, String> {
+    pub fn new(bus: B, joints: Vec<JointSetup>) -> Result<Self, ControllerError> {
         if joints.is_empty() || joints.len() > MAX_JOINTS {
-            return Err(format!(
-                "a controller drives 1 to {MAX_JOINTS} joints, got {}",
-                joints.len()
-            ));
+            return Err(ControllerError::JointCount { got: joints.len() });
         }
         let mut limits = [SafetyParams::default(); MAX_JOINTS];
         let mut slots = Vec::with_capacity(joints.len());
@@ -177,7 +194,7 @@ impl<B: Bus> Controller<B> {
                 .iter()
                 .find(|(_, f)| *f == setup.foot)
                 .map_or(i, |(h, _)| *h);
-            let joint = Joint::new(i as u8).ok_or("joint index out of range")?;
+            let joint = Joint::new(i as u8).ok_or(ControllerError::JointIndex(i))?;
             limits[i] = setup.safety;
             let id = protocol::MessageKind::State(joint).can_id();
             slots.push(Slot {
@@ -186,8 +203,8 @@ impl<B: Bus> Controller<B> {
                 meas: Measurement::default(),
                 last_state_ns: None,
                 fault: false,
-                checker: E2eChecker::new(id, 3).map_err(|e| e.to_string())?,
-                counter: AliveCounter::new(0).ok_or("alive counter")?,
+                checker: E2eChecker::new(id, 3)?,
+                counter: AliveCounter::new(0).ok_or(ControllerError::AliveCounter)?,
                 cycle: 0,
                 link_errors: 0,
                 heartbeat: false,

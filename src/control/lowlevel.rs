@@ -15,6 +15,7 @@
 //! the 1 kHz tick and the strap's own resonance.
 
 use super::primitive::Reference;
+use crate::invalid::InvalidValue;
 
 /// Gains, nominal model and limit.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -76,7 +77,7 @@ impl LowLevelParams {
     }
 
     /// Checks the values (finite; gains, inertia and limit ≥ 0, limit > 0).
-    pub fn validate(&self, joint: &str) -> Result<(), String> {
+    pub fn validate(&self, joint: &str) -> Result<(), InvalidValue> {
         for (n, v) in [
             ("kp_nm_per_rad", self.kp_nm_per_rad),
             ("kd_nms_per_rad", self.kd_nms_per_rad),
@@ -84,19 +85,12 @@ impl LowLevelParams {
             ("gravity_nm", self.gravity_nm),
             ("viscous_nms_per_rad", self.viscous_nms_per_rad),
         ] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(format!(
-                    "low_level.{joint}.{n} must be a finite number ≥ 0, got {v}"
-                ));
-            }
+            InvalidValue::non_negative(format_args!("low_level.{joint}.{n}"), v)?;
         }
-        if !(self.torque_limit_nm > 0.0 && self.torque_limit_nm.is_finite()) {
-            return Err(format!(
-                "low_level.{joint}.torque_limit_nm must be a finite number > 0, got {}",
-                self.torque_limit_nm
-            ));
-        }
-        Ok(())
+        InvalidValue::positive(
+            format_args!("low_level.{joint}.torque_limit_nm"),
+            self.torque_limit_nm,
+        )
     }
 
     /// The saturated torque command and whether it saturated. Non-finite inputs give 0.

@@ -210,7 +210,10 @@ impl Motion {
     /// The same motion with its phase from `source`: with the oscillator, an adaptive
     /// oscillator started at the primitive's period sets the rate of the primitive's clock
     /// (`phase::PhaseClock`); heel strikes still end the cycle. Feedback has no phase.
-    pub fn with_phase_source(mut self, source: PhaseSource) -> Result<Self, String> {
+    pub fn with_phase_source(
+        mut self,
+        source: PhaseSource,
+    ) -> Result<Self, crate::phase::oscillator::OscillatorError> {
         self.clock = match (source, self.kind) {
             (PhaseSource::HeelStrike, _) | (_, Kind::Feedback) => None,
             (PhaseSource::Oscillator, _) => Some(PhaseClock::new(&OscillatorParams::gait(

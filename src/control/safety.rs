@@ -13,6 +13,7 @@
 //!
 //! Checks are written so that NaN fails them. Nothing here allocates.
 
+use crate::invalid::InvalidValue;
 use std::fmt;
 
 /// Limits of one joint.
@@ -131,36 +132,33 @@ impl SafetyParams {
     }
 
     /// Checks the values.
-    pub fn validate(&self, joint: &str) -> Result<(), String> {
+    pub fn validate(&self, joint: &str) -> Result<(), SafetyParamsError> {
+        let joint_name = || joint.to_string();
         if !(self.angle_min_rad < self.angle_max_rad)
             || !self.angle_min_rad.is_finite()
             || !self.angle_max_rad.is_finite()
         {
-            return Err(format!(
-                "safety.{joint}: angle_min_rad ({}) must be finite and below angle_max_rad ({})",
-                self.angle_min_rad, self.angle_max_rad
-            ));
+            return Err(SafetyParamsError::AngleRange {
+                joint: joint_name(),
+                min: self.angle_min_rad,
+                max: self.angle_max_rad,
+            });
         }
-        if !(self.ramp_in_s >= 0.0 && self.ramp_in_s.is_finite()) {
-            return Err(format!(
-                "safety.{joint}.ramp_in_s must be a finite number ≥ 0, got {}",
-                self.ramp_in_s
-            ));
-        }
+        InvalidValue::non_negative(format_args!("safety.{joint}.ramp_in_s"), self.ramp_in_s)?;
         if !(self.soft_angle_rad >= 0.0
             && 2.0 * self.soft_angle_rad < self.angle_max_rad - self.angle_min_rad)
         {
-            return Err(format!(
-                "safety.{joint}.soft_angle_rad must be ≥ 0 and less than half the angle range, got {}",
-                self.soft_angle_rad
-            ));
+            return Err(InvalidValue::out_of_range(
+                format!("safety.{joint}.soft_angle_rad"),
+                self.soft_angle_rad,
+                "≥ 0 and less than half the angle range",
+            )
+            .into());
         }
-        if !(self.soft_velocity_frac > 0.0 && self.soft_velocity_frac <= 1.0) {
-            return Err(format!(
-                "safety.{joint}.soft_velocity_frac must be in (0, 1], got {}",
-                self.soft_velocity_frac
-            ));
-        }
+        InvalidValue::unit(
+            format_args!("safety.{joint}.soft_velocity_frac"),
+            self.soft_velocity_frac,
+        )?;
         if !(self.encoder_window_s >= 0.0
             && self.encoder_window_s.is_finite()
             && self.encoder_tolerance_rad > 0.0
@@ -168,21 +166,24 @@ impl SafetyParams {
             && self.encoder_tolerance_frac >= 0.0
             && self.encoder_tolerance_frac.is_finite())
         {
-            return Err(format!(
-                "safety.{joint}: encoder_window_s ({}) and encoder_tolerance_frac ({}) must be finite and ≥ 0, encoder_tolerance_rad ({}) finite and > 0",
-                self.encoder_window_s, self.encoder_tolerance_frac, self.encoder_tolerance_rad
-            ));
+            return Err(SafetyParamsError::EncoderCheck {
+                joint: joint_name(),
+                window_s: self.encoder_window_s,
+                tolerance_frac: self.encoder_tolerance_frac,
+                tolerance_rad: self.encoder_tolerance_rad,
+            });
         }
-        if !(self.pilot_freeze_travel_rad >= 0.0 && self.pilot_freeze_travel_rad.is_finite()) {
-            return Err(format!(
-                "safety.{joint}.pilot_freeze_travel_rad must be a finite number ≥ 0, got {}",
-                self.pilot_freeze_travel_rad
-            ));
-        }
+        InvalidValue::non_negative(
+            format_args!("safety.{joint}.pilot_freeze_travel_rad"),
+            self.pilot_freeze_travel_rad,
+        )?;
         if self.max_link_errors == 0 {
-            return Err(format!(
-                "safety.{joint}.max_link_errors must be at least 1, got 0"
-            ));
+            return Err(InvalidValue::CountOutOfRange {
+                field: format!("safety.{joint}.max_link_errors"),
+                value: 0,
+                expected: "at least 1",
+            }
+            .into());
         }
         for (n, v) in [
             ("velocity_limit_rad_s", self.velocity_limit_rad_s),
@@ -190,14 +191,42 @@ impl SafetyParams {
             ("pilot_margin_rad", self.pilot_margin_rad),
             ("startup_timeout_s", self.startup_timeout_s),
         ] {
-            if !(v > 0.0 && v.is_finite()) {
-                return Err(format!(
-                    "safety.{joint}.{n} must be a finite number > 0, got {v}"
-                ));
-            }
+            InvalidValue::positive(format_args!("safety.{joint}.{n}"), v)?;
         }
         Ok(())
     }
+}
+
+/// Safety settings that [`SafetyParams::validate`] refuses.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SafetyParamsError {
+    /// One value out of its range.
+    #[error(transparent)]
+    Value(#[from] InvalidValue),
+    /// The angle limits are not finite, or not in order.
+    #[error(
+        "safety.{joint}: angle_min_rad ({min}) must be finite and below angle_max_rad ({max})"
+    )]
+    AngleRange {
+        /// The joint's name.
+        joint: String,
+        /// `angle_min_rad`.
+        min: f64,
+        /// `angle_max_rad`.
+        max: f64,
+    },
+    /// The encoder plausibility check's window or tolerances are out of range.
+    #[error("safety.{joint}: encoder_window_s ({window_s}) and encoder_tolerance_frac ({tolerance_frac}) must be finite and ≥ 0, encoder_tolerance_rad ({tolerance_rad}) finite and > 0")]
+    EncoderCheck {
+        /// The joint's name.
+        joint: String,
+        /// `encoder_window_s`.
+        window_s: f64,
+        /// `encoder_tolerance_frac`.
+        tolerance_frac: f64,
+        /// `encoder_tolerance_rad`.
+        tolerance_rad: f64,
+    },
 }
 
 /// Why the safe state was entered.

@@ -50,18 +50,19 @@ impl Speed {
     }
 
     /// Looks a group up by name; the error lists the valid names.
-    pub fn parse(name: &str) -> Result<Self, String> {
+    pub fn parse(name: &str) -> Result<Self, crate::invalid::InvalidValue> {
         Self::ALL
             .into_iter()
             .find(|s| s.name() == name)
-            .ok_or_else(|| {
-                let names: Vec<_> = Self::ALL.iter().map(|s| s.name()).collect();
-                format!(
-                    "unknown walking speed `{name}` (expected one of: {})",
-                    names.join(", ")
-                )
+            .ok_or_else(|| crate::invalid::InvalidValue::UnknownName {
+                what: "walking speed",
+                value: name.to_string(),
+                expected: Self::NAMES,
             })
     }
+
+    /// Every group's name, as an error lists them.
+    pub const NAMES: &'static str = "one of: very_slow, slow, free, fast, very_fast";
 
     /// The group's mean dimensionless cadence ĉ from the shipped table.
     pub fn dimensionless_cadence(self) -> f64 {

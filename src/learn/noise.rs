@@ -56,35 +56,33 @@ pub struct ExplorationState {
 impl ExplorationState {
     /// Checks it: finite, SDs ≥ 0, a covariance symmetric (to 10⁻⁹ of its scale) with
     /// non-negative diagonal (and only with `cma`), every value within ±1e12.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ExplorationError> {
         let ok = |v: f64| v.is_finite() && v.abs() <= 1e12;
         if !self.sigma.iter().all(|&s| ok(s) && s >= 0.0) {
-            return Err(format!(
-                "exploration sigma must be finite numbers ≥ 0, got {:?}",
-                self.sigma
-            ));
+            return Err(ExplorationError::Sigma(self.sigma));
         }
         match (self.adaptation, &self.covariance) {
-            (Adaptation::Decay, Some(_)) => {
-                Err("exploration: a covariance belongs to `adaptation: cma`".into())
-            }
-            (Adaptation::Cma, None) => {
-                Err("exploration: `adaptation: cma` needs its covariance".into())
-            }
+            (Adaptation::Decay, Some(_)) => Err(ExplorationError::UnexpectedCovariance),
+            (Adaptation::Cma, None) => Err(ExplorationError::MissingCovariance),
             (Adaptation::Cma, Some(c)) => {
                 for a in 0..N_THETA {
                     if !(ok(c[a][a]) && c[a][a] >= 0.0) {
-                        return Err(format!(
-                            "exploration covariance[{a}][{a}] must be finite and ≥ 0, got {}",
-                            c[a][a]
-                        ));
+                        return Err(ExplorationError::Variance {
+                            index: a,
+                            value: c[a][a],
+                        });
                     }
                     for b in 0..N_THETA {
                         // Symmetric up to rounding: the weighted sum forms c_ab and c_ba as
                         // (w ε_a) ε_b and (w ε_b) ε_a; the Cholesky factor reads the lower half.
                         let tol = 1e-9 * (c[a][a] * c[b][b]).abs().sqrt() + 1e-300;
                         if !ok(c[a][b]) || (c[a][b] - c[b][a]).abs() > tol {
-                            return Err(format!("exploration covariance must be finite and symmetric, got [{a}][{b}] = {} and [{b}][{a}] = {}", c[a][b], c[b][a]));
+                            return Err(ExplorationError::Asymmetric {
+                                row: a,
+                                col: b,
+                                value: c[a][b],
+                                transposed: c[b][a],
+                            });
                         }
                     }
                 }
@@ -93,6 +91,48 @@ impl ExplorationState {
             (Adaptation::Decay, None) => Ok(()),
         }
     }
+}
+
+/// An exploration state that [`ExplorationState::validate`] or [`Exploration::resume`] refuses.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ExplorationError {
+    /// An SD is negative, not finite, or beyond ±1e12.
+    #[error("exploration sigma must be finite numbers ≥ 0, got {0:?}")]
+    Sigma([f64; N_THETA]),
+    /// A covariance with `adaptation: decay`.
+    #[error("exploration: a covariance belongs to `adaptation: cma`")]
+    UnexpectedCovariance,
+    /// `adaptation: cma` without its covariance.
+    #[error("exploration: `adaptation: cma` needs its covariance")]
+    MissingCovariance,
+    /// A variance is negative, not finite, or beyond 1e12.
+    #[error("exploration covariance[{index}][{index}] must be finite and ≥ 0, got {value}")]
+    Variance {
+        /// The diagonal entry.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// An entry is not finite, or differs from its transposed one beyond rounding.
+    #[error("exploration covariance must be finite and symmetric, got [{row}][{col}] = {value} and [{col}][{row}] = {transposed}")]
+    Asymmetric {
+        /// Row of the entry.
+        row: usize,
+        /// Column of the entry.
+        col: usize,
+        /// C[row][col].
+        value: f64,
+        /// C[col][row].
+        transposed: f64,
+    },
+    /// The state was adapted with another rule than the configuration's.
+    #[error("the exploration was adapted with `{}`, the configuration's learning uses `{}`", kept.name(), configured.name())]
+    OtherAdaptation {
+        /// The state's adaptation.
+        kept: Adaptation,
+        /// The configuration's.
+        configured: Adaptation,
+    },
 }
 
 /// The exploration distribution of one joint's learner.
@@ -128,14 +168,13 @@ impl Exploration {
     /// state of the other adaptation is refused. A file is not trusted with the exploration's
     /// size: each SD is held within `sigma_ceiling` × the configuration's σ (and, with `cma`,
     /// above `sigma_floor` × it, as after every update); the bounds on Θ apply as always.
-    pub fn resume(p: &LearnParams, state: &ExplorationState) -> Result<Self, String> {
+    pub fn resume(p: &LearnParams, state: &ExplorationState) -> Result<Self, ExplorationError> {
         state.validate()?;
         if state.adaptation != p.adaptation {
-            return Err(format!(
-                "the exploration was adapted with `{}`, the configuration's learning uses `{}`",
-                state.adaptation.name(),
-                p.adaptation.name()
-            ));
+            return Err(ExplorationError::OtherAdaptation {
+                kept: state.adaptation,
+                configured: p.adaptation,
+            });
         }
         let mut e = Self::new(p);
         match state.covariance {

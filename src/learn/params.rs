@@ -5,6 +5,7 @@
 //! `noise`.
 
 use super::pi2::{Algorithm, Pi2Params, N_THETA};
+use crate::invalid::InvalidValue;
 
 /// How the exploration changes between updates (`learn::noise`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -116,56 +117,76 @@ impl Default for LearnParams {
 
 impl LearnParams {
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), LearnParamsError> {
         self.update.validate()?;
         for j in 0..N_THETA {
             let (s, lo, hi) = (self.sigma[j], self.theta_min[j], self.theta_max[j]);
-            if !(s >= 0.0 && s.is_finite()) {
-                return Err(format!(
-                    "learning.sigma[{j}] must be a finite number ≥ 0, got {s}"
-                ));
-            }
+            InvalidValue::non_negative(format_args!("learning.sigma[{j}]"), s)?;
             if !(lo <= hi && lo.is_finite() && hi.is_finite()) {
-                return Err(format!(
-                    "learning.theta_min[{j}] ({lo}) must be finite and ≤ theta_max[{j}] ({hi})"
-                ));
+                return Err(LearnParamsError::Bounds {
+                    index: j,
+                    min: lo,
+                    max: hi,
+                });
             }
         }
-        if !(self.baseline >= 0.0 && self.baseline.is_finite()) {
-            return Err(format!(
-                "learning.baseline must be a finite number ≥ 0, got {}",
-                self.baseline
-            ));
-        }
-        if !(self.sigma_decay > 0.0 && self.sigma_decay <= 1.0) {
-            return Err(format!(
-                "learning.sigma_decay must be in (0, 1], got {}",
-                self.sigma_decay
-            ));
-        }
-        if !(self.cma_rate > 0.0 && self.cma_rate <= 1.0) {
-            return Err(format!(
-                "learning.cma_rate must be in (0, 1], got {}",
-                self.cma_rate
-            ));
-        }
+        InvalidValue::non_negative("learning.baseline", self.baseline)?;
+        InvalidValue::unit("learning.sigma_decay", self.sigma_decay)?;
+        InvalidValue::unit("learning.cma_rate", self.cma_rate)?;
         if !(self.sigma_floor >= 0.0
             && self.sigma_floor <= 1.0
             && self.sigma_ceiling >= 1.0
             && self.sigma_ceiling.is_finite())
         {
-            return Err(format!(
-                "learning.sigma_floor must be in [0, 1] and learning.sigma_ceiling a finite number ≥ 1, got {} and {}",
-                self.sigma_floor, self.sigma_ceiling
-            ));
+            return Err(LearnParamsError::SigmaBounds {
+                floor: self.sigma_floor,
+                ceiling: self.sigma_ceiling,
+            });
         }
         if !(self.eta >= 0.0
             && self.tolerance >= 0.0
             && self.eta.is_finite()
             && self.tolerance.is_finite())
         {
-            return Err("learning.eta and learning.tolerance must be finite numbers ≥ 0".into());
+            return Err(LearnParamsError::Convergence {
+                eta: self.eta,
+                tolerance: self.tolerance,
+            });
         }
         Ok(())
     }
+}
+
+/// Learning settings that [`LearnParams::validate`] refuses.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LearnParamsError {
+    /// One value out of its range.
+    #[error(transparent)]
+    Value(#[from] InvalidValue),
+    /// A bound on Θ is not finite, or the lower is above the upper.
+    #[error("learning.theta_min[{index}] ({min}) must be finite and ≤ theta_max[{index}] ({max})")]
+    Bounds {
+        /// The component of Θ.
+        index: usize,
+        /// `theta_min[index]`.
+        min: f64,
+        /// `theta_max[index]`.
+        max: f64,
+    },
+    /// The exploration's floor or ceiling is out of range.
+    #[error("learning.sigma_floor must be in [0, 1] and learning.sigma_ceiling a finite number ≥ 1, got {floor} and {ceiling}")]
+    SigmaBounds {
+        /// `sigma_floor`.
+        floor: f64,
+        /// `sigma_ceiling`.
+        ceiling: f64,
+    },
+    /// The convergence thresholds are negative or not finite.
+    #[error("learning.eta and learning.tolerance must be finite numbers ≥ 0")]
+    Convergence {
+        /// `eta`.
+        eta: f64,
+        /// `tolerance`.
+        tolerance: f64,
+    },
 }

@@ -46,6 +46,7 @@
 //!   learning. JMLR 11, 2010.
 //! - Stulp, Sigaud. Path integral policy improvement with covariance matrix adaptation. ICML 2012.
 
+use crate::invalid::InvalidValue;
 /// Number of parameters in Θ.
 pub const N_THETA: usize = 4;
 
@@ -69,13 +70,15 @@ impl Algorithm {
     }
 
     /// The update rule called `name`.
-    pub fn parse(name: &str) -> Result<Self, String> {
+    pub fn parse(name: &str) -> Result<Self, InvalidValue> {
         match name {
             "pi2" => Ok(Algorithm::Pi2),
             "pibb" => Ok(Algorithm::PiBB),
-            other => Err(format!(
-                "unknown update rule `{other}` (expected pi2, pibb)"
-            )),
+            other => Err(InvalidValue::UnknownName {
+                what: "update rule",
+                value: other.to_string(),
+                expected: "pi2, pibb",
+            }),
         }
     }
 }
@@ -107,32 +110,20 @@ impl Default for Pi2Params {
 
 impl Pi2Params {
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        let count = |field: &str, value: usize, expected| InvalidValue::CountOutOfRange {
+            field: field.to_string(),
+            value: value as u64,
+            expected,
+        };
         if !(2..=10_000).contains(&self.steps) {
-            return Err(format!(
-                "learning.steps must be 2 to 10000, got {}",
-                self.steps
-            ));
+            return Err(count("learning.steps", self.steps, "2 to 10000"));
         }
         if !(2..=1000).contains(&self.rollouts) {
-            return Err(format!(
-                "learning.rollouts must be 2 to 1000, got {}",
-                self.rollouts
-            ));
+            return Err(count("learning.rollouts", self.rollouts, "2 to 1000"));
         }
-        if !(self.temperature_h > 0.0 && self.temperature_h.is_finite()) {
-            return Err(format!(
-                "learning.temperature_h must be a finite number > 0, got {}",
-                self.temperature_h
-            ));
-        }
-        if !(self.control_cost >= 0.0 && self.control_cost.is_finite()) {
-            return Err(format!(
-                "learning.control_cost must be a finite number ≥ 0, got {}",
-                self.control_cost
-            ));
-        }
-        Ok(())
+        InvalidValue::positive("learning.temperature_h", self.temperature_h)?;
+        InvalidValue::non_negative("learning.control_cost", self.control_cost)
     }
 }
 

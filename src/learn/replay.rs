@@ -186,6 +186,55 @@ struct Tally {
     n: u64,
 }
 
+/// Why a replay roll-out or run failed.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum ReplayError {
+    /// The pilot cannot walk the recorded protocol.
+    #[error(transparent)]
+    Pilot(#[from] crate::sim::pilot::PilotError),
+    /// The joints, Θ and ε given do not match the plant's joints.
+    #[error("the plant has {plant} joints; the replay was given {joints} joints, {thetas} Θ and {eps} ε")]
+    Joints {
+        /// The plant's joints.
+        plant: usize,
+        /// The joints given.
+        joints: usize,
+        /// The Θ given.
+        thetas: usize,
+        /// The ε sequences given.
+        eps: usize,
+    },
+    /// A joint's motion could not be built from its primitive.
+    #[error("{joint}: {source}")]
+    Motion {
+        /// The joint.
+        joint: String,
+        /// Why.
+        #[source]
+        source: crate::dmp::DmpError,
+    },
+    /// The controller refused the joints.
+    #[error(transparent)]
+    Controller(#[from] crate::control::controller::ControllerError),
+    /// The recorded walk is too short to learn over.
+    #[error(
+        "the recorded walk has {cycles} complete cycles; replay needs at least 2 (one warm-up)"
+    )]
+    TooShort {
+        /// Its complete cycles.
+        cycles: usize,
+    },
+    /// A joint's update or exploration adaptation failed.
+    #[error("{joint}: {source}")]
+    Update {
+        /// The joint.
+        joint: String,
+        /// Why.
+        #[source]
+        source: super::pi2::UpdateError,
+    },
+}
+
 impl ReplaySetup {
     /// Walks the recorded stretch with Θ_j + ε_j\[step\] on every joint j; `eps[j]` has one
     /// entry per normalised step. One [`Outcome`] per joint.
@@ -195,7 +244,7 @@ impl ReplaySetup {
         eps: &[Vec<[f64; N_THETA]>],
         signal: CostSignal,
         seed: u64,
-    ) -> Result<Vec<Outcome>, String> {
+    ) -> Result<Vec<Outcome>, ReplayError> {
         let layout = match self.plant {
             PlantModel::Knee(_) => Layout::Knee,
             PlantModel::Hualex { .. } => Layout::TwoLegs,
@@ -203,12 +252,12 @@ impl ReplaySetup {
         let pilot = Pilot::new(self.protocol.clone(), layout)?;
         let n = self.joints.len();
         if pilot.joints() != n || theta.len() != n || eps.len() != n {
-            return Err(format!(
-                "the plant has {} joints; the replay was given {n} joints, {} Θ and {} ε",
-                pilot.joints(),
-                theta.len(),
-                eps.len()
-            ));
+            return Err(ReplayError::Joints {
+                plant: pilot.joints(),
+                joints: n,
+                thetas: theta.len(),
+                eps: eps.len(),
+            });
         }
         match &self.plant {
             PlantModel::Knee(k) => {
@@ -230,7 +279,7 @@ impl ReplaySetup {
         eps: &[Vec<[f64; N_THETA]>],
         signal: CostSignal,
         seed: u64,
-    ) -> Result<Vec<Outcome>, String> {
+    ) -> Result<Vec<Outcome>, ReplayError> {
         let duration = pilot.duration_s();
         let first = self.protocol.cycles[0].period_s;
         let bus = SimBus::new(plant, pilot, &self.sensors, self.dt_ns, seed);
@@ -239,7 +288,10 @@ impl ReplaySetup {
         let mut setups = Vec::with_capacity(self.joints.len());
         for (j, joint) in self.joints.iter().enumerate() {
             let m = Motion::new(Kind::Ccp(to_theta(&theta[j])), joint.model.clone(), motion)
-                .map_err(|e| format!("{}: {e}", joint.name))?;
+                .map_err(|source| ReplayError::Motion {
+                    joint: joint.name.clone(),
+                    source,
+                })?;
             setups.push(JointSetup {
                 name: joint.name.clone(),
                 motion: m,
@@ -349,12 +401,11 @@ pub fn learn(
     elites: usize,
     seed: u64,
     mut report: impl FnMut(&Iteration),
-) -> Result<Vec<Iteration>, String> {
+) -> Result<Vec<Iteration>, ReplayError> {
     if world.protocol.cycles.len() < 2 {
-        return Err(format!(
-            "the recorded walk has {} complete cycles; replay needs at least 2 (one warm-up)",
-            world.protocol.cycles.len()
-        ));
+        return Err(ReplayError::TooShort {
+            cycles: world.protocol.cycles.len(),
+        });
     }
     let n = start.len();
     let rho = p.update.steps;
@@ -418,13 +469,16 @@ pub fn learn(
                 archive[j].sort_by(|a, b| a.2.total_cmp(&b.2));
                 archive[j].truncate(elites);
             }
-            let next = apply_update_in(&mut ws[j], &theta[j], rollouts, p)
-                .map_err(|e| format!("{}: {e}", world.joints[j].name))?;
+            let update = |source| ReplayError::Update {
+                joint: world.joints[j].name.clone(),
+                source,
+            };
+            let next = apply_update_in(&mut ws[j], &theta[j], rollouts, p).map_err(update)?;
             // The elites' offsets from Θ stand in for their draws.
             draws[j].extend(rollouts[fresh..].iter().map(|r| r.eps.clone()));
             noise[j]
                 .adapt(&mut ws[j], &theta[j], rollouts, &draws[j], p)
-                .map_err(|e| format!("{}: {e}", world.joints[j].name))?;
+                .map_err(update)?;
             theta[j] = next;
         }
         let eval = world.rollout(&theta, &zero, p.cost_signal, sensor_seed)?;

@@ -527,7 +527,7 @@ impl Learner {
     pub fn resume_exploration(
         mut self,
         state: &super::noise::ExplorationState,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, super::noise::ExplorationError> {
         self.noise = Exploration::resume(&self.params, state)?;
         Ok(self)
     }

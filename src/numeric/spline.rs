@@ -10,7 +10,7 @@
 use thiserror::Error;
 
 /// Why a spline could not be built.
-#[derive(Debug, Error, PartialEq)]
+#[derive(Debug, Clone, Error, PartialEq)]
 pub enum SplineError {
     /// Fewer than two samples.
     #[error("a spline needs at least 2 samples, got {0}")]

@@ -42,13 +42,15 @@ impl PhaseSource {
     }
 
     /// The source called `s`.
-    pub fn parse(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, crate::invalid::InvalidValue> {
         Self::ALL
             .iter()
             .copied()
             .find(|p| p.name() == s)
-            .ok_or_else(|| {
-                format!("unknown phase source `{s}` (expected heel-strike or oscillator)")
+            .ok_or_else(|| crate::invalid::InvalidValue::UnknownName {
+                what: "phase source",
+                value: s.to_string(),
+                expected: "heel-strike or oscillator",
             })
     }
 }

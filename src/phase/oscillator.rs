@@ -85,7 +85,7 @@ impl OscillatorParams {
     }
 
     /// Checks every value, naming it.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), OscillatorError> {
         for (n, v) in [
             ("initial_period_s", self.initial_period_s),
             ("min_period_s", self.min_period_s),
@@ -95,17 +95,38 @@ impl OscillatorParams {
             ("slope_floor_rad2", self.slope_floor_rad2),
         ] {
             if !(v > 0.0 && v.is_finite()) {
-                return Err(format!("oscillator {n} must be a positive number, got {v}"));
+                return Err(OscillatorError::NotPositive { field: n, value: v });
             }
         }
         if !(self.max_period_s >= self.min_period_s && self.max_period_s.is_finite()) {
-            return Err(format!(
-                "oscillator max_period_s {} must be at least min_period_s {}",
-                self.max_period_s, self.min_period_s
-            ));
+            return Err(OscillatorError::PeriodRange {
+                min_period_s: self.min_period_s,
+                max_period_s: self.max_period_s,
+            });
         }
         Ok(())
     }
+}
+
+/// Oscillator settings that [`OscillatorParams::validate`] refuses.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum OscillatorError {
+    /// A value that must be positive is not (or is not finite).
+    #[error("oscillator {field} must be a positive number, got {value}")]
+    NotPositive {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The longest period is shorter than the shortest, or not finite.
+    #[error("oscillator max_period_s {max_period_s} must be at least min_period_s {min_period_s}")]
+    PeriodRange {
+        /// `min_period_s`.
+        min_period_s: f64,
+        /// `max_period_s`.
+        max_period_s: f64,
+    },
 }
 
 /// The oscillator: phase, frequency and the learned shape of its input.
@@ -138,7 +159,7 @@ pub struct AdaptiveOscillator {
 
 impl AdaptiveOscillator {
     /// An oscillator at phase 0 and the initial period.
-    pub fn new(p: &OscillatorParams) -> Result<Self, String> {
+    pub fn new(p: &OscillatorParams) -> Result<Self, OscillatorError> {
         p.validate()?;
         let wn = p.loop_natural_rad_s;
         Ok(Self {
@@ -275,7 +296,7 @@ pub const RATE_STEP: f64 = 1.0 / 128.0;
 
 impl PhaseClock {
     /// A clock over a new oscillator.
-    pub fn new(p: &OscillatorParams) -> Result<Self, String> {
+    pub fn new(p: &OscillatorParams) -> Result<Self, OscillatorError> {
         Ok(Self {
             osc: AdaptiveOscillator::new(p)?,
             phi_at_strike: 0.0,

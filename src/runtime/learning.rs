@@ -30,8 +30,14 @@ pub struct LearnPlan {
 
 /// A joint's kept exploration does not fit the configuration.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{0}")]
-pub struct ResumeError(pub String);
+#[error("{source}")]
+pub struct ResumeError {
+    /// The joint's index.
+    pub joint: usize,
+    /// Why its exploration was refused.
+    #[source]
+    pub source: crate::learn::noise::ExplorationError,
+}
 
 /// The learners of a run (none without learning).
 pub struct Learning {
@@ -76,7 +82,9 @@ impl Learning {
                     seed ^ (0x1ea7_0000 + j as u64),
                 );
                 if let Some(state) = plan.explorations.get(j).copied().flatten() {
-                    l = l.resume_exploration(&state).map_err(ResumeError)?;
+                    l = l
+                        .resume_exploration(&state)
+                        .map_err(|source| ResumeError { joint: j, source })?;
                 }
                 let walk_s = duration_ns.map_or(4.0 * 3600.0, |d| d as f64 * 1e-9);
                 l.reserve_cycles((walk_s / (0.5 * period_s)).ceil() as usize + 1);

@@ -75,8 +75,8 @@ pub struct Setup<W: World> {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RuntimeError {
     /// The controller refused its joints.
-    #[error("{0}")]
-    Controller(String),
+    #[error(transparent)]
+    Controller(#[from] crate::control::controller::ControllerError),
     /// A joint's kept exploration does not fit the configuration.
     #[error(transparent)]
     Resume(#[from] learning::ResumeError),

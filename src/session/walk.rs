@@ -47,7 +47,7 @@ pub enum WalkError {
     NoConfig,
     /// The configuration does not parse.
     #[error("its configuration: {0}")]
-    Config(String),
+    Config(#[source] crate::config::ConfigError),
     /// No model attachment.
     #[error("no model.ron attachment (the DMP it ran)")]
     NoModel,

@@ -164,21 +164,100 @@ pub enum Fault {
 /// Longest `delay_s + jitter_s` the simulated bus's receive queue is sized for, s.
 pub const MAX_DELAY_S: f64 = 0.1;
 
-fn positive(k: usize, what: &str, v: f64) -> Result<(), String> {
-    if v > 0.0 && v.is_finite() {
+/// A fault of the configuration's `faults` list that its checks refuse; `index` is its place
+/// in the list.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FaultError {
+    /// `at_s` is negative or not finite.
+    #[error("faults[{index}].at_s must be a finite time ≥ 0, got {value}")]
+    Start {
+        /// The fault's index.
+        index: usize,
+        /// `at_s`.
+        value: f64,
+    },
+    /// A duration or SD is not a finite number > 0.
+    #[error("faults[{index}]: {field} must be a finite number > 0, got {value}")]
+    NotPositive {
+        /// The fault's index.
+        index: usize,
+        /// The field (`Silence.duration_s`).
+        field: String,
+        /// Its value.
+        value: f64,
+    },
+    /// A frame count of 0.
+    #[error("faults[{index}]: {field} must be at least 1, got 0")]
+    NoFrames {
+        /// The fault's index.
+        index: usize,
+        /// The field (`BitFlip.frames`).
+        field: String,
+    },
+    /// An inclinometer reading that is not finite.
+    #[error("faults[{index}]: Inclinometer.value_rad must be finite, got {value} (a NaN reading is NanSensor)")]
+    Reading {
+        /// The fault's index.
+        index: usize,
+        /// `value_rad`.
+        value: f64,
+    },
+    /// A loss probability outside [0, 1].
+    #[error("faults[{index}]: FrameLoss.probability must be in [0, 1], got {value}")]
+    Probability {
+        /// The fault's index.
+        index: usize,
+        /// `probability`.
+        value: f64,
+    },
+    /// A delay the receive queue is not sized for.
+    #[error("faults[{index}]: Delay.delay_s ({delay_s}) and jitter_s ({jitter_s}) must be ≥ 0 with a sum of at most {} s", MAX_DELAY_S)]
+    Delay {
+        /// The fault's index.
+        index: usize,
+        /// `delay_s`.
+        delay_s: f64,
+        /// `jitter_s`.
+        jitter_s: f64,
+    },
+    /// A drive error code of 0.
+    #[error("faults[{index}]: DriveError.code must not be 0 (0 is no error)")]
+    DriveErrorCode {
+        /// The fault's index.
+        index: usize,
+    },
+    /// A joint the plant does not have.
+    #[error("faults[{index}]: joint {joint}, but the plant has {joints} joint(s) (0 to {})", joints - 1)]
+    Joint {
+        /// The fault's index.
+        index: usize,
+        /// The joint named.
+        joint: u8,
+        /// The plant's joints.
+        joints: usize,
+    },
+}
+
+fn positive(index: usize, field: &str, value: f64) -> Result<(), FaultError> {
+    if value > 0.0 && value.is_finite() {
         Ok(())
     } else {
-        Err(format!(
-            "faults[{k}]: {what} must be a finite number > 0, got {v}"
-        ))
+        Err(FaultError::NotPositive {
+            index,
+            field: field.to_string(),
+            value,
+        })
     }
 }
 
-fn at_least_one(k: usize, what: &str, n: u32) -> Result<(), String> {
+fn at_least_one(index: usize, field: &str, n: u32) -> Result<(), FaultError> {
     if n >= 1 {
         Ok(())
     } else {
-        Err(format!("faults[{k}]: {what} must be at least 1, got 0"))
+        Err(FaultError::NoFrames {
+            index,
+            field: field.to_string(),
+        })
     }
 }
 
@@ -222,7 +301,7 @@ impl Fault {
     }
 
     /// Checks the values of the variant (not the joint), naming the field.
-    fn validate_values(&self, k: usize) -> Result<(), String> {
+    fn validate_values(&self, k: usize) -> Result<(), FaultError> {
         let n = self.name();
         match *self {
             Fault::Silence { duration_s, .. } | Fault::Reorder { duration_s, .. } => {
@@ -231,18 +310,22 @@ impl Fault {
             Fault::CorruptCrc { frames, .. }
             | Fault::LossBurst { frames, .. }
             | Fault::BitFlip { frames, .. } => at_least_one(k, &format!("{n}.frames"), frames),
-            Fault::Inclinometer { value_rad, .. } if !value_rad.is_finite() => Err(format!(
-                "faults[{k}]: Inclinometer.value_rad must be finite, got {value_rad} (a NaN reading is NanSensor)"
-            )),
+            Fault::Inclinometer { value_rad, .. } if !value_rad.is_finite() => {
+                Err(FaultError::Reading {
+                    index: k,
+                    value: value_rad,
+                })
+            }
             Fault::FrameLoss {
                 probability,
                 duration_s,
                 ..
             } => {
                 if !(0.0..=1.0).contains(&probability) {
-                    return Err(format!(
-                        "faults[{k}]: FrameLoss.probability must be in [0, 1], got {probability}"
-                    ));
+                    return Err(FaultError::Probability {
+                        index: k,
+                        value: probability,
+                    });
                 }
                 positive(k, "FrameLoss.duration_s", duration_s)
             }
@@ -253,16 +336,16 @@ impl Fault {
                 ..
             } => {
                 if !(delay_s >= 0.0 && jitter_s >= 0.0 && delay_s + jitter_s <= MAX_DELAY_S) {
-                    return Err(format!(
-                        "faults[{k}]: Delay.delay_s ({delay_s}) and jitter_s ({jitter_s}) must be ≥ 0 with a sum of at most {MAX_DELAY_S} s"
-                    ));
+                    return Err(FaultError::Delay {
+                        index: k,
+                        delay_s,
+                        jitter_s,
+                    });
                 }
                 positive(k, "Delay.duration_s", duration_s)
             }
             Fault::NoisySensor { sd_rad, .. } => positive(k, "NoisySensor.sd_rad", sd_rad),
-            Fault::DriveError { code: 0, .. } => Err(format!(
-                "faults[{k}]: DriveError.code must not be 0 (0 is no error)"
-            )),
+            Fault::DriveError { code: 0, .. } => Err(FaultError::DriveErrorCode { index: k }),
             _ => Ok(()),
         }
     }
@@ -270,19 +353,20 @@ impl Fault {
 
 impl FaultSpec {
     /// Checks the values against a plant of `joints` joints.
-    pub fn validate(&self, k: usize, joints: usize) -> Result<(), String> {
+    pub fn validate(&self, k: usize, joints: usize) -> Result<(), FaultError> {
         if !(self.at_s >= 0.0 && self.at_s.is_finite()) {
-            return Err(format!(
-                "faults[{k}].at_s must be a finite time ≥ 0, got {}",
-                self.at_s
-            ));
+            return Err(FaultError::Start {
+                index: k,
+                value: self.at_s,
+            });
         }
         self.fault.validate_values(k)?;
         match self.fault.joint() {
-            Some(j) if usize::from(j) >= joints => Err(format!(
-                "faults[{k}]: joint {j}, but the plant has {joints} joint(s) (0 to {})",
-                joints - 1
-            )),
+            Some(j) if usize::from(j) >= joints => Err(FaultError::Joint {
+                index: k,
+                joint: j,
+                joints,
+            }),
             _ => Ok(()),
         }
     }

@@ -33,6 +33,7 @@
 //! [`PilotBody::thigh`]) do not enter: the pilot's motion is imposed, as in the paper's set-up.
 
 use super::pilot::{PilotBody, PilotSample};
+use crate::invalid::InvalidValue;
 
 /// Standard gravity, m/s².
 pub const G: f64 = 9.80665;
@@ -88,7 +89,7 @@ impl Default for HualexParams {
 
 impl HualexParams {
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidValue> {
         let positive = [
             ("thigh_mass_kg", self.thigh_mass_kg),
             ("shank_mass_kg", self.shank_mass_kg),
@@ -102,17 +103,13 @@ impl HualexParams {
             ("shank_cuff_frac", self.shank_cuff_frac),
         ];
         for (n, v) in positive {
-            if !(v > 0.0 && v.is_finite()) {
-                return Err(format!("hualex.{n} must be a finite number > 0, got {v}"));
-            }
+            InvalidValue::positive(format_args!("hualex.{n}"), v)?;
         }
         for (n, v) in [
             ("viscous_nms_per_rad", self.viscous_nms_per_rad),
             ("coulomb_nm", self.coulomb_nm),
         ] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(format!("hualex.{n} must be a finite number ≥ 0, got {v}"));
-            }
+            InvalidValue::non_negative(format_args!("hualex.{n}"), v)?;
         }
         Ok(())
     }

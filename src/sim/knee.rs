@@ -25,6 +25,7 @@
 //! evaluated exactly at the sub-step times.
 
 use super::pilot::PilotSample;
+use crate::invalid::InvalidValue;
 
 /// Standard gravity, m/s².
 pub const G: f64 = 9.80665;
@@ -72,7 +73,7 @@ const COULOMB_SCALE: f64 = 0.01;
 
 impl KneeParams {
     /// Checks every value (finite; masses, lengths, inertia, limit > 0; frictions, strap ≥ 0).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidValue> {
         let pos = [
             ("mass_kg", self.mass_kg),
             ("com_m", self.com_m),
@@ -80,9 +81,7 @@ impl KneeParams {
             ("torque_limit_nm", self.torque_limit_nm),
         ];
         for (name, v) in pos {
-            if !(v > 0.0 && v.is_finite()) {
-                return Err(format!("plant.{name} must be a finite number > 0, got {v}"));
-            }
+            InvalidValue::positive(format_args!("plant.{name}"), v)?;
         }
         let nonneg = [
             ("viscous_nms_per_rad", self.viscous_nms_per_rad),
@@ -94,9 +93,7 @@ impl KneeParams {
             ("strap_damping_nms_per_rad", self.strap_damping_nms_per_rad),
         ];
         for (name, v) in nonneg {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(format!("plant.{name} must be a finite number ≥ 0, got {v}"));
-            }
+            InvalidValue::non_negative(format_args!("plant.{name}"), v)?;
         }
         Ok(())
     }

@@ -28,7 +28,9 @@
 
 use crate::gait::conditions::Speed;
 use crate::gait::parse_csv;
-use crate::numeric::spline::CubicSpline;
+use crate::invalid::{ArtifactError, InvalidValue};
+use crate::numeric::spline::{CubicSpline, SplineError};
+use crate::ron_error::RonError;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -116,11 +118,15 @@ impl PilotBody {
     ];
 
     /// Looks a pilot up by name.
-    pub fn parse(name: &str) -> Result<Self, String> {
+    pub fn parse(name: &str) -> Result<Self, InvalidValue> {
         Self::ALL
             .into_iter()
             .find(|p| p.name == name)
-            .ok_or_else(|| format!("unknown pilot `{name}` (expected one of: A, B, C)"))
+            .ok_or_else(|| InvalidValue::UnknownName {
+                what: "pilot",
+                value: name.to_string(),
+                expected: "one of: A, B, C",
+            })
     }
 
     /// Leg length, m: thigh + shank (0.245 H + 0.246 H) plus ankle height (0.039 H), Winter (2009).
@@ -158,6 +164,193 @@ pub enum Terrain {
     Slope,
     /// Stair ascent.
     Stairs,
+}
+
+impl Terrain {
+    /// The terrain called `name` (`flat`, `slope`, `stairs`).
+    pub fn parse(name: &str) -> Result<Self, InvalidValue> {
+        match name {
+            "flat" => Ok(Terrain::Flat),
+            "slope" => Ok(Terrain::Slope),
+            "stairs" => Ok(Terrain::Stairs),
+            t => Err(InvalidValue::UnknownName {
+                what: "terrain",
+                value: t.to_string(),
+                expected: "flat, slope, stairs",
+            }),
+        }
+    }
+}
+
+/// A protocol that does not parse: a name, a walk schedule, recorded cycles or a
+/// `pilot_protocol` file.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum ProtocolError {
+    /// A walk segment's count is not a number.
+    #[error("walk segment `{segment}`: `{count}` is not a number of cycles")]
+    SegmentCount {
+        /// The segment (`free*x`).
+        segment: String,
+        /// Its count.
+        count: String,
+    },
+    /// A walk segment names no speed group or terrain.
+    #[error("walk segment `{segment}`: {source}")]
+    Segment {
+        /// The segment.
+        segment: String,
+        /// The name and the valid ones.
+        #[source]
+        source: InvalidValue,
+    },
+    /// The walk schedule has no cycles.
+    #[error("walk: the schedule has no cycles")]
+    EmptyWalk,
+    /// `learning:<n>` with an `n` that is not a positive number.
+    #[error("protocol `{name}`: `{count}` is not a positive number of cycles")]
+    LearningCycles {
+        /// The protocol's name.
+        name: String,
+        /// Its count.
+        count: String,
+    },
+    /// No protocol has this name.
+    #[error("unknown protocol `{name}` (expected one of: {})", Protocol::NAMES)]
+    Unknown {
+        /// The name.
+        name: String,
+    },
+    /// Recorded cycles of neither 1 nor 4 curves.
+    #[error(
+        "recorded cycles need 1 (knee) or {} (both legs) curves, got {joints}",
+        MAX_JOINTS
+    )]
+    RecordedJoints {
+        /// Curves per cycle.
+        joints: usize,
+    },
+    /// A recorded cycle's period is not positive.
+    #[error("recorded cycle {cycle}: period {period_s} s is not positive")]
+    RecordedPeriod {
+        /// The cycle.
+        cycle: usize,
+        /// Its period, s.
+        period_s: f64,
+    },
+    /// A recorded cycle has another number of curves than the first.
+    #[error("recorded cycle {cycle}: {curves} curves, the first cycle has {joints}")]
+    RecordedCurves {
+        /// The cycle.
+        cycle: usize,
+        /// Its curves.
+        curves: usize,
+        /// The first cycle's.
+        joints: usize,
+    },
+    /// A recorded curve of fewer than 4 samples, or with one not finite.
+    #[error("recorded cycle {cycle}: needs at least 4 finite samples, got {samples}")]
+    RecordedSamples {
+        /// The cycle.
+        cycle: usize,
+        /// Its samples.
+        samples: usize,
+    },
+    /// The file does not parse.
+    #[error(transparent)]
+    Syntax(#[from] RonError),
+    /// Another kind of artifact, or another format version.
+    #[error(transparent)]
+    Artifact(#[from] ArtifactError),
+    /// The file's cycles add up to none, or to too many.
+    #[error(
+        "the protocol has {total} cycles; expected 1 to {}",
+        MAX_PROTOCOL_CYCLES
+    )]
+    CycleCount {
+        /// The cycles it has.
+        total: usize,
+    },
+    /// A cycle of the file.
+    #[error("cycles[{index}]: {problem}")]
+    Cycle {
+        /// Its index in `cycles`.
+        index: usize,
+        /// What is wrong with it.
+        #[source]
+        problem: CycleProblem,
+    },
+}
+
+/// What is wrong with a cycle of a `pilot_protocol` file.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CycleProblem {
+    /// A sine's offset or amplitude is not finite.
+    #[error("offset_deg {offset_deg} and amplitude_deg {amplitude_deg} must be finite")]
+    SineNotFinite {
+        /// `offset_deg`.
+        offset_deg: f64,
+        /// `amplitude_deg`.
+        amplitude_deg: f64,
+    },
+    /// A sine without `period_s`.
+    #[error("a Sine cycle needs period_s")]
+    SinePeriod,
+    /// An unknown speed group or terrain.
+    #[error(transparent)]
+    Name(InvalidValue),
+    /// A period outside (0, 10] s.
+    #[error("period_s must be a number in (0, 10] s, got {0}")]
+    Period(f64),
+}
+
+/// Why a [`Pilot`] could not walk a protocol.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PilotError {
+    /// Amplitude factors, but not one per cycle.
+    #[error("{factors} amplitude factors for {cycles} cycles")]
+    Gains {
+        /// The factors given.
+        factors: usize,
+        /// The protocol's cycles.
+        cycles: usize,
+    },
+    /// The protocol has no cycles.
+    #[error("the protocol has no cycles")]
+    NoCycles,
+    /// A knee-only protocol for a plant with hips.
+    #[error("protocol `{protocol}` moves only a knee; a plant with hips needs a walk:<schedule> protocol")]
+    KneeOnly {
+        /// The protocol's name.
+        protocol: String,
+    },
+    /// A speed group's curves (from the pilot's file) give no spline.
+    #[error("the pilot's {} curves: {source}", speed.name())]
+    Curves {
+        /// The speed group.
+        speed: Speed,
+        /// Why the spline failed.
+        #[source]
+        source: SplineError,
+    },
+    /// A recorded curve gives no spline.
+    #[error("recorded cycle {cycle}: {source}")]
+    Recorded {
+        /// The cycle.
+        cycle: usize,
+        /// Why the spline failed.
+        #[source]
+        source: SplineError,
+    },
+    /// A cycle replays a recorded curve the protocol does not have.
+    #[error("cycle {cycle} replays recorded curve {index}, the protocol has {recorded}")]
+    RecordedIndex {
+        /// The cycle.
+        cycle: usize,
+        /// The curve it replays.
+        index: usize,
+        /// The recorded curves.
+        recorded: usize,
+    },
 }
 
 /// The shape of one cycle.
@@ -291,26 +484,24 @@ impl Protocol {
     }
 
     /// A walk over clinical curves: `free*10,fast@slope*5,…`, periods for `leg_length_m`.
-    pub fn walk(schedule: &str, leg_length_m: f64) -> Result<Self, String> {
+    pub fn walk(schedule: &str, leg_length_m: f64) -> Result<Self, ProtocolError> {
         let mut cycles = Vec::new();
         for seg in schedule.split(',') {
             let (what, count) = seg.split_once('*').unwrap_or((seg, "1"));
-            let count: usize = count.trim().parse().map_err(|_| {
-                format!("walk segment `{seg}`: `{count}` is not a number of cycles")
-            })?;
-            let (speed, terrain) = what.split_once('@').unwrap_or((what, "flat"));
-            let speed =
-                Speed::parse(speed.trim()).map_err(|e| format!("walk segment `{seg}`: {e}"))?;
-            let terrain = match terrain.trim() {
-                "flat" => Terrain::Flat,
-                "slope" => Terrain::Slope,
-                "stairs" => Terrain::Stairs,
-                t => {
-                    return Err(format!(
-                    "walk segment `{seg}`: unknown terrain `{t}` (expected flat, slope, stairs)"
-                ))
-                }
+            let count: usize = count
+                .trim()
+                .parse()
+                .map_err(|_| ProtocolError::SegmentCount {
+                    segment: seg.to_string(),
+                    count: count.to_string(),
+                })?;
+            let segment = |source| ProtocolError::Segment {
+                segment: seg.to_string(),
+                source,
             };
+            let (speed, terrain) = what.split_once('@').unwrap_or((what, "flat"));
+            let speed = Speed::parse(speed.trim()).map_err(segment)?;
+            let terrain = Terrain::parse(terrain.trim()).map_err(segment)?;
             let period_s = speed.stride_period_s(leg_length_m);
             cycles.extend(std::iter::repeat_n(
                 CycleSpec {
@@ -321,7 +512,7 @@ impl Protocol {
             ));
         }
         if cycles.is_empty() {
-            return Err("walk: the schedule has no cycles".into());
+            return Err(ProtocolError::EmptyWalk);
         }
         Ok(Self {
             name: format!("walk:{schedule}"),
@@ -331,7 +522,7 @@ impl Protocol {
     }
 
     /// A protocol by name (see [`Protocol::NAMES`]).
-    pub fn parse(name: &str, seed: u64, leg_length_m: f64) -> Result<Self, String> {
+    pub fn parse(name: &str, seed: u64, leg_length_m: f64) -> Result<Self, ProtocolError> {
         match name {
             "paper-sine" => Ok(Self::paper_sine()),
             "irregular" => Ok(Self::irregular(seed)),
@@ -339,17 +530,19 @@ impl Protocol {
             _ => {
                 if let Some(n) = name.strip_prefix("learning:") {
                     let n: usize = n.parse().ok().filter(|&n| n > 0).ok_or_else(|| {
-                        format!("protocol `{name}`: `{n}` is not a positive number of cycles")
+                        ProtocolError::LearningCycles {
+                            name: name.to_string(),
+                            count: n.to_string(),
+                        }
                     })?;
                     return Ok(Self::learning(seed, n));
                 }
                 if let Some(s) = name.strip_prefix("walk:") {
                     return Self::walk(s, leg_length_m);
                 }
-                Err(format!(
-                    "unknown protocol `{name}` (expected one of: {})",
-                    Self::NAMES
-                ))
+                Err(ProtocolError::Unknown {
+                    name: name.to_string(),
+                })
             }
         }
     }
@@ -363,33 +556,30 @@ impl Protocol {
     /// (1: the knee; 4: left_hip, left_knee, right_hip, right_knee, see
     /// [`Protocol::recorded`](field@Protocol::recorded)), the samples evenly spaced over the
     /// cycle phase 0..=1, rad.
-    pub fn recorded(name: &str, cycles: Vec<(f64, Vec<Vec<f64>>)>) -> Result<Self, String> {
+    pub fn recorded(name: &str, cycles: Vec<(f64, Vec<Vec<f64>>)>) -> Result<Self, ProtocolError> {
         let mut specs = Vec::with_capacity(cycles.len());
         let mut recorded = Vec::with_capacity(cycles.len());
         let joints = cycles.first().map_or(1, |c| c.1.len());
         if joints != 1 && joints != MAX_JOINTS {
-            return Err(format!(
-                "recorded cycles need 1 (knee) or {MAX_JOINTS} (both legs) curves, got {joints}"
-            ));
+            return Err(ProtocolError::RecordedJoints { joints });
         }
         for (k, (period_s, curves)) in cycles.into_iter().enumerate() {
             if !(period_s > 0.0 && period_s.is_finite()) {
-                return Err(format!(
-                    "recorded cycle {k}: period {period_s} s is not positive"
-                ));
+                return Err(ProtocolError::RecordedPeriod { cycle: k, period_s });
             }
             if curves.len() != joints {
-                return Err(format!(
-                    "recorded cycle {k}: {} curves, the first cycle has {joints}",
-                    curves.len()
-                ));
+                return Err(ProtocolError::RecordedCurves {
+                    cycle: k,
+                    curves: curves.len(),
+                    joints,
+                });
             }
             for samples in &curves {
                 if samples.len() < 4 || samples.iter().any(|v| !v.is_finite()) {
-                    return Err(format!(
-                        "recorded cycle {k}: needs at least 4 finite samples, got {}",
-                        samples.len()
-                    ));
+                    return Err(ProtocolError::RecordedSamples {
+                        cycle: k,
+                        samples: samples.len(),
+                    });
                 }
             }
             specs.push(CycleSpec {
@@ -462,20 +652,18 @@ impl Protocol {
     /// A protocol from RON (`kind: "pilot_protocol"`, documented in `schemas/pilot_protocol.ron`):
     /// a list of cycles, each a sine (`period_s` required) or a clinical curve (`period_s`
     /// optional: from the speed group's cadence and `leg_length_m`), repeated `repeat` times.
-    pub fn from_ron(text: &str, leg_length_m: f64) -> Result<Self, String> {
-        let f: ProtocolFile =
-            ron::from_str(text).map_err(|e| crate::ron_error::describe(text, &e))?;
+    pub fn from_ron(text: &str, leg_length_m: f64) -> Result<Self, ProtocolError> {
+        let f: ProtocolFile = ron::from_str(text).map_err(|e| RonError::new(text, e))?;
         if f.kind != PROTOCOL_KIND {
-            return Err(format!(
-                "this is a `{}` artifact, not a `{PROTOCOL_KIND}`",
-                f.kind
-            ));
+            return Err(ArtifactError::wrong_kind(f.kind, PROTOCOL_KIND).into());
         }
         if f.format_version != 1 {
-            return Err(format!(
-                "format_version {} is not supported (this ccp reads format_version 1)",
-                f.format_version
-            ));
+            return Err(ArtifactError::Version {
+                found: f.format_version,
+                supported: 1,
+                ccp: None,
+            }
+            .into());
         }
         let total: usize = f
             .cycles
@@ -483,24 +671,23 @@ impl Protocol {
             .map(|c| c.repeat)
             .fold(0, usize::saturating_add);
         if total == 0 || total > MAX_PROTOCOL_CYCLES {
-            return Err(format!(
-                "the protocol has {total} cycles; expected 1 to {MAX_PROTOCOL_CYCLES}"
-            ));
+            return Err(ProtocolError::CycleCount { total });
         }
         let mut cycles = Vec::with_capacity(total);
         for (i, c) in f.cycles.iter().enumerate() {
-            let at = |m: String| format!("cycles[{i}]: {m}");
+            let at = |problem| ProtocolError::Cycle { index: i, problem };
             let (period, shape) = match &c.shape {
                 ShapeFile::Sine {
                     offset_deg,
                     amplitude_deg,
                 } => {
                     if !(offset_deg.is_finite() && amplitude_deg.is_finite()) {
-                        return Err(at(format!("offset_deg {offset_deg} and amplitude_deg {amplitude_deg} must be finite")));
+                        return Err(at(CycleProblem::SineNotFinite {
+                            offset_deg: *offset_deg,
+                            amplitude_deg: *amplitude_deg,
+                        }));
                     }
-                    let p = c
-                        .period_s
-                        .ok_or_else(|| at("a Sine cycle needs period_s".into()))?;
+                    let p = c.period_s.ok_or_else(|| at(CycleProblem::SinePeriod))?;
                     (
                         p,
                         Shape::Sine {
@@ -510,17 +697,10 @@ impl Protocol {
                     )
                 }
                 ShapeFile::Clinical { speed, terrain } => {
-                    let speed = Speed::parse(speed).map_err(at)?;
-                    let terrain = match terrain.as_deref().unwrap_or("flat") {
-                        "flat" => Terrain::Flat,
-                        "slope" => Terrain::Slope,
-                        "stairs" => Terrain::Stairs,
-                        t => {
-                            return Err(at(format!(
-                                "unknown terrain `{t}` (expected flat, slope, stairs)"
-                            )))
-                        }
-                    };
+                    let name = |e| at(CycleProblem::Name(e));
+                    let speed = Speed::parse(speed).map_err(name)?;
+                    let terrain =
+                        Terrain::parse(terrain.as_deref().unwrap_or("flat")).map_err(name)?;
                     (
                         c.period_s
                             .unwrap_or_else(|| speed.stride_period_s(leg_length_m)),
@@ -529,9 +709,7 @@ impl Protocol {
                 }
             };
             if !(period > 0.0 && period.is_finite() && period <= 10.0) {
-                return Err(at(format!(
-                    "period_s must be a number in (0, 10] s, got {period}"
-                )));
+                return Err(at(CycleProblem::Period(period)));
             }
             cycles.extend(std::iter::repeat_n(
                 CycleSpec {
@@ -581,7 +759,7 @@ impl Clinical {
     }
 
     /// From samples at increasing phases 0..=1 (the last the next cycle's first).
-    fn from_samples(phase: &[f64], hip: &[f64], knee: &[f64]) -> Result<Self, String> {
+    fn from_samples(phase: &[f64], hip: &[f64], knee: &[f64]) -> Result<Self, SplineError> {
         let periodic = |y: &[f64]| {
             // Drop the 100 % sample (the next cycle's 0 %) and wrap three samples each side.
             let n = phase.len() - 1;
@@ -591,7 +769,7 @@ impl Clinical {
                 x.push(phase[i] + k.div_euclid(n as i64) as f64);
                 v.push(y[i]);
             }
-            CubicSpline::not_a_knot(&x, &v).map_err(|e| e.to_string())
+            CubicSpline::not_a_knot(&x, &v)
         };
         let n = (phase.len() - 1) as f64;
         let mean = |y: &[f64]| y[..y.len() - 1].iter().sum::<f64>() / n;
@@ -655,7 +833,7 @@ pub struct Pilot {
 
 impl Pilot {
     /// A pilot walking `protocol` on the joints of `layout`, with the shipped clinical curves.
-    pub fn new(protocol: Protocol, layout: Layout) -> Result<Self, String> {
+    pub fn new(protocol: Protocol, layout: Layout) -> Result<Self, PilotError> {
         Self::with_gait(protocol, layout, &super::profile::Gait::Shipped, Vec::new())
     }
 
@@ -666,22 +844,20 @@ impl Pilot {
         layout: Layout,
         gait: &super::profile::Gait,
         gains: Vec<f64>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, PilotError> {
         if !gains.is_empty() && gains.len() != protocol.cycles.len() {
-            return Err(format!(
-                "{} amplitude factors for {} cycles",
-                gains.len(),
-                protocol.cycles.len()
-            ));
+            return Err(PilotError::Gains {
+                factors: gains.len(),
+                cycles: protocol.cycles.len(),
+            });
         }
         if protocol.cycles.is_empty() {
-            return Err("the protocol has no cycles".into());
+            return Err(PilotError::NoCycles);
         }
         if layout == Layout::TwoLegs && !protocol.has_hips() {
-            return Err(format!(
-                "protocol `{}` moves only a knee; a plant with hips needs a walk:<schedule> protocol",
-                protocol.name
-            ));
+            return Err(PilotError::KneeOnly {
+                protocol: protocol.name.clone(),
+            });
         }
         let mut clinical: Vec<Option<Clinical>> = vec![None, None, None, None, None];
         for c in &protocol.cycles {
@@ -693,7 +869,7 @@ impl Pilot {
                         Some(c) => {
                             let phase: Vec<f64> = c.percent.iter().map(|p| p / 100.0).collect();
                             Clinical::from_samples(&phase, &c.hip_rad, &c.knee_rad)
-                                .map_err(|e| format!("the pilot's {} curves: {e}", speed.name()))?
+                                .map_err(|source| PilotError::Curves { speed, source })?
                         }
                     });
                 }
@@ -712,7 +888,7 @@ impl Pilot {
                     .collect();
                 splines.push(
                     CubicSpline::not_a_knot(&x, y)
-                        .map_err(|e| format!("recorded cycle {k}: {e}"))?,
+                        .map_err(|source| PilotError::Recorded { cycle: k, source })?,
                 );
             }
             recorded.push(splines);
@@ -720,10 +896,11 @@ impl Pilot {
         for (k, c) in protocol.cycles.iter().enumerate() {
             if let Shape::Recorded { index } = c.shape {
                 if index >= recorded.len() {
-                    return Err(format!(
-                        "cycle {k} replays recorded curve {index}, the protocol has {}",
-                        recorded.len()
-                    ));
+                    return Err(PilotError::RecordedIndex {
+                        cycle: k,
+                        index,
+                        recorded: recorded.len(),
+                    });
                 }
             }
         }

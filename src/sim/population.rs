@@ -92,11 +92,44 @@ fn z(common: &Coeffs, own: &Coeffs, w: &[f64; HARMONICS + 1], phi: f64) -> f64 {
         .sum()
 }
 
+/// Why a population could not be drawn.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PopulationError {
+    /// No pilots, or more than [`MAX_PILOTS`].
+    #[error("--population {n}: expected 1 to {} pilots", MAX_PILOTS)]
+    Count {
+        /// The pilots asked for.
+        n: usize,
+    },
+    /// A spread outside 0 to 3 clinical SDs.
+    #[error("--spread {spread}: expected 0 to 3 (clinical SDs)")]
+    Spread {
+        /// The spread asked for.
+        spread: f64,
+    },
+    /// A shipped curve table lacks a column.
+    #[error("the shipped {} curves have no column {column}", speed.name())]
+    ShippedColumn {
+        /// The speed group.
+        speed: Speed,
+        /// The column.
+        column: String,
+    },
+    /// A shipped curve table has a cell that is not a number.
+    #[error("the shipped {} curves, row {row}: not a number", speed.name())]
+    ShippedRow {
+        /// The speed group.
+        speed: Speed,
+        /// The 1-based row (the header is row 1).
+        row: usize,
+    },
+}
+
 /// The shipped mean and SD curves of one speed: (percent, hip mean, hip SD, knee mean, knee
 /// SD), rad.
 type Shipped = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
 
-fn shipped(speed: Speed) -> Result<Shipped, String> {
+fn shipped(speed: Speed) -> Result<Shipped, PopulationError> {
     // `gait::parse_csv` reads angle columns only (it refuses the `_sd_` spreads by design), so
     // the shipped file, a plain numeric table, is read here.
     let text = crate::gait::shipped::csv(speed);
@@ -111,7 +144,10 @@ fn shipped(speed: Speed) -> Result<Shipped, String> {
         header
             .iter()
             .position(|h| *h == name)
-            .ok_or_else(|| format!("the shipped {} curves have no column {name}", speed.name()))
+            .ok_or_else(|| PopulationError::ShippedColumn {
+                speed,
+                column: name.to_string(),
+            })
     };
     let idx = [
         col("percent_gait_cycle")?,
@@ -127,13 +163,7 @@ fn shipped(speed: Speed) -> Result<Shipped, String> {
             let v: f64 = cells
                 .get(i)
                 .and_then(|v| v.trim().parse().ok())
-                .ok_or_else(|| {
-                    format!(
-                        "the shipped {} curves, row {}: not a number",
-                        speed.name(),
-                        n + 2
-                    )
-                })?;
+                .ok_or(PopulationError::ShippedRow { speed, row: n + 2 })?;
             c.push(v);
         }
     }
@@ -144,14 +174,12 @@ fn shipped(speed: Speed) -> Result<Shipped, String> {
 
 /// `n` pilots from `seed`, their deviations scaled by `spread` (1: the clinical SD), named
 /// `P001`, `P002`, …
-pub fn population(n: usize, seed: u64, spread: f64) -> Result<Vec<PilotProfile>, String> {
+pub fn population(n: usize, seed: u64, spread: f64) -> Result<Vec<PilotProfile>, PopulationError> {
     if n == 0 || n > MAX_PILOTS {
-        return Err(format!(
-            "--population {n}: expected 1 to {MAX_PILOTS} pilots"
-        ));
+        return Err(PopulationError::Count { n });
     }
     if !(0.0..=3.0).contains(&spread) {
-        return Err(format!("--spread {spread}: expected 0 to 3 (clinical SDs)"));
+        return Err(PopulationError::Spread { spread });
     }
     let curves: Vec<(Speed, Shipped)> = Speed::ALL
         .iter()

@@ -19,6 +19,7 @@
 
 use super::pilot::PilotBody;
 use crate::gait::conditions::Speed;
+use crate::invalid::ArtifactError;
 use std::borrow::Cow;
 
 /// The `kind` of a pilot file.
@@ -141,7 +142,7 @@ impl PilotProfile {
         mass_kg: f64,
         curves: Vec<SpeedCurves>,
         source: String,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, ProfileError> {
         let (k, c) = cuffs_for_mass(mass_kg);
         let p = Self {
             body: PilotBody {
@@ -165,7 +166,7 @@ impl PilotProfile {
     }
 
     /// Parses and validates a pilot file.
-    pub fn from_ron(text: &str) -> Result<Self, String> {
+    pub fn from_ron(text: &str) -> Result<Self, ProfileError> {
         #[derive(serde::Deserialize)]
         struct Kind {
             #[serde(default)]
@@ -173,11 +174,11 @@ impl PilotProfile {
         }
         if let Ok(Kind { kind: k }) = ron::from_str::<Kind>(text) {
             if !k.is_empty() && k != PILOT_KIND {
-                return Err(format!("this is a `{k}` artifact, not a `{PILOT_KIND}`"));
+                return Err(ArtifactError::wrong_kind(k, PILOT_KIND).into());
             }
         }
         let f: file::PilotFile =
-            ron::from_str(text).map_err(|e| crate::ron_error::describe(text, &e))?;
+            ron::from_str(text).map_err(|e| crate::ron_error::RonError::new(text, e))?;
         f.into_profile()
     }
 
@@ -261,12 +262,105 @@ pub fn cuffs_for_mass(mass_kg: f64) -> (f64, f64) {
 }
 
 /// Checks a value is finite and within [lo, hi], naming the field.
-fn within(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
+fn within(field: &'static str, v: f64, lo: f64, hi: f64) -> Result<(), ProfileError> {
     if v >= lo && v <= hi {
         Ok(())
     } else {
-        Err(format!("{field}: {v} is outside [{lo}, {hi}]"))
+        Err(ProfileError::Range {
+            field,
+            value: v,
+            min: lo,
+            max: hi,
+        })
     }
+}
+
+/// A pilot file that does not parse or whose values are out of range.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum ProfileError {
+    /// The RON does not parse.
+    #[error(transparent)]
+    Syntax(#[from] crate::ron_error::RonError),
+    /// Another kind of artifact, or another format version.
+    #[error(transparent)]
+    Artifact(#[from] ArtifactError),
+    /// The name is empty or longer than 64 characters.
+    #[error("name: `{name}` must be 1 to 64 characters")]
+    Name {
+        /// The name given.
+        name: String,
+    },
+    /// A value outside its range (or NaN).
+    #[error("{field}: {value} is outside [{min}, {max}]")]
+    Range {
+        /// The field's path (`body.height_m`).
+        field: &'static str,
+        /// The value given.
+        value: f64,
+        /// The lowest value accepted.
+        min: f64,
+        /// The highest.
+        max: f64,
+    },
+    /// `gait: Curves([])`.
+    #[error("gait: Curves needs at least one speed group")]
+    NoCurves,
+    /// A speed group's curves.
+    #[error("gait[{index}]: {problem}")]
+    Curves {
+        /// Its index in `gait`.
+        index: usize,
+        /// What is wrong with them.
+        #[source]
+        problem: CurvesProblem,
+    },
+}
+
+/// What is wrong with one speed group's curves in a pilot file.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CurvesProblem {
+    /// No such speed group.
+    #[error(transparent)]
+    Speed(crate::invalid::InvalidValue),
+    /// The speed group is given twice.
+    #[error("speed `{0}` is given twice")]
+    Twice(String),
+    /// Too few or too many samples.
+    #[error("percent has {0} samples; expected 8 to 1001")]
+    Samples(usize),
+    /// The angle columns differ in length from `percent`.
+    #[error(
+        "hip_flexion_deg has {hip} and knee_flexion_deg {knee} samples; percent has {percent}"
+    )]
+    Lengths {
+        /// `hip_flexion_deg`'s samples.
+        hip: usize,
+        /// `knee_flexion_deg`'s.
+        knee: usize,
+        /// `percent`'s.
+        percent: usize,
+    },
+    /// `percent` does not start at 0 and end at 100.
+    #[error("percent must run from 0 to 100, got {first} to {last}")]
+    PercentEnds {
+        /// The first value.
+        first: f64,
+        /// The last.
+        last: f64,
+    },
+    /// `percent` does not increase.
+    #[error("percent must increase")]
+    PercentOrder,
+    /// An angle beyond ±150°.
+    #[error("{curve}[{index}]: {value} is not an angle in [-150, 150] degrees")]
+    Angle {
+        /// `hip_flexion_deg` or `knee_flexion_deg`.
+        curve: &'static str,
+        /// The sample.
+        index: usize,
+        /// Its value, degrees.
+        value: f64,
+    },
 }
 
 mod file {
@@ -372,21 +466,20 @@ mod file {
             }
         }
 
-        pub(super) fn into_profile(self) -> Result<PilotProfile, String> {
+        pub(super) fn into_profile(self) -> Result<PilotProfile, ProfileError> {
             if self.kind != PILOT_KIND {
-                return Err(format!(
-                    "this is a `{}` artifact, not a `{PILOT_KIND}`",
-                    self.kind
-                ));
+                return Err(ArtifactError::wrong_kind(self.kind, PILOT_KIND).into());
             }
             if self.format_version != PILOT_FORMAT_VERSION {
-                return Err(format!(
-                    "format_version {} is not supported (this ccp reads format_version {PILOT_FORMAT_VERSION})",
-                    self.format_version
-                ));
+                return Err(ArtifactError::Version {
+                    found: self.format_version,
+                    supported: PILOT_FORMAT_VERSION,
+                    ccp: None,
+                }
+                .into());
             }
             if self.name.is_empty() || self.name.len() > 64 {
-                return Err(format!("name: `{}` must be 1 to 64 characters", self.name));
+                return Err(ProfileError::Name { name: self.name });
             }
             within("body.height_m", self.body.height_m, 1.0, 2.3)?;
             within("body.mass_kg", self.body.mass_kg, 30.0, 200.0)?;
@@ -460,46 +553,47 @@ mod file {
         }
     }
 
-    fn curves(c: Vec<CurvesFile>) -> Result<Vec<SpeedCurves>, String> {
+    fn curves(c: Vec<CurvesFile>) -> Result<Vec<SpeedCurves>, ProfileError> {
         if c.is_empty() {
-            return Err("gait: Curves needs at least one speed group".into());
+            return Err(ProfileError::NoCurves);
         }
         let mut out: Vec<SpeedCurves> = Vec::with_capacity(c.len());
         for (i, s) in c.into_iter().enumerate() {
-            let at = |m: String| format!("gait[{i}]: {m}");
-            let speed = Speed::parse(&s.speed).map_err(at)?;
+            let at = |problem| ProfileError::Curves { index: i, problem };
+            let speed = Speed::parse(&s.speed).map_err(|e| at(CurvesProblem::Speed(e)))?;
             if out.iter().any(|o| o.speed == speed) {
-                return Err(at(format!("speed `{}` is given twice", s.speed)));
+                return Err(at(CurvesProblem::Twice(s.speed)));
             }
             let n = s.percent.len();
             if !(8..=1001).contains(&n) {
-                return Err(at(format!("percent has {n} samples; expected 8 to 1001")));
+                return Err(at(CurvesProblem::Samples(n)));
             }
             if s.hip_flexion_deg.len() != n || s.knee_flexion_deg.len() != n {
-                return Err(at(format!(
-                    "hip_flexion_deg has {} and knee_flexion_deg {} samples; percent has {n}",
-                    s.hip_flexion_deg.len(),
-                    s.knee_flexion_deg.len()
-                )));
+                return Err(at(CurvesProblem::Lengths {
+                    hip: s.hip_flexion_deg.len(),
+                    knee: s.knee_flexion_deg.len(),
+                    percent: n,
+                }));
             }
             if s.percent[0] != 0.0 || s.percent[n - 1] != 100.0 {
-                return Err(at(format!(
-                    "percent must run from 0 to 100, got {} to {}",
-                    s.percent[0],
-                    s.percent[n - 1]
-                )));
+                return Err(at(CurvesProblem::PercentEnds {
+                    first: s.percent[0],
+                    last: s.percent[n - 1],
+                }));
             }
             if s.percent.windows(2).any(|w| !(w[1] > w[0])) {
-                return Err(at("percent must increase".into()));
+                return Err(at(CurvesProblem::PercentOrder));
             }
             for (name, v) in [
                 ("hip_flexion_deg", &s.hip_flexion_deg),
                 ("knee_flexion_deg", &s.knee_flexion_deg),
             ] {
                 if let Some((k, x)) = v.iter().enumerate().find(|(_, x)| !(x.abs() <= 150.0)) {
-                    return Err(at(format!(
-                        "{name}[{k}]: {x} is not an angle in [-150, 150] degrees"
-                    )));
+                    return Err(at(CurvesProblem::Angle {
+                        curve: name,
+                        index: k,
+                        value: *x,
+                    }));
                 }
             }
             out.push(SpeedCurves {

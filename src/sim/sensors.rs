@@ -13,6 +13,7 @@
 //!
 //! Randomness comes from a seeded generator owned by each sensor, so a run is reproducible.
 
+use crate::invalid::InvalidValue;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -47,9 +48,11 @@ impl Default for SensorParams {
 
 impl SensorParams {
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidValue> {
         if self.encoder_counts_per_rev == 0 {
-            return Err("sensors.encoder_counts_per_rev must be at least 1".into());
+            return Err(InvalidValue::AtLeastOne {
+                field: "sensors.encoder_counts_per_rev".into(),
+            });
         }
         for (name, v) in [
             (
@@ -60,11 +63,7 @@ impl SensorParams {
             ("inclinometer_lag_s", self.inclinometer_lag_s),
             ("heel_strike_jitter_s", self.heel_strike_jitter_s),
         ] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(format!(
-                    "sensors.{name} must be a finite number ≥ 0, got {v}"
-                ));
-            }
+            InvalidValue::non_negative(format_args!("sensors.{name}"), v)?;
         }
         Ok(())
     }
