@@ -6,8 +6,12 @@
 //! Like every artifact it has `format_version` and `kind`, and a reader refuses other versions
 //! and kinds by name before reading further. Documented in `schemas/ccp_params.ron`.
 
+use crate::control::ccp::ThetaError;
 use crate::control::primitive::Theta;
+use crate::invalid::ArtifactError;
+use crate::learn::noise::ExplorationError;
 use crate::model::ModelError;
+use crate::ron_error::RonError;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -57,10 +61,48 @@ struct Header {
     kind: Option<String>,
 }
 
+/// A Θ file that [`ParamsFile::parse`] refuses.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum ThetaFileError {
+    /// The RON does not parse.
+    #[error(transparent)]
+    Syntax(#[from] RonError),
+    /// Another kind of artifact, or another format version.
+    #[error(transparent)]
+    Artifact(#[from] ArtifactError),
+    /// The header lacks `kind` or `format_version` (worded as a model's).
+    #[error("{}", ModelError::MissingHeader(.0))]
+    MissingHeader(&'static str),
+    /// A joint's Θ is not usable.
+    #[error("joint {joint}: {source}")]
+    Theta {
+        /// The joint.
+        joint: String,
+        /// Which component, and its value.
+        #[source]
+        source: ThetaError,
+    },
+    /// An exploration state for a joint without Θ.
+    #[error("exploration for joint {joint}, which has no Θ")]
+    ExplorationWithoutTheta {
+        /// The joint.
+        joint: String,
+    },
+    /// A joint's exploration state is not valid.
+    #[error("joint {joint}: {source}")]
+    Exploration {
+        /// The joint.
+        joint: String,
+        /// Why.
+        #[source]
+        source: ExplorationError,
+    },
+}
+
 impl ParamsFile {
     /// Parses and validates (header first, then every field, then every Θ finite).
-    pub fn parse(text: &str) -> Result<Self, String> {
-        let syntax = |e: ron::error::SpannedError| crate::ron_error::describe(text, &e);
+    pub fn parse(text: &str) -> Result<Self, ThetaFileError> {
+        let syntax = |e: ron::error::SpannedError| RonError::new(text, e);
         let h: Header = ron::Options::default()
             .with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
             .from_str(text)
@@ -68,31 +110,37 @@ impl ParamsFile {
         match h.kind.as_deref() {
             Some(KIND) => {}
             Some(k) => {
-                return Err(format!(
-                    "this is a `{k}` artifact, not a `{KIND}` (a Θ file)"
-                ))
+                return Err(ArtifactError::WrongKind {
+                    found: k.to_string(),
+                    expected: KIND,
+                    note: " (a Θ file)",
+                }
+                .into())
             }
-            None => return Err(ModelError::MissingHeader("kind").to_string()),
+            None => return Err(ThetaFileError::MissingHeader("kind")),
         }
         match h.format_version {
             Some(FORMAT_VERSION) => {}
-            Some(v) => {
-                return Err(format!(
-                    "format_version {v} is not supported (this ccp {} reads format_version {FORMAT_VERSION})",
-                    crate::VERSION
-                ))
-            }
-            None => return Err(ModelError::MissingHeader("format_version").to_string()),
+            Some(v) => return Err(ArtifactError::version(v, FORMAT_VERSION).into()),
+            None => return Err(ThetaFileError::MissingHeader("format_version")),
         }
         let f: ParamsFile = ron::from_str(text).map_err(syntax)?;
         for (joint, th) in &f.joints {
-            th.validate().map_err(|e| format!("joint {joint}: {e}"))?;
+            th.validate().map_err(|source| ThetaFileError::Theta {
+                joint: joint.clone(),
+                source,
+            })?;
         }
         for (joint, e) in &f.exploration {
             if !f.joints.contains_key(joint) {
-                return Err(format!("exploration for joint {joint}, which has no Θ"));
+                return Err(ThetaFileError::ExplorationWithoutTheta {
+                    joint: joint.clone(),
+                });
             }
-            e.validate().map_err(|m| format!("joint {joint}: {m}"))?;
+            e.validate().map_err(|source| ThetaFileError::Exploration {
+                joint: joint.clone(),
+                source,
+            })?;
         }
         Ok(f)
     }

@@ -72,7 +72,7 @@ pub enum ExportError {
     },
     /// The session's `start_utc` does not parse.
     #[error("metadata `{START_UTC_KEY}`: {0}")]
-    StartUtc(String),
+    StartUtc(#[source] super::provenance::TimeError),
     /// Writing the table failed.
     #[error("cannot write the table: {0}")]
     Write(#[from] csv::Error),

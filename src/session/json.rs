@@ -25,12 +25,19 @@ const DECIMAL_MARK: char = '\u{E000}';
 ///
 /// The caller has checked the indices (the sink refuses records with unknown joints), so an
 /// out-of-range index here is a bug reported as an error rather than a panic.
-pub(crate) fn encode(record: &Record, joints: &[String], out: &mut Vec<u8>) -> Result<(), String> {
+pub(crate) fn encode(
+    record: &Record,
+    joints: &[String],
+    out: &mut Vec<u8>,
+) -> Result<(), EncodeError> {
     let name = |j: u8| {
         joints
             .get(usize::from(j))
             .map(String::as_str)
-            .ok_or_else(|| format!("joint index {j} is not one of the {} joints", joints.len()))
+            .ok_or(EncodeError::JointIndex {
+                joint: j,
+                joints: joints.len(),
+            })
     };
     let written = match record {
         Record::JointState(s) => {
@@ -47,7 +54,7 @@ pub(crate) fn encode(record: &Record, joints: &[String], out: &mut Vec<u8>) -> R
                         dtheta_h_rad_s: dtheta,
                     })
                 })
-                .collect::<Result<Vec<_>, String>>()?;
+                .collect::<Result<Vec<_>, EncodeError>>()?;
             serde_json::to_writer(
                 &mut *out,
                 &PilotTruthOut {
@@ -58,7 +65,76 @@ pub(crate) fn encode(record: &Record, joints: &[String], out: &mut Vec<u8>) -> R
         }
         Record::CanFrame(f) => serde_json::to_writer(&mut *out, &CanFrameWire::from(*f)),
     };
-    written.map_err(|e| e.to_string())
+    Ok(written?)
+}
+
+/// Why a message could not be encoded (a bug: the sink checks records before they are
+/// queued).
+#[derive(Debug, thiserror::Error)]
+pub enum EncodeError {
+    /// The session has no channel for the record.
+    #[error("no channel for this record in the session")]
+    NoChannel,
+    /// A record names a joint the session does not have.
+    #[error("joint index {joint} is not one of the {joints} joints")]
+    JointIndex {
+        /// The record's joint.
+        joint: u8,
+        /// The session's joints.
+        joints: usize,
+    },
+    /// The JSON writer failed.
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+    /// The protobuf encoding failed.
+    #[error(transparent)]
+    Proto(#[from] super::proto::ProtoError),
+}
+
+/// Why a message of a realtime channel could not be decoded.
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    /// It is not the JSON of its record kind.
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+    /// It names a joint the session does not have.
+    #[error("joint {name:?} is not one of the session's joints {joints:?}")]
+    UnknownJoint {
+        /// The joint named.
+        name: String,
+        /// The session's joints.
+        joints: Vec<String>,
+    },
+    /// A pilot truth of more joints than a plant has.
+    #[error("{joints} joints, at most {} expected", MAX_JOINTS)]
+    TooManyJoints {
+        /// The joints it names.
+        joints: usize,
+    },
+    /// A pilot truth naming a joint twice.
+    #[error("a joint appears more than once")]
+    DuplicateJoint,
+    /// A CAN frame's id, `extended` and `dlc` are not a classic CAN frame.
+    #[error("id {id:#x} (extended: {extended}) with dlc {dlc} is not a classic CAN frame")]
+    NotClassicCan {
+        /// The identifier.
+        id: u32,
+        /// Whether it is a 29-bit one.
+        extended: bool,
+        /// The data length code.
+        dlc: u8,
+    },
+    /// A CAN frame's data is not `dlc` bytes of hex.
+    #[error("data {data:?} is not {dlc} bytes of hex (dlc)")]
+    DataLength {
+        /// The data.
+        data: String,
+        /// The data length code.
+        dlc: u8,
+    },
+    /// A CAN frame's data is not lowercase hex.
+    #[error("data {0:?} is not lowercase hex")]
+    NotHex(String),
 }
 
 /// Decodes one message of a realtime channel; `joints` maps names back to indices.
@@ -66,16 +142,19 @@ pub(crate) fn decode(
     kind: super::RecordKind,
     data: &[u8],
     joints: &[String],
-) -> Result<Record, String> {
+) -> Result<Record, DecodeError> {
     use super::RecordKind as K;
     let index = |name: &str| {
         joints
             .iter()
             .position(|j| j == name)
             .and_then(|i| u8::try_from(i).ok())
-            .ok_or_else(|| format!("joint {name:?} is not one of the session's joints {joints:?}"))
+            .ok_or_else(|| DecodeError::UnknownJoint {
+                name: name.to_string(),
+                joints: joints.to_vec(),
+            })
     };
-    let parse_err = |e: serde_json::Error| e.to_string();
+    let parse_err = DecodeError::Json;
     let marked = mark_decimals(data);
     let data = marked.as_slice();
     Ok(match kind {
@@ -336,21 +415,20 @@ struct TruthEntryIn {
 impl PilotTruthIn {
     fn into_record(
         self,
-        index: impl Fn(&str) -> Result<u8, String>,
+        index: impl Fn(&str) -> Result<u8, DecodeError>,
         n_joints: usize,
-    ) -> Result<PilotTruth, String> {
+    ) -> Result<PilotTruth, DecodeError> {
         if self.joints.len() > MAX_JOINTS {
-            return Err(format!(
-                "{} joints, at most {MAX_JOINTS} expected",
-                self.joints.len()
-            ));
+            return Err(DecodeError::TooManyJoints {
+                joints: self.joints.len(),
+            });
         }
         let mut t = PilotTruth::new(self.t_ns);
         for e in &self.joints {
             t.push(index(&e.joint)?, e.theta_h_rad, e.dtheta_h_rad_s);
         }
         if !t.is_valid_for(n_joints) {
-            return Err("a joint appears more than once".to_string());
+            return Err(DecodeError::DuplicateJoint);
         }
         Ok(t)
     }
@@ -382,9 +460,9 @@ impl From<CanFrame> for CanFrameWire {
 }
 
 impl TryFrom<CanFrameWire> for CanFrame {
-    type Error = String;
+    type Error = DecodeError;
 
-    fn try_from(w: CanFrameWire) -> Result<Self, String> {
+    fn try_from(w: CanFrameWire) -> Result<Self, DecodeError> {
         let mut f = CanFrame {
             t_ns: w.t_ns,
             dir: w.dir,
@@ -394,21 +472,21 @@ impl TryFrom<CanFrameWire> for CanFrame {
             data: [0; 8],
         };
         if !f.is_valid() {
-            return Err(format!(
-                "id {:#x} (extended: {}) with dlc {} is not a classic CAN frame",
-                w.id, w.extended, w.dlc
-            ));
+            return Err(DecodeError::NotClassicCan {
+                id: w.id,
+                extended: w.extended,
+                dlc: w.dlc,
+            });
         }
         let digits = w.data.as_bytes();
         if digits.len() != 2 * usize::from(w.dlc) {
-            return Err(format!(
-                "data {:?} is not {} bytes of hex (dlc)",
-                w.data, w.dlc
-            ));
+            return Err(DecodeError::DataLength {
+                data: w.data,
+                dlc: w.dlc,
+            });
         }
         for (byte, pair) in f.data.iter_mut().zip(digits.chunks_exact(2)) {
-            *byte =
-                hex_byte(pair).ok_or_else(|| format!("data {:?} is not lowercase hex", w.data))?;
+            *byte = hex_byte(pair).ok_or_else(|| DecodeError::NotHex(w.data.clone()))?;
         }
         Ok(f)
     }

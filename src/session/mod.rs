@@ -80,7 +80,7 @@ pub use header::{
     Attachment, Header, JsonChannel, END_METADATA_NAME, FORMAT_VERSION, METADATA_NAME,
     RESERVED_KEYS, RON_MEDIA_TYPE,
 };
-pub use json::{log_message, LogLevel};
+pub use json::{log_message, DecodeError, EncodeError, LogLevel};
 pub use options::{
     is_device, Encoding, MonotonicClock, Output, Tap, TapChannel, WallClock, WriterOptions,
 };
@@ -133,12 +133,13 @@ pub enum SessionError {
         source: std::io::Error,
     },
     /// A message could not be encoded (a bug: the sink checks records).
-    #[error("channel {topic}: cannot encode a message: {message}")]
+    #[error("channel {topic}: cannot encode a message: {source}")]
     Encode {
         /// The channel.
         topic: String,
         /// Why.
-        message: String,
+        #[source]
+        source: json::EncodeError,
     },
     /// `log_json` on a topic the header did not register.
     #[error(

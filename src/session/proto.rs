@@ -80,14 +80,133 @@ pub struct MessageType {
     pub(crate) numbers: Numbers,
 }
 
+/// Why a schema has no protobuf message type, or a message could not be encoded or decoded.
+#[derive(Debug, thiserror::Error)]
+pub enum ProtoError {
+    /// The schema is not JSON.
+    #[error("{file}: {source}")]
+    Schema {
+        /// The schema's file.
+        file: &'static str,
+        /// The JSON reader's error.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The schema's title has no package (`ccp.JointState`).
+    #[error("{file}: title {title:?} has no package")]
+    NoPackage {
+        /// The schema's file.
+        file: &'static str,
+        /// Its title.
+        title: &'static str,
+    },
+    /// A part of the schema has no protobuf mapping.
+    #[error("{file}: {source}")]
+    Mapping {
+        /// The schema's file.
+        file: &'static str,
+        /// What does not map.
+        #[source]
+        source: Box<ProtoError>,
+    },
+    /// An object schema without properties.
+    #[error("{0}: an object without properties")]
+    NoProperties(String),
+    /// A property whose JSON types map to no protobuf type.
+    #[error("{field}: type {types:?} has no protobuf mapping")]
+    NoMapping {
+        /// `Message.property`.
+        field: String,
+        /// Its JSON types.
+        types: Vec<String>,
+    },
+    /// A record names a joint the session does not have.
+    #[error("joint index {joint} is not one of the {joints} joints")]
+    JointIndex {
+        /// The record's joint.
+        joint: u8,
+        /// The session's joints.
+        joints: usize,
+    },
+    /// The channel's message type is another record's.
+    #[error("the channel's message type does not fit this record")]
+    WrongType,
+    /// A message that is not a JSON object.
+    #[error("{0}: not a JSON object")]
+    NotObject(String),
+    /// A key the message type does not have.
+    #[error("{message}: no field {field:?} in the schema")]
+    NoField {
+        /// The message type.
+        message: String,
+        /// The key.
+        field: String,
+    },
+    /// A repeated field whose value is not an array.
+    #[error("{message}.{field}: expected an array")]
+    NotArray {
+        /// The message type.
+        message: String,
+        /// The field.
+        field: String,
+    },
+    /// A value of another type than its field's.
+    #[error("{field}: {value} does not fit {ty}")]
+    DoesNotFit {
+        /// `Message.field`.
+        field: String,
+        /// The value.
+        value: Value,
+        /// The field's type.
+        ty: String,
+    },
+    /// The message ends inside a varint.
+    #[error("the message ends inside a varint")]
+    VarintEnd,
+    /// A varint of more than 10 bytes.
+    #[error("a varint longer than 10 bytes")]
+    VarintLong,
+    /// A length or fixed-size field runs past the end.
+    #[error("a field runs past the end of the message")]
+    PastEnd,
+    /// An unknown field of a wire type that cannot be skipped.
+    #[error("wire type {wire} of field {number} is not supported")]
+    UnsupportedWire {
+        /// The wire type.
+        wire: u32,
+        /// The field number.
+        number: u32,
+    },
+    /// A known field with another wire type than its type's.
+    #[error("{field}: wire type {wire}")]
+    WrongWire {
+        /// `Message.field`.
+        field: String,
+        /// The wire type.
+        wire: u32,
+    },
+    /// A string field that is not UTF-8.
+    #[error("{field}: not UTF-8")]
+    NotUtf8 {
+        /// `Message.field`.
+        field: String,
+    },
+}
+
 /// The message type of the schema `def`.
-pub fn message_type(def: &super::schema::SchemaDef) -> Result<MessageType, String> {
-    let schema: Value = serde_json::from_str(def.text).map_err(|e| format!("{}: {e}", def.file))?;
-    let (package, name) = def
-        .name
-        .rsplit_once('.')
-        .ok_or_else(|| format!("{}: title {:?} has no package", def.file, def.name))?;
-    let desc = object_desc(name, &schema).map_err(|e| format!("{}: {e}", def.file))?;
+pub fn message_type(def: &super::schema::SchemaDef) -> Result<MessageType, ProtoError> {
+    let schema: Value = serde_json::from_str(def.text).map_err(|source| ProtoError::Schema {
+        file: def.file,
+        source,
+    })?;
+    let (package, name) = def.name.rsplit_once('.').ok_or(ProtoError::NoPackage {
+        file: def.file,
+        title: def.name,
+    })?;
+    let desc = object_desc(name, &schema).map_err(|source| ProtoError::Mapping {
+        file: def.file,
+        source: Box::new(source),
+    })?;
     let descriptor_set = file_descriptor_set(package, &desc, def.file);
     let numbers = Numbers::of(&desc, def.kind);
     Ok(MessageType {
@@ -148,10 +267,10 @@ fn scalar(t: &str) -> Option<Ty> {
     })
 }
 
-fn object_desc(name: &str, schema: &Value) -> Result<Desc, String> {
+fn object_desc(name: &str, schema: &Value) -> Result<Desc, ProtoError> {
     let props = schema["properties"]
         .as_object()
-        .ok_or_else(|| format!("{name}: an object without properties"))?;
+        .ok_or_else(|| ProtoError::NoProperties(name.to_string()))?;
     let required: Vec<&str> = schema["required"]
         .as_array()
         .map(|r| r.iter().filter_map(Value::as_str).collect())
@@ -162,7 +281,10 @@ fn object_desc(name: &str, schema: &Value) -> Result<Desc, String> {
     for (i, prop) in names.into_iter().enumerate() {
         let v = &props[prop];
         let (types, nullable) = types_of(v);
-        let what = || format!("{name}.{prop}: type {types:?} has no protobuf mapping");
+        let what = || ProtoError::NoMapping {
+            field: format!("{name}.{prop}"),
+            types: types.clone(),
+        };
         let [t] = types.as_slice() else {
             return Err(what());
         };
@@ -318,19 +440,22 @@ pub(crate) fn encode_record(
     numbers: &Numbers,
     joints: &[String],
     out: &mut Vec<u8>,
-) -> Result<(), String> {
+) -> Result<(), ProtoError> {
     let n = &numbers.0;
     let name = |j: u8| {
         joints
             .get(usize::from(j))
             .map(String::as_str)
-            .ok_or_else(|| format!("joint index {j} is not one of the {} joints", joints.len()))
+            .ok_or(ProtoError::JointIndex {
+                joint: j,
+                joints: joints.len(),
+            })
     };
     let need = |len: usize| {
         if n.len() == len {
             Ok(())
         } else {
-            Err("the channel's message type does not fit this record".to_string())
+            Err(ProtoError::WrongType)
         }
     };
     match record {
@@ -411,18 +536,24 @@ pub(crate) fn encode_record(
 }
 
 /// Appends the protobuf of a JSON message of the channel's type.
-pub(crate) fn encode_value(value: &Value, desc: &Desc, out: &mut Vec<u8>) -> Result<(), String> {
+pub(crate) fn encode_value(
+    value: &Value,
+    desc: &Desc,
+    out: &mut Vec<u8>,
+) -> Result<(), ProtoError> {
     let obj = value
         .as_object()
-        .ok_or_else(|| format!("{}: not a JSON object", desc.name))?;
+        .ok_or_else(|| ProtoError::NotObject(desc.name.clone()))?;
     for (k, v) in obj {
-        let f = desc
-            .field(k)
-            .ok_or_else(|| format!("{}: no field {k:?} in the schema", desc.name))?;
+        let f = desc.field(k).ok_or_else(|| ProtoError::NoField {
+            message: desc.name.clone(),
+            field: k.clone(),
+        })?;
         if f.repeated {
-            let items = v
-                .as_array()
-                .ok_or_else(|| format!("{}.{k}: expected an array", desc.name))?;
+            let items = v.as_array().ok_or_else(|| ProtoError::NotArray {
+                message: desc.name.clone(),
+                field: k.clone(),
+            })?;
             for item in items {
                 encode_one(item, f, desc, out)?;
             }
@@ -433,8 +564,12 @@ pub(crate) fn encode_value(value: &Value, desc: &Desc, out: &mut Vec<u8>) -> Res
     Ok(())
 }
 
-fn encode_one(v: &Value, f: &Field, desc: &Desc, out: &mut Vec<u8>) -> Result<(), String> {
-    let bad = || format!("{}.{}: {v} does not fit {:?}", desc.name, f.name, f.ty);
+fn encode_one(v: &Value, f: &Field, desc: &Desc, out: &mut Vec<u8>) -> Result<(), ProtoError> {
+    let bad = || ProtoError::DoesNotFit {
+        field: format!("{}.{}", desc.name, f.name),
+        value: v.clone(),
+        ty: format!("{:?}", f.ty),
+    };
     match (&f.ty, v) {
         (Ty::F64, Value::Null) => put_f64(out, f.number, f64::NAN),
         (_, Value::Null) => {}
@@ -467,27 +602,24 @@ struct Reader<'a> {
 }
 
 impl<'a> Reader<'a> {
-    fn varint(&mut self) -> Result<u64, String> {
+    fn varint(&mut self) -> Result<u64, ProtoError> {
         let mut v = 0u64;
         for shift in (0..64).step_by(7) {
-            let b = *self
-                .data
-                .get(self.at)
-                .ok_or("the message ends inside a varint")?;
+            let b = *self.data.get(self.at).ok_or(ProtoError::VarintEnd)?;
             self.at += 1;
             v |= u64::from(b & 0x7f) << shift;
             if b < 0x80 {
                 return Ok(v);
             }
         }
-        Err("a varint longer than 10 bytes".into())
+        Err(ProtoError::VarintLong)
     }
-    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], ProtoError> {
         let end = self
             .at
             .checked_add(n)
             .filter(|&e| e <= self.data.len())
-            .ok_or("a field runs past the end of the message")?;
+            .ok_or(ProtoError::PastEnd)?;
         let s = &self.data[self.at..end];
         self.at = end;
         Ok(s)
@@ -515,7 +647,7 @@ fn row_desc(name: String) -> Desc {
 }
 
 /// Decodes a protobuf message of type `desc` into the JSON value the JSON encoding writes.
-pub(crate) fn decode_value(data: &[u8], desc: &Desc) -> Result<Value, String> {
+pub(crate) fn decode_value(data: &[u8], desc: &Desc) -> Result<Value, ProtoError> {
     let mut r = Reader { data, at: 0 };
     let mut obj = Map::new();
     while r.at < data.len() {
@@ -537,11 +669,20 @@ pub(crate) fn decode_value(data: &[u8], desc: &Desc) -> Result<Value, String> {
                 5 => {
                     r.take(4)?;
                 }
-                w => return Err(format!("wire type {w} of field {num} is not supported")),
+                w => {
+                    return Err(ProtoError::UnsupportedWire {
+                        wire: w,
+                        number: num,
+                    })
+                }
             }
             continue;
         };
-        let bad_wire = || format!("{}.{}: wire type {wire}", desc.name, f.name);
+        let field = || format!("{}.{}", desc.name, f.name);
+        let bad_wire = || ProtoError::WrongWire {
+            field: field(),
+            wire,
+        };
         let mut values = Vec::new();
         match (&f.ty, wire) {
             (Ty::U64, VARINT) => values.push(Value::from(r.varint()?)),
@@ -571,7 +712,7 @@ pub(crate) fn decode_value(data: &[u8], desc: &Desc) -> Result<Value, String> {
             (Ty::Str, LEN) => {
                 let n = r.varint()? as usize;
                 let s = std::str::from_utf8(r.take(n)?)
-                    .map_err(|_| format!("{}.{}: not UTF-8", desc.name, f.name))?;
+                    .map_err(|_| ProtoError::NotUtf8 { field: field() })?;
                 values.push(Value::String(s.to_string()));
             }
             (Ty::Msg(d), LEN) => {

@@ -140,33 +140,32 @@ pub fn rfc3339_utc(t_unix_ns: i128) -> String {
 /// Parses an RFC 3339 UTC time (`YYYY-MM-DDTHH:MM:SS[.fraction]Z`, up to 9 fraction digits,
 /// `Z` or `+00:00`) into ns since the Unix epoch. Other offsets are refused: a session's
 /// `start_utc` is always UTC.
-pub fn parse_rfc3339_utc(s: &str) -> Result<i128, String> {
-    let bad = |why: &str| {
-        format!(
-            "{s:?} is not an RFC 3339 UTC time ({why}; expected e.g. 2026-12-17T11:30:04.123456Z)"
-        )
+pub fn parse_rfc3339_utc(s: &str) -> Result<i128, TimeError> {
+    let bad = |problem| TimeError {
+        text: s.to_string(),
+        problem,
     };
     let body = s
         .strip_suffix('Z')
         .or_else(|| s.strip_suffix("+00:00"))
-        .ok_or_else(|| bad("no Z at the end"))?;
+        .ok_or_else(|| bad(TimeProblem::NoZ))?;
     let (date, time) = body
         .split_once(['T', 't'])
-        .ok_or_else(|| bad("no T between date and time"))?;
+        .ok_or_else(|| bad(TimeProblem::NoT))?;
     let (hms, frac) = time.split_once('.').unwrap_or((time, ""));
-    let num = |part: &str, len: usize| -> Result<u32, String> {
+    let num = |part: &str, len: usize| -> Result<u32, TimeError> {
         match part.len() == len && part.bytes().all(|b| b.is_ascii_digit()) {
-            true => part.parse().map_err(|_| bad("a field is not a number")),
-            false => Err(bad("a field has the wrong number of digits")),
+            true => part.parse().map_err(|_| bad(TimeProblem::NotANumber)),
+            false => Err(bad(TimeProblem::Digits)),
         }
     };
     let d: Vec<&str> = date.split('-').collect();
     let t: Vec<&str> = hms.split(':').collect();
     if d.len() != 3 || t.len() != 3 {
-        return Err(bad("expected YYYY-MM-DD and HH:MM:SS"));
+        return Err(bad(TimeProblem::Shape));
     }
     if frac.len() > 9 || (time.contains('.') && frac.is_empty()) {
-        return Err(bad("1 to 9 digits after the decimal point"));
+        return Err(bad(TimeProblem::Fraction));
     }
     let nanos = match frac.is_empty() {
         true => 0,
@@ -188,8 +187,46 @@ pub fn parse_rfc3339_utc(s: &str) -> Result<i128, String> {
         && c.second < 60;
     match valid {
         true => Ok(c.to_unix_ns()),
-        false => Err(bad("a field is out of range")),
+        false => Err(bad(TimeProblem::OutOfRange)),
     }
+}
+
+/// A time that [`parse_rfc3339_utc`] refuses.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "{text:?} is not an RFC 3339 UTC time ({problem}; expected e.g. 2026-12-17T11:30:04.123456Z)"
+)]
+pub struct TimeError {
+    /// The text given.
+    pub text: String,
+    /// What is wrong with it.
+    pub problem: TimeProblem,
+}
+
+/// What is wrong with a time that is not RFC 3339 UTC.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum TimeProblem {
+    /// Neither `Z` nor `+00:00` at the end.
+    #[error("no Z at the end")]
+    NoZ,
+    /// No `T` between date and time.
+    #[error("no T between date and time")]
+    NoT,
+    /// A field is not a number.
+    #[error("a field is not a number")]
+    NotANumber,
+    /// A field has the wrong number of digits.
+    #[error("a field has the wrong number of digits")]
+    Digits,
+    /// Not `YYYY-MM-DD` and `HH:MM:SS`.
+    #[error("expected YYYY-MM-DD and HH:MM:SS")]
+    Shape,
+    /// A decimal point without 1 to 9 digits after it.
+    #[error("1 to 9 digits after the decimal point")]
+    Fraction,
+    /// A month, day, hour, minute or second out of range.
+    #[error("a field is out of range")]
+    OutOfRange,
 }
 
 /// Why a `--meta` pair or an output template was refused.

@@ -465,31 +465,31 @@ impl<'a> Session<'a> {
 
     fn decode(&self, m: &Message) -> Result<Decoded, ReadError> {
         let channel = &self.channels[&m.channel];
-        let bad = |reason: String| ReadError::BadMessage {
+        let bad = |reason: &dyn std::fmt::Display| ReadError::BadMessage {
             topic: channel.topic.clone(),
             index: channel.messages - 1,
             t_ns: m.log_time,
-            reason,
+            reason: reason.to_string(),
         };
         // A protobuf message is decoded into the JSON the JSON encoding writes, then read
         // as that: the same records, bit for bit, from either encoding.
         let proto_json;
         let data: &[u8] = match &channel.proto {
             Some(desc) => {
-                let v = super::proto::decode_value(&m.data, desc).map_err(bad)?;
-                proto_json = serde_json::to_vec(&v).map_err(|e| bad(e.to_string()))?;
+                let v = super::proto::decode_value(&m.data, desc).map_err(|e| bad(&e))?;
+                proto_json = serde_json::to_vec(&v).map_err(|e| bad(&e))?;
                 &proto_json
             }
             None => &m.data,
         };
         match channel.kind {
             ChannelKind::Realtime(kind) => {
-                let record = json::decode(kind, data, &self.joints).map_err(bad)?;
-                check_record(&record, m.log_time, channel.joint).map_err(bad)?;
+                let record = json::decode(kind, data, &self.joints).map_err(|e| bad(&e))?;
+                check_record(&record, m.log_time, channel.joint).map_err(|e| bad(&e))?;
                 Ok(Decoded::Record(record))
             }
             ChannelKind::Json => {
-                let value = serde_json::from_slice(data).map_err(|e| bad(e.to_string()))?;
+                let value = serde_json::from_slice(data).map_err(|e| bad(&e))?;
                 Ok(Decoded::Json {
                     topic: channel.topic.clone(),
                     t_ns: m.log_time,
@@ -539,22 +539,43 @@ impl<'a> Session<'a> {
 }
 
 /// The log time is the record's own time, and a joint state is on its joint's channel.
-fn check_record(record: &Record, log_time: u64, joint: Option<u8>) -> Result<(), String> {
+fn check_record(record: &Record, log_time: u64, joint: Option<u8>) -> Result<(), RecordMismatch> {
     if record.t_ns() != log_time {
-        return Err(format!(
-            "t_ns {} differs from the log time {log_time}",
-            record.t_ns()
-        ));
+        return Err(RecordMismatch::Time {
+            t_ns: record.t_ns(),
+            log_time,
+        });
     }
     if let (Record::JointState(s), Some(j)) = (record, joint) {
         if s.joint != j {
-            return Err(format!(
-                "joint index {} on the channel of joint index {j}",
-                s.joint
-            ));
+            return Err(RecordMismatch::Joint {
+                record: s.joint,
+                channel: j,
+            });
         }
     }
     Ok(())
+}
+
+/// A decoded record that does not belong where it was logged.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RecordMismatch {
+    /// Its time is not the message's log time.
+    #[error("t_ns {t_ns} differs from the log time {log_time}")]
+    Time {
+        /// The record's `t_ns`.
+        t_ns: u64,
+        /// The message's log time.
+        log_time: u64,
+    },
+    /// A joint state on another joint's channel.
+    #[error("joint index {record} on the channel of joint index {channel}")]
+    Joint {
+        /// The record's joint.
+        record: u8,
+        /// The channel's joint.
+        channel: u8,
+    },
 }
 
 fn parse_ccp_metadata(

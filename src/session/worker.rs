@@ -357,7 +357,8 @@ impl<W: Write + Seek> Worker<W> {
         let channel = self.channel_of(&record)?;
         self.buf.clear();
         let encoded = match self.ids.proto.get(&channel) {
-            Some(t) => proto::encode_record(&record, &t.numbers, &self.joints, &mut self.buf),
+            Some(t) => proto::encode_record(&record, &t.numbers, &self.joints, &mut self.buf)
+                .map_err(json::EncodeError::from),
             None => json::encode(&record, &self.joints, &mut self.buf),
         };
         encoded.map_err(|message| self.encode_err(channel, message))?;
@@ -373,8 +374,11 @@ impl<W: Write + Seek> Worker<W> {
             let ((t, _), (channel, value)) = entry.remove_entry();
             self.buf.clear();
             let encoded = match self.ids.proto.get(&channel) {
-                Some(m) => proto::encode_value(&value, &m.desc, &mut self.buf),
-                None => serde_json::to_writer(&mut self.buf, &value).map_err(|e| e.to_string()),
+                Some(m) => proto::encode_value(&value, &m.desc, &mut self.buf)
+                    .map_err(json::EncodeError::from),
+                None => {
+                    serde_json::to_writer(&mut self.buf, &value).map_err(json::EncodeError::from)
+                }
             };
             let result = match encoded {
                 Ok(()) => self.write_message(channel, t),
@@ -399,7 +403,7 @@ impl<W: Write + Seek> Worker<W> {
         // The sink refuses such records, so reaching this is a bug; report it, do not panic.
         id.ok_or_else(|| SessionError::Encode {
             topic: record.kind().name().to_string(),
-            message: "no channel for this record in the session".to_string(),
+            source: json::EncodeError::NoChannel,
         })
     }
 
@@ -546,9 +550,9 @@ impl<W: Write + Seek> Worker<W> {
         }
     }
 
-    fn encode_err(&self, channel: u16, message: String) -> SessionError {
+    fn encode_err(&self, channel: u16, source: json::EncodeError) -> SessionError {
         let topic = self.ids.topics.get(&channel).cloned().unwrap_or_default();
-        SessionError::Encode { topic, message }
+        SessionError::Encode { topic, source }
     }
 }
 
