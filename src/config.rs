@@ -831,9 +831,13 @@ mod tests {
 
     #[test]
     fn unknown_and_mistyped_fields_are_refused_with_a_position() {
-        let e = RunConfig::parse("(rate_hz: 1000.0,\n seeed: 3)").unwrap_err();
+        let e = RunConfig::parse("(rate_hz: 1000.0,\n seeed: 3)")
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("2:") && e.contains("seeed"), "{e}");
-        let e = RunConfig::parse("(rate_hz: \"fast\")").unwrap_err();
+        let e = RunConfig::parse("(rate_hz: \"fast\")")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("1:"), "{e}");
     }
 
@@ -846,17 +850,19 @@ mod tests {
         assert!(c
             .validate()
             .unwrap_err()
+            .to_string()
             .contains("expected one of: dmp, ccp, feedback"));
         let c = RunConfig {
             cycles: Some(0),
             ..RunConfig::default()
         };
-        assert!(c.validate().unwrap_err().contains("cycles"));
+        assert!(c.validate().unwrap_err().to_string().contains("cycles"));
         let mut c = RunConfig::default();
         c.theta.c_k = f64::NAN;
         assert!(c
             .validate()
             .unwrap_err()
+            .to_string()
             .contains("theta: Θ.c_k must be finite"));
     }
 }

@@ -445,7 +445,7 @@ pub enum ShippedModelError {
     Gait(#[from] crate::gait::GaitError),
     /// Its cycle could not be cut.
     #[error("{0}")]
-    Cycles(String),
+    Cycles(#[source] crate::gait::cycles::CycleError),
     /// A fit failed.
     #[error(transparent)]
     Dmp(#[from] DmpError),

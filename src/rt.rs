@@ -92,13 +92,36 @@ pub fn enter_realtime(priority: i32) -> RtSetup {
 }
 
 /// Pins the calling thread to CPU `cpu`.
-pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+pub fn pin_to_cpu(cpu: usize) -> Result<(), PinError> {
     use nix::sched::{sched_setaffinity, CpuSet};
     let mut set = CpuSet::new();
     set.set(cpu)
-        .map_err(|e| format!("--cpu {cpu}: not a CPU of this machine ({e})"))?;
+        .map_err(|source| PinError::NoSuchCpu { cpu, source })?;
     sched_setaffinity(nix::unistd::Pid::from_raw(0), &set)
-        .map_err(|e| format!("--cpu {cpu}: cannot pin the loop ({e})"))
+        .map_err(|source| PinError::Affinity { cpu, source })
+}
+
+/// Why the loop's thread could not be pinned to a CPU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum PinError {
+    /// The CPU is not one of this machine's.
+    #[error("--cpu {cpu}: not a CPU of this machine ({source})")]
+    NoSuchCpu {
+        /// The CPU asked for.
+        cpu: usize,
+        /// What the system said.
+        #[source]
+        source: nix::errno::Errno,
+    },
+    /// The system refused the affinity.
+    #[error("--cpu {cpu}: cannot pin the loop ({source})")]
+    Affinity {
+        /// The CPU asked for.
+        cpu: usize,
+        /// What the system said.
+        #[source]
+        source: nix::errno::Errno,
+    },
 }
 
 /// A histogram of durations in 1 µs bins up to `max_us`, with an overflow bin and the exact

@@ -220,18 +220,22 @@ mod tests {
         assert!(
             ParamsFile::parse(&t.replace("\"ccp_params\"", "\"dmp_model\""))
                 .unwrap_err()
+                .to_string()
                 .contains("`dmp_model` artifact")
         );
         assert!(
             ParamsFile::parse(&t.replace("format_version: 1", "format_version: 9"))
                 .unwrap_err()
+                .to_string()
                 .contains("format_version 9")
         );
         assert!(ParamsFile::parse(&t.replace("40.0", "inf"))
             .unwrap_err()
+            .to_string()
             .contains("joint knee: Θ.k_p must be finite"));
         assert!(ParamsFile::parse(&t.replace("c_d:", "c_x: 1.0, c_d:"))
             .unwrap_err()
+            .to_string()
             .contains("c_x"));
     }
 }

@@ -156,7 +156,9 @@ fn a_period_cutting_more_cycles_than_samples_is_refused() {
     ))
     .unwrap();
     let g = ccp::gait::parse_csv(&bytes[..], "g.csv", &[]).unwrap();
-    let e = ccp::gait::cycles::demonstration(&g, Some(1.1)).unwrap_err();
+    let e = ccp::gait::cycles::demonstration(&g, Some(1.1))
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("a period of 1.1 s cuts the 1000000000 s series into 909090909 cycles"),
         "{e}"

@@ -576,18 +576,29 @@ pub struct DriveBus<B: Bus> {
     wire_on: bool,
 }
 
+/// Why a [`DriveBus`] could not be built (`config` reports both with the joints first).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum DriveBusError {
+    /// No drive, or more than [`MAX_DRIVES`].
+    #[error("a drive bus has 1 to {} drives, got {got}", MAX_DRIVES)]
+    DriveCount {
+        /// The drives given.
+        got: usize,
+    },
+    /// Drives of two protocols.
+    #[error("a drive bus carries one drive protocol")]
+    MixedProtocols,
+}
+
 impl<B: Bus> DriveBus<B> {
     /// The drives `plans` (joint order) on `inner`. Every plan must be of one protocol (a bus
     /// carries one: `config` checks it with the reason).
-    pub fn new(inner: B, plans: &[DrivePlan]) -> Result<Self, String> {
+    pub fn new(inner: B, plans: &[DrivePlan]) -> Result<Self, DriveBusError> {
         if plans.is_empty() || plans.len() > MAX_DRIVES {
-            return Err(format!(
-                "a drive bus has 1 to {MAX_DRIVES} drives, got {}",
-                plans.len()
-            ));
+            return Err(DriveBusError::DriveCount { got: plans.len() });
         }
         if plans.iter().any(|p| p.kind() != plans[0].kind()) {
-            return Err("a drive bus carries one drive protocol".into());
+            return Err(DriveBusError::MixedProtocols);
         }
         let host = plans.iter().find_map(|p| match p.protocol {
             ProtocolPlan::Cia402(c) => Some(c.startup.host),

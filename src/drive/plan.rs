@@ -9,9 +9,12 @@
 //! Empty (the default) is the node protocol. `ccp run --drive ak-mit|cia402` fills it with
 //! [`DriveEntry::uniform`] for every joint (AK10-9 drives with ids 1…; CiA 402 nodes 1…).
 
+use super::ak_mit::AkError;
 use super::ak_mit::{AkCodec, AkModelTable, Firmware};
+use super::cia402::Cia402Error;
 use super::cia402::{AbortConnection, NodeId, StartupConfig, VelocityUnit};
 use super::host::{AkPlan, Cia402Plan, DriveKind, DrivePlan, ProtocolPlan};
+use crate::invalid::InvalidValue;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -104,12 +107,16 @@ impl DriveEntry {
         }
     }
 
-    fn kind(&self, at: &str) -> Result<DriveKind, String> {
+    fn kind(&self, at: &str) -> Result<DriveKind, DrivePlanError> {
         match self.kind.as_str() {
             "ak-mit" => Ok(DriveKind::AkMit),
             "cia402" => Ok(DriveKind::Cia402),
-            k => Err(format!(
-                "{at}.kind: unknown drive kind `{k}` (expected one of: {KINDS})"
+            k => Err(DrivePlanError::name(
+                at,
+                "kind",
+                "drive kind",
+                k,
+                "one of: ak-mit, cia402",
             )),
         }
     }
@@ -120,57 +127,60 @@ impl DriveEntry {
         at: &str,
         rate_hz: f64,
         default_timeout_s: f64,
-    ) -> Result<DrivePlan, String> {
-        let positive = |field: &str, v: f64| {
-            if v > 0.0 && v.is_finite() {
-                Ok(())
-            } else {
-                Err(format!("{at}.{field} must be a finite number > 0, got {v}"))
-            }
-        };
+    ) -> Result<DrivePlan, DrivePlanError> {
+        let positive =
+            |field: &str, v: f64| InvalidValue::positive(format_args!("{at}.{field}"), v);
         let timeout_ms = self.timeout_ms.unwrap_or(default_timeout_s * 1e3);
         positive("timeout_ms", timeout_ms)?;
         positive("max_temperature_c", self.max_temperature_c)?;
         if !self.zero_offset_rad.is_finite() {
-            return Err(format!(
-                "{at}.zero_offset_rad must be finite, got {}",
-                self.zero_offset_rad
-            ));
+            return Err(InvalidValue::out_of_range(
+                format!("{at}.zero_offset_rad"),
+                self.zero_offset_rad,
+                "finite",
+            )
+            .into());
         }
         let protocol = match self.kind(at)? {
             DriveKind::AkMit => {
                 let table = AkModelTable::shipped();
                 let model = table
                     .get(&self.model)
-                    .map_err(|e| format!("{at}.model: {e}"))?;
+                    .map_err(|source| DrivePlanError::Model {
+                        at: at.to_string(),
+                        source,
+                    })?;
                 let firmware = match (self.firmware.as_str(), self.torque_constant_nm_per_a) {
                     ("torque", _) => Firmware::Torque,
                     ("current", Some(kt)) => Firmware::Current {
                         torque_constant_nm_per_a: kt,
                     },
                     ("current", None) => {
-                        return Err(format!(
-                            "{at}.firmware `current` needs torque_constant_nm_per_a (N·m per A at the output shaft)"
-                        ))
+                        return Err(DrivePlanError::TorqueConstant { at: at.to_string() })
                     }
                     (f, _) => {
-                        return Err(format!(
-                            "{at}.firmware: unknown firmware `{f}` (expected torque or current)"
+                        return Err(DrivePlanError::name(
+                            at,
+                            "firmware",
+                            "firmware",
+                            f,
+                            "torque or current",
                         ))
                     }
                 };
                 match self.mode.as_str() {
                     "torque" => {}
-                    "drive-pd" => return Err(format!(
-                        "{at}.mode `drive-pd` is not offered yet: the controller's command carries a torque, not the reference the drive's PD would track; use `torque`"
-                    )),
-                    m => return Err(format!(
-                        "{at}.mode: unknown mode `{m}` (expected torque)"
-                    )),
+                    "drive-pd" => return Err(DrivePlanError::DrivePd { at: at.to_string() }),
+                    m => return Err(DrivePlanError::name(at, "mode", "mode", m, "torque")),
                 }
                 positive("damping_nms_per_rad", self.damping_nms_per_rad)?;
-                let codec = AkCodec::new(self.can_id, model.ranges(), firmware)
-                    .map_err(|e| format!("{at}.can_id: {e}"))?;
+                let codec =
+                    AkCodec::new(self.can_id, model.ranges(), firmware).map_err(|source| {
+                        DrivePlanError::AkCanId {
+                            at: at.to_string(),
+                            source,
+                        }
+                    })?;
                 ProtocolPlan::AkMit(AkPlan {
                     codec,
                     damping_nms_per_rad: self.damping_nms_per_rad,
@@ -181,19 +191,20 @@ impl DriveEntry {
                 let node = u8::try_from(self.can_id)
                     .ok()
                     .and_then(|n| NodeId::new(n).ok())
-                    .ok_or_else(|| {
-                        format!(
-                            "{at}.can_id: CANopen node id {} is outside 1..=127",
-                            self.can_id
-                        )
+                    .ok_or_else(|| DrivePlanError::NodeId {
+                        at: at.to_string(),
+                        can_id: self.can_id,
                     })?;
                 let host =
-                    NodeId::new(self.host_node).map_err(|e| format!("{at}.host_node: {e}"))?;
+                    NodeId::new(self.host_node).map_err(|source| DrivePlanError::HostNode {
+                        at: at.to_string(),
+                        source,
+                    })?;
                 if host == node {
-                    return Err(format!(
-                        "{at}.host_node {} is the drive's own node id",
-                        self.host_node
-                    ));
+                    return Err(DrivePlanError::HostIsDrive {
+                        at: at.to_string(),
+                        host_node: self.host_node,
+                    });
                 }
                 positive("increments_per_rev", self.increments_per_rev)?;
                 positive("gear_ratio", self.gear_ratio)?;
@@ -201,17 +212,21 @@ impl DriveEntry {
                     positive("rated_torque_nm", r)?;
                 }
                 if self.torque_limit_permille <= 0 {
-                    return Err(format!(
-                        "{at}.torque_limit_permille must be > 0, got {}",
-                        self.torque_limit_permille
-                    ));
+                    return Err(DrivePlanError::TorqueLimit {
+                        at: at.to_string(),
+                        permille: self.torque_limit_permille,
+                    });
                 }
                 let velocity = match self.velocity_unit.as_str() {
                     "rpm" => VelocityUnit::Rpm,
                     "increments" => VelocityUnit::IncrementsPerSecond,
                     u => {
-                        return Err(format!(
-                            "{at}.velocity_unit: unknown unit `{u}` (expected rpm or increments)"
+                        return Err(DrivePlanError::name(
+                            at,
+                            "velocity_unit",
+                            "unit",
+                            u,
+                            "rpm or increments",
                         ))
                     }
                 };
@@ -219,23 +234,30 @@ impl DriveEntry {
                     "quick-stop" => AbortConnection::QuickStop,
                     "fault" => AbortConnection::Fault,
                     "disable-voltage" => AbortConnection::DisableVoltage,
-                    a => return Err(format!(
-                        "{at}.abort_connection: unknown reaction `{a}` (expected quick-stop, fault or disable-voltage)"
-                    )),
+                    a => {
+                        return Err(DrivePlanError::name(
+                            at,
+                            "abort_connection",
+                            "reaction",
+                            a,
+                            "quick-stop, fault or disable-voltage",
+                        ))
+                    }
                 };
                 let period_ms = (1000.0 / rate_hz).round();
                 if !(1.0..=255.0).contains(&period_ms) {
-                    return Err(format!(
-                        "{at}: a CiA 402 drive's interpolation period is 1 to 255 ms, and rate_hz {rate_hz} gives {period_ms} ms"
-                    ));
+                    return Err(DrivePlanError::Period {
+                        at: at.to_string(),
+                        rate_hz,
+                        period_ms,
+                    });
                 }
                 let hb_ms = f64::from(self.heartbeat_timeout_ms);
                 if hb_ms <= super::host::HOST_HEARTBEAT_NS as f64 * 1e-6 {
-                    return Err(format!(
-                        "{at}.heartbeat_timeout_ms {} must exceed the host's heartbeat period ({} ms)",
-                        self.heartbeat_timeout_ms,
-                        super::host::HOST_HEARTBEAT_NS / 1_000_000
-                    ));
+                    return Err(DrivePlanError::Heartbeat {
+                        at: at.to_string(),
+                        timeout_ms: self.heartbeat_timeout_ms,
+                    });
                 }
                 ProtocolPlan::Cia402(Cia402Plan {
                     startup: StartupConfig {
@@ -272,46 +294,208 @@ pub fn plans(
     names: &[&str],
     timeouts_s: &[f64],
     rate_hz: f64,
-) -> Result<Option<Vec<DrivePlan>>, String> {
+) -> Result<Option<Vec<DrivePlan>>, DrivePlanError> {
     if drives.is_empty() {
         return Ok(None);
     }
+    let joints = || names.iter().map(|n| n.to_string()).collect();
     if let Some(k) = drives.keys().find(|k| !names.contains(&k.as_str())) {
-        return Err(format!(
-            "drives: no joint `{k}` on this platform (its joints: {})",
-            names.join(", ")
-        ));
+        return Err(DrivePlanError::UnknownJoint {
+            joint: k.clone(),
+            joints: joints(),
+        });
     }
     let mut out = Vec::with_capacity(names.len());
     for (k, name) in names.iter().enumerate() {
-        let e = drives.get(*name).ok_or_else(|| {
-            format!(
-                "drives: joint `{name}` has no drive (give every joint one: {})",
-                names.join(", ")
-            )
+        let e = drives.get(*name).ok_or_else(|| DrivePlanError::NoDrive {
+            joint: name.to_string(),
+            joints: joints(),
         })?;
         let timeout_s = timeouts_s.get(k).copied().unwrap_or(0.02);
         out.push(e.plan(&format!("drives.\"{name}\""), rate_hz, timeout_s)?);
     }
     let first = out[0].kind();
     if let Some(i) = out.iter().position(|p| p.kind() != first) {
-        return Err(format!(
-            "drives: joint `{}` is {} but `{}` is {}: one bus carries one protocol (AK replies come on id 0x000, which is CANopen's NMT, and the drives' ids overlap)",
-            names[0],
-            first.name(),
-            names[i],
-            out[i].kind().name()
-        ));
+        return Err(DrivePlanError::MixedProtocols {
+            first: names[0].to_string(),
+            first_kind: first,
+            other: names[i].to_string(),
+            other_kind: out[i].kind(),
+        });
     }
     for (i, e) in names.iter().enumerate() {
         let id = drives[*e].can_id;
         if let Some(other) = names[..i].iter().find(|o| drives[**o].can_id == id) {
-            return Err(format!(
-                "drives: joints `{other}` and `{e}` both have can_id {id} (each drive needs its own)"
-            ));
+            return Err(DrivePlanError::SameId {
+                first: other.to_string(),
+                second: e.to_string(),
+                can_id: id,
+            });
         }
     }
     Ok(Some(out))
+}
+
+/// A `drives` entry (or the table as a whole) that does not give a drive plan; `at` names
+/// the entry (`drives."knee"`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DrivePlanError {
+    /// A number out of its range (`{at}.timeout_ms`, `{at}.gear_ratio`, …).
+    #[error(transparent)]
+    Value(#[from] InvalidValue),
+    /// A name outside its set (`kind`, `firmware`, `mode`, `velocity_unit`,
+    /// `abort_connection`).
+    #[error("{at}.{field}: {source}")]
+    Name {
+        /// The entry.
+        at: String,
+        /// The field.
+        field: &'static str,
+        /// The name and the valid ones.
+        #[source]
+        source: InvalidValue,
+    },
+    /// The AK model is not in the table.
+    #[error("{at}.model: {source}")]
+    Model {
+        /// The entry.
+        at: String,
+        /// Why.
+        #[source]
+        source: AkError,
+    },
+    /// Current firmware without its torque constant.
+    #[error(
+        "{at}.firmware `current` needs torque_constant_nm_per_a (N·m per A at the output shaft)"
+    )]
+    TorqueConstant {
+        /// The entry.
+        at: String,
+    },
+    /// The drive's own PD, which the controller's command cannot feed.
+    #[error("{at}.mode `drive-pd` is not offered yet: the controller's command carries a torque, not the reference the drive's PD would track; use `torque`")]
+    DrivePd {
+        /// The entry.
+        at: String,
+    },
+    /// The AK codec refuses the CAN id.
+    #[error("{at}.can_id: {source}")]
+    AkCanId {
+        /// The entry.
+        at: String,
+        /// Why.
+        #[source]
+        source: AkError,
+    },
+    /// A CANopen node id outside 1..=127.
+    #[error("{at}.can_id: CANopen node id {can_id} is outside 1..=127")]
+    NodeId {
+        /// The entry.
+        at: String,
+        /// The id given.
+        can_id: u16,
+    },
+    /// The host's node id is not a CANopen node id.
+    #[error("{at}.host_node: {source}")]
+    HostNode {
+        /// The entry.
+        at: String,
+        /// Why.
+        #[source]
+        source: Cia402Error,
+    },
+    /// The host's node id is the drive's.
+    #[error("{at}.host_node {host_node} is the drive's own node id")]
+    HostIsDrive {
+        /// The entry.
+        at: String,
+        /// The host's node id.
+        host_node: u8,
+    },
+    /// A torque limit ≤ 0.
+    #[error("{at}.torque_limit_permille must be > 0, got {permille}")]
+    TorqueLimit {
+        /// The entry.
+        at: String,
+        /// The limit given, ‰ of the rated torque.
+        permille: i16,
+    },
+    /// A control rate whose period a CiA 402 drive cannot interpolate.
+    #[error("{at}: a CiA 402 drive's interpolation period is 1 to 255 ms, and rate_hz {rate_hz} gives {period_ms} ms")]
+    Period {
+        /// The entry.
+        at: String,
+        /// The control rate.
+        rate_hz: f64,
+        /// Its period, rounded to ms.
+        period_ms: f64,
+    },
+    /// A heartbeat timeout within the host's heartbeat period.
+    #[error("{at}.heartbeat_timeout_ms {timeout_ms} must exceed the host's heartbeat period ({} ms)", super::host::HOST_HEARTBEAT_NS / 1_000_000)]
+    Heartbeat {
+        /// The entry.
+        at: String,
+        /// The timeout given, ms.
+        timeout_ms: u16,
+    },
+    /// A drive for a joint the platform does not have.
+    #[error("drives: no joint `{joint}` on this platform (its joints: {})", joints.join(", "))]
+    UnknownJoint {
+        /// The joint named.
+        joint: String,
+        /// The platform's joints.
+        joints: Vec<String>,
+    },
+    /// A joint without a drive.
+    #[error("drives: joint `{joint}` has no drive (give every joint one: {})", joints.join(", "))]
+    NoDrive {
+        /// The joint.
+        joint: String,
+        /// The platform's joints.
+        joints: Vec<String>,
+    },
+    /// Drives of two protocols on one bus.
+    #[error("drives: joint `{first}` is {} but `{other}` is {}: one bus carries one protocol (AK replies come on id 0x000, which is CANopen's NMT, and the drives' ids overlap)", first_kind.name(), other_kind.name())]
+    MixedProtocols {
+        /// The first joint.
+        first: String,
+        /// Its drive's protocol.
+        first_kind: DriveKind,
+        /// The first joint of another protocol.
+        other: String,
+        /// Its drive's protocol.
+        other_kind: DriveKind,
+    },
+    /// Two drives with one CAN id.
+    #[error("drives: joints `{first}` and `{second}` both have can_id {can_id} (each drive needs its own)")]
+    SameId {
+        /// The first joint.
+        first: String,
+        /// The second.
+        second: String,
+        /// Their id.
+        can_id: u16,
+    },
+}
+
+impl DrivePlanError {
+    fn name(
+        at: &str,
+        field: &'static str,
+        what: &'static str,
+        value: &str,
+        expected: &'static str,
+    ) -> Self {
+        DrivePlanError::Name {
+            at: at.to_string(),
+            field,
+            source: InvalidValue::UnknownName {
+                what,
+                value: value.to_string(),
+                expected,
+            },
+        }
+    }
 }
 
 #[cfg(test)]
@@ -337,15 +521,19 @@ mod tests {
                 .unwrap()
                 .is_some()
         );
-        let e = plans(&map(&[("ankle", ak.clone())]), &["knee"], &[0.02], 1000.0).unwrap_err();
+        let e = plans(&map(&[("ankle", ak.clone())]), &["knee"], &[0.02], 1000.0)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no joint `ankle`"), "{e}");
         let two = ["left_hip", "left_knee"];
-        let e = plans(&map(&[("left_hip", ak.clone())]), &two, &[0.02; 2], 1000.0).unwrap_err();
+        let e = plans(&map(&[("left_hip", ak.clone())]), &two, &[0.02; 2], 1000.0)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("joint `left_knee` has no drive"), "{e}");
         let bad = |f: fn(&mut DriveEntry), needle: &str| {
             let mut e = DriveEntry::uniform(DriveKind::Cia402, 0);
             f(&mut e);
-            let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+            let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
             assert!(msg.contains(needle), "{msg}");
         };
         bad(|e| e.can_id = 200, "node id 200 is outside 1..=127");
@@ -361,15 +549,15 @@ mod tests {
         bad(|e| e.velocity_unit = "rad".into(), "unknown unit `rad`");
         let mut e = DriveEntry::uniform(DriveKind::AkMit, 0);
         e.mode = "drive-pd".into();
-        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
         assert!(msg.contains("not offered yet"), "{msg}");
         e.mode = "torque".into();
         e.firmware = "current".into();
-        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
         assert!(msg.contains("needs torque_constant_nm_per_a"), "{msg}");
         e.can_id = 0;
         e.firmware = "torque".into();
-        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
         assert!(msg.contains("drives.knee.can_id"), "{msg}");
     }
 }

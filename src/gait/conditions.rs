@@ -112,7 +112,7 @@ mod tests {
 
     #[test]
     fn unknown_speed_lists_the_valid_ones() {
-        let e = Speed::parse("brisk").unwrap_err();
+        let e = Speed::parse("brisk").unwrap_err().to_string();
         assert!(e.contains("very_slow, slow, free, fast, very_fast"), "{e}");
     }
 }

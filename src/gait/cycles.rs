@@ -47,14 +47,10 @@ pub struct Demonstration {
 /// Turns parsed data into the demonstration to fit. `period_s` is required for percent curves
 /// and optional for time series (see the module doc). Errors do not name the file; the caller
 /// does.
-pub fn demonstration(data: &GaitData, period_s: Option<f64>) -> Result<Demonstration, String> {
+pub fn demonstration(data: &GaitData, period_s: Option<f64>) -> Result<Demonstration, CycleError> {
     match data.shape {
         Shape::PercentCycle => {
-            let period = period_s.ok_or_else(|| {
-                "a percent-of-cycle file has no time: give --period S, or --speed NAME \
-                 with --leg-length M"
-                    .to_string()
-            })?;
+            let period = period_s.ok_or(CycleError::NoPeriod)?;
             let times = data.abscissa.iter().map(|p| p / 100.0 * period).collect();
             let joints = data
                 .columns
@@ -80,7 +76,7 @@ pub fn demonstration(data: &GaitData, period_s: Option<f64>) -> Result<Demonstra
     }
 }
 
-fn time_series(data: &GaitData, period_s: Option<f64>) -> Result<Demonstration, String> {
+fn time_series(data: &GaitData, period_s: Option<f64>) -> Result<Demonstration, CycleError> {
     let t = &data.abscissa;
     let (t_first, t_last) = (t[0], t[t.len() - 1]);
     let bounds: Vec<f64> = match (&data.heel_strike, period_s) {
@@ -98,14 +94,11 @@ fn time_series(data: &GaitData, period_s: Option<f64>) -> Result<Demonstration, 
     };
     if bounds.len() < 2 {
         return Err(match (&data.heel_strike, period_s) {
-            (Some(_), _) => {
-                "fewer than two heel strikes (heel_strike = 1), so no complete cycle".to_string()
-            }
-            _ => format!(
-                "the series lasts {:.3} s, shorter than one period of {:.3} s",
-                t_last - t_first,
-                period_s.unwrap_or(0.0)
-            ),
+            (Some(_), _) => CycleError::HeelStrikes,
+            _ => CycleError::TooShort {
+                duration_s: t_last - t_first,
+                period_s: period_s.unwrap_or(0.0),
+            },
         });
     }
     let (b0, b1) = (bounds[0], bounds[bounds.len() - 1]);
@@ -119,8 +112,11 @@ fn time_series(data: &GaitData, period_s: Option<f64>) -> Result<Demonstration, 
     let cycles = periods.len();
     let mut joints = Vec::new();
     for c in &data.columns {
-        let spline = CubicSpline::not_a_knot(t, &c.values_rad)
-            .map_err(|e| format!("column {}: {e}", c.header))?;
+        let spline =
+            CubicSpline::not_a_knot(t, &c.values_rad).map_err(|source| CycleError::Spline {
+                column: c.header.clone(),
+                source,
+            })?;
         // samples[k][j]: cycle k at normalised time j/(grid−1).
         let samples: Vec<Vec<f64>> = bounds
             .windows(2)
@@ -165,16 +161,61 @@ fn time_series(data: &GaitData, period_s: Option<f64>) -> Result<Demonstration, 
 /// More cycles than sample intervals would be cycles without data, and a period far too short
 /// for the series (a period in ms, times in ns) would make that many cycles: refused, before
 /// anything is allocated for them (found by the gait_csv fuzz target).
-fn period_cycles(duration_s: f64, period_s: f64, samples: usize) -> Result<usize, String> {
+fn period_cycles(duration_s: f64, period_s: f64, samples: usize) -> Result<usize, CycleError> {
     let n = (duration_s / period_s + 1e-9).floor();
     let most = samples.saturating_sub(1);
     if !(n <= most as f64) {
-        return Err(format!(
-            "a period of {period_s} s cuts the {duration_s} s series into {n} cycles, more than \
-             its {samples} samples can hold (at most {most}); are the period and time_s in seconds?"
-        ));
+        return Err(CycleError::TooManyCycles {
+            period_s,
+            duration_s,
+            cycles: n,
+            samples,
+        });
     }
     Ok(n.max(0.0) as usize)
+}
+
+/// Why the cycles of a gait file could not be cut into a demonstration (the caller names the
+/// file).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CycleError {
+    /// A percent-of-cycle file without a period.
+    #[error(
+        "a percent-of-cycle file has no time: give --period S, or --speed NAME with --leg-length M"
+    )]
+    NoPeriod,
+    /// A heel-strike column with fewer than two strikes.
+    #[error("fewer than two heel strikes (heel_strike = 1), so no complete cycle")]
+    HeelStrikes,
+    /// A series shorter than one period.
+    #[error("the series lasts {duration_s:.3} s, shorter than one period of {period_s:.3} s")]
+    TooShort {
+        /// The series' duration, s.
+        duration_s: f64,
+        /// The period, s.
+        period_s: f64,
+    },
+    /// A period that cuts the series into more cycles than it has sample intervals.
+    #[error("a period of {period_s} s cuts the {duration_s} s series into {cycles} cycles, more than its {samples} samples can hold (at most {}); are the period and time_s in seconds?", samples.saturating_sub(1))]
+    TooManyCycles {
+        /// The period, s.
+        period_s: f64,
+        /// The series' duration, s.
+        duration_s: f64,
+        /// The cycles it would make.
+        cycles: f64,
+        /// The series' samples.
+        samples: usize,
+    },
+    /// A column's samples give no spline.
+    #[error("column {column}: {source}")]
+    Spline {
+        /// The column's header.
+        column: String,
+        /// Why.
+        #[source]
+        source: crate::numeric::spline::SplineError,
+    },
 }
 
 fn median(v: &[usize]) -> usize {
@@ -248,7 +289,10 @@ mod tests {
             &[],
         )
         .unwrap();
-        assert!(demonstration(&d, None).unwrap_err().contains("--period"));
+        assert!(demonstration(&d, None)
+            .unwrap_err()
+            .to_string()
+            .contains("--period"));
         let demo = demonstration(&d, Some(2.0)).unwrap();
         assert_eq!(demo.times_s, [0.0, 2.0]);
     }
@@ -256,7 +300,7 @@ mod tests {
     #[test]
     fn a_period_far_shorter_than_the_samples_is_refused_not_allocated() {
         let d = parse_csv("time_s,k_deg\n0,1\n1,2\n2,1\n".as_bytes(), "s.csv", &[]).unwrap();
-        let e = demonstration(&d, Some(0.25)).unwrap_err();
+        let e = demonstration(&d, Some(0.25)).unwrap_err().to_string();
         assert!(
             e.contains(
                 "a period of 0.25 s cuts the 2 s series into 8 cycles, more than its 3 samples"
@@ -282,6 +326,7 @@ mod tests {
         .unwrap();
         assert!(demonstration(&d, None)
             .unwrap_err()
+            .to_string()
             .contains("fewer than two heel strikes"));
     }
 }

@@ -349,17 +349,25 @@ mod tests {
             e.draw(&mut ChaCha8Rng::seed_from_u64(1))
         );
         let decay = LearnParams::default();
-        let err = Exploration::resume(&decay, &state).unwrap_err();
+        let err = Exploration::resume(&decay, &state).unwrap_err().to_string();
         assert!(err.contains("adapted with `cma`"), "{err}");
         let mut bad = state;
         bad.covariance.as_mut().unwrap()[0][1] += 1.0;
-        assert!(bad.validate().unwrap_err().contains("symmetric"));
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("symmetric"));
         let mut bad = state;
         bad.sigma[2] = f64::NAN;
         assert!(bad.validate().is_err());
         let mut bad = state;
         bad.covariance = None;
-        assert!(bad.validate().unwrap_err().contains("needs its covariance"));
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("needs its covariance"));
         let d = Exploration::new(&decay).state();
         assert_eq!(
             (d.adaptation, d.sigma, d.covariance),

@@ -475,6 +475,7 @@ mod tests {
         p.loop_damping = f64::NAN;
         assert!(AdaptiveOscillator::new(&p)
             .unwrap_err()
+            .to_string()
             .contains("loop_damping"));
     }
 

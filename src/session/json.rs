@@ -583,10 +583,14 @@ mod tests {
         encode(&Record::JointState(state()), &joints(), &mut out).unwrap();
         let text = String::from_utf8(out).unwrap();
         let extra = text.replacen('{', r#"{"extra":1,"#, 1);
-        let err = decode(RecordKind::JointState, extra.as_bytes(), &joints()).unwrap_err();
+        let err = decode(RecordKind::JointState, extra.as_bytes(), &joints())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("unknown field `extra`"), "{err}");
         let other = text.replace("knee_left", "ankle");
-        let err = decode(RecordKind::JointState, other.as_bytes(), &joints()).unwrap_err();
+        let err = decode(RecordKind::JointState, other.as_bytes(), &joints())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("\"ankle\""), "{err}");
     }
 
@@ -655,7 +659,9 @@ mod tests {
         let text = String::from_utf8(out)
             .unwrap()
             .replace(r#""cost":0.01"#, r#""cost":"0.01""#);
-        let err = decode(RecordKind::JointState, text.as_bytes(), &joints()).unwrap_err();
+        let err = decode(RecordKind::JointState, text.as_bytes(), &joints())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("expected a number or null"), "{err}");
     }
 

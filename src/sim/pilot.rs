@@ -1198,17 +1198,24 @@ mod tests {
     fn bad_names_list_the_valid_ones() {
         assert!(Protocol::parse("sine", 0, 0.9)
             .unwrap_err()
+            .to_string()
             .contains("paper-sine"));
         assert!(Protocol::parse("walk:brisk*3", 0, 0.9)
             .unwrap_err()
+            .to_string()
             .contains("very_slow"));
         assert!(Protocol::parse("walk:free@mud*3", 0, 0.9)
             .unwrap_err()
+            .to_string()
             .contains("unknown terrain"));
         assert!(Pilot::new(Protocol::paper_sine(), Layout::TwoLegs)
             .unwrap_err()
+            .to_string()
             .contains("walk:"));
-        assert!(PilotBody::parse("D").unwrap_err().contains("A, B, C"));
+        assert!(PilotBody::parse("D")
+            .unwrap_err()
+            .to_string()
+            .contains("A, B, C"));
     }
 
     #[test]
@@ -1225,17 +1232,21 @@ mod tests {
         let bad = text.replace("Some(1.0)", "Some(-1.0)");
         assert!(Protocol::from_ron(&bad, 0.9)
             .unwrap_err()
+            .to_string()
             .contains("cycles[0]: period_s must be"));
         let bad = text.replace("repeat: 3", "repeat: 3000000");
         assert!(Protocol::from_ron(&bad, 0.9)
             .unwrap_err()
+            .to_string()
             .contains("expected 1 to 100000"));
         let bad = text.replace("period_s: Some(1.0), ", "");
         assert!(Protocol::from_ron(&bad, 0.9)
             .unwrap_err()
+            .to_string()
             .contains("a Sine cycle needs period_s"));
         assert!(Protocol::from_ron(&text.replace("repeat", "repaet"), 0.9)
             .unwrap_err()
+            .to_string()
             .contains("repaet"));
     }
 

@@ -645,7 +645,9 @@ mod tests {
             ("kind: \"pilot\"", "kind: \"dmp_model\"", "dmp_model"),
             ("mass_kg", "mass_lb", "mass_lb"),
         ] {
-            let e = PilotProfile::from_ron(&p.replace(from, to)).unwrap_err();
+            let e = PilotProfile::from_ron(&p.replace(from, to))
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(message), "{from} -> {to}: {e}");
         }
     }
@@ -666,6 +668,7 @@ mod tests {
         assert!(
             PilotProfile::from_ron(&bad)
                 .unwrap_err()
+                .to_string()
                 .contains("0 to 100"),
             "{bad}"
         );

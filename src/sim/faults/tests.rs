@@ -44,6 +44,7 @@ fn each_fault_acts_from_its_time() {
     assert!(specs[1]
         .validate(1, 1)
         .unwrap_err()
+        .to_string()
         .contains("joint 1, but the plant has 1"));
 }
 
@@ -280,7 +281,7 @@ fn validation_names_the_fault_field_and_value() {
         ),
     ];
     for (fault, needle) in bad {
-        let e = spec(0.0, fault).validate(0, 1).unwrap_err();
+        let e = spec(0.0, fault).validate(0, 1).unwrap_err().to_string();
         assert!(e.contains(needle), "{e}");
     }
 }
