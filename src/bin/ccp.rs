@@ -79,10 +79,17 @@ fn main() -> ExitCode {
             ExitCode::from(1)
         }
         Err(e) => {
-            eprintln!("ccp: error: {e:#}");
+            eprintln!("ccp: error: {}", message(&e));
             ExitCode::from(2)
         }
     }
+}
+
+/// The error and its causes, `: `-joined as `{:#}` joins them, each cause left out when the
+/// text so far already holds it: a library error's message includes its cause's (so that it
+/// reads whole on its own), and also returns the cause from `source()` for programs.
+fn message(e: &anyhow::Error) -> String {
+    ccp::session::with_causes(e.as_ref())
 }
 
 fn is_broken_pipe(e: &anyhow::Error) -> bool {

@@ -73,7 +73,7 @@ pub fn run(args: &Args) -> Result<()> {
     let data = gait::parse_csv(&input.bytes[..], &input.name, &args.columns)?;
     data.warnings.iter().for_each(|w| warn(w));
     let (period, period_from) = period(args, &data)?;
-    let demo = demonstration(&data, period).map_err(|e| anyhow::anyhow!("{}: {e}", input.name))?;
+    let demo = demonstration(&data, period).with_context(|| input.name.clone())?;
     if demo.dropped_samples > 0 {
         warn(&format!(
             "{}: {} samples lie outside every complete cycle and were not used",

@@ -12,7 +12,7 @@
 //! session's time origin.
 
 use super::io::{read_input, Output};
-use anyhow::{anyhow, bail, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use ccp::config::RunConfig;
 use ccp::model::ModelFile;
 use ccp::session::provenance::{parse_rfc3339_utc, START_UTC_KEY};
@@ -54,7 +54,7 @@ pub fn run(args: &Args) -> Result<()> {
     let text = if input.bytes.starts_with(MCAP_MAGIC) {
         session(&input.name, &input.bytes).map_err(|e| anyhow!("{}: {e}", input.name))?
     } else {
-        ron_artifact(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?
+        ron_artifact(input.text()?).with_context(|| input.name.clone())?
     };
     print!("{text}");
     Ok(())
@@ -136,7 +136,7 @@ fn ron_artifact(text: &str) -> Result<String> {
     let mut o = String::new();
     match kind.as_deref() {
         Some(ccp::model::KIND) => {
-            let m = ModelFile::parse(text).map_err(|e| anyhow!("{e}"))?;
+            let m = ModelFile::parse(text)?;
             writeln!(o, "kind: dmp_model, format_version {}, written by ccp {}", m.format_version, m.toolkit_version)?;
             writeln!(o, "period: {} s ({})", m.period_s, m.source.period_from)?;
             writeln!(o, "source: {} (sha256 {}, {}, {} cycles)", m.source.file, m.source.sha256, m.source.shape, m.source.cycles)?;
@@ -145,7 +145,7 @@ fn ron_artifact(text: &str) -> Result<String> {
             }
         }
         Some(ccp::theta::KIND) => {
-            let p = ParamsFile::parse(text).map_err(|e| anyhow!("{e}"))?;
+            let p = ParamsFile::parse(text)?;
             writeln!(o, "kind: ccp_params, format_version {}", p.format_version)?;
             for (j, t) in &p.joints {
                 let e = t.effective();
@@ -153,12 +153,12 @@ fn ron_artifact(text: &str) -> Result<String> {
             }
         }
         Some(ccp::config::KIND) => {
-            let c = RunConfig::parse(text).map_err(|e| anyhow!("{e}"))?;
+            let c = RunConfig::parse(text)?;
             writeln!(o, "kind: run_config, format_version {}", c.format_version)?;
             writeln!(o, "  bus {}, controller {}, protocol {}, pilot {}, seed {}, {} Hz, clock {}", c.bus, c.controller, c.protocol, c.pilot, c.seed, c.rate_hz, c.clock)?;
         }
         Some(ccp::sim::profile::PILOT_KIND) => {
-            let p = ccp::sim::profile::PilotProfile::from_ron(text).map_err(|e| anyhow!("{e}"))?;
+            let p = ccp::sim::profile::PilotProfile::from_ron(text)?;
             let b = &p.body;
             let gait = match &p.gait {
                 ccp::sim::profile::Gait::Shipped => "the shipped clinical curves (Schwartz 2008)".to_string(),

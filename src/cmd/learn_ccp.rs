@@ -113,7 +113,7 @@ pub fn run(args: &Args) -> Result<()> {
             let input = read_artifact(path)?;
             let text = std::str::from_utf8(&input.bytes)
                 .map_err(|_| anyhow!("{}: not UTF-8 text", input.name))?;
-            let file = ParamsFile::parse(text).map_err(|e| anyhow!("{}: {e}", input.name))?;
+            let file = ParamsFile::parse(text).with_context(|| input.name.clone())?;
             let (have, want): (Vec<&String>, Vec<&String>) =
                 (file.joints.keys().collect(), noisy.keys().collect());
             if have != want {
@@ -150,8 +150,7 @@ pub fn run(args: &Args) -> Result<()> {
         }
         let rollouts: Vec<Rollout> = batch.iter().map(|l| l.rollout.clone()).collect();
         let draws: Vec<_> = batch.iter().map(|l| l.draws.clone()).collect();
-        let next =
-            apply_update(&theta, &rollouts, &p).map_err(|e| anyhow!("joint {joint}: {e}"))?;
+        let next = apply_update(&theta, &rollouts, &p).with_context(|| format!("joint {joint}"))?;
         // The exploration continues from the one the roll-outs were drawn from: the Θ file's,
         // else the configuration's σ (as the online learner's first batch).
         let mut noise = match given
@@ -159,13 +158,13 @@ pub fn run(args: &Args) -> Result<()> {
             .and_then(|(n, f)| f.exploration.get(joint).map(|e| (n, e)))
         {
             Some((name, state)) => {
-                Exploration::resume(&p, state).map_err(|e| anyhow!("{name}: joint {joint}: {e}"))?
+                Exploration::resume(&p, state).with_context(|| format!("{name}: joint {joint}"))?
             }
             None => Exploration::new(&p),
         };
         noise
             .adapt(&mut Workspace::default(), &theta, &rollouts, &draws, &p)
-            .map_err(|e| anyhow!("joint {joint}: {e}"))?;
+            .with_context(|| format!("joint {joint}"))?;
         exploration.insert(joint.clone(), noise.state());
         joints.insert(
             joint.clone(),
@@ -288,8 +287,7 @@ fn replay(args: &Args) -> Result<()> {
     let start: Vec<[f64; N_THETA]> = match &args.params {
         Some(path) => {
             let input = read_artifact(path)?;
-            let file =
-                ParamsFile::parse(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?;
+            let file = ParamsFile::parse(input.text()?).with_context(|| input.name.clone())?;
             plan.iter()
                 .map(|j| {
                     let t = file
@@ -313,11 +311,11 @@ fn replay(args: &Args) -> Result<()> {
         }
     };
     let n_cycles = cycles.len();
-    let protocol = ccp::sim::pilot::Protocol::recorded("replay", cycles)
-        .map_err(|e| anyhow!("the recorded walk: {e}"))?;
+    let protocol =
+        ccp::sim::pilot::Protocol::recorded("replay", cycles).context("the recorded walk")?;
     let plant = if hualex {
         let body = super::pilot::resolve(&config.pilot)
-            .map_err(|e| anyhow!("the session's pilot: {e:#}"))?
+            .context("the session's pilot")?
             .0
             .body;
         PlantModel::Hualex {
@@ -384,8 +382,7 @@ fn replay(args: &Args) -> Result<()> {
                 )
             }
         },
-    )
-    .map_err(|e| anyhow!(e))?;
+    )?;
     // Evaluations compare (the same walk, the same noise): the best evaluated Θ is the result,
     // by the sum of the joints' R (the joints were evaluated together: their legs couple).
     let best = its
@@ -446,7 +443,7 @@ fn read_session(bytes: &[u8]) -> Result<(LearnParams, BTreeMap<String, Vec<Logge
         .get(session::METADATA_NAME)
         .and_then(|m| m.get("config_ron"))
         .ok_or_else(|| anyhow!("no run configuration in the session's metadata"))?;
-    let config = RunConfig::parse(config).map_err(|e| anyhow!("its configuration: {e}"))?;
+    let config = RunConfig::parse(config).context("its configuration")?;
     let mut out: BTreeMap<String, Vec<Logged>> = BTreeMap::new();
     for (read, item) in session::records(bytes).enumerate() {
         let item = match item {

@@ -60,8 +60,7 @@ pub fn run(args: &Args) -> Result<()> {
 /// `--population N -o DIR`: the pilots, one file each; a folder that holds pilot files
 /// already is refused (no silent mixing of two populations).
 fn population(args: &Args, n: usize) -> Result<()> {
-    let pilots =
-        ccp::sim::population::population(n, args.seed, args.spread).map_err(|e| anyhow!(e))?;
+    let pilots = ccp::sim::population::population(n, args.seed, args.spread)?;
     let dir = args
         .output
         .as_deref()
@@ -118,7 +117,7 @@ fn from_gait(args: &Args, gait: &std::path::Path, mass: f64, height: f64) -> Res
     );
     // A percent curve is one cycle already; its period does not matter here (cadence does).
     let period = matches!(data.shape, Shape::PercentCycle).then_some(1.0);
-    let demo = demonstration(&data, period).map_err(|e| anyhow!("{}: {e}", input.name))?;
+    let demo = demonstration(&data, period).with_context(|| input.name.clone())?;
     let t_end = demo.times_s[demo.times_s.len() - 1];
     let percent: Vec<f64> = demo.times_s.iter().map(|t| 100.0 * t / t_end).collect();
     let curves = SpeedCurves {
@@ -149,11 +148,15 @@ fn from_gait(args: &Args, gait: &std::path::Path, mass: f64, height: f64) -> Res
         demo.cycles,
         if demo.cycles == 1 { "" } else { "s" }
     );
-    let p = PilotProfile::from_curves(&name, height, mass, vec![curves], source).map_err(
-        |e| match matches!(&e, ProfileError::Range { field, .. } if field.starts_with("body.")) {
-            true => anyhow!("--mass {mass} --height {height}: {e}"),
-            false => anyhow!("{}: {e}", input.name),
-        },
-    )?;
+    let p = PilotProfile::from_curves(&name, height, mass, vec![curves], source).map_err(|e| {
+        // A body measurement out of range is the flags', anything else the curve file's.
+        let context = match &e {
+            ProfileError::Range { field, .. } if field.starts_with("body.") => {
+                format!("--mass {mass} --height {height}")
+            }
+            _ => input.name.clone(),
+        };
+        anyhow::Error::new(e).context(context)
+    })?;
     output.commit(p.to_ron().as_bytes())
 }

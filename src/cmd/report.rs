@@ -12,7 +12,7 @@ use super::io::{read_input, Output};
 use anyhow::{anyhow, bail, Context, Result};
 use ccp::report::digest::{digest, Digest};
 use ccp::report::plan::{Arg, Job, Plan, CONFIGS};
-use ccp::report::{figures, render, results};
+use ccp::report::{figures, render, results, MetadataMismatch};
 use ccp::theta::ParamsFile;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -289,8 +289,7 @@ fn read_all(jobs: &[Job], dir: &Path, shown: &str, parallel: usize) -> Result<Re
                 sessions.push((o.clone(), job));
             } else {
                 let input = read_input(&dir.join(o))?;
-                let f =
-                    ParamsFile::parse(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?;
+                let f = ParamsFile::parse(input.text()?).with_context(|| input.name.clone())?;
                 thetas.insert(o.clone(), f);
             }
         }
@@ -354,10 +353,12 @@ fn read_session(path: &Path, job: &Job, shown: &str) -> Result<Digest> {
             let Some(value) = value else { continue };
             let found = meta.get(*key).map_or("(none)", String::as_str);
             if found != value {
-                return Err(format!(
-                    "made with {key} {found}, but the report's experiment has {key} {value}; remake it with\n  {}",
-                    job.command(shown, CONFIG_DIR)
-                ));
+                return Err(MetadataMismatch {
+                    key: key.to_string(),
+                    found: found.to_string(),
+                    expected: value.clone(),
+                    command: job.command(shown, CONFIG_DIR),
+                });
             }
         }
         Ok(())

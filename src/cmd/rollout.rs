@@ -44,8 +44,7 @@ pub struct Args {
 pub fn run(args: &Args) -> Result<()> {
     let output = Output::create(args.output.as_deref(), &[&args.model])?;
     let input = read_artifact(&args.model)?;
-    let model =
-        ModelFile::parse(input.text()?).map_err(|e| anyhow::anyhow!("{}: {e}", input.name))?;
+    let model = ModelFile::parse(input.text()?).with_context(|| input.name.clone())?;
     if args.check_inputs {
         check_inputs(&model, &input.name)?;
     }
@@ -77,9 +76,7 @@ fn check_inputs(model: &ModelFile, model_name: &str) -> Result<()> {
 }
 
 fn select(model: &ModelFile, wanted: &[String], name: &str) -> Result<Vec<(String, Dmp)>> {
-    let all = model
-        .primitives()
-        .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+    let all = model.primitives().with_context(|| name.to_string())?;
     if wanted.is_empty() {
         return Ok(all);
     }

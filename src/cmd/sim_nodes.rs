@@ -66,11 +66,11 @@ pub struct Args {
 
 /// Runs the stage.
 pub fn run(args: &Args) -> Result<()> {
-    let spec = BusSpec::parse(&args.bus).map_err(|e| anyhow!("--bus: {e}"))?;
+    let spec = BusSpec::parse(&args.bus).context("--bus")?;
     if !spec.is_field() {
         bail!("--bus: sim-nodes puts the simulated nodes on a field bus: expected slcan:<device>[@bitrate] or socketcan:<iface>, not `{}`", args.bus);
     }
-    let platform = Platform::parse(&args.plant).map_err(|e| anyhow!("--plant: {e}"))?;
+    let platform = Platform::parse(&args.plant).context("--plant")?;
     let config = configuration(args, platform)?;
     let (profile, _) = super::pilot::resolve(&config.pilot)?;
     let mut config = config;
@@ -101,8 +101,7 @@ pub fn run(args: &Args) -> Result<()> {
         &names,
         &super::run::state_timeouts(&config, platform.joints()),
         config.rate_hz,
-    )
-    .map_err(|e| anyhow!("{e}"))?;
+    )?;
     if let Some(plans) = &drives {
         let faults = &config.faults;
         eprintln!(

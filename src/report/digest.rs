@@ -145,7 +145,7 @@ impl Digest {
 /// lacks.
 pub fn digest(
     bytes: &[u8],
-    check: impl Fn(&BTreeMap<String, String>) -> Result<(), String>,
+    check: impl Fn(&BTreeMap<String, String>) -> Result<(), super::error::MetadataMismatch>,
 ) -> Result<Digest, ReportError> {
     let summary = Summary::from_bytes(bytes)?;
     let meta = summary

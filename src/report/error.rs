@@ -11,7 +11,7 @@ pub enum ReportError {
     /// The session reader refused the file (not MCAP, truncated, another format version, …).
     Read(ReadError),
     /// The caller's check refused the session's metadata (another seed, pilot, protocol).
-    Refused(String),
+    Refused(MetadataMismatch),
     /// The session's content is not what its format promises: its configuration or model
     /// does not parse, a record lacks a field.
     Invalid(String),
@@ -32,6 +32,20 @@ pub enum ReportError {
     Csv(String),
     /// Drawing a figure failed.
     Figure(String),
+}
+
+/// A session made with another value of a metadata key than the report's experiment.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("made with {key} {found}, but the report's experiment has {key} {expected}; remake it with\n  {command}")]
+pub struct MetadataMismatch {
+    /// The key (`seed`, `pilot`, `protocol`).
+    pub key: String,
+    /// The session's value (`(none)` when it has none).
+    pub found: String,
+    /// The experiment's value.
+    pub expected: String,
+    /// The command that makes the experiment's session.
+    pub command: String,
 }
 
 impl ReportError {
@@ -57,7 +71,8 @@ impl fmt::Display for ReportError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             ReportError::Read(e) => write!(f, "{e}"),
-            ReportError::Refused(m) | ReportError::Invalid(m) => f.write_str(m),
+            ReportError::Refused(m) => write!(f, "{m}"),
+            ReportError::Invalid(m) => f.write_str(m),
             ReportError::NotRead { name } => write!(f, "{name}: not read"),
             ReportError::Incomplete { name, what } => write!(f, "{name}: {what}"),
             ReportError::Csv(m) => write!(f, "writing a CSV table: {m}"),

@@ -25,4 +25,4 @@ pub mod render;
 pub mod results;
 pub mod table2;
 
-pub use error::ReportError;
+pub use error::{MetadataMismatch, ReportError};
