@@ -865,4 +865,115 @@ mod tests {
             .to_string()
             .contains("theta: Θ.c_k must be finite"));
     }
+
+    #[test]
+    fn errors_are_typed_and_word_as_before() {
+        use crate::control::ccp::ThetaError;
+        use crate::sim::faults::{Fault, FaultSpec};
+        let refused = |c: RunConfig| c.validate().unwrap_err();
+        // A number out of range names its field and carries the value.
+        let e = refused(RunConfig {
+            rate_hz: 5.0,
+            ..RunConfig::default()
+        });
+        assert!(
+            matches!(&e, ConfigError::Value(InvalidValue::OutOfRange { field, value, .. }) if field == "rate_hz" && *value == 5.0),
+            "{e:?}"
+        );
+        assert_eq!(e.to_string(), "rate_hz must be between 10 and 100000, got 5");
+        assert_eq!(e.field(), Some("rate_hz"));
+        let mut c = RunConfig::default();
+        c.hip_low_level.kp_nm_per_rad = -1.0;
+        let e = refused(c);
+        assert_eq!(e.field(), Some("low_level.hip.kp_nm_per_rad"));
+        assert_eq!(
+            e.to_string(),
+            "low_level.hip.kp_nm_per_rad must be a finite number ≥ 0, got -1"
+        );
+        // A name outside its set: the field, the name and the valid ones.
+        let e = refused(RunConfig {
+            clock: "fast".into(),
+            ..RunConfig::default()
+        });
+        assert!(
+            matches!(&e, ConfigError::Choice { field: "clock", source: InvalidValue::UnknownName { value, .. } } if value == "fast"),
+            "{e:?}"
+        );
+        assert_eq!(e.to_string(), "clock: unknown clock `fast` (expected sim or wall)");
+        // The pilot's message keeps its own wording around the cause.
+        let e = refused(RunConfig {
+            pilot: "Z".into(),
+            ..RunConfig::default()
+        });
+        assert!(matches!(e, ConfigError::Pilot { .. }), "{e:?}");
+        assert_eq!(
+            e.to_string(),
+            "pilot: unknown pilot `Z` (expected one of: A, B, C) or a FILE.ron"
+        );
+        // Θ: which field, which component.
+        let mut c = RunConfig::default();
+        c.theta.k_d = f64::INFINITY;
+        assert!(matches!(
+            refused(c),
+            ConfigError::Theta {
+                field: "theta",
+                source: ThetaError::NotFinite { component: "k_d", .. }
+            }
+        ));
+        // Safety limits of the knee, and faults by index.
+        let mut c = RunConfig::default();
+        c.safety.angle_min_rad = c.safety.angle_max_rad;
+        assert!(
+            matches!(refused(c), ConfigError::Safety(SafetyParamsError::AngleRange { joint, .. }) if joint == "knee")
+        );
+        let e = refused(RunConfig {
+            faults: vec![FaultSpec {
+                at_s: 1.0,
+                fault: Fault::Silence {
+                    joint: 3,
+                    duration_s: 1.0,
+                },
+            }],
+            ..RunConfig::default()
+        });
+        assert!(
+            matches!(
+                e,
+                ConfigError::Fault(FaultError::Joint {
+                    index: 0,
+                    joint: 3,
+                    joints: 1
+                })
+            ),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "faults[0]: joint 3, but the plant has 1 joint(s) (0 to 0)"
+        );
+        // Another artifact, and a syntax error with its position.
+        let e = RunConfig::parse("(kind: \"dmp_model\")").unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Artifact(ArtifactError::WrongKind { found, .. }) if found == "dmp_model"),
+            "{e:?}"
+        );
+        let e = RunConfig::parse("(rate_hz: \"fast\")").unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Syntax(RonError { line: 1, .. })),
+            "{e:?}"
+        );
+        // Each cause is in the message once: the binary prints the chain without repeats.
+        assert_eq!(crate::session::with_causes(&e), e.to_string());
+    }
+
+    #[test]
+    fn the_controller_names_in_the_message_are_the_controllers() {
+        let e = ControllerKind::parse("pid").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!("unknown controller `pid` (expected one of: {CONTROLLERS})")
+        );
+        let names: Vec<_> = ControllerKind::ALL.iter().map(|c| c.name()).collect();
+        assert_eq!(names.join(", "), CONTROLLERS);
+    }
 }

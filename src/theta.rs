@@ -238,4 +238,26 @@ mod tests {
             .to_string()
             .contains("c_x"));
     }
+
+    #[test]
+    fn errors_name_the_joint_and_the_component() {
+        let mut f = sample();
+        f.joints.get_mut("knee").unwrap().k_p = 2e7;
+        let text = f.to_ron();
+        let e = ParamsFile::parse(&text).unwrap_err();
+        assert!(
+            matches!(&e, ThetaFileError::Theta { joint, source: ThetaError::BeyondUsable { component: "k_p", .. } } if joint == "knee"),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "joint knee: Θ.k_p = 2e7 is beyond any usable gain (expected |Θ.k_p| ≤ 1e6)"
+        );
+        let e = ParamsFile::parse("(format_version: 1)").unwrap_err();
+        assert!(matches!(e, ThetaFileError::MissingHeader("kind")), "{e:?}");
+        assert_eq!(
+            e.to_string(),
+            ModelError::MissingHeader("kind").to_string()
+        );
+    }
 }

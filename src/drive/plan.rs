@@ -560,4 +560,32 @@ mod tests {
         let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
         assert!(msg.contains("drives.knee.can_id"), "{msg}");
     }
+
+    #[test]
+    fn plan_errors_are_typed() {
+        let ak = DriveEntry::uniform(DriveKind::AkMit, 0);
+        let two = ["left_hip", "left_knee"];
+        let e = plans(
+            &map(&[("left_hip", ak.clone()), ("left_knee", ak.clone())]),
+            &two,
+            &[0.02; 2],
+            1000.0,
+        )
+        .unwrap_err();
+        assert!(
+            matches!(&e, DrivePlanError::SameId { first, second, can_id: 1 } if first == "left_hip" && second == "left_knee"),
+            "{e:?}"
+        );
+        let mut bad = ak.clone();
+        bad.kind = "maxon".into();
+        let e = bad.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        assert!(
+            matches!(&e, DrivePlanError::Name { field: "kind", source: InvalidValue::UnknownName { value, .. }, .. } if value == "maxon"),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            format!("drives.knee.kind: unknown drive kind `maxon` (expected one of: {KINDS})")
+        );
+    }
 }

@@ -115,4 +115,14 @@ mod tests {
         let e = Speed::parse("brisk").unwrap_err().to_string();
         assert!(e.contains("very_slow, slow, free, fast, very_fast"), "{e}");
     }
+
+    #[test]
+    fn the_names_in_the_message_are_the_groups() {
+        let names: Vec<_> = Speed::ALL.iter().map(|s| s.name()).collect();
+        assert_eq!(Speed::NAMES, format!("one of: {}", names.join(", ")));
+        assert!(matches!(
+            Speed::parse("brisk"),
+            Err(crate::invalid::InvalidValue::UnknownName { what: "walking speed", .. })
+        ));
+    }
 }

@@ -329,4 +329,20 @@ mod tests {
             .to_string()
             .contains("fewer than two heel strikes"));
     }
+
+    #[test]
+    fn cycle_errors_carry_the_numbers() {
+        let d = parse_csv("time_s,k_deg\n0,1\n1,2\n2,1\n".as_bytes(), "s.csv", &[]).unwrap();
+        assert_eq!(
+            demonstration(&d, Some(0.25)).unwrap_err(),
+            CycleError::TooManyCycles {
+                period_s: 0.25,
+                duration_s: 2.0,
+                cycles: 8.0,
+                samples: 3
+            }
+        );
+        let d = parse_csv("percent_gait_cycle,k_deg\n0,1\n100,2\n".as_bytes(), "p.csv", &[]).unwrap();
+        assert_eq!(demonstration(&d, None).unwrap_err(), CycleError::NoPeriod);
+    }
 }

@@ -54,9 +54,12 @@ pub enum WalkError {
     /// The model attachment is not text.
     #[error("its model.ron is not UTF-8")]
     ModelText,
-    /// The model does not parse or lacks a joint's primitive.
+    /// The model does not parse, or a primitive of it is invalid.
     #[error("its model.ron: {0}")]
-    Model(String),
+    Model(#[source] crate::model::ModelError),
+    /// The model lacks a joint's primitive.
+    #[error("its model.ron: {0}")]
+    MissingPrimitive(#[source] crate::platform::MissingPrimitive),
 }
 
 /// Reads the walk of a session (the readable part of a truncated one).
@@ -112,13 +115,11 @@ pub fn read(bytes: &[u8]) -> Result<RecordedWalk, WalkError> {
 pub fn primitives(bytes: &[u8], platform: Platform) -> Result<Vec<Dmp>, WalkError> {
     let model = attachment(bytes, "model.ron")?.ok_or(WalkError::NoModel)?;
     let text = String::from_utf8(model).map_err(|_| WalkError::ModelText)?;
-    let m = crate::model::ModelFile::parse(&text).map_err(|e| WalkError::Model(e.to_string()))?;
-    let prims = m
-        .primitives()
-        .map_err(|e| WalkError::Model(e.to_string()))?;
+    let m = crate::model::ModelFile::parse(&text).map_err(WalkError::Model)?;
+    let prims = m.primitives().map_err(WalkError::Model)?;
     platform
         .pick_models(&prims)
-        .map_err(|e| WalkError::Model(e.to_string()))
+        .map_err(WalkError::MissingPrimitive)
 }
 
 #[cfg(test)]

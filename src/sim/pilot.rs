@@ -1260,4 +1260,30 @@ mod tests {
         let s = PilotBody::parse("C").unwrap().shank();
         assert!((s.mass_kg - 4.65).abs() < 1e-12 && (s.length_m - 0.4428).abs() < 1e-12);
     }
+
+    #[test]
+    fn protocol_errors_carry_the_segment_and_the_name() {
+        let e = Protocol::parse("walk:free*x", 0, 0.9).unwrap_err();
+        assert!(
+            matches!(&e, ProtocolError::SegmentCount { segment, count } if segment == "free*x" && count == "x"),
+            "{e:?}"
+        );
+        let e = Protocol::parse("walk:free@ice", 0, 0.9).unwrap_err();
+        assert!(
+            matches!(&e, ProtocolError::Segment { source: InvalidValue::UnknownName { what: "terrain", value, .. }, .. } if value == "ice"),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "walk segment `free@ice`: unknown terrain `ice` (expected flat, slope, stairs)"
+        );
+        let e = Protocol::parse("nope", 0, 0.9).unwrap_err();
+        assert!(matches!(&e, ProtocolError::Unknown { name } if name == "nope"));
+        assert_eq!(
+            e.to_string(),
+            format!("unknown protocol `nope` (expected one of: {})", Protocol::NAMES)
+        );
+        let e = Pilot::new(Protocol::paper_sine(), Layout::TwoLegs).unwrap_err();
+        assert!(matches!(e, PilotError::KneeOnly { .. }), "{e:?}");
+    }
 }
