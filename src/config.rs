@@ -880,7 +880,10 @@ mod tests {
             matches!(&e, ConfigError::Value(InvalidValue::OutOfRange { field, value, .. }) if field == "rate_hz" && *value == 5.0),
             "{e:?}"
         );
-        assert_eq!(e.to_string(), "rate_hz must be between 10 and 100000, got 5");
+        assert_eq!(
+            e.to_string(),
+            "rate_hz must be between 10 and 100000, got 5"
+        );
         assert_eq!(e.field(), Some("rate_hz"));
         let mut c = RunConfig::default();
         c.hip_low_level.kp_nm_per_rad = -1.0;
@@ -899,7 +902,10 @@ mod tests {
             matches!(&e, ConfigError::Choice { field: "clock", source: InvalidValue::UnknownName { value, .. } } if value == "fast"),
             "{e:?}"
         );
-        assert_eq!(e.to_string(), "clock: unknown clock `fast` (expected sim or wall)");
+        assert_eq!(
+            e.to_string(),
+            "clock: unknown clock `fast` (expected sim or wall)"
+        );
         // The pilot's message keeps its own wording around the cause.
         let e = refused(RunConfig {
             pilot: "Z".into(),
@@ -917,7 +923,10 @@ mod tests {
             refused(c),
             ConfigError::Theta {
                 field: "theta",
-                source: ThetaError::NotFinite { component: "k_d", .. }
+                source: ThetaError::NotFinite {
+                    component: "k_d",
+                    ..
+                }
             }
         ));
         // Safety limits of the knee, and faults by index.

@@ -16,9 +16,9 @@ pub struct RonError {
     pub col: usize,
     /// The reader's message, with ` (field `name`, got `value`)` where [`describe`] adds it.
     pub message: String,
-    /// The reader's error.
+    /// The reader's error (boxed: it is large, and errors travel in `Result`s).
     #[source]
-    pub source: SpannedError,
+    pub source: Box<SpannedError>,
 }
 
 impl RonError {
@@ -30,7 +30,7 @@ impl RonError {
             line: e.position.line,
             col: e.position.col,
             message: full.strip_prefix(&prefix).unwrap_or(&full).to_string(),
-            source: e,
+            source: Box::new(e),
         }
     }
 }

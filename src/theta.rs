@@ -255,9 +255,6 @@ mod tests {
         );
         let e = ParamsFile::parse("(format_version: 1)").unwrap_err();
         assert!(matches!(e, ThetaFileError::MissingHeader("kind")), "{e:?}");
-        assert_eq!(
-            e.to_string(),
-            ModelError::MissingHeader("kind").to_string()
-        );
+        assert_eq!(e.to_string(), ModelError::MissingHeader("kind").to_string());
     }
 }

@@ -122,7 +122,10 @@ mod tests {
         assert_eq!(Speed::NAMES, format!("one of: {}", names.join(", ")));
         assert!(matches!(
             Speed::parse("brisk"),
-            Err(crate::invalid::InvalidValue::UnknownName { what: "walking speed", .. })
+            Err(crate::invalid::InvalidValue::UnknownName {
+                what: "walking speed",
+                ..
+            })
         ));
     }
 }

@@ -342,7 +342,12 @@ mod tests {
                 samples: 3
             }
         );
-        let d = parse_csv("percent_gait_cycle,k_deg\n0,1\n100,2\n".as_bytes(), "p.csv", &[]).unwrap();
+        let d = parse_csv(
+            "percent_gait_cycle,k_deg\n0,1\n100,2\n".as_bytes(),
+            "p.csv",
+            &[],
+        )
+        .unwrap();
         assert_eq!(demonstration(&d, None).unwrap_err(), CycleError::NoPeriod);
     }
 }

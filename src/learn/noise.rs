@@ -120,9 +120,9 @@ pub enum ExplorationError {
         row: usize,
         /// Column of the entry.
         col: usize,
-        /// C[row][col].
+        /// `C[row][col]`.
         value: f64,
-        /// C[col][row].
+        /// `C[col][row]`.
         transposed: f64,
     },
     /// The state was adapted with another rule than the configuration's.

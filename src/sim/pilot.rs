@@ -1281,7 +1281,10 @@ mod tests {
         assert!(matches!(&e, ProtocolError::Unknown { name } if name == "nope"));
         assert_eq!(
             e.to_string(),
-            format!("unknown protocol `nope` (expected one of: {})", Protocol::NAMES)
+            format!(
+                "unknown protocol `nope` (expected one of: {})",
+                Protocol::NAMES
+            )
         );
         let e = Pilot::new(Protocol::paper_sine(), Layout::TwoLegs).unwrap_err();
         assert!(matches!(e, PilotError::KneeOnly { .. }), "{e:?}");
