@@ -411,3 +411,20 @@ fn a_period_far_too_short_for_a_time_series_is_refused_not_allocated() {
         "g.csv: a period of 0.000000001 s cuts the 2 s series into",
     );
 }
+
+#[test]
+fn a_cause_is_printed_once() {
+    // A library error's message includes its cause, which it also returns as `source()`
+    // (here: the RON reader's error under the Θ file's); `ccp` prints the chain without
+    // repeating the cause, as `{:#}` would.
+    let wd = Workdir::new();
+    wd.write(
+        "t.ron",
+        "(\n  format_version: 1,\n  kind: \"ccp_params\",\n  joints: {\"knee\": (c_k: \"x\", c_d: 0.0, k_p: 1.0, k_d: 0.0)},\n)\n",
+    );
+    let err = wd
+        .run(&["inspect", "t.ron"])
+        .fails_with("t.ron: 4:")
+        .stderr();
+    assert_eq!(err.matches("Expected").count(), 1, "{err}");
+}
