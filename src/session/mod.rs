@@ -86,7 +86,7 @@ pub use options::{
 };
 pub use reader::{
     attachment, read_file, records, records_from_reader, AttachmentSummary, ChannelSummary,
-    Decoded, Records, Summary, Trajectories,
+    Decoded, RecordMismatch, Records, Summary, Trajectories,
 };
 pub use record::{
     CanDir, CanFrame, Foot, GaitEvent, GaitEventKind, JointState, PilotTruth, Record, RecordKind,
@@ -196,6 +196,23 @@ pub fn with_causes(e: &dyn std::error::Error) -> String {
     text
 }
 
+/// What is wrong with a message that does not parse as its schema says.
+#[derive(Debug, thiserror::Error)]
+pub enum MessageProblem {
+    /// The protobuf does not decode.
+    #[error(transparent)]
+    Proto(#[from] proto::ProtoError),
+    /// The JSON is not the record its channel carries.
+    #[error(transparent)]
+    Record(#[from] DecodeError),
+    /// The record does not belong where it was logged.
+    #[error(transparent)]
+    Mismatch(#[from] RecordMismatch),
+    /// The JSON does not parse (or the decoded protobuf does not serialise).
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+}
+
 /// Why a session could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum ReadError {
@@ -269,7 +286,8 @@ pub enum ReadError {
         /// Its log time, ns.
         t_ns: u64,
         /// What is wrong.
-        reason: String,
+        #[source]
+        reason: MessageProblem,
     },
     /// The file cannot be read.
     #[error("{}: cannot read: {source}", path.display())]

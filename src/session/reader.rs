@@ -465,31 +465,31 @@ impl<'a> Session<'a> {
 
     fn decode(&self, m: &Message) -> Result<Decoded, ReadError> {
         let channel = &self.channels[&m.channel];
-        let bad = |reason: &dyn std::fmt::Display| ReadError::BadMessage {
+        let bad = |reason: super::MessageProblem| ReadError::BadMessage {
             topic: channel.topic.clone(),
             index: channel.messages - 1,
             t_ns: m.log_time,
-            reason: reason.to_string(),
+            reason,
         };
         // A protobuf message is decoded into the JSON the JSON encoding writes, then read
         // as that: the same records, bit for bit, from either encoding.
         let proto_json;
         let data: &[u8] = match &channel.proto {
             Some(desc) => {
-                let v = super::proto::decode_value(&m.data, desc).map_err(|e| bad(&e))?;
-                proto_json = serde_json::to_vec(&v).map_err(|e| bad(&e))?;
+                let v = super::proto::decode_value(&m.data, desc).map_err(|e| bad(e.into()))?;
+                proto_json = serde_json::to_vec(&v).map_err(|e| bad(e.into()))?;
                 &proto_json
             }
             None => &m.data,
         };
         match channel.kind {
             ChannelKind::Realtime(kind) => {
-                let record = json::decode(kind, data, &self.joints).map_err(|e| bad(&e))?;
-                check_record(&record, m.log_time, channel.joint).map_err(|e| bad(&e))?;
+                let record = json::decode(kind, data, &self.joints).map_err(|e| bad(e.into()))?;
+                check_record(&record, m.log_time, channel.joint).map_err(|e| bad(e.into()))?;
                 Ok(Decoded::Record(record))
             }
             ChannelKind::Json => {
-                let value = serde_json::from_slice(data).map_err(|e| bad(&e))?;
+                let value = serde_json::from_slice(data).map_err(|e| bad(e.into()))?;
                 Ok(Decoded::Json {
                     topic: channel.topic.clone(),
                     t_ns: m.log_time,
