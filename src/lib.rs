@@ -22,6 +22,7 @@
 //! | [`runtime`] | — | the control loop: tick, learning hand-off, stop policy, logging, summary |
 //! | [`rt`] | — | absolute deadlines, SCHED_FIFO, timing statistics of the wall-clock loop |
 //! | [`report`] | Sec. III | the paper's tables and figures from sessions |
+//! | [`invalid`], [`ron_error`] | — | errors shared by the checks: a value out of range, a name outside a set, an artifact's kind or version, a RON syntax error |
 //!
 //! # Example: fit a primitive to one cycle and roll it out
 //!
