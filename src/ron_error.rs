@@ -5,6 +5,37 @@
 
 use ron::error::SpannedError;
 
+/// A RON artifact that does not parse: where, and what the reader said (with the field and
+/// value, as [`describe`] words it).
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{line}:{col}: {message}")]
+pub struct RonError {
+    /// 1-based line.
+    pub line: usize,
+    /// 1-based column.
+    pub col: usize,
+    /// The reader's message, with ` (field `name`, got `value`)` where [`describe`] adds it.
+    pub message: String,
+    /// The reader's error (boxed: it is large, and errors travel in `Result`s).
+    #[source]
+    pub source: Box<SpannedError>,
+}
+
+impl RonError {
+    /// The error `e` of reading `text`.
+    pub fn new(text: &str, e: SpannedError) -> Self {
+        let full = describe(text, &e);
+        let (line, col) = (e.span.end.line, e.span.end.col);
+        let prefix = format!("{line}:{col}: ");
+        RonError {
+            line,
+            col,
+            message: full.strip_prefix(&prefix).unwrap_or(&full).to_string(),
+            source: Box::new(e),
+        }
+    }
+}
+
 /// `line:col: message`, plus ` (field `name`, got `value`)` for a value of the wrong type whose
 /// line has a field before the error's column.
 pub fn describe(text: &str, e: &SpannedError) -> String {

@@ -76,12 +76,16 @@ impl ccp::config::Choice for Mode {
             Mode::Replay => "replay",
         }
     }
-    fn parse(s: &str) -> Result<Self, String> {
+    fn parse(s: &str) -> Result<Self, ccp::invalid::InvalidValue> {
         Self::ALL
             .iter()
             .copied()
             .find(|m| m.name() == s)
-            .ok_or_else(|| format!("unknown mode `{s}` (expected update or replay)"))
+            .ok_or_else(|| ccp::invalid::InvalidValue::UnknownName {
+                what: "mode",
+                value: s.into(),
+                expected: "update or replay",
+            })
     }
 }
 
@@ -138,7 +142,7 @@ pub fn run(args: &Args) -> Result<()> {
             let input = read_artifact(path)?;
             let text = std::str::from_utf8(&input.bytes)
                 .map_err(|_| anyhow!("{}: not UTF-8 text", input.name))?;
-            let file = ParamsFile::parse(text).map_err(|e| anyhow!("{}: {e}", input.name))?;
+            let file = ParamsFile::parse(text).with_context(|| input.name.clone())?;
             Some((input.name, file))
         }
         None => None,
@@ -276,8 +280,7 @@ fn replay(args: &Args) -> Result<()> {
     let start: Vec<[f64; N_THETA]> = match &args.params {
         Some(path) => {
             let input = read_artifact(path)?;
-            let file =
-                ParamsFile::parse(input.text()?).map_err(|e| anyhow!("{}: {e}", input.name))?;
+            let file = ParamsFile::parse(input.text()?).with_context(|| input.name.clone())?;
             let params = plan::ParamsInput {
                 name: &input.name,
                 file: &file,
@@ -292,11 +295,11 @@ fn replay(args: &Args) -> Result<()> {
         }
     };
     let n_cycles = cycles.len();
-    let protocol = ccp::sim::pilot::Protocol::recorded("replay", cycles)
-        .map_err(|e| anyhow!("the recorded walk: {e}"))?;
+    let protocol =
+        ccp::sim::pilot::Protocol::recorded("replay", cycles).context("the recorded walk")?;
     let plant = if hualex {
         let body = super::pilot::resolve(&config.pilot)
-            .map_err(|e| anyhow!("the session's pilot: {e:#}"))?
+            .context("the session's pilot")?
             .0
             .body;
         PlantModel::Hualex {
@@ -359,8 +362,7 @@ fn replay(args: &Args) -> Result<()> {
                 )
             }
         },
-    )
-    .map_err(|e| anyhow!(e))?;
+    )?;
     // Evaluations compare (the same walk, the same noise): the best evaluated Θ is the result,
     // by the sum of the joints' R (the joints were evaluated together: their legs couple).
     let best = its

@@ -50,18 +50,19 @@ impl Speed {
     }
 
     /// Looks a group up by name; the error lists the valid names.
-    pub fn parse(name: &str) -> Result<Self, String> {
+    pub fn parse(name: &str) -> Result<Self, crate::invalid::InvalidValue> {
         Self::ALL
             .into_iter()
             .find(|s| s.name() == name)
-            .ok_or_else(|| {
-                let names: Vec<_> = Self::ALL.iter().map(|s| s.name()).collect();
-                format!(
-                    "unknown walking speed `{name}` (expected one of: {})",
-                    names.join(", ")
-                )
+            .ok_or_else(|| crate::invalid::InvalidValue::UnknownName {
+                what: "walking speed",
+                value: name.to_string(),
+                expected: Self::NAMES,
             })
     }
+
+    /// Every group's name, as an error lists them.
+    pub const NAMES: &'static str = "one of: very_slow, slow, free, fast, very_fast";
 
     /// The group's mean dimensionless cadence ĉ from the shipped table.
     pub fn dimensionless_cadence(self) -> f64 {
@@ -111,7 +112,20 @@ mod tests {
 
     #[test]
     fn unknown_speed_lists_the_valid_ones() {
-        let e = Speed::parse("brisk").unwrap_err();
+        let e = Speed::parse("brisk").unwrap_err().to_string();
         assert!(e.contains("very_slow, slow, free, fast, very_fast"), "{e}");
+    }
+
+    #[test]
+    fn the_names_in_the_message_are_the_groups() {
+        let names: Vec<_> = Speed::ALL.iter().map(|s| s.name()).collect();
+        assert_eq!(Speed::NAMES, format!("one of: {}", names.join(", ")));
+        assert!(matches!(
+            Speed::parse("brisk"),
+            Err(crate::invalid::InvalidValue::UnknownName {
+                what: "walking speed",
+                ..
+            })
+        ));
     }
 }

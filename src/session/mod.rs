@@ -81,13 +81,13 @@ pub use header::{
     Attachment, Header, JsonChannel, END_METADATA_NAME, FORMAT_VERSION, METADATA_NAME,
     RESERVED_KEYS, RON_MEDIA_TYPE,
 };
-pub use json::{log_message, LogLevel};
+pub use json::{log_message, DecodeError, EncodeError, LogLevel};
 pub use options::{
     is_device, Encoding, MonotonicClock, Output, Tap, TapChannel, WallClock, WriterOptions,
 };
 pub use reader::{
     attachment, read_file, records, records_from_reader, AttachmentSummary, ChannelSummary,
-    Decoded, Records, Summary, Trajectories,
+    Decoded, RecordMismatch, Records, Summary, Trajectories,
 };
 pub use record::{
     CanDir, CanFrame, Foot, GaitEvent, GaitEventKind, JointState, PilotTruth, Record, RecordKind,
@@ -134,12 +134,13 @@ pub enum SessionError {
         source: std::io::Error,
     },
     /// A message could not be encoded (a bug: the sink checks records).
-    #[error("channel {topic}: cannot encode a message: {message}")]
+    #[error("channel {topic}: cannot encode a message: {source}")]
     Encode {
         /// The channel.
         topic: String,
         /// Why.
-        message: String,
+        #[source]
+        source: json::EncodeError,
     },
     /// `log_json` on a topic the header did not register.
     #[error(
@@ -194,6 +195,27 @@ pub fn with_causes(e: &dyn std::error::Error) -> String {
         cause = c.source();
     }
     text
+}
+
+/// What is wrong with a message that does not parse as its schema says.
+#[derive(Debug, thiserror::Error)]
+pub enum MessageProblem {
+    /// The protobuf does not decode.
+    #[error(transparent)]
+    Proto(#[from] proto::ProtoError),
+    /// The JSON is not the record its channel carries.
+    #[error(transparent)]
+    Record(#[from] DecodeError),
+    /// The record does not belong where it was logged.
+    #[error(transparent)]
+    Mismatch(#[from] RecordMismatch),
+    /// The JSON does not parse (or the decoded protobuf does not serialise).
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+    /// The protobuf message is not the record its channel carries (`proto::decode_record`:
+    /// its field, the value and what was expected, as text).
+    #[error("{0}")]
+    Protobuf(String),
 }
 
 /// Why a session could not be read.
@@ -269,7 +291,8 @@ pub enum ReadError {
         /// Its log time, ns.
         t_ns: u64,
         /// What is wrong.
-        reason: String,
+        #[source]
+        reason: MessageProblem,
     },
     /// The file cannot be read.
     #[error("{}: cannot read: {source}", path.display())]

@@ -465,7 +465,7 @@ impl<'a> Session<'a> {
 
     fn decode(&self, m: &Message) -> Result<Decoded, ReadError> {
         let channel = &self.channels[&m.channel];
-        let bad = |reason: String| ReadError::BadMessage {
+        let bad = |reason: super::MessageProblem| ReadError::BadMessage {
             topic: channel.topic.clone(),
             index: channel.messages - 1,
             t_ns: m.log_time,
@@ -477,17 +477,18 @@ impl<'a> Session<'a> {
         match (channel.kind, &channel.proto) {
             (ChannelKind::Realtime(kind), proto) => {
                 let record = match proto {
-                    Some(t) => super::proto::decode_record(kind, &m.data, &t.numbers, &self.joints),
-                    None => json::decode(kind, &m.data, &self.joints),
+                    Some(t) => super::proto::decode_record(kind, &m.data, &t.numbers, &self.joints)
+                        .map_err(super::MessageProblem::Protobuf),
+                    None => json::decode(kind, &m.data, &self.joints).map_err(Into::into),
                 }
-                .map_err(bad)?;
-                check_record(&record, m.log_time, channel.joint).map_err(bad)?;
+                .map_err(|e| bad(e))?;
+                check_record(&record, m.log_time, channel.joint).map_err(|e| bad(e.into()))?;
                 Ok(Decoded::Record(record))
             }
             (ChannelKind::Json, proto) => {
                 let value = match proto {
-                    Some(t) => super::proto::decode_value(&m.data, &t.desc).map_err(bad)?,
-                    None => serde_json::from_slice(&m.data).map_err(|e| bad(e.to_string()))?,
+                    Some(t) => super::proto::decode_value(&m.data, &t.desc).map_err(|e| bad(e.into()))?,
+                    None => serde_json::from_slice(&m.data).map_err(|e| bad(e.into()))?,
                 };
                 Ok(Decoded::Json {
                     topic: channel.topic.clone(),
@@ -538,22 +539,43 @@ impl<'a> Session<'a> {
 }
 
 /// The log time is the record's own time, and a joint state is on its joint's channel.
-fn check_record(record: &Record, log_time: u64, joint: Option<u8>) -> Result<(), String> {
+fn check_record(record: &Record, log_time: u64, joint: Option<u8>) -> Result<(), RecordMismatch> {
     if record.t_ns() != log_time {
-        return Err(format!(
-            "t_ns {} differs from the log time {log_time}",
-            record.t_ns()
-        ));
+        return Err(RecordMismatch::Time {
+            t_ns: record.t_ns(),
+            log_time,
+        });
     }
     if let (Record::JointState(s), Some(j)) = (record, joint) {
         if s.joint != j {
-            return Err(format!(
-                "joint index {} on the channel of joint index {j}",
-                s.joint
-            ));
+            return Err(RecordMismatch::Joint {
+                record: s.joint,
+                channel: j,
+            });
         }
     }
     Ok(())
+}
+
+/// A decoded record that does not belong where it was logged.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RecordMismatch {
+    /// Its time is not the message's log time.
+    #[error("t_ns {t_ns} differs from the log time {log_time}")]
+    Time {
+        /// The record's `t_ns`.
+        t_ns: u64,
+        /// The message's log time.
+        log_time: u64,
+    },
+    /// A joint state on another joint's channel.
+    #[error("joint index {record} on the channel of joint index {channel}")]
+    Joint {
+        /// The record's joint.
+        record: u8,
+        /// The channel's joint.
+        channel: u8,
+    },
 }
 
 fn parse_ccp_metadata(
