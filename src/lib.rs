@@ -65,6 +65,7 @@ pub mod report;
 pub mod ron_error;
 pub mod rt;
 pub mod runtime;
+pub mod sensor;
 pub mod session;
 pub mod sim;
 pub mod theta;

@@ -9,6 +9,9 @@
 //!   maps back from what we wrote, decodes our RPDO, encodes TPDOs and EMCYs for our decoders,
 //!   and gives its CiA 402 state of every statusword and controlword of each transition.
 //!
+//! - The pilot's DBC sensors (`sensor::dbc`): `cantools` packs and reads the frames of the
+//!   shipped `data/config/pilot-sensors.dbc` against our codec, both byte orders.
+//!
 //! A last test proves with a counting allocator that one tick's encoding and decoding, for
 //! either drive, allocates nothing.
 //!
@@ -448,6 +451,61 @@ fn cia402_canopen_local_node_is_configured_driven_and_read_by_our_frames() {
 }
 
 /// What a drive task does each tick, for both drives: no allocation (STYLE.md practice 4).
+/// The shipped pilot-sensor DBC read by our codec and by cantools: each packs frames the other
+/// decodes, in both byte orders (the strap's little-endian signed pitch, the shoe's big-endian
+/// 12-bit force beside a 4-bit status), at the ranges' ends and between.
+#[test]
+fn pilot_sensor_dbc_signals_agree_with_cantools_both_ways() {
+    use ccp::sensor::dbc::SignalCodec;
+    let dbc = ccp::sensor::SHIPPED_DBC;
+    let name = ccp::sensor::SHIPPED_DBC_NAME;
+    let pitch = |m: &str| SignalCodec::find(dbc, name, m, "Pitch").unwrap();
+    let force = |m: &str| SignalCodec::find(dbc, name, m, "Force").unwrap();
+    let cases: Vec<(&str, &str, f64)> = vec![
+        ("STRAP_0", "Pitch", -12.34),
+        ("STRAP_0", "Pitch", 0.0),
+        ("STRAP_1", "Pitch", 179.99),
+        ("STRAP_2", "Pitch", -180.0),
+        ("STRAP_3", "Pitch", 0.01),
+        ("SHOE_L", "Force", 0.0),
+        ("SHOE_L", "Force", 600.0),
+        ("SHOE_R", "Force", 4095.0),
+        ("SHOE_R", "Force", 201.0),
+    ];
+    let codec = |m: &str, s: &str| if s == "Pitch" { pitch(m) } else { force(m) };
+    let ours: Vec<(String, String)> = cases
+        .iter()
+        .map(|(m, s, v)| (m.to_string(), hex(codec(m, s).encode(*v).bytes())))
+        .collect();
+    let case = json!({
+        "dbc": common::repo().join(name),
+        "encode": cases.iter().map(|(m, s, v)| json!([m, {*s: v}])).collect::<Vec<_>>(),
+        "decode": ours.iter().map(|(m, h)| json!([m, h])).collect::<Vec<_>>(),
+    });
+    let out = peer("dbc_sensor_peer.py", &case);
+    for (k, (m, s, v)) in cases.iter().enumerate() {
+        let c = codec(m, s);
+        assert_eq!(out["ids"][m].as_u64(), Some(u64::from(c.id)), "{m}");
+        let theirs = unhex(out["encoded"][k].as_str().unwrap());
+        assert_eq!(
+            hex(&theirs),
+            ours[k].1,
+            "{m}.{s} = {v}: cantools and we pack alike"
+        );
+        let f = Frame::new(c.id, &theirs).unwrap();
+        let back = c.decode(&f).unwrap();
+        assert!(
+            (back - v).abs() < 1e-9,
+            "{m}.{s}: we read {back} from cantools' {v}"
+        );
+        let read = out["decoded"][k][s].as_f64().unwrap();
+        assert!(
+            (read - v).abs() < 1e-9,
+            "{m}.{s}: cantools reads {read} from our {v}"
+        );
+    }
+}
+
 #[test]
 fn one_tick_of_either_codec_allocates_nothing() {
     let table = AkModelTable::shipped();

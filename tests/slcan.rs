@@ -835,18 +835,22 @@ fn bad_field_buses_are_refused_with_what_is_wrong_and_write_nothing() {
 
 /// `ccp run` with each commercial drive against `ccp sim-nodes --drive` emulating it, across
 /// processes over a pseudo-terminal pair: the start-up (enter motor mode; NMT, SDO sequence,
-/// enable), 3 s of the knee, the drive replies turned into joint state.
+/// enable), 3 s of the knee, the drive replies turned into joint state, the pilot's strap and
+/// shoe beside the drive (our node frames beside AK, DBC frames beside CiA 402) into θ_h and
+/// heel strikes.
 #[test]
 fn run_drives_each_simulated_drive_across_processes() {
     let _t = timing();
     for (kind, entry) in [
         (
             "ak-mit",
-            "(kind: \"ak-mit\", can_id: 1, model: \"AK10-9\", timeout_ms: Some(500.0))",
+            "(kind: \"ak-mit\", can_id: 1, model: \"AK10-9\", timeout_ms: Some(500.0), strap: Node, heel: Node)",
         ),
         (
             "cia402",
-            "(kind: \"cia402\", can_id: 1, timeout_ms: Some(500.0), heartbeat_timeout_ms: 1000)",
+            "(kind: \"cia402\", can_id: 1, timeout_ms: Some(500.0), heartbeat_timeout_ms: 1000, \
+             strap: Dbc((message: \"STRAP_0\", signal: \"Pitch\", scale: 0.017453292519943295)), \
+             heel: Dbc((message: \"SHOE_L\", signal: \"Force\", threshold: 200.0)))",
         ),
     ] {
         let wd = Workdir::new();
@@ -855,6 +859,8 @@ fn run_drives_each_simulated_drive_across_processes() {
             format!("(format_version: 1, kind: \"run_config\", safety: (state_timeout_s: 0.5), drives: {{\"knee\": {entry}}})\n"),
         );
         let pair = PtyPair::new();
+        // sim-nodes' uniform set-up sends the same sensors: node frames beside an AK drive,
+        // the shipped DBC's beside a CiA 402 one.
         let (mut nodes, mut nodes_err) = start_sim_nodes(&wd, &pair, &["--drive", kind]);
         let run = wall_run(
             &wd,
@@ -876,6 +882,8 @@ fn run_drives_each_simulated_drive_across_processes() {
         assert!(err.contains(&format!("1 {kind} drive(s) started")), "{err}");
         let ticks = count(&err, "knee:", "ticks");
         assert_eq!(ticks, 3001, "{kind}: {err}");
+        // The shoe's heel strikes (1.1 s and 2.2 s) reached the controller: its cycles.
+        assert!(count(&err, "knee:", "cycles") >= 2, "{kind}: {err}");
         for label in ["bad", "unclaimed frames", "tx errors"] {
             assert_eq!(
                 count(&err, "link: drives", label),

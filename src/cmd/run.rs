@@ -56,6 +56,12 @@ pub struct Args {
     /// configuration's `drives` sets them per joint (docs/field.md, Drives).
     #[arg(long, value_name = "ccp|ak-mit|cia402", value_parser = ["ccp", "ak-mit", "cia402"])]
     pub drive: Option<String>,
+    /// The pilot's sensors beside the drives, STRAP[+HEEL] for every joint: STRAP joint (none),
+    /// node (our sensor nodes' STATE_j) or dbc (data/config/pilot-sensors.dbc); HEEL none,
+    /// node (our shoes), dbc or angles (detected from the knees); `none` is joint+none
+    /// [default with --drive: node for ak-mit, dbc for cia402] (docs/field.md, Drives).
+    #[arg(long, value_name = "STRAP[+HEEL]")]
+    pub pilot_sensors: Option<String>,
     /// Length of a run on a field bus, s [default: until Ctrl-C].
     #[arg(long, value_name = "S", value_parser = super::positive_f64)]
     pub duration: Option<f64>,
@@ -198,13 +204,15 @@ pub fn run(args: &Args) -> Result<()> {
     profile.apply(&mut config);
     let body = profile.body.clone();
     let names: Vec<&str> = plan.iter().map(|j| j.name).collect();
-    if let Some(d) = &args.drive {
-        config.drives =
-            uniform_drives(parse_drive(d).map_err(|e| anyhow!("--drive: {e}"))?, &names);
-    }
+    drive_entries(
+        &mut config.drives,
+        args.drive.as_deref(),
+        args.pilot_sensors.as_deref(),
+        plan,
+    )?;
     let drives = ccp::drive::plan::plans(
         &config.drives,
-        &names,
+        plan,
         &state_timeouts(&config, plan),
         config.rate_hz,
     )
@@ -215,7 +223,7 @@ pub fn run(args: &Args) -> Result<()> {
     if spec.is_field() {
         match &drives {
             None => check_bus_load(platform, config.rate_hz)?,
-            Some(d) => check_drive_load(d[0].kind(), d.len(), config.rate_hz)?,
+            Some(d) => check_drive_load(d, config.rate_hz)?,
         }
     }
     // A field bus has a real pilot: no simulated one, no protocol.
@@ -525,37 +533,26 @@ pub(crate) fn parse_drive(s: &str) -> Result<Option<DriveKind>, String> {
     }
 }
 
-/// The uniform set-up of `--drive` for the joints `names` (empty for `ccp`).
-pub(crate) fn uniform_drives(
-    kind: Option<DriveKind>,
-    names: &[&str],
-) -> std::collections::BTreeMap<String, ccp::drive::plan::DriveEntry> {
-    match kind {
-        None => Default::default(),
-        Some(k) => names
-            .iter()
-            .enumerate()
-            .map(|(j, n)| {
-                (
-                    (*n).to_string(),
-                    ccp::drive::plan::DriveEntry::uniform(k, j),
-                )
-            })
-            .collect(),
-    }
+/// `--drive` and `--pilot-sensors` applied to the configuration's `drives` (see
+/// [`ccp::drive::plan::apply_flags`]).
+pub(crate) fn drive_entries(
+    drives: &mut std::collections::BTreeMap<String, ccp::drive::plan::DriveEntry>,
+    drive: Option<&str>,
+    pilot_sensors: Option<&str>,
+    joints: &[ccp::platform::JointPlan],
+) -> Result<()> {
+    let kind = match drive {
+        Some(d) => Some(parse_drive(d).map_err(|e| anyhow!("--drive: {e}"))?),
+        None => None,
+    };
+    ccp::drive::plan::apply_flags(drives, kind, pilot_sensors, joints).map_err(|e| anyhow!("{e}"))
 }
 
-/// Refuses a field run whose drives' steady traffic would load the 1 Mbit/s bus above the
-/// target (`schemas/drives.md`, Bus load).
-fn check_drive_load(kind: DriveKind, joints: usize, rate_hz: f64) -> Result<()> {
+/// Refuses a field run whose drives' steady traffic, with the pilot's sensors beside them,
+/// would load the 1 Mbit/s bus above the target (`schemas/drives.md`, Bus load).
+fn check_drive_load(plans: &[ccp::drive::DrivePlan], rate_hz: f64) -> Result<()> {
     use ccp::can::load::{bus_load, BITRATE_BPS, TARGET_LOAD};
-    let load = |r: f64| match kind {
-        DriveKind::AkMit => bus_load(&ccp::drive::ak_mit::traffic(joints, r), BITRATE_BPS),
-        DriveKind::Cia402 => {
-            let hb = 1e9 / ccp::drive::host::HOST_HEARTBEAT_NS as f64;
-            bus_load(&ccp::drive::cia402::traffic(joints, r, hb), BITRATE_BPS)
-        }
-    };
+    let load = |r: f64| bus_load(&ccp::drive::plan::traffic(plans, r), BITRATE_BPS);
     let l = load(rate_hz)?;
     if l > TARGET_LOAD {
         let fits = [1000.0, 500.0, 250.0, 200.0, 100.0]
@@ -563,9 +560,10 @@ fn check_drive_load(kind: DriveKind, joints: usize, rate_hz: f64) -> Result<()> 
             .find(|&r| load(r).is_ok_and(|l| l <= TARGET_LOAD))
             .unwrap_or(100.0);
         bail!(
-            "--rate {rate_hz}: {joints} {} drives would load the 1 Mbit/s bus to {:.1} %, above the {:.0} % target \
+            "--rate {rate_hz}: {} {} drives with their pilot sensors would load the 1 Mbit/s bus to {:.1} %, above the {:.0} % target \
              (schemas/drives.md, Bus load; one bus per leg is not offered yet); use --rate {fits} or lower",
-            kind.name(),
+            plans.len(),
+            plans[0].kind().name(),
             100.0 * l,
             100.0 * TARGET_LOAD
         );

@@ -59,6 +59,9 @@ pub struct Args {
     /// joint.
     #[arg(long, value_name = "ccp|ak-mit|cia402", value_parser = ["ccp", "ak-mit", "cia402"])]
     pub drive: Option<String>,
+    /// The pilot's sensors the simulated drives' bus carries, as `run --pilot-sensors`.
+    #[arg(long, value_name = "STRAP[+HEEL]")]
+    pub pilot_sensors: Option<String>,
     /// Give up when the controller has not sent a frame within this long, s.
     #[arg(long, value_name = "S", default_value_t = 30.0, value_parser = super::positive_f64)]
     pub wait: f64,
@@ -90,15 +93,16 @@ pub fn run(args: &Args) -> Result<()> {
         wait_ns: (args.wait * 1e9).round() as u64,
     };
     let (start, sensors, seed) = (pilot.sample(0.0), &config.sensors, config.seed);
-    let names: Vec<&str> = platform.joints().iter().map(|j| j.name).collect();
     let mut entries = config.drives.clone();
-    if let Some(d) = &args.drive {
-        let kind = super::run::parse_drive(d).map_err(|e| anyhow!("--drive: {e}"))?;
-        entries = super::run::uniform_drives(kind, &names);
-    }
+    super::run::drive_entries(
+        &mut entries,
+        args.drive.as_deref(),
+        args.pilot_sensors.as_deref(),
+        platform.joints(),
+    )?;
     let drives = ccp::drive::plan::plans(
         &entries,
-        &names,
+        platform.joints(),
         &super::run::state_timeouts(&config, platform.joints()),
         config.rate_hz,
     )

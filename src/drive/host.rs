@@ -46,11 +46,13 @@ use super::cia402::{
     SdoResponse, StartupConfig, Target, Tpdo1, Tpdo2,
 };
 use crate::can::protocol::{
-    self, Heartbeat, Joint, Message, Mode, Node, NodeState, State, StatusFlags,
+    self, Foot, GaitEvent, GaitEventKind, Heartbeat, Joint, Message, Mode, Node, NodeState, State,
+    StatusFlags,
 };
 use crate::can::{AliveCounter, Bus, BusError, Frame};
 use crate::control::tap::{Tapped, TAP_CAPACITY};
 use crate::runtime::Clock;
+use crate::sensor::{Claimed, SensorKind, SensorPlan, SensorState};
 
 /// Most drives on one drive bus.
 pub const MAX_DRIVES: usize = 4;
@@ -95,6 +97,14 @@ pub enum DriveFault {
         /// Its statusword.
         statusword: u16,
     },
+    /// A pilot-side sensor of the joint (`sensor`) sent nothing for longer than the drive's
+    /// timeout.
+    SensorSilent {
+        /// Which.
+        sensor: SensorKind,
+        /// Time since its last frame, ms.
+        silent_ms: u32,
+    },
 }
 
 impl DriveFault {
@@ -106,6 +116,7 @@ impl DriveFault {
             DriveFault::OverTemperature { .. } => "drive_over_temperature",
             DriveFault::Emcy { .. } => "drive_emcy",
             DriveFault::StateLost { .. } => "drive_state",
+            DriveFault::SensorSilent { .. } => "sensor_timeout",
         }
     }
 }
@@ -140,6 +151,11 @@ impl std::fmt::Display for DriveFault {
                 f,
                 "the drive left operation enabled (statusword 0x{statusword:04X}, {:?})",
                 cia402::State::from_statusword(statusword)
+            ),
+            DriveFault::SensorSilent { sensor, silent_ms } => write!(
+                f,
+                "the pilot's {} sent nothing for {silent_ms} ms",
+                sensor.name()
             ),
         }
     }
@@ -197,6 +213,8 @@ pub struct Cia402Plan {
 pub struct DrivePlan {
     /// The protocol and its settings.
     pub protocol: ProtocolPlan,
+    /// The pilot's sensors beside the drive (`sensor`).
+    pub sensors: SensorPlan,
     /// No reply for this long is a [`DriveFault::Timeout`], ns.
     pub timeout_ns: u64,
     /// A temperature above this is [`DriveFault::OverTemperature`], °C.
@@ -224,6 +242,29 @@ impl DrivePlan {
             ProtocolPlan::Cia402(_) => DriveKind::Cia402,
         }
     }
+    /// The drive's id (AK: its command id; CiA 402: its node id).
+    pub fn id(&self) -> u16 {
+        match self.protocol {
+            ProtocolPlan::AkMit(a) => a.codec.can_id(),
+            ProtocolPlan::Cia402(c) => u16::from(c.startup.node.get()),
+        }
+    }
+
+    /// Whether frames with `id` are this drive's (or its protocol's broadcasts).
+    pub fn claims(&self, id: u16) -> bool {
+        match self.protocol {
+            ProtocolPlan::AkMit(a) => id == a.codec.can_id() || id == 0x000,
+            ProtocolPlan::Cia402(c) => {
+                let n = u16::from(c.startup.node.get());
+                let host = u16::from(c.startup.host.get());
+                id == cia402::NMT_ID
+                    || id == cia402::SYNC_ID
+                    || id == 0x700 + host
+                    || (id & 0x7F == n && (0x080..=0x700).contains(&(id & !0x7F)))
+            }
+        }
+    }
+
     fn sign(&self) -> f64 {
         if self.invert {
             -1.0
@@ -305,6 +346,7 @@ pub struct DriveCounts {
 
 struct Task {
     plan: DrivePlan,
+    sensor: SensorState,
     /// CiA 402 scaling (fixed at start once the rated torque is known).
     scaling: Option<Scaling>,
     enabler: Enabler,
@@ -327,6 +369,7 @@ impl Task {
     fn new(plan: DrivePlan) -> Self {
         Self {
             plan,
+            sensor: SensorState::new(plan.sensors),
             scaling: None,
             enabler: Enabler::new(Target::Enabled),
             statusword: 0,
@@ -456,6 +499,12 @@ impl Task {
                 silent_ms: (silent / 1_000_000).min(u64::from(u32::MAX)) as u32,
             });
         }
+        if let Some((sensor, silent)) = self.sensor.silent(now_ns, started, self.plan.timeout_ns) {
+            self.set_fault(DriveFault::SensorSilent {
+                sensor,
+                silent_ms: (silent / 1_000_000).min(u64::from(u32::MAX)) as u32,
+            });
+        }
         if let ProtocolPlan::Cia402(_) = self.plan.protocol {
             if self.enabler.target() == Target::Enabled && self.last_reply_ns.is_some() {
                 let st = cia402::State::from_statusword(self.statusword);
@@ -519,7 +568,7 @@ impl Task {
             joint,
             angle_rad: self.reading.angle_rad,
             velocity_rad_s: self.reading.velocity_rad_s,
-            pilot_angle_rad: self.reading.angle_rad,
+            pilot_angle_rad: self.sensor.pilot_angle(self.reading.angle_rad),
             flags: StatusFlags::CALIBRATED,
         });
         if let Ok(enc) = st.encode(self.counter) {
@@ -545,9 +594,9 @@ impl Task {
     }
 }
 
-/// Frames waiting for the controller.
+/// Frames waiting for the controller: per drive a state and a heartbeat, per foot a heel strike.
 struct Pending {
-    frames: [Frame; 2 * MAX_DRIVES],
+    frames: [Frame; 2 * MAX_DRIVES + 2],
     len: usize,
     read: usize,
 }
@@ -557,6 +606,24 @@ impl Pending {
         if self.len < self.frames.len() {
             self.frames[self.len] = f;
             self.len += 1;
+        }
+    }
+}
+
+/// A foot's heel strikes towards the controller, as our shoe would send them.
+#[derive(Clone, Copy)]
+struct FootOut {
+    strike: bool,
+    count: u16,
+    counter: AliveCounter,
+}
+
+impl FootOut {
+    fn new() -> Self {
+        Self {
+            strike: false,
+            count: 0,
+            counter: AliveCounter::new(0).expect("0 is a valid alive counter"),
         }
     }
 }
@@ -571,6 +638,8 @@ pub struct DriveBus<B: Bus> {
     host: Option<NodeId>,
     next_host_hb_ns: u64,
     counts: DriveCounts,
+    /// Per foot (left, right): a heel strike to hand to the controller this tick.
+    feet: [FootOut; 2],
     /// The wire's frames for `--log-can` (capacity reserved by [`DriveBus::log_wire`]).
     wire: Vec<Tapped>,
     wire_on: bool,
@@ -610,7 +679,7 @@ impl<B: Bus> DriveBus<B> {
             tasks,
             rx: [Frame::default(); RX_BATCH],
             pending: Pending {
-                frames: [Frame::default(); 2 * MAX_DRIVES],
+                frames: [Frame::default(); 2 * MAX_DRIVES + 2],
                 len: 0,
                 read: 0,
             },
@@ -618,6 +687,7 @@ impl<B: Bus> DriveBus<B> {
             host,
             next_host_hb_ns: 0,
             counts: DriveCounts::default(),
+            feet: [FootOut::new(); 2],
             wire: Vec::new(),
             wire_on: false,
         })
@@ -703,8 +773,30 @@ impl<B: Bus> DriveBus<B> {
                 t.reported = true;
                 first = first.or(Some((j, f)));
             }
+            if t.fresh
+                && t.sensor
+                    .on_joint(t.reading.angle_rad, t.reading.velocity_rad_s)
+            {
+                self.feet[usize::from(t.plan.sensors.foot.index())].strike = true;
+            }
             let joint = Joint::new(j as u8).expect("at most 4 drives");
             t.node_frames(joint, now_ns, &mut self.pending);
+        }
+        for (i, foot) in [Foot::Left, Foot::Right].into_iter().enumerate() {
+            let out = &mut self.feet[i];
+            if !std::mem::take(&mut out.strike) {
+                continue;
+            }
+            out.count = out.count.wrapping_add(1);
+            out.counter = out.counter.next();
+            let ev = Message::GaitEvent(GaitEvent {
+                foot,
+                kind: GaitEventKind::HeelStrike,
+                count: out.count,
+            });
+            if let Ok(enc) = ev.encode(out.counter) {
+                self.pending.push(enc.frame);
+            }
         }
         first
     }
@@ -723,11 +815,24 @@ impl<B: Bus> DriveBus<B> {
             for i in 0..n {
                 let f = self.rx[i];
                 self.record(now_ns, false, &f);
+                // The pilot's sensors first: an AK reply is recognised by its payload only.
                 let mut claimed = false;
-                for t in self.tasks.iter_mut() {
-                    if t.on_frame(now_ns, &f, &mut self.counts) {
-                        claimed = true;
-                        break;
+                for (j, t) in self.tasks.iter_mut().enumerate() {
+                    match t.sensor.on_frame(now_ns, j as u8, &f) {
+                        Claimed::No => {}
+                        Claimed::Yes => claimed = true,
+                        Claimed::HeelStrike => {
+                            claimed = true;
+                            self.feet[usize::from(t.plan.sensors.foot.index())].strike = true;
+                        }
+                    }
+                }
+                if !claimed {
+                    for t in self.tasks.iter_mut() {
+                        if t.on_frame(now_ns, &f, &mut self.counts) {
+                            claimed = true;
+                            break;
+                        }
                     }
                 }
                 if !claimed {
@@ -793,7 +898,10 @@ impl<B: Bus> DriveBus<B> {
             t.last_reply_ns = None;
             t.started_ns = None;
             t.fresh = false;
+            t.sensor.last_strap_ns = None;
+            t.sensor.last_shoe_ns = None;
         }
+        self.feet = [FootOut::new(); 2];
         Ok(())
     }
 
@@ -1153,6 +1261,90 @@ mod tests {
                 other => panic!("not a command: {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn a_silent_strap_sensor_is_a_fault_and_node_and_dbc_sensors_feed_the_controller() {
+        use crate::sensor::{HeelPlan, StrapPlan};
+        let knee = &crate::platform::Platform::Knee.joints()[0];
+        let entry = DriveEntry::uniform(DriveKind::AkMit, 0);
+        let p = entry
+            .clone()
+            .with_pilot_sensors("node", 0, knee)
+            .unwrap()
+            .plan("drives.knee", 1000.0, 0.02)
+            .unwrap();
+        assert_eq!(
+            (p.sensors.strap, p.sensors.heel),
+            (StrapPlan::Node, HeelPlan::Node)
+        );
+        let mut t = Task::new(p);
+        let ProtocolPlan::AkMit(a) = t.plan.protocol else {
+            unreachable!()
+        };
+        let reply = super::super::ak_mit::MitReply {
+            drive_id: 1,
+            position_rad: 0.3,
+            velocity_rad_s: 0.0,
+            torque_nm: 0.0,
+            current_a: None,
+            temperature_c: Some(30),
+            error_code: Some(0),
+        };
+        let f = a.codec.encode_reply(0, &reply).unwrap();
+        let mut counts = DriveCounts::default();
+        // The drive answers every millisecond; the strap sends until 10 ms, then nothing.
+        let strap = Message::State(State {
+            joint: Joint::new(0).unwrap(),
+            angle_rad: 0.0,
+            velocity_rad_s: 0.0,
+            pilot_angle_rad: 0.25,
+            flags: StatusFlags::CALIBRATED,
+        })
+        .encode(AliveCounter::new(1).unwrap())
+        .unwrap()
+        .frame;
+        for ms in 0..=40u64 {
+            let now = ms * 1_000_000;
+            assert!(t.on_frame(now, &f, &mut counts));
+            if ms <= 10 {
+                assert_eq!(t.sensor.on_frame(now, 0, &strap), Claimed::Yes);
+            }
+            t.check(now);
+            if ms <= 30 {
+                assert_eq!(t.fault, None, "{ms} ms");
+                assert_eq!(t.sensor.pilot_angle(t.reading.angle_rad), 0.25);
+            }
+        }
+        assert_eq!(
+            t.fault,
+            Some(DriveFault::SensorSilent {
+                sensor: SensorKind::Strap,
+                silent_ms: 21
+            })
+        );
+        assert_eq!(
+            t.fault.unwrap().to_string(),
+            "the pilot's strap sensor sent nothing for 21 ms"
+        );
+        // A DBC strap in degrees and a DBC shoe: the value scaled, a strike at each rise.
+        let p = entry
+            .with_pilot_sensors("dbc", 0, knee)
+            .unwrap()
+            .plan("drives.knee", 1000.0, 0.02)
+            .unwrap();
+        let mut st = SensorState::new(p.sensors);
+        let (StrapPlan::Dbc(sd), HeelPlan::Dbc(hd)) = (p.sensors.strap, p.sensors.heel) else {
+            panic!("{:?}", p.sensors)
+        };
+        assert_eq!(st.on_frame(0, 0, &sd.frame(0.5)), Claimed::Yes);
+        assert!((st.pilot_angle(0.0) - 0.5).abs() < 2e-4, "{st:?}");
+        let strikes: Vec<Claimed> = [0.0, 600.0, 600.0, 0.0, 600.0]
+            .iter()
+            .map(|&n| st.on_frame(0, 0, &hd.frame(n)))
+            .collect();
+        use Claimed::{HeelStrike as H, Yes as Y};
+        assert_eq!(strikes, [Y, H, Y, Y, H]);
     }
 
     #[test]

@@ -12,6 +12,8 @@
 use super::ak_mit::{AkCodec, AkModelTable, Firmware};
 use super::cia402::{AbortConnection, NodeId, StartupConfig, VelocityUnit};
 use super::host::{AkPlan, Cia402Plan, DriveKind, DrivePlan, ProtocolPlan};
+use crate::platform::JointPlan;
+use crate::sensor::{HeelSource, SensorEntry, StrapSource};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -65,6 +67,18 @@ pub struct DriveEntry {
     pub zero_offset_rad: f64,
     /// The drive turns against the joint's flexion.
     pub invert: bool,
+    /// Where the pilot's strap angle θ_h comes from (`sensor`): `Joint` (none: θ_h is the
+    /// joint angle), `Node`, `Dbc((message: "…", signal: "…", scale: …, offset: …))`.
+    pub strap: StrapSource,
+    /// Where the heel strikes of this joint's foot come from: `None`, `Node`, `Dbc((…,
+    /// threshold: …))`, `Angles` (a knee only).
+    pub heel: HeelSource,
+    /// The DBC file of the `Dbc` sources (None: the shipped `data/config/pilot-sensors.dbc`).
+    pub dbc: Option<String>,
+    /// `heel: Angles`: the detector arms when the knee flexes beyond this, rad.
+    pub heel_arm_rad: f64,
+    /// `heel: Angles`: and fires when, below it again, the knee flexes faster than this, rad/s.
+    pub heel_velocity_rad_s: f64,
 }
 
 impl Default for DriveEntry {
@@ -90,6 +104,11 @@ impl Default for DriveEntry {
             max_temperature_c: 80.0,
             zero_offset_rad: 0.0,
             invert: false,
+            strap: StrapSource::Joint,
+            heel: HeelSource::None,
+            dbc: None,
+            heel_arm_rad: 0.5,
+            heel_velocity_rad_s: 0.1,
         }
     }
 }
@@ -114,12 +133,43 @@ impl DriveEntry {
         }
     }
 
-    /// The validated plan (`at` names the entry in messages; `rate_hz` is the control rate).
+    /// The same entry with the pilot-side sources of `--pilot-sensors SPEC` (`sensor::uniform`)
+    /// for joint `j` of the platform.
+    pub fn with_pilot_sensors(
+        mut self,
+        spec: &str,
+        j: usize,
+        joint: &JointPlan,
+    ) -> Result<Self, String> {
+        let (strap, heel) = crate::sensor::uniform(spec, j, joint)?;
+        self.strap = strap;
+        self.heel = heel;
+        Ok(self)
+    }
+
+    /// The validated plan of the knee platform's knee (see [`DriveEntry::plan_for`]).
     pub fn plan(
         &self,
         at: &str,
         rate_hz: f64,
         default_timeout_s: f64,
+    ) -> Result<DrivePlan, String> {
+        self.plan_for(
+            at,
+            rate_hz,
+            default_timeout_s,
+            &crate::platform::Platform::Knee.joints()[0],
+        )
+    }
+
+    /// The validated plan of `joint`'s drive (`at` names the entry in messages; `rate_hz` is
+    /// the control rate).
+    pub fn plan_for(
+        &self,
+        at: &str,
+        rate_hz: f64,
+        default_timeout_s: f64,
+        joint: &JointPlan,
     ) -> Result<DrivePlan, String> {
         let positive = |field: &str, v: f64| {
             if v > 0.0 && v.is_finite() {
@@ -253,8 +303,17 @@ impl DriveEntry {
                 })
             }
         };
+        let sensors = SensorEntry {
+            strap: &self.strap,
+            heel: &self.heel,
+            dbc: self.dbc.as_deref(),
+            heel_arm_rad: self.heel_arm_rad,
+            heel_velocity_rad_s: self.heel_velocity_rad_s,
+        }
+        .plan(at, joint)?;
         Ok(DrivePlan {
             protocol,
+            sensors,
             timeout_ns: (timeout_ms * 1e6).round() as u64,
             max_temperature_c: self.max_temperature_c,
             zero_offset_rad: self.zero_offset_rad,
@@ -263,19 +322,64 @@ impl DriveEntry {
     }
 }
 
-/// The plans of `drives` for the joints `names` (protocol order; `timeouts_s` their
+/// `--drive KIND` (Some(None) is `ccp`: no drives) and `--pilot-sensors SPEC` applied to the
+/// configuration's `drives`: `--drive` replaces them with the uniform set-up, whose pilot
+/// sensors are SPEC, else `node` for AK drives and `dbc` for CiA 402 (whose bus cannot carry
+/// our node frames); `--pilot-sensors` alone sets the sensors of every configured entry.
+pub fn apply_flags(
+    drives: &mut BTreeMap<String, DriveEntry>,
+    kind: Option<Option<DriveKind>>,
+    pilot_sensors: Option<&str>,
+    joints: &[JointPlan],
+) -> Result<(), String> {
+    let at = |e: String| format!("--pilot-sensors: {e}");
+    match kind {
+        Some(None) => drives.clear(),
+        Some(Some(k)) => {
+            let spec = pilot_sensors.unwrap_or(match k {
+                DriveKind::AkMit => "node",
+                DriveKind::Cia402 => "dbc",
+            });
+            *drives = BTreeMap::new();
+            for (j, joint) in joints.iter().enumerate() {
+                let e = DriveEntry::uniform(k, j)
+                    .with_pilot_sensors(spec, j, joint)
+                    .map_err(at)?;
+                drives.insert(joint.name.to_string(), e);
+            }
+        }
+        None => {}
+    }
+    if let (None, Some(spec)) = (kind, pilot_sensors) {
+        if drives.is_empty() {
+            return Err(at(
+                "the pilot's sensors beside commercial drives need drives (--drive or the configuration's `drives`): with the node protocol our nodes measure them".into(),
+            ));
+        }
+        for (j, joint) in joints.iter().enumerate() {
+            if let Some(e) = drives.get_mut(joint.name) {
+                *e = e.clone().with_pilot_sensors(spec, j, joint).map_err(at)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The plans of `drives` for the platform's `joints` (protocol order; `timeouts_s` their
 /// `safety.state_timeout_s`, the default drive timeout); `None` when `drives` is empty (the
 /// node protocol). Every joint needs an entry and every entry a joint; one bus carries one
-/// protocol; ids are unique.
+/// protocol; ids are unique; a foot's heel strikes come from one joint; our node frames are
+/// not mixed with CANopen, and a DBC sensor's id is no drive's.
 pub fn plans(
     drives: &BTreeMap<String, DriveEntry>,
-    names: &[&str],
+    joints: &[JointPlan],
     timeouts_s: &[f64],
     rate_hz: f64,
 ) -> Result<Option<Vec<DrivePlan>>, String> {
     if drives.is_empty() {
         return Ok(None);
     }
+    let names: Vec<&str> = joints.iter().map(|j| j.name).collect();
     if let Some(k) = drives.keys().find(|k| !names.contains(&k.as_str())) {
         return Err(format!(
             "drives: no joint `{k}` on this platform (its joints: {})",
@@ -283,15 +387,16 @@ pub fn plans(
         ));
     }
     let mut out = Vec::with_capacity(names.len());
-    for (k, name) in names.iter().enumerate() {
-        let e = drives.get(*name).ok_or_else(|| {
+    for (k, joint) in joints.iter().enumerate() {
+        let name = joint.name;
+        let e = drives.get(name).ok_or_else(|| {
             format!(
                 "drives: joint `{name}` has no drive (give every joint one: {})",
                 names.join(", ")
             )
         })?;
         let timeout_s = timeouts_s.get(k).copied().unwrap_or(0.02);
-        out.push(e.plan(&format!("drives.\"{name}\""), rate_hz, timeout_s)?);
+        out.push(e.plan_for(&format!("drives.\"{name}\""), rate_hz, timeout_s, joint)?);
     }
     let first = out[0].kind();
     if let Some(i) = out.iter().position(|p| p.kind() != first) {
@@ -311,12 +416,97 @@ pub fn plans(
             ));
         }
     }
+    check_sensors(&out, &names)?;
     Ok(Some(out))
+}
+
+/// The steady traffic of one bus's drives `plans` at `tick_hz`, with the pilot's sensors beside
+/// them: the drives' own frames (`ak_mit::traffic`, `cia402::traffic` with the host heartbeat),
+/// per `Node` strap a `STATE_j` per tick, per DBC strap or shoe its message per tick (the
+/// simulated sensors' rate; a slower device loads less), per `Node` shoe two events a second.
+pub fn traffic(plans: &[DrivePlan], tick_hz: f64) -> Vec<crate::can::load::Traffic> {
+    use crate::can::load::Traffic;
+    use crate::sensor::{HeelPlan, StrapPlan};
+    let n = plans.len();
+    let mut out: Vec<Traffic> = match plans.first().map(DrivePlan::kind) {
+        Some(DriveKind::AkMit) => super::ak_mit::traffic(n, tick_hz).to_vec(),
+        Some(DriveKind::Cia402) => {
+            let hb = 1e9 / super::host::HOST_HEARTBEAT_NS as f64;
+            super::cia402::traffic(n, tick_hz, hb).to_vec()
+        }
+        None => Vec::new(),
+    };
+    for p in plans {
+        match p.sensors.strap {
+            StrapPlan::Joint => {}
+            StrapPlan::Node => out.push(Traffic {
+                name: "strap STATE_j",
+                dlc: crate::can::MAX_DLC,
+                frames_per_s: tick_hz,
+            }),
+            StrapPlan::Dbc(d) => out.push(Traffic {
+                name: "strap DBC message",
+                dlc: usize::from(d.codec.dlc),
+                frames_per_s: tick_hz,
+            }),
+        }
+        match p.sensors.heel {
+            HeelPlan::None | HeelPlan::Angles(_) => {}
+            HeelPlan::Node => out.push(Traffic {
+                name: "shoe GAIT_EVENT",
+                dlc: crate::can::MAX_DLC,
+                frames_per_s: 2.0,
+            }),
+            HeelPlan::Dbc(d) => out.push(Traffic {
+                name: "shoe DBC message",
+                dlc: usize::from(d.codec.dlc),
+                frames_per_s: tick_hz,
+            }),
+        }
+    }
+    out
+}
+
+/// The pilot-side checks of [`plans`] across joints.
+fn check_sensors(out: &[DrivePlan], names: &[&str]) -> Result<(), String> {
+    use crate::sensor::HeelPlan;
+    for (i, p) in out.iter().enumerate() {
+        if p.kind() == DriveKind::Cia402 && p.sensors.uses_node_frames() {
+            return Err(format!(
+                "drives.\"{}\": a `Node` strap or heel source sends our node frames, and on a CiA 402 bus their ids are CANopen's (STATE_1 0x181 is node 1's TPDO1, GAIT_EVENT 0x281 its TPDO2, heartbeats 0x700 + id): use `Dbc` or `Angles` sources, or the node protocol",
+                names[i]
+            ));
+        }
+        if p.sensors.heel != HeelPlan::None {
+            if let Some(k) = out[..i]
+                .iter()
+                .position(|q| q.sensors.heel != HeelPlan::None && q.sensors.foot == p.sensors.foot)
+            {
+                return Err(format!(
+                    "drives: `{}` and `{}` both name a heel source for the {:?} foot (name it on one joint of each leg, the knee)",
+                    names[k], names[i], p.sensors.foot
+                ));
+            }
+        }
+        for id in p.sensors.dbc_ids().into_iter().flatten() {
+            if let Some(k) = out.iter().position(|q| q.claims(id)) {
+                return Err(format!(
+                    "drives.\"{}\": the DBC sensor's id 0x{id:03X} is one of `{}`'s drive ids ({} id {})",
+                    names[i],
+                    names[k],
+                    out[k].kind().name(),
+                    out[k].id()
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::platform::Platform;
 
     fn map(entries: &[(&str, DriveEntry)]) -> BTreeMap<String, DriveEntry> {
         entries
@@ -328,19 +518,15 @@ mod tests {
     #[test]
     fn every_joint_needs_a_drive_and_every_drive_a_joint_and_bad_values_are_named() {
         let ak = DriveEntry::uniform(DriveKind::AkMit, 0);
-        assert_eq!(
-            plans(&BTreeMap::new(), &["knee"], &[0.02], 1000.0),
-            Ok(None)
-        );
-        assert!(
-            plans(&map(&[("knee", ak.clone())]), &["knee"], &[0.02], 1000.0)
-                .unwrap()
-                .is_some()
-        );
-        let e = plans(&map(&[("ankle", ak.clone())]), &["knee"], &[0.02], 1000.0).unwrap_err();
+        let knee = Platform::Knee.joints();
+        assert_eq!(plans(&BTreeMap::new(), knee, &[0.02], 1000.0), Ok(None));
+        assert!(plans(&map(&[("knee", ak.clone())]), knee, &[0.02], 1000.0)
+            .unwrap()
+            .is_some());
+        let e = plans(&map(&[("ankle", ak.clone())]), knee, &[0.02], 1000.0).unwrap_err();
         assert!(e.contains("no joint `ankle`"), "{e}");
-        let two = ["left_hip", "left_knee"];
-        let e = plans(&map(&[("left_hip", ak.clone())]), &two, &[0.02; 2], 1000.0).unwrap_err();
+        let two = &Platform::Exoskeleton.joints()[..2];
+        let e = plans(&map(&[("left_hip", ak.clone())]), two, &[0.02; 2], 1000.0).unwrap_err();
         assert!(e.contains("joint `left_knee` has no drive"), "{e}");
         let bad = |f: fn(&mut DriveEntry), needle: &str| {
             let mut e = DriveEntry::uniform(DriveKind::Cia402, 0);

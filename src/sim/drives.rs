@@ -18,19 +18,26 @@
 //!   consumer of 0x1016 with the reaction of 0x6007 (quick stop brakes the joint, as the
 //!   node's safe mode does) and EMCY 0x8130 when the host falls silent.
 //!
+//! The pilot's sensors beside each drive (`sensor`, the plan's `sensors`): a `Node` strap
+//! forwards the node's `STATE_j` (a sensor node's frame), a `Dbc` strap sends its DBC message
+//! with the pilot's strap angle at each node state; a `Node` heel forwards the shoe's
+//! `GAIT_EVENT`, a `Dbc` heel sends its message every tick, [`SHOE_LOADED_N`] for
+//! [`SHOE_CONTACT_NS`] after each heel strike and 0 otherwise; `Angles` needs nothing.
+//!
 //! Faults: `DriveError { joint, code }` (`sim::faults`) makes an AK drive report `code` in its
 //! replies and stop driving, and a CiA 402 drive send EMCY `code` and go to Fault; the nodes'
 //! `Silence` silences the drive (no state, no reply). Nothing here allocates after
 //! [`DriveEmulator::new`].
 
 use super::faults::{Fault, FaultSpec};
-use crate::can::protocol::{self, Command, Joint, Message, Mode};
+use crate::can::protocol::{self, Command, GaitEventKind, Joint, Message, Mode};
 use crate::can::{AliveCounter, Bus, BusError, Frame};
 use crate::drive::ak_mit::{MitCommand, MitFrame, MitReply};
 use crate::drive::cia402::{
     self, AbortCode, Emcy, NmtState, NodeId, Scaling, SdoRequest, SdoResponse, State, Tpdo1, Tpdo2,
 };
 use crate::drive::host::{DrivePlan, ProtocolPlan};
+use crate::sensor::{HeelPlan, StrapPlan};
 
 /// An AK drive's CAN timeout, ns (set with R-Link on a real drive).
 pub const AK_CAN_TIMEOUT_NS: u64 = 100_000_000;
@@ -40,6 +47,10 @@ pub const CIA402_RATED_MNM: u32 = 500;
 pub const AK_REPLY_ID: u16 = 0x000;
 /// Emulated drive temperature, °C.
 pub const TEMPERATURE_C: u8 = 35;
+/// How long a simulated DBC shoe reads loaded after a heel strike, ns.
+pub const SHOE_CONTACT_NS: u64 = 300_000_000;
+/// A loaded shoe's force, N (above the shipped threshold `sensor::SHOE_CONTACT_N`).
+pub const SHOE_LOADED_N: f64 = 600.0;
 /// Most injected drive errors.
 const MAX_ERRORS: usize = 8;
 
@@ -81,6 +92,7 @@ pub struct DriveEmulator<B: Bus> {
     errors: [(u64, u8, u16); MAX_ERRORS],
     nerrors: usize,
     unexpected: u64,
+    contact_until_ns: [u64; 2],
 }
 
 impl<B: Bus> DriveEmulator<B> {
@@ -144,6 +156,7 @@ impl<B: Bus> DriveEmulator<B> {
             errors,
             nerrors,
             unexpected: 0,
+            contact_until_ns: [0; 2],
         }
     }
 
@@ -515,17 +528,57 @@ impl<B: Bus> Bus for DriveEmulator<B> {
         loop {
             let n = self.nodes.receive(now_ns, &mut self.rx)?;
             for i in 0..n {
-                if let Ok(Message::State(st)) = protocol::decode(&self.rx[i]) {
-                    if let Some(d) = self.drives.get_mut(usize::from(st.joint.index())) {
+                let f = self.rx[i];
+                match protocol::decode(&f) {
+                    Ok(Message::State(st)) => {
+                        let Some(d) = self.drives.get_mut(usize::from(st.joint.index())) else {
+                            continue;
+                        };
                         d.angle = st.angle_rad;
                         d.velocity = st.velocity_rad_s;
                         d.have_state = true;
                         d.last_state_ns = Some(now_ns);
+                        // The strap sensor beside the drive: a sensor node sends the node's
+                        // state (its PilotAngle is read), a DBC inclinometer its own frame.
+                        match d.plan.sensors.strap {
+                            StrapPlan::Node => self.push(f),
+                            StrapPlan::Dbc(p) => self.push(p.frame(st.pilot_angle_rad)),
+                            StrapPlan::Joint => {}
+                        }
                     }
+                    Ok(Message::GaitEvent(ev)) if ev.kind == GaitEventKind::HeelStrike => {
+                        let foot = usize::from(ev.foot.index());
+                        let heel = self
+                            .drives
+                            .iter()
+                            .map(|d| (d.plan.sensors.foot, d.plan.sensors.heel))
+                            .find(|(ft, h)| *ft == ev.foot && *h != HeelPlan::None);
+                        match heel {
+                            Some((_, HeelPlan::Node)) => self.push(f),
+                            Some((_, HeelPlan::Dbc(_))) => {
+                                self.contact_until_ns[foot] = now_ns + SHOE_CONTACT_NS
+                            }
+                            _ => {}
+                        }
+                    }
+                    _ => {}
                 }
             }
             if n < self.rx.len() {
                 break;
+            }
+        }
+        // The DBC shoes send every tick: the force of a loaded heel after a strike, else 0.
+        for j in 0..self.drives.len() {
+            let d = &self.drives[j];
+            if let (HeelPlan::Dbc(p), true) = (d.plan.sensors.heel, d.have_state) {
+                let foot = usize::from(d.plan.sensors.foot.index());
+                let force = if now_ns < self.contact_until_ns[foot] {
+                    SHOE_LOADED_N
+                } else {
+                    0.0
+                };
+                self.push(p.frame(force));
             }
         }
         for j in 0..self.drives.len() {
