@@ -440,8 +440,8 @@ fn a_field_run_holds_the_safe_state_then_stops_with_the_zero_command() {
 
 type DriveKnee = DriveBus<DriveEmulator<SimKneeBus>>;
 
-/// The knee walking paper-sine behind simulated drives of `kind` (the uniform `--drive` set-up),
-/// with `faults`, started up; every frame the controller sends kept.
+/// The knee walking paper-sine behind simulated drives of `kind` (the uniform `--drive` set-up,
+/// with its pilot sensors), with `faults`, started up; every frame the controller sends kept.
 fn knee_drive(
     kind: DriveKind,
     faults: &[FaultSpec],
@@ -450,7 +450,16 @@ fn knee_drive(
     let duration_ns = Some((pilot.duration_s() * 1e9).round() as u64);
     let plant = KneePlant::new(KneeParams::default(), pilot.sample(0.0).angle[0]);
     let sim = SimKneeBus::new(plant, pilot, &SensorParams::default(), DT_NS, 1).with_faults(faults);
+    // The pilot's sensors beside the drives, as `--drive` sets them up.
+    let knee = &ccp::platform::Platform::Knee.joints()[0];
+    let sensors = if kind == DriveKind::AkMit {
+        "node"
+    } else {
+        "dbc"
+    };
     let plans = [DriveEntry::uniform(kind, 0)
+        .with_pilot_sensors(sensors, 0, knee)
+        .unwrap()
         .plan("drives.knee", 1000.0, 0.02)
         .unwrap()];
     let mut bus = DriveBus::new(DriveEmulator::new(sim, &plans, faults), &plans).unwrap();
@@ -551,5 +560,50 @@ fn a_drive_error_code_an_emcy_and_a_silent_drive_reach_the_safe_state_within_two
                 _ => None,
             });
         assert_eq!(next, Some(Mode::SafeDamping), "{kind:?} {expect}");
+    }
+}
+
+/// The soft start with a drive: from the first tick at which the drive answers, the commanded
+/// torque ramps in over `safety.ramp_in_s` (0.2 s): |τ| ≤ ramp · the low level's 60 N·m
+/// limit, and after the ramp the torque reaches well beyond what the ramp's first ticks allow.
+#[test]
+fn the_torque_ramps_in_over_ramp_in_s_once_the_drive_answers() {
+    let limit = ccp::control::lowlevel::LowLevelParams::default().torque_limit_nm;
+    let ramp_s = ccp::control::safety::SafetyParams::default().ramp_in_s;
+    for kind in [DriveKind::AkMit, DriveKind::Cia402] {
+        let (mut rt, _writer) = knee_drive(kind, &[]);
+        rt.start();
+        for _ in 0..1000 {
+            assert_eq!(rt.step(0), None);
+        }
+        let torques: Vec<(u64, f64)> = rt
+            .controller()
+            .bus()
+            .inner()
+            .sent
+            .iter()
+            .filter_map(|(at, f)| match ccp::can::protocol::decode(f) {
+                Ok(Message::Command(c)) if c.mode == Mode::Torque => Some((*at, c.torque_nm)),
+                _ => None,
+            })
+            .collect();
+        let t0 = torques[0].0;
+        let mut late_max = 0.0f64;
+        for &(t, tau) in &torques {
+            let ramp = ((t - t0) as f64 * 1e-9 + 1e-3) / ramp_s;
+            if ramp < 1.0 {
+                assert!(
+                    tau.abs() <= ramp * limit + 0.01,
+                    "{kind:?}: {tau} N·m at {} ms into the ramp",
+                    (t - t0) / 1_000_000
+                );
+            } else {
+                late_max = late_max.max(tau.abs());
+            }
+        }
+        assert!(
+            late_max > 0.05 * limit * 2.0,
+            "{kind:?}: the torque never grew past the ramp's first 10 ms ({late_max} N·m)"
+        );
     }
 }

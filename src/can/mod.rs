@@ -178,6 +178,9 @@ pub enum BusError {
     /// The bus was closed and will not carry frames any more.
     #[error("the CAN bus is closed")]
     Closed,
+    /// The CAN controller is bus-off (it left the bus after too many transmit errors).
+    #[error("the CAN controller is bus-off")]
+    BusOff,
 }
 
 /// A CAN bus as the controller sees it, whatever is behind it (simulation, SocketCAN, SLCAN).

@@ -400,12 +400,13 @@ pub fn run(args: &Args) -> Result<()> {
         epoch_ns,
     };
     let (sensors, seed) = (&config.sensors, config.seed);
+    let limits = joint_limits(&config, plan);
     if let Some(mut bus) = field_drives {
         // The drives start (motor mode; NMT, SDO, enable) just before the first tick, so that
         // the host's silence in between stays short (a CiA 402 drive's heartbeat consumer is
         // watching); a drive that does not answer fails the run, and the session writer,
         // dropped, leaves no file behind.
-        bus.start_up(&mut WallClock::new(0), DRIVE_STARTUP_NS)
+        bus.start_up_within(&mut WallClock::new(0), DRIVE_STARTUP_NS, &limits)
             .map_err(|e| anyhow!("{}: starting the drives: {e}", config.bus))?;
         eprintln!(
             "drives: {} {} drive(s) started on {}",
@@ -430,14 +431,14 @@ pub fn run(args: &Args) -> Result<()> {
             let sim = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(faults);
             let mut bus = DriveBus::new(DriveEmulator::new(sim, plans, faults), plans)
                 .map_err(|e| anyhow!("drives: {e}"))?;
-            start(&mut || bus.start_up(&mut SimClock, DRIVE_STARTUP_NS))?;
+            start(&mut || bus.start_up_within(&mut SimClock, DRIVE_STARTUP_NS, &limits))?;
             return execute(bus, parts);
         }
         let plant = KneePlant::new(config.knee, pilot.sample(0.0).angle[0]);
         let sim = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(faults);
         let mut bus = DriveBus::new(DriveEmulator::new(sim, plans, faults), plans)
             .map_err(|e| anyhow!("drives: {e}"))?;
-        start(&mut || bus.start_up(&mut SimClock, DRIVE_STARTUP_NS))?;
+        start(&mut || bus.start_up_within(&mut SimClock, DRIVE_STARTUP_NS, &limits))?;
         return execute(bus, parts);
     }
     match (field, pilot) {
@@ -514,6 +515,23 @@ pub(crate) fn state_timeouts(config: &RunConfig, plan: &[ccp::platform::JointPla
         .map(|j| match j.hip {
             true => config.hip_safety.state_timeout_s,
             false => config.safety.state_timeout_s,
+        })
+        .collect()
+}
+
+/// Each joint's name and angle limits, for the drives' start-up check.
+fn joint_limits<'a>(
+    config: &RunConfig,
+    plan: &'a [ccp::platform::JointPlan],
+) -> Vec<(&'a str, f64, f64)> {
+    plan.iter()
+        .map(|j| {
+            let s = if j.hip {
+                &config.hip_safety
+            } else {
+                &config.safety
+            };
+            (j.name, s.angle_min_rad, s.angle_max_rad)
         })
         .collect()
 }

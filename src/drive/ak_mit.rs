@@ -385,6 +385,11 @@ impl AkCodec {
         self.can_id
     }
 
+    /// What the drive's firmware carries in the torque field.
+    pub fn firmware(&self) -> Firmware {
+        self.firmware
+    }
+
     /// The ranges this codec scales with.
     pub fn ranges(&self) -> &AkRanges {
         &self.ranges

@@ -97,6 +97,17 @@ pub enum DriveFault {
         /// Its statusword.
         statusword: u16,
     },
+    /// The drive's current (reported, or derived from its torque) is above the configured
+    /// limit.
+    OverCurrent {
+        /// The current, A.
+        amps: f64,
+        /// The limit, A.
+        limit: f64,
+    },
+    /// The drives' bus is off (the CAN controller left the bus after transmit errors, or the
+    /// interface went away): no drive hears the host.
+    BusOff,
     /// A pilot-side sensor of the joint (`sensor`) sent nothing for longer than the drive's
     /// timeout.
     SensorSilent {
@@ -108,7 +119,11 @@ pub enum DriveFault {
 }
 
 impl DriveFault {
-    /// The `/safety/event` kind.
+    /// The `/safety/event` kind. The kinds are an enum of the session's schema, embedded in
+    /// every session: the newer faults use the nearest existing kind (their `reason` says which
+    /// it was) so that sessions of the default set-up stay byte for byte as they were — an
+    /// over-current is a `drive_error` (as the AK's own over-current code 2), a bus-off a
+    /// `link_errors`, a silent pilot sensor a `pilot_sensor`.
     pub fn kind(&self) -> &'static str {
         match self {
             DriveFault::Timeout { .. } => "drive_timeout",
@@ -116,7 +131,9 @@ impl DriveFault {
             DriveFault::OverTemperature { .. } => "drive_over_temperature",
             DriveFault::Emcy { .. } => "drive_emcy",
             DriveFault::StateLost { .. } => "drive_state",
-            DriveFault::SensorSilent { .. } => "sensor_timeout",
+            DriveFault::SensorSilent { .. } => "pilot_sensor",
+            DriveFault::OverCurrent { .. } => "drive_error",
+            DriveFault::BusOff => "link_errors",
         }
     }
 }
@@ -152,6 +169,11 @@ impl std::fmt::Display for DriveFault {
                 "the drive left operation enabled (statusword 0x{statusword:04X}, {:?})",
                 cia402::State::from_statusword(statusword)
             ),
+            DriveFault::OverCurrent { amps, limit } => write!(
+                f,
+                "the drive draws {amps:.1} A, above its {limit:.1} A limit"
+            ),
+            DriveFault::BusOff => write!(f, "the drives' CAN bus is off"),
             DriveFault::SensorSilent { sensor, silent_ms } => write!(
                 f,
                 "the pilot's {} sent nothing for {silent_ms} ms",
@@ -219,10 +241,27 @@ pub struct DrivePlan {
     pub timeout_ns: u64,
     /// A temperature above this is [`DriveFault::OverTemperature`], °C.
     pub max_temperature_c: f64,
+    /// A current above this is [`DriveFault::OverCurrent`], A (None: not checked).
+    pub max_current_a: Option<f64>,
+    /// How the current is known from a reply.
+    pub current: CurrentPlan,
     /// Joint angle = sign · drive angle − zero offset, rad.
     pub zero_offset_rad: f64,
     /// The drive turns the other way than the joint's flexion.
     pub invert: bool,
+}
+
+/// How a drive's current is known from its replies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CurrentPlan {
+    /// Not known (no limit configured).
+    Unknown,
+    /// The reply carries it (AK current firmware).
+    Reported,
+    /// |torque| · this (AK torque firmware: 1 / the torque constant at the output shaft), A/(N·m).
+    PerNm(f64),
+    /// |target-torque ‰| · this (CiA 402: rated current 0x6075 / 1000; current ∝ torque), A/‰.
+    PerPermille(f64),
 }
 
 /// The protocol part of a [`DrivePlan`].
@@ -307,6 +346,15 @@ pub enum DriveStartError {
     /// A value read at start is unusable.
     #[error("joint {joint}: {what}")]
     Bad { joint: usize, what: String },
+    /// A joint stands outside its angle limits once its drive is up: the run does not start.
+    #[error("joint {joint} (`{name}`) is at {angle_deg:.1}° after the drives started, outside its limits {min_deg:.1}°..{max_deg:.1}° (safety.angle_min_rad / angle_max_rad; check zero_offset_rad and invert, or move the joint)")]
+    OutsideLimits {
+        joint: usize,
+        name: String,
+        angle_deg: f64,
+        min_deg: f64,
+        max_deg: f64,
+    },
     /// The bus failed.
     #[error("the drive bus: {0}")]
     Bus(String),
@@ -323,6 +371,8 @@ pub struct DriveReading {
     pub torque_nm: f64,
     /// Temperature, °C, where the drive reports it.
     pub temperature_c: Option<f64>,
+    /// Current, A, where it is known (`CurrentPlan`).
+    pub current_a: Option<f64>,
 }
 
 /// Counts of a drive bus.
@@ -418,6 +468,11 @@ impl Task {
                             velocity_rad_s: sign * r.velocity_rad_s,
                             torque_nm: sign * r.torque_nm,
                             temperature_c: r.temperature_c.map(f64::from),
+                            current_a: match self.plan.current {
+                                CurrentPlan::Reported => r.current_a.map(f64::abs),
+                                CurrentPlan::PerNm(k) => Some(r.torque_nm.abs() * k),
+                                _ => None,
+                            },
                         };
                         if let Some(code) = r.error_code.filter(|&c| c != 0) {
                             self.set_fault(DriveFault::ErrorCode { code });
@@ -445,6 +500,10 @@ impl Task {
                                 self.reading.velocity_rad_s =
                                     sign * s.velocity_rad_s(self.tpdo2.velocity_raw);
                                 self.reading.torque_nm = sign * s.torque_nm(self.tpdo2.torque_pm);
+                            }
+                            if let CurrentPlan::PerPermille(k) = self.plan.current {
+                                self.reading.current_a =
+                                    Some(f64::from(self.tpdo2.torque_pm).abs() * k);
                             }
                             self.reply(now_ns, counts);
                         }
@@ -485,6 +544,11 @@ impl Task {
                     celsius: t,
                     limit: self.plan.max_temperature_c,
                 });
+            }
+        }
+        if let (Some(a), Some(limit)) = (self.reading.current_a, self.plan.max_current_a) {
+            if a > limit {
+                self.set_fault(DriveFault::OverCurrent { amps: a, limit });
             }
         }
     }
@@ -640,6 +704,8 @@ pub struct DriveBus<B: Bus> {
     counts: DriveCounts,
     /// Per foot (left, right): a heel strike to hand to the controller this tick.
     feet: [FootOut; 2],
+    /// The drives' bus reported bus-off (or closed).
+    bus_off: bool,
     /// The wire's frames for `--log-can` (capacity reserved by [`DriveBus::log_wire`]).
     wire: Vec<Tapped>,
     wire_on: bool,
@@ -688,6 +754,7 @@ impl<B: Bus> DriveBus<B> {
             next_host_hb_ns: 0,
             counts: DriveCounts::default(),
             feet: [FootOut::new(); 2],
+            bus_off: false,
             wire: Vec::new(),
             wire_on: false,
         })
@@ -725,8 +792,12 @@ impl<B: Bus> DriveBus<B> {
 
     fn send_inner(&mut self, now_ns: u64, f: &Frame) {
         self.record(now_ns, true, f);
-        if self.inner.send(now_ns, f).is_err() {
-            self.counts.tx_errors += 1;
+        match self.inner.send(now_ns, f) {
+            Ok(()) => {}
+            Err(e) => {
+                self.counts.tx_errors += 1;
+                self.bus_off |= matches!(e, BusError::BusOff | BusError::Closed);
+            }
         }
     }
 
@@ -768,6 +839,9 @@ impl<B: Bus> DriveBus<B> {
         self.drain(now_ns);
         let mut first = None;
         for (j, t) in self.tasks.iter_mut().enumerate() {
+            if self.bus_off {
+                t.set_fault(DriveFault::BusOff);
+            }
             t.check(now_ns);
             if let (Some(f), false) = (t.fault, t.reported) {
                 t.reported = true;
@@ -807,8 +881,9 @@ impl<B: Bus> DriveBus<B> {
         loop {
             let n = match self.inner.receive(now_ns, &mut self.rx) {
                 Ok(n) => n,
-                Err(_) => {
+                Err(e) => {
                     self.counts.rx_errors += 1;
+                    self.bus_off |= matches!(e, BusError::BusOff | BusError::Closed);
                     0
                 }
             };
@@ -905,6 +980,34 @@ impl<B: Bus> DriveBus<B> {
         Ok(())
     }
 
+    /// [`DriveBus::start_up`], then the start-up check of the joints' angles: each joint's
+    /// angle as its drive last reported it must be within `limits` (per joint: name, lowest,
+    /// highest angle, rad).
+    pub fn start_up_within<C: Clock>(
+        &mut self,
+        clock: &mut C,
+        timeout_ns: u64,
+        limits: &[(&str, f64, f64)],
+    ) -> Result<(), DriveStartError> {
+        self.start_up(clock, timeout_ns)?;
+        for (j, t) in self.tasks.iter().enumerate() {
+            let Some(&(name, lo, hi)) = limits.get(j) else {
+                continue;
+            };
+            let a = t.reading.angle_rad;
+            if !(lo..=hi).contains(&a) {
+                return Err(DriveStartError::OutsideLimits {
+                    joint: j,
+                    name: name.to_string(),
+                    angle_deg: a.to_degrees(),
+                    min_deg: lo.to_degrees(),
+                    max_deg: hi.to_degrees(),
+                });
+            }
+        }
+        Ok(())
+    }
+
     fn wait<C: Clock>(&mut self, clock: &mut C) {
         let now = clock.now_ns();
         clock.wait_until(now + STARTUP_POLL_NS);
@@ -973,6 +1076,7 @@ impl<B: Bus> DriveBus<B> {
     ) -> Result<Option<u32>, DriveStartError> {
         let (index, subindex) = req.object();
         self.send_inner(0, &req.encode(node));
+        let mut answer = None;
         for _ in 0..polls {
             self.wait(clock);
             let n = match self.inner.receive(0, &mut self.rx) {
@@ -982,6 +1086,13 @@ impl<B: Bus> DriveBus<B> {
             for i in 0..n {
                 let f = self.rx[i];
                 if f.can_id() != node.sdo_tx_id() {
+                    // An EMCY (a drive that faults while being configured) is kept for the
+                    // start-up's fault check.
+                    for t in self.tasks.iter_mut() {
+                        if t.on_frame(0, &f, &mut self.counts) {
+                            break;
+                        }
+                    }
                     continue;
                 }
                 let refused = |abort: String| DriveStartError::Sdo {
@@ -992,14 +1103,19 @@ impl<B: Bus> DriveBus<B> {
                     why,
                     abort,
                 };
-                match SdoResponse::decode(&f) {
-                    Ok(SdoResponse::Abort { code, .. }) => return Err(refused(code.to_string())),
-                    Ok(SdoResponse::DownloadDone { .. }) => return Ok(None),
-                    Ok(SdoResponse::Uploaded { data, .. }) => {
-                        return Ok(Some(u32::from_le_bytes(data)))
-                    }
-                    Err(e) => return Err(refused(e.to_string())),
+                if answer.is_some() {
+                    continue;
                 }
+                answer = Some(match SdoResponse::decode(&f) {
+                    Ok(SdoResponse::Abort { code, .. }) => Err(refused(code.to_string())),
+                    Ok(SdoResponse::DownloadDone { .. }) => Ok(None),
+                    Ok(SdoResponse::Uploaded { data, .. }) => Ok(Some(u32::from_le_bytes(data))),
+                    Err(e) => Err(refused(e.to_string())),
+                });
+            }
+            // The rest of the batch was offered to the drives above: the answer now.
+            if let Some(a) = answer {
+                return a;
             }
         }
         Err(DriveStartError::Silent {

@@ -11,7 +11,7 @@
 
 use super::ak_mit::{AkCodec, AkModelTable, Firmware};
 use super::cia402::{AbortConnection, NodeId, StartupConfig, VelocityUnit};
-use super::host::{AkPlan, Cia402Plan, DriveKind, DrivePlan, ProtocolPlan};
+use super::host::{AkPlan, Cia402Plan, CurrentPlan, DriveKind, DrivePlan, ProtocolPlan};
 use crate::platform::JointPlan;
 use crate::sensor::{HeelSource, SensorEntry, StrapSource};
 use serde::{Deserialize, Serialize};
@@ -63,6 +63,12 @@ pub struct DriveEntry {
     pub timeout_ms: Option<f64>,
     /// A reported temperature above this is a fault, °C.
     pub max_temperature_c: f64,
+    /// A current above this is a fault, A (None: not checked). AK: the reply's current
+    /// (`firmware: "current"`) or |torque| / `torque_constant_nm_per_a`; CiA 402:
+    /// |torque ‰| / 1000 · `rated_current_a`.
+    pub max_current_a: Option<f64>,
+    /// CiA 402: the motor's rated current 0x6075, A (for `max_current_a`).
+    pub rated_current_a: Option<f64>,
     /// Joint angle = drive angle − this, rad (after `invert`).
     pub zero_offset_rad: f64,
     /// The drive turns against the joint's flexion.
@@ -102,6 +108,8 @@ impl Default for DriveEntry {
             abort_connection: "quick-stop".into(),
             timeout_ms: None,
             max_temperature_c: 80.0,
+            max_current_a: None,
+            rated_current_a: None,
             zero_offset_rad: 0.0,
             invert: false,
             strap: StrapSource::Joint,
@@ -187,7 +195,30 @@ impl DriveEntry {
                 self.zero_offset_rad
             ));
         }
-        let protocol = match self.kind(at)? {
+        if let Some(a) = self.max_current_a {
+            positive("max_current_a", a)?;
+        }
+        if let Some(a) = self.rated_current_a {
+            positive("rated_current_a", a)?;
+        }
+        let kind = self.kind(at)?;
+        let current = match (self.max_current_a, kind) {
+            (None, _) => CurrentPlan::Unknown,
+            (Some(_), DriveKind::AkMit) => match (self.firmware.as_str(), self.torque_constant_nm_per_a) {
+                ("current", _) => CurrentPlan::Reported,
+                (_, Some(kt)) if kt > 0.0 && kt.is_finite() => CurrentPlan::PerNm(1.0 / kt),
+                _ => return Err(format!(
+                    "{at}.max_current_a needs torque_constant_nm_per_a (N·m per A at the output shaft): the torque firmware reports torque, and the current is torque / constant"
+                )),
+            },
+            (Some(_), DriveKind::Cia402) => match self.rated_current_a {
+                Some(r) => CurrentPlan::PerPermille(r / 1000.0),
+                None => return Err(format!(
+                    "{at}.max_current_a needs rated_current_a (0x6075, A): the drive reports its torque in ‰ of the rated torque, and the current is that ‰ of the rated current"
+                )),
+            },
+        };
+        let protocol = match kind {
             DriveKind::AkMit => {
                 let table = AkModelTable::shipped();
                 let model = table
@@ -316,6 +347,8 @@ impl DriveEntry {
             sensors,
             timeout_ns: (timeout_ms * 1e6).round() as u64,
             max_temperature_c: self.max_temperature_c,
+            max_current_a: self.max_current_a,
+            current,
             zero_offset_rad: self.zero_offset_rad,
             invert: self.invert,
         })

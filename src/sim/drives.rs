@@ -32,11 +32,12 @@
 use super::faults::{Fault, FaultSpec};
 use crate::can::protocol::{self, Command, GaitEventKind, Joint, Message, Mode};
 use crate::can::{AliveCounter, Bus, BusError, Frame};
+use crate::drive::ak_mit::Firmware;
 use crate::drive::ak_mit::{MitCommand, MitFrame, MitReply};
 use crate::drive::cia402::{
     self, AbortCode, Emcy, NmtState, NodeId, Scaling, SdoRequest, SdoResponse, State, Tpdo1, Tpdo2,
 };
-use crate::drive::host::{DrivePlan, ProtocolPlan};
+use crate::drive::host::{CurrentPlan, DrivePlan, ProtocolPlan};
 use crate::sensor::{HeelPlan, StrapPlan};
 
 /// An AK drive's CAN timeout, ns (set with R-Link on a real drive).
@@ -51,6 +52,8 @@ pub const TEMPERATURE_C: u8 = 35;
 pub const SHOE_CONTACT_NS: u64 = 300_000_000;
 /// A loaded shoe's force, N (above the shipped threshold `sensor::SHOE_CONTACT_N`).
 pub const SHOE_LOADED_N: f64 = 600.0;
+/// The emulated CiA 402 drive's own temperature protection, °C.
+pub const CIA402_MAX_TEMPERATURE_C: f64 = 80.0;
 /// Most injected drive errors.
 const MAX_ERRORS: usize = 8;
 
@@ -80,6 +83,11 @@ struct Emu {
     scaling: Option<Scaling>,
     emcy: Option<Emcy>,
     counter: AliveCounter,
+    /// The strap's and the DBC shoe's frames of the last node state, sent at the next receive.
+    sensor_out: [Option<Frame>; 2],
+    /// Injected: reported temperature (°C) and current (A).
+    temperature_c: Option<f64>,
+    current_a: Option<f64>,
 }
 
 /// The simulated drives in front of the node side `B`.
@@ -93,6 +101,16 @@ pub struct DriveEmulator<B: Bus> {
     nerrors: usize,
     unexpected: u64,
     contact_until_ns: [u64; 2],
+    reports: [(u64, u8, Report); MAX_ERRORS],
+    nreports: usize,
+    bus_off_at: Option<u64>,
+}
+
+/// An injected change of what a drive reports.
+#[derive(Clone, Copy)]
+enum Report {
+    Temperature(f64),
+    Current(f64),
 }
 
 impl<B: Bus> DriveEmulator<B> {
@@ -134,17 +152,40 @@ impl<B: Bus> DriveEmulator<B> {
                     scaling,
                     emcy: None,
                     counter: AliveCounter::new(0).expect("0 is a valid alive counter"),
+                    sensor_out: [None; 2],
+                    temperature_c: None,
+                    current_a: None,
                 }
             })
             .collect();
         let mut errors = [(0, 0, 0); MAX_ERRORS];
         let mut nerrors = 0;
+        let mut reports = [(0, 0, Report::Current(0.0)); MAX_ERRORS];
+        let mut nreports = 0;
+        let mut bus_off_at = None;
         for f in faults {
-            if let Fault::DriveError { joint, code } = f.fault {
-                if nerrors < MAX_ERRORS {
-                    errors[nerrors] = ((f.at_s * 1e9).round() as u64, joint, code);
-                    nerrors += 1;
+            let at = (f.at_s * 1e9).round() as u64;
+            let report = match f.fault {
+                Fault::DriveError { joint, code } => {
+                    if nerrors < MAX_ERRORS {
+                        errors[nerrors] = (at, joint, code);
+                        nerrors += 1;
+                    }
+                    None
                 }
+                Fault::DriveTemperature { joint, celsius } => {
+                    Some((joint, Report::Temperature(celsius)))
+                }
+                Fault::DriveCurrent { joint, amps } => Some((joint, Report::Current(amps))),
+                Fault::BusOff => {
+                    bus_off_at = Some(bus_off_at.map_or(at, |b: u64| b.min(at)));
+                    None
+                }
+                _ => None,
+            };
+            if let (Some((joint, r)), true) = (report, nreports < MAX_ERRORS) {
+                reports[nreports] = (at, joint, r);
+                nreports += 1;
             }
         }
         Self {
@@ -157,6 +198,9 @@ impl<B: Bus> DriveEmulator<B> {
             nerrors,
             unexpected: 0,
             contact_until_ns: [0; 2],
+            reports,
+            nreports,
+            bus_off_at,
         }
     }
 
@@ -262,6 +306,33 @@ impl<B: Bus> DriveEmulator<B> {
     }
 
     fn inject(&mut self, now_ns: u64) {
+        for k in 0..self.nreports {
+            let (at, joint, r) = self.reports[k];
+            let Some(d) = self.drives.get_mut(usize::from(joint)) else {
+                continue;
+            };
+            if now_ns < at {
+                continue;
+            }
+            match r {
+                Report::Temperature(c) => {
+                    let first = d.temperature_c.is_none();
+                    d.temperature_c = Some(c);
+                    // A CiA 402 drive's PDOs carry no temperature: its own protection trips.
+                    if let (ProtocolPlan::Cia402(_), true, true) =
+                        (d.plan.protocol, first, c > CIA402_MAX_TEMPERATURE_C)
+                    {
+                        d.state = State::Fault;
+                        d.emcy = Some(Emcy {
+                            code: 0x4310,
+                            register: 0x09,
+                            vendor: [0; 5],
+                        });
+                    }
+                }
+                Report::Current(a) => d.current_a = Some(a),
+            }
+        }
         for k in 0..self.nerrors {
             let (at, joint, code) = self.errors[k];
             let Some(d) = self.drives.get_mut(usize::from(joint)) else {
@@ -426,13 +497,28 @@ impl Emu {
         let ProtocolPlan::AkMit(a) = self.plan.protocol else {
             return None;
         };
+        // An injected current shows as the torque it gives (the codec turns torque into the
+        // current field for current firmware).
+        let torque_nm = match (self.current_a, self.plan.current) {
+            (Some(amps), CurrentPlan::PerNm(k)) => amps / k,
+            (Some(amps), CurrentPlan::Reported) => match a.codec.firmware() {
+                Firmware::Current {
+                    torque_constant_nm_per_a: kt,
+                } => amps * kt,
+                Firmware::Torque => self.torque_nm,
+            },
+            _ => self.torque_nm,
+        };
+        let temperature = self
+            .temperature_c
+            .map_or(TEMPERATURE_C, |c| c.round().clamp(0.0, 255.0) as u8);
         let reply = MitReply {
             drive_id: a.codec.can_id() as u8,
             position_rad: self.raw_angle() - self.zero,
             velocity_rad_s: self.sign() * self.velocity,
-            torque_nm: self.torque_nm,
+            torque_nm,
             current_a: None,
-            temperature_c: Some(TEMPERATURE_C),
+            temperature_c: Some(temperature),
             error_code: Some(self.error),
         };
         a.codec.encode_reply(AK_REPLY_ID, &reply).ok()
@@ -456,9 +542,15 @@ impl Emu {
             position_inc: s.increments(self.raw_angle()),
         }
         .encode(node);
+        let torque_pm = match (self.current_a, self.plan.current) {
+            (Some(amps), CurrentPlan::PerPermille(k)) => {
+                (amps / k).round().clamp(0.0, f64::from(i16::MAX)) as i16
+            }
+            _ => s.target_torque_pm(self.torque_nm, i16::MAX).unwrap_or(0),
+        };
         let t2 = Tpdo2 {
             velocity_raw: velocity_raw.round() as i32,
-            torque_pm: s.target_torque_pm(self.torque_nm, i16::MAX).unwrap_or(0),
+            torque_pm,
         }
         .encode(node);
         Some((t2, t1))
@@ -502,8 +594,20 @@ impl Emu {
 
 impl<B: Bus> Bus for DriveEmulator<B> {
     fn receive(&mut self, now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError> {
+        if self.bus_off_at.is_some_and(|at| now_ns >= at) {
+            return Err(BusError::BusOff);
+        }
         self.inject(now_ns);
         self.watchdogs(now_ns);
+        // The sensors' frames of the last node state, a tick after it as the drives' replies
+        // to it (a sensor and its drive sample the same instant; neither is read earlier).
+        for j in 0..self.drives.len() {
+            for k in 0..2 {
+                if let Some(f) = self.drives[j].sensor_out[k].take() {
+                    self.push(f);
+                }
+            }
+        }
         for j in 0..self.drives.len() {
             let (mode, torque_nm) = self.drives[j].node_command(now_ns);
             let d = &mut self.drives[j];
@@ -540,11 +644,11 @@ impl<B: Bus> Bus for DriveEmulator<B> {
                         d.last_state_ns = Some(now_ns);
                         // The strap sensor beside the drive: a sensor node sends the node's
                         // state (its PilotAngle is read), a DBC inclinometer its own frame.
-                        match d.plan.sensors.strap {
-                            StrapPlan::Node => self.push(f),
-                            StrapPlan::Dbc(p) => self.push(p.frame(st.pilot_angle_rad)),
-                            StrapPlan::Joint => {}
-                        }
+                        d.sensor_out[0] = match d.plan.sensors.strap {
+                            StrapPlan::Node => Some(f),
+                            StrapPlan::Dbc(p) => Some(p.frame(st.pilot_angle_rad)),
+                            StrapPlan::Joint => None,
+                        };
                     }
                     Ok(Message::GaitEvent(ev)) if ev.kind == GaitEventKind::HeelStrike => {
                         let foot = usize::from(ev.foot.index());
@@ -570,7 +674,7 @@ impl<B: Bus> Bus for DriveEmulator<B> {
         }
         // The DBC shoes send every tick: the force of a loaded heel after a strike, else 0.
         for j in 0..self.drives.len() {
-            let d = &self.drives[j];
+            let d = &mut self.drives[j];
             if let (HeelPlan::Dbc(p), true) = (d.plan.sensors.heel, d.have_state) {
                 let foot = usize::from(d.plan.sensors.foot.index());
                 let force = if now_ns < self.contact_until_ns[foot] {
@@ -578,7 +682,7 @@ impl<B: Bus> Bus for DriveEmulator<B> {
                 } else {
                     0.0
                 };
-                self.push(p.frame(force));
+                d.sensor_out[1] = Some(p.frame(force));
             }
         }
         for j in 0..self.drives.len() {
@@ -632,6 +736,9 @@ impl<B: Bus> Bus for DriveEmulator<B> {
     }
 
     fn send(&mut self, now_ns: u64, frame: &Frame) -> Result<(), BusError> {
+        if self.bus_off_at.is_some_and(|at| now_ns >= at) {
+            return Err(BusError::BusOff);
+        }
         let mut claimed = false;
         for j in 0..self.drives.len() {
             let c = match self.drives[j].plan.protocol {

@@ -159,6 +159,27 @@ pub enum Fault {
         /// AK error code (1 to 255) or CiA 402 EMCY code.
         code: u16,
     },
+    /// The joint's simulated drive runs hot from then on: an AK drive reports `celsius` in its
+    /// replies; a CiA 402 drive (whose PDOs carry no temperature) sends EMCY 0x4310
+    /// (excess drive temperature) and goes to Fault when `celsius` is above 80 °C, as a drive's
+    /// own protection would.
+    DriveTemperature {
+        /// Joint index.
+        joint: u8,
+        /// The temperature, °C.
+        celsius: f64,
+    },
+    /// The joint's simulated drive draws `amps` from then on: reported by an AK drive (its
+    /// current, or the torque that current gives), by a CiA 402 drive as its actual torque ‰
+    /// (of the rated current). The drive's plan needs `max_current_a` for the host to know.
+    DriveCurrent {
+        /// Joint index.
+        joint: u8,
+        /// The current, A.
+        amps: f64,
+    },
+    /// The simulated drives' bus goes bus-off from then on: nothing is received or sent.
+    BusOff,
 }
 
 /// Longest `delay_s + jitter_s` the simulated bus's receive queue is sized for, s.
@@ -199,6 +220,9 @@ impl Fault {
             Fault::NoisySensor { .. } => "NoisySensor",
             Fault::NanSensor { .. } => "NanSensor",
             Fault::DriveError { .. } => "DriveError",
+            Fault::DriveTemperature { .. } => "DriveTemperature",
+            Fault::DriveCurrent { .. } => "DriveCurrent",
+            Fault::BusOff => "BusOff",
         }
     }
 
@@ -213,11 +237,13 @@ impl Fault {
             | Fault::Stuck { joint, .. }
             | Fault::NoisySensor { joint, .. }
             | Fault::NanSensor { joint, .. }
-            | Fault::DriveError { joint, .. } => Some(joint),
+            | Fault::DriveError { joint, .. }
+            | Fault::DriveTemperature { joint, .. }
+            | Fault::DriveCurrent { joint, .. } => Some(joint),
             Fault::FrameLoss { joint, .. }
             | Fault::LossBurst { joint, .. }
             | Fault::Delay { joint, .. } => joint,
-            Fault::EStop { .. } => None,
+            Fault::EStop { .. } | Fault::BusOff => None,
         }
     }
 
@@ -260,6 +286,12 @@ impl Fault {
                 positive(k, "Delay.duration_s", duration_s)
             }
             Fault::NoisySensor { sd_rad, .. } => positive(k, "NoisySensor.sd_rad", sd_rad),
+            Fault::DriveTemperature { celsius, .. } if !celsius.is_finite() => Err(format!(
+                "faults[{k}]: DriveTemperature.celsius must be finite, got {celsius}"
+            )),
+            Fault::DriveCurrent { amps, .. } if !(amps >= 0.0 && amps.is_finite()) => Err(format!(
+                "faults[{k}]: DriveCurrent.amps must be a finite number ≥ 0, got {amps}"
+            )),
             Fault::DriveError { code: 0, .. } => Err(format!(
                 "faults[{k}]: DriveError.code must not be 0 (0 is no error)"
             )),

@@ -12,13 +12,18 @@ use ccp::session::{self, Decoded, Record};
 /// Every scenario in `data/faults/`; a new file without a test fails
 /// `every_scenario_has_a_test`.
 const SCENARIOS: &[&str] = &[
+    "ak-bus-off",
     "ak-error",
+    "ak-over-current",
+    "ak-over-temperature",
     "ak-silent",
     "bitflip-2",
     "bitflip-5",
     "burst-10",
     "burst-30",
+    "cia402-bus-off",
     "cia402-emcy",
+    "cia402-over-current",
     "cia402-silent",
     "corrupt-crc",
     "delay-30ms",
@@ -320,6 +325,24 @@ fn a_drive_error_an_emcy_and_a_silent_drive_stop_the_run_within_two_periods() {
     for name in ["ak-error", "cia402-emcy", "ak-silent", "cia402-silent"] {
         let o = scenario(name);
         assert!(o.stderr.contains("link: drives"), "{name}: {}", o.stderr);
+    }
+}
+
+/// Over-temperature and over-current from the drives' replies against their configured limits,
+/// and a bus that goes bus-off: each latched within 2 periods of the first reply that shows it
+/// (the scenarios' `// expect:` lines), and the run ends in the safe state.
+#[test]
+fn over_temperature_over_current_and_bus_off_stop_the_run_within_two_periods() {
+    for name in [
+        "ak-over-temperature",
+        "ak-over-current",
+        "cia402-over-current",
+        "ak-bus-off",
+        "cia402-bus-off",
+    ] {
+        let o = scenario(name);
+        assert!(o.stderr.contains("link: drives"), "{name}: {}", o.stderr);
+        assert_eq!(o.events[0]["joint"], "knee", "{name}");
     }
 }
 

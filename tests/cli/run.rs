@@ -295,6 +295,31 @@ fn bad_names_list_the_valid_ones_and_write_nothing() {
     assert_eq!(wd.files(), Vec::<String>::new());
 }
 
+/// `run` refuses to start when a drive reports a fault while it is started (AK: an error code
+/// in the reply to enter motor mode; CiA 402: an EMCY during the SDO configuration), naming
+/// the joint, the drive and why; exit code 2 and no session file, as for other bad input.
+#[test]
+fn a_drive_fault_at_start_refuses_the_run_and_names_the_joint() {
+    let wd = Workdir::new();
+    wd.write(
+        "hot.ron",
+        "(faults: [(at_s: 0.0, fault: DriveError(joint: 0, code: 1))])\n",
+    );
+    wd.write(
+        "emcy.ron",
+        "(faults: [(at_s: 0.0, fault: DriveError(joint: 0, code: 0x4210))])\n",
+    );
+    wd.run(&["run", "--drive", "ak-mit", "--config", "hot.ron", "-o", "x.mcap"])
+        .fails_with("starting the simulated drives: joint 0 (ak-mit id 1) at start: the drive reports error code 1 (over-temperature)");
+    wd.run(&[
+        "run", "--drive", "cia402", "--config", "emcy.ron", "-o", "x.mcap",
+    ])
+    .fails_with(
+        "starting the simulated drives: joint 0 (cia402 id 1) at start: the drive sent EMCY 0x4210",
+    );
+    assert_eq!(wd.files(), ["emcy.ron", "hot.ron"]);
+}
+
 #[test]
 fn a_config_with_an_unknown_or_mistyped_field_is_refused_with_its_line() {
     let wd = Workdir::new();
