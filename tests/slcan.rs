@@ -909,6 +909,100 @@ fn run_drives_each_simulated_drive_across_processes() {
     }
 }
 
+/// `ccp calibrate` against `ccp sim-nodes --drive` over a pseudo-terminal pair, the simulated
+/// pilot standing at 5° and then flexing slowly (a 4 s sine cycle of 40°): each drive kind's
+/// zero (AK: the set-zero frame, a small residual; CiA 402: the stored offset, the standing
+/// angle) and direction; then `run --calibration` applies the file and records it in the
+/// session, and refuses one measured with another drive.
+#[test]
+fn calibrate_measures_zero_and_direction_through_each_simulated_drive() {
+    let _t = timing();
+    let wd = Workdir::new();
+    wd.write(
+        "stand-flex.ron",
+        "(format_version: 1, kind: \"pilot_protocol\", name: \"stand-then-flex\", \
+         cycles: [(period_s: Some(4.0), shape: Sine(offset_deg: 5.0, amplitude_deg: 40.0))])\n",
+    );
+    for kind in ["ak-mit", "cia402"] {
+        let pair = PtyPair::new();
+        let (mut nodes, mut nodes_err) = start_sim_nodes(
+            &wd,
+            &pair,
+            &["--drive", kind, "--protocol", "stand-flex.ron"],
+        );
+        let bus = PtyPair::spec(&pair.a);
+        let out = format!("cal-{kind}.ron");
+        let r = wd
+            .run(&[
+                "calibrate",
+                "--bus",
+                &bus,
+                "--drive",
+                kind,
+                "--hold",
+                "0.4",
+                "--flex",
+                "1.0",
+                "-o",
+                &out,
+            ])
+            .ok();
+        let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
+        assert!(status.success(), "{kind}: {}", nodes_err.all());
+        assert!(r.stderr().contains("now flex each joint"), "{}", r.stderr());
+        let c = ccp::drive::calibrate::Calibration::parse(&wd.read(&out), &out).unwrap();
+        let k = &c.joints["knee"];
+        assert_eq!(
+            (k.drive.as_str(), k.can_id, k.invert),
+            (kind, 1, false),
+            "{k:?}"
+        );
+        assert!(k.travel_rad > 20f64.to_radians(), "{k:?}");
+        match kind {
+            "ak-mit" => {
+                assert_eq!(k.method, "set-zero");
+                assert!(k.zero_offset_rad.abs() < 5f64.to_radians(), "{k:?}");
+            }
+            _ => {
+                assert_eq!(k.method, "stored-offset");
+                let deg = k.zero_offset_rad.to_degrees();
+                assert!((4.0..15.0).contains(&deg), "{k:?}");
+            }
+        }
+        let s = format!("s-{kind}.mcap");
+        wd.run(&[
+            "run",
+            "--drive",
+            kind,
+            "--cycles",
+            "1",
+            "--calibration",
+            &out,
+            "-o",
+            &s,
+        ])
+        .ok();
+        let v = validate(&wd, &s);
+        assert_eq!(
+            v["metadata"]["ccp"]["calibration"].as_str(),
+            Some(out.as_str()),
+            "{v}"
+        );
+        assert!(v["attachments"]["calibration.ron"].is_object(), "{v}");
+    }
+    wd.run(&[
+        "run",
+        "--drive",
+        "ak-mit",
+        "--calibration",
+        "cal-cia402.ron",
+        "-o",
+        "x.mcap",
+    ])
+    .fails_with("joint `knee` was calibrated with cia402 id 1, and its drive is ak-mit id 1");
+    assert!(!wd.exists("x.mcap"));
+}
+
 /// `ccp run --drive` against drives that are not our code, over a pseudo-terminal pair:
 /// `tests/python/drive_peer.py` plays an AK drive (TMotorCANControl's decoding, the manual's
 /// reply packing) and a CiA 402 drive (a `canopen` LocalNode whose own SDO server, NMT slave

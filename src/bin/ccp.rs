@@ -38,6 +38,8 @@ enum Command {
     Run(cmd::run::Args),
     /// Put the simulated node controllers and plant on a field bus (SLCAN, SocketCAN).
     SimNodes(cmd::sim_nodes::Args),
+    /// Measure each joint's zero and direction through its commercial drive (calibration.ron).
+    Calibrate(cmd::calibrate::Args),
     /// Learn Θ offline from logged sessions: one update from the logged roll-outs, or a whole
     /// learning run replayed over a recorded walk.
     LearnCcp(cmd::learn_ccp::Args),
@@ -63,6 +65,7 @@ fn main() -> ExitCode {
         Command::MakePilot(a) => cmd::make_pilot::run(a),
         Command::Run(a) => cmd::run::run(a),
         Command::SimNodes(a) => cmd::sim_nodes::run(a),
+        Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Inspect(a) => cmd::inspect::run(a),
         Command::LearnCcp(a) => cmd::learn_ccp::run(a),
         Command::Export(a) => cmd::export::run(a),

@@ -2,6 +2,7 @@
 //! and a `run` that validates them, reads the inputs, calls the library and writes the
 //! outputs. Everything that touches files, streams or the terminal lives here.
 
+pub mod calibrate;
 pub mod completions;
 pub mod export;
 pub mod fit_dmp;

@@ -62,6 +62,10 @@ pub struct Args {
     /// [default with --drive: node for ak-mit, dbc for cia402] (docs/field.md, Drives).
     #[arg(long, value_name = "STRAP[+HEEL]")]
     pub pilot_sensors: Option<String>,
+    /// Each joint's zero and direction from `ccp calibrate` (`kind: "calibration"`), applied to
+    /// the drives' zero_offset_rad and invert and attached to the session.
+    #[arg(long, value_name = "CALIBRATION.ron")]
+    pub calibration: Option<PathBuf>,
     /// Length of a run on a field bus, s [default: until Ctrl-C].
     #[arg(long, value_name = "S", value_parser = super::positive_f64)]
     pub duration: Option<f64>,
@@ -189,6 +193,7 @@ pub fn run(args: &Args) -> Result<()> {
     let inputs: Vec<&std::path::Path> = [args.config.as_deref(), args.model.as_deref()]
         .into_iter()
         .chain([args.params.as_deref(), protocol_file, pilot_file])
+        .chain([args.calibration.as_deref()])
         .flatten()
         .collect();
     super::io::refuse_inputs(output, &inputs)?;
@@ -210,6 +215,17 @@ pub fn run(args: &Args) -> Result<()> {
         args.pilot_sensors.as_deref(),
         plan,
     )?;
+    let calibration = match &args.calibration {
+        Some(p) => {
+            let input = super::io::read_artifact(p)?;
+            let text = input.text()?.to_string();
+            ccp::drive::calibrate::Calibration::parse(&text, &input.name)
+                .and_then(|c| c.apply(&mut config.drives, &input.name))
+                .map_err(|e| anyhow!("{e}"))?;
+            Some((input.name.clone(), text))
+        }
+        None => None,
+    };
     let drives = ccp::drive::plan::plans(
         &config.drives,
         plan,
@@ -285,6 +301,14 @@ pub fn run(args: &Args) -> Result<()> {
             name: "pilot.ron".into(),
             media_type: session::RON_MEDIA_TYPE.into(),
             data: p.into_bytes(),
+        });
+    }
+    if let Some((name, text)) = calibration {
+        header.metadata.insert("calibration".into(), name);
+        header.attachments.push(session::Attachment {
+            name: "calibration.ron".into(),
+            media_type: session::RON_MEDIA_TYPE.into(),
+            data: text.into_bytes(),
         });
     }
     if let Some(p) = params_ron {

@@ -54,6 +54,8 @@ use crate::control::tap::{Tapped, TAP_CAPACITY};
 use crate::runtime::Clock;
 use crate::sensor::{Claimed, SensorKind, SensorPlan, SensorState};
 
+/// The CAN id AK replies come on: the drives' master id, set to 0 with CubeMars' tool.
+pub const AK_REPLY_ID: u16 = 0x000;
 /// Most drives on one drive bus.
 pub const MAX_DRIVES: usize = 4;
 /// The host's CANopen heartbeat period, ns.
@@ -458,7 +460,10 @@ impl Task {
         let sign = self.plan.sign();
         match self.plan.protocol {
             ProtocolPlan::AkMit(a) => {
-                if f.len() != 6 && f.len() != 8 {
+                // Replies come on the master id (0x000, docs/field.md), the drive's id in byte 0:
+                // an 8-byte frame of another device whose first byte happens to be the id is
+                // not a reply.
+                if f.can_id() != AK_REPLY_ID || (f.len() != 6 && f.len() != 8) {
                     return false;
                 }
                 match a.codec.decode_reply(f) {

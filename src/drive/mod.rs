@@ -17,6 +17,7 @@
 //! (TMotorCANControl and the Python `canopen` package).
 
 pub mod ak_mit;
+pub mod calibrate;
 pub mod cia402;
 pub mod host;
 pub mod plan;

@@ -1,0 +1,111 @@
+//! `ccp calibrate`: each joint's zero and direction through its commercial drive
+//! (`drive::calibrate`), written to a `calibration` artifact for `run --calibration FILE`.
+
+use anyhow::{anyhow, bail, Result};
+use ccp::can::field::FieldBus;
+use ccp::can::spec::BusSpec;
+use ccp::config::RunConfig;
+use ccp::drive::calibrate::{calibrate, calibration_entries, Procedure};
+use ccp::drive::DriveBus;
+use ccp::platform::Platform;
+use ccp::runtime::WallClock;
+use std::path::PathBuf;
+
+/// Arguments of `ccp calibrate`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Field bus of the drives: `slcan:<device>[@bitrate]` or `socketcan:<iface>`.
+    #[arg(long)]
+    pub bus: String,
+    /// Joints: knee (1 joint, the default) or hualex (4 joints).
+    #[arg(long, default_value = "knee", value_name = "knee|hualex")]
+    pub plant: String,
+    /// The drives, as for `run --drive` (the configuration's `drives` sets them per joint).
+    #[arg(long, value_name = "ak-mit|cia402", value_parser = ["ak-mit", "cia402"])]
+    pub drive: Option<String>,
+    /// Run configuration with the `drives` (and `rate_hz`, `safety.state_timeout_s`).
+    #[arg(long, value_name = "RUN.ron")]
+    pub config: Option<PathBuf>,
+    /// Seconds to hold the zero pose (straight leg) after the drives start.
+    #[arg(long, value_name = "S", default_value_t = 1.0, value_parser = super::positive_f64)]
+    pub hold: f64,
+    /// Seconds to flex each joint after the hold.
+    #[arg(long, value_name = "S", default_value_t = 3.0, value_parser = super::positive_f64)]
+    pub flex: f64,
+    /// The calibration file to write (`kind: "calibration"`, schemas/calibration.md).
+    #[arg(short, long, value_name = "CALIBRATION.ron")]
+    pub output: PathBuf,
+}
+
+/// Runs the stage.
+pub fn run(args: &Args) -> Result<()> {
+    let spec = BusSpec::parse(&args.bus).map_err(|e| anyhow!("--bus: {e}"))?;
+    if !spec.is_field() {
+        bail!("--bus: calibrate measures real drives: expected slcan:<device>[@bitrate] or socketcan:<iface>, not `{}`", args.bus);
+    }
+    let platform = Platform::parse(&args.plant).map_err(|e| anyhow!("--plant: {e}"))?;
+    let config = match &args.config {
+        Some(p) => {
+            let input = super::io::read_artifact(p)?;
+            RunConfig::parse(input.text()?)
+                .map_err(|e| anyhow!(super::io::located(&input.name, &e)))?
+        }
+        None => RunConfig::default(),
+    };
+    let joints = platform.joints();
+    let mut entries = config.drives.clone();
+    super::run::drive_entries(&mut entries, args.drive.as_deref(), None, joints)?;
+    if entries.is_empty() {
+        bail!("calibrate: no drives: give --drive ak-mit|cia402 or a --config with `drives`");
+    }
+    let cal_entries = calibration_entries(&entries);
+    let plans = ccp::drive::plan::plans(
+        &cal_entries,
+        joints,
+        &super::run::state_timeouts(&config, joints),
+        config.rate_hz,
+    )
+    .map_err(|e| anyhow!("{e}"))?
+    .ok_or_else(|| anyhow!("calibrate: no drives"))?;
+    let inputs: Vec<&std::path::Path> = args.config.as_deref().into_iter().collect();
+    let out = super::io::Output::create(Some(&args.output), &inputs)?;
+    let field = FieldBus::open(&spec).map_err(|e| anyhow!("--bus: {e}"))?;
+    let mut bus = DriveBus::new(field, &plans).map_err(|e| anyhow!("drives: {e}"))?;
+    let names: Vec<&str> = joints.iter().map(|j| j.name).collect();
+    let procedure = Procedure {
+        hold_s: args.hold,
+        flex_s: args.flex,
+        min_travel_rad: 10f64.to_radians(),
+        dt_ns: (1e9 / config.rate_hz).round() as u64,
+        startup_timeout_ns: 2_000_000_000,
+    };
+    let hold = args.hold;
+    let flex = args.flex;
+    let c = calibrate(
+        &mut bus,
+        &mut WallClock::new(0),
+        &names,
+        &cal_entries,
+        &procedure,
+        &mut |phase| match phase {
+            "hold" => eprintln!("calibrate: hold the zero pose (leg straight) for {hold} s"),
+            _ => eprintln!("calibrate: now flex each joint (about 30°) within {flex} s"),
+        },
+    )
+    .map_err(|e| anyhow!("{}: {e}", args.bus))?;
+    for (name, j) in &c.joints {
+        eprintln!(
+            "calibrate: {name}: {} id {}, {}, zero offset {:.4} rad ({:.2}°), invert {}, travel {:.1}°",
+            j.drive,
+            j.can_id,
+            j.method,
+            j.zero_offset_rad,
+            j.zero_offset_rad.to_degrees(),
+            j.invert,
+            j.travel_rad.to_degrees()
+        );
+    }
+    out.commit(c.to_ron().as_bytes())?;
+    eprintln!("calibrate: wrote {}", args.output.display());
+    Ok(())
+}
