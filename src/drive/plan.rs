@@ -591,4 +591,74 @@ mod tests {
         let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
         assert!(msg.contains("drives.knee.can_id"), "{msg}");
     }
+
+    #[test]
+    fn pilot_sensor_flags_and_their_checks_name_what_is_wrong_and_the_load_counts_them() {
+        let knee = Platform::Knee.joints();
+        let exo = Platform::Exoskeleton.joints();
+        let mut d = BTreeMap::new();
+        let e = apply_flags(&mut d, None, Some("node"), knee).unwrap_err();
+        assert!(e.contains("need drives"), "{e}");
+        let e = apply_flags(&mut d, Some(Some(DriveKind::AkMit)), Some("imu"), knee).unwrap_err();
+        assert!(e.contains("unknown strap source `imu`"), "{e}");
+        let e = apply_flags(
+            &mut d,
+            Some(Some(DriveKind::AkMit)),
+            Some("node+shoe"),
+            knee,
+        )
+        .unwrap_err();
+        assert!(e.contains("unknown heel-strike source `shoe`"), "{e}");
+        // Our node frames on a CiA 402 bus are refused.
+        apply_flags(&mut d, Some(Some(DriveKind::Cia402)), Some("node"), knee).unwrap();
+        let e = plans(&d, knee, &[0.02], 1000.0).unwrap_err();
+        assert!(e.contains("their ids are CANopen's"), "{e}");
+        // The uniform set-up names the heel source on the knees only; two on one foot are refused.
+        apply_flags(&mut d, Some(Some(DriveKind::AkMit)), Some("node"), exo).unwrap();
+        assert_eq!(d["left_hip"].heel, HeelSource::None);
+        assert_eq!(d["left_knee"].heel, HeelSource::Node);
+        assert!(plans(&d, exo, &[0.02; 4], 250.0).unwrap().is_some());
+        d.get_mut("left_hip").unwrap().heel = HeelSource::Node;
+        let e = plans(&d, exo, &[0.02; 4], 250.0).unwrap_err();
+        assert!(
+            e.contains("`left_hip` and `left_knee` both name a heel source"),
+            "{e}"
+        );
+        d.get_mut("left_hip").unwrap().heel = HeelSource::Angles;
+        let e = plans(&d, exo, &[0.02; 4], 250.0).unwrap_err();
+        assert!(e.contains("`left_hip` is a hip"), "{e}");
+        // A DBC message on a drive's id, and a missing signal.
+        let mut d = BTreeMap::new();
+        apply_flags(&mut d, Some(Some(DriveKind::Cia402)), Some("dbc"), knee).unwrap();
+        let mut e = d["knee"].clone();
+        e.can_id = 0x70; // TPDO3 of node 0x70 is 0x3F0, the shipped STRAP_0
+        let msg = e
+            .plan("drives.knee", 1000.0, 0.02)
+            .map(|p| plans_one(p))
+            .unwrap();
+        assert!(msg.contains("is one of `knee`'s drive ids"), "{msg}");
+        if let crate::sensor::StrapSource::Dbc(s) = &mut e.strap {
+            s.signal = "Yaw".into();
+        }
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        assert!(
+            msg.contains("drives.knee.strap: data/config/pilot-sensors.dbc: message `STRAP_0` has no signal `Yaw`"),
+            "{msg}"
+        );
+        // The load: a knee with a CiA 402 drive and DBC sensors at 1 kHz fits (55 %), the
+        // same without sensors is 38.5 %; four AK drives with node sensors do not.
+        use crate::can::load::{bus_load, BITRATE_BPS};
+        let p = plans(&d, knee, &[0.02], 1000.0).unwrap().unwrap();
+        let with = bus_load(&traffic(&p, 1000.0), BITRATE_BPS).unwrap();
+        let none = DriveEntry::uniform(DriveKind::Cia402, 0)
+            .plan("k", 1000.0, 0.02)
+            .unwrap();
+        let without = bus_load(&traffic(&[none], 1000.0), BITRATE_BPS).unwrap();
+        assert!(with > without + 0.15 && with < 0.6, "{with} {without}");
+    }
+
+    /// The cross-joint checks of one plan, as a message (empty when it passes).
+    fn plans_one(p: DrivePlan) -> String {
+        check_sensors(&[p], &["knee"]).err().unwrap_or_default()
+    }
 }
