@@ -632,10 +632,7 @@ mod tests {
         apply_flags(&mut d, Some(Some(DriveKind::Cia402)), Some("dbc"), knee).unwrap();
         let mut e = d["knee"].clone();
         e.can_id = 0x70; // TPDO3 of node 0x70 is 0x3F0, the shipped STRAP_0
-        let msg = e
-            .plan("drives.knee", 1000.0, 0.02)
-            .map(|p| plans_one(p))
-            .unwrap();
+        let msg = e.plan("drives.knee", 1000.0, 0.02).map(plans_one).unwrap();
         assert!(msg.contains("is one of `knee`'s drive ids"), "{msg}");
         if let crate::sensor::StrapSource::Dbc(s) = &mut e.strap {
             s.signal = "Yaw".into();
