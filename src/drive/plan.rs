@@ -243,7 +243,7 @@ impl DriveEntry {
                 match self.mode.as_str() {
                     "torque" => {}
                     "drive-pd" => return Err(format!(
-                        "{at}.mode `drive-pd` is not offered yet: the controller's command carries a torque, not the reference the drive's PD would track; use `torque`"
+                        "{at}.mode `drive-pd` is not offered yet: the controller's command carries a torque, not the reference the drive's PD would track, and the paper's low level is not a PD the drive can run (computed torque: inertia, gravity and viscous terms beside kp 300 N·m/rad and kd 10 N·m·s/rad, above the AK's kd range of 0-5); use `torque`"
                     )),
                     m => return Err(format!(
                         "{at}.mode: unknown mode `{m}` (expected torque)"
