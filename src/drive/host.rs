@@ -1339,6 +1339,70 @@ mod tests {
         );
     }
 
+    /// An AK drive that answers every frame with the joint at `position_rad`.
+    struct StandingAt {
+        codec: AkCodec,
+        position_rad: f64,
+        out: Option<Frame>,
+    }
+
+    impl Bus for StandingAt {
+        fn receive(&mut self, _: u64, out: &mut [Frame]) -> Result<usize, BusError> {
+            Ok(self.out.take().map_or(0, |f| {
+                out[0] = f;
+                1
+            }))
+        }
+        fn send(&mut self, _: u64, f: &Frame) -> Result<(), BusError> {
+            if f.can_id() == self.codec.can_id() {
+                let reply = super::super::ak_mit::MitReply {
+                    drive_id: 1,
+                    position_rad: self.position_rad,
+                    velocity_rad_s: 0.0,
+                    torque_nm: 0.0,
+                    current_a: None,
+                    temperature_c: Some(30),
+                    error_code: Some(0),
+                };
+                self.out = self.codec.encode_reply(AK_REPLY_ID, &reply).ok();
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_joint_outside_its_limits_after_start_up_refuses_the_run_and_says_which() {
+        let p = plan(DriveKind::AkMit);
+        let ProtocolPlan::AkMit(a) = p.protocol else {
+            unreachable!()
+        };
+        let limits = [("knee", (-10f64).to_radians(), 130f64.to_radians())];
+        for (position, ok) in [(0.5, true), (2.5, false), (-0.5, false)] {
+            let bus = StandingAt {
+                codec: a.codec,
+                position_rad: position,
+                out: None,
+            };
+            let mut d = DriveBus::new(bus, &[p]).unwrap();
+            let r = d.start_up_within(&mut SimClock, 50_000_000, &limits);
+            assert_eq!(r.is_ok(), ok, "{position} rad: {r:?}");
+            if let Err(e) = r {
+                let e = e.to_string();
+                // The angle as the drive reports it (16-bit position: within 0.05°).
+                let deg: f64 = e
+                    .strip_prefix("joint 0 (`knee`) is at ")
+                    .and_then(|r| r.split('°').next())
+                    .and_then(|d| d.parse().ok())
+                    .unwrap_or(f64::NAN);
+                assert!((deg - position.to_degrees()).abs() < 0.06, "{e}");
+                assert!(
+                    e.contains("° after the drives started, outside its limits -10.0°..130.0°"),
+                    "{e}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn the_safe_state_is_damping_for_a_healthy_ak_drive_exit_after_a_fault_and_quick_stop_for_cia402(
     ) {
