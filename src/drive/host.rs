@@ -895,27 +895,7 @@ impl<B: Bus> DriveBus<B> {
             for i in 0..n {
                 let f = self.rx[i];
                 self.record(now_ns, false, &f);
-                // The pilot's sensors first: an AK reply is recognised by its payload only.
-                let mut claimed = false;
-                for (j, t) in self.tasks.iter_mut().enumerate() {
-                    match t.sensor.on_frame(now_ns, j as u8, &f) {
-                        Claimed::No => {}
-                        Claimed::Yes => claimed = true,
-                        Claimed::HeelStrike => {
-                            claimed = true;
-                            self.feet[usize::from(t.plan.sensors.foot.index())].strike = true;
-                        }
-                    }
-                }
-                if !claimed {
-                    for t in self.tasks.iter_mut() {
-                        if t.on_frame(now_ns, &f, &mut self.counts) {
-                            claimed = true;
-                            break;
-                        }
-                    }
-                }
-                if !claimed {
+                if !self.offer(now_ns, &f) {
                     self.counts.unclaimed += 1;
                 }
             }
@@ -924,6 +904,30 @@ impl<B: Bus> DriveBus<B> {
                 return total;
             }
         }
+    }
+
+    /// Offers a frame to the pilot's sensors, then to the drives; true when one took it.
+    fn offer(&mut self, now_ns: u64, f: &Frame) -> bool {
+        // The pilot's sensors first: an AK reply is recognised by its id and payload only.
+        let mut claimed = false;
+        for (j, t) in self.tasks.iter_mut().enumerate() {
+            match t.sensor.on_frame(now_ns, j as u8, f) {
+                Claimed::No => {}
+                Claimed::Yes => claimed = true,
+                Claimed::HeelStrike => {
+                    claimed = true;
+                    self.feet[usize::from(t.plan.sensors.foot.index())].strike = true;
+                }
+            }
+        }
+        if !claimed {
+            for t in self.tasks.iter_mut() {
+                if t.on_frame(now_ns, f, &mut self.counts) {
+                    return true;
+                }
+            }
+        }
+        claimed
     }
 
     /// Sends the host's heartbeat when it is due (CiA 402).
@@ -981,7 +985,8 @@ impl<B: Bus> DriveBus<B> {
             t.sensor.last_strap_ns = None;
             t.sensor.last_shoe_ns = None;
         }
-        self.feet = [FootOut::new(); 2];
+        // A heel strike seen while the drives started (the walk's first, at t = 0) reaches the
+        // controller at its first tick, as our shoe's frame would.
         Ok(())
     }
 
@@ -1092,12 +1097,8 @@ impl<B: Bus> DriveBus<B> {
                 let f = self.rx[i];
                 if f.can_id() != node.sdo_tx_id() {
                     // An EMCY (a drive that faults while being configured) is kept for the
-                    // start-up's fault check.
-                    for t in self.tasks.iter_mut() {
-                        if t.on_frame(0, &f, &mut self.counts) {
-                            break;
-                        }
-                    }
+                    // start-up's fault check, a heel strike for the first tick.
+                    self.offer(0, &f);
                     continue;
                 }
                 let refused = |abort: String| DriveStartError::Sdo {
