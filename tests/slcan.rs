@@ -835,18 +835,22 @@ fn bad_field_buses_are_refused_with_what_is_wrong_and_write_nothing() {
 
 /// `ccp run` with each commercial drive against `ccp sim-nodes --drive` emulating it, across
 /// processes over a pseudo-terminal pair: the start-up (enter motor mode; NMT, SDO sequence,
-/// enable), 3 s of the knee, the drive replies turned into joint state.
+/// enable), 3 s of the knee, the drive replies turned into joint state, the pilot's strap and
+/// shoe beside the drive (our node frames beside AK, DBC frames beside CiA 402) into θ_h and
+/// heel strikes.
 #[test]
 fn run_drives_each_simulated_drive_across_processes() {
     let _t = timing();
     for (kind, entry) in [
         (
             "ak-mit",
-            "(kind: \"ak-mit\", can_id: 1, model: \"AK10-9\", timeout_ms: Some(500.0))",
+            "(kind: \"ak-mit\", can_id: 1, model: \"AK10-9\", timeout_ms: Some(500.0), strap: Node, heel: Node)",
         ),
         (
             "cia402",
-            "(kind: \"cia402\", can_id: 1, timeout_ms: Some(500.0), heartbeat_timeout_ms: 1000)",
+            "(kind: \"cia402\", can_id: 1, timeout_ms: Some(500.0), heartbeat_timeout_ms: 1000, \
+             strap: Dbc((message: \"STRAP_0\", signal: \"Pitch\", scale: 0.017453292519943295)), \
+             heel: Dbc((message: \"SHOE_L\", signal: \"Force\", threshold: 200.0)))",
         ),
     ] {
         let wd = Workdir::new();
@@ -855,6 +859,8 @@ fn run_drives_each_simulated_drive_across_processes() {
             format!("(format_version: 1, kind: \"run_config\", safety: (state_timeout_s: 0.5), drives: {{\"knee\": {entry}}})\n"),
         );
         let pair = PtyPair::new();
+        // sim-nodes' uniform set-up sends the same sensors: node frames beside an AK drive,
+        // the shipped DBC's beside a CiA 402 one.
         let (mut nodes, mut nodes_err) = start_sim_nodes(&wd, &pair, &["--drive", kind]);
         let run = wall_run(
             &wd,
@@ -876,6 +882,8 @@ fn run_drives_each_simulated_drive_across_processes() {
         assert!(err.contains(&format!("1 {kind} drive(s) started")), "{err}");
         let ticks = count(&err, "knee:", "ticks");
         assert_eq!(ticks, 3001, "{kind}: {err}");
+        // The shoe's heel strikes (1.1 s and 2.2 s) reached the controller: its cycles.
+        assert!(count(&err, "knee:", "cycles") >= 2, "{kind}: {err}");
         for label in ["bad", "unclaimed frames", "tx errors"] {
             assert_eq!(
                 count(&err, "link: drives", label),
@@ -899,6 +907,100 @@ fn run_drives_each_simulated_drive_across_processes() {
         let v = validate(&wd, "s.mcap");
         assert_eq!(v["channels"]["/joint/knee/state"], ticks, "{v}");
     }
+}
+
+/// `ccp calibrate` against `ccp sim-nodes --drive` over a pseudo-terminal pair, the simulated
+/// pilot standing at 5° and then flexing slowly (a 4 s sine cycle of 40°): each drive kind's
+/// zero (AK: the set-zero frame, a small residual; CiA 402: the stored offset, the standing
+/// angle) and direction; then `run --calibration` applies the file and records it in the
+/// session, and refuses one measured with another drive.
+#[test]
+fn calibrate_measures_zero_and_direction_through_each_simulated_drive() {
+    let _t = timing();
+    let wd = Workdir::new();
+    wd.write(
+        "stand-flex.ron",
+        "(format_version: 1, kind: \"pilot_protocol\", name: \"stand-then-flex\", \
+         cycles: [(period_s: Some(4.0), shape: Sine(offset_deg: 5.0, amplitude_deg: 40.0))])\n",
+    );
+    for kind in ["ak-mit", "cia402"] {
+        let pair = PtyPair::new();
+        let (mut nodes, mut nodes_err) = start_sim_nodes(
+            &wd,
+            &pair,
+            &["--drive", kind, "--protocol", "stand-flex.ron"],
+        );
+        let bus = PtyPair::spec(&pair.a);
+        let out = format!("cal-{kind}.ron");
+        let r = wd
+            .run(&[
+                "calibrate",
+                "--bus",
+                &bus,
+                "--drive",
+                kind,
+                "--hold",
+                "0.4",
+                "--flex",
+                "1.0",
+                "-o",
+                &out,
+            ])
+            .ok();
+        let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
+        assert!(status.success(), "{kind}: {}", nodes_err.all());
+        assert!(r.stderr().contains("now flex each joint"), "{}", r.stderr());
+        let c = ccp::drive::calibrate::Calibration::parse(&wd.read(&out), &out).unwrap();
+        let k = &c.joints["knee"];
+        assert_eq!(
+            (k.drive.as_str(), k.can_id, k.invert),
+            (kind, 1, false),
+            "{k:?}"
+        );
+        assert!(k.travel_rad > 20f64.to_radians(), "{k:?}");
+        match kind {
+            "ak-mit" => {
+                assert_eq!(k.method, "set-zero");
+                assert!(k.zero_offset_rad.abs() < 5f64.to_radians(), "{k:?}");
+            }
+            _ => {
+                assert_eq!(k.method, "stored-offset");
+                let deg = k.zero_offset_rad.to_degrees();
+                assert!((4.0..15.0).contains(&deg), "{k:?}");
+            }
+        }
+        let s = format!("s-{kind}.mcap");
+        wd.run(&[
+            "run",
+            "--drive",
+            kind,
+            "--cycles",
+            "1",
+            "--calibration",
+            &out,
+            "-o",
+            &s,
+        ])
+        .ok();
+        let v = validate(&wd, &s);
+        assert_eq!(
+            v["metadata"]["ccp"]["calibration"].as_str(),
+            Some(out.as_str()),
+            "{v}"
+        );
+        assert!(v["attachments"]["calibration.ron"].is_object(), "{v}");
+    }
+    wd.run(&[
+        "run",
+        "--drive",
+        "ak-mit",
+        "--calibration",
+        "cal-cia402.ron",
+        "-o",
+        "x.mcap",
+    ])
+    .fails_with("joint `knee` was calibrated with cia402 id 1, and its drive is ak-mit id 1");
+    assert!(!wd.exists("x.mcap"));
 }
 
 /// `ccp run --drive` against drives that are not our code, over a pseudo-terminal pair:

@@ -56,6 +56,16 @@ pub struct Args {
     /// configuration's `drives` sets them per joint (docs/field.md, Drives).
     #[arg(long, value_name = "ccp|ak-mit|cia402", value_parser = ["ccp", "ak-mit", "cia402"])]
     pub drive: Option<String>,
+    /// The pilot's sensors beside the drives, STRAP[+HEEL] for every joint: STRAP joint (none),
+    /// node (our sensor nodes' STATE_j) or dbc (data/config/pilot-sensors.dbc); HEEL none,
+    /// node (our shoes), dbc or angles (detected from the knees); `none` is joint+none
+    /// [default with --drive: node for ak-mit, dbc for cia402] (docs/field.md, Drives).
+    #[arg(long, value_name = "STRAP[+HEEL]")]
+    pub pilot_sensors: Option<String>,
+    /// Each joint's zero and direction from `ccp calibrate` (`kind: "calibration"`), applied to
+    /// the drives' zero_offset_rad and invert and attached to the session.
+    #[arg(long, value_name = "CALIBRATION.ron")]
+    pub calibration: Option<PathBuf>,
     /// Length of a run on a field bus, s [default: until Ctrl-C].
     #[arg(long, value_name = "S", value_parser = super::positive_f64)]
     pub duration: Option<f64>,
@@ -183,6 +193,7 @@ pub fn run(args: &Args) -> Result<()> {
     let inputs: Vec<&std::path::Path> = [args.config.as_deref(), args.model.as_deref()]
         .into_iter()
         .chain([args.params.as_deref(), protocol_file, pilot_file])
+        .chain([args.calibration.as_deref()])
         .flatten()
         .collect();
     super::io::refuse_inputs(output, &inputs)?;
@@ -198,13 +209,26 @@ pub fn run(args: &Args) -> Result<()> {
     profile.apply(&mut config);
     let body = profile.body.clone();
     let names: Vec<&str> = joints.iter().map(|j| j.name).collect();
-    if let Some(d) = &args.drive {
-        config.drives =
-            uniform_drives(parse_drive(d).map_err(|e| anyhow!("--drive: {e}"))?, &names);
-    }
+    drive_entries(
+        &mut config.drives,
+        args.drive.as_deref(),
+        args.pilot_sensors.as_deref(),
+        joints,
+    )?;
+    let calibration = match &args.calibration {
+        Some(p) => {
+            let input = super::io::read_artifact(p)?;
+            let text = input.text()?.to_string();
+            ccp::drive::calibrate::Calibration::parse(&text, &input.name)
+                .and_then(|c| c.apply(&mut config.drives, &input.name))
+                .map_err(|e| anyhow!("{e}"))?;
+            Some((input.name.clone(), text))
+        }
+        None => None,
+    };
     let drives = ccp::drive::plan::plans(
         &config.drives,
-        &names,
+        joints,
         &state_timeouts(&config, joints),
         config.rate_hz,
     )
@@ -215,7 +239,7 @@ pub fn run(args: &Args) -> Result<()> {
     if spec.is_field() {
         match &drives {
             None => plan::check_bus_load(platform, config.rate_hz)?,
-            Some(d) => check_drive_load(d[0].kind(), d.len(), config.rate_hz)?,
+            Some(d) => check_drive_load(d, config.rate_hz)?,
         }
     }
     // A field bus has a real pilot: no simulated one, no protocol.
@@ -256,6 +280,7 @@ pub fn run(args: &Args) -> Result<()> {
         model: model_ron,
         protocol: protocol_ron,
         pilot: pilot_ron,
+        calibration,
         params: params_ron,
     };
     let header = plan::session_header(&config, recording, files)?;
@@ -323,12 +348,13 @@ pub fn run(args: &Args) -> Result<()> {
         epoch_ns,
     };
     let (sensors, seed) = (&config.sensors, config.seed);
+    let limits = joint_limits(&config, joints);
     if let Some(mut bus) = field_drives {
         // The drives start (motor mode; NMT, SDO, enable) just before the first tick, so that
         // the host's silence in between stays short (a CiA 402 drive's heartbeat consumer is
         // watching); a drive that does not answer fails the run, and the session writer,
         // dropped, leaves no file behind.
-        bus.start_up(&mut WallClock::new(0), DRIVE_STARTUP_NS)
+        bus.start_up_within(&mut WallClock::new(0), DRIVE_STARTUP_NS, &limits)
             .map_err(|e| anyhow!("{}: starting the drives: {e}", config.bus))?;
         eprintln!(
             "drives: {} {} drive(s) started on {}",
@@ -353,14 +379,14 @@ pub fn run(args: &Args) -> Result<()> {
             let sim = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(faults);
             let mut bus = DriveBus::new(DriveEmulator::new(sim, plans, faults), plans)
                 .map_err(|e| anyhow!("drives: {e}"))?;
-            start(&mut || bus.start_up(&mut SimClock, DRIVE_STARTUP_NS))?;
+            start(&mut || bus.start_up_within(&mut SimClock, DRIVE_STARTUP_NS, &limits))?;
             return execute(bus, parts);
         }
         let plant = KneePlant::new(config.knee, pilot.sample(0.0).angle[0]);
         let sim = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(faults);
         let mut bus = DriveBus::new(DriveEmulator::new(sim, plans, faults), plans)
             .map_err(|e| anyhow!("drives: {e}"))?;
-        start(&mut || bus.start_up(&mut SimClock, DRIVE_STARTUP_NS))?;
+        start(&mut || bus.start_up_within(&mut SimClock, DRIVE_STARTUP_NS, &limits))?;
         return execute(bus, parts);
     }
     match (field, pilot) {
@@ -393,11 +419,20 @@ pub(crate) fn pilot(
 }
 
 /// Each joint's `safety.state_timeout_s`: its drive's default timeout.
-pub(crate) fn state_timeouts(config: &RunConfig, plan: &[ccp::platform::JointPlan]) -> Vec<f64> {
-    plan.iter()
-        .map(|j| match j.hip {
-            true => config.hip_safety.state_timeout_s,
-            false => config.safety.state_timeout_s,
+pub(crate) fn state_timeouts(config: &RunConfig, joints: &[JointPlan]) -> Vec<f64> {
+    joints
+        .iter()
+        .map(|j| plan::joint_params(config, j).1.state_timeout_s)
+        .collect()
+}
+
+/// Each joint's name and angle limits, for the drives' start-up check.
+fn joint_limits<'a>(config: &RunConfig, joints: &'a [JointPlan]) -> Vec<(&'a str, f64, f64)> {
+    joints
+        .iter()
+        .map(|j| {
+            let s = plan::joint_params(config, j).1;
+            (j.name, s.angle_min_rad, s.angle_max_rad)
         })
         .collect()
 }
@@ -417,37 +452,26 @@ pub(crate) fn parse_drive(s: &str) -> Result<Option<DriveKind>, String> {
     }
 }
 
-/// The uniform set-up of `--drive` for the joints `names` (empty for `ccp`).
-pub(crate) fn uniform_drives(
-    kind: Option<DriveKind>,
-    names: &[&str],
-) -> std::collections::BTreeMap<String, ccp::drive::plan::DriveEntry> {
-    match kind {
-        None => Default::default(),
-        Some(k) => names
-            .iter()
-            .enumerate()
-            .map(|(j, n)| {
-                (
-                    (*n).to_string(),
-                    ccp::drive::plan::DriveEntry::uniform(k, j),
-                )
-            })
-            .collect(),
-    }
+/// `--drive` and `--pilot-sensors` applied to the configuration's `drives` (see
+/// [`ccp::drive::plan::apply_flags`]).
+pub(crate) fn drive_entries(
+    drives: &mut std::collections::BTreeMap<String, ccp::drive::plan::DriveEntry>,
+    drive: Option<&str>,
+    pilot_sensors: Option<&str>,
+    joints: &[ccp::platform::JointPlan],
+) -> Result<()> {
+    let kind = match drive {
+        Some(d) => Some(parse_drive(d).map_err(|e| anyhow!("--drive: {e}"))?),
+        None => None,
+    };
+    ccp::drive::plan::apply_flags(drives, kind, pilot_sensors, joints).map_err(|e| anyhow!("{e}"))
 }
 
-/// Refuses a field run whose drives' steady traffic would load the 1 Mbit/s bus above the
-/// target (`schemas/drives.md`, Bus load).
-fn check_drive_load(kind: DriveKind, joints: usize, rate_hz: f64) -> Result<()> {
+/// Refuses a field run whose drives' steady traffic, with the pilot's sensors beside them,
+/// would load the 1 Mbit/s bus above the target (`schemas/drives.md`, Bus load).
+fn check_drive_load(plans: &[ccp::drive::DrivePlan], rate_hz: f64) -> Result<()> {
     use ccp::can::load::{bus_load, BITRATE_BPS, TARGET_LOAD};
-    let load = |r: f64| match kind {
-        DriveKind::AkMit => bus_load(&ccp::drive::ak_mit::traffic(joints, r), BITRATE_BPS),
-        DriveKind::Cia402 => {
-            let hb = 1e9 / ccp::drive::host::HOST_HEARTBEAT_NS as f64;
-            bus_load(&ccp::drive::cia402::traffic(joints, r, hb), BITRATE_BPS)
-        }
-    };
+    let load = |r: f64| bus_load(&ccp::drive::plan::traffic(plans, r), BITRATE_BPS);
     let l = load(rate_hz)?;
     if l > TARGET_LOAD {
         let fits = [1000.0, 500.0, 250.0, 200.0, 100.0]
@@ -455,9 +479,10 @@ fn check_drive_load(kind: DriveKind, joints: usize, rate_hz: f64) -> Result<()> 
             .find(|&r| load(r).is_ok_and(|l| l <= TARGET_LOAD))
             .unwrap_or(100.0);
         bail!(
-            "--rate {rate_hz}: {joints} {} drives would load the 1 Mbit/s bus to {:.1} %, above the {:.0} % target \
+            "--rate {rate_hz}: {} {} drives with their pilot sensors would load the 1 Mbit/s bus to {:.1} %, above the {:.0} % target \
              (schemas/drives.md, Bus load; one bus per leg is not offered yet); use --rate {fits} or lower",
-            kind.name(),
+            plans.len(),
+            plans[0].kind().name(),
             100.0 * l,
             100.0 * TARGET_LOAD
         );

@@ -46,12 +46,16 @@ use super::cia402::{
     SdoResponse, StartupConfig, Target, Tpdo1, Tpdo2,
 };
 use crate::can::protocol::{
-    self, Heartbeat, Joint, Message, Mode, Node, NodeState, State, StatusFlags,
+    self, Foot, GaitEvent, GaitEventKind, Heartbeat, Joint, Message, Mode, Node, NodeState, State,
+    StatusFlags,
 };
 use crate::can::{AliveCounter, Bus, BusError, Frame};
 use crate::control::tap::{Tapped, TAP_CAPACITY};
 use crate::runtime::Clock;
+use crate::sensor::{Claimed, SensorKind, SensorPlan, SensorState};
 
+/// The CAN id AK replies come on: the drives' master id, set to 0 with CubeMars' tool.
+pub const AK_REPLY_ID: u16 = 0x000;
 /// Most drives on one drive bus.
 pub const MAX_DRIVES: usize = 4;
 /// The host's CANopen heartbeat period, ns.
@@ -95,10 +99,33 @@ pub enum DriveFault {
         /// Its statusword.
         statusword: u16,
     },
+    /// The drive's current (reported, or derived from its torque) is above the configured
+    /// limit.
+    OverCurrent {
+        /// The current, A.
+        amps: f64,
+        /// The limit, A.
+        limit: f64,
+    },
+    /// The drives' bus is off (the CAN controller left the bus after transmit errors, or the
+    /// interface went away): no drive hears the host.
+    BusOff,
+    /// A pilot-side sensor of the joint (`sensor`) sent nothing for longer than the drive's
+    /// timeout.
+    SensorSilent {
+        /// Which.
+        sensor: SensorKind,
+        /// Time since its last frame, ms.
+        silent_ms: u32,
+    },
 }
 
 impl DriveFault {
-    /// The `/safety/event` kind.
+    /// The `/safety/event` kind. The kinds are an enum of the session's schema, embedded in
+    /// every session: the newer faults use the nearest existing kind (their `reason` says which
+    /// it was) so that sessions of the default set-up stay byte for byte as they were — an
+    /// over-current is a `drive_error` (as the AK's own over-current code 2), a bus-off a
+    /// `link_errors`, a silent pilot sensor a `pilot_sensor`.
     pub fn kind(&self) -> &'static str {
         match self {
             DriveFault::Timeout { .. } => "drive_timeout",
@@ -106,6 +133,9 @@ impl DriveFault {
             DriveFault::OverTemperature { .. } => "drive_over_temperature",
             DriveFault::Emcy { .. } => "drive_emcy",
             DriveFault::StateLost { .. } => "drive_state",
+            DriveFault::SensorSilent { .. } => "pilot_sensor",
+            DriveFault::OverCurrent { .. } => "drive_error",
+            DriveFault::BusOff => "link_errors",
         }
     }
 }
@@ -140,6 +170,16 @@ impl std::fmt::Display for DriveFault {
                 f,
                 "the drive left operation enabled (statusword 0x{statusword:04X}, {:?})",
                 cia402::State::from_statusword(statusword)
+            ),
+            DriveFault::OverCurrent { amps, limit } => write!(
+                f,
+                "the drive draws {amps:.1} A, above its {limit:.1} A limit"
+            ),
+            DriveFault::BusOff => write!(f, "the drives' CAN bus is off"),
+            DriveFault::SensorSilent { sensor, silent_ms } => write!(
+                f,
+                "the pilot's {} sent nothing for {silent_ms} ms",
+                sensor.name()
             ),
         }
     }
@@ -197,14 +237,33 @@ pub struct Cia402Plan {
 pub struct DrivePlan {
     /// The protocol and its settings.
     pub protocol: ProtocolPlan,
+    /// The pilot's sensors beside the drive (`sensor`).
+    pub sensors: SensorPlan,
     /// No reply for this long is a [`DriveFault::Timeout`], ns.
     pub timeout_ns: u64,
     /// A temperature above this is [`DriveFault::OverTemperature`], °C.
     pub max_temperature_c: f64,
+    /// A current above this is [`DriveFault::OverCurrent`], A (None: not checked).
+    pub max_current_a: Option<f64>,
+    /// How the current is known from a reply.
+    pub current: CurrentPlan,
     /// Joint angle = sign · drive angle − zero offset, rad.
     pub zero_offset_rad: f64,
     /// The drive turns the other way than the joint's flexion.
     pub invert: bool,
+}
+
+/// How a drive's current is known from its replies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CurrentPlan {
+    /// Not known (no limit configured).
+    Unknown,
+    /// The reply carries it (AK current firmware).
+    Reported,
+    /// |torque| · this (AK torque firmware: 1 / the torque constant at the output shaft), A/(N·m).
+    PerNm(f64),
+    /// |target-torque ‰| · this (CiA 402: rated current 0x6075 / 1000; current ∝ torque), A/‰.
+    PerPermille(f64),
 }
 
 /// The protocol part of a [`DrivePlan`].
@@ -224,6 +283,29 @@ impl DrivePlan {
             ProtocolPlan::Cia402(_) => DriveKind::Cia402,
         }
     }
+    /// The drive's id (AK: its command id; CiA 402: its node id).
+    pub fn id(&self) -> u16 {
+        match self.protocol {
+            ProtocolPlan::AkMit(a) => a.codec.can_id(),
+            ProtocolPlan::Cia402(c) => u16::from(c.startup.node.get()),
+        }
+    }
+
+    /// Whether frames with `id` are this drive's (or its protocol's broadcasts).
+    pub fn claims(&self, id: u16) -> bool {
+        match self.protocol {
+            ProtocolPlan::AkMit(a) => id == a.codec.can_id() || id == 0x000,
+            ProtocolPlan::Cia402(c) => {
+                let n = u16::from(c.startup.node.get());
+                let host = u16::from(c.startup.host.get());
+                id == cia402::NMT_ID
+                    || id == cia402::SYNC_ID
+                    || id == 0x700 + host
+                    || (id & 0x7F == n && (0x080..=0x700).contains(&(id & !0x7F)))
+            }
+        }
+    }
+
     fn sign(&self) -> f64 {
         if self.invert {
             -1.0
@@ -266,6 +348,15 @@ pub enum DriveStartError {
     /// A value read at start is unusable.
     #[error("joint {joint}: {what}")]
     Bad { joint: usize, what: String },
+    /// A joint stands outside its angle limits once its drive is up: the run does not start.
+    #[error("joint {joint} (`{name}`) is at {angle_deg:.1}° after the drives started, outside its limits {min_deg:.1}°..{max_deg:.1}° (safety.angle_min_rad / angle_max_rad; check zero_offset_rad and invert, or move the joint)")]
+    OutsideLimits {
+        joint: usize,
+        name: String,
+        angle_deg: f64,
+        min_deg: f64,
+        max_deg: f64,
+    },
     /// The bus failed.
     #[error("the drive bus: {0}")]
     Bus(String),
@@ -282,6 +373,8 @@ pub struct DriveReading {
     pub torque_nm: f64,
     /// Temperature, °C, where the drive reports it.
     pub temperature_c: Option<f64>,
+    /// Current, A, where it is known (`CurrentPlan`).
+    pub current_a: Option<f64>,
 }
 
 /// Counts of a drive bus.
@@ -305,6 +398,7 @@ pub struct DriveCounts {
 
 struct Task {
     plan: DrivePlan,
+    sensor: SensorState,
     /// CiA 402 scaling (fixed at start once the rated torque is known).
     scaling: Option<Scaling>,
     enabler: Enabler,
@@ -327,6 +421,7 @@ impl Task {
     fn new(plan: DrivePlan) -> Self {
         Self {
             plan,
+            sensor: SensorState::new(plan.sensors),
             scaling: None,
             enabler: Enabler::new(Target::Enabled),
             statusword: 0,
@@ -365,7 +460,10 @@ impl Task {
         let sign = self.plan.sign();
         match self.plan.protocol {
             ProtocolPlan::AkMit(a) => {
-                if f.len() != 6 && f.len() != 8 {
+                // Replies come on the master id (0x000, docs/field.md), the drive's id in byte 0:
+                // an 8-byte frame of another device whose first byte happens to be the id is
+                // not a reply.
+                if f.can_id() != AK_REPLY_ID || (f.len() != 6 && f.len() != 8) {
                     return false;
                 }
                 match a.codec.decode_reply(f) {
@@ -375,6 +473,11 @@ impl Task {
                             velocity_rad_s: sign * r.velocity_rad_s,
                             torque_nm: sign * r.torque_nm,
                             temperature_c: r.temperature_c.map(f64::from),
+                            current_a: match self.plan.current {
+                                CurrentPlan::Reported => r.current_a.map(f64::abs),
+                                CurrentPlan::PerNm(k) => Some(r.torque_nm.abs() * k),
+                                _ => None,
+                            },
                         };
                         if let Some(code) = r.error_code.filter(|&c| c != 0) {
                             self.set_fault(DriveFault::ErrorCode { code });
@@ -402,6 +505,10 @@ impl Task {
                                 self.reading.velocity_rad_s =
                                     sign * s.velocity_rad_s(self.tpdo2.velocity_raw);
                                 self.reading.torque_nm = sign * s.torque_nm(self.tpdo2.torque_pm);
+                            }
+                            if let CurrentPlan::PerPermille(k) = self.plan.current {
+                                self.reading.current_a =
+                                    Some(f64::from(self.tpdo2.torque_pm).abs() * k);
                             }
                             self.reply(now_ns, counts);
                         }
@@ -444,6 +551,11 @@ impl Task {
                 });
             }
         }
+        if let (Some(a), Some(limit)) = (self.reading.current_a, self.plan.max_current_a) {
+            if a > limit {
+                self.set_fault(DriveFault::OverCurrent { amps: a, limit });
+            }
+        }
     }
 
     /// Checks made once per tick, after the replies: timeout, the CiA 402 state.
@@ -453,6 +565,12 @@ impl Task {
         let silent = now_ns.saturating_sub(since);
         if silent > self.plan.timeout_ns {
             self.set_fault(DriveFault::Timeout {
+                silent_ms: (silent / 1_000_000).min(u64::from(u32::MAX)) as u32,
+            });
+        }
+        if let Some((sensor, silent)) = self.sensor.silent(now_ns, started, self.plan.timeout_ns) {
+            self.set_fault(DriveFault::SensorSilent {
+                sensor,
                 silent_ms: (silent / 1_000_000).min(u64::from(u32::MAX)) as u32,
             });
         }
@@ -519,7 +637,7 @@ impl Task {
             joint,
             angle_rad: self.reading.angle_rad,
             velocity_rad_s: self.reading.velocity_rad_s,
-            pilot_angle_rad: self.reading.angle_rad,
+            pilot_angle_rad: self.sensor.pilot_angle(self.reading.angle_rad),
             flags: StatusFlags::CALIBRATED,
         });
         if let Ok(enc) = st.encode(self.counter) {
@@ -545,9 +663,9 @@ impl Task {
     }
 }
 
-/// Frames waiting for the controller.
+/// Frames waiting for the controller: per drive a state and a heartbeat, per foot a heel strike.
 struct Pending {
-    frames: [Frame; 2 * MAX_DRIVES],
+    frames: [Frame; 2 * MAX_DRIVES + 2],
     len: usize,
     read: usize,
 }
@@ -557,6 +675,24 @@ impl Pending {
         if self.len < self.frames.len() {
             self.frames[self.len] = f;
             self.len += 1;
+        }
+    }
+}
+
+/// A foot's heel strikes towards the controller, as our shoe would send them.
+#[derive(Clone, Copy)]
+struct FootOut {
+    strike: bool,
+    count: u16,
+    counter: AliveCounter,
+}
+
+impl FootOut {
+    fn new() -> Self {
+        Self {
+            strike: false,
+            count: 0,
+            counter: AliveCounter::new(0).expect("0 is a valid alive counter"),
         }
     }
 }
@@ -571,6 +707,10 @@ pub struct DriveBus<B: Bus> {
     host: Option<NodeId>,
     next_host_hb_ns: u64,
     counts: DriveCounts,
+    /// Per foot (left, right): a heel strike to hand to the controller this tick.
+    feet: [FootOut; 2],
+    /// The drives' bus reported bus-off (or closed).
+    bus_off: bool,
     /// The wire's frames for `--log-can` (capacity reserved by [`DriveBus::log_wire`]).
     wire: Vec<Tapped>,
     wire_on: bool,
@@ -621,7 +761,7 @@ impl<B: Bus> DriveBus<B> {
             tasks,
             rx: [Frame::default(); RX_BATCH],
             pending: Pending {
-                frames: [Frame::default(); 2 * MAX_DRIVES],
+                frames: [Frame::default(); 2 * MAX_DRIVES + 2],
                 len: 0,
                 read: 0,
             },
@@ -629,6 +769,8 @@ impl<B: Bus> DriveBus<B> {
             host,
             next_host_hb_ns: 0,
             counts: DriveCounts::default(),
+            feet: [FootOut::new(); 2],
+            bus_off: false,
             wire: Vec::new(),
             wire_on: false,
         })
@@ -666,8 +808,12 @@ impl<B: Bus> DriveBus<B> {
 
     fn send_inner(&mut self, now_ns: u64, f: &Frame) {
         self.record(now_ns, true, f);
-        if self.inner.send(now_ns, f).is_err() {
-            self.counts.tx_errors += 1;
+        match self.inner.send(now_ns, f) {
+            Ok(()) => {}
+            Err(e) => {
+                self.counts.tx_errors += 1;
+                self.bus_off |= matches!(e, BusError::BusOff | BusError::Closed);
+            }
         }
     }
 
@@ -709,13 +855,38 @@ impl<B: Bus> DriveBus<B> {
         self.drain(now_ns);
         let mut first = None;
         for (j, t) in self.tasks.iter_mut().enumerate() {
+            if self.bus_off {
+                t.set_fault(DriveFault::BusOff);
+            }
             t.check(now_ns);
             if let (Some(f), false) = (t.fault, t.reported) {
                 t.reported = true;
                 first = first.or(Some((j, f)));
             }
+            if t.fresh
+                && t.sensor
+                    .on_joint(t.reading.angle_rad, t.reading.velocity_rad_s)
+            {
+                self.feet[usize::from(t.plan.sensors.foot.index())].strike = true;
+            }
             let joint = Joint::new(j as u8).expect("at most 4 drives");
             t.node_frames(joint, now_ns, &mut self.pending);
+        }
+        for (i, foot) in [Foot::Left, Foot::Right].into_iter().enumerate() {
+            let out = &mut self.feet[i];
+            if !std::mem::take(&mut out.strike) {
+                continue;
+            }
+            out.count = out.count.wrapping_add(1);
+            out.counter = out.counter.next();
+            let ev = Message::GaitEvent(GaitEvent {
+                foot,
+                kind: GaitEventKind::HeelStrike,
+                count: out.count,
+            });
+            if let Ok(enc) = ev.encode(out.counter) {
+                self.pending.push(enc.frame);
+            }
         }
         first
     }
@@ -726,22 +897,16 @@ impl<B: Bus> DriveBus<B> {
         loop {
             let n = match self.inner.receive(now_ns, &mut self.rx) {
                 Ok(n) => n,
-                Err(_) => {
+                Err(e) => {
                     self.counts.rx_errors += 1;
+                    self.bus_off |= matches!(e, BusError::BusOff | BusError::Closed);
                     0
                 }
             };
             for i in 0..n {
                 let f = self.rx[i];
                 self.record(now_ns, false, &f);
-                let mut claimed = false;
-                for t in self.tasks.iter_mut() {
-                    if t.on_frame(now_ns, &f, &mut self.counts) {
-                        claimed = true;
-                        break;
-                    }
-                }
-                if !claimed {
+                if !self.offer(now_ns, &f) {
                     self.counts.unclaimed += 1;
                 }
             }
@@ -750,6 +915,30 @@ impl<B: Bus> DriveBus<B> {
                 return total;
             }
         }
+    }
+
+    /// Offers a frame to the pilot's sensors, then to the drives; true when one took it.
+    fn offer(&mut self, now_ns: u64, f: &Frame) -> bool {
+        // The pilot's sensors first: an AK reply is recognised by its id and payload only.
+        let mut claimed = false;
+        for (j, t) in self.tasks.iter_mut().enumerate() {
+            match t.sensor.on_frame(now_ns, j as u8, f) {
+                Claimed::No => {}
+                Claimed::Yes => claimed = true,
+                Claimed::HeelStrike => {
+                    claimed = true;
+                    self.feet[usize::from(t.plan.sensors.foot.index())].strike = true;
+                }
+            }
+        }
+        if !claimed {
+            for t in self.tasks.iter_mut() {
+                if t.on_frame(now_ns, f, &mut self.counts) {
+                    return true;
+                }
+            }
+        }
+        claimed
     }
 
     /// Sends the host's heartbeat when it is due (CiA 402).
@@ -804,6 +993,38 @@ impl<B: Bus> DriveBus<B> {
             t.last_reply_ns = None;
             t.started_ns = None;
             t.fresh = false;
+            t.sensor.last_strap_ns = None;
+            t.sensor.last_shoe_ns = None;
+        }
+        // A heel strike seen while the drives started (the walk's first, at t = 0) reaches the
+        // controller at its first tick, as our shoe's frame would.
+        Ok(())
+    }
+
+    /// [`DriveBus::start_up`], then the start-up check of the joints' angles: each joint's
+    /// angle as its drive last reported it must be within `limits` (per joint: name, lowest,
+    /// highest angle, rad).
+    pub fn start_up_within<C: Clock>(
+        &mut self,
+        clock: &mut C,
+        timeout_ns: u64,
+        limits: &[(&str, f64, f64)],
+    ) -> Result<(), DriveStartError> {
+        self.start_up(clock, timeout_ns)?;
+        for (j, t) in self.tasks.iter().enumerate() {
+            let Some(&(name, lo, hi)) = limits.get(j) else {
+                continue;
+            };
+            let a = t.reading.angle_rad;
+            if !(lo..=hi).contains(&a) {
+                return Err(DriveStartError::OutsideLimits {
+                    joint: j,
+                    name: name.to_string(),
+                    angle_deg: a.to_degrees(),
+                    min_deg: lo.to_degrees(),
+                    max_deg: hi.to_degrees(),
+                });
+            }
         }
         Ok(())
     }
@@ -876,6 +1097,7 @@ impl<B: Bus> DriveBus<B> {
     ) -> Result<Option<u32>, DriveStartError> {
         let (index, subindex) = req.object();
         self.send_inner(0, &req.encode(node));
+        let mut answer = None;
         for _ in 0..polls {
             self.wait(clock);
             let n = match self.inner.receive(0, &mut self.rx) {
@@ -885,6 +1107,9 @@ impl<B: Bus> DriveBus<B> {
             for i in 0..n {
                 let f = self.rx[i];
                 if f.can_id() != node.sdo_tx_id() {
+                    // An EMCY (a drive that faults while being configured) is kept for the
+                    // start-up's fault check, a heel strike for the first tick.
+                    self.offer(0, &f);
                     continue;
                 }
                 let refused = |abort: String| DriveStartError::Sdo {
@@ -895,14 +1120,19 @@ impl<B: Bus> DriveBus<B> {
                     why,
                     abort,
                 };
-                match SdoResponse::decode(&f) {
-                    Ok(SdoResponse::Abort { code, .. }) => return Err(refused(code.to_string())),
-                    Ok(SdoResponse::DownloadDone { .. }) => return Ok(None),
-                    Ok(SdoResponse::Uploaded { data, .. }) => {
-                        return Ok(Some(u32::from_le_bytes(data)))
-                    }
-                    Err(e) => return Err(refused(e.to_string())),
+                if answer.is_some() {
+                    continue;
                 }
+                answer = Some(match SdoResponse::decode(&f) {
+                    Ok(SdoResponse::Abort { code, .. }) => Err(refused(code.to_string())),
+                    Ok(SdoResponse::DownloadDone { .. }) => Ok(None),
+                    Ok(SdoResponse::Uploaded { data, .. }) => Ok(Some(u32::from_le_bytes(data))),
+                    Err(e) => Err(refused(e.to_string())),
+                });
+            }
+            // The rest of the batch was offered to the drives above: the answer now.
+            if let Some(a) = answer {
+                return a;
             }
         }
         Err(DriveStartError::Silent {
@@ -1121,6 +1351,70 @@ mod tests {
         );
     }
 
+    /// An AK drive that answers every frame with the joint at `position_rad`.
+    struct StandingAt {
+        codec: AkCodec,
+        position_rad: f64,
+        out: Option<Frame>,
+    }
+
+    impl Bus for StandingAt {
+        fn receive(&mut self, _: u64, out: &mut [Frame]) -> Result<usize, BusError> {
+            Ok(self.out.take().map_or(0, |f| {
+                out[0] = f;
+                1
+            }))
+        }
+        fn send(&mut self, _: u64, f: &Frame) -> Result<(), BusError> {
+            if f.can_id() == self.codec.can_id() {
+                let reply = super::super::ak_mit::MitReply {
+                    drive_id: 1,
+                    position_rad: self.position_rad,
+                    velocity_rad_s: 0.0,
+                    torque_nm: 0.0,
+                    current_a: None,
+                    temperature_c: Some(30),
+                    error_code: Some(0),
+                };
+                self.out = self.codec.encode_reply(AK_REPLY_ID, &reply).ok();
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_joint_outside_its_limits_after_start_up_refuses_the_run_and_says_which() {
+        let p = plan(DriveKind::AkMit);
+        let ProtocolPlan::AkMit(a) = p.protocol else {
+            unreachable!()
+        };
+        let limits = [("knee", (-10f64).to_radians(), 130f64.to_radians())];
+        for (position, ok) in [(0.5, true), (2.5, false), (-0.5, false)] {
+            let bus = StandingAt {
+                codec: a.codec,
+                position_rad: position,
+                out: None,
+            };
+            let mut d = DriveBus::new(bus, &[p]).unwrap();
+            let r = d.start_up_within(&mut SimClock, 50_000_000, &limits);
+            assert_eq!(r.is_ok(), ok, "{position} rad: {r:?}");
+            if let Err(e) = r {
+                let e = e.to_string();
+                // The angle as the drive reports it (16-bit position: within 0.05°).
+                let deg: f64 = e
+                    .strip_prefix("joint 0 (`knee`) is at ")
+                    .and_then(|r| r.split('°').next())
+                    .and_then(|d| d.parse().ok())
+                    .unwrap_or(f64::NAN);
+                assert!((deg - position.to_degrees()).abs() < 0.06, "{e}");
+                assert!(
+                    e.contains("° after the drives started, outside its limits -10.0°..130.0°"),
+                    "{e}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn the_safe_state_is_damping_for_a_healthy_ak_drive_exit_after_a_fault_and_quick_stop_for_cia402(
     ) {
@@ -1164,6 +1458,90 @@ mod tests {
                 other => panic!("not a command: {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn a_silent_strap_sensor_is_a_fault_and_node_and_dbc_sensors_feed_the_controller() {
+        use crate::sensor::{HeelPlan, StrapPlan};
+        let knee = &crate::platform::Platform::Knee.joints()[0];
+        let entry = DriveEntry::uniform(DriveKind::AkMit, 0);
+        let p = entry
+            .clone()
+            .with_pilot_sensors("node", 0, knee)
+            .unwrap()
+            .plan("drives.knee", 1000.0, 0.02)
+            .unwrap();
+        assert_eq!(
+            (p.sensors.strap, p.sensors.heel),
+            (StrapPlan::Node, HeelPlan::Node)
+        );
+        let mut t = Task::new(p);
+        let ProtocolPlan::AkMit(a) = t.plan.protocol else {
+            unreachable!()
+        };
+        let reply = super::super::ak_mit::MitReply {
+            drive_id: 1,
+            position_rad: 0.3,
+            velocity_rad_s: 0.0,
+            torque_nm: 0.0,
+            current_a: None,
+            temperature_c: Some(30),
+            error_code: Some(0),
+        };
+        let f = a.codec.encode_reply(0, &reply).unwrap();
+        let mut counts = DriveCounts::default();
+        // The drive answers every millisecond; the strap sends until 10 ms, then nothing.
+        let strap = Message::State(State {
+            joint: Joint::new(0).unwrap(),
+            angle_rad: 0.0,
+            velocity_rad_s: 0.0,
+            pilot_angle_rad: 0.25,
+            flags: StatusFlags::CALIBRATED,
+        })
+        .encode(AliveCounter::new(1).unwrap())
+        .unwrap()
+        .frame;
+        for ms in 0..=40u64 {
+            let now = ms * 1_000_000;
+            assert!(t.on_frame(now, &f, &mut counts));
+            if ms <= 10 {
+                assert_eq!(t.sensor.on_frame(now, 0, &strap), Claimed::Yes);
+            }
+            t.check(now);
+            if ms <= 30 {
+                assert_eq!(t.fault, None, "{ms} ms");
+                assert_eq!(t.sensor.pilot_angle(t.reading.angle_rad), 0.25);
+            }
+        }
+        assert_eq!(
+            t.fault,
+            Some(DriveFault::SensorSilent {
+                sensor: SensorKind::Strap,
+                silent_ms: 21
+            })
+        );
+        assert_eq!(
+            t.fault.unwrap().to_string(),
+            "the pilot's strap sensor sent nothing for 21 ms"
+        );
+        // A DBC strap in degrees and a DBC shoe: the value scaled, a strike at each rise.
+        let p = entry
+            .with_pilot_sensors("dbc", 0, knee)
+            .unwrap()
+            .plan("drives.knee", 1000.0, 0.02)
+            .unwrap();
+        let mut st = SensorState::new(p.sensors);
+        let (StrapPlan::Dbc(sd), HeelPlan::Dbc(hd)) = (p.sensors.strap, p.sensors.heel) else {
+            panic!("{:?}", p.sensors)
+        };
+        assert_eq!(st.on_frame(0, 0, &sd.frame(0.5)), Claimed::Yes);
+        assert!((st.pilot_angle(0.0) - 0.5).abs() < 2e-4, "{st:?}");
+        let strikes: Vec<Claimed> = [0.0, 600.0, 600.0, 0.0, 600.0]
+            .iter()
+            .map(|&n| st.on_frame(0, 0, &hd.frame(n)))
+            .collect();
+        use Claimed::{HeelStrike as H, Yes as Y};
+        assert_eq!(strikes, [Y, H, Y, Y, H]);
     }
 
     #[test]

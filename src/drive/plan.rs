@@ -9,12 +9,11 @@
 //! Empty (the default) is the node protocol. `ccp run --drive ak-mit|cia402` fills it with
 //! [`DriveEntry::uniform`] for every joint (AK10-9 drives with ids 1…; CiA 402 nodes 1…).
 
-use super::ak_mit::AkError;
 use super::ak_mit::{AkCodec, AkModelTable, Firmware};
-use super::cia402::Cia402Error;
 use super::cia402::{AbortConnection, NodeId, StartupConfig, VelocityUnit};
-use super::host::{AkPlan, Cia402Plan, DriveKind, DrivePlan, ProtocolPlan};
-use crate::invalid::InvalidValue;
+use super::host::{AkPlan, Cia402Plan, CurrentPlan, DriveKind, DrivePlan, ProtocolPlan};
+use crate::platform::JointPlan;
+use crate::sensor::{HeelSource, SensorEntry, StrapSource};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -64,10 +63,28 @@ pub struct DriveEntry {
     pub timeout_ms: Option<f64>,
     /// A reported temperature above this is a fault, °C.
     pub max_temperature_c: f64,
+    /// A current above this is a fault, A (None: not checked). AK: the reply's current
+    /// (`firmware: "current"`) or |torque| / `torque_constant_nm_per_a`; CiA 402:
+    /// |torque ‰| / 1000 · `rated_current_a`.
+    pub max_current_a: Option<f64>,
+    /// CiA 402: the motor's rated current 0x6075, A (for `max_current_a`).
+    pub rated_current_a: Option<f64>,
     /// Joint angle = drive angle − this, rad (after `invert`).
     pub zero_offset_rad: f64,
     /// The drive turns against the joint's flexion.
     pub invert: bool,
+    /// Where the pilot's strap angle θ_h comes from (`sensor`): `Joint` (none: θ_h is the
+    /// joint angle), `Node`, `Dbc((message: "…", signal: "…", scale: …, offset: …))`.
+    pub strap: StrapSource,
+    /// Where the heel strikes of this joint's foot come from: `None`, `Node`, `Dbc((…,
+    /// threshold: …))`, `Angles` (a knee only).
+    pub heel: HeelSource,
+    /// The DBC file of the `Dbc` sources (None: the shipped `data/config/pilot-sensors.dbc`).
+    pub dbc: Option<String>,
+    /// `heel: Angles`: the detector arms when the knee flexes beyond this, rad.
+    pub heel_arm_rad: f64,
+    /// `heel: Angles`: and fires when, below it again, the knee flexes faster than this, rad/s.
+    pub heel_velocity_rad_s: f64,
 }
 
 impl Default for DriveEntry {
@@ -91,8 +108,15 @@ impl Default for DriveEntry {
             abort_connection: "quick-stop".into(),
             timeout_ms: None,
             max_temperature_c: 80.0,
+            max_current_a: None,
+            rated_current_a: None,
             zero_offset_rad: 0.0,
             invert: false,
+            strap: StrapSource::Joint,
+            heel: HeelSource::None,
+            dbc: None,
+            heel_arm_rad: 0.5,
+            heel_velocity_rad_s: 0.1,
         }
     }
 }
@@ -107,80 +131,127 @@ impl DriveEntry {
         }
     }
 
-    fn kind(&self, at: &str) -> Result<DriveKind, DrivePlanError> {
+    fn kind(&self, at: &str) -> Result<DriveKind, String> {
         match self.kind.as_str() {
             "ak-mit" => Ok(DriveKind::AkMit),
             "cia402" => Ok(DriveKind::Cia402),
-            k => Err(DrivePlanError::name(
-                at,
-                "kind",
-                "drive kind",
-                k,
-                "one of: ak-mit, cia402",
+            k => Err(format!(
+                "{at}.kind: unknown drive kind `{k}` (expected one of: {KINDS})"
             )),
         }
     }
 
-    /// The validated plan (`at` names the entry in messages; `rate_hz` is the control rate).
+    /// The same entry with the pilot-side sources of `--pilot-sensors SPEC` (`sensor::uniform`)
+    /// for joint `j` of the platform.
+    pub fn with_pilot_sensors(
+        mut self,
+        spec: &str,
+        j: usize,
+        joint: &JointPlan,
+    ) -> Result<Self, String> {
+        let (strap, heel) = crate::sensor::uniform(spec, j, joint)?;
+        self.strap = strap;
+        self.heel = heel;
+        Ok(self)
+    }
+
+    /// The validated plan of the knee platform's knee (see [`DriveEntry::plan_for`]).
     pub fn plan(
         &self,
         at: &str,
         rate_hz: f64,
         default_timeout_s: f64,
-    ) -> Result<DrivePlan, DrivePlanError> {
-        let positive =
-            |field: &str, v: f64| InvalidValue::positive(format_args!("{at}.{field}"), v);
+    ) -> Result<DrivePlan, String> {
+        self.plan_for(
+            at,
+            rate_hz,
+            default_timeout_s,
+            &crate::platform::Platform::Knee.joints()[0],
+        )
+    }
+
+    /// The validated plan of `joint`'s drive (`at` names the entry in messages; `rate_hz` is
+    /// the control rate).
+    pub fn plan_for(
+        &self,
+        at: &str,
+        rate_hz: f64,
+        default_timeout_s: f64,
+        joint: &JointPlan,
+    ) -> Result<DrivePlan, String> {
+        let positive = |field: &str, v: f64| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{at}.{field} must be a finite number > 0, got {v}"))
+            }
+        };
         let timeout_ms = self.timeout_ms.unwrap_or(default_timeout_s * 1e3);
         positive("timeout_ms", timeout_ms)?;
         positive("max_temperature_c", self.max_temperature_c)?;
         if !self.zero_offset_rad.is_finite() {
-            return Err(InvalidValue::out_of_range(
-                format!("{at}.zero_offset_rad"),
-                self.zero_offset_rad,
-                "finite",
-            )
-            .into());
+            return Err(format!(
+                "{at}.zero_offset_rad must be finite, got {}",
+                self.zero_offset_rad
+            ));
         }
-        let protocol = match self.kind(at)? {
+        if let Some(a) = self.max_current_a {
+            positive("max_current_a", a)?;
+        }
+        if let Some(a) = self.rated_current_a {
+            positive("rated_current_a", a)?;
+        }
+        let kind = self.kind(at)?;
+        let current = match (self.max_current_a, kind) {
+            (None, _) => CurrentPlan::Unknown,
+            (Some(_), DriveKind::AkMit) => match (self.firmware.as_str(), self.torque_constant_nm_per_a) {
+                ("current", _) => CurrentPlan::Reported,
+                (_, Some(kt)) if kt > 0.0 && kt.is_finite() => CurrentPlan::PerNm(1.0 / kt),
+                _ => return Err(format!(
+                    "{at}.max_current_a needs torque_constant_nm_per_a (N·m per A at the output shaft): the torque firmware reports torque, and the current is torque / constant"
+                )),
+            },
+            (Some(_), DriveKind::Cia402) => match self.rated_current_a {
+                Some(r) => CurrentPlan::PerPermille(r / 1000.0),
+                None => return Err(format!(
+                    "{at}.max_current_a needs rated_current_a (0x6075, A): the drive reports its torque in ‰ of the rated torque, and the current is that ‰ of the rated current"
+                )),
+            },
+        };
+        let protocol = match kind {
             DriveKind::AkMit => {
                 let table = AkModelTable::shipped();
                 let model = table
                     .get(&self.model)
-                    .map_err(|source| DrivePlanError::Model {
-                        at: at.to_string(),
-                        source,
-                    })?;
+                    .map_err(|e| format!("{at}.model: {e}"))?;
                 let firmware = match (self.firmware.as_str(), self.torque_constant_nm_per_a) {
                     ("torque", _) => Firmware::Torque,
                     ("current", Some(kt)) => Firmware::Current {
                         torque_constant_nm_per_a: kt,
                     },
                     ("current", None) => {
-                        return Err(DrivePlanError::TorqueConstant { at: at.to_string() })
+                        return Err(format!(
+                            "{at}.firmware `current` needs torque_constant_nm_per_a (N·m per A at the output shaft)"
+                        ))
                     }
                     (f, _) => {
-                        return Err(DrivePlanError::name(
-                            at,
-                            "firmware",
-                            "firmware",
-                            f,
-                            "torque or current",
+                        return Err(format!(
+                            "{at}.firmware: unknown firmware `{f}` (expected torque or current)"
                         ))
                     }
                 };
                 match self.mode.as_str() {
                     "torque" => {}
-                    "drive-pd" => return Err(DrivePlanError::DrivePd { at: at.to_string() }),
-                    m => return Err(DrivePlanError::name(at, "mode", "mode", m, "torque")),
+                    "drive-pd" => return Err(format!(
+                        "{at}.mode `drive-pd` is not offered yet: the controller's command carries a torque, not the reference the drive's PD would track, and the paper's low level is not a PD the drive can run (computed torque: inertia, gravity and viscous terms beside kp 300 N·m/rad and kd 10 N·m·s/rad, above the AK's kd range of 0-5); use `torque`"
+                    )),
+                    m => return Err(format!(
+                        "{at}.mode: unknown mode `{m}` (expected torque)"
+                    )),
                 }
                 positive("damping_nms_per_rad", self.damping_nms_per_rad)?;
-                let codec =
-                    AkCodec::new(self.can_id, model.ranges(), firmware).map_err(|source| {
-                        DrivePlanError::AkCanId {
-                            at: at.to_string(),
-                            source,
-                        }
-                    })?;
+                let codec = AkCodec::new(self.can_id, model.ranges(), firmware)
+                    .map_err(|e| format!("{at}.can_id: {e}"))?;
                 ProtocolPlan::AkMit(AkPlan {
                     codec,
                     damping_nms_per_rad: self.damping_nms_per_rad,
@@ -191,20 +262,19 @@ impl DriveEntry {
                 let node = u8::try_from(self.can_id)
                     .ok()
                     .and_then(|n| NodeId::new(n).ok())
-                    .ok_or_else(|| DrivePlanError::NodeId {
-                        at: at.to_string(),
-                        can_id: self.can_id,
+                    .ok_or_else(|| {
+                        format!(
+                            "{at}.can_id: CANopen node id {} is outside 1..=127",
+                            self.can_id
+                        )
                     })?;
                 let host =
-                    NodeId::new(self.host_node).map_err(|source| DrivePlanError::HostNode {
-                        at: at.to_string(),
-                        source,
-                    })?;
+                    NodeId::new(self.host_node).map_err(|e| format!("{at}.host_node: {e}"))?;
                 if host == node {
-                    return Err(DrivePlanError::HostIsDrive {
-                        at: at.to_string(),
-                        host_node: self.host_node,
-                    });
+                    return Err(format!(
+                        "{at}.host_node {} is the drive's own node id",
+                        self.host_node
+                    ));
                 }
                 positive("increments_per_rev", self.increments_per_rev)?;
                 positive("gear_ratio", self.gear_ratio)?;
@@ -212,21 +282,17 @@ impl DriveEntry {
                     positive("rated_torque_nm", r)?;
                 }
                 if self.torque_limit_permille <= 0 {
-                    return Err(DrivePlanError::TorqueLimit {
-                        at: at.to_string(),
-                        permille: self.torque_limit_permille,
-                    });
+                    return Err(format!(
+                        "{at}.torque_limit_permille must be > 0, got {}",
+                        self.torque_limit_permille
+                    ));
                 }
                 let velocity = match self.velocity_unit.as_str() {
                     "rpm" => VelocityUnit::Rpm,
                     "increments" => VelocityUnit::IncrementsPerSecond,
                     u => {
-                        return Err(DrivePlanError::name(
-                            at,
-                            "velocity_unit",
-                            "unit",
-                            u,
-                            "rpm or increments",
+                        return Err(format!(
+                            "{at}.velocity_unit: unknown unit `{u}` (expected rpm or increments)"
                         ))
                     }
                 };
@@ -234,30 +300,23 @@ impl DriveEntry {
                     "quick-stop" => AbortConnection::QuickStop,
                     "fault" => AbortConnection::Fault,
                     "disable-voltage" => AbortConnection::DisableVoltage,
-                    a => {
-                        return Err(DrivePlanError::name(
-                            at,
-                            "abort_connection",
-                            "reaction",
-                            a,
-                            "quick-stop, fault or disable-voltage",
-                        ))
-                    }
+                    a => return Err(format!(
+                        "{at}.abort_connection: unknown reaction `{a}` (expected quick-stop, fault or disable-voltage)"
+                    )),
                 };
                 let period_ms = (1000.0 / rate_hz).round();
                 if !(1.0..=255.0).contains(&period_ms) {
-                    return Err(DrivePlanError::Period {
-                        at: at.to_string(),
-                        rate_hz,
-                        period_ms,
-                    });
+                    return Err(format!(
+                        "{at}: a CiA 402 drive's interpolation period is 1 to 255 ms, and rate_hz {rate_hz} gives {period_ms} ms"
+                    ));
                 }
                 let hb_ms = f64::from(self.heartbeat_timeout_ms);
                 if hb_ms <= super::host::HOST_HEARTBEAT_NS as f64 * 1e-6 {
-                    return Err(DrivePlanError::Heartbeat {
-                        at: at.to_string(),
-                        timeout_ms: self.heartbeat_timeout_ms,
-                    });
+                    return Err(format!(
+                        "{at}.heartbeat_timeout_ms {} must exceed the host's heartbeat period ({} ms)",
+                        self.heartbeat_timeout_ms,
+                        super::host::HOST_HEARTBEAT_NS / 1_000_000
+                    ));
                 }
                 ProtocolPlan::Cia402(Cia402Plan {
                     startup: StartupConfig {
@@ -275,232 +334,212 @@ impl DriveEntry {
                 })
             }
         };
+        let sensors = SensorEntry {
+            strap: &self.strap,
+            heel: &self.heel,
+            dbc: self.dbc.as_deref(),
+            heel_arm_rad: self.heel_arm_rad,
+            heel_velocity_rad_s: self.heel_velocity_rad_s,
+        }
+        .plan(at, joint)?;
         Ok(DrivePlan {
             protocol,
+            sensors,
             timeout_ns: (timeout_ms * 1e6).round() as u64,
             max_temperature_c: self.max_temperature_c,
+            max_current_a: self.max_current_a,
+            current,
             zero_offset_rad: self.zero_offset_rad,
             invert: self.invert,
         })
     }
 }
 
-/// The plans of `drives` for the joints `names` (protocol order; `timeouts_s` their
+/// `--drive KIND` (Some(None) is `ccp`: no drives) and `--pilot-sensors SPEC` applied to the
+/// configuration's `drives`: `--drive` replaces them with the uniform set-up, whose pilot
+/// sensors are SPEC, else `node` for AK drives and `dbc` for CiA 402 (whose bus cannot carry
+/// our node frames); `--pilot-sensors` alone sets the sensors of every configured entry.
+pub fn apply_flags(
+    drives: &mut BTreeMap<String, DriveEntry>,
+    kind: Option<Option<DriveKind>>,
+    pilot_sensors: Option<&str>,
+    joints: &[JointPlan],
+) -> Result<(), String> {
+    let at = |e: String| format!("--pilot-sensors: {e}");
+    match kind {
+        Some(None) => drives.clear(),
+        Some(Some(k)) => {
+            let spec = pilot_sensors.unwrap_or(match k {
+                DriveKind::AkMit => "node",
+                DriveKind::Cia402 => "dbc",
+            });
+            *drives = BTreeMap::new();
+            for (j, joint) in joints.iter().enumerate() {
+                let e = DriveEntry::uniform(k, j)
+                    .with_pilot_sensors(spec, j, joint)
+                    .map_err(at)?;
+                drives.insert(joint.name.to_string(), e);
+            }
+        }
+        None => {}
+    }
+    if let (None, Some(spec)) = (kind, pilot_sensors) {
+        if drives.is_empty() {
+            return Err(at(
+                "the pilot's sensors beside commercial drives need drives (--drive or the configuration's `drives`): with the node protocol our nodes measure them".into(),
+            ));
+        }
+        for (j, joint) in joints.iter().enumerate() {
+            if let Some(e) = drives.get_mut(joint.name) {
+                *e = e.clone().with_pilot_sensors(spec, j, joint).map_err(at)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The plans of `drives` for the platform's `joints` (protocol order; `timeouts_s` their
 /// `safety.state_timeout_s`, the default drive timeout); `None` when `drives` is empty (the
 /// node protocol). Every joint needs an entry and every entry a joint; one bus carries one
-/// protocol; ids are unique.
+/// protocol; ids are unique; a foot's heel strikes come from one joint; our node frames are
+/// not mixed with CANopen, and a DBC sensor's id is no drive's.
 pub fn plans(
     drives: &BTreeMap<String, DriveEntry>,
-    names: &[&str],
+    joints: &[JointPlan],
     timeouts_s: &[f64],
     rate_hz: f64,
-) -> Result<Option<Vec<DrivePlan>>, DrivePlanError> {
+) -> Result<Option<Vec<DrivePlan>>, String> {
     if drives.is_empty() {
         return Ok(None);
     }
-    let joints = || names.iter().map(|n| n.to_string()).collect();
+    let names: Vec<&str> = joints.iter().map(|j| j.name).collect();
     if let Some(k) = drives.keys().find(|k| !names.contains(&k.as_str())) {
-        return Err(DrivePlanError::UnknownJoint {
-            joint: k.clone(),
-            joints: joints(),
-        });
+        return Err(format!(
+            "drives: no joint `{k}` on this platform (its joints: {})",
+            names.join(", ")
+        ));
     }
     let mut out = Vec::with_capacity(names.len());
-    for (k, name) in names.iter().enumerate() {
-        let e = drives.get(*name).ok_or_else(|| DrivePlanError::NoDrive {
-            joint: name.to_string(),
-            joints: joints(),
+    for (k, joint) in joints.iter().enumerate() {
+        let name = joint.name;
+        let e = drives.get(name).ok_or_else(|| {
+            format!(
+                "drives: joint `{name}` has no drive (give every joint one: {})",
+                names.join(", ")
+            )
         })?;
         let timeout_s = timeouts_s.get(k).copied().unwrap_or(0.02);
-        out.push(e.plan(&format!("drives.\"{name}\""), rate_hz, timeout_s)?);
+        out.push(e.plan_for(&format!("drives.\"{name}\""), rate_hz, timeout_s, joint)?);
     }
     let first = out[0].kind();
     if let Some(i) = out.iter().position(|p| p.kind() != first) {
-        return Err(DrivePlanError::MixedProtocols {
-            first: names[0].to_string(),
-            first_kind: first,
-            other: names[i].to_string(),
-            other_kind: out[i].kind(),
-        });
+        return Err(format!(
+            "drives: joint `{}` is {} but `{}` is {}: one bus carries one protocol (AK replies come on id 0x000, which is CANopen's NMT, and the drives' ids overlap)",
+            names[0],
+            first.name(),
+            names[i],
+            out[i].kind().name()
+        ));
     }
     for (i, e) in names.iter().enumerate() {
         let id = drives[*e].can_id;
         if let Some(other) = names[..i].iter().find(|o| drives[**o].can_id == id) {
-            return Err(DrivePlanError::SameId {
-                first: other.to_string(),
-                second: e.to_string(),
-                can_id: id,
-            });
+            return Err(format!(
+                "drives: joints `{other}` and `{e}` both have can_id {id} (each drive needs its own)"
+            ));
         }
     }
+    check_sensors(&out, &names)?;
     Ok(Some(out))
 }
 
-/// A `drives` entry (or the table as a whole) that does not give a drive plan; `at` names
-/// the entry (`drives."knee"`).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum DrivePlanError {
-    /// A number out of its range (`{at}.timeout_ms`, `{at}.gear_ratio`, …).
-    #[error(transparent)]
-    Value(#[from] InvalidValue),
-    /// A name outside its set (`kind`, `firmware`, `mode`, `velocity_unit`,
-    /// `abort_connection`).
-    #[error("{at}.{field}: {source}")]
-    Name {
-        /// The entry.
-        at: String,
-        /// The field.
-        field: &'static str,
-        /// The name and the valid ones.
-        #[source]
-        source: InvalidValue,
-    },
-    /// The AK model is not in the table.
-    #[error("{at}.model: {source}")]
-    Model {
-        /// The entry.
-        at: String,
-        /// Why.
-        #[source]
-        source: AkError,
-    },
-    /// Current firmware without its torque constant.
-    #[error(
-        "{at}.firmware `current` needs torque_constant_nm_per_a (N·m per A at the output shaft)"
-    )]
-    TorqueConstant {
-        /// The entry.
-        at: String,
-    },
-    /// The drive's own PD, which the controller's command cannot feed.
-    #[error("{at}.mode `drive-pd` is not offered yet: the controller's command carries a torque, not the reference the drive's PD would track; use `torque`")]
-    DrivePd {
-        /// The entry.
-        at: String,
-    },
-    /// The AK codec refuses the CAN id.
-    #[error("{at}.can_id: {source}")]
-    AkCanId {
-        /// The entry.
-        at: String,
-        /// Why.
-        #[source]
-        source: AkError,
-    },
-    /// A CANopen node id outside 1..=127.
-    #[error("{at}.can_id: CANopen node id {can_id} is outside 1..=127")]
-    NodeId {
-        /// The entry.
-        at: String,
-        /// The id given.
-        can_id: u16,
-    },
-    /// The host's node id is not a CANopen node id.
-    #[error("{at}.host_node: {source}")]
-    HostNode {
-        /// The entry.
-        at: String,
-        /// Why.
-        #[source]
-        source: Cia402Error,
-    },
-    /// The host's node id is the drive's.
-    #[error("{at}.host_node {host_node} is the drive's own node id")]
-    HostIsDrive {
-        /// The entry.
-        at: String,
-        /// The host's node id.
-        host_node: u8,
-    },
-    /// A torque limit ≤ 0.
-    #[error("{at}.torque_limit_permille must be > 0, got {permille}")]
-    TorqueLimit {
-        /// The entry.
-        at: String,
-        /// The limit given, ‰ of the rated torque.
-        permille: i16,
-    },
-    /// A control rate whose period a CiA 402 drive cannot interpolate.
-    #[error("{at}: a CiA 402 drive's interpolation period is 1 to 255 ms, and rate_hz {rate_hz} gives {period_ms} ms")]
-    Period {
-        /// The entry.
-        at: String,
-        /// The control rate.
-        rate_hz: f64,
-        /// Its period, rounded to ms.
-        period_ms: f64,
-    },
-    /// A heartbeat timeout within the host's heartbeat period.
-    #[error("{at}.heartbeat_timeout_ms {timeout_ms} must exceed the host's heartbeat period ({} ms)", super::host::HOST_HEARTBEAT_NS / 1_000_000)]
-    Heartbeat {
-        /// The entry.
-        at: String,
-        /// The timeout given, ms.
-        timeout_ms: u16,
-    },
-    /// A drive for a joint the platform does not have.
-    #[error("drives: no joint `{joint}` on this platform (its joints: {})", joints.join(", "))]
-    UnknownJoint {
-        /// The joint named.
-        joint: String,
-        /// The platform's joints.
-        joints: Vec<String>,
-    },
-    /// A joint without a drive.
-    #[error("drives: joint `{joint}` has no drive (give every joint one: {})", joints.join(", "))]
-    NoDrive {
-        /// The joint.
-        joint: String,
-        /// The platform's joints.
-        joints: Vec<String>,
-    },
-    /// Drives of two protocols on one bus.
-    #[error("drives: joint `{first}` is {} but `{other}` is {}: one bus carries one protocol (AK replies come on id 0x000, which is CANopen's NMT, and the drives' ids overlap)", first_kind.name(), other_kind.name())]
-    MixedProtocols {
-        /// The first joint.
-        first: String,
-        /// Its drive's protocol.
-        first_kind: DriveKind,
-        /// The first joint of another protocol.
-        other: String,
-        /// Its drive's protocol.
-        other_kind: DriveKind,
-    },
-    /// Two drives with one CAN id.
-    #[error("drives: joints `{first}` and `{second}` both have can_id {can_id} (each drive needs its own)")]
-    SameId {
-        /// The first joint.
-        first: String,
-        /// The second.
-        second: String,
-        /// Their id.
-        can_id: u16,
-    },
-}
-
-impl DrivePlanError {
-    fn name(
-        at: &str,
-        field: &'static str,
-        what: &'static str,
-        value: &str,
-        expected: &'static str,
-    ) -> Self {
-        DrivePlanError::Name {
-            at: at.to_string(),
-            field,
-            source: InvalidValue::UnknownName {
-                what,
-                value: value.to_string(),
-                expected,
-            },
+/// The steady traffic of one bus's drives `plans` at `tick_hz`, with the pilot's sensors beside
+/// them: the drives' own frames (`ak_mit::traffic`, `cia402::traffic` with the host heartbeat),
+/// per `Node` strap a `STATE_j` per tick, per DBC strap or shoe its message per tick (the
+/// simulated sensors' rate; a slower device loads less), per `Node` shoe two events a second.
+pub fn traffic(plans: &[DrivePlan], tick_hz: f64) -> Vec<crate::can::load::Traffic> {
+    use crate::can::load::Traffic;
+    use crate::sensor::{HeelPlan, StrapPlan};
+    let n = plans.len();
+    let mut out: Vec<Traffic> = match plans.first().map(DrivePlan::kind) {
+        Some(DriveKind::AkMit) => super::ak_mit::traffic(n, tick_hz).to_vec(),
+        Some(DriveKind::Cia402) => {
+            let hb = 1e9 / super::host::HOST_HEARTBEAT_NS as f64;
+            super::cia402::traffic(n, tick_hz, hb).to_vec()
+        }
+        None => Vec::new(),
+    };
+    for p in plans {
+        match p.sensors.strap {
+            StrapPlan::Joint => {}
+            StrapPlan::Node => out.push(Traffic {
+                name: "strap STATE_j",
+                dlc: crate::can::MAX_DLC,
+                frames_per_s: tick_hz,
+            }),
+            StrapPlan::Dbc(d) => out.push(Traffic {
+                name: "strap DBC message",
+                dlc: usize::from(d.codec.dlc),
+                frames_per_s: tick_hz,
+            }),
+        }
+        match p.sensors.heel {
+            HeelPlan::None | HeelPlan::Angles(_) => {}
+            HeelPlan::Node => out.push(Traffic {
+                name: "shoe GAIT_EVENT",
+                dlc: crate::can::MAX_DLC,
+                frames_per_s: 2.0,
+            }),
+            HeelPlan::Dbc(d) => out.push(Traffic {
+                name: "shoe DBC message",
+                dlc: usize::from(d.codec.dlc),
+                frames_per_s: tick_hz,
+            }),
         }
     }
+    out
+}
+
+/// The pilot-side checks of [`plans`] across joints.
+fn check_sensors(out: &[DrivePlan], names: &[&str]) -> Result<(), String> {
+    use crate::sensor::HeelPlan;
+    for (i, p) in out.iter().enumerate() {
+        if p.kind() == DriveKind::Cia402 && p.sensors.uses_node_frames() {
+            return Err(format!(
+                "drives.\"{}\": a `Node` strap or heel source sends our node frames, and on a CiA 402 bus their ids are CANopen's (STATE_1 0x181 is node 1's TPDO1, GAIT_EVENT 0x281 its TPDO2, heartbeats 0x700 + id): use `Dbc` or `Angles` sources, or the node protocol",
+                names[i]
+            ));
+        }
+        if p.sensors.heel != HeelPlan::None {
+            if let Some(k) = out[..i]
+                .iter()
+                .position(|q| q.sensors.heel != HeelPlan::None && q.sensors.foot == p.sensors.foot)
+            {
+                return Err(format!(
+                    "drives: `{}` and `{}` both name a heel source for the {:?} foot (name it on one joint of each leg, the knee)",
+                    names[k], names[i], p.sensors.foot
+                ));
+            }
+        }
+        for id in p.sensors.dbc_ids().into_iter().flatten() {
+            if let Some(k) = out.iter().position(|q| q.claims(id)) {
+                return Err(format!(
+                    "drives.\"{}\": the DBC sensor's id 0x{id:03X} is one of `{}`'s drive ids ({} id {})",
+                    names[i],
+                    names[k],
+                    out[k].kind().name(),
+                    out[k].id()
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::platform::Platform;
 
     fn map(entries: &[(&str, DriveEntry)]) -> BTreeMap<String, DriveEntry> {
         entries
@@ -512,28 +551,20 @@ mod tests {
     #[test]
     fn every_joint_needs_a_drive_and_every_drive_a_joint_and_bad_values_are_named() {
         let ak = DriveEntry::uniform(DriveKind::AkMit, 0);
-        assert_eq!(
-            plans(&BTreeMap::new(), &["knee"], &[0.02], 1000.0),
-            Ok(None)
-        );
-        assert!(
-            plans(&map(&[("knee", ak.clone())]), &["knee"], &[0.02], 1000.0)
-                .unwrap()
-                .is_some()
-        );
-        let e = plans(&map(&[("ankle", ak.clone())]), &["knee"], &[0.02], 1000.0)
-            .unwrap_err()
-            .to_string();
+        let knee = Platform::Knee.joints();
+        assert_eq!(plans(&BTreeMap::new(), knee, &[0.02], 1000.0), Ok(None));
+        assert!(plans(&map(&[("knee", ak.clone())]), knee, &[0.02], 1000.0)
+            .unwrap()
+            .is_some());
+        let e = plans(&map(&[("ankle", ak.clone())]), knee, &[0.02], 1000.0).unwrap_err();
         assert!(e.contains("no joint `ankle`"), "{e}");
-        let two = ["left_hip", "left_knee"];
-        let e = plans(&map(&[("left_hip", ak.clone())]), &two, &[0.02; 2], 1000.0)
-            .unwrap_err()
-            .to_string();
+        let two = &Platform::Exoskeleton.joints()[..2];
+        let e = plans(&map(&[("left_hip", ak.clone())]), two, &[0.02; 2], 1000.0).unwrap_err();
         assert!(e.contains("joint `left_knee` has no drive"), "{e}");
         let bad = |f: fn(&mut DriveEntry), needle: &str| {
             let mut e = DriveEntry::uniform(DriveKind::Cia402, 0);
             f(&mut e);
-            let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
+            let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
             assert!(msg.contains(needle), "{msg}");
         };
         bad(|e| e.can_id = 200, "node id 200 is outside 1..=127");
@@ -549,43 +580,82 @@ mod tests {
         bad(|e| e.velocity_unit = "rad".into(), "unknown unit `rad`");
         let mut e = DriveEntry::uniform(DriveKind::AkMit, 0);
         e.mode = "drive-pd".into();
-        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
         assert!(msg.contains("not offered yet"), "{msg}");
         e.mode = "torque".into();
         e.firmware = "current".into();
-        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
         assert!(msg.contains("needs torque_constant_nm_per_a"), "{msg}");
         e.can_id = 0;
         e.firmware = "torque".into();
-        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
         assert!(msg.contains("drives.knee.can_id"), "{msg}");
     }
 
     #[test]
-    fn plan_errors_are_typed() {
-        let ak = DriveEntry::uniform(DriveKind::AkMit, 0);
-        let two = ["left_hip", "left_knee"];
-        let e = plans(
-            &map(&[("left_hip", ak.clone()), ("left_knee", ak.clone())]),
-            &two,
-            &[0.02; 2],
-            1000.0,
+    fn pilot_sensor_flags_and_their_checks_name_what_is_wrong_and_the_load_counts_them() {
+        let knee = Platform::Knee.joints();
+        let exo = Platform::Exoskeleton.joints();
+        let mut d = BTreeMap::new();
+        let e = apply_flags(&mut d, None, Some("node"), knee).unwrap_err();
+        assert!(e.contains("need drives"), "{e}");
+        let e = apply_flags(&mut d, Some(Some(DriveKind::AkMit)), Some("imu"), knee).unwrap_err();
+        assert!(e.contains("unknown strap source `imu`"), "{e}");
+        let e = apply_flags(
+            &mut d,
+            Some(Some(DriveKind::AkMit)),
+            Some("node+shoe"),
+            knee,
         )
         .unwrap_err();
+        assert!(e.contains("unknown heel-strike source `shoe`"), "{e}");
+        // Our node frames on a CiA 402 bus are refused.
+        apply_flags(&mut d, Some(Some(DriveKind::Cia402)), Some("node"), knee).unwrap();
+        let e = plans(&d, knee, &[0.02], 1000.0).unwrap_err();
+        assert!(e.contains("their ids are CANopen's"), "{e}");
+        // The uniform set-up names the heel source on the knees only; two on one foot are refused.
+        apply_flags(&mut d, Some(Some(DriveKind::AkMit)), Some("node"), exo).unwrap();
+        assert_eq!(d["left_hip"].heel, HeelSource::None);
+        assert_eq!(d["left_knee"].heel, HeelSource::Node);
+        assert!(plans(&d, exo, &[0.02; 4], 250.0).unwrap().is_some());
+        d.get_mut("left_hip").unwrap().heel = HeelSource::Node;
+        let e = plans(&d, exo, &[0.02; 4], 250.0).unwrap_err();
         assert!(
-            matches!(&e, DrivePlanError::SameId { first, second, can_id: 1 } if first == "left_hip" && second == "left_knee"),
-            "{e:?}"
+            e.contains("`left_hip` and `left_knee` both name a heel source"),
+            "{e}"
         );
-        let mut bad = ak.clone();
-        bad.kind = "maxon".into();
-        let e = bad.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        d.get_mut("left_hip").unwrap().heel = HeelSource::Angles;
+        let e = plans(&d, exo, &[0.02; 4], 250.0).unwrap_err();
+        assert!(e.contains("`left_hip` is a hip"), "{e}");
+        // A DBC message on a drive's id, and a missing signal.
+        let mut d = BTreeMap::new();
+        apply_flags(&mut d, Some(Some(DriveKind::Cia402)), Some("dbc"), knee).unwrap();
+        let mut e = d["knee"].clone();
+        e.can_id = 0x70; // TPDO3 of node 0x70 is 0x3F0, the shipped STRAP_0
+        let msg = e.plan("drives.knee", 1000.0, 0.02).map(plans_one).unwrap();
+        assert!(msg.contains("is one of `knee`'s drive ids"), "{msg}");
+        if let crate::sensor::StrapSource::Dbc(s) = &mut e.strap {
+            s.signal = "Yaw".into();
+        }
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
         assert!(
-            matches!(&e, DrivePlanError::Name { field: "kind", source: InvalidValue::UnknownName { value, .. }, .. } if value == "maxon"),
-            "{e:?}"
+            msg.contains("drives.knee.strap: data/config/pilot-sensors.dbc: message `STRAP_0` has no signal `Yaw`"),
+            "{msg}"
         );
-        assert_eq!(
-            e.to_string(),
-            format!("drives.knee.kind: unknown drive kind `maxon` (expected one of: {KINDS})")
-        );
+        // The load: a knee with a CiA 402 drive and DBC sensors at 1 kHz fits (55 %), the
+        // same without sensors is 38.5 %; four AK drives with node sensors do not.
+        use crate::can::load::{bus_load, BITRATE_BPS};
+        let p = plans(&d, knee, &[0.02], 1000.0).unwrap().unwrap();
+        let with = bus_load(&traffic(&p, 1000.0), BITRATE_BPS).unwrap();
+        let none = DriveEntry::uniform(DriveKind::Cia402, 0)
+            .plan("k", 1000.0, 0.02)
+            .unwrap();
+        let without = bus_load(&traffic(&[none], 1000.0), BITRATE_BPS).unwrap();
+        assert!(with > without + 0.15 && with < 0.6, "{with} {without}");
+    }
+
+    /// The cross-joint checks of one plan, as a message (empty when it passes).
+    fn plans_one(p: DrivePlan) -> String {
+        check_sensors(&[p], &["knee"]).err().unwrap_or_default()
     }
 }

@@ -381,6 +381,9 @@ pub struct Attachments {
     pub protocol: Option<String>,
     /// The pilot file (`pilot.ron`), when the pilot came from one.
     pub pilot: Option<String>,
+    /// The calibration file (`calibration.ron`, its name also in the metadata), when
+    /// `--calibration` gave one: (name as given, text).
+    pub calibration: Option<(String, String)>,
     /// The Θ file (`params.ron`), when `--params` gave one.
     pub params: Option<String>,
 }
@@ -425,10 +428,15 @@ pub fn session_header(
         header.metadata.insert("protocol".into(), p.into());
     }
     session::provenance::stamp_run(&mut header.metadata, rec.wall, rec.meta)?;
+    let calibration = files.calibration.map(|(name, text)| {
+        header.metadata.insert("calibration".into(), name);
+        text
+    });
     let files = [
         ("model.ron", Some(files.model)),
         ("protocol.ron", files.protocol),
         ("pilot.ron", files.pilot),
+        ("calibration.ron", calibration),
         ("params.ron", files.params),
     ];
     for (name, text) in files {

@@ -1024,15 +1024,17 @@ pub(crate) fn decode_record(
                 x => return Err(format!("dir {x:?} is not one of rx, tx")),
             };
             let extended = s.u64(3)? != 0;
-            Record::CanFrame(super::json::can_frame(
-                s.u64(0)?,
-                dir,
-                s.narrow(2)?,
-                extended,
-                s.narrow(4)?,
-                s.str(5)?,
+            Record::CanFrame(
+                super::json::can_frame(
+                    s.u64(0)?,
+                    dir,
+                    s.narrow(2)?,
+                    extended,
+                    s.narrow(4)?,
+                    s.str(5)?,
+                )
+                .map_err(|e| e.to_string())?,
             )
-            .map_err(|e| e.to_string())?)
         }
     })
 }

@@ -487,7 +487,9 @@ impl<'a> Session<'a> {
             }
             (ChannelKind::Json, proto) => {
                 let value = match proto {
-                    Some(t) => super::proto::decode_value(&m.data, &t.desc).map_err(|e| bad(e.into()))?,
+                    Some(t) => {
+                        super::proto::decode_value(&m.data, &t.desc).map_err(|e| bad(e.into()))?
+                    }
                     None => serde_json::from_slice(&m.data).map_err(|e| bad(e.into()))?,
                 };
                 Ok(Decoded::Json {
