@@ -1212,6 +1212,7 @@ mod tests {
     ) -> Result<Record, String> {
         let v = decode_value(data, desc)?;
         crate::session::json::decode(kind, &serde_json::to_vec(&v).unwrap(), joints)
+            .map_err(|e| e.to_string())
     }
 
     /// Both decoders, compared bit for bit (`Debug` shows -0.0 and NaN; the floats' bits are

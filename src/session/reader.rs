@@ -481,7 +481,7 @@ impl<'a> Session<'a> {
                         .map_err(super::MessageProblem::Protobuf),
                     None => json::decode(kind, &m.data, &self.joints).map_err(Into::into),
                 }
-                .map_err(|e| bad(e))?;
+                .map_err(&bad)?;
                 check_record(&record, m.log_time, channel.joint).map_err(|e| bad(e.into()))?;
                 Ok(Decoded::Record(record))
             }
