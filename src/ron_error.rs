@@ -16,9 +16,10 @@ pub struct RonError {
     pub col: usize,
     /// The reader's message, with ` (field `name`, got `value`)` where [`describe`] adds it.
     pub message: String,
-    /// The reader's error (boxed: it is large, and errors travel in `Result`s).
+    /// The reader's error, without its span (the position is `line`, `col`; boxed: it is
+    /// large, and errors travel in `Result`s).
     #[source]
-    pub source: Box<SpannedError>,
+    pub source: Box<ron::error::Error>,
 }
 
 impl RonError {
@@ -31,7 +32,7 @@ impl RonError {
             line,
             col,
             message: full.strip_prefix(&prefix).unwrap_or(&full).to_string(),
-            source: Box::new(e),
+            source: Box::new(e.code),
         }
     }
 }
