@@ -854,9 +854,14 @@ fn run_drives_each_simulated_drive_across_processes() {
         ),
     ] {
         let wd = Workdir::new();
+        // Besides the relaxed watchdog, no encoder plausibility check (`encoder_window_s` 0): a
+        // host stall of tens of milliseconds delivers the drive's replies late and in a burst,
+        // and the angle then outruns the integral of the velocity the loop saw (a loaded machine
+        // tripped it once: a 51 ms stall at t = 1.37 s). The check itself is tested in-process
+        // (control::safety's unit tests, tests/cli/faults.rs); this test is about the wire.
         wd.write(
             "drive.ron",
-            format!("(format_version: 1, kind: \"run_config\", safety: (state_timeout_s: 0.5), drives: {{\"knee\": {entry}}})\n"),
+            format!("(format_version: 1, kind: \"run_config\", safety: (state_timeout_s: 0.5, encoder_window_s: 0.0), drives: {{\"knee\": {entry}}})\n"),
         );
         let pair = PtyPair::new();
         // sim-nodes' uniform set-up sends the same sensors: node frames beside an AK drive,

@@ -8,7 +8,7 @@ use ccp::config::RunConfig;
 use ccp::drive::calibrate::{calibrate, calibration_entries, Procedure};
 use ccp::drive::DriveBus;
 use ccp::platform::Platform;
-use ccp::runtime::WallClock;
+use ccp::runtime::{plan, WallClock};
 use std::path::PathBuf;
 
 /// Arguments of `ccp calibrate`.
@@ -54,7 +54,7 @@ pub fn run(args: &Args) -> Result<()> {
     };
     let joints = platform.joints();
     let mut entries = config.drives.clone();
-    super::run::drive_entries(&mut entries, args.drive.as_deref(), None, joints)?;
+    plan::drive_entries(&mut entries, args.drive.as_deref(), None, joints)?;
     if entries.is_empty() {
         bail!("calibrate: no drives: give --drive ak-mit|cia402 or a --config with `drives`");
     }
@@ -62,7 +62,7 @@ pub fn run(args: &Args) -> Result<()> {
     let plans = ccp::drive::plan::plans(
         &cal_entries,
         joints,
-        &super::run::state_timeouts(&config, joints),
+        &plan::state_timeouts(&config, joints),
         config.rate_hz,
     )
     .map_err(|e| anyhow!("{e}"))?

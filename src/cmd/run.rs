@@ -21,7 +21,7 @@ use ccp::config::{Choices, ClockKind, ControllerKind, RunConfig};
 use ccp::control::controller::JointSetup;
 use ccp::control::primitive::Kind;
 use ccp::dmp::Dmp;
-use ccp::drive::{DriveBus, DriveKind};
+use ccp::drive::DriveBus;
 use ccp::learn::pi2::Algorithm;
 use ccp::model::ModelFile;
 use ccp::platform::{JointPlan, Platform};
@@ -30,7 +30,7 @@ use ccp::runtime::stop::StopCause;
 use ccp::runtime::{clock, Clock, End, LearnPlan, Runtime, RuntimeError, Setup, SimClock};
 use ccp::runtime::{WallClock, World};
 use ccp::session::{self, schema, SessionWriter, WriterOptions};
-use ccp::sim::bus::SimBus;
+use ccp::sim::bus::{Plant, SimBus};
 use ccp::sim::drives::DriveEmulator;
 use ccp::sim::hualex::HualexPlant;
 use ccp::sim::knee::KneePlant;
@@ -209,7 +209,7 @@ pub fn run(args: &Args) -> Result<()> {
     profile.apply(&mut config);
     let body = profile.body.clone();
     let names: Vec<&str> = joints.iter().map(|j| j.name).collect();
-    drive_entries(
+    plan::drive_entries(
         &mut config.drives,
         args.drive.as_deref(),
         args.pilot_sensors.as_deref(),
@@ -229,7 +229,7 @@ pub fn run(args: &Args) -> Result<()> {
     let drives = ccp::drive::plan::plans(
         &config.drives,
         joints,
-        &state_timeouts(&config, joints),
+        &plan::state_timeouts(&config, joints),
         config.rate_hz,
     )
     .map_err(|e| match &args.config {
@@ -239,7 +239,7 @@ pub fn run(args: &Args) -> Result<()> {
     if spec.is_field() {
         match &drives {
             None => plan::check_bus_load(platform, config.rate_hz)?,
-            Some(d) => check_drive_load(d, config.rate_hz)?,
+            Some(d) => plan::check_drive_load(d, config.rate_hz)?,
         }
     }
     // A field bus has a real pilot: no simulated one, no protocol.
@@ -347,8 +347,7 @@ pub fn run(args: &Args) -> Result<()> {
         duration_ns,
         epoch_ns,
     };
-    let (sensors, seed) = (&config.sensors, config.seed);
-    let limits = joint_limits(&config, joints);
+    let limits = plan::joint_limits(&config, joints);
     if let Some(mut bus) = field_drives {
         // The drives start (motor mode; NMT, SDO, enable) just before the first tick, so that
         // the host's silence in between stays short (a CiA 402 drive's heartbeat consumer is
@@ -364,44 +363,53 @@ pub fn run(args: &Args) -> Result<()> {
         );
         return execute(bus, parts);
     }
-    let mut pilot = pilot;
-    if let (Some(plans), true) = (&drives, pilot.is_some()) {
-        let Some(pilot) = pilot.take() else {
-            bail!("{}: no simulated pilot", config.bus)
-        };
-        // The simulated drives in front of the simulated nodes, in this process.
-        let faults = &config.faults;
-        let start = |bus: &mut dyn FnMut() -> Result<(), ccp::drive::host::DriveStartError>| {
-            bus().map_err(|e| anyhow!("starting the simulated drives: {e}"))
-        };
-        if platform.is_exoskeleton() {
-            let plant = HualexPlant::new(config.hualex, &body, &pilot.sample(0.0));
-            let sim = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(faults);
-            let mut bus = DriveBus::new(DriveEmulator::new(sim, plans, faults), plans)
-                .map_err(|e| anyhow!("drives: {e}"))?;
-            start(&mut || bus.start_up_within(&mut SimClock, DRIVE_STARTUP_NS, &limits))?;
-            return execute(bus, parts);
-        }
-        let plant = KneePlant::new(config.knee, pilot.sample(0.0).angle[0]);
-        let sim = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(faults);
-        let mut bus = DriveBus::new(DriveEmulator::new(sim, plans, faults), plans)
-            .map_err(|e| anyhow!("drives: {e}"))?;
-        start(&mut || bus.start_up_within(&mut SimClock, DRIVE_STARTUP_NS, &limits))?;
-        return execute(bus, parts);
-    }
     match (field, pilot) {
         (Some(bus), _) => execute(bus, parts),
-        (None, Some(pilot)) if platform.is_exoskeleton() => {
-            let plant = HualexPlant::new(config.hualex, &body, &pilot.sample(0.0));
-            let bus = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(&config.faults);
-            execute(bus, parts)
-        }
         (None, Some(pilot)) => {
-            let plant = KneePlant::new(config.knee, pilot.sample(0.0).angle[0]);
-            let bus = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(&config.faults);
-            execute(bus, parts)
+            let sim = Simulated {
+                config: &config,
+                pilot,
+                drives: drives.as_deref(),
+                limits: &limits,
+            };
+            match platform.is_exoskeleton() {
+                true => {
+                    let start = sim.pilot.sample(0.0);
+                    sim.run(HualexPlant::new(config.hualex, &body, &start), parts)
+                }
+                false => {
+                    let start = sim.pilot.sample(0.0).angle[0];
+                    sim.run(KneePlant::new(config.knee, start), parts)
+                }
+            }
         }
         (None, None) => bail!("{}: neither a simulated nor a field bus", config.bus),
+    }
+}
+
+/// A simulated run: the pilot, the plant and its sensors behind the simulated nodes — or
+/// behind simulated drives (in this process) when the configuration names drives.
+struct Simulated<'a> {
+    config: &'a RunConfig,
+    pilot: Pilot,
+    drives: Option<&'a [ccp::drive::DrivePlan]>,
+    limits: &'a [(&'a str, f64, f64)],
+}
+
+impl Simulated<'_> {
+    /// Runs `parts` over `plant`.
+    fn run<P: Plant>(self, plant: P, parts: Parts) -> Result<()> {
+        let c = self.config;
+        let sim =
+            SimBus::new(plant, self.pilot, &c.sensors, parts.dt_ns, c.seed).with_faults(&c.faults);
+        let Some(plans) = self.drives else {
+            return execute(sim, parts);
+        };
+        let mut bus = DriveBus::new(DriveEmulator::new(sim, plans, &c.faults), plans)
+            .map_err(|e| anyhow!("drives: {e}"))?;
+        bus.start_up_within(&mut SimClock, DRIVE_STARTUP_NS, self.limits)
+            .map_err(|e| anyhow!("starting the simulated drives: {e}"))?;
+        execute(bus, parts)
     }
 }
 
@@ -418,77 +426,8 @@ pub(crate) fn pilot(
     Ok((pilot, protocol_ron))
 }
 
-/// Each joint's `safety.state_timeout_s`: its drive's default timeout.
-pub(crate) fn state_timeouts(config: &RunConfig, joints: &[JointPlan]) -> Vec<f64> {
-    joints
-        .iter()
-        .map(|j| plan::joint_params(config, j).1.state_timeout_s)
-        .collect()
-}
-
-/// Each joint's name and angle limits, for the drives' start-up check.
-fn joint_limits<'a>(config: &RunConfig, joints: &'a [JointPlan]) -> Vec<(&'a str, f64, f64)> {
-    joints
-        .iter()
-        .map(|j| {
-            let s = plan::joint_params(config, j).1;
-            (j.name, s.angle_min_rad, s.angle_max_rad)
-        })
-        .collect()
-}
-
 /// How long each start-up step of the drives may take, ns.
 const DRIVE_STARTUP_NS: u64 = 2_000_000_000;
-
-/// `--drive`: `ccp` (None: the node protocol) or a drive kind.
-pub(crate) fn parse_drive(s: &str) -> Result<Option<DriveKind>, String> {
-    match s {
-        "ccp" => Ok(None),
-        "ak-mit" => Ok(Some(DriveKind::AkMit)),
-        "cia402" => Ok(Some(DriveKind::Cia402)),
-        _ => Err(format!(
-            "unknown drive `{s}` (expected ccp, ak-mit or cia402)"
-        )),
-    }
-}
-
-/// `--drive` and `--pilot-sensors` applied to the configuration's `drives` (see
-/// [`ccp::drive::plan::apply_flags`]).
-pub(crate) fn drive_entries(
-    drives: &mut std::collections::BTreeMap<String, ccp::drive::plan::DriveEntry>,
-    drive: Option<&str>,
-    pilot_sensors: Option<&str>,
-    joints: &[ccp::platform::JointPlan],
-) -> Result<()> {
-    let kind = match drive {
-        Some(d) => Some(parse_drive(d).map_err(|e| anyhow!("--drive: {e}"))?),
-        None => None,
-    };
-    ccp::drive::plan::apply_flags(drives, kind, pilot_sensors, joints).map_err(|e| anyhow!("{e}"))
-}
-
-/// Refuses a field run whose drives' steady traffic, with the pilot's sensors beside them,
-/// would load the 1 Mbit/s bus above the target (`schemas/drives.md`, Bus load).
-fn check_drive_load(plans: &[ccp::drive::DrivePlan], rate_hz: f64) -> Result<()> {
-    use ccp::can::load::{bus_load, BITRATE_BPS, TARGET_LOAD};
-    let load = |r: f64| bus_load(&ccp::drive::plan::traffic(plans, r), BITRATE_BPS);
-    let l = load(rate_hz)?;
-    if l > TARGET_LOAD {
-        let fits = [1000.0, 500.0, 250.0, 200.0, 100.0]
-            .into_iter()
-            .find(|&r| load(r).is_ok_and(|l| l <= TARGET_LOAD))
-            .unwrap_or(100.0);
-        bail!(
-            "--rate {rate_hz}: {} {} drives with their pilot sensors would load the 1 Mbit/s bus to {:.1} %, above the {:.0} % target \
-             (schemas/drives.md, Bus load; one bus per leg is not offered yet); use --rate {fits} or lower",
-            plans.len(),
-            plans[0].kind().name(),
-            100.0 * l,
-            100.0 * TARGET_LOAD
-        );
-    }
-    Ok(())
-}
 
 /// Flag combinations that make no sense, refused before any file or device is opened.
 fn check_flags(args: &Args, wall: bool) -> Result<()> {

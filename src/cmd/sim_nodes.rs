@@ -93,9 +93,9 @@ pub fn run(args: &Args) -> Result<()> {
         dt_ns,
         wait_ns: (args.wait * 1e9).round() as u64,
     };
-    let (start, sensors, seed) = (pilot.sample(0.0), &config.sensors, config.seed);
+    let start = pilot.sample(0.0);
     let mut entries = config.drives.clone();
-    super::run::drive_entries(
+    plan::drive_entries(
         &mut entries,
         args.drive.as_deref(),
         args.pilot_sensors.as_deref(),
@@ -104,37 +104,38 @@ pub fn run(args: &Args) -> Result<()> {
     let drives = ccp::drive::plan::plans(
         &entries,
         platform.joints(),
-        &super::run::state_timeouts(&config, platform.joints()),
+        &plan::state_timeouts(&config, platform.joints()),
         config.rate_hz,
     )
     .map_err(|e| anyhow!("{e}"))?;
     if let Some(plans) = &drives {
-        let faults = &config.faults;
         eprintln!(
             "sim-nodes: emulating {} {} drive(s)",
             plans.len(),
             plans[0].kind().name()
         );
-        if platform.is_exoskeleton() {
-            let plant = HualexPlant::new(config.hualex, &body, &start);
-            let sim = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(faults);
-            let emu = DriveEmulator::new(sim, plans, faults);
-            return node.serve(Bridge::new(field, emu, dt_ns, duration_ns));
-        }
-        let plant = KneePlant::new(config.knee, start.angle[0]);
-        let sim = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(faults);
-        let emu = DriveEmulator::new(sim, plans, faults);
-        return node.serve(Bridge::new(field, emu, dt_ns, duration_ns));
     }
-    if platform.is_exoskeleton() {
-        let plant = HualexPlant::new(config.hualex, &body, &start);
-        let sim = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(&config.faults);
-        node.serve(Bridge::new(field, sim, dt_ns, duration_ns))
-    } else {
-        let plant = KneePlant::new(config.knee, start.angle[0]);
-        let sim = SimBus::new(plant, pilot, sensors, dt_ns, seed).with_faults(&config.faults);
-        node.serve(Bridge::new(field, sim, dt_ns, duration_ns))
+    let sim = Simulated {
+        config: &config,
+        pilot,
+        drives: drives.as_deref(),
+        field,
+        duration_ns,
+    };
+    match platform.is_exoskeleton() {
+        true => node.serve_plant(HualexPlant::new(config.hualex, &body, &start), sim),
+        false => node.serve_plant(KneePlant::new(config.knee, start.angle[0]), sim),
     }
+}
+
+/// The simulated side: the pilot, the plant's sensors and faults, the drives to emulate (if
+/// any), and the bus to serve them on.
+struct Simulated<'a> {
+    config: &'a RunConfig,
+    pilot: ccp::sim::pilot::Pilot,
+    drives: Option<&'a [ccp::drive::DrivePlan]>,
+    field: FieldBus,
+    duration_ns: u64,
 }
 
 /// Defaults, then `--config`, then the flags, validated.
@@ -175,6 +176,19 @@ struct Node {
 }
 
 impl Node {
+    /// Serves `plant` behind the simulated nodes, or behind the simulated drives.
+    fn serve_plant<P: Plant>(self, plant: P, s: Simulated) -> Result<()> {
+        let (c, dt_ns) = (s.config, self.dt_ns);
+        let sim = SimBus::new(plant, s.pilot, &c.sensors, dt_ns, c.seed).with_faults(&c.faults);
+        match s.drives {
+            Some(plans) => {
+                let emu = DriveEmulator::new(sim, plans, &c.faults);
+                self.serve(Bridge::new(s.field, emu, dt_ns, s.duration_ns))
+            }
+            None => self.serve(Bridge::new(s.field, sim, dt_ns, s.duration_ns)),
+        }
+    }
+
     fn serve<S: NodeSide>(self, mut bridge: Bridge<FieldBus, S>) -> Result<()> {
         let stop = Arc::new(AtomicBool::new(false));
         for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

@@ -15,6 +15,9 @@ use crate::control::lowlevel::LowLevelParams;
 use crate::control::primitive::{Kind, Motion, Theta};
 use crate::control::safety::SafetyParams;
 use crate::dmp::{Dmp, DmpError};
+use crate::drive::plan::DriveEntry;
+use crate::drive::{DriveKind, DrivePlan};
+use crate::invalid::InvalidValue;
 use crate::learn::noise::{Exploration, ExplorationState};
 use crate::learn::pi2::Algorithm;
 use crate::phase::PhaseSource;
@@ -23,6 +26,7 @@ use crate::session::{self, schema, Attachment, Header, JsonChannel};
 use crate::sim::pilot::{Layout, Pilot, Protocol};
 use crate::sim::profile::PilotProfile;
 use crate::theta::ParamsFile;
+use std::collections::BTreeMap;
 
 /// A cause carried as an error, whatever its module's error type.
 type Cause = Box<dyn std::error::Error + Send + Sync>;
@@ -77,6 +81,32 @@ pub enum PlanError {
         /// The highest usual rate that fits, Hz.
         fits: f64,
     },
+    /// The steady traffic of a field run's drives and pilot sensors would load the bus above
+    /// the target.
+    #[error(
+        "--rate {rate_hz}: {drives} {kind} drives with their pilot sensors would load the 1 Mbit/s bus to {:.1} %, above the {:.0} % target \
+         (schemas/drives.md, Bus load; one bus per leg is not offered yet); use --rate {fits} or lower",
+        100.0 * load,
+        100.0 * TARGET_LOAD
+    )]
+    DriveLoad {
+        /// The rate asked for, Hz.
+        rate_hz: f64,
+        /// The drives.
+        drives: usize,
+        /// Their kind, by name.
+        kind: &'static str,
+        /// The load at that rate, 0–1.
+        load: f64,
+        /// The highest usual rate that fits, Hz.
+        fits: f64,
+    },
+    /// `--drive` names no drive kind.
+    #[error("--drive: {0}")]
+    Drive(#[source] InvalidValue),
+    /// The drives' set-up from the flags is refused.
+    #[error("{0}")]
+    Drives(#[source] Cause),
     /// The bus load could not be computed (a rate out of range).
     #[error(transparent)]
     Load(#[from] LoadError),
@@ -250,6 +280,73 @@ pub fn check_bus_load(platform: Platform, rate_hz: f64) -> Result<(), PlanError>
         rate_hz,
         nodes: nodes.name,
         load,
+        fits,
+    })
+}
+
+/// Each joint's `safety.state_timeout_s`: its drive's default timeout.
+pub fn state_timeouts(config: &RunConfig, joints: &[JointPlan]) -> Vec<f64> {
+    joints
+        .iter()
+        .map(|j| joint_params(config, j).1.state_timeout_s)
+        .collect()
+}
+
+/// Each joint's name and angle limits, for the drives' start-up check.
+pub fn joint_limits<'a>(config: &RunConfig, joints: &'a [JointPlan]) -> Vec<(&'a str, f64, f64)> {
+    joints
+        .iter()
+        .map(|j| {
+            let s = joint_params(config, j).1;
+            (j.name, s.angle_min_rad, s.angle_max_rad)
+        })
+        .collect()
+}
+
+/// `--drive`: `ccp` (`None`: the node protocol) or a drive kind.
+pub fn drive_kind(s: &str) -> Result<Option<DriveKind>, PlanError> {
+    match s {
+        "ccp" => Ok(None),
+        "ak-mit" => Ok(Some(DriveKind::AkMit)),
+        "cia402" => Ok(Some(DriveKind::Cia402)),
+        _ => Err(PlanError::Drive(InvalidValue::UnknownName {
+            what: "drive",
+            value: s.into(),
+            expected: "ccp, ak-mit or cia402",
+        })),
+    }
+}
+
+/// `--drive` and `--pilot-sensors` applied to the configuration's `drives` (see
+/// [`crate::drive::plan::apply_flags`]).
+pub fn drive_entries(
+    drives: &mut BTreeMap<String, DriveEntry>,
+    drive: Option<&str>,
+    pilot_sensors: Option<&str>,
+    joints: &[JointPlan],
+) -> Result<(), PlanError> {
+    let kind = drive.map(drive_kind).transpose()?;
+    crate::drive::plan::apply_flags(drives, kind, pilot_sensors, joints)
+        .map_err(|e| PlanError::Drives(e.into()))
+}
+
+/// Refuses a field run whose drives' steady traffic, with the pilot's sensors beside them,
+/// would load the 1 Mbit/s bus above the target (`schemas/drives.md`, Bus load).
+pub fn check_drive_load(plans: &[DrivePlan], rate_hz: f64) -> Result<(), PlanError> {
+    let load = |r: f64| bus_load(&crate::drive::plan::traffic(plans, r), BITRATE_BPS);
+    let l = load(rate_hz)?;
+    if l <= TARGET_LOAD {
+        return Ok(());
+    }
+    let fits = [1000.0, 500.0, 250.0, 200.0, 100.0]
+        .into_iter()
+        .find(|&r| load(r).is_ok_and(|l| l <= TARGET_LOAD))
+        .unwrap_or(100.0);
+    Err(PlanError::DriveLoad {
+        rate_hz,
+        drives: plans.len(),
+        kind: plans[0].kind().name(),
+        load: l,
         fits,
     })
 }
