@@ -15,7 +15,9 @@
 //! `--count` it runs itself under `valgrind --tool=callgrind` with collection only inside the
 //! ticks and a dump after each (client requests, `common::callgrind`), and reports the
 //! instructions of every tick: the worst, by kind of tick, and the budget on a Cortex-A72/A76
-//! (docs/performance.md). `make bench-worst-tick` runs that.
+//! (docs/performance.md). `make bench-worst-tick` runs that. `--profile-tick K` counts only
+//! tick K and keeps callgrind's file of it (target/worst-tick-K.callgrind) for
+//! `callgrind_annotate`: where that tick's instructions go, function by function.
 
 use ccp::can::{Bus, BusError, Frame};
 use ccp::control::primitive::{Kind, Motion, MotionParams, Theta};
@@ -183,18 +185,24 @@ impl Walk {
     }
 }
 
-/// Under callgrind: every tick counted on its own, dumped with its index and class.
-fn counted() {
+/// Under callgrind: every tick counted on its own (or only tick `only`), dumped with its index
+/// and class.
+fn counted(only: Option<u64>) {
     let mut w = walk(true);
     for k in 0..w.ticks {
-        callgrind::toggle_collect();
+        let counted = only.is_none_or(|o| o == k);
+        if counted {
+            callgrind::toggle_collect();
+        }
         let class = w.tick(k);
-        callgrind::toggle_collect();
-        let c = class;
-        dump(&format!(
-            "tick {k} {} {} {}",
-            c.heel_strikes, c.updates, c.safe as u8
-        ));
+        if counted {
+            callgrind::toggle_collect();
+            let c = class;
+            dump(&format!(
+                "tick {k} {} {} {}",
+                c.heel_strikes, c.updates, c.safe as u8
+            ));
+        }
     }
 }
 
@@ -342,8 +350,16 @@ fn report(costs: &[(f64, Class)], unit: &str) {
     }
 }
 
-/// Runs this benchmark under callgrind and reports the instructions of every tick.
-fn count() {
+/// Runs the walk under callgrind counting only tick `k`, and keeps callgrind's file of it
+/// for `callgrind_annotate` (where that tick's instructions go, function by function).
+fn profile(k: u64) {
+    let out = format!("target/worst-tick-{k}.callgrind");
+    run_callgrind(&out, &["--counted", "--only-tick", &k.to_string()]);
+    println!("tick {k}: callgrind_annotate {out}");
+}
+
+/// This benchmark under valgrind's callgrind with `args`, its dumps combined into `out`.
+fn run_callgrind(out: &str, args: &[&str]) {
     let exe = std::env::current_exe().unwrap();
     let status = std::process::Command::new("valgrind")
         .args([
@@ -352,14 +368,19 @@ fn count() {
             "--combine-dumps=yes",
             "--dump-instr=no",
             "--dump-line=no",
-            &format!("--callgrind-out-file={OUT_FILE}"),
+            &format!("--callgrind-out-file={out}"),
         ])
         .arg(exe)
-        .arg("--counted")
+        .args(args)
         .stderr(std::process::Stdio::null())
         .status()
         .expect("valgrind (install it: apt-get install valgrind)");
     assert!(status.success(), "valgrind: {status}");
+}
+
+/// Runs this benchmark under callgrind and reports the instructions of every tick.
+fn count() {
+    run_callgrind(OUT_FILE, &["--counted"]);
     let text = std::fs::read_to_string(OUT_FILE).unwrap();
     let (labelled, costs) = parse_dumps(&text);
     for (label, i) in labelled {
@@ -416,6 +437,13 @@ fn parse_dumps(text: &str) -> Dumps {
     (labelled, ticks)
 }
 
+/// The value after `flag` on the command line, as a tick index.
+fn tick_arg(args: &[String], flag: &str) -> Option<u64> {
+    let at = args.iter().position(|a| a == flag)?;
+    let value = args.get(at + 1).and_then(|v| v.parse().ok());
+    Some(value.unwrap_or_else(|| panic!("{flag} takes a tick index")))
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.iter().any(|a| a == "--counted") {
@@ -423,9 +451,14 @@ fn main() {
             callgrind::running_on_valgrind(),
             "--counted runs under valgrind"
         );
-        counted_fits();
-        counted_refits();
-        counted();
+        let only = tick_arg(&args, "--only-tick");
+        if only.is_none() {
+            counted_fits();
+            counted_refits();
+        }
+        counted(only);
+    } else if let Some(k) = tick_arg(&args, "--profile-tick") {
+        profile(k);
     } else if args.iter().any(|a| a == "--count") {
         count();
     } else {

@@ -1,25 +1,27 @@
 #!/usr/bin/env python3
 """The learning table of the README: Θ learned online on the knee (seeds 1-5), evaluated on
 paper-sine beside DMP-HIL, feedback and the hand-set CCP. Runs target/debug/ccp (or $CCP); no
-packages needed. Usage: scripts/learn_table.py [SEEDS] [OUTDIR]   (`make learn-table`)."""
+packages needed. The seeds' sessions run in parallel, --jobs at a time (default: every core;
+scripts/jobs.py); the table is the same whatever the number.
+Usage: scripts/learn_table.py [SEEDS] [OUTDIR] [--jobs N]   (`make learn-table`)."""
 import os, re, statistics, subprocess, sys
 
+from jobs import ARGS, run_all
+
 CCP = os.environ.get("CCP", "target/debug/ccp")
-SEEDS = int(sys.argv[1]) if len(sys.argv) > 1 else 5
-OUT = sys.argv[2] if len(sys.argv) > 2 else "target/learn-table"
+SEEDS = int(ARGS[0]) if len(ARGS) > 0 else 5
+OUT = ARGS[1] if len(ARGS) > 1 else "target/learn-table"
 os.makedirs(OUT, exist_ok=True)
 ROW = re.compile(r"^\s*(\d+)(\*?)\s+([0-9.]+)\s+([0-9.]+)\s*$")
 
 
-SAFE_STOPS = {}
-
-
-def run(*args, label=None):
-    """stderr of `ccp run`; exit code 1 (the run ended in the safe state) is a result, counted."""
+def run(*args, label=None, stops=None):
+    """stderr of `ccp run`; exit code 1 (the run ended in the safe state) is a result, counted
+    in `stops` as (label, its message)."""
     p = subprocess.run([CCP, "run", *args], capture_output=True, text=True)
     if p.returncode == 1 and label:
         stop = [l for l in p.stderr.splitlines() if "safe state" in l][0]
-        SAFE_STOPS.setdefault(label, []).append(stop.split(": ", 1)[1])
+        stops.append((label, stop.split(": ", 1)[1]))
     elif p.returncode != 0:
         sys.exit(f"ccp run {' '.join(args)} failed:\n{p.stderr}")
     return p.stderr
@@ -41,51 +43,77 @@ def metrics(c):
             "steady": statistics.mean(steady)}
 
 
-def learn(config, seed, name):
+def learn(config, seed, name, stops):
     theta = f"{OUT}/{name}-{seed}.theta.ron"
     err = run("--config", config, "--learn", "--seed", str(seed), "--params-out", theta,
-              "-o", f"{OUT}/{name}-{seed}.mcap", label=f"learning ({name}), seed {seed}")
+              "-o", f"{OUT}/{name}-{seed}.mcap", label=f"learning ({name}), seed {seed}", stops=stops)
     line = [l for l in err.splitlines() if "learned" in l][0]
     ev = run("--config", "data/config/knee-lag-matched.ron", "--params", theta,
              "--seed", str(seed), "--protocol", "paper-sine", "-o", f"{OUT}/{name}-{seed}.eval.mcap",
-             label=f"CCP learned ({name}), seed {seed}")
-    return metrics(cycles(ev)), line
+             label=f"CCP learned ({name}), seed {seed}", stops=stops)
+    return metrics(cycles(ev)), f"seed {seed} {name}: {line.strip()}"
 
 
-rows = {k: [] for k in ("DMP-HIL", "feedback", "CCP hand-set Θ", "CCP learned Θ (paper's Θ)",
-                        "CCP learned Θ (reduced)", "CCP replay-learned Θ")}
-notes = []
-for s in range(1, SEEDS + 1):
-    base = ["--protocol", "paper-sine", "--seed", str(s)]
-    rows["DMP-HIL"].append(metrics(cycles(run(
-        "--config", "data/config/paper.ron", "--controller", "dmp", *base, "-o", f"{OUT}/dmp.mcap", label=f"DMP-HIL, seed {s}"))))
-    rows["feedback"].append(metrics(cycles(run(
-        "--config", "data/config/paper.ron", "--controller", "feedback", *base, "-o", f"{OUT}/fb.mcap", label=f"feedback, seed {s}"))))
-    rows["CCP hand-set Θ"].append(metrics(cycles(run(
-        "--config", "data/config/knee-lag-matched.ron", *base, "-o", f"{OUT}/ccp.mcap",
-        label=f"CCP hand-set, seed {s}"))))
-    for cfg, name, key in (("data/config/knee-learn-paper.ron", "paper", "CCP learned Θ (paper's Θ)"),
-                           ("data/config/knee-learn.ron", "reduced", "CCP learned Θ (reduced)")):
-        m, line = learn(cfg, s, name)
-        rows[key].append(m)
-        notes.append(f"seed {s} {name}: {line.strip()}")
-    # Replay: a walk recorded without coupling (40 cycles of `learning`), then a whole learning
-    # run over its first 16 cycles in simulation, then the same evaluation.
-    rec = f"{OUT}/walk-{s}.mcap"
-    run("--config", "data/config/knee-learn.ron", "--protocol", "learning:40", "--seed", str(s),
-        "-o", rec, label=f"recording, seed {s}")
-    theta = f"{OUT}/replay-{s}.theta.ron"
-    p = subprocess.run([CCP, "learn-ccp", rec, "--mode", "replay", "--cycles", "16",
-                        "--iterations", "15", "--seed", str(s), "-o", theta],
-                       capture_output=True, text=True)
-    if p.returncode != 0:
-        sys.exit(f"learn-ccp --mode replay failed:\n{p.stderr}")
-    line = [l for l in p.stderr.splitlines() if "best Θ" in l][0]
-    notes.append(f"seed {s} replay: {line.strip()}")
-    ev = run("--config", "data/config/knee-lag-matched.ron", "--params", theta, "--seed", str(s),
-             "--protocol", "paper-sine", "-o", f"{OUT}/replay-{s}.eval.mcap",
-             label=f"CCP replay-learned, seed {s}")
-    rows["CCP replay-learned Θ"].append(metrics(cycles(ev)))
+def evaluated(s, config, controller, tag, label):
+    """The metrics of one evaluation run on paper-sine; `controller` None: the config's."""
+    def task():
+        stops = []
+        extra = ["--controller", controller] if controller else []
+        err = run("--config", config, *extra, "--protocol", "paper-sine", "--seed", str(s),
+                  "-o", f"{OUT}/{tag}-{s}.mcap", label=f"{label}, seed {s}", stops=stops)
+        return metrics(cycles(err)), None, stops
+    return task
+
+
+def learned(s, config, name):
+    def task():
+        stops = []
+        m, note = learn(config, s, name, stops)
+        return m, note, stops
+    return task
+
+
+def replayed(s):
+    """Replay: a walk recorded without coupling (40 cycles of `learning`), then a whole learning
+    run over its first 16 cycles in simulation, then the same evaluation."""
+    def task():
+        stops = []
+        rec = f"{OUT}/walk-{s}.mcap"
+        run("--config", "data/config/knee-learn.ron", "--protocol", "learning:40", "--seed", str(s),
+            "-o", rec, label=f"recording, seed {s}", stops=stops)
+        theta = f"{OUT}/replay-{s}.theta.ron"
+        p = subprocess.run([CCP, "learn-ccp", rec, "--mode", "replay", "--cycles", "16",
+                            "--iterations", "15", "--seed", str(s), "-o", theta],
+                           capture_output=True, text=True)
+        if p.returncode != 0:
+            sys.exit(f"learn-ccp --mode replay failed:\n{p.stderr}")
+        line = [l for l in p.stderr.splitlines() if "best Θ" in l][0]
+        ev = run("--config", "data/config/knee-lag-matched.ron", "--params", theta, "--seed", str(s),
+                 "--protocol", "paper-sine", "-o", f"{OUT}/replay-{s}.eval.mcap",
+                 label=f"CCP replay-learned, seed {s}", stops=stops)
+        return metrics(cycles(ev)), f"seed {s} replay: {line.strip()}", stops
+    return task
+
+
+# Per seed, in the order the rows and notes are printed (the order of the serial script).
+ORDER = (
+    ("DMP-HIL", lambda s: evaluated(s, "data/config/paper.ron", "dmp", "dmp", "DMP-HIL")),
+    ("feedback", lambda s: evaluated(s, "data/config/paper.ron", "feedback", "fb", "feedback")),
+    ("CCP hand-set Θ", lambda s: evaluated(s, "data/config/knee-lag-matched.ron", None, "ccp",
+                                           "CCP hand-set")),
+    ("CCP learned Θ (paper's Θ)", lambda s: learned(s, "data/config/knee-learn-paper.ron", "paper")),
+    ("CCP learned Θ (reduced)", lambda s: learned(s, "data/config/knee-learn.ron", "reduced")),
+    ("CCP replay-learned Θ", replayed),
+)
+work = [(key, make(s)) for s in range(1, SEEDS + 1) for key, make in ORDER]
+rows = {key: [] for key, _ in ORDER}
+notes, SAFE_STOPS = [], {}
+for (key, _), (m, note, stops) in zip(work, run_all([task for _, task in work])):
+    rows[key].append(m)
+    if note:
+        notes.append(note)
+    for label, stop in stops:
+        SAFE_STOPS.setdefault(label, []).append(stop)
 
 fmt = lambda v: f"{statistics.mean(v):.2f} ± {statistics.stdev(v):.2f}" if len(v) > 1 else f"{v[0]:.2f}"
 print(f"Physical strap torque |N·m| on paper-sine, mean ± SD over seeds 1-{SEEDS} "

@@ -7,12 +7,16 @@ seeds of: the strap torque's peak in the pattern-change cycles (the `*` rows of 
 summary; on the exoskeleton the largest over the four joints), the mean torque of the other
 cycles after the first (irregular changes every cycle: all cycles after the first), and the
 trajectory nMSE (mean over joints). Runs target/debug/ccp (or
-$CCP); no packages needed. Usage: scripts/phase_table.py [SEEDS] [OUTDIR]  (`make phase-table`)."""
+$CCP); no packages needed. The runs are independent and run in parallel, --jobs at a time
+(default: every core; scripts/jobs.py); the table is the same whatever the number.
+Usage: scripts/phase_table.py [SEEDS] [OUTDIR] [--jobs N]  (`make phase-table`)."""
 import os, re, statistics, subprocess, sys
 
+from jobs import ARGS, run_all
+
 CCP = os.environ.get("CCP", "target/debug/ccp")
-SEEDS = int(sys.argv[1]) if len(sys.argv) > 1 else 5
-OUT = sys.argv[2] if len(sys.argv) > 2 else "target/phase-table"
+SEEDS = int(ARGS[0]) if len(ARGS) > 0 else 5
+OUT = ARGS[1] if len(ARGS) > 1 else "target/phase-table"
 os.makedirs(OUT, exist_ok=True)
 ROW = re.compile(r"^\s*(\d+)(\*?)((?:\s+[0-9.]+)+)\s*$")
 NMSE = re.compile(r"trajectory nMSE ([0-9.e+-]+)")
@@ -41,19 +45,27 @@ def run(args, tag):
     return trans, steady, nmse, p.returncode
 
 
+def task(platform, walk, args, controller, phase, s):
+    tag = f"{platform}-{walk.replace('*', 'x').replace(',', '-')}-{controller}-{phase}-{s}"
+    # The paper's set-up (data/config/paper.ron): DMP-HIL and the CCP with the paper's
+    # coupling, as measured for docs/learning.md.
+    return lambda: run(["--config", "data/config/paper.ron", *args, "--controller", controller,
+                        "--phase", phase, "--seed", str(s)], tag)
+
+
+cells = [(platform, walk, controller, phase, [task(platform, walk, args, controller, phase, s)
+                                              for s in range(1, SEEDS + 1)])
+         for platform, walk, args in WALKS
+         for controller in ("dmp", "ccp")
+         for phase in ("heel-strike", "oscillator")]
+results = iter(run_all([t for *_, tasks in cells for t in tasks]))
 print("| platform | walk | controller | phase | transition peak, N·m | steady mean, N·m | nMSE | safe stops |")
 print("|---|---|---|---|---|---|---|---|")
-for platform, walk, args in WALKS:
-    for controller in ("dmp", "ccp"):
-        for phase in ("heel-strike", "oscillator"):
-            ms, stops = [], 0
-            for s in range(1, SEEDS + 1):
-                tag = f"{platform}-{walk.replace('*', 'x').replace(',', '-')}-{controller}-{phase}-{s}"
-                # The paper's set-up (data/config/paper.ron): DMP-HIL and the CCP with the paper's
-                # coupling, as measured for docs/learning.md.
-                *m, rc = run(["--config", "data/config/paper.ron", *args, "--controller", controller,
-                              "--phase", phase, "--seed", str(s)], tag)
-                ms.append(m)
-                stops += rc == 1
-            med = [statistics.median(col) for col in zip(*ms)]
-            print(f"| {platform} | {walk} | {controller} | {phase} | {med[0]:.2f} | {med[1]:.2f} | {med[2]:.4f} | {stops} |")
+for platform, walk, controller, phase, tasks in cells:
+    ms, stops = [], 0
+    for _ in tasks:
+        *m, rc = next(results)
+        ms.append(m)
+        stops += rc == 1
+    med = [statistics.median(col) for col in zip(*ms)]
+    print(f"| {platform} | {walk} | {controller} | {phase} | {med[0]:.2f} | {med[1]:.2f} | {med[2]:.4f} | {stops} |")

@@ -25,14 +25,18 @@ Steady torque: the mean |τ| over joints and the other cycles after the second. 
 over joints of the run's trajectory nMSE (exo vs pilot, truth).
 
 Prints Markdown (median and quartiles over the pilots) and writes OUTDIR/population.svg and
-OUTDIR/population.json. Runs target/release/ccp (or $CCP); no packages needed.
-Usage: scripts/population_study.py [N] [OUTDIR] [LEARN_CYCLES]   (`make population`)."""
+OUTDIR/population.json. Runs target/release/ccp (or $CCP); no packages needed. The sessions
+are independent but for those that start from A's Θ, and run in parallel, --jobs at a time
+(default: every core; scripts/jobs.py); the results are the same whatever the number.
+Usage: scripts/population_study.py [N] [OUTDIR] [LEARN_CYCLES] [--jobs N]   (`make population`)."""
 import json, os, re, statistics, subprocess, sys, time
 
+from jobs import ARGS, pool
+
 CCP = os.environ.get("CCP", "target/release/ccp")
-N = int(sys.argv[1]) if len(sys.argv) > 1 else 8
-OUT = sys.argv[2] if len(sys.argv) > 2 else "target/population"
-LEARN_CYCLES = int(sys.argv[3]) if len(sys.argv) > 3 else 100
+N = int(ARGS[0]) if len(ARGS) > 0 else 8
+OUT = ARGS[1] if len(ARGS) > 1 else "target/population"
+LEARN_CYCLES = int(ARGS[2]) if len(ARGS) > 2 else 100
 SEED = 1
 LEARN = "data/config/hualex-learn.ron"
 TRANSFER = "data/config/hualex-transfer.ron"
@@ -126,33 +130,69 @@ ccp("make-pilot", "--population", str(N), "--seed", str(SEED), "-o", pilots_dir)
 pilots = sorted(os.path.join(pilots_dir, f) for f in os.listdir(pilots_dir))
 learn_full, transfer_full = no_early_stop(LEARN), no_early_stop(TRANSFER)
 theta_a = f"{OUT}/theta-A.ron"
-ref = learn("A", learn_full, theta_a)
-print(f"reference: pilot A learned {LEARN_CYCLES} cycles from Θ = 0 ({time.time() - T0:.0f} s)", file=sys.stderr)
 
 CONTROLLERS = ("dmp", "feedback", "ccp hand-set", "ccp alone", "ccp from A")
 EXTRA = ("ccp A's Θ unchanged", "dmp, oscillator phase", "ccp hand-set, oscillator phase",
          "ccp alone, oscillator phase")
-res = {}
-for k, p in enumerate(pilots):
+
+
+def pilot_work(p, after_a):
+    """A pilot's sessions as (key, function) in the order of its results: those that need A's Θ
+    wait for `after_a` (the reference's future) first; "ccp alone" waits for its learning."""
     name = os.path.basename(p)[:-4]
     alone, trans = f"{OUT}/{name}-alone.ron", f"{OUT}/{name}-from-A.ron"
-    r = {
-        "dmp": evaluate(p, *PAPER, "--controller", "dmp"),
-        "feedback": evaluate(p, *PAPER, "--controller", "feedback"),
-        "ccp hand-set": evaluate(p, *PAPER, "--controller", "ccp"),
-    }
-    r["learn alone"] = learn(p, learn_full, alone)
-    r["learn from A"] = learn(p, transfer_full, trans, "--params", theta_a)
-    r["ccp alone"] = evaluate(p, "--config", TRANSFER, "--params", alone)
-    r["ccp from A"] = evaluate(p, "--config", TRANSFER, "--params", trans)
-    r["ccp A's Θ unchanged"] = evaluate(p, "--config", TRANSFER, "--params", theta_a)
-    r["dmp, oscillator phase"] = evaluate(p, *PAPER, "--controller", "dmp", "--phase", "oscillator")
-    r["ccp hand-set, oscillator phase"] = evaluate(p, *PAPER, "--controller", "ccp", "--phase", "oscillator")
-    r["ccp alone, oscillator phase"] = evaluate(p, "--config", TRANSFER, "--params", alone, "--phase", "oscillator")
-    for c in CONTROLLERS + EXTRA:
-        r[c]["transition_ratio"] = r[c]["transition_peak_nm"] / r["dmp"]["transition_peak_nm"]
-    res[name] = r
-    print(f"{name}: done ({time.time() - T0:.0f} s)", file=sys.stderr)
+    return [
+        ("dmp", lambda: evaluate(p, *PAPER, "--controller", "dmp")),
+        ("feedback", lambda: evaluate(p, *PAPER, "--controller", "feedback")),
+        ("ccp hand-set", lambda: evaluate(p, *PAPER, "--controller", "ccp")),
+        # Learning alone, then the two evaluations of its Θ, in one task (they need its file).
+        ("learn alone", lambda: (learn(p, learn_full, alone),
+                                 evaluate(p, "--config", TRANSFER, "--params", alone),
+                                 evaluate(p, "--config", TRANSFER, "--params", alone, "--phase", "oscillator"))),
+        ("learn from A", lambda: (after_a.result(), learn(p, transfer_full, trans, "--params", theta_a),
+                                  evaluate(p, "--config", TRANSFER, "--params", trans))),
+        ("ccp A's Θ unchanged", lambda: (after_a.result(), evaluate(p, "--config", TRANSFER, "--params", theta_a))),
+        ("dmp, oscillator phase", lambda: evaluate(p, *PAPER, "--controller", "dmp", "--phase", "oscillator")),
+        ("ccp hand-set, oscillator phase", lambda: evaluate(p, *PAPER, "--controller", "ccp", "--phase", "oscillator")),
+    ]
+
+
+with pool() as jobs:
+    reference = jobs.submit(learn, "A", learn_full, theta_a)
+    work = {os.path.basename(p)[:-4]: pilot_work(p, reference) for p in pilots}
+    # What waits for A's Θ goes last, so that no worker waits while others could run.
+    waits = ("learn from A", "ccp A's Θ unchanged")
+    futures = {}
+    for late in (False, True):
+        for name, tasks in work.items():
+            for key, task in tasks:
+                if (key in waits) == late:
+                    futures[name, key] = jobs.submit(task)
+    ref = reference.result()
+    print(f"reference: pilot A learned {LEARN_CYCLES} cycles from Θ = 0 ({time.time() - T0:.0f} s)", file=sys.stderr)
+    res = {}
+    for name, tasks in work.items():
+        done = {key: futures[name, key].result() for key, _ in tasks}
+        learned_alone, ccp_alone, ccp_alone_osc = done["learn alone"]
+        _, learned_from_a, ccp_from_a = done["learn from A"]
+        # The keys in the order of the serial study (population.json keeps it).
+        r = {
+            "dmp": done["dmp"],
+            "feedback": done["feedback"],
+            "ccp hand-set": done["ccp hand-set"],
+            "learn alone": learned_alone,
+            "learn from A": learned_from_a,
+            "ccp alone": ccp_alone,
+            "ccp from A": ccp_from_a,
+            "ccp A's Θ unchanged": done["ccp A's Θ unchanged"][1],
+            "dmp, oscillator phase": done["dmp, oscillator phase"],
+            "ccp hand-set, oscillator phase": done["ccp hand-set, oscillator phase"],
+            "ccp alone, oscillator phase": ccp_alone_osc,
+        }
+        for c in CONTROLLERS + EXTRA:
+            r[c]["transition_ratio"] = r[c]["transition_peak_nm"] / r["dmp"]["transition_peak_nm"]
+        res[name] = r
+        print(f"{name}: done ({time.time() - T0:.0f} s)", file=sys.stderr)
 
 
 def q(values):

@@ -26,6 +26,7 @@
 //!   factor 1 it converges to the batch least-squares fit of all cycles seen.
 
 use super::{positive, Dmp, DmpError, DmpParams, Integrator, Kernels};
+use crate::numeric::cholesky;
 use crate::numeric::spline::{CubicSpline, SplineBuilder};
 use nalgebra::{DMatrix, DVector};
 
@@ -144,7 +145,8 @@ const GRID_LANES: usize = 4;
 /// The spline is evaluated [`GRID_LANES`] grid points at a time
 /// ([`CubicSpline::eval_sweep_lanes`]: the same operations lane by lane, so that the compiler
 /// can put them side by side in vector registers), then z is integrated and f_d formed point
-/// by point: every value is the same bits as point-by-point evaluation.
+/// by point: every value is the same bits as point-by-point evaluation. On x86-64 with AVX2
+/// the walk runs in intrinsics (`avx2::walk_grid`, the same operations again).
 fn walk_grid(
     params: &DmpParams,
     spline: &CubicSpline,
@@ -158,67 +160,87 @@ fn walk_grid(
     walk_grid_portable(params, spline, out)
 }
 
+/// The constants of a walk over the fit grid of the cycle a spline describes.
+struct GridWalk {
+    t0: f64,
+    tau: f64,
+    start: f64,
+    goal: f64,
+    /// The grid step, s.
+    h: f64,
+    /// z' = −a z + a β_z (g − y), integrated exactly over a step with y linear across it:
+    /// z ← e z + g0 v_prev + g1 (v − v_prev), v = a β_z (g − y).
+    e: f64,
+    g0: f64,
+    g1: f64,
+    /// a β_z.
+    drive_gain: f64,
+}
+
+impl GridWalk {
+    fn new(params: &DmpParams, spline: &CubicSpline) -> Result<Self, DmpError> {
+        let (t0, t1) = spline.domain();
+        let tau = positive("period", t1 - t0)?;
+        let (start, _) = spline.eval(t0);
+        let (goal, _) = spline.eval(t1);
+        let h = tau / FIT_GRID_STEPS as f64;
+        let a = params.alpha_z / tau;
+        let e = (-a * h).exp();
+        let g0 = (1.0 - e) / a;
+        let g1 = g0 - (1.0 - e * (1.0 + a * h)) / (a * a * h);
+        Ok(Self {
+            t0,
+            tau,
+            start,
+            goal,
+            h,
+            e,
+            g0,
+            g1,
+            drive_gain: a * params.beta_z,
+        })
+    }
+
+    /// a β_z (g − y).
+    fn drive(&self, y: f64) -> f64 {
+        self.drive_gain * (self.goal - y)
+    }
+}
+
 /// [`walk_grid`] for any CPU.
 fn walk_grid_portable(
     params: &DmpParams,
     spline: &CubicSpline,
     out: &mut [f64],
 ) -> Result<(f64, f64, f64), DmpError> {
-    walk_grid_with(params, spline, out, |s, i, t| s.eval_lanes(i, t))
-}
-
-/// [`walk_grid`] with `eval` for [`CubicSpline::eval_lanes`] (or its AVX2 twin): inlined into
-/// each.
-#[inline(always)]
-fn walk_grid_with(
-    params: &DmpParams,
-    spline: &CubicSpline,
-    out: &mut [f64],
-    eval: impl Fn(
-        &CubicSpline,
-        [usize; GRID_LANES],
-        [f64; GRID_LANES],
-    ) -> ([f64; GRID_LANES], [f64; GRID_LANES]),
-) -> Result<(f64, f64, f64), DmpError> {
-    let (t0, t1) = spline.domain();
-    let tau = positive("period", t1 - t0)?;
-    let (start, _) = spline.eval(t0);
-    let (goal, _) = spline.eval(t1);
-    let m = FIT_GRID_STEPS;
-    let h = tau / m as f64;
-    // z' = −a z + a β_z (g − y), integrated exactly with y linear across each step.
-    let a = params.alpha_z / tau;
-    let e = (-a * h).exp();
-    let g0 = (1.0 - e) / a;
-    let g1 = g0 - (1.0 - e * (1.0 + a * h)) / (a * a * h);
-    let drive = |y: f64| a * params.beta_z * (goal - y);
+    let g = GridWalk::new(params, spline)?;
     let mut z = 0.0;
-    let mut prev_v = drive(start);
+    let mut prev_v = g.drive(g.start);
     let mut cursor = 0;
     let mut target = |k: usize, y: f64, dy: f64| {
         if k > 0 {
-            let v = drive(y);
-            z = e * z + g0 * prev_v + g1 * (v - prev_v);
+            let v = g.drive(y);
+            z = g.e * z + g.g0 * prev_v + g.g1 * (v - prev_v);
             prev_v = v;
         }
-        tau * dy - z
+        g.tau * dy - z
     };
-    let out = &mut out[..=m];
+    let out = &mut out[..=FIT_GRID_STEPS];
     let blocks = out.len() / GRID_LANES;
     for (b, block) in out.chunks_exact_mut(GRID_LANES).enumerate() {
         let k0 = b * GRID_LANES;
-        let t: [f64; GRID_LANES] = std::array::from_fn(|l| t0 + (k0 + l) as f64 * h);
-        let (y, dy) = eval(spline, spline.sweep_segments(t, &mut cursor), t);
+        let t: [f64; GRID_LANES] = std::array::from_fn(|l| g.t0 + (k0 + l) as f64 * g.h);
+        let (y, dy) = spline.eval_sweep_lanes(t, &mut cursor);
         for (l, f) in block.iter_mut().enumerate() {
             *f = target(k0 + l, y[l], dy[l]);
         }
     }
     let tail = blocks * GRID_LANES;
     for (k, f) in out.iter_mut().enumerate().skip(tail) {
-        let (y, dy) = spline.eval_sweep(t0 + k as f64 * h, &mut cursor);
+        let (y, dy) = spline.eval_sweep(g.t0 + k as f64 * g.h, &mut cursor);
         *f = target(k, y, dy);
     }
-    Ok((start, goal, tau))
+    Ok((g.start, g.goal, g.tau))
 }
 
 /// Fits a primitive to one demonstrated cycle.
@@ -245,43 +267,13 @@ pub fn fit(opts: &FitOptions, times_s: &[f64], y_rad: &[f64]) -> Result<Dmp, Dmp
     )
 }
 
-/// Grid points farther from a kernel's centre than h (x − c)² = this are left out of its
-/// [`lwr`] sums: their activation is below e^−40 ≈ 4·10⁻¹⁸ of the kernel's peak.
-const LWR_WINDOW_EXPONENT: f64 = 40.0;
-
 /// Per-kernel locally weighted regression: w_i = Σ Ψ_i x f / Σ Ψ_i x², over the grid points
-/// within each kernel's window (`LWR_WINDOW_EXPONENT`), the activations from the inlined
-/// exponential. A kernel without a grid point in its window gets the sums over every point
-/// (with `f64::exp`), as before the window.
+/// within each kernel's window (h (x − c)² ≤ 40: activations below e^−40 ≈ 4·10⁻¹⁸ of the
+/// kernel's peak are left out), the activations from the inlined exponential, four kernels
+/// side by side (`dmp::batch`). A kernel without a grid point in its window gets the sums over
+/// every point (with `f64::exp`), as before the window.
 pub fn lwr(kernels: &Kernels, t: &ForcingTargets) -> Vec<f64> {
-    kernels
-        .centres()
-        .iter()
-        .zip(kernels.widths())
-        .map(|(&c, &h)| {
-            let (mut num, mut den) = (0.0, 0.0);
-            for (&x, &f) in t.phase.iter().zip(&t.target) {
-                let e = h * (x - c) * (x - c);
-                if e <= LWR_WINDOW_EXPONENT {
-                    let psi = super::kernels::exp_neg(e);
-                    num += psi * x * f;
-                    den += psi * x * x;
-                }
-            }
-            if den == 0.0 {
-                for (&x, &f) in t.phase.iter().zip(&t.target) {
-                    let psi = (-h * (x - c) * (x - c)).exp();
-                    num += psi * x * f;
-                    den += psi * x * x;
-                }
-            }
-            if den > 0.0 {
-                num / den
-            } else {
-                0.0
-            }
-        })
-        .collect()
+    super::batch::lwr(kernels, t)
 }
 
 /// Global least squares over the normalised features (see the module doc for the ridge).
@@ -291,51 +283,35 @@ pub fn least_squares(kernels: &Kernels, t: &ForcingTargets) -> Result<Vec<f64>, 
 
 /// [`least_squares`] with an explicit absolute ridge δ (`None`: the default relative one).
 ///
-/// The normal equations are formed from each grid point's non-zero features only: a point
-/// lies within the windows of about 16 of 25 kernels, so its rank-one update touches a band
-/// of the upper triangle (mirrored once at the end) and its features come from the inlined
-/// exponential (docs/performance.md, "Fitting").
+/// The normal equations are formed from each grid point's non-zero features only (a point
+/// lies within the windows of about 16 of 25 kernels, with the inlined exponential), by
+/// blocks of four kernels by four (`dmp::batch`; docs/performance.md, "Fitting").
 pub fn least_squares_with_ridge(
     kernels: &Kernels,
     t: &ForcingTargets,
     ridge: Option<f64>,
 ) -> Result<Vec<f64>, DmpError> {
-    let n = kernels.len();
-    let mut ata = DMatrix::<f64>::zeros(n, n);
-    let mut atb = DVector::<f64>::zeros(n);
-    let mut phi = vec![0.0; n];
-    for (&x, &f) in t.phase.iter().zip(&t.target) {
-        let (lo, hi) = kernels.features_window(x, &mut phi);
-        let p = &phi[lo..hi];
-        let m = ata.as_mut_slice();
-        for (jj, &pj) in p.iter().enumerate() {
-            let j = lo + jj;
-            let column = &mut m[j * n + lo..=j * n + j];
-            for (v, &pi) in column.iter_mut().zip(&p[..=jj]) {
-                *v += pj * pi;
-            }
-            atb[j] += f * pj;
-        }
-    }
-    mirror_upper(&mut ata);
-    let ridge = ridge.unwrap_or(1e-10 * ata.trace() / n as f64);
-    let (mut factor, mut w) = (vec![0.0; factor_len(n)], DVector::zeros(n));
-    if !cholesky_solve(&ata, ridge, &atb, &mut factor, &mut w) {
-        return Err(DmpError::Singular("normal equations not positive definite"));
-    }
-    Ok(w.iter().copied().collect())
+    super::batch::least_squares(kernels, t, ridge)
 }
 
-/// The refit's three loops compiled for AVX2: the same source as the portable functions
-/// (inlined), so the same operations in the same order, four lanes to a register where the
-/// compiler vectorises, and no FMA (not enabled: it would round differently), hence the same
-/// bits (the bit-identity tests run whichever build the CPU selects; docs/performance.md).
+/// The refit's grid walk and Σ f φ for AVX2: the same operations in the same order as the
+/// portable functions, four lanes to a register, and no FMA (not enabled: it would round
+/// differently), hence the same bits (the bit-identity tests run whichever build the CPU
+/// selects; docs/performance.md).
 /// Selected at run time, as [`Kernels::forcing`]'s AVX2 build: the baseline x86-64 target
 /// has only SSE2's two lanes.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{CubicSpline, DMatrix, DVector, DmpError, DmpParams, GridFeatures};
+    use super::{CubicSpline, DmpError, DmpParams, GridFeatures};
+    use crate::numeric::spline::avx2::Sweep4;
+    use std::arch::x86_64::*;
 
+    /// [`super::walk_grid`] in AVX2 intrinsics: the first point on its own (z = 0 there),
+    /// then four grid points at a time: their spline values by [`Sweep4`], the drives
+    /// v = a β_z (g − y) and the terms g0 v_prev and g1 (v − v_prev) of z's update side by
+    /// side, z itself point after point (each update in the portable order), f_d side by side
+    /// again. Every value is the bits of the portable walk.
+    ///
     /// # Safety
     /// The CPU must support AVX2.
     #[target_feature(enable = "avx2")]
@@ -344,30 +320,90 @@ mod avx2 {
         spline: &CubicSpline,
         out: &mut [f64],
     ) -> Result<(f64, f64, f64), DmpError> {
-        // SAFETY: this function is compiled for AVX2, which the caller guarantees.
-        super::walk_grid_with(params, spline, out, |s, i, t| unsafe {
-            crate::numeric::spline::avx2::eval4(s, i, t)
-        })
+        let g = super::GridWalk::new(params, spline)?;
+        let m = super::FIT_GRID_STEPS;
+        let out = &mut out[..=m];
+        let (_, dy) = spline.eval(g.t0 + 0.0 * g.h);
+        out[0] = g.tau * dy - 0.0;
+        let (mut z, mut prev) = (0.0, g.drive(g.start));
+        let splat = _mm256_set1_pd;
+        let (t0, h, tau) = (splat(g.t0), splat(g.h), splat(g.tau));
+        let (goal, gain, g0, g1) = (splat(g.goal), splat(g.drive_gain), splat(g.g0), splat(g.g1));
+        let sweep = Sweep4::new(spline);
+        let mut k = _mm256_set_pd(4.0, 3.0, 2.0, 1.0);
+        let blocks = m / 4;
+        for block in out[1..=4 * blocks].chunks_exact_mut(4) {
+            let (y, dy) = sweep.eval(_mm256_add_pd(t0, _mm256_mul_pd(k, h)));
+            let v = _mm256_mul_pd(gain, _mm256_sub_pd(goal, y));
+            // v_prev of each lane: the lane before, the last block's last for the first.
+            let v_prev =
+                _mm256_blend_pd::<1>(_mm256_permute4x64_pd::<0b10_01_00_11>(v), splat(prev));
+            let (mut from_prev, mut from_step, mut zs) = ([0.0; 4], [0.0; 4], [0.0; 4]);
+            _mm256_storeu_pd(from_prev.as_mut_ptr(), _mm256_mul_pd(g0, v_prev));
+            _mm256_storeu_pd(
+                from_step.as_mut_ptr(),
+                _mm256_mul_pd(g1, _mm256_sub_pd(v, v_prev)),
+            );
+            for l in 0..4 {
+                z = g.e * z + from_prev[l] + from_step[l];
+                zs[l] = z;
+            }
+            prev = _mm256_cvtsd_f64(_mm256_permute4x64_pd::<0b11_11_11_11>(v));
+            let f = _mm256_sub_pd(_mm256_mul_pd(tau, dy), _mm256_loadu_pd(zs.as_ptr()));
+            _mm256_storeu_pd(block.as_mut_ptr(), f);
+            k = _mm256_add_pd(k, splat(4.0));
+        }
+        for (k, f) in out.iter_mut().enumerate().skip(4 * blocks + 1) {
+            let (y, dy) = spline.eval(g.t0 + k as f64 * g.h);
+            let v = g.drive(y);
+            z = g.e * z + g.g0 * prev + g.g1 * (v - prev);
+            prev = v;
+            *f = g.tau * dy - z;
+        }
+        Ok((g.start, g.goal, g.tau))
     }
 
+    /// [`GridFeatures::add_targets`] in AVX2 intrinsics: a group's four sums in one register,
+    /// four grid rows an iteration, each row's product added in turn (k order).
+    ///
     /// # Safety
     /// The CPU must support AVX2.
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn add_targets(grid: &GridFeatures, targets: &[f64], rhs: &mut [f64]) {
-        grid.add_targets_portable(targets, rhs)
-    }
-
-    /// # Safety
-    /// The CPU must support AVX2.
-    #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn cholesky_solve(
-        a: &DMatrix<f64>,
-        delta: f64,
-        b: &DVector<f64>,
-        factor: &mut [f64],
-        w: &mut DVector<f64>,
-    ) -> bool {
-        super::cholesky_solve_portable(a, delta, b, factor, w)
+        let mut columns = &grid.columns[..];
+        for (lanes, &(first, rows)) in rhs.chunks_mut(4).zip(&grid.groups) {
+            let (group, rest) = columns.split_at(rows);
+            let f = &targets[first..first + rows];
+            let mut sums = [0.0; 4];
+            sums[..lanes.len()].copy_from_slice(lanes);
+            let mut acc = _mm256_loadu_pd(sums.as_ptr());
+            // In bounds: row k of the group is 4 values at 4k, k < rows = f.len() = group.len().
+            let (fp, phi) = (f.as_ptr(), group.as_ptr().cast::<f64>());
+            macro_rules! row {
+                ($k:expr) => {
+                    _mm256_mul_pd(
+                        _mm256_set1_pd(*fp.add($k)),
+                        _mm256_loadu_pd(phi.add(4 * $k)),
+                    )
+                };
+            }
+            let mut k = 0;
+            while k + 4 <= rows {
+                acc = _mm256_add_pd(acc, row!(k));
+                acc = _mm256_add_pd(acc, row!(k + 1));
+                acc = _mm256_add_pd(acc, row!(k + 2));
+                acc = _mm256_add_pd(acc, row!(k + 3));
+                k += 4;
+            }
+            while k < rows {
+                acc = _mm256_add_pd(acc, row!(k));
+                k += 1;
+            }
+            _mm256_storeu_pd(sums.as_mut_ptr(), acc);
+            let used = lanes.len();
+            lanes.copy_from_slice(&sums[..used]);
+            columns = rest;
+        }
     }
 }
 
@@ -450,109 +486,10 @@ impl RlsWork {
             info: DMatrix::zeros(n, n),
             rhs: DVector::zeros(n),
             targets: vec![0.0; FIT_GRID_STEPS + 1],
-            factor: vec![0.0; factor_len(n)],
+            factor: vec![0.0; cholesky::factor_len(n)],
             w: DVector::zeros(n),
         }
     }
-}
-
-/// Rows of L formed side by side by [`cholesky_solve`].
-const CHOLESKY_LANES: usize = 4;
-
-/// The length of [`cholesky_solve`]'s `factor` for N unknowns: N² and room for the last
-/// group of rows to read [`CHOLESKY_LANES`] entries past the end of a column.
-fn factor_len(n: usize) -> usize {
-    n * n + CHOLESKY_LANES
-}
-
-/// Solves (A + δI) w = b by a Cholesky factorisation into `factor` (column-major lower
-/// triangle: L_ik at k·N + i; [`factor_len`] long), for a symmetric A; false when A + δI is not
-/// positive definite. In place, allocation-free.
-///
-/// Every entry is formed as in the textbook's row-by-row algorithm, by the same operations in
-/// the same order (its dot products over k in increasing order), so the result is the same
-/// bits; but [`CHOLESKY_LANES`] rows of a column are formed side by side, L_ij for
-/// i = r…r + 3 each from A_ij − Σ_k L_ik L_jk with its own sum (the four L_ik are adjacent in
-/// the column-major factor), and the forward substitution subtracts L_·k y_k column by column,
-/// so that the inner loops vectorise. Only the back substitution Lᵀ w = y stays a dot product
-/// per row (its order, k increasing, needs the w computed last first).
-fn cholesky_solve(
-    a: &DMatrix<f64>,
-    delta: f64,
-    b: &DVector<f64>,
-    factor: &mut [f64],
-    w: &mut DVector<f64>,
-) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, the only requirement of the AVX2 build.
-        return unsafe { avx2::cholesky_solve(a, delta, b, factor, w) };
-    }
-    cholesky_solve_portable(a, delta, b, factor, w)
-}
-
-/// [`cholesky_solve`] for any CPU; inlined into its AVX2 build.
-#[inline(always)]
-fn cholesky_solve_portable(
-    a: &DMatrix<f64>,
-    delta: f64,
-    b: &DVector<f64>,
-    factor: &mut [f64],
-    w: &mut DVector<f64>,
-) -> bool {
-    let n = a.nrows();
-    let a = a.as_slice();
-    if factor.len() < factor_len(n) {
-        return false;
-    }
-    for j in 0..n {
-        for r in (j..n).step_by(CHOLESKY_LANES) {
-            let rows = (n - r).min(CHOLESKY_LANES);
-            let mut acc = [0.0; CHOLESKY_LANES];
-            acc[..rows].copy_from_slice(&a[j * n + r..j * n + r + rows]);
-            if r == j {
-                acc[0] += delta;
-            }
-            // Lanes past the last row read the next column's top (any finite or not value:
-            // they are not stored).
-            for k in 0..j {
-                let ljk = factor[k * n + j];
-                let l = &factor[k * n + r..k * n + r + CHOLESKY_LANES];
-                for (v, &lik) in acc.iter_mut().zip(l) {
-                    *v -= lik * ljk;
-                }
-            }
-            factor[j * n + r..j * n + r + rows].copy_from_slice(&acc[..rows]);
-        }
-        let column = &mut factor[j * n + j..j * n + n];
-        let d = column[0];
-        if !(d > 0.0) {
-            return false;
-        }
-        let d = d.sqrt();
-        column[0] = d;
-        column[1..].iter_mut().for_each(|v| *v /= d);
-    }
-    // L y = b, column by column, then Lᵀ w = y.
-    let w = w.as_mut_slice();
-    w.copy_from_slice(b.as_slice());
-    for k in 0..n {
-        let column = &factor[k * n + k..k * n + n];
-        let wk = w[k] / column[0];
-        w[k] = wk;
-        for (v, &l) in w[k + 1..].iter_mut().zip(&column[1..]) {
-            *v -= l * wk;
-        }
-    }
-    for i in (0..n).rev() {
-        let column = &factor[i * n + i..i * n + n];
-        let mut v = w[i];
-        for (&l, &wk) in column[1..].iter().zip(&w[i + 1..]) {
-            v -= l * wk;
-        }
-        w[i] = v / column[0];
-    }
-    true
 }
 
 /// Kernels whose Σ_k f_k φ_k are accumulated side by side by [`GridFeatures::add_targets`].
@@ -620,8 +557,7 @@ impl GridFeatures {
         self.add_targets_portable(targets, rhs)
     }
 
-    /// [`GridFeatures::add_targets`] for any CPU; inlined into its AVX2 build.
-    #[inline(always)]
+    /// [`GridFeatures::add_targets`] for any CPU.
     fn add_targets_portable(&self, targets: &[f64], rhs: &mut [f64]) {
         let mut columns = &self.columns[..];
         for (lanes, &(first, rows)) in rhs.chunks_mut(RHS_LANES).zip(&self.groups) {
@@ -659,7 +595,7 @@ fn upper_rank_one(info: &mut DMatrix<f64>, phi: &[f64]) {
 }
 
 /// Copies the upper triangle of a square matrix onto its lower one.
-fn mirror_upper(info: &mut DMatrix<f64>) {
+pub(super) fn mirror_upper(info: &mut DMatrix<f64>) {
     let n = info.nrows();
     for j in 0..n {
         for i in 0..j {
@@ -737,12 +673,12 @@ impl Rls {
         for ((v, &prev), &g) in info.iter_mut().zip(prev).zip(gram) {
             *v = prev * self.forgetting + g;
         }
-        if !cholesky_solve(
-            &work.info,
+        if !cholesky::solve(
+            work.info.as_slice(),
             RLS_PRIOR,
-            &work.rhs,
+            work.rhs.as_slice(),
             &mut work.factor,
-            &mut work.w,
+            work.w.as_mut_slice(),
         ) {
             return Err(DmpError::Singular(
                 "information matrix not positive definite",
@@ -963,6 +899,11 @@ mod tests {
                 .map(|(i, &t)| curve(t, tick) + 0.002 * (i as f64).sin());
             cycles.push((format!("{rate} Hz"), t.clone(), y.collect()));
         }
+        // Knots far from evenly spaced, so that the AVX2 sweep's guessed segments are wrong
+        // and it falls back to the search.
+        let t: Vec<f64> = (0..60).map(|i| 1.1 * (i as f64 / 59.0).powi(2)).collect();
+        let y = t.iter().map(|&t| curve(t, 1.1)).collect();
+        cycles.push(("uneven knots".into(), t, y));
         for (name, t, y) in cycles {
             let s = CubicSpline::not_a_knot(&t, &y).unwrap();
             let want = walk_grid_by_point(&p, &s);

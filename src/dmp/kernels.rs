@@ -344,6 +344,39 @@ impl Kernels {
         }
     }
 
+    /// [`Kernels::features_window`] at every phase of `phases`, into the rows of `table` (row k
+    /// at k·`stride`, `stride` ≥ N rounded up to a multiple of 4; the table 0 on entry, and
+    /// every feature outside a row's range left 0), each row's range appended to `ranges`.
+    /// On x86-64 with AVX2 in intrinsics (`avx2::feature_rows`, the same bits, tested).
+    pub(super) fn feature_rows(
+        &self,
+        phases: &[f64],
+        stride: usize,
+        table: &mut [f64],
+        ranges: &mut Vec<(usize, usize)>,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, the only requirement of the AVX2 build.
+            return unsafe { avx2::feature_rows(self, phases, stride, table, ranges) };
+        }
+        self.feature_rows_portable(phases, stride, table, ranges);
+    }
+
+    /// [`Kernels::feature_rows`] for any CPU.
+    pub(super) fn feature_rows_portable(
+        &self,
+        phases: &[f64],
+        stride: usize,
+        table: &mut [f64],
+        ranges: &mut Vec<(usize, usize)>,
+    ) {
+        let n = self.len();
+        for (&x, row) in phases.iter().zip(table.chunks_exact_mut(stride)) {
+            ranges.push(self.features_window(x, &mut row[..n]));
+        }
+    }
+
     /// [`Kernels::features_truncated`] far from every centre: the skipping rule relative to the
     /// nearest kernel (every exponent computed).
     fn features_scanned(&self, x: f64, out: &mut [f64]) {
@@ -469,8 +502,8 @@ const LANES: usize = 4;
 /// portable code for AVX2 by itself (it splits the exponential into scalar lanes around the
 /// table lookup).
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use super::{totals, Kernels, EXP2_NEG, LANES, TABLE_BITS, WINDOW_EXPONENT};
+pub(super) mod avx2 {
+    use super::{totals, Kernels, EXP2_NEG, LANES, MIN_WINDOW_SUM, TABLE_BITS, WINDOW_EXPONENT};
     use std::arch::x86_64::*;
 
     /// [`Kernels::forcing`] compiled for AVX2, with [`window_sums`] inlined.
@@ -522,9 +555,77 @@ mod avx2 {
         totals(lanes, centres, widths, w, x)
     }
 
+    /// [`Kernels::feature_rows`] in AVX2 intrinsics: per row, the exponents and activations
+    /// of the window's kernels four at a time (the lanes outside the window or beyond the
+    /// window exponent set to 0), their sum in kernel order, the scaling four at a time: the
+    /// operations of [`Kernels::features_window`], so the same bits.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn feature_rows(
+        k: &Kernels,
+        phases: &[f64],
+        stride: usize,
+        table: &mut [f64],
+        ranges: &mut Vec<(usize, usize)>,
+    ) {
+        let n = k.len();
+        let groups = n.div_ceil(LANES);
+        assert!(stride >= groups * LANES, "a row holds every group");
+        let (mut c, mut h) = (vec![0.0; groups * LANES], vec![1.0; groups * LANES]);
+        c[..n].copy_from_slice(&k.centres);
+        h[..n].copy_from_slice(&k.widths);
+        let window = _mm256_set1_pd(WINDOW_EXPONENT);
+        let lane = _mm256_set_epi64x(3, 2, 1, 0);
+        for (&x, row) in phases.iter().zip(table.chunks_exact_mut(stride)) {
+            let (lo, hi) = k.windows.span(x);
+            let hi = hi.min(n);
+            if lo < hi {
+                let xv = _mm256_set1_pd(x);
+                let (after, before) = (
+                    _mm256_set1_epi64x(lo as i64 - 1),
+                    _mm256_set1_epi64x(hi as i64),
+                );
+                for g in lo / LANES..hi.div_ceil(LANES) {
+                    // In bounds: g < groups, and c, h and the row hold groups · LANES values.
+                    let at = g * LANES;
+                    let d = _mm256_sub_pd(xv, _mm256_loadu_pd(c.as_ptr().add(at)));
+                    let e = _mm256_mul_pd(_mm256_mul_pd(_mm256_loadu_pd(h.as_ptr().add(at)), d), d);
+                    let psi = exp_neg(_mm256_min_pd(e, window));
+                    let i = _mm256_add_epi64(lane, _mm256_set1_epi64x(at as i64));
+                    let inside = _mm256_and_si256(
+                        _mm256_cmpgt_epi64(i, after),
+                        _mm256_cmpgt_epi64(before, i),
+                    );
+                    let keep = _mm256_and_pd(
+                        _mm256_cmp_pd::<_CMP_LE_OQ>(e, window),
+                        _mm256_castsi256_pd(inside),
+                    );
+                    _mm256_storeu_pd(row.as_mut_ptr().add(at), _mm256_and_pd(psi, keep));
+                }
+                let mut sum = 0.0;
+                for &v in &row[lo..hi] {
+                    sum += v;
+                }
+                if sum >= MIN_WINDOW_SUM {
+                    let scale = _mm256_set1_pd(x / sum);
+                    for g in lo / LANES..hi.div_ceil(LANES) {
+                        let p = row.as_mut_ptr().add(g * LANES);
+                        _mm256_storeu_pd(p, _mm256_mul_pd(_mm256_loadu_pd(p), scale));
+                    }
+                    ranges.push((lo, hi));
+                    continue;
+                }
+            }
+            k.features_scanned(x, &mut row[..n]);
+            ranges.push((0, n));
+        }
+    }
+
     /// [`super::exp_neg`] on four lanes (inlined into [`forcing`] like [`window_sums`]).
     #[inline(always)]
-    unsafe fn exp_neg(e: __m256d) -> __m256d {
+    pub(in crate::dmp) unsafe fn exp_neg(e: __m256d) -> __m256d {
         use super::exp_consts::*;
         let splat = _mm256_set1_pd;
         let t = _mm256_add_pd(_mm256_mul_pd(e, splat(SCALE)), splat(ROUND));

@@ -24,6 +24,7 @@
 //! - Schaal, Atkeson. Constructive incremental learning from only local information.
 //!   Neural Computation 10(8), 1998 (locally weighted regression).
 
+mod batch;
 pub mod fit;
 pub mod integrate;
 pub mod kernels;

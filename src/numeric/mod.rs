@@ -1,5 +1,7 @@
-//! Small numerical helpers shared by the algorithms: interpolation and error measures.
+//! Small numerical helpers shared by the algorithms: interpolation, the Cholesky solve of the
+//! fits and error measures.
 
+pub mod cholesky;
 pub mod spline;
 
 /// Mean of a slice (NaN for an empty one).

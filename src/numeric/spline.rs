@@ -223,31 +223,121 @@ impl CubicSpline {
     }
 }
 
-/// [`CubicSpline::eval_lanes`] for four points in AVX2 intrinsics: the knots' values loaded
-/// by gathers, then the same operations in the same order, four lanes to a register and
-/// without FMA, so the same bits (tested in `dmp::fit`). For the fit grid's walk, whose AVX2
-/// build calls it; the compiler does not vectorise the portable lanes this far by itself.
+/// The AVX2 twins of [`CubicSpline::eval_lanes`] and of a sweep, for the fit grid's walk
+/// (`dmp::fit`, whose AVX2 build calls them): the knots' values loaded by gathers, then the
+/// same operations in the same order, four lanes to a register and without FMA, so the same
+/// bits (tested in `dmp::fit`). The compiler does not vectorise the portable lanes this far by
+/// itself.
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx2 {
     use super::CubicSpline;
     use std::arch::x86_64::*;
 
-    /// # Safety
-    /// The CPU must support AVX2 (the caller is compiled for it: this is inlined).
+    /// Four points of an increasing sweep at a time. Each point's segment is guessed from the
+    /// knots' mean spacing, moved by one knot if the guess is off (a cycle recorded at a
+    /// steady rate, or sampled evenly, has its knots within a fraction of a spacing of the
+    /// uniform grid), and checked; a block with a point still outside its guessed segment
+    /// takes the search of [`CubicSpline::eval`] instead. So every point gets the segment
+    /// `eval` gives it, whatever the knots.
+    pub(crate) struct Sweep4<'a> {
+        s: &'a CubicSpline,
+        x0: __m256d,
+        per_unit: __m256d,
+        last: __m256i,
+        last32: __m128i,
+    }
+
+    impl<'a> Sweep4<'a> {
+        /// # Safety
+        /// The CPU must support AVX2 (the caller is compiled for it: this is inlined).
+        #[inline(always)]
+        pub(crate) unsafe fn new(s: &'a CubicSpline) -> Self {
+            let (x, n) = (&s.x, s.x.len());
+            let last = n.saturating_sub(2).min(i32::MAX as usize);
+            let mut per_unit = (n - 1) as f64 / (x[n - 1] - x[0]);
+            if !per_unit.is_finite() {
+                per_unit = 0.0;
+            }
+            Self {
+                s,
+                x0: _mm256_set1_pd(x[0]),
+                per_unit: _mm256_set1_pd(per_unit),
+                last: _mm256_set1_epi64x(last as i64),
+                last32: _mm_set1_epi32(last as i32),
+            }
+        }
+
+        /// The segments of four points, in `eval`'s sense: the last knot at or below each
+        /// point (the first and last segments extended outside the domain).
+        ///
+        /// # Safety
+        /// AVX2.
+        #[inline(always)]
+        unsafe fn segments(&self, t: __m256d) -> (__m256i, __m256d, __m256d) {
+            let x = &self.s.x[..];
+            let zero = _mm256_setzero_si256();
+            let guess =
+                _mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(t, self.x0), self.per_unit));
+            let guess = _mm_min_epi32(_mm_max_epi32(guess, _mm_setzero_si128()), self.last32);
+            let mut i = _mm256_cvtepi32_epi64(guess);
+            // In bounds (here and below): 0 ≤ i ≤ last = len − 2.
+            let (lo, hi) = (gather(x, 0, i), gather(x, 1, i));
+            let above_first = _mm256_cmpgt_epi64(i, zero);
+            let below_last = _mm256_cmpgt_epi64(self.last, i);
+            let down = _mm256_and_si256(lt(t, lo), above_first);
+            let up = _mm256_and_si256(lt_eq(hi, t), below_last);
+            i = _mm256_sub_epi64(_mm256_add_epi64(i, down), up);
+            let (lo, hi) = (gather(x, 0, i), gather(x, 1, i));
+            let wrong = _mm256_or_si256(
+                _mm256_and_si256(lt(t, lo), _mm256_cmpgt_epi64(i, zero)),
+                _mm256_and_si256(lt_eq(hi, t), _mm256_cmpgt_epi64(self.last, i)),
+            );
+            if _mm256_movemask_pd(_mm256_castsi256_pd(wrong)) == 0 {
+                return (i, lo, hi);
+            }
+            let mut at = [0.0; 4];
+            _mm256_storeu_pd(at.as_mut_ptr(), t);
+            let found = at.map(|t| self.s.segment(t) as i64);
+            let i = _mm256_loadu_si256(found.as_ptr().cast());
+            (i, gather(x, 0, i), gather(x, 1, i))
+        }
+
+        /// Value and slope at four points (in increasing order across calls or not: any
+        /// points), each as [`CubicSpline::eval`] gives them, bit for bit.
+        ///
+        /// # Safety
+        /// AVX2.
+        #[inline(always)]
+        pub(crate) unsafe fn eval(&self, t: __m256d) -> (__m256d, __m256d) {
+            let (i, x0, x1) = self.segments(t);
+            let (y, slope) = (&self.s.y[..], &self.s.slope[..]);
+            let (y0, y1) = (gather(y, 0, i), gather(y, 1, i));
+            let (d0, d1) = (gather(slope, 0, i), gather(slope, 1, i));
+            hermite(t, [x0, x1], [y0, y1], [d0, d1])
+        }
+    }
+
+    /// t < x as a lane mask.
     #[inline(always)]
-    pub(crate) unsafe fn eval4(
-        s: &CubicSpline,
-        i: [usize; 4],
-        t: [f64; 4],
-    ) -> ([f64; 4], [f64; 4]) {
-        let n = s.x.len();
-        let (x, y, slope) = (&s.x[..n], &s.y[..n], &s.slope[..n]);
-        let i = i.map(|i| i.min(n - 2) as i64);
-        let idx = _mm256_set_epi64x(i[3], i[2], i[1], i[0]);
-        // In bounds: every index is at most n − 2, so index + 1 is below each slice's length n.
-        let (x0, x1) = (gather(x, 0, idx), gather(x, 1, idx));
-        let (y0, y1) = (gather(y, 0, idx), gather(y, 1, idx));
-        let (d0, d1) = (gather(slope, 0, idx), gather(slope, 1, idx));
+    unsafe fn lt(t: __m256d, x: __m256d) -> __m256i {
+        _mm256_castpd_si256(_mm256_cmp_pd::<_CMP_LT_OQ>(t, x))
+    }
+
+    /// x ≤ t as a lane mask.
+    #[inline(always)]
+    unsafe fn lt_eq(x: __m256d, t: __m256d) -> __m256i {
+        _mm256_castpd_si256(_mm256_cmp_pd::<_CMP_LE_OQ>(x, t))
+    }
+
+    /// The cubic Hermite pieces' value and slope at `t` (the operations of
+    /// [`CubicSpline::eval_lanes`], in its order).
+    #[inline(always)]
+    unsafe fn hermite(
+        tv: __m256d,
+        [x0, x1]: [__m256d; 2],
+        [y0, y1]: [__m256d; 2],
+        [d0, d1]: [__m256d; 2],
+    ) -> (__m256d, __m256d) {
         macro_rules! c {
             ($v:expr) => {
                 _mm256_set1_pd($v)
@@ -268,7 +358,6 @@ pub(crate) mod avx2 {
                 _mm256_mul_pd($a, $b)
             };
         }
-        let tv = _mm256_loadu_pd(t.as_ptr());
         let h = sub!(x1, x0);
         let sv = _mm256_div_pd(sub!(tv, x0), h);
         let (m0, m1) = (mul!(d0, h), mul!(d1, h));
@@ -293,10 +382,7 @@ pub(crate) mod avx2 {
             ),
             h,
         );
-        let (mut v, mut d) = ([0.0; 4], [0.0; 4]);
-        _mm256_storeu_pd(v.as_mut_ptr(), value);
-        _mm256_storeu_pd(d.as_mut_ptr(), deriv);
-        (v, d)
+        (value, deriv)
     }
 
     /// v[idx + off] for each lane of `idx`.
