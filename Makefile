@@ -76,8 +76,10 @@ knee-demo: build
 
 ## learn-table: Θ learned online (reduced and the paper's parameterisation) and by replay on the
 ## knee, seeds 1-5, against DMP-HIL, feedback and hand-set Θ (README, "Learning Θ on the knee").
+## This and population, phase-table run their independent sessions JOBS at a time (default:
+## every core; scripts/jobs.py), the same tables whatever JOBS.
 learn-table: build
-	python3 scripts/learn_table.py 5 target/learn-table
+	python3 scripts/learn_table.py 5 target/learn-table --jobs $(JOBS)
 
 ## cma-table: covariance adaptation against σ decay, online and by replay, both
 ## parameterisations, knee, seeds 1-5 (docs/learning.md).
@@ -101,13 +103,13 @@ hualex-replay-table: build
 population:
 	$(CARGO) build --release -q
 	mkdir -p target/population
-	CCP=target/release/ccp python3 scripts/population_study.py 8 target/population 100 | tee target/population/population.md
+	CCP=target/release/ccp python3 scripts/population_study.py 8 target/population 100 --jobs $(JOBS) | tee target/population/population.md
 
 ## phase-table: heel-strike timing against the adaptive oscillator as the primitives' phase
 ## source, DMP-HIL and CCP, on paper-sine, irregular (knee) and walk:free*3,fast*3,slow*3
 ## (exoskeleton); seeds 1-5 (docs/learning.md, "Continuous phase").
 phase-table: build
-	python3 scripts/phase_table.py 5 target/phase-table
+	python3 scripts/phase_table.py 5 target/phase-table --jobs $(JOBS)
 
 ## faults: every fault scenario of data/faults/ on the simulated bus, and the table of fault,
 ## expected and observed outcome (from the sessions) in target/faults/summary.md (docs/faults.md).

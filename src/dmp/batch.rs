@@ -48,7 +48,9 @@ struct FeatureTable {
 impl FeatureTable {
     fn new(kernels: &Kernels, phases: &[f64]) -> Self {
         let stride = kernels.len().div_ceil(GROUP) * GROUP;
-        let mut values = vec![0.0; phases.len() * stride];
+        // Filled row by row (not zeroed first: a quarter of a fit's instructions went into
+        // zeroing the table).
+        let mut values = Vec::with_capacity(phases.len() * stride);
         let mut ranges = Vec::with_capacity(phases.len());
         kernels.feature_rows(phases, stride, &mut values, &mut ranges);
         let mut groups = vec![(usize::MAX, 0); stride / GROUP];
@@ -132,7 +134,7 @@ fn normal_equations_portable(
         }
         let mut acc = [0.0; GROUP];
         let (first, end) = table.groups[gi];
-        for (k, &fk) in f.iter().enumerate().take(end).skip(first) {
+        for (k, &fk) in (first..end).zip(&f[first..end]) {
             let row = &table.values[k * s + gi * GROUP..k * s + (gi + 1) * GROUP];
             for (v, &p) in acc.iter_mut().zip(row) {
                 *v += fk * p;
@@ -311,7 +313,7 @@ mod avx2 {
             }
             let (first, end) = table.groups[gi];
             let mut acc = _mm256_setzero_pd();
-            for (k, &fk) in f.iter().enumerate().take(end).skip(first) {
+            for (k, &fk) in (first..end).zip(&f[first..end]) {
                 let phi = _mm256_loadu_pd(values.add(k * s + gi * GROUP));
                 acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(fk), phi));
             }
@@ -393,7 +395,7 @@ mod tests {
             let kernels = Kernels::paper(n, 2.0).unwrap();
             for t in targets() {
                 let table = FeatureTable::new(&kernels, &t.phase);
-                let mut portable = vec![0.0; table.values.len()];
+                let mut portable = Vec::new();
                 let mut ranges = Vec::new();
                 kernels.feature_rows_portable(&t.phase, table.stride, &mut portable, &mut ranges);
                 assert_eq!(bits(&table.values), bits(&portable), "N = {n}: features");

@@ -98,7 +98,7 @@ pub fn paper_sigma(n: usize) -> f64 {
 }
 
 /// The centres c_i and widths h_i of N Gaussian kernels in phase.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Kernels {
     centres: Vec<f64>,
     widths: Vec<f64>,
@@ -196,6 +196,15 @@ impl Windows {
             k += 1;
         }
         k
+    }
+}
+
+/// Equal centres and widths: the windows are derived from them (a heel strike's refit checks
+/// that the primitive it writes has the fit's kernels; comparing the derived tables as well
+/// was some 350 more comparisons a joint in that tick).
+impl PartialEq for Kernels {
+    fn eq(&self, other: &Self) -> bool {
+        self.centres == other.centres && self.widths == other.widths
     }
 }
 
@@ -344,15 +353,15 @@ impl Kernels {
         }
     }
 
-    /// [`Kernels::features_window`] at every phase of `phases`, into the rows of `table` (row k
-    /// at k·`stride`, `stride` ≥ N rounded up to a multiple of 4; the table 0 on entry, and
-    /// every feature outside a row's range left 0), each row's range appended to `ranges`.
-    /// On x86-64 with AVX2 in intrinsics (`avx2::feature_rows`, the same bits, tested).
+    /// [`Kernels::features_window`] at every phase of `phases`, appended to `table` row by row
+    /// (`stride` ≥ N rounded up to a multiple of 4 values a row, every feature outside the
+    /// row's range 0), each row's range appended to `ranges`. On x86-64 with AVX2 in
+    /// intrinsics (`avx2::feature_rows`, the same bits, tested).
     pub(super) fn feature_rows(
         &self,
         phases: &[f64],
         stride: usize,
-        table: &mut [f64],
+        table: &mut Vec<f64>,
         ranges: &mut Vec<(usize, usize)>,
     ) {
         #[cfg(target_arch = "x86_64")]
@@ -368,12 +377,15 @@ impl Kernels {
         &self,
         phases: &[f64],
         stride: usize,
-        table: &mut [f64],
+        table: &mut Vec<f64>,
         ranges: &mut Vec<(usize, usize)>,
     ) {
         let n = self.len();
-        for (&x, row) in phases.iter().zip(table.chunks_exact_mut(stride)) {
+        let mut row = vec![0.0; stride.max(n)];
+        for &x in phases {
+            row.fill(0.0);
             ranges.push(self.features_window(x, &mut row[..n]));
+            table.extend_from_slice(&row[..stride]);
         }
     }
 
@@ -567,18 +579,30 @@ pub(super) mod avx2 {
         k: &Kernels,
         phases: &[f64],
         stride: usize,
-        table: &mut [f64],
+        table: &mut Vec<f64>,
         ranges: &mut Vec<(usize, usize)>,
     ) {
         let n = k.len();
         let groups = n.div_ceil(LANES);
-        assert!(stride >= groups * LANES, "a row holds every group");
+        assert!(
+            stride >= groups * LANES && stride % LANES == 0,
+            "a row holds whole groups"
+        );
         let (mut c, mut h) = (vec![0.0; groups * LANES], vec![1.0; groups * LANES]);
         c[..n].copy_from_slice(&k.centres);
         h[..n].copy_from_slice(&k.widths);
         let window = _mm256_set1_pd(WINDOW_EXPONENT);
         let lane = _mm256_set_epi64x(3, 2, 1, 0);
-        for (&x, row) in phases.iter().zip(table.chunks_exact_mut(stride)) {
+        let start = table.len();
+        table.reserve(phases.len() * stride);
+        for (r, &x) in phases.iter().enumerate() {
+            // SAFETY: the reserved capacity holds every row; the row is written whole (zeros)
+            // before any part of it is read or referenced, so the slice below is initialised.
+            let p = table.as_mut_ptr().add(start + r * stride);
+            for g in 0..stride / LANES {
+                _mm256_storeu_pd(p.add(g * LANES), _mm256_setzero_pd());
+            }
+            let row = std::slice::from_raw_parts_mut(p, stride);
             let (lo, hi) = k.windows.span(x);
             let hi = hi.min(n);
             if lo < hi {
@@ -621,6 +645,8 @@ pub(super) mod avx2 {
             k.features_scanned(x, &mut row[..n]);
             ranges.push((0, n));
         }
+        // SAFETY: every row up to this length was written above.
+        table.set_len(start + phases.len() * stride);
     }
 
     /// [`super::exp_neg`] on four lanes (inlined into [`forcing`] like [`window_sums`]).
