@@ -7,7 +7,7 @@
 //! sums over k in increasing order; L y = b forward, then Lᵀ w = y backward, each w_i from
 //! y_i − Σ_{k>i} L_ki w_k with k increasing. So the result is the same bits as the plain
 //! algorithm (tested in `dmp::fit`); only the arrangement differs, so that the work vectorises:
-//! L is kept by columns (L_ik at k·N + i), [`LANES`] rows of a column are formed side by side
+//! L is kept by columns (L_ik at k·N + i), four rows of a column are formed side by side
 //! (the L_ik of neighbouring rows are adjacent), and the forward substitution subtracts
 //! L_·k y_k column by column. The back substitution stays one dot product per row (its order
 //! needs the w computed last first).
@@ -28,7 +28,7 @@ const LANES: usize = 4;
 const PAD: usize = 8;
 
 /// The length of [`solve`]'s `factor` for N unknowns: N² and room for the last group of rows
-/// to read and write [`PAD`] entries past the end of a column.
+/// to read and write eight entries past the end of a column.
 pub fn factor_len(n: usize) -> usize {
     n * n + PAD
 }
