@@ -21,6 +21,8 @@
 //!   algorithm (every kernel, `f64::exp`, dense normal equations) to 10⁻¹² of the largest
 //!   weight on every shipped curve at N = 10, 25, 50 (test
 //!   `the_fast_batch_fits_are_the_plain_ones_to_1e_12`; docs/performance.md, "Fitting").
+//!   Their sums are formed by groups of four kernels (`dmp::batch`), bit for bit those of the
+//!   point-by-point formulation.
 //! - [`Rls`], recursive least squares over the same features, fed one cycle at a time: the
 //!   incremental fit that refits the primitive after every observed gait cycle. With forgetting
 //!   factor 1 it converges to the batch least-squares fit of all cycles seen.
