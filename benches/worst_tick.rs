@@ -30,7 +30,9 @@ use ccp::sim::bus::SimHualexBus;
 use ccp::sim::hualex::{HualexParams, HualexPlant};
 use ccp::sim::pilot::{Layout, Pilot, PilotBody, Protocol};
 use ccp::sim::sensors::SensorParams;
+use std::cell::Cell;
 use std::ffi::CString;
+use std::rc::Rc;
 use std::time::Instant;
 
 mod common;
@@ -45,16 +47,18 @@ const OUT_FILE: &str = "target/worst-tick.callgrind";
 /// back on at exit (only while counting, under valgrind).
 struct Uncounted {
     bus: SimHualexBus,
-    counting: bool,
+    /// Whether the current tick is counted (collection is on around the bus calls).
+    counting: Rc<Cell<bool>>,
 }
 
 impl Uncounted {
     fn outside<T>(&mut self, f: impl FnOnce(&mut SimHualexBus) -> T) -> T {
-        if self.counting {
+        let counting = self.counting.get();
+        if counting {
             callgrind::toggle_collect();
         }
         let r = f(&mut self.bus);
-        if self.counting {
+        if counting {
             callgrind::toggle_collect();
         }
         r
@@ -99,6 +103,8 @@ fn learn_params() -> LearnParams {
 
 struct Walk {
     controller: Controller<Uncounted>,
+    /// Whether the tick being run is counted (shared with the bus).
+    counting: Rc<Cell<bool>>,
     learners: Vec<Learner>,
     ticks: u64,
 }
@@ -133,9 +139,14 @@ fn walk(counting: bool) -> Walk {
             l
         })
         .collect();
-    let bus = Uncounted { bus, counting };
+    let counting = Rc::new(Cell::new(counting));
+    let bus = Uncounted {
+        bus,
+        counting: Rc::clone(&counting),
+    };
     Walk {
         controller: Controller::new(bus, setups).unwrap(),
+        counting,
         learners,
         ticks,
     }
@@ -191,6 +202,7 @@ fn counted(only: Option<u64>) {
     let mut w = walk(true);
     for k in 0..w.ticks {
         let counted = only.is_none_or(|o| o == k);
+        w.counting.set(counted);
         if counted {
             callgrind::toggle_collect();
         }
@@ -202,6 +214,9 @@ fn counted(only: Option<u64>) {
                 "tick {k} {} {} {}",
                 c.heel_strikes, c.updates, c.safe as u8
             ));
+            if only.is_some() {
+                break;
+            }
         }
     }
 }
