@@ -777,7 +777,7 @@ impl Wire<'_> {
     }
 }
 
-/// The direct record decoder ([`decode_record`]) words its errors as text (which field, the
+/// The direct record decoder (`decode_record`) words its errors as text (which field, the
 /// value, what was expected); a wire-level error joins them as its message.
 impl From<ProtoError> for String {
     fn from(e: ProtoError) -> String {
