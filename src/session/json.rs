@@ -135,6 +135,41 @@ pub enum DecodeError {
     /// A CAN frame's data is not lowercase hex.
     #[error("data {0:?} is not lowercase hex")]
     NotHex(String),
+    /// The protobuf message does not decode (`proto::decode_record`: a cut varint, a field
+    /// past the end, the channel's message type another record's, a string not UTF-8).
+    #[error(transparent)]
+    Wire(#[from] super::proto::ProtoError),
+    /// A protobuf field of another wire type than its type's.
+    #[error("{field}: wire type {wire} does not fit the field")]
+    WireType {
+        /// The field.
+        field: &'static str,
+        /// The wire type found.
+        wire: u32,
+    },
+    /// A required protobuf field is absent.
+    #[error("missing field `{0}`")]
+    Missing(&'static str),
+    /// An integer beyond its field's type (`cycle` beyond u32).
+    #[error("{field}: {value} is out of range for {ty}")]
+    IntOutOfRange {
+        /// The field.
+        field: &'static str,
+        /// The value found.
+        value: u64,
+        /// The field's type (`u32`).
+        ty: &'static str,
+    },
+    /// A name outside its field's closed set (`foot`, `kind`, `dir`).
+    #[error("{field} {value:?} is not one of {expected}")]
+    UnknownName {
+        /// The field.
+        field: &'static str,
+        /// The name found.
+        value: String,
+        /// The names accepted.
+        expected: &'static str,
+    },
 }
 
 /// Decodes one message of a realtime channel; `joints` maps names back to indices.

@@ -212,10 +212,6 @@ pub enum MessageProblem {
     /// The JSON does not parse (or the decoded protobuf does not serialise).
     #[error("{0}")]
     Json(#[from] serde_json::Error),
-    /// The protobuf message is not the record its channel carries (`proto::decode_record`:
-    /// its field, the value and what was expected, as text).
-    #[error("{0}")]
-    Protobuf(String),
 }
 
 /// Why a session could not be read.

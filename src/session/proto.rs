@@ -21,6 +21,7 @@
 //! (`encode_record`); the channels written outside the tick go through their JSON value
 //! (`encode_value`). Both run on the writer thread.
 
+use super::json::DecodeError;
 use super::record::{
     CanDir, Foot, GaitEvent, GaitEventKind, JointState, PilotTruth, Record, RecordKind, MAX_JOINTS,
 };
@@ -777,19 +778,11 @@ impl Wire<'_> {
     }
 }
 
-/// The direct record decoder ([`decode_record`]) words its errors as text (which field, the
-/// value, what was expected); a wire-level error joins them as its message.
-impl From<ProtoError> for String {
-    fn from(e: ProtoError) -> String {
-        e.to_string()
-    }
-}
-
 /// Calls `f` with the number and value of every field of `data`, in wire order.
 fn each_field<'a>(
     data: &'a [u8],
-    mut f: impl FnMut(u32, Wire<'a>) -> Result<(), String>,
-) -> Result<(), String> {
+    mut f: impl FnMut(u32, Wire<'a>) -> Result<(), DecodeError>,
+) -> Result<(), DecodeError> {
     let mut r = Reader { data, at: 0 };
     while r.at < data.len() {
         let key = r.varint()?;
@@ -797,7 +790,7 @@ fn each_field<'a>(
         let value = match wire {
             VARINT => Wire::Varint(r.varint()?),
             FIXED64 => {
-                let b: [u8; 8] = r.take(8)?.try_into().map_err(|_| "a short fixed64")?;
+                let b: [u8; 8] = r.take(8)?.try_into().map_err(|_| ProtoError::PastEnd)?;
                 Wire::Fixed64(f64::from_le_bytes(b))
             }
             LEN => {
@@ -808,7 +801,13 @@ fn each_field<'a>(
                 r.take(4)?;
                 Wire::Fixed32
             }
-            w => return Err(format!("wire type {w} of field {num} is not supported")),
+            w => {
+                return Err(ProtoError::UnsupportedWire {
+                    wire: w,
+                    number: num,
+                }
+                .into())
+            }
         };
         f(num, value)?;
     }
@@ -828,13 +827,17 @@ fn json_float(v: f64) -> f64 {
 /// The fields of one message, by their slot in a `*_FIELDS` list: what [`decode_record`]
 /// fills before it builds the record. Allocates nothing.
 struct Slots<'a, const N: usize> {
-    names: &'a [&'a str; N],
+    names: &'a [&'static str; N],
     numbers: &'a [u32],
     values: [Option<Wire<'a>>; N],
 }
 
 impl<'a, const N: usize> Slots<'a, N> {
-    fn read(names: &'a [&'a str; N], numbers: &'a [u32], data: &'a [u8]) -> Result<Self, String> {
+    fn read(
+        names: &'a [&'static str; N],
+        numbers: &'a [u32],
+        data: &'a [u8],
+    ) -> Result<Self, DecodeError> {
         let mut s = Self {
             names,
             numbers,
@@ -851,19 +854,18 @@ impl<'a, const N: usize> Slots<'a, N> {
         Ok(s)
     }
 
-    fn wrong(&self, k: usize, w: Wire<'_>) -> String {
-        format!(
-            "{}: wire type {} does not fit the field",
-            self.names[k],
-            w.code()
-        )
+    fn wrong(&self, k: usize, w: Wire<'_>) -> DecodeError {
+        DecodeError::WireType {
+            field: self.names[k],
+            wire: w.code(),
+        }
     }
 
-    fn missing(&self, k: usize) -> String {
-        format!("missing field `{}`", self.names[k])
+    fn missing(&self, k: usize) -> DecodeError {
+        DecodeError::Missing(self.names[k])
     }
 
-    fn u64(&self, k: usize) -> Result<u64, String> {
+    fn u64(&self, k: usize) -> Result<u64, DecodeError> {
         match self.values[k] {
             Some(Wire::Varint(v)) => Ok(v),
             Some(w) => Err(self.wrong(k, w)),
@@ -871,23 +873,21 @@ impl<'a, const N: usize> Slots<'a, N> {
         }
     }
 
-    fn narrow<T: TryFrom<u64>>(&self, k: usize) -> Result<T, String> {
+    fn narrow<T: TryFrom<u64>>(&self, k: usize) -> Result<T, DecodeError> {
         let v = self.u64(k)?;
-        T::try_from(v).map_err(|_| {
-            format!(
-                "{}: {v} is out of range for {}",
-                self.names[k],
-                std::any::type_name::<T>()
-            )
+        T::try_from(v).map_err(|_| DecodeError::IntOutOfRange {
+            field: self.names[k],
+            value: v,
+            ty: std::any::type_name::<T>(),
         })
     }
 
     /// A nullable float: absent (or not finite) is NaN, as the JSON encoding's `null`.
-    fn f64(&self, k: usize) -> Result<f64, String> {
+    fn f64(&self, k: usize) -> Result<f64, DecodeError> {
         Ok(self.f64_opt(k)?.unwrap_or(f64::NAN))
     }
 
-    fn f64_opt(&self, k: usize) -> Result<Option<f64>, String> {
+    fn f64_opt(&self, k: usize) -> Result<Option<f64>, DecodeError> {
         match self.values[k] {
             Some(Wire::Fixed64(v)) => Ok(Some(json_float(v))),
             Some(w) => Err(self.wrong(k, w)),
@@ -895,11 +895,14 @@ impl<'a, const N: usize> Slots<'a, N> {
         }
     }
 
-    fn str(&self, k: usize) -> Result<&'a str, String> {
+    fn str(&self, k: usize) -> Result<&'a str, DecodeError> {
         match self.values[k] {
-            Some(Wire::Len(b)) => {
-                std::str::from_utf8(b).map_err(|_| format!("{}: not UTF-8", self.names[k]))
-            }
+            Some(Wire::Len(b)) => std::str::from_utf8(b).map_err(|_| {
+                ProtoError::NotUtf8 {
+                    field: self.names[k].to_string(),
+                }
+                .into()
+            }),
             Some(w) => Err(self.wrong(k, w)),
             None => Err(self.missing(k)),
         }
@@ -916,21 +919,31 @@ pub(crate) fn decode_record(
     data: &[u8],
     numbers: &Numbers,
     joints: &[String],
-) -> Result<Record, String> {
+) -> Result<Record, DecodeError> {
     let n = numbers.0.as_slice();
     let index = |name: &str| {
         joints
             .iter()
             .position(|j| j == name)
             .and_then(|i| u8::try_from(i).ok())
-            .ok_or_else(|| format!("joint {name:?} is not one of the session's joints {joints:?}"))
+            .ok_or_else(|| DecodeError::UnknownJoint {
+                name: name.to_string(),
+                joints: joints.to_vec(),
+            })
     };
     let need = |len: usize| {
         if n.len() == len {
             Ok(())
         } else {
-            Err("the channel's message type does not fit this record".to_string())
+            Err(DecodeError::Wire(ProtoError::WrongType))
         }
+    };
+    let unknown = |field: &'static str, value: &str, expected: &'static str| {
+        Err(DecodeError::UnknownName {
+            field,
+            value: value.to_string(),
+            expected,
+        })
     };
     Ok(match kind {
         RecordKind::JointState => {
@@ -960,12 +973,12 @@ pub(crate) fn decode_record(
             let foot = match s.str(1)? {
                 "left" => Foot::Left,
                 "right" => Foot::Right,
-                x => return Err(format!("foot {x:?} is not one of left, right")),
+                x => return unknown("foot", x, "left, right"),
             };
             let kind = match s.str(2)? {
                 "heel_strike" => GaitEventKind::HeelStrike,
                 "toe_off" => GaitEventKind::ToeOff,
-                x => return Err(format!("kind {x:?} is not one of heel_strike, toe_off")),
+                x => return unknown("kind", x, "heel_strike, toe_off"),
             };
             Record::GaitEvent(GaitEvent {
                 t_ns: s.u64(0)?,
@@ -1005,13 +1018,13 @@ pub(crate) fn decode_record(
                 Ok(())
             })?;
             if entries > MAX_JOINTS || over {
-                return Err(format!("{entries} joints, at most {MAX_JOINTS} expected"));
+                return Err(DecodeError::TooManyJoints { joints: entries });
             }
             if let Some(x) = bad {
                 return Err(x);
             }
             if !t.is_valid_for(joints.len()) {
-                return Err("a joint appears more than once".to_string());
+                return Err(DecodeError::DuplicateJoint);
             }
             Record::PilotTruth(t)
         }
@@ -1021,20 +1034,17 @@ pub(crate) fn decode_record(
             let dir = match s.str(1)? {
                 "rx" => CanDir::Rx,
                 "tx" => CanDir::Tx,
-                x => return Err(format!("dir {x:?} is not one of rx, tx")),
+                x => return unknown("dir", x, "rx, tx"),
             };
             let extended = s.u64(3)? != 0;
-            Record::CanFrame(
-                super::json::can_frame(
-                    s.u64(0)?,
-                    dir,
-                    s.narrow(2)?,
-                    extended,
-                    s.narrow(4)?,
-                    s.str(5)?,
-                )
-                .map_err(|e| e.to_string())?,
-            )
+            Record::CanFrame(super::json::can_frame(
+                s.u64(0)?,
+                dir,
+                s.narrow(2)?,
+                extended,
+                s.narrow(4)?,
+                s.str(5)?,
+            )?)
         }
     })
 }
@@ -1347,7 +1357,12 @@ mod tests {
         .unwrap();
         let e = decode_record(RecordKind::JointState, &other, &t.numbers, &joints).unwrap_err();
         assert!(
-            e.contains("\"zz\" is not one of the session's joints"),
+            matches!(&e, DecodeError::UnknownJoint { name, .. } if name == "zz"),
+            "{e:?}"
+        );
+        assert!(
+            e.to_string()
+                .contains("\"zz\" is not one of the session's joints"),
             "{e}"
         );
         let n = &t.numbers.0;
@@ -1360,7 +1375,22 @@ mod tests {
             &joints,
         )
         .unwrap_err();
-        assert!(e.starts_with("cycle: 4294967296 is out of range"), "{e}");
+        assert!(
+            matches!(
+                e,
+                DecodeError::IntOutOfRange {
+                    field: "cycle",
+                    value: 4294967296,
+                    ty: "u32"
+                }
+            ),
+            "{e:?}"
+        );
+        assert!(
+            e.to_string()
+                .starts_with("cycle: 4294967296 is out of range"),
+            "{e}"
+        );
         let mut wrong = Vec::new();
         put_u64(&mut wrong, n[5], 1);
         let e = decode_record(
@@ -1370,7 +1400,22 @@ mod tests {
             &joints,
         )
         .unwrap_err();
-        assert_eq!(e, "theta_e_rad: wire type 0 does not fit the field");
+        assert!(matches!(
+            e,
+            DecodeError::WireType {
+                field: "theta_e_rad",
+                wire: 0
+            }
+        ));
+        assert_eq!(
+            e.to_string(),
+            "theta_e_rad: wire type 0 does not fit the field"
+        );
+        let e = decode_record(RecordKind::GaitEvent, &[], &t.numbers, &joints).unwrap_err();
+        assert!(
+            matches!(e, DecodeError::Wire(ProtoError::WrongType)),
+            "{e:?}"
+        );
         // A truth with more entries than joints can be, or a joint twice: both refuse.
         let truth = message_type(&schema::PILOT_TRUTH).unwrap();
         let n = &truth.numbers.0;
@@ -1384,7 +1429,8 @@ mod tests {
                     put_f64(o, n[4], 2.0);
                 });
             }
-            let direct = decode_record(RecordKind::PilotTruth, &m, &truth.numbers, &joints);
+            let direct = decode_record(RecordKind::PilotTruth, &m, &truth.numbers, &joints)
+                .map_err(|e| e.to_string());
             let old = via_json(RecordKind::PilotTruth, &m, &truth.desc, &joints);
             assert_eq!(direct, old, "{names:?}");
             assert!(direct.is_err());

@@ -478,7 +478,7 @@ impl<'a> Session<'a> {
             (ChannelKind::Realtime(kind), proto) => {
                 let record = match proto {
                     Some(t) => super::proto::decode_record(kind, &m.data, &t.numbers, &self.joints)
-                        .map_err(super::MessageProblem::Protobuf),
+                        .map_err(Into::into),
                     None => json::decode(kind, &m.data, &self.joints).map_err(Into::into),
                 }
                 .map_err(&bad)?;
