@@ -64,8 +64,7 @@ pub fn run(args: &Args) -> Result<()> {
         joints,
         &super::run::state_timeouts(&config, joints),
         config.rate_hz,
-    )
-    .map_err(|e| anyhow!("{e}"))?
+    )?
     .ok_or_else(|| anyhow!("calibrate: no drives"))?;
     let inputs: Vec<&std::path::Path> = args.config.as_deref().into_iter().collect();
     let out = super::io::Output::create(Some(&args.output), &inputs)?;

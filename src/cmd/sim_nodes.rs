@@ -106,8 +106,7 @@ pub fn run(args: &Args) -> Result<()> {
         platform.joints(),
         &super::run::state_timeouts(&config, platform.joints()),
         config.rate_hz,
-    )
-    .map_err(|e| anyhow!("{e}"))?;
+    )?;
     if let Some(plans) = &drives {
         let faults = &config.faults;
         eprintln!(

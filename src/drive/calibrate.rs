@@ -86,6 +86,77 @@ pub enum CalibrateError {
     Fault { name: String, fault: String },
 }
 
+/// Why a calibration file is not read, or does not apply to the drives (`file` names it).
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrationFileError {
+    /// Not RON, or fields of the wrong type.
+    #[error("{file}: {source}")]
+    Ron {
+        /// The file.
+        file: String,
+        /// The reader's error.
+        #[source]
+        source: crate::ron_error::RonError,
+    },
+    /// Its `kind` is another artifact's.
+    #[error("{file}: kind is `{kind}`, expected `{KIND}`")]
+    WrongKind {
+        /// The file.
+        file: String,
+        /// Its `kind`.
+        kind: String,
+    },
+    /// A `format_version` this ccp does not read.
+    #[error("{file}: format_version {found} (this ccp reads {FORMAT_VERSION})")]
+    Version {
+        /// The file.
+        file: String,
+        /// Its `format_version`.
+        found: u32,
+    },
+    /// A joint's offset is not finite.
+    #[error("{file}: {source}")]
+    Invalid {
+        /// The file.
+        file: String,
+        /// The field (`joints."knee".zero_offset_rad`) and its value.
+        #[source]
+        source: crate::invalid::InvalidValue,
+    },
+    /// `--calibration` without drives.
+    #[error("--calibration {file}: a calibration is for commercial drives (--drive or the configuration's `drives`)")]
+    NoDrives {
+        /// The file.
+        file: String,
+    },
+    /// A driven joint the file does not calibrate.
+    #[error("--calibration {file}: no joint `{joint}` (it calibrates: {calibrated})")]
+    NoJoint {
+        /// The file.
+        file: String,
+        /// The joint.
+        joint: String,
+        /// The joints it calibrates, joined with `, `.
+        calibrated: String,
+    },
+    /// A joint calibrated with another drive than it has.
+    #[error("--calibration {file}: joint `{joint}` was calibrated with {calibrated_kind} id {calibrated_id}, and its drive is {kind} id {id}")]
+    OtherDrive {
+        /// The file.
+        file: String,
+        /// The joint.
+        joint: String,
+        /// The drive kind in the file.
+        calibrated_kind: String,
+        /// The drive id in the file.
+        calibrated_id: u16,
+        /// The configured drive's kind.
+        kind: String,
+        /// The configured drive's id.
+        id: u16,
+    },
+}
+
 /// How long each phase takes, and the travel that tells a direction.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Procedure {
@@ -239,24 +310,33 @@ pub fn calibrate<B: Bus, C: Clock>(
 
 impl Calibration {
     /// Parses a calibration file's text (`file` names it in messages).
-    pub fn parse(text: &str, file: &str) -> Result<Self, String> {
-        let c: Self = ron::from_str(text)
-            .map_err(|e| format!("{file}: {}", crate::ron_error::describe(text, &e)))?;
+    pub fn parse(text: &str, file: &str) -> Result<Self, CalibrationFileError> {
+        let c: Self = ron::from_str(text).map_err(|e| CalibrationFileError::Ron {
+            file: file.into(),
+            source: crate::ron_error::RonError::new(text, e),
+        })?;
         if c.kind != KIND {
-            return Err(format!("{file}: kind is `{}`, expected `{KIND}`", c.kind));
+            return Err(CalibrationFileError::WrongKind {
+                file: file.into(),
+                kind: c.kind,
+            });
         }
         if c.format_version != FORMAT_VERSION {
-            return Err(format!(
-                "{file}: format_version {} (this ccp reads {FORMAT_VERSION})",
-                c.format_version
-            ));
+            return Err(CalibrationFileError::Version {
+                file: file.into(),
+                found: c.format_version,
+            });
         }
         for (name, j) in &c.joints {
             if !j.zero_offset_rad.is_finite() {
-                return Err(format!(
-                    "{file}: joints.\"{name}\".zero_offset_rad must be finite, got {}",
-                    j.zero_offset_rad
-                ));
+                return Err(CalibrationFileError::Invalid {
+                    file: file.into(),
+                    source: crate::invalid::InvalidValue::out_of_range(
+                        format!("joints.\"{name}\".zero_offset_rad"),
+                        j.zero_offset_rad,
+                        "finite",
+                    ),
+                });
             }
         }
         Ok(c)
@@ -282,24 +362,27 @@ impl Calibration {
         &self,
         drives: &mut BTreeMap<String, DriveEntry>,
         file: &str,
-    ) -> Result<(), String> {
+    ) -> Result<(), CalibrationFileError> {
         if drives.is_empty() {
-            return Err(format!(
-                "--calibration {file}: a calibration is for commercial drives (--drive or the configuration's `drives`)"
-            ));
+            return Err(CalibrationFileError::NoDrives { file: file.into() });
         }
         for (name, e) in drives.iter_mut() {
             let Some(c) = self.joints.get(name) else {
-                return Err(format!(
-                    "--calibration {file}: no joint `{name}` (it calibrates: {})",
-                    self.joints.keys().cloned().collect::<Vec<_>>().join(", ")
-                ));
+                return Err(CalibrationFileError::NoJoint {
+                    file: file.into(),
+                    joint: name.clone(),
+                    calibrated: self.joints.keys().cloned().collect::<Vec<_>>().join(", "),
+                });
             };
             if c.drive != e.kind || c.can_id != e.can_id {
-                return Err(format!(
-                    "--calibration {file}: joint `{name}` was calibrated with {} id {}, and its drive is {} id {}",
-                    c.drive, c.can_id, e.kind, e.can_id
-                ));
+                return Err(CalibrationFileError::OtherDrive {
+                    file: file.into(),
+                    joint: name.clone(),
+                    calibrated_kind: c.drive.clone(),
+                    calibrated_id: c.can_id,
+                    kind: e.kind.clone(),
+                    id: e.can_id,
+                });
             }
             e.zero_offset_rad = c.zero_offset_rad;
             e.invert = c.invert;

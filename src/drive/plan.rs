@@ -9,16 +9,210 @@
 //! Empty (the default) is the node protocol. `ccp run --drive ak-mit|cia402` fills it with
 //! [`DriveEntry::uniform`] for every joint (AK10-9 drives with ids 1…; CiA 402 nodes 1…).
 
+use super::ak_mit::AkError;
 use super::ak_mit::{AkCodec, AkModelTable, Firmware};
+use super::cia402::Cia402Error;
 use super::cia402::{AbortConnection, NodeId, StartupConfig, VelocityUnit};
 use super::host::{AkPlan, Cia402Plan, CurrentPlan, DriveKind, DrivePlan, ProtocolPlan};
+use crate::can::protocol::Foot;
+use crate::invalid::InvalidValue;
 use crate::platform::JointPlan;
-use crate::sensor::{HeelSource, SensorEntry, StrapSource};
+use crate::sensor::{HeelSource, SensorEntry, SensorError, StrapSource};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// Drive kinds `run` accepts.
 pub const KINDS: &str = "ak-mit, cia402";
+
+/// Why the `drives` of a configuration, or the `--drive` / `--pilot-sensors` flags, are
+/// refused. `at` is the entry (`drives."knee"`); joints are named as the platform names them.
+#[derive(Debug, thiserror::Error)]
+pub enum DrivePlanError {
+    /// A number outside its range (`drives."knee".gear_ratio must be a finite number > 0`).
+    #[error(transparent)]
+    Invalid(#[from] InvalidValue),
+    /// The entry's pilot-side sensors.
+    #[error(transparent)]
+    Sensor(#[from] SensorError),
+    /// `kind` is not a drive kind.
+    #[error("{at}.kind: unknown drive kind `{kind}` (expected one of: {KINDS})")]
+    UnknownKind {
+        /// The entry.
+        at: String,
+        /// The kind given.
+        kind: String,
+    },
+    /// A closed-set field (`firmware`, `mode`, `velocity_unit`, `abort_connection`) with a
+    /// name outside its set: ``{at}.{field}: unknown {what} `{value}` (expected {expected})``.
+    #[error("{at}.{field}: unknown {what} `{value}` (expected {expected})")]
+    UnknownName {
+        /// The entry.
+        at: String,
+        /// The field.
+        field: &'static str,
+        /// What the name names (`unit`).
+        what: &'static str,
+        /// The name given.
+        value: String,
+        /// The names accepted.
+        expected: &'static str,
+    },
+    /// `max_current_a` without what turns the drive's report into a current.
+    #[error("{at}.max_current_a needs {}", match kind {
+        super::host::DriveKind::AkMit => "torque_constant_nm_per_a (N·m per A at the output shaft): the torque firmware reports torque, and the current is torque / constant",
+        super::host::DriveKind::Cia402 => "rated_current_a (0x6075, A): the drive reports its torque in ‰ of the rated torque, and the current is that ‰ of the rated current",
+    })]
+    CurrentUnknown {
+        /// The entry.
+        at: String,
+        /// The drive's kind.
+        kind: DriveKind,
+    },
+    /// `firmware: "current"` without `torque_constant_nm_per_a`.
+    #[error(
+        "{at}.firmware `current` needs torque_constant_nm_per_a (N·m per A at the output shaft)"
+    )]
+    NoTorqueConstant {
+        /// The entry.
+        at: String,
+    },
+    /// `mode: "drive-pd"`, which is not offered.
+    #[error("{at}.mode `drive-pd` is not offered yet: the controller's command carries a torque, not the reference the drive's PD would track, and the paper's low level is not a PD the drive can run (computed torque: inertia, gravity and viscous terms beside kp 300 N·m/rad and kd 10 N·m·s/rad, above the AK's kd range of 0-5); use `torque`")]
+    DrivePdNotOffered {
+        /// The entry.
+        at: String,
+    },
+    /// An AK `model` or `can_id` the codec refuses.
+    #[error("{at}.{field}: {source}")]
+    Ak {
+        /// The entry.
+        at: String,
+        /// `model` or `can_id`.
+        field: &'static str,
+        /// The codec's error.
+        #[source]
+        source: AkError,
+    },
+    /// A CiA 402 `can_id` outside the node ids.
+    #[error("{at}.can_id: CANopen node id {can_id} is outside 1..=127")]
+    NodeId {
+        /// The entry.
+        at: String,
+        /// The id given.
+        can_id: u16,
+    },
+    /// A `host_node` that is no node id.
+    #[error("{at}.host_node: {source}")]
+    HostNode {
+        /// The entry.
+        at: String,
+        /// The codec's error.
+        #[source]
+        source: Cia402Error,
+    },
+    /// `host_node` is the drive's own id.
+    #[error("{at}.host_node {host_node} is the drive's own node id")]
+    HostIsDrive {
+        /// The entry.
+        at: String,
+        /// The id given.
+        host_node: u8,
+    },
+    /// The control rate gives no CiA 402 interpolation period.
+    #[error("{at}: a CiA 402 drive's interpolation period is 1 to 255 ms, and rate_hz {rate_hz} gives {period_ms} ms")]
+    InterpolationPeriod {
+        /// The entry.
+        at: String,
+        /// The control rate.
+        rate_hz: f64,
+        /// The period it gives, ms.
+        period_ms: f64,
+    },
+    /// A heartbeat consumer time at or below the host's heartbeat period.
+    #[error("{at}.heartbeat_timeout_ms {timeout_ms} must exceed the host's heartbeat period ({host_ms} ms)")]
+    HeartbeatTimeout {
+        /// The entry.
+        at: String,
+        /// The time given, ms.
+        timeout_ms: u16,
+        /// The host's period, ms.
+        host_ms: u64,
+    },
+    /// `--pilot-sensors SPEC` does not apply (`source`: its spec).
+    #[error("--pilot-sensors: {0}")]
+    PilotSensors(#[source] SensorError),
+    /// `--pilot-sensors` without drives.
+    #[error("--pilot-sensors: the pilot's sensors beside commercial drives need drives (--drive or the configuration's `drives`): with the node protocol our nodes measure them")]
+    PilotSensorsNeedDrives,
+    /// An entry for a joint the platform does not have.
+    #[error("drives: no joint `{joint}` on this platform (its joints: {joints})")]
+    NoJoint {
+        /// The entry's name.
+        joint: String,
+        /// The platform's joints, joined with `, `.
+        joints: String,
+    },
+    /// A joint without an entry.
+    #[error("drives: joint `{joint}` has no drive (give every joint one: {joints})")]
+    NoDrive {
+        /// The joint.
+        joint: &'static str,
+        /// The platform's joints, joined with `, `.
+        joints: String,
+    },
+    /// Two protocols on one bus.
+    #[error("drives: joint `{first}` is {} but `{other}` is {}: one bus carries one protocol (AK replies come on id 0x000, which is CANopen's NMT, and the drives' ids overlap)", first_kind.name(), other_kind.name())]
+    MixedKinds {
+        /// The first joint.
+        first: &'static str,
+        /// Its kind.
+        first_kind: DriveKind,
+        /// The first joint of another kind.
+        other: &'static str,
+        /// Its kind.
+        other_kind: DriveKind,
+    },
+    /// Two drives with one id.
+    #[error("drives: joints `{first}` and `{second}` both have can_id {can_id} (each drive needs its own)")]
+    SharedCanId {
+        /// The earlier joint.
+        first: &'static str,
+        /// The later joint.
+        second: &'static str,
+        /// The id.
+        can_id: u16,
+    },
+    /// Our node frames on a CiA 402 bus.
+    #[error("drives.\"{joint}\": a `Node` strap or heel source sends our node frames, and on a CiA 402 bus their ids are CANopen's (STATE_1 0x181 is node 1's TPDO1, GAIT_EVENT 0x281 its TPDO2, heartbeats 0x700 + id): use `Dbc` or `Angles` sources, or the node protocol")]
+    NodeFramesOnCia402 {
+        /// The joint.
+        joint: &'static str,
+    },
+    /// Two heel sources for one foot.
+    #[error("drives: `{first}` and `{second}` both name a heel source for the {foot:?} foot (name it on one joint of each leg, the knee)")]
+    TwoHeelSources {
+        /// The earlier joint.
+        first: &'static str,
+        /// The later joint.
+        second: &'static str,
+        /// The foot.
+        foot: Foot,
+    },
+    /// A DBC sensor on a drive's id.
+    #[error("drives.\"{joint}\": the DBC sensor's id 0x{id:03X} is one of `{drive_joint}`'s drive ids ({} id {drive_id})", drive_kind.name())]
+    DbcIdIsDriveId {
+        /// The sensor's joint.
+        joint: &'static str,
+        /// The sensor's id.
+        id: u16,
+        /// The drive's joint.
+        drive_joint: &'static str,
+        /// The drive's kind.
+        drive_kind: DriveKind,
+        /// The drive's id.
+        drive_id: u16,
+    },
+}
 
 /// One joint's drive as written in the configuration; every field but `kind` and `can_id` has
 /// a default.
@@ -131,13 +325,14 @@ impl DriveEntry {
         }
     }
 
-    fn kind(&self, at: &str) -> Result<DriveKind, String> {
+    fn kind(&self, at: &str) -> Result<DriveKind, DrivePlanError> {
         match self.kind.as_str() {
             "ak-mit" => Ok(DriveKind::AkMit),
             "cia402" => Ok(DriveKind::Cia402),
-            k => Err(format!(
-                "{at}.kind: unknown drive kind `{k}` (expected one of: {KINDS})"
-            )),
+            k => Err(DrivePlanError::UnknownKind {
+                at: at.into(),
+                kind: k.into(),
+            }),
         }
     }
 
@@ -148,7 +343,7 @@ impl DriveEntry {
         spec: &str,
         j: usize,
         joint: &JointPlan,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, SensorError> {
         let (strap, heel) = crate::sensor::uniform(spec, j, joint)?;
         self.strap = strap;
         self.heel = heel;
@@ -161,7 +356,7 @@ impl DriveEntry {
         at: &str,
         rate_hz: f64,
         default_timeout_s: f64,
-    ) -> Result<DrivePlan, String> {
+    ) -> Result<DrivePlan, DrivePlanError> {
         self.plan_for(
             at,
             rate_hz,
@@ -178,22 +373,26 @@ impl DriveEntry {
         rate_hz: f64,
         default_timeout_s: f64,
         joint: &JointPlan,
-    ) -> Result<DrivePlan, String> {
-        let positive = |field: &str, v: f64| {
-            if v > 0.0 && v.is_finite() {
-                Ok(())
-            } else {
-                Err(format!("{at}.{field} must be a finite number > 0, got {v}"))
-            }
+    ) -> Result<DrivePlan, DrivePlanError> {
+        let positive =
+            |field: &str, v: f64| InvalidValue::positive(format_args!("{at}.{field}"), v);
+        let unknown = |field, what, value: &str, expected| DrivePlanError::UnknownName {
+            at: at.into(),
+            field,
+            what,
+            value: value.into(),
+            expected,
         };
         let timeout_ms = self.timeout_ms.unwrap_or(default_timeout_s * 1e3);
         positive("timeout_ms", timeout_ms)?;
         positive("max_temperature_c", self.max_temperature_c)?;
         if !self.zero_offset_rad.is_finite() {
-            return Err(format!(
-                "{at}.zero_offset_rad must be finite, got {}",
-                self.zero_offset_rad
-            ));
+            return Err(InvalidValue::out_of_range(
+                format!("{at}.zero_offset_rad"),
+                self.zero_offset_rad,
+                "finite",
+            )
+            .into());
         }
         if let Some(a) = self.max_current_a {
             positive("max_current_a", a)?;
@@ -204,18 +403,26 @@ impl DriveEntry {
         let kind = self.kind(at)?;
         let current = match (self.max_current_a, kind) {
             (None, _) => CurrentPlan::Unknown,
-            (Some(_), DriveKind::AkMit) => match (self.firmware.as_str(), self.torque_constant_nm_per_a) {
-                ("current", _) => CurrentPlan::Reported,
-                (_, Some(kt)) if kt > 0.0 && kt.is_finite() => CurrentPlan::PerNm(1.0 / kt),
-                _ => return Err(format!(
-                    "{at}.max_current_a needs torque_constant_nm_per_a (N·m per A at the output shaft): the torque firmware reports torque, and the current is torque / constant"
-                )),
-            },
+            (Some(_), DriveKind::AkMit) => {
+                match (self.firmware.as_str(), self.torque_constant_nm_per_a) {
+                    ("current", _) => CurrentPlan::Reported,
+                    (_, Some(kt)) if kt > 0.0 && kt.is_finite() => CurrentPlan::PerNm(1.0 / kt),
+                    _ => {
+                        return Err(DrivePlanError::CurrentUnknown {
+                            at: at.into(),
+                            kind,
+                        })
+                    }
+                }
+            }
             (Some(_), DriveKind::Cia402) => match self.rated_current_a {
                 Some(r) => CurrentPlan::PerPermille(r / 1000.0),
-                None => return Err(format!(
-                    "{at}.max_current_a needs rated_current_a (0x6075, A): the drive reports its torque in ‰ of the rated torque, and the current is that ‰ of the rated current"
-                )),
+                None => {
+                    return Err(DrivePlanError::CurrentUnknown {
+                        at: at.into(),
+                        kind,
+                    })
+                }
             },
         };
         let protocol = match kind {
@@ -223,35 +430,35 @@ impl DriveEntry {
                 let table = AkModelTable::shipped();
                 let model = table
                     .get(&self.model)
-                    .map_err(|e| format!("{at}.model: {e}"))?;
+                    .map_err(|source| DrivePlanError::Ak {
+                        at: at.into(),
+                        field: "model",
+                        source,
+                    })?;
                 let firmware = match (self.firmware.as_str(), self.torque_constant_nm_per_a) {
                     ("torque", _) => Firmware::Torque,
                     ("current", Some(kt)) => Firmware::Current {
                         torque_constant_nm_per_a: kt,
                     },
                     ("current", None) => {
-                        return Err(format!(
-                            "{at}.firmware `current` needs torque_constant_nm_per_a (N·m per A at the output shaft)"
-                        ))
+                        return Err(DrivePlanError::NoTorqueConstant { at: at.into() })
                     }
-                    (f, _) => {
-                        return Err(format!(
-                            "{at}.firmware: unknown firmware `{f}` (expected torque or current)"
-                        ))
-                    }
+                    (f, _) => return Err(unknown("firmware", "firmware", f, "torque or current")),
                 };
                 match self.mode.as_str() {
                     "torque" => {}
-                    "drive-pd" => return Err(format!(
-                        "{at}.mode `drive-pd` is not offered yet: the controller's command carries a torque, not the reference the drive's PD would track, and the paper's low level is not a PD the drive can run (computed torque: inertia, gravity and viscous terms beside kp 300 N·m/rad and kd 10 N·m·s/rad, above the AK's kd range of 0-5); use `torque`"
-                    )),
-                    m => return Err(format!(
-                        "{at}.mode: unknown mode `{m}` (expected torque)"
-                    )),
+                    "drive-pd" => return Err(DrivePlanError::DrivePdNotOffered { at: at.into() }),
+                    m => return Err(unknown("mode", "mode", m, "torque")),
                 }
                 positive("damping_nms_per_rad", self.damping_nms_per_rad)?;
-                let codec = AkCodec::new(self.can_id, model.ranges(), firmware)
-                    .map_err(|e| format!("{at}.can_id: {e}"))?;
+                let codec =
+                    AkCodec::new(self.can_id, model.ranges(), firmware).map_err(|source| {
+                        DrivePlanError::Ak {
+                            at: at.into(),
+                            field: "can_id",
+                            source,
+                        }
+                    })?;
                 ProtocolPlan::AkMit(AkPlan {
                     codec,
                     damping_nms_per_rad: self.damping_nms_per_rad,
@@ -262,19 +469,20 @@ impl DriveEntry {
                 let node = u8::try_from(self.can_id)
                     .ok()
                     .and_then(|n| NodeId::new(n).ok())
-                    .ok_or_else(|| {
-                        format!(
-                            "{at}.can_id: CANopen node id {} is outside 1..=127",
-                            self.can_id
-                        )
+                    .ok_or_else(|| DrivePlanError::NodeId {
+                        at: at.into(),
+                        can_id: self.can_id,
                     })?;
                 let host =
-                    NodeId::new(self.host_node).map_err(|e| format!("{at}.host_node: {e}"))?;
+                    NodeId::new(self.host_node).map_err(|source| DrivePlanError::HostNode {
+                        at: at.into(),
+                        source,
+                    })?;
                 if host == node {
-                    return Err(format!(
-                        "{at}.host_node {} is the drive's own node id",
-                        self.host_node
-                    ));
+                    return Err(DrivePlanError::HostIsDrive {
+                        at: at.into(),
+                        host_node: self.host_node,
+                    });
                 }
                 positive("increments_per_rev", self.increments_per_rev)?;
                 positive("gear_ratio", self.gear_ratio)?;
@@ -282,41 +490,46 @@ impl DriveEntry {
                     positive("rated_torque_nm", r)?;
                 }
                 if self.torque_limit_permille <= 0 {
-                    return Err(format!(
-                        "{at}.torque_limit_permille must be > 0, got {}",
-                        self.torque_limit_permille
-                    ));
+                    return Err(InvalidValue::out_of_range(
+                        format!("{at}.torque_limit_permille"),
+                        f64::from(self.torque_limit_permille),
+                        "> 0",
+                    )
+                    .into());
                 }
                 let velocity = match self.velocity_unit.as_str() {
                     "rpm" => VelocityUnit::Rpm,
                     "increments" => VelocityUnit::IncrementsPerSecond,
-                    u => {
-                        return Err(format!(
-                            "{at}.velocity_unit: unknown unit `{u}` (expected rpm or increments)"
-                        ))
-                    }
+                    u => return Err(unknown("velocity_unit", "unit", u, "rpm or increments")),
                 };
                 let abort_connection = match self.abort_connection.as_str() {
                     "quick-stop" => AbortConnection::QuickStop,
                     "fault" => AbortConnection::Fault,
                     "disable-voltage" => AbortConnection::DisableVoltage,
-                    a => return Err(format!(
-                        "{at}.abort_connection: unknown reaction `{a}` (expected quick-stop, fault or disable-voltage)"
-                    )),
+                    a => {
+                        return Err(unknown(
+                            "abort_connection",
+                            "reaction",
+                            a,
+                            "quick-stop, fault or disable-voltage",
+                        ))
+                    }
                 };
                 let period_ms = (1000.0 / rate_hz).round();
                 if !(1.0..=255.0).contains(&period_ms) {
-                    return Err(format!(
-                        "{at}: a CiA 402 drive's interpolation period is 1 to 255 ms, and rate_hz {rate_hz} gives {period_ms} ms"
-                    ));
+                    return Err(DrivePlanError::InterpolationPeriod {
+                        at: at.into(),
+                        rate_hz,
+                        period_ms,
+                    });
                 }
                 let hb_ms = f64::from(self.heartbeat_timeout_ms);
                 if hb_ms <= super::host::HOST_HEARTBEAT_NS as f64 * 1e-6 {
-                    return Err(format!(
-                        "{at}.heartbeat_timeout_ms {} must exceed the host's heartbeat period ({} ms)",
-                        self.heartbeat_timeout_ms,
-                        super::host::HOST_HEARTBEAT_NS / 1_000_000
-                    ));
+                    return Err(DrivePlanError::HeartbeatTimeout {
+                        at: at.into(),
+                        timeout_ms: self.heartbeat_timeout_ms,
+                        host_ms: super::host::HOST_HEARTBEAT_NS / 1_000_000,
+                    });
                 }
                 ProtocolPlan::Cia402(Cia402Plan {
                     startup: StartupConfig {
@@ -364,8 +577,8 @@ pub fn apply_flags(
     kind: Option<Option<DriveKind>>,
     pilot_sensors: Option<&str>,
     joints: &[JointPlan],
-) -> Result<(), String> {
-    let at = |e: String| format!("--pilot-sensors: {e}");
+) -> Result<(), DrivePlanError> {
+    let at = DrivePlanError::PilotSensors;
     match kind {
         Some(None) => drives.clear(),
         Some(Some(k)) => {
@@ -385,9 +598,7 @@ pub fn apply_flags(
     }
     if let (None, Some(spec)) = (kind, pilot_sensors) {
         if drives.is_empty() {
-            return Err(at(
-                "the pilot's sensors beside commercial drives need drives (--drive or the configuration's `drives`): with the node protocol our nodes measure them".into(),
-            ));
+            return Err(DrivePlanError::PilotSensorsNeedDrives);
         }
         for (j, joint) in joints.iter().enumerate() {
             if let Some(e) = drives.get_mut(joint.name) {
@@ -408,45 +619,44 @@ pub fn plans(
     joints: &[JointPlan],
     timeouts_s: &[f64],
     rate_hz: f64,
-) -> Result<Option<Vec<DrivePlan>>, String> {
+) -> Result<Option<Vec<DrivePlan>>, DrivePlanError> {
     if drives.is_empty() {
         return Ok(None);
     }
     let names: Vec<&str> = joints.iter().map(|j| j.name).collect();
     if let Some(k) = drives.keys().find(|k| !names.contains(&k.as_str())) {
-        return Err(format!(
-            "drives: no joint `{k}` on this platform (its joints: {})",
-            names.join(", ")
-        ));
+        return Err(DrivePlanError::NoJoint {
+            joint: k.clone(),
+            joints: names.join(", "),
+        });
     }
     let mut out = Vec::with_capacity(names.len());
     for (k, joint) in joints.iter().enumerate() {
         let name = joint.name;
-        let e = drives.get(name).ok_or_else(|| {
-            format!(
-                "drives: joint `{name}` has no drive (give every joint one: {})",
-                names.join(", ")
-            )
+        let e = drives.get(name).ok_or_else(|| DrivePlanError::NoDrive {
+            joint: name,
+            joints: names.join(", "),
         })?;
         let timeout_s = timeouts_s.get(k).copied().unwrap_or(0.02);
         out.push(e.plan_for(&format!("drives.\"{name}\""), rate_hz, timeout_s, joint)?);
     }
     let first = out[0].kind();
     if let Some(i) = out.iter().position(|p| p.kind() != first) {
-        return Err(format!(
-            "drives: joint `{}` is {} but `{}` is {}: one bus carries one protocol (AK replies come on id 0x000, which is CANopen's NMT, and the drives' ids overlap)",
-            names[0],
-            first.name(),
-            names[i],
-            out[i].kind().name()
-        ));
+        return Err(DrivePlanError::MixedKinds {
+            first: names[0],
+            first_kind: first,
+            other: names[i],
+            other_kind: out[i].kind(),
+        });
     }
     for (i, e) in names.iter().enumerate() {
         let id = drives[*e].can_id;
         if let Some(other) = names[..i].iter().find(|o| drives[**o].can_id == id) {
-            return Err(format!(
-                "drives: joints `{other}` and `{e}` both have can_id {id} (each drive needs its own)"
-            ));
+            return Err(DrivePlanError::SharedCanId {
+                first: other,
+                second: e,
+                can_id: id,
+            });
         }
     }
     check_sensors(&out, &names)?;
@@ -501,35 +711,33 @@ pub fn traffic(plans: &[DrivePlan], tick_hz: f64) -> Vec<crate::can::load::Traff
 }
 
 /// The pilot-side checks of [`plans`] across joints.
-fn check_sensors(out: &[DrivePlan], names: &[&str]) -> Result<(), String> {
+fn check_sensors(out: &[DrivePlan], names: &[&'static str]) -> Result<(), DrivePlanError> {
     use crate::sensor::HeelPlan;
     for (i, p) in out.iter().enumerate() {
         if p.kind() == DriveKind::Cia402 && p.sensors.uses_node_frames() {
-            return Err(format!(
-                "drives.\"{}\": a `Node` strap or heel source sends our node frames, and on a CiA 402 bus their ids are CANopen's (STATE_1 0x181 is node 1's TPDO1, GAIT_EVENT 0x281 its TPDO2, heartbeats 0x700 + id): use `Dbc` or `Angles` sources, or the node protocol",
-                names[i]
-            ));
+            return Err(DrivePlanError::NodeFramesOnCia402 { joint: names[i] });
         }
         if p.sensors.heel != HeelPlan::None {
             if let Some(k) = out[..i]
                 .iter()
                 .position(|q| q.sensors.heel != HeelPlan::None && q.sensors.foot == p.sensors.foot)
             {
-                return Err(format!(
-                    "drives: `{}` and `{}` both name a heel source for the {:?} foot (name it on one joint of each leg, the knee)",
-                    names[k], names[i], p.sensors.foot
-                ));
+                return Err(DrivePlanError::TwoHeelSources {
+                    first: names[k],
+                    second: names[i],
+                    foot: p.sensors.foot,
+                });
             }
         }
         for id in p.sensors.dbc_ids().into_iter().flatten() {
             if let Some(k) = out.iter().position(|q| q.claims(id)) {
-                return Err(format!(
-                    "drives.\"{}\": the DBC sensor's id 0x{id:03X} is one of `{}`'s drive ids ({} id {})",
-                    names[i],
-                    names[k],
-                    out[k].kind().name(),
-                    out[k].id()
-                ));
+                return Err(DrivePlanError::DbcIdIsDriveId {
+                    joint: names[i],
+                    id,
+                    drive_joint: names[k],
+                    drive_kind: out[k].kind(),
+                    drive_id: out[k].id(),
+                });
             }
         }
     }
@@ -552,19 +760,25 @@ mod tests {
     fn every_joint_needs_a_drive_and_every_drive_a_joint_and_bad_values_are_named() {
         let ak = DriveEntry::uniform(DriveKind::AkMit, 0);
         let knee = Platform::Knee.joints();
-        assert_eq!(plans(&BTreeMap::new(), knee, &[0.02], 1000.0), Ok(None));
+        assert!(plans(&BTreeMap::new(), knee, &[0.02], 1000.0)
+            .unwrap()
+            .is_none());
         assert!(plans(&map(&[("knee", ak.clone())]), knee, &[0.02], 1000.0)
             .unwrap()
             .is_some());
-        let e = plans(&map(&[("ankle", ak.clone())]), knee, &[0.02], 1000.0).unwrap_err();
+        let e = plans(&map(&[("ankle", ak.clone())]), knee, &[0.02], 1000.0)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no joint `ankle`"), "{e}");
         let two = &Platform::Exoskeleton.joints()[..2];
-        let e = plans(&map(&[("left_hip", ak.clone())]), two, &[0.02; 2], 1000.0).unwrap_err();
+        let e = plans(&map(&[("left_hip", ak.clone())]), two, &[0.02; 2], 1000.0)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("joint `left_knee` has no drive"), "{e}");
         let bad = |f: fn(&mut DriveEntry), needle: &str| {
             let mut e = DriveEntry::uniform(DriveKind::Cia402, 0);
             f(&mut e);
-            let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+            let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
             assert!(msg.contains(needle), "{msg}");
         };
         bad(|e| e.can_id = 200, "node id 200 is outside 1..=127");
@@ -580,15 +794,15 @@ mod tests {
         bad(|e| e.velocity_unit = "rad".into(), "unknown unit `rad`");
         let mut e = DriveEntry::uniform(DriveKind::AkMit, 0);
         e.mode = "drive-pd".into();
-        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
         assert!(msg.contains("not offered yet"), "{msg}");
         e.mode = "torque".into();
         e.firmware = "current".into();
-        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
         assert!(msg.contains("needs torque_constant_nm_per_a"), "{msg}");
         e.can_id = 0;
         e.firmware = "torque".into();
-        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
         assert!(msg.contains("drives.knee.can_id"), "{msg}");
     }
 
@@ -597,9 +811,13 @@ mod tests {
         let knee = Platform::Knee.joints();
         let exo = Platform::Exoskeleton.joints();
         let mut d = BTreeMap::new();
-        let e = apply_flags(&mut d, None, Some("node"), knee).unwrap_err();
+        let e = apply_flags(&mut d, None, Some("node"), knee)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("need drives"), "{e}");
-        let e = apply_flags(&mut d, Some(Some(DriveKind::AkMit)), Some("imu"), knee).unwrap_err();
+        let e = apply_flags(&mut d, Some(Some(DriveKind::AkMit)), Some("imu"), knee)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("unknown strap source `imu`"), "{e}");
         let e = apply_flags(
             &mut d,
@@ -607,11 +825,12 @@ mod tests {
             Some("node+shoe"),
             knee,
         )
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("unknown heel-strike source `shoe`"), "{e}");
         // Our node frames on a CiA 402 bus are refused.
         apply_flags(&mut d, Some(Some(DriveKind::Cia402)), Some("node"), knee).unwrap();
-        let e = plans(&d, knee, &[0.02], 1000.0).unwrap_err();
+        let e = plans(&d, knee, &[0.02], 1000.0).unwrap_err().to_string();
         assert!(e.contains("their ids are CANopen's"), "{e}");
         // The uniform set-up names the heel source on the knees only; two on one foot are refused.
         apply_flags(&mut d, Some(Some(DriveKind::AkMit)), Some("node"), exo).unwrap();
@@ -619,13 +838,13 @@ mod tests {
         assert_eq!(d["left_knee"].heel, HeelSource::Node);
         assert!(plans(&d, exo, &[0.02; 4], 250.0).unwrap().is_some());
         d.get_mut("left_hip").unwrap().heel = HeelSource::Node;
-        let e = plans(&d, exo, &[0.02; 4], 250.0).unwrap_err();
+        let e = plans(&d, exo, &[0.02; 4], 250.0).unwrap_err().to_string();
         assert!(
             e.contains("`left_hip` and `left_knee` both name a heel source"),
             "{e}"
         );
         d.get_mut("left_hip").unwrap().heel = HeelSource::Angles;
-        let e = plans(&d, exo, &[0.02; 4], 250.0).unwrap_err();
+        let e = plans(&d, exo, &[0.02; 4], 250.0).unwrap_err().to_string();
         assert!(e.contains("`left_hip` is a hip"), "{e}");
         // A DBC message on a drive's id, and a missing signal.
         let mut d = BTreeMap::new();
@@ -637,7 +856,7 @@ mod tests {
         if let crate::sensor::StrapSource::Dbc(s) = &mut e.strap {
             s.signal = "Yaw".into();
         }
-        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
         assert!(
             msg.contains("drives.knee.strap: data/config/pilot-sensors.dbc: message `STRAP_0` has no signal `Yaw`"),
             "{msg}"
@@ -656,6 +875,9 @@ mod tests {
 
     /// The cross-joint checks of one plan, as a message (empty when it passes).
     fn plans_one(p: DrivePlan) -> String {
-        check_sensors(&[p], &["knee"]).err().unwrap_or_default()
+        check_sensors(&[p], &["knee"])
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
     }
 }

@@ -19,6 +19,123 @@
 use crate::can::{Frame, MAX_DLC};
 use can_dbc::{ByteOrder, Dbc, MessageId, MultiplexIndicator, SignalExtendedValueType, ValueType};
 
+/// Why a DBC signal cannot be read: each names the file, the message and (once found) the
+/// signal.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SignalError {
+    /// The text does not parse as DBC.
+    #[error("{file}: not a DBC file: {source}")]
+    NotDbc {
+        /// The file.
+        file: String,
+        /// The DBC reader's error.
+        #[source]
+        source: can_dbc::DbcError,
+    },
+    /// No message of that name.
+    #[error("{file}: no message `{message}` (its messages: {messages})")]
+    NoMessage {
+        /// The file.
+        file: String,
+        /// The message asked for.
+        message: String,
+        /// The file's messages, joined with `, `.
+        messages: String,
+    },
+    /// A standard id beyond 0x7FF.
+    #[error("{file}: message `{message}` has id 0x{id:X}, beyond the 11-bit range")]
+    IdBeyond11Bits {
+        /// The file.
+        file: String,
+        /// The message.
+        message: String,
+        /// Its id.
+        id: u32,
+    },
+    /// An extended (29-bit) id.
+    #[error("{file}: message `{message}` has the extended id 0x{id:X}: only 11-bit ids are read")]
+    ExtendedId {
+        /// The file.
+        file: String,
+        /// The message.
+        message: String,
+        /// Its id.
+        id: u32,
+    },
+    /// A message longer than a classic CAN frame.
+    #[error("{file}: message `{message}` is {size} bytes long, a classic CAN frame at most 8")]
+    TooLong {
+        /// The file.
+        file: String,
+        /// The message.
+        message: String,
+        /// Its length, bytes.
+        size: u64,
+    },
+    /// No signal of that name in the message.
+    #[error("{file}: message `{message}` has no signal `{signal}` (its signals: {signals})")]
+    NoSignal {
+        /// The file.
+        file: String,
+        /// The message.
+        message: String,
+        /// The signal asked for.
+        signal: String,
+        /// The message's signals, joined with `, `.
+        signals: String,
+    },
+    /// A multiplexed signal.
+    #[error("{file}: signal `{message}.{signal}` is multiplexed: only plain signals are read")]
+    Multiplexed {
+        /// The file.
+        file: String,
+        /// The message.
+        message: String,
+        /// The signal.
+        signal: String,
+    },
+    /// A float signal (`SIG_VALTYPE_`).
+    #[error("{file}: signal `{message}.{signal}` is a float (SIG_VALTYPE_): only integer signals are read")]
+    Float {
+        /// The file.
+        file: String,
+        /// The message.
+        message: String,
+        /// The signal.
+        signal: String,
+    },
+    /// A size outside 1–64 bits, or a factor that is zero or not finite.
+    #[error("{file}: signal `{message}.{signal}`: size {size} bits and factor {factor} (expected 1 to 64 bits and a finite, non-zero factor)")]
+    SizeOrFactor {
+        /// The file.
+        file: String,
+        /// The message.
+        message: String,
+        /// The signal.
+        signal: String,
+        /// Its size, bits.
+        size: u64,
+        /// Its factor.
+        factor: f64,
+    },
+    /// Bits outside the message.
+    #[error("{file}: signal `{message}.{signal}`: start bit {start_bit} and {size} bits do not fit in the message's {dlc} bytes")]
+    DoesNotFit {
+        /// The file.
+        file: String,
+        /// The message.
+        message: String,
+        /// The signal.
+        signal: String,
+        /// Its start bit.
+        start_bit: u64,
+        /// Its size, bits.
+        size: u64,
+        /// The message's length, bytes.
+        dlc: u8,
+    },
+}
+
 /// One signal of one message, ready to decode and encode.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SignalCodec {
@@ -36,44 +153,59 @@ pub struct SignalCodec {
 
 impl SignalCodec {
     /// Finds `message`.`signal` in the DBC text `dbc` (`file` names it in messages).
-    pub fn find(dbc: &str, file: &str, message: &str, signal: &str) -> Result<Self, String> {
-        let parsed = Dbc::try_from(dbc).map_err(|e| format!("{file}: not a DBC file: {e}"))?;
+    pub fn find(dbc: &str, file: &str, message: &str, signal: &str) -> Result<Self, SignalError> {
+        let parsed = Dbc::try_from(dbc).map_err(|source| SignalError::NotDbc {
+            file: file.into(),
+            source,
+        })?;
         let Some(m) = parsed.messages.iter().find(|m| m.name == message) else {
             let names: Vec<&str> = parsed.messages.iter().map(|m| m.name.as_str()).collect();
-            return Err(format!(
-                "{file}: no message `{message}` (its messages: {})",
-                names.join(", ")
-            ));
+            return Err(SignalError::NoMessage {
+                file: file.into(),
+                message: message.into(),
+                messages: names.join(", "),
+            });
         };
         let id = match m.id {
             MessageId::Standard(id) if id <= 0x7FF => id,
             MessageId::Standard(id) => {
-                return Err(format!(
-                    "{file}: message `{message}` has id 0x{id:X}, beyond the 11-bit range"
-                ))
+                return Err(SignalError::IdBeyond11Bits {
+                    file: file.into(),
+                    message: message.into(),
+                    id: id.into(),
+                })
             }
             MessageId::Extended(id) => {
-                return Err(format!(
-                    "{file}: message `{message}` has the extended id 0x{id:X}: only 11-bit ids are read"
-                ))
+                return Err(SignalError::ExtendedId {
+                    file: file.into(),
+                    message: message.into(),
+                    id,
+                })
             }
         };
         if m.size > MAX_DLC as u64 {
-            return Err(format!(
-                "{file}: message `{message}` is {} bytes long, a classic CAN frame at most 8",
-                m.size
-            ));
+            return Err(SignalError::TooLong {
+                file: file.into(),
+                message: message.into(),
+                size: m.size,
+            });
         }
         let Some(s) = m.signals.iter().find(|s| s.name == signal) else {
             let names: Vec<&str> = m.signals.iter().map(|s| s.name.as_str()).collect();
-            return Err(format!(
-                "{file}: message `{message}` has no signal `{signal}` (its signals: {})",
-                names.join(", ")
-            ));
+            return Err(SignalError::NoSignal {
+                file: file.into(),
+                message: message.into(),
+                signal: signal.into(),
+                signals: names.join(", "),
+            });
         };
-        let at = format!("{file}: signal `{message}.{signal}`");
+        let (file, message, signal) = (file.to_string(), message.to_string(), signal.to_string());
         if s.multiplexer_indicator != MultiplexIndicator::Plain {
-            return Err(format!("{at} is multiplexed: only plain signals are read"));
+            return Err(SignalError::Multiplexed {
+                file,
+                message,
+                signal,
+            });
         }
         let floating = parsed.signal_extended_value_type_list.iter().any(|v| {
             v.message_id == m.id
@@ -81,15 +213,20 @@ impl SignalCodec {
                 && v.signal_extended_value_type != SignalExtendedValueType::SignedOrUnsignedInteger
         });
         if floating {
-            return Err(format!(
-                "{at} is a float (SIG_VALTYPE_): only integer signals are read"
-            ));
+            return Err(SignalError::Float {
+                file,
+                message,
+                signal,
+            });
         }
         if s.size == 0 || s.size > 64 || !s.factor.is_finite() || s.factor == 0.0 {
-            return Err(format!(
-                "{at}: size {} bits and factor {} (expected 1 to 64 bits and a finite, non-zero factor)",
-                s.size, s.factor
-            ));
+            return Err(SignalError::SizeOrFactor {
+                file,
+                message,
+                signal,
+                size: s.size,
+                factor: s.factor,
+            });
         }
         let little_endian = s.byte_order == ByteOrder::LittleEndian;
         let codec = Self {
@@ -104,10 +241,14 @@ impl SignalCodec {
         };
         let (lo, hi) = codec.span();
         if s.start_bit > 63 || hi > 8 * u32::from(codec.dlc) || lo > hi {
-            return Err(format!(
-                "{at}: start bit {} and {} bits do not fit in the message's {} bytes",
-                s.start_bit, s.size, codec.dlc
-            ));
+            return Err(SignalError::DoesNotFit {
+                file,
+                message,
+                signal,
+                start_bit: s.start_bit,
+                size: s.size,
+                dlc: codec.dlc,
+            });
         }
         Ok(codec)
     }
@@ -235,16 +376,26 @@ BO_ 1016 SHOE_L: 4 SHOE
         // Saturation at the raw range.
         assert_eq!(force.decode(&force.encode(1e9)), Some(4095.0));
         let e = SignalCodec::find(DBC, "lab.dbc", "STRAP_1", "Pitch").unwrap_err();
+        assert!(
+            matches!(&e, SignalError::NoMessage { message, .. } if message == "STRAP_1"),
+            "{e:?}"
+        );
         assert_eq!(
-            e,
+            e.to_string(),
             "lab.dbc: no message `STRAP_1` (its messages: STRAP_0, SHOE_L)"
         );
         let e = SignalCodec::find(DBC, "lab.dbc", "STRAP_0", "Roll").unwrap_err();
         assert!(
-            e.contains("no signal `Roll` (its signals: Pitch, Status)"),
+            matches!(&e, SignalError::NoSignal { signals, .. } if signals == "Pitch, Status"),
+            "{e:?}"
+        );
+        assert!(
+            e.to_string()
+                .contains("no signal `Roll` (its signals: Pitch, Status)"),
             "{e}"
         );
         let e = SignalCodec::find("BO_ nonsense", "x.dbc", "A", "B").unwrap_err();
-        assert!(e.starts_with("x.dbc: not a DBC file"), "{e}");
+        assert!(matches!(e, SignalError::NotDbc { .. }), "{e:?}");
+        assert!(e.to_string().starts_with("x.dbc: not a DBC file"), "{e}");
     }
 }

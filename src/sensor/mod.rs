@@ -28,6 +28,7 @@ pub mod dbc;
 pub mod heel;
 
 use crate::can::protocol::Foot;
+use crate::invalid::InvalidValue;
 use crate::platform::JointPlan;
 use dbc::SignalCodec;
 use heel::HeelDetector;
@@ -37,6 +38,61 @@ use serde::{Deserialize, Serialize};
 pub const SHIPPED_DBC: &str = include_str!("../../data/config/pilot-sensors.dbc");
 /// Its name in messages.
 pub const SHIPPED_DBC_NAME: &str = "data/config/pilot-sensors.dbc";
+
+/// Why a joint's pilot-side sensors are refused (`at` is the configuration entry, `drives."knee"`).
+#[derive(Debug, thiserror::Error)]
+pub enum SensorError {
+    /// A scaling out of range (`scale` finite and non-zero, `offset`, `threshold` finite) or a
+    /// heel detector's setting not a finite number > 0.
+    #[error(transparent)]
+    Invalid(#[from] InvalidValue),
+    /// The entry's DBC file cannot be read.
+    #[error("{at}.dbc: cannot read `{path}`: {source}")]
+    ReadDbc {
+        /// The entry.
+        at: String,
+        /// The file.
+        path: String,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A DBC source's signal cannot be read (`field`: `drives."knee".strap`).
+    #[error("{field}: {source}")]
+    Signal {
+        /// The source's field.
+        field: String,
+        /// Why.
+        #[source]
+        source: dbc::SignalError,
+    },
+    /// `heel: Angles` on a hip.
+    #[error("{at}.heel `Angles` detects heel strikes from a knee's angle, and `{joint}` is a hip (name it on the knee of that leg)")]
+    AnglesOnHip {
+        /// The entry.
+        at: String,
+        /// The joint.
+        joint: &'static str,
+    },
+    /// `--pilot-sensors`: a strap source outside the set.
+    #[error("unknown strap source `{value}` in `{spec}` (expected joint, node or dbc)")]
+    UnknownStrap {
+        /// The name given.
+        value: String,
+        /// The whole spec.
+        spec: String,
+    },
+    /// `--pilot-sensors`: a heel-strike source outside the set.
+    #[error(
+        "unknown heel-strike source `{value}` in `{spec}` (expected none, node, dbc or angles)"
+    )]
+    UnknownHeel {
+        /// The name given.
+        value: String,
+        /// The whole spec.
+        spec: String,
+    },
+}
 
 /// One signal of the DBC file and how it becomes the measured quantity.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -199,19 +255,22 @@ pub struct SensorEntry<'a> {
 impl SensorEntry<'_> {
     /// The validated plan of joint `joint` (`at` names the entry in messages). Reads the DBC
     /// file once when a source needs it.
-    pub fn plan(&self, at: &str, joint: &JointPlan) -> Result<SensorPlan, String> {
+    pub fn plan(&self, at: &str, joint: &JointPlan) -> Result<SensorPlan, SensorError> {
         let needs_dbc =
             matches!(self.strap, StrapSource::Dbc(_)) || matches!(self.heel, HeelSource::Dbc(_));
         let text = match (needs_dbc, self.dbc) {
             (false, _) => None,
             (true, None) => Some((SHIPPED_DBC.to_string(), SHIPPED_DBC_NAME.to_string())),
             (true, Some(p)) => Some((
-                std::fs::read_to_string(p)
-                    .map_err(|e| format!("{at}.dbc: cannot read `{p}`: {e}"))?,
+                std::fs::read_to_string(p).map_err(|source| SensorError::ReadDbc {
+                    at: at.into(),
+                    path: p.into(),
+                    source,
+                })?,
                 p.to_string(),
             )),
         };
-        let resolve = |field: &str, s: &DbcSignal| -> Result<DbcPlan, String> {
+        let resolve = |field: &str, s: &DbcSignal| -> Result<DbcPlan, SensorError> {
             let (text, name) = text.as_ref().expect("read above when a source needs it");
             for (what, v) in [
                 ("scale", s.scale),
@@ -219,14 +278,24 @@ impl SensorEntry<'_> {
                 ("threshold", s.threshold),
             ] {
                 if !v.is_finite() || (what == "scale" && v == 0.0) {
-                    return Err(format!(
-                        "{at}.{field}.{what} must be finite{}, got {v}",
-                        if what == "scale" { " and non-zero" } else { "" }
-                    ));
+                    return Err(InvalidValue::out_of_range(
+                        format!("{at}.{field}.{what}"),
+                        v,
+                        if what == "scale" {
+                            "finite and non-zero"
+                        } else {
+                            "finite"
+                        },
+                    )
+                    .into());
                 }
             }
-            let codec = SignalCodec::find(text, name, &s.message, &s.signal)
-                .map_err(|e| format!("{at}.{field}: {e}"))?;
+            let codec = SignalCodec::find(text, name, &s.message, &s.signal).map_err(|source| {
+                SensorError::Signal {
+                    field: format!("{at}.{field}"),
+                    source,
+                }
+            })?;
             Ok(DbcPlan {
                 codec,
                 scale: s.scale,
@@ -245,18 +314,16 @@ impl SensorEntry<'_> {
             HeelSource::Dbc(s) => HeelPlan::Dbc(resolve("heel", s)?),
             HeelSource::Angles => {
                 if joint.hip {
-                    return Err(format!(
-                        "{at}.heel `Angles` detects heel strikes from a knee's angle, and `{}` is a hip (name it on the knee of that leg)",
-                        joint.name
-                    ));
+                    return Err(SensorError::AnglesOnHip {
+                        at: at.into(),
+                        joint: joint.name,
+                    });
                 }
                 for (f, v) in [
                     ("heel_arm_rad", self.heel_arm_rad),
                     ("heel_velocity_rad_s", self.heel_velocity_rad_s),
                 ] {
-                    if !(v > 0.0 && v.is_finite()) {
-                        return Err(format!("{at}.{f} must be a finite number > 0, got {v}"));
-                    }
+                    InvalidValue::positive(format_args!("{at}.{f}"), v)?;
                 }
                 HeelPlan::Angles(HeelDetector::new(
                     self.heel_arm_rad,
@@ -278,7 +345,7 @@ pub fn uniform(
     spec: &str,
     j: usize,
     joint: &JointPlan,
-) -> Result<(StrapSource, HeelSource), String> {
+) -> Result<(StrapSource, HeelSource), SensorError> {
     let (s, h) = match spec.split_once('+') {
         Some((s, h)) => (s, h),
         None if spec == "none" => ("joint", "none"),
@@ -295,9 +362,10 @@ pub fn uniform(
             threshold: 0.5,
         }),
         _ => {
-            return Err(format!(
-                "unknown strap source `{s}` in `{spec}` (expected joint, node or dbc)"
-            ))
+            return Err(SensorError::UnknownStrap {
+                value: s.into(),
+                spec: spec.into(),
+            })
         }
     };
     // The heel strikes of a foot come from one joint of it: the knee.
@@ -316,9 +384,10 @@ pub fn uniform(
             threshold: SHOE_CONTACT_N,
         }),
         _ => {
-            return Err(format!(
-                "unknown heel-strike source `{h}` in `{spec}` (expected none, node, dbc or angles)"
-            ))
+            return Err(SensorError::UnknownHeel {
+                value: h.into(),
+                spec: spec.into(),
+            })
         }
     };
     Ok((strap, heel))

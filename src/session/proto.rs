@@ -1219,10 +1219,9 @@ mod tests {
         data: &[u8],
         desc: &Desc,
         joints: &[String],
-    ) -> Result<Record, String> {
+    ) -> Result<Record, DecodeError> {
         let v = decode_value(data, desc)?;
         crate::session::json::decode(kind, &serde_json::to_vec(&v).unwrap(), joints)
-            .map_err(|e| e.to_string())
     }
 
     /// Both decoders, compared bit for bit (`Debug` shows -0.0 and NaN; the floats' bits are
@@ -1431,7 +1430,8 @@ mod tests {
             }
             let direct = decode_record(RecordKind::PilotTruth, &m, &truth.numbers, &joints)
                 .map_err(|e| e.to_string());
-            let old = via_json(RecordKind::PilotTruth, &m, &truth.desc, &joints);
+            let old = via_json(RecordKind::PilotTruth, &m, &truth.desc, &joints)
+                .map_err(|e| e.to_string());
             assert_eq!(direct, old, "{names:?}");
             assert!(direct.is_err());
         }

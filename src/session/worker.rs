@@ -40,8 +40,11 @@ pub(crate) enum Control {
         value: serde_json::Value,
     },
     /// Write what is queued and close the session.
-    Finish { extra: BTreeMap<String, String> },
+    Finish { extra: Extra },
 }
+
+/// The metadata entries a `Finish` adds to the session's end (`extra`).
+type Extra = BTreeMap<String, String>;
 
 /// What the thread reports when it has closed the session.
 pub(crate) struct Outcome {
@@ -134,7 +137,7 @@ pub(crate) struct Worker<W: Write + Seek> {
     wall: Option<WallFlush>,
     /// Messages written since the last flush.
     dirty: bool,
-    finish: Option<BTreeMap<String, String>>,
+    finish: Option<Extra>,
     /// Shown every message written (the live view).
     tap: Option<Box<dyn Tap>>,
 }
@@ -258,7 +261,7 @@ impl<W: Write + Seek> Worker<W> {
     }
 
     /// The main loop: `Some(extra)` when finishing, `None` when abandoned.
-    fn write_all(&mut self) -> Result<Option<BTreeMap<String, String>>, SessionError> {
+    fn write_all(&mut self) -> Result<Option<Extra>, SessionError> {
         loop {
             match self.step()? {
                 Step::Busy => {}
@@ -468,7 +471,7 @@ impl<W: Write + Seek> Worker<W> {
     }
 
     /// Writes the `ccp_end` record, the summary and footer, and commits the output.
-    fn close(mut self, extra: BTreeMap<String, String>) -> Result<Outcome, Box<Failure>> {
+    fn close(mut self, extra: Extra) -> Result<Outcome, Box<Failure>> {
         let summary = match self.write_end(extra) {
             Ok(s) => s,
             Err(e) => return Err(self.fail(e)),
@@ -508,7 +511,7 @@ impl<W: Write + Seek> Worker<W> {
         self.mcap.finish().map_err(|e| self.write_err(e))
     }
 
-    fn end_metadata(&self, extra: BTreeMap<String, String>) -> BTreeMap<String, String> {
+    fn end_metadata(&self, extra: Extra) -> BTreeMap<String, String> {
         let dropped = self.shared.dropped_counts();
         let rejected = self.shared.rejected_counts();
         let mut m = extra;
