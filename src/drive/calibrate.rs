@@ -391,3 +391,62 @@ impl Calibration {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::drive::host::DriveKind;
+
+    fn file(kind: &str, version: u32, offset: &str) -> String {
+        format!(
+            "(format_version: {version}, kind: \"{kind}\", joints: {{\"knee\": (drive: \"ak-mit\", can_id: 1, method: \"set-zero\", zero_offset_rad: {offset}, invert: false, travel_rad: 0.5)}})"
+        )
+    }
+
+    #[test]
+    fn a_bad_file_or_one_for_other_drives_is_refused_naming_it() {
+        let e = Calibration::parse(&file("theta", 1, "0.0"), "c.ron").unwrap_err();
+        assert!(
+            matches!(&e, CalibrationFileError::WrongKind { kind, .. } if kind == "theta"),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "c.ron: kind is `theta`, expected `calibration`"
+        );
+        let e = Calibration::parse(&file(KIND, 2, "0.0"), "c.ron").unwrap_err();
+        assert!(matches!(e, CalibrationFileError::Version { found: 2, .. }));
+        assert_eq!(e.to_string(), "c.ron: format_version 2 (this ccp reads 1)");
+        let e = Calibration::parse(&file(KIND, 1, "NaN"), "c.ron").unwrap_err();
+        assert!(matches!(e, CalibrationFileError::Invalid { .. }), "{e:?}");
+        assert_eq!(
+            e.to_string(),
+            "c.ron: joints.\"knee\".zero_offset_rad must be finite, got NaN"
+        );
+        let e = Calibration::parse("(format_version: 1,", "c.ron").unwrap_err();
+        assert!(matches!(&e, CalibrationFileError::Ron { file, .. } if file == "c.ron"));
+        let c = Calibration::parse(&file(KIND, 1, "0.25"), "c.ron").unwrap();
+        let mut drives = BTreeMap::new();
+        let e = c.apply(&mut drives, "c.ron").unwrap_err();
+        assert!(matches!(e, CalibrationFileError::NoDrives { .. }));
+        drives.insert(
+            "knee".to_string(),
+            DriveEntry::uniform(DriveKind::Cia402, 0),
+        );
+        let e = c.apply(&mut drives, "c.ron").unwrap_err();
+        assert!(
+            matches!(&e, CalibrationFileError::OtherDrive { kind, id: 1, .. } if kind == "cia402"),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "--calibration c.ron: joint `knee` was calibrated with ak-mit id 1, and its drive is cia402 id 1"
+        );
+        drives.insert("knee".to_string(), DriveEntry::uniform(DriveKind::AkMit, 0));
+        c.apply(&mut drives, "c.ron").unwrap();
+        assert_eq!(drives["knee"].zero_offset_rad, 0.25);
+        drives.insert("hip".to_string(), DriveEntry::uniform(DriveKind::AkMit, 1));
+        let e = c.apply(&mut drives, "c.ron").unwrap_err();
+        assert!(matches!(&e, CalibrationFileError::NoJoint { joint, .. } if joint == "hip"));
+    }
+}

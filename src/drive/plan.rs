@@ -766,9 +766,12 @@ mod tests {
         assert!(plans(&map(&[("knee", ak.clone())]), knee, &[0.02], 1000.0)
             .unwrap()
             .is_some());
-        let e = plans(&map(&[("ankle", ak.clone())]), knee, &[0.02], 1000.0)
-            .unwrap_err()
-            .to_string();
+        let e = plans(&map(&[("ankle", ak.clone())]), knee, &[0.02], 1000.0).unwrap_err();
+        assert!(
+            matches!(&e, DrivePlanError::NoJoint { joint, .. } if joint == "ankle"),
+            "{e:?}"
+        );
+        let e = e.to_string();
         assert!(e.contains("no joint `ankle`"), "{e}");
         let two = &Platform::Exoskeleton.joints()[..2];
         let e = plans(&map(&[("left_hip", ak.clone())]), two, &[0.02; 2], 1000.0)
@@ -804,6 +807,101 @@ mod tests {
         e.firmware = "torque".into();
         let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
         assert!(msg.contains("drives.knee.can_id"), "{msg}");
+    }
+
+    #[test]
+    fn the_errors_carry_the_entry_field_and_value() {
+        let mut e = DriveEntry::uniform(DriveKind::Cia402, 0);
+        e.gear_ratio = -1.0;
+        let err = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        assert!(
+            matches!(&err, DrivePlanError::Invalid(v) if v.field() == Some("drives.knee.gear_ratio")),
+            "{err:?}"
+        );
+        e.gear_ratio = 100.0;
+        e.torque_limit_permille = -5;
+        let err = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "drives.knee.torque_limit_permille must be > 0, got -5"
+        );
+        e.torque_limit_permille = 3000;
+        e.abort_connection = "stop".into();
+        let err = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        assert!(
+            matches!(&err, DrivePlanError::UnknownName { field: "abort_connection", value, .. } if value == "stop"),
+            "{err:?}"
+        );
+        e.abort_connection = "fault".into();
+        let err = e.plan("drives.knee", 2.0, 0.02).unwrap_err();
+        assert!(
+            matches!(err, DrivePlanError::InterpolationPeriod { period_ms, .. } if period_ms == 500.0),
+            "{err:?}"
+        );
+        e.max_current_a = Some(10.0);
+        let err = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        assert!(matches!(
+            err,
+            DrivePlanError::CurrentUnknown {
+                kind: DriveKind::Cia402,
+                ..
+            }
+        ));
+        let mut ak = DriveEntry::uniform(DriveKind::AkMit, 0);
+        ak.model = "AK99".into();
+        let err = ak.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        assert!(
+            matches!(
+                &err,
+                DrivePlanError::Ak {
+                    field: "model",
+                    source: AkError::UnknownModel { .. },
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
+        let knee = Platform::Knee.joints();
+        let mut d = BTreeMap::new();
+        let err = apply_flags(&mut d, None, Some("node"), knee).unwrap_err();
+        assert!(matches!(err, DrivePlanError::PilotSensorsNeedDrives));
+        let err = apply_flags(&mut d, Some(Some(DriveKind::AkMit)), Some("imu"), knee).unwrap_err();
+        assert!(
+            matches!(&err, DrivePlanError::PilotSensors(SensorError::UnknownStrap { value, .. }) if value == "imu"),
+            "{err:?}"
+        );
+        let exo = &Platform::Exoskeleton.joints()[..2];
+        let two = map(&[
+            ("left_hip", DriveEntry::uniform(DriveKind::AkMit, 0)),
+            ("left_knee", DriveEntry::uniform(DriveKind::AkMit, 0)),
+        ]);
+        let err = plans(&two, exo, &[0.02; 2], 1000.0).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                DrivePlanError::SharedCanId {
+                    first: "left_hip",
+                    second: "left_knee",
+                    can_id: 1
+                }
+            ),
+            "{err:?}"
+        );
+        let mut hip = DriveEntry::uniform(DriveKind::AkMit, 0);
+        hip.heel = HeelSource::Angles;
+        let err = hip
+            .plan_for("drives.\"left_hip\"", 1000.0, 0.02, &exo[0])
+            .unwrap_err();
+        assert!(
+            matches!(
+                err,
+                DrivePlanError::Sensor(SensorError::AnglesOnHip {
+                    joint: "left_hip",
+                    ..
+                })
+            ),
+            "{err:?}"
+        );
     }
 
     #[test]
