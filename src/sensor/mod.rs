@@ -62,9 +62,9 @@ pub enum SensorError {
     Signal {
         /// The source's field.
         field: String,
-        /// Why.
+        /// Why (boxed: it names the file, message and signal, and errors travel in `Result`s).
         #[source]
-        source: dbc::SignalError,
+        source: Box<dbc::SignalError>,
     },
     /// `heel: Angles` on a hip.
     #[error("{at}.heel `Angles` detects heel strikes from a knee's angle, and `{joint}` is a hip (name it on the knee of that leg)")]
@@ -293,7 +293,7 @@ impl SensorEntry<'_> {
             let codec = SignalCodec::find(text, name, &s.message, &s.signal).map_err(|source| {
                 SensorError::Signal {
                     field: format!("{at}.{field}"),
-                    source,
+                    source: Box::new(source),
                 }
             })?;
             Ok(DbcPlan {

@@ -136,9 +136,10 @@ pub enum DecodeError {
     #[error("data {0:?} is not lowercase hex")]
     NotHex(String),
     /// The protobuf message does not decode (`proto::decode_record`: a cut varint, a field
-    /// past the end, the channel's message type another record's, a string not UTF-8).
+    /// past the end, the channel's message type another record's, a string not UTF-8; boxed:
+    /// the reader's errors stay small).
     #[error(transparent)]
-    Wire(#[from] super::proto::ProtoError),
+    Wire(Box<super::proto::ProtoError>),
     /// A protobuf field of another wire type than its type's.
     #[error("{field}: wire type {wire} does not fit the field")]
     WireType {
@@ -170,6 +171,12 @@ pub enum DecodeError {
         /// The names accepted.
         expected: &'static str,
     },
+}
+
+impl From<super::proto::ProtoError> for DecodeError {
+    fn from(e: super::proto::ProtoError) -> Self {
+        DecodeError::Wire(Box::new(e))
+    }
 }
 
 /// Decodes one message of a realtime channel; `joints` maps names back to indices.

@@ -935,7 +935,7 @@ pub(crate) fn decode_record(
         if n.len() == len {
             Ok(())
         } else {
-            Err(DecodeError::Wire(ProtoError::WrongType))
+            Err(DecodeError::from(ProtoError::WrongType))
         }
     };
     let unknown = |field: &'static str, value: &str, expected: &'static str| {
@@ -1412,7 +1412,7 @@ mod tests {
         );
         let e = decode_record(RecordKind::GaitEvent, &[], &t.numbers, &joints).unwrap_err();
         assert!(
-            matches!(e, DecodeError::Wire(ProtoError::WrongType)),
+            matches!(&e, DecodeError::Wire(w) if matches!(**w, ProtoError::WrongType)),
             "{e:?}"
         );
         // A truth with more entries than joints can be, or a joint twice: both refuse.
