@@ -183,7 +183,7 @@ pub fn run(args: &Args) -> Result<()> {
     if args.output.as_deref() != Some(output.as_path()) {
         eprintln!("session: {}", output.display());
     }
-    let choices = config.choices().map_err(|e| anyhow!("{e}"))?;
+    let choices = config.choices()?;
     let wall = choices.clock == ClockKind::Wall;
     check_flags(args, wall)?;
     // Neither the session nor the learned Θ may overwrite a file the run reads.
@@ -220,8 +220,7 @@ pub fn run(args: &Args) -> Result<()> {
             let input = super::io::read_artifact(p)?;
             let text = input.text()?.to_string();
             ccp::drive::calibrate::Calibration::parse(&text, &input.name)
-                .and_then(|c| c.apply(&mut config.drives, &input.name))
-                .map_err(|e| anyhow!("{e}"))?;
+                .and_then(|c| c.apply(&mut config.drives, &input.name))?;
             Some((input.name.clone(), text))
         }
         None => None,
@@ -257,14 +256,11 @@ pub fn run(args: &Args) -> Result<()> {
     };
     // Opened before the session, so that a bus that is not there leaves no file behind.
     let field = match spec.is_field() {
-        true => Some(FieldBus::open(&spec).map_err(|e| anyhow!("--bus: {e}"))?),
+        true => Some(FieldBus::open(&spec).context("--bus")?),
         false => None,
     };
     let (field, field_drives) = match (field, &drives) {
-        (Some(f), Some(plans)) => (
-            None,
-            Some(DriveBus::new(f, plans).map_err(|e| anyhow!("drives: {e}"))?),
-        ),
+        (Some(f), Some(plans)) => (None, Some(DriveBus::new(f, plans).context("drives")?)),
         (f, _) => (f, None),
     };
     let learning = args.learn || args.explore;
@@ -405,10 +401,10 @@ impl Simulated<'_> {
         let Some(plans) = self.drives else {
             return execute(sim, parts);
         };
-        let mut bus = DriveBus::new(DriveEmulator::new(sim, plans, &c.faults), plans)
-            .map_err(|e| anyhow!("drives: {e}"))?;
+        let mut bus =
+            DriveBus::new(DriveEmulator::new(sim, plans, &c.faults), plans).context("drives")?;
         bus.start_up_within(&mut SimClock, DRIVE_STARTUP_NS, self.limits)
-            .map_err(|e| anyhow!("starting the simulated drives: {e}"))?;
+            .context("starting the simulated drives")?;
         execute(bus, parts)
     }
 }
@@ -560,7 +556,7 @@ fn execute_with<W: World, C: Clock>(bus: W, parts: Parts, clock: C) -> Result<()
     }
     if wall {
         if let Some(cpu) = cpu {
-            ccp::rt::pin_to_cpu(cpu).map_err(|e| anyhow!(e))?;
+            ccp::rt::pin_to_cpu(cpu)?;
         }
         if rt {
             let got = ccp::rt::enter_realtime(80);
@@ -639,7 +635,7 @@ fn protocol(config: &RunConfig, body: &PilotBody) -> Result<(Protocol, Option<St
         return Ok((p, Some(text)));
     }
     let p = Protocol::parse(&config.protocol, config.seed, body.leg_length_m())
-        .map_err(|e| anyhow!("--protocol: {e}"))?;
+        .context("--protocol")?;
     Ok((p, None))
 }
 
@@ -693,15 +689,13 @@ fn models(args: &Args, body: &PilotBody, platform: Platform) -> Result<(Vec<Dmp>
         Some(path) => {
             let input = read_artifact(path)?;
             let text = input.text()?.to_string();
-            let m = ModelFile::parse(&text).map_err(|e| anyhow!("{}: {e}", input.name))?;
-            let prims = m.primitives().map_err(|e| anyhow!("{}: {e}", input.name))?;
+            let m = ModelFile::parse(&text).with_context(|| input.name.clone())?;
+            let prims = m.primitives().with_context(|| input.name.clone())?;
             (prims, text, input.name)
         }
         None => default_model(body)?,
     };
-    let models = platform
-        .pick_models(&prims)
-        .map_err(|e| anyhow!("{name}: {e}"))?;
+    let models = platform.pick_models(&prims).with_context(|| name.clone())?;
     Ok((models, text))
 }
 
@@ -728,7 +722,7 @@ fn motion_kinds(
         (Some(path), ControllerKind::Ccp) => {
             let input = read_artifact(path)?;
             let text = input.text()?.to_string();
-            let file = ParamsFile::parse(&text).map_err(|e| anyhow!("{}: {e}", input.name))?;
+            let file = ParamsFile::parse(&text).with_context(|| input.name.clone())?;
             Some((input.name, text, file))
         }
         _ => None,

@@ -105,8 +105,8 @@ pub enum PlanError {
     #[error("--drive: {0}")]
     Drive(#[source] InvalidValue),
     /// The drives' set-up from the flags is refused.
-    #[error("{0}")]
-    Drives(#[source] Cause),
+    #[error(transparent)]
+    Drives(#[from] crate::drive::plan::DrivePlanError),
     /// The bus load could not be computed (a rate out of range).
     #[error(transparent)]
     Load(#[from] LoadError),
@@ -326,8 +326,7 @@ pub fn drive_entries(
     joints: &[JointPlan],
 ) -> Result<(), PlanError> {
     let kind = drive.map(drive_kind).transpose()?;
-    crate::drive::plan::apply_flags(drives, kind, pilot_sensors, joints)
-        .map_err(|e| PlanError::Drives(e.into()))
+    crate::drive::plan::apply_flags(drives, kind, pilot_sensors, joints).map_err(PlanError::Drives)
 }
 
 /// Refuses a field run whose drives' steady traffic, with the pilot's sensors beside them,
