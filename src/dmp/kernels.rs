@@ -585,7 +585,7 @@ pub(super) mod avx2 {
         let n = k.len();
         let groups = n.div_ceil(LANES);
         assert!(
-            stride >= groups * LANES && stride % LANES == 0,
+            stride >= groups * LANES && stride.is_multiple_of(LANES),
             "a row holds whole groups"
         );
         let (mut c, mut h) = (vec![0.0; groups * LANES], vec![1.0; groups * LANES]);
