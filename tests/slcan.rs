@@ -321,6 +321,26 @@ fn received_state_counters(session: &std::path::Path) -> Vec<u8> {
         .collect()
 }
 
+/// Starts the Python peer `tests/python/SCRIPT` with `args` and waits (30 s at most) for its
+/// `ready` line; returns it with its standard output and error. `what` names it in the panic.
+fn start_python(script: &str, args: &[&std::ffi::OsStr], what: &str) -> (Child, Lines, Lines) {
+    let mut peer = Command::new(common::python())
+        .arg(repo().join("tests/python").join(script))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawn the python {what}: {e}"));
+    let mut out = Lines::new(peer.stdout.take().unwrap());
+    let mut perr = Lines::new(peer.stderr.take().unwrap());
+    if out.wait_for("ready", Duration::from_secs(30)).is_none() {
+        let _ = peer.kill();
+        panic!("the python {what} did not start:\n{}", perr.all());
+    }
+    (peer, out, perr)
+}
+
 /// `ccp run` over the pair's `a` side with the wall clock, then `args`.
 fn wall_run(wd: &Workdir, pair: &PtyPair, args: &[&str]) -> common::Run {
     let bus = PtyPair::spec(&pair.a);
@@ -488,21 +508,12 @@ fn a_python_node_speaks_the_protocol_the_dbc_describes() {
     let wd = Workdir::new();
     wd.write("relaxed.ron", RELAXED);
     let pair = PtyPair::new();
-    let mut peer = Command::new(common::python())
-        .arg(repo().join("tests/python/slcan_peer.py"))
-        .arg(&pair.b)
-        .arg(repo().join("schemas/ccp_node.dbc"))
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn the python peer");
-    let mut out = Lines::new(peer.stdout.take().unwrap());
-    let mut perr = Lines::new(peer.stderr.take().unwrap());
-    if out.wait_for("ready", Duration::from_secs(30)).is_none() {
-        let _ = peer.kill();
-        panic!("the python peer did not start:\n{}", perr.all());
-    }
+    let dbc = repo().join("schemas/ccp_node.dbc");
+    let (mut peer, mut out, mut perr) = start_python(
+        "slcan_peer.py",
+        &[pair.b.as_os_str(), dbc.as_os_str()],
+        "peer",
+    );
     let run = wall_run(
         &wd,
         &pair,
@@ -1029,22 +1040,13 @@ fn run_drives_drives_that_are_not_ours_across_processes() {
             format!("(format_version: 1, kind: \"run_config\", safety: (state_timeout_s: 0.5), drives: {{\"knee\": {entry}}})\n"),
         );
         let pair = PtyPair::new();
-        let mut peer = Command::new(common::python())
-            .arg(repo().join("tests/python/drive_peer.py"))
-            .arg(kind)
-            .arg(&pair.b)
-            .args(["--idle", "5"])
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn the python drive");
-        let mut out = Lines::new(peer.stdout.take().unwrap());
-        let mut perr = Lines::new(peer.stderr.take().unwrap());
-        if out.wait_for("ready", Duration::from_secs(30)).is_none() {
-            let _ = peer.kill();
-            panic!("the python drive did not start:\n{}", perr.all());
-        }
+        let args = [
+            kind.as_ref(),
+            pair.b.as_os_str(),
+            "--idle".as_ref(),
+            "5".as_ref(),
+        ];
+        let (mut peer, mut out, mut perr) = start_python("drive_peer.py", &args, "drive");
         let run = wall_run(
             &wd,
             &pair,

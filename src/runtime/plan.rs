@@ -544,27 +544,21 @@ pub fn session_header(
             });
         }
     }
-    let channel = JsonChannel::new;
-    header
-        .json_channels
-        .push(channel(schema::SAFETY_EVENT_TOPIC, &schema::SAFETY_EVENT));
-    if rec.wall {
-        header
-            .json_channels
-            .push(channel(schema::RT_TIMING_TOPIC, &schema::RT_TIMING));
-        // Every warning `run` prints, also in the session (a simulated session stays as it
-        // was, byte for byte: its warnings are on standard error only).
-        header
-            .json_channels
-            .push(channel(schema::LOG_TOPIC, &schema::LOG));
-    }
-    if rec.learning {
-        header
-            .json_channels
-            .push(channel(schema::CCP_ROLLOUT_TOPIC, &schema::CCP_ROLLOUT));
-        header
-            .json_channels
-            .push(channel(schema::CCP_UPDATE_TOPIC, &schema::CCP_UPDATE));
+    // Every warning `run` prints also goes into a wall-clock session (`/session/log`); a
+    // simulated session stays as it was, byte for byte: its warnings are on standard error only.
+    let channels = [
+        (true, schema::SAFETY_EVENT_TOPIC, &schema::SAFETY_EVENT),
+        (rec.wall, schema::RT_TIMING_TOPIC, &schema::RT_TIMING),
+        (rec.wall, schema::LOG_TOPIC, &schema::LOG),
+        (
+            rec.learning,
+            schema::CCP_ROLLOUT_TOPIC,
+            &schema::CCP_ROLLOUT,
+        ),
+        (rec.learning, schema::CCP_UPDATE_TOPIC, &schema::CCP_UPDATE),
+    ];
+    for (_, topic, def) in channels.into_iter().filter(|c| c.0) {
+        header.json_channels.push(JsonChannel::new(topic, def));
     }
     Ok(header)
 }
