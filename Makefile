@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build install man venv tools test check msrv fmt-check clippy doc demo knee-demo bench bench-peers bench-worst-tick bench-logging clean fit-table reproduce learn-table cma-table transfer-table hualex-replay-table phase-table population faults soak fuzz
+.PHONY: all build install man venv tools test check msrv fmt-check clippy doc demo knee-demo bench bench-peers bench-worst-tick bench-logging speed-sitting clean fit-table reproduce learn-table cma-table transfer-table hualex-replay-table phase-table population faults soak fuzz
 
 all: build
 
@@ -140,6 +140,13 @@ soak: venv
 ## distribution of the control tick over a simulated exoskeleton walk with learning on.
 bench:
 	$(CARGO) bench --bench dmp --bench tick --bench sim --bench learn --bench worst_tick
+
+## speed-sitting: every speed figure the README and docs/performance.md quote, in one sitting
+## on this machine (bench, bench-worst-tick, bench-peers, bench-logging, make reproduce's time),
+## into target/speed-sitting/sitting.md with the CPU, its clock and the load average of each
+## step (scripts/speed_sitting.sh; about 20 min; run it on a quiet machine).
+speed-sitting: venv
+	MAKE="$(MAKE)" PYTHON="$(PYTHON)" scripts/speed_sitting.sh
 
 ## bench-logging: what a user gets: the whole `ccp run` process (release build) for the knee
 ## (learning:300) and the exoskeleton (walk:free*130), timed from exec to exit, with the session
