@@ -557,3 +557,158 @@ fn one_tick_of_either_codec_allocates_nothing() {
     );
     assert!(sum.is_finite());
 }
+
+/// A bus that keeps what the drive layer sends.
+struct Capture(Vec<Frame>);
+
+impl ccp::can::Bus for Capture {
+    fn receive(&mut self, _: u64, _: &mut [Frame]) -> Result<usize, ccp::can::BusError> {
+        Ok(0)
+    }
+    fn send(&mut self, _: u64, f: &Frame) -> Result<(), ccp::can::BusError> {
+        self.0.push(*f);
+        Ok(())
+    }
+}
+
+/// AK `mode: "drive-pd"` through the drive layer (`drive::host`): TMotorCANControl decodes the
+/// frames our host sends for the controller's command and reference, and finds p_des, v_des
+/// mapped to the drive (inverted, zero offset), the configured gains scaled by the soft start,
+/// and t_ff = the command less the drive's PD on the host's reading.
+#[test]
+fn ak_drive_pd_commands_decode_in_tmotorcancontrol_as_the_split_of_the_hosts_law() {
+    use ccp::can::protocol::{Command, Joint, Message, Mode};
+    use ccp::can::{AliveCounter, Bus, DriveReference};
+    use ccp::drive::host::{DriveBus, DriveKind};
+    use ccp::drive::plan::DriveEntry;
+
+    let entry = DriveEntry {
+        mode: "drive-pd".into(),
+        invert: true,
+        zero_offset_rad: 0.1,
+        drive_kp: 300.0,
+        drive_kd: 5.0,
+        ..DriveEntry::uniform(DriveKind::AkMit, 0)
+    };
+    let plan = entry.plan("drives.knee", 1000.0, 0.02).unwrap();
+    let mut bus = DriveBus::new(Capture(Vec::new()), &[plan]).unwrap();
+    // (y, ẏ, θ_e, θ̇_e, scale, τ): torques on the node protocol's 0.01 N·m grid.
+    let cases = [
+        (0.40, 1.5, 0.35, 1.2, 1.0, 12.34),
+        (-0.20, -0.8, -0.25, -0.5, 1.0, -7.5),
+        (1.10, 0.0, 1.00, 0.3, 0.5, 20.0),
+        (0.00, 2.0, 0.05, 1.9, 0.25, 0.0),
+    ];
+    let mut counter = AliveCounter::new(0).unwrap();
+    for (k, &(y, dy, th, dth, scale, tau)) in cases.iter().enumerate() {
+        let now = k as u64 * 1_000_000;
+        let r = DriveReference {
+            angle_rad: y,
+            velocity_rad_s: dy,
+            measured_angle_rad: th,
+            measured_velocity_rad_s: dth,
+            scale,
+            torque_limit_nm: 60.0,
+        };
+        bus.reference(now, 0, &r);
+        counter = counter.next();
+        let cmd = Message::Command(Command {
+            joint: Joint::new(0).unwrap(),
+            mode: Mode::Torque,
+            torque_nm: tau,
+        });
+        bus.send(now, &cmd.encode(counter).unwrap().frame).unwrap();
+    }
+    // A command without this tick's reference is torque only.
+    counter = counter.next();
+    let cmd = Message::Command(Command {
+        joint: Joint::new(0).unwrap(),
+        mode: Mode::Torque,
+        torque_nm: 3.0,
+    });
+    bus.send(99_000_000, &cmd.encode(counter).unwrap().frame)
+        .unwrap();
+    let sent = bus.inner().0.clone();
+    assert_eq!(sent.len(), cases.len() + 1);
+
+    let m = AkModelTable::shipped().get("AK10-9").unwrap().clone();
+    let manual_ranges = json!({
+        "P_min": -m.position_rad, "P_max": m.position_rad,
+        "V_min": -m.velocity_rad_s, "V_max": m.velocity_rad_s,
+        "T_min": -m.torque_nm, "T_max": m.torque_nm,
+        "Kp_min": 0.0, "Kp_max": m.kp_max, "Kd_min": 0.0, "Kd_max": m.kd_max,
+    });
+    // Expected values, independently of `control::lowlevel`: the drive's law kp·(p_des − p)
+    // + kd·(v_des − v) + t_ff at the host's reading, in drive coordinates, is −τ.
+    let mut want: Vec<[f64; 5]> = cases
+        .iter()
+        .map(|&(y, dy, th, dth, s, tau)| {
+            let (kp, kd) = (300.0 * s, 5.0 * s);
+            let ff = tau - kp * (y - th) - kd * (dy - dth);
+            [-(y + 0.1), -dy, kp, kd, -ff]
+        })
+        .collect();
+    want.push([0.0, 0.0, 0.0, 0.0, -3.0]);
+    let cases_json: Vec<Value> = sent
+        .iter()
+        .zip(&want)
+        .map(|(f, w)| {
+            assert_eq!(f.can_id(), 1);
+            json!({"can_id": 1, "p": w[0], "v": w[1], "kp": w[2], "kd": w[3], "t": w[4],
+                   "frame": hex(f.bytes())})
+        })
+        .collect();
+    let out = peer(
+        "ak_mit_peer.py",
+        &json!({"model": "AK10-9", "manual_ranges": manual_ranges, "commands": cases_json,
+                "replies": []}),
+    );
+    let r = *AkCodec::new(1, m.ranges(), Firmware::Torque).unwrap().ranges();
+    let lsb = [
+        r.position_rad.lsb(16),
+        r.velocity_rad_s.lsb(12),
+        r.kp.lsb(12),
+        r.kd.lsb(12),
+        r.torque.lsb(12),
+    ];
+    for (i, (o, w)) in out["commands"].as_array().unwrap().iter().zip(&want).enumerate() {
+        // Our integers are the manual's for the expected floats (within one LSB: the
+        // expected floats are computed in another order).
+        for (j, k) in ["p", "v", "kp", "kd", "t"].into_iter().enumerate() {
+            let got = o["decoded"][k].as_f64().unwrap();
+            assert!(
+                (got - w[j]).abs() <= lsb[j] * 1.01,
+                "case {i}: {k} decoded {got}, expected {} (LSB {})",
+                w[j],
+                lsb[j]
+            );
+        }
+    }
+
+    // A reference outside the model's position range is a fault: exit motor mode, once.
+    let mut bus = DriveBus::new(Capture(Vec::new()), &[plan]).unwrap();
+    let r = DriveReference {
+        angle_rad: 20.0,
+        scale: 1.0,
+        torque_limit_nm: 60.0,
+        ..DriveReference::default()
+    };
+    bus.reference(0, 0, &r);
+    let cmd = Message::Command(Command {
+        joint: Joint::new(0).unwrap(),
+        mode: Mode::Torque,
+        torque_nm: 1.0,
+    });
+    bus.send(0, &cmd.encode(AliveCounter::new(1).unwrap()).unwrap().frame)
+        .unwrap();
+    let codec = AkCodec::new(1, m.ranges(), Firmware::Torque).unwrap();
+    assert_eq!(bus.inner().0, vec![codec.exit_motor_mode()]);
+    assert!(
+        matches!(
+            bus.fault(0),
+            Some(ccp::drive::host::DriveFault::ReferenceOutOfRange { .. })
+        ),
+        "{:?}",
+        bus.fault(0)
+    );
+}

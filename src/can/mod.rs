@@ -194,6 +194,34 @@ pub trait Bus {
     fn receive(&mut self, now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError>;
     /// Queues one frame for transmission at `now_ns`. Never blocks, never allocates.
     fn send(&mut self, now_ns: u64, frame: &Frame) -> Result<(), BusError>;
+    /// The tracking reference behind the torque command the controller sends next, at the
+    /// same `now_ns`, for joint `joint` (protocol order). Only a drive layer whose drive
+    /// closes its own PD (`drive::host`, AK `mode: "drive-pd"`) uses it; every other bus
+    /// ignores it (the default). Never blocks, never allocates.
+    fn reference(&mut self, now_ns: u64, joint: usize, reference: &DriveReference) {
+        let _ = (now_ns, joint, reference);
+    }
+}
+
+/// What the controller hands a drive layer beside a torque command, so that a drive that runs
+/// its own PD can be given the reference instead of the whole torque
+/// (`control::lowlevel::LowLevelParams::drive_pd`). Joint coordinates, SI.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DriveReference {
+    /// The reference angle y, rad.
+    pub angle_rad: f64,
+    /// Its velocity ẏ, rad/s.
+    pub velocity_rad_s: f64,
+    /// The measured angle θ_e the command was computed from, rad.
+    pub measured_angle_rad: f64,
+    /// The measured velocity θ̇_e, rad/s.
+    pub measured_velocity_rad_s: f64,
+    /// The factor the command was scaled by (soft start × shutdown ramp, 0..=1): the drive's
+    /// gains are scaled by it too.
+    pub scale: f64,
+    /// The joint's torque limit τ_max, N·m (the supervisor's bound on the torque the drive
+    /// reports).
+    pub torque_limit_nm: f64,
 }
 
 #[cfg(test)]

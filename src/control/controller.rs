@@ -13,6 +13,7 @@
 use super::lowlevel::LowLevelParams;
 use super::primitive::{Measurement, Motion, Reference};
 use super::safety::{JointView, SafeReason, SafeState, SafetyParams, Supervisor};
+use crate::can::DriveReference;
 use crate::can::protocol::{self, Command, Foot, GaitEventKind, Joint, Message, Mode, StatusFlags};
 use crate::can::{AliveCounter, Bus, E2eChecker, E2eStatus, Frame};
 
@@ -430,6 +431,7 @@ impl<B: Bus> Controller<B> {
             heel_strike: heel,
             ..JointTick::default()
         };
+        let mut reference = None;
         let (mode, torque) = if slot.last_state_ns.is_none() {
             (Mode::Disabled, 0.0)
         } else {
@@ -458,12 +460,23 @@ impl<B: Bus> Controller<B> {
                     slot.meas.theta_e,
                     slot.meas.dtheta_e,
                 );
+                reference = Some(DriveReference {
+                    angle_rad: t.out.y,
+                    velocity_rad_s: t.out.dy,
+                    measured_angle_rad: slot.meas.theta_e,
+                    measured_velocity_rad_s: slot.meas.dtheta_e,
+                    scale: ramp * self.torque_scale,
+                    torque_limit_nm: slot.setup.low_level.torque_limit_nm,
+                });
                 (Mode::Torque, tau)
             } else {
                 (Mode::Disabled, 0.0)
             }
         };
         t.torque_nm = torque;
+        if let Some(r) = &reference {
+            self.bus.reference(now_ns, i, r);
+        }
         self.send_command(i, now_ns, mode, torque);
         t
     }

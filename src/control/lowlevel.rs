@@ -108,6 +108,66 @@ impl LowLevelParams {
     }
 }
 
+/// A torque command split for a drive that closes its own PD (CubeMars AK MIT mode,
+/// `mode: "drive-pd"`): what goes into the MIT frame, in joint coordinates.
+///
+/// ```text
+/// kp' = s·kp_drive, kd' = s·kd_drive
+/// t_ff = τ_cmd − kp'·(y − θ_e) − kd'·(ẏ − θ̇_e)
+/// ```
+///
+/// τ_cmd is the command the host would send torque-only (saturated, soft-started, softened
+/// near the limits: [`LowLevelParams::torque`] and `control::safety`), s the factor it was
+/// scaled by (soft start × shutdown ramp). Unsaturated, at s = 1 and away from the limits,
+/// t_ff = Ĵ ÿ + ĝ(θ_e) + b̂ θ̇_e + (K_p − kp_drive)(y − θ_e) + (K_d − kd_drive)(ẏ − θ̇_e): the
+/// model terms (inertia × acceleration, gravity, viscous friction) and the part of the host's
+/// gains the drive does not run. The drive's law kp'·(p_des − p) + kd'·(v_des − v) + t_ff
+/// therefore equals τ_cmd whenever its own reading (p, v) equals the host's (θ_e, θ̇_e); between
+/// the host's samples the drive's PD reacts to its own, fresher encoder.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DrivePdTerms {
+    /// p_des = y, rad.
+    pub position_rad: f64,
+    /// v_des = ẏ, rad/s.
+    pub velocity_rad_s: f64,
+    /// kp', N·m/rad.
+    pub kp_nm_per_rad: f64,
+    /// kd', N·m·s/rad.
+    pub kd_nms_per_rad: f64,
+    /// t_ff, N·m.
+    pub torque_ff_nm: f64,
+}
+
+/// Splits the command `torque_nm` computed against `r` into the drive's PD with gains
+/// `kp_drive`, `kd_drive` and the remaining feed-forward ([`DrivePdTerms`]). A non-finite
+/// reference or scale gives the torque-only split (kp = kd = 0, t_ff = `torque_nm`).
+pub fn drive_pd(
+    torque_nm: f64,
+    r: &crate::can::DriveReference,
+    kp_drive: f64,
+    kd_drive: f64,
+) -> DrivePdTerms {
+    let s = r.scale;
+    let kp = s * kp_drive;
+    let kd = s * kd_drive;
+    let ff = torque_nm
+        - kp * (r.angle_rad - r.measured_angle_rad)
+        - kd * (r.velocity_rad_s - r.measured_velocity_rad_s);
+    if !(ff.is_finite() && kp.is_finite() && kd.is_finite() && (0.0..=1.0).contains(&s)) {
+        return DrivePdTerms {
+            torque_ff_nm: torque_nm,
+            ..DrivePdTerms::default()
+        };
+    }
+    DrivePdTerms {
+        position_rad: r.angle_rad,
+        velocity_rad_s: r.velocity_rad_s,
+        kp_nm_per_rad: kp,
+        kd_nms_per_rad: kd,
+        torque_ff_nm: ff,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -144,6 +204,45 @@ mod tests {
         }
         // Exact model, one tick of zero-order hold: tracking within a few milliradians.
         assert!(worst < 5e-3, "{worst}");
+    }
+
+    #[test]
+    fn the_drive_pd_split_leaves_the_model_terms_and_the_gains_the_drive_does_not_run() {
+        let c = LowLevelParams::default();
+        let d = Reference {
+            y: 0.4,
+            dy: 1.5,
+            ddy: -3.0,
+            ..Reference::default()
+        };
+        let (th, dth) = (0.35, 1.2);
+        let (tau, sat) = c.torque(&d, th, dth);
+        assert!(!sat);
+        let r = crate::can::DriveReference {
+            angle_rad: d.y,
+            velocity_rad_s: d.dy,
+            measured_angle_rad: th,
+            measured_velocity_rad_s: dth,
+            scale: 1.0,
+            torque_limit_nm: 60.0,
+        };
+        // The drive runs K_p and half of K_d: t_ff = model terms + the other half of K_d.
+        let p = drive_pd(tau, &r, 300.0, 5.0);
+        let model = c.inertia_kgm2 * d.ddy + c.gravity_nm * th.sin() + c.viscous_nms_per_rad * dth;
+        assert!((p.torque_ff_nm - (model + 5.0 * (d.dy - dth))).abs() < 1e-12);
+        assert_eq!((p.position_rad, p.velocity_rad_s), (d.y, d.dy));
+        // The drive's law on the host's reading gives the host's torque back.
+        let total = p.kp_nm_per_rad * (p.position_rad - th)
+            + p.kd_nms_per_rad * (p.velocity_rad_s - dth)
+            + p.torque_ff_nm;
+        assert!((total - tau).abs() < 1e-12, "{total} vs {tau}");
+        // The soft start scales the gains with the torque.
+        let half = drive_pd(tau * 0.5, &crate::can::DriveReference { scale: 0.5, ..r }, 300.0, 5.0);
+        assert_eq!(half.kp_nm_per_rad, 150.0);
+        assert!((half.torque_ff_nm - p.torque_ff_nm * 0.5).abs() < 1e-12);
+        // A non-finite reference falls back to torque only.
+        let nan = drive_pd(tau, &crate::can::DriveReference { angle_rad: f64::NAN, ..r }, 300.0, 5.0);
+        assert_eq!((nan.kp_nm_per_rad, nan.kd_nms_per_rad, nan.torque_ff_nm), (0.0, 0.0, tau));
     }
 
     #[test]

@@ -121,4 +121,8 @@ impl<B: Bus> Bus for Tap<B> {
         self.bus_ns += self.clock() - t0;
         sent
     }
+
+    fn reference(&mut self, now_ns: u64, joint: usize, reference: &crate::can::DriveReference) {
+        self.inner.reference(now_ns, joint, reference);
+    }
 }

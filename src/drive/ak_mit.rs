@@ -275,6 +275,99 @@ impl MitCommand {
             ..Self::default()
         }
     }
+
+    /// The drive's own PD (`mode: "drive-pd"`): the split of the host's command
+    /// (`control::lowlevel::drive_pd`, joint coordinates) in the drive's coordinates, where
+    /// drive angle = `sign` · (joint angle + `zero_offset_rad`) (`sign` −1 for an inverted
+    /// joint). p_des and v_des are the reference mapped so; kp and kd are unchanged (the
+    /// sign cancels in kp·(p_des − p)); t_ff turns with the joint.
+    pub fn drive_pd(
+        terms: &crate::control::lowlevel::DrivePdTerms,
+        sign: f64,
+        zero_offset_rad: f64,
+    ) -> Self {
+        Self {
+            position_rad: sign * (terms.position_rad + zero_offset_rad),
+            velocity_rad_s: sign * terms.velocity_rad_s,
+            kp_nm_per_rad: terms.kp_nm_per_rad,
+            kd_nm_s_per_rad: terms.kd_nms_per_rad,
+            torque_ff_nm: sign * terms.torque_ff_nm,
+        }
+    }
+}
+
+/// How the host uses an AK drive in motor mode (`mode` of a `drives` entry).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AkMode {
+    /// `torque` (the default): kp = kd = 0, the whole low level on the host, the torque in
+    /// t_ff.
+    Torque,
+    /// `drive-pd`: the drive runs kp, kd (the configuration's `drive_kp`, `drive_kd`, within
+    /// the model's ranges) on the reference; the rest of the host's law is t_ff.
+    DrivePd {
+        /// kp at full torque scale, N·m/rad.
+        kp_nm_per_rad: f64,
+        /// kd at full torque scale, N·m·s/rad.
+        kd_nms_per_rad: f64,
+    },
+}
+
+/// How far the torque a `drive-pd` drive reports may exceed the joint's limit τ_max before it
+/// is a fault: the drive's PD reacts to its own encoder between the host's samples, so its
+/// torque is not bounded by the host's saturation; beyond 1.1 τ_max it is no longer that.
+pub const DRIVE_PD_TORQUE_MARGIN: f64 = 1.1;
+
+/// The MIT command of a torque command `torque_nm` (joint side) computed against `r`: in
+/// [`AkMode::DrivePd`], the split of `control::lowlevel::drive_pd` mapped to the drive by
+/// [`MitCommand::drive_pd`]; in [`AkMode::Torque`], torque only.
+pub fn drive_pd_command(
+    mode: AkMode,
+    torque_nm: f64,
+    r: &crate::can::DriveReference,
+    sign: f64,
+    zero_offset_rad: f64,
+) -> MitCommand {
+    match mode {
+        AkMode::Torque => MitCommand::torque(sign * torque_nm),
+        AkMode::DrivePd {
+            kp_nm_per_rad,
+            kd_nms_per_rad,
+        } => {
+            let terms =
+                crate::control::lowlevel::drive_pd(torque_nm, r, kp_nm_per_rad, kd_nms_per_rad);
+            MitCommand::drive_pd(&terms, sign, zero_offset_rad)
+        }
+    }
+}
+
+/// The supervisor's check of a `drive-pd` drive's reply: its torque (joint side) beyond
+/// [`DRIVE_PD_TORQUE_MARGIN`] × the joint's limit (`limit_nm`, from the controller's latest
+/// reference) is [`crate::drive::host::DriveFault::TorqueAboveLimit`]. Torque mode: no check
+/// (the host bounds every torque it sends).
+pub fn drive_pd_torque_check(
+    mode: AkMode,
+    torque_nm: f64,
+    limit_nm: Option<f64>,
+) -> Option<crate::drive::host::DriveFault> {
+    match (mode, limit_nm) {
+        (AkMode::DrivePd { .. }, Some(limit)) if torque_nm.abs() > DRIVE_PD_TORQUE_MARGIN * limit => {
+            Some(crate::drive::host::DriveFault::TorqueAboveLimit {
+                torque_nm,
+                limit_nm: limit,
+            })
+        }
+        _ => None,
+    }
+}
+
+impl AkRanges {
+    /// Whether a command's p_des and v_des are inside the model's ranges (outside, the
+    /// packing would clamp them and the drive would track another reference).
+    pub fn holds_reference(&self, cmd: &MitCommand) -> bool {
+        let inside = |r: &Range, x: f64| x >= r.min && x <= r.max;
+        inside(&self.position_rad, cmd.position_rad)
+            && inside(&self.velocity_rad_s, cmd.velocity_rad_s)
+    }
 }
 
 /// What a drive frame of MIT mode says (the simulated drive's side of the codec).

@@ -40,7 +40,7 @@
 //! disable voltage). Nothing in [`Bus::receive`], [`Bus::send`] or [`DriveBus::prepare`]
 //! allocates.
 
-use super::ak_mit::{AkCodec, AkFault, MitCommand};
+use super::ak_mit::{AkCodec, AkFault, AkMode, MitCommand};
 use super::cia402::{
     self, Controlword, Emcy, Enabler, NmtCommand, NmtState, NodeId, Scaling, SdoRequest,
     SdoResponse, StartupConfig, Target, Tpdo1, Tpdo2,
@@ -49,7 +49,7 @@ use crate::can::protocol::{
     self, Foot, GaitEvent, GaitEventKind, Heartbeat, Joint, Message, Mode, Node, NodeState, State,
     StatusFlags,
 };
-use crate::can::{AliveCounter, Bus, BusError, Frame};
+use crate::can::{AliveCounter, Bus, BusError, DriveReference, Frame};
 use crate::control::tap::{Tapped, TAP_CAPACITY};
 use crate::runtime::Clock;
 use crate::sensor::{Claimed, SensorKind, SensorPlan, SensorState};
@@ -118,6 +118,22 @@ pub enum DriveFault {
         /// Time since its last frame, ms.
         silent_ms: u32,
     },
+    /// AK `drive-pd`: the drive reports more torque than the joint's limit (its own PD,
+    /// between the host's samples, is not bounded by the host's saturation).
+    TorqueAboveLimit {
+        /// The reported torque, N·m (joint side).
+        torque_nm: f64,
+        /// The joint's τ_max, N·m.
+        limit_nm: f64,
+    },
+    /// AK `drive-pd`: the reference to send lies outside the model's position or velocity
+    /// range (packed, it would be clamped into another reference).
+    ReferenceOutOfRange {
+        /// p_des, rad (drive side).
+        position_rad: f64,
+        /// v_des, rad/s (drive side).
+        velocity_rad_s: f64,
+    },
 }
 
 impl DriveFault {
@@ -135,6 +151,8 @@ impl DriveFault {
             DriveFault::StateLost { .. } => "drive_state",
             DriveFault::SensorSilent { .. } => "pilot_sensor",
             DriveFault::OverCurrent { .. } => "drive_error",
+            DriveFault::TorqueAboveLimit { .. } => "drive_error",
+            DriveFault::ReferenceOutOfRange { .. } => "drive_error",
             DriveFault::BusOff => "link_errors",
         }
     }
@@ -176,6 +194,20 @@ impl std::fmt::Display for DriveFault {
                 "the drive draws {amps:.1} A, above its {limit:.1} A limit"
             ),
             DriveFault::BusOff => write!(f, "the drives' CAN bus is off"),
+            DriveFault::TorqueAboveLimit {
+                torque_nm,
+                limit_nm,
+            } => write!(
+                f,
+                "the drive reports {torque_nm:.1} N·m, beyond the joint's {limit_nm:.1} N·m limit (drive-pd)"
+            ),
+            DriveFault::ReferenceOutOfRange {
+                position_rad,
+                velocity_rad_s,
+            } => write!(
+                f,
+                "the reference p_des {position_rad:.3} rad, v_des {velocity_rad_s:.3} rad/s is outside the drive model's ranges (drive-pd)"
+            ),
             DriveFault::SensorSilent { sensor, silent_ms } => write!(
                 f,
                 "the pilot's {} sent nothing for {silent_ms} ms",
@@ -213,6 +245,8 @@ pub struct AkPlan {
     pub damping_nms_per_rad: f64,
     /// Send set-zero at start (the joint's position then is its zero).
     pub set_zero: bool,
+    /// Torque only, or the drive's own PD (`super::ak_mit::AkMode`).
+    pub mode: AkMode,
 }
 
 /// A CiA 402 drive's plan, validated.
@@ -415,6 +449,8 @@ struct Task {
     hb_counter: AliveCounter,
     next_hb_ns: u64,
     started_ns: Option<u64>,
+    /// The controller's reference for this tick's command (AK drive-pd) and when it came.
+    reference: Option<(u64, DriveReference)>,
 }
 
 impl Task {
@@ -439,6 +475,7 @@ impl Task {
             hb_counter: AliveCounter::new(0).expect("0 is a valid alive counter"),
             next_hb_ns: 0,
             started_ns: None,
+            reference: None,
         }
     }
 
@@ -481,6 +518,13 @@ impl Task {
                         };
                         if let Some(code) = r.error_code.filter(|&c| c != 0) {
                             self.set_fault(DriveFault::ErrorCode { code });
+                        }
+                        if let Some(f) = super::ak_mit::drive_pd_torque_check(
+                            a.mode,
+                            self.reading.torque_nm,
+                            self.reference.map(|(_, r)| r.torque_limit_nm),
+                        ) {
+                            self.set_fault(f);
                         }
                         self.reply(now_ns, counts);
                         true
@@ -587,7 +631,7 @@ impl Task {
     }
 
     /// The drive frame for the controller's command; `None` when nothing is to be sent.
-    fn command(&mut self, mode: Mode, torque_nm: f64) -> Option<Frame> {
+    fn command(&mut self, now_ns: u64, mode: Mode, torque_nm: f64) -> Option<Frame> {
         let tau = self.plan.sign() * torque_nm;
         match self.plan.protocol {
             ProtocolPlan::AkMit(a) => {
@@ -599,7 +643,27 @@ impl Task {
                     return Some(a.codec.exit_motor_mode());
                 }
                 let cmd = match mode {
-                    Mode::Torque => MitCommand::torque(tau),
+                    Mode::Torque => match (a.mode, self.reference) {
+                        (AkMode::DrivePd { .. }, Some((at, r))) if at == now_ns => {
+                            let c = super::ak_mit::drive_pd_command(
+                                a.mode,
+                                torque_nm,
+                                &r,
+                                self.plan.sign(),
+                                self.plan.zero_offset_rad,
+                            );
+                            if !a.codec.ranges().holds_reference(&c) {
+                                self.set_fault(DriveFault::ReferenceOutOfRange {
+                                    position_rad: c.position_rad,
+                                    velocity_rad_s: c.velocity_rad_s,
+                                });
+                                self.exit_sent = true;
+                                return Some(a.codec.exit_motor_mode());
+                            }
+                            c
+                        }
+                        _ => MitCommand::torque(tau),
+                    },
                     Mode::SafeDamping => MitCommand {
                         kd_nm_s_per_rad: a.damping_nms_per_rad,
                         ..MitCommand::default()
@@ -1270,7 +1334,7 @@ impl<B: Bus> Bus for DriveBus<B> {
             }
         };
         let j = usize::from(cmd.joint.index());
-        if let Some(f) = self.tasks[j].command(cmd.mode, cmd.torque_nm) {
+        if let Some(f) = self.tasks[j].command(now_ns, cmd.mode, cmd.torque_nm) {
             self.send_inner(now_ns, &f);
         }
         if j + 1 == self.tasks.len() && self.host.is_some() {
@@ -1278,6 +1342,12 @@ impl<B: Bus> Bus for DriveBus<B> {
             self.host_heartbeat(now_ns);
         }
         Ok(())
+    }
+
+    fn reference(&mut self, now_ns: u64, joint: usize, reference: &DriveReference) {
+        if let Some(t) = self.tasks.get_mut(joint) {
+            t.reference = Some((now_ns, *reference));
+        }
     }
 }
 
@@ -1422,29 +1492,29 @@ mod tests {
         let ProtocolPlan::AkMit(a) = t.plan.protocol else {
             unreachable!()
         };
-        let f = t.command(Mode::SafeDamping, 5.0).unwrap();
+        let f = t.command(0, Mode::SafeDamping, 5.0).unwrap();
         let MitFrameView(c) = MitFrameView::of(&a, &f);
         assert_eq!(c.kp_nm_per_rad, 0.0);
         assert!((c.kd_nm_s_per_rad - 2.0).abs() < 5e-3, "{c:?}");
         assert!(c.torque_ff_nm.abs() < 0.02, "{c:?}");
-        let f = t.command(Mode::Torque, 5.0).unwrap();
+        let f = t.command(0, Mode::Torque, 5.0).unwrap();
         let MitFrameView(c) = MitFrameView::of(&a, &f);
         assert_eq!((c.kp_nm_per_rad, c.kd_nm_s_per_rad), (0.0, 0.0));
         assert!((c.torque_ff_nm - 5.0).abs() < 0.02, "{c:?}");
         t.set_fault(DriveFault::ErrorCode { code: 1 });
         assert_eq!(
-            t.command(Mode::SafeDamping, 0.0),
+            t.command(0, Mode::SafeDamping, 0.0),
             Some(a.codec.exit_motor_mode())
         );
-        assert_eq!(t.command(Mode::SafeDamping, 0.0), None, "exit is sent once");
+        assert_eq!(t.command(0, Mode::SafeDamping, 0.0), None, "exit is sent once");
 
         let mut t = Task::new(plan(DriveKind::Cia402));
         t.scaling = Some(Scaling::new(4096.0, 100.0, 0.5, cia402::VelocityUnit::Rpm).unwrap());
         t.statusword = 0x0027; // operation enabled
-        let f = t.command(Mode::Torque, 10.0).unwrap();
+        let f = t.command(0, Mode::Torque, 10.0).unwrap();
         // 10 N·m at the joint = 0.1 N·m at the motor = 200 ‰ of 0.5 N·m.
         assert_eq!(cia402::decode_rpdo1(&f).unwrap(), (0x000F, 200));
-        let f = t.command(Mode::SafeDamping, 0.0).unwrap();
+        let f = t.command(0, Mode::SafeDamping, 0.0).unwrap();
         assert_eq!(cia402::decode_rpdo1(&f).unwrap(), (0x0002, 0));
     }
 

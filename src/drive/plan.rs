@@ -10,7 +10,7 @@
 //! [`DriveEntry::uniform`] for every joint (AK10-9 drives with ids 1…; CiA 402 nodes 1…).
 
 use super::ak_mit::AkError;
-use super::ak_mit::{AkCodec, AkModelTable, Firmware};
+use super::ak_mit::{AkCodec, AkMode, AkModelTable, Firmware};
 use super::cia402::Cia402Error;
 use super::cia402::{AbortConnection, NodeId, StartupConfig, VelocityUnit};
 use super::host::{AkPlan, Cia402Plan, CurrentPlan, DriveKind, DrivePlan, ProtocolPlan};
@@ -76,11 +76,21 @@ pub enum DrivePlanError {
         /// The entry.
         at: String,
     },
-    /// `mode: "drive-pd"`, which is not offered.
-    #[error("{at}.mode `drive-pd` is not offered yet: the controller's command carries a torque, not the reference the drive's PD would track, and the paper's low level is not a PD the drive can run (computed torque: inertia, gravity and viscous terms beside kp 300 N·m/rad and kd 10 N·m·s/rad, above the AK's kd range of 0-5); use `torque`")]
-    DrivePdNotOffered {
+    /// `mode: "drive-pd"` with a `drive_kp` / `drive_kd` outside the model's MIT range.
+    #[error("{at}.{field} = {value} is outside the {model}'s MIT range 0-{max} ({unit}; schemas/ak_models.ron)")]
+    DriveGain {
         /// The entry.
         at: String,
+        /// `drive_kp` or `drive_kd`.
+        field: &'static str,
+        /// The gain given.
+        value: f64,
+        /// The model.
+        model: String,
+        /// The model's maximum.
+        max: f64,
+        /// The gain's unit.
+        unit: &'static str,
     },
     /// An AK `model` or `can_id` the codec refuses.
     #[error("{at}.{field}: {source}")]
@@ -229,9 +239,17 @@ pub struct DriveEntry {
     pub firmware: String,
     /// AK with `firmware: "current"`: N·m per A at the output shaft.
     pub torque_constant_nm_per_a: Option<f64>,
-    /// AK: `torque` (kp = kd = 0, the host's low level closes the loop). The drive's own PD
-    /// is not offered yet: the node protocol's command carries no reference.
+    /// AK: `torque` (the default: kp = kd = 0, the host's low level closes the loop and the
+    /// supervisor sees every torque) or `drive-pd` (the drive's own PD with `drive_kp`,
+    /// `drive_kd` on the reference; the rest of the host's law as feed-forward torque).
     pub mode: String,
+    /// AK `drive-pd`: the drive's kp, N·m/rad (0 to the model's kp_max, 500 for every shipped
+    /// model). Default 300, the knee low level's K_p.
+    pub drive_kp: f64,
+    /// AK `drive-pd`: the drive's kd, N·m·s/rad (0 to the model's kd_max, 5). Default 5: the
+    /// knee low level's K_d of 10 is beyond the AK's range, so the drive runs 5 and the other
+    /// 5 stays on the host, in the feed-forward torque.
+    pub drive_kd: f64,
     /// AK: the safe state's damping, sent as kd with kp = 0, N·m·s/rad.
     pub damping_nms_per_rad: f64,
     /// AK: send set-zero at start (the position then is the joint's zero).
@@ -290,6 +308,8 @@ impl Default for DriveEntry {
             firmware: "torque".into(),
             torque_constant_nm_per_a: None,
             mode: "torque".into(),
+            drive_kp: 300.0,
+            drive_kd: 5.0,
             damping_nms_per_rad: 2.0,
             set_zero: false,
             increments_per_rev: 4096.0,
@@ -445,11 +465,33 @@ impl DriveEntry {
                     }
                     (f, _) => return Err(unknown("firmware", "firmware", f, "torque or current")),
                 };
-                match self.mode.as_str() {
-                    "torque" => {}
-                    "drive-pd" => return Err(DrivePlanError::DrivePdNotOffered { at: at.into() }),
-                    m => return Err(unknown("mode", "mode", m, "torque")),
-                }
+                let mode = match self.mode.as_str() {
+                    "torque" => AkMode::Torque,
+                    "drive-pd" => {
+                        let ranges = model.ranges();
+                        for (field, value, max, unit) in [
+                            ("drive_kp", self.drive_kp, ranges.kp.max, "N·m/rad"),
+                            ("drive_kd", self.drive_kd, ranges.kd.max, "N·m·s/rad"),
+                        ] {
+                            // Written so that NaN fails.
+                            if !(value >= 0.0 && value <= max) {
+                                return Err(DrivePlanError::DriveGain {
+                                    at: at.into(),
+                                    field,
+                                    value,
+                                    model: self.model.clone(),
+                                    max,
+                                    unit,
+                                });
+                            }
+                        }
+                        AkMode::DrivePd {
+                            kp_nm_per_rad: self.drive_kp,
+                            kd_nms_per_rad: self.drive_kd,
+                        }
+                    }
+                    m => return Err(unknown("mode", "mode", m, "torque or drive-pd")),
+                };
                 positive("damping_nms_per_rad", self.damping_nms_per_rad)?;
                 let codec =
                     AkCodec::new(self.can_id, model.ranges(), firmware).map_err(|source| {
@@ -463,6 +505,7 @@ impl DriveEntry {
                     codec,
                     damping_nms_per_rad: self.damping_nms_per_rad,
                     set_zero: self.set_zero,
+                    mode,
                 })
             }
             DriveKind::Cia402 => {
@@ -797,8 +840,32 @@ mod tests {
         bad(|e| e.velocity_unit = "rad".into(), "unknown unit `rad`");
         let mut e = DriveEntry::uniform(DriveKind::AkMit, 0);
         e.mode = "drive-pd".into();
+        let p = e.plan("drives.knee", 1000.0, 0.02).unwrap();
+        let ProtocolPlan::AkMit(a) = p.protocol else {
+            panic!("an AK plan")
+        };
+        assert_eq!(
+            a.mode,
+            AkMode::DrivePd {
+                kp_nm_per_rad: 300.0,
+                kd_nms_per_rad: 5.0
+            }
+        );
+        e.drive_kd = 10.0;
+        let err = e.plan("drives.knee", 1000.0, 0.02).unwrap_err();
+        assert!(
+            matches!(&err, DrivePlanError::DriveGain { field: "drive_kd", value, .. } if *value == 10.0),
+            "{err:?}"
+        );
+        assert_eq!(
+            err.to_string(),
+            "drives.knee.drive_kd = 10 is outside the AK10-9's MIT range 0-5 (N·m·s/rad; schemas/ak_models.ron)"
+        );
+        e.drive_kd = 5.0;
+        e.drive_kp = f64::NAN;
         let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
-        assert!(msg.contains("not offered yet"), "{msg}");
+        assert!(msg.contains("drives.knee.drive_kp = NaN"), "{msg}");
+        e.drive_kp = 300.0;
         e.mode = "torque".into();
         e.firmware = "current".into();
         let msg = e.plan("drives.knee", 1000.0, 0.02).unwrap_err().to_string();
