@@ -857,6 +857,12 @@ fn run_drives_each_simulated_drive_across_processes() {
             "ak-mit",
             "(kind: \"ak-mit\", can_id: 1, model: \"AK10-9\", timeout_ms: Some(500.0), strap: Node, heel: Node)",
         ),
+        // The drive's own PD: the emulated drive runs the MIT law on the reference and gains
+        // it is sent (sim-nodes needs no setting: the law is the drive's).
+        (
+            "ak-mit",
+            "(kind: \"ak-mit\", can_id: 1, model: \"AK10-9\", timeout_ms: Some(500.0), strap: Node, heel: Node, mode: \"drive-pd\")",
+        ),
         (
             "cia402",
             "(kind: \"cia402\", can_id: 1, timeout_ms: Some(500.0), heartbeat_timeout_ms: 1000, \

@@ -44,6 +44,15 @@ impl FieldBus {
         }
     }
 
+    /// Plays the adapter's side of the bus (`sim-nodes`): an SLCAN port answers the host's
+    /// status polls and reports bus-off ([`SlcanBus::act_as_adapter`]); SocketCAN has no such
+    /// side (the kernel reports the controller's state).
+    pub fn act_as_adapter(&mut self) {
+        if let FieldBus::Slcan(b) = self {
+            b.act_as_adapter();
+        }
+    }
+
     /// The bus's counts as one line, for end-of-run summaries.
     pub fn report(&self) -> String {
         let (name, counts, last) = match self {
@@ -88,6 +97,13 @@ impl Bus for FieldBus {
         match self {
             FieldBus::Slcan(b) => b.send(now_ns, frame),
             FieldBus::SocketCan(b) => b.send(now_ns, frame),
+        }
+    }
+
+    fn report_bus_off(&mut self, now_ns: u64) {
+        match self {
+            FieldBus::Slcan(b) => b.report_bus_off(now_ns),
+            FieldBus::SocketCan(b) => b.report_bus_off(now_ns),
         }
     }
 }

@@ -31,6 +31,7 @@ pub mod queue;
 pub mod slcan;
 pub mod socketcan;
 pub mod spec;
+pub mod status;
 
 pub use e2e::{AliveCounter, E2eChecker, E2eCounts, E2eStatus};
 pub use protocol::{decode, DecodeError, EncodeError, Encoded, Message};
@@ -200,6 +201,13 @@ pub trait Bus {
     /// ignores it (the default). Never blocks, never allocates.
     fn reference(&mut self, now_ns: u64, joint: usize, reference: &DriveReference) {
         let _ = (now_ns, joint, reference);
+    }
+    /// The device's side of a field bus (`sim-nodes` playing an adapter): tells the host that
+    /// the CAN controller is bus-off, as the adapter would (SLCAN: a state line and the status
+    /// flags it answers `F` with). Every other bus ignores it (the default). Never blocks,
+    /// never allocates.
+    fn report_bus_off(&mut self, now_ns: u64) {
+        let _ = now_ns;
     }
 }
 

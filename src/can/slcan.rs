@@ -14,12 +14,23 @@
 //! | `\r` alone | command done | [`Line::Ack`] |
 //! | `z`, `Z` | frame queued for transmission | [`Line::Queued`] |
 //! | `\x07` | command or frame refused | [`Line::Bell`] |
-//! | `C`, `O`, `L`, `Sn`, `V…`, `N…`, `F…`, … | commands and their replies | [`Line::Control`]: counted, ignored |
+//! | `Fxx` | the adapter's status flags, its reply to `F` | [`Line::Status`] (`can::status`) |
+//! | `s<a\|w\|p\|b>RRRTTT` | a controller state change with the error counters (the Linux `slcan` driver's extension) | [`Line::State`] |
+//! | `e…` | bus errors (the Linux `slcan` driver's extension) | [`Line::ErrorReport`] |
+//! | `C`, `O`, `L`, `Sn`, `V…`, `N…`, `F`, … | commands and their replies | [`Line::Control`]: counted, ignored (an adapter's side, `SlcanBus::act_as_adapter`, answers `F`) |
 //!
 //! Opening a channel is `C\r` (close, in case it was open), `S<n>\r` (bitrate code, [`s_code`])
 //! and `O\r` (open). The two ends of a pseudo-terminal pair (the tests) are both hosts: each
 //! sees the other's open sequence as control lines and frames as frames, and nobody
 //! acknowledges anything.
+//!
+//! Bus-off: the host polls the adapter's status flags with `F\r` every
+//! [`STATUS_POLL_NS`] (100 ms: [`StatusPoll`]) and reads the replies, and any state line the
+//! adapter sends, as they come with the frames ([`crate::can::status`] says which bit means
+//! what for which adapter). A report of bus-off makes `receive` and `send` fail with
+//! [`BusError::BusOff`] from then on; warnings, error passive and bus errors are counted
+//! ([`SlcanBus::events`], printed with the counts). An adapter that answers `F` with a bell or
+//! not at all still shows a bus-off only as its nodes' or drives' silence.
 //!
 //! The codec ([`encode`], [`decode_line`], [`LineAssembler`]) is pure and never allocates;
 //! [`SlcanBus`] allocates its buffers when it opens the port and never after, and neither of
@@ -27,6 +38,7 @@
 //! wait in a fixed transmit buffer, and bytes read but not yet delivered in a fixed receive
 //! buffer.
 
+use super::status::{self, ControllerState, FlagProfile, LinkEvents};
 use super::{Bus, BusError, Frame, MAX_DLC};
 use std::fmt;
 use std::io::{Read, Write};
@@ -119,6 +131,19 @@ pub enum Line {
     Bell,
     /// A command or reply (its letter), e.g. the peer's `C`, `S8`, `O` on a pty pair.
     Control(u8),
+    /// `Fxx`: the adapter's status flags.
+    Status(u8),
+    /// `sXRRRTTT`: the controller's state and its receive and transmit error counters.
+    State {
+        /// The state.
+        state: ControllerState,
+        /// Receive error counter.
+        rx: u16,
+        /// Transmit error counter.
+        tx: u16,
+    },
+    /// `e…`: bus errors.
+    ErrorReport,
 }
 
 /// Why a line is not a frame of the node protocol.
@@ -241,6 +266,25 @@ pub fn decode_line(line: &[u8]) -> Result<Line, LineError> {
         }),
         b'd' | b'D' | b'b' | b'B' => Err(LineError::Fd),
         b'z' | b'Z' if line.len() == 1 => Ok(Line::Queued),
+        b'F' if line.len() == 3 => Ok(Line::Status(hex(line, 1, 2)? as u8)),
+        b's' if line.len() == 8 && line[2..].iter().all(u8::is_ascii_digit) => {
+            match status::slcan_state(line[1]) {
+                Some(state) => {
+                    let dec = |a: usize| {
+                        line[a..a + 3]
+                            .iter()
+                            .fold(0u16, |v, &d| v * 10 + u16::from(d - b'0'))
+                    };
+                    Ok(Line::State {
+                        state,
+                        rx: dec(2),
+                        tx: dec(5),
+                    })
+                }
+                None => Ok(Line::Control(b's')),
+            }
+        }
+        b'e' if line.len() >= 2 => Ok(Line::ErrorReport),
         c if CONTROL.contains(&c) => Ok(Line::Control(c)),
         c => Err(LineError::Unknown(c)),
     }
@@ -361,13 +405,17 @@ pub struct SlcanCounts {
     pub tx_full: u64,
     /// Read and write errors of the port.
     pub io_errors: u64,
+    /// The adapter's status reports (`F` replies, state and error lines).
+    pub status: LinkEvents,
+    /// `F` polls sent (host) or answered (adapter side).
+    pub polls: u64,
 }
 
 impl fmt::Display for SlcanCounts {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "{} frames in, {} out; {} malformed, {} refused (extended/FD), {} remote, {} overflowing lines; {} acks, {} queued, {} bells, {} control lines; {} tx full, {} I/O errors",
+            "{} frames in, {} out; {} malformed, {} refused (extended/FD), {} remote, {} overflowing lines; {} acks, {} queued, {} bells, {} control lines; {} tx full, {} I/O errors; {} status polls, {}",
             self.rx_frames,
             self.tx_frames,
             self.lines.malformed,
@@ -379,10 +427,40 @@ impl fmt::Display for SlcanCounts {
             self.bells,
             self.control,
             self.tx_full,
-            self.io_errors
+            self.io_errors,
+            self.polls,
+            self.status
         )
     }
 }
+
+/// How often the host asks an SLCAN adapter for its status flags (`F\r`), ns.
+pub const STATUS_POLL_NS: u64 = 100_000_000;
+
+/// The host's status polling of an SLCAN adapter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StatusPoll {
+    /// Send `F\r` this often, ns (None: never; state lines are still read).
+    pub period_ns: Option<u64>,
+    /// How to read the reply's bits.
+    pub profile: FlagProfile,
+}
+
+impl Default for StatusPoll {
+    fn default() -> Self {
+        Self {
+            period_ns: Some(STATUS_POLL_NS),
+            profile: FlagProfile::Lawicel,
+        }
+    }
+}
+
+/// The status an adapter's side reports once its bus is off (`SlcanBus::act_as_adapter`):
+/// error warning, error passive and bit 7 (a Lawicel bus error, a USBtin bus-off).
+pub const BUS_OFF_FLAGS: u8 = status::flag::ERROR_WARNING | status::flag::ERROR_PASSIVE | status::flag::BIT7;
+
+/// The state line an adapter's side sends when its bus goes off (Linux slcan's form).
+pub const BUS_OFF_LINE: &[u8] = b"sb256256\r";
 
 /// Why a serial port could not be opened as an SLCAN bus.
 #[derive(Debug, Error)]
@@ -488,6 +566,11 @@ pub struct SlcanBus {
     counts: SlcanCounts,
     last_error: Option<i32>,
     closed: bool,
+    poll: StatusPoll,
+    next_poll_ns: Option<u64>,
+    /// The adapter's side (sim-nodes): its status flags, and whether it answers `F`.
+    adapter: Option<u8>,
+    bus_off: bool,
 }
 
 impl SlcanBus {
@@ -507,6 +590,10 @@ impl SlcanBus {
             counts: SlcanCounts::default(),
             last_error: None,
             closed: false,
+            poll: StatusPoll::default(),
+            next_poll_ns: None,
+            adapter: None,
+            bus_off: false,
         };
         bus.tx.append(&sequence);
         bus.flush().map_err(|_| SlcanOpenError::Port {
@@ -516,6 +603,23 @@ impl SlcanBus {
                 .unwrap_or_else(|| std::io::ErrorKind::Other.into()),
         })?;
         Ok(bus)
+    }
+
+    /// Sets the status polling (the default: `F\r` every [`STATUS_POLL_NS`], Lawicel bits).
+    pub fn set_status_poll(&mut self, poll: StatusPoll) {
+        self.poll = poll;
+    }
+
+    /// Plays the adapter's side of the port (`sim-nodes`): answers the host's `F\r` with its
+    /// status flags (0 until [`Bus::report_bus_off`]) and polls nothing itself.
+    pub fn act_as_adapter(&mut self) {
+        self.adapter = Some(0);
+        self.poll.period_ns = None;
+    }
+
+    /// The adapter's status reports so far.
+    pub fn events(&self) -> LinkEvents {
+        self.counts.status
     }
 
     /// The device path.
@@ -574,8 +678,25 @@ impl SlcanBus {
         BusError::Closed
     }
 
+    /// Counts a status report (the host's side); a bus-off latches.
+    fn status(
+        events: &mut LinkEvents,
+        bus_off: &mut bool,
+        adapter: bool,
+        now_ns: u64,
+        r: &status::Report,
+    ) {
+        if adapter {
+            return;
+        }
+        events.note(now_ns, r);
+        if r.state == Some(ControllerState::BusOff) {
+            *bus_off = true;
+        }
+    }
+
     /// Decodes buffered bytes into `out[*n..]`; stops when `out` is full.
-    fn parse(&mut self, out: &mut [Frame], n: &mut usize) {
+    fn parse(&mut self, now_ns: u64, out: &mut [Frame], n: &mut usize) {
         let mut used = 0;
         for &b in self.rx.pending() {
             if *n == out.len() {
@@ -592,7 +713,54 @@ impl SlcanBus {
                 Some(Ok(Line::Ack)) => self.counts.acks += 1,
                 Some(Ok(Line::Queued)) => self.counts.queued += 1,
                 Some(Ok(Line::Bell)) => self.counts.bells += 1,
-                Some(Ok(Line::Control(_))) => self.counts.control += 1,
+                Some(Ok(Line::Control(c))) => {
+                    self.counts.control += 1;
+                    if let (Some(flags), b'F') = (self.adapter, c) {
+                        let hex = |v: u8| HEX[usize::from(v & 0xF)];
+                        let reply = [b'F', hex(flags >> 4), hex(flags), b'\r'];
+                        if self.tx.append(&reply) {
+                            self.counts.polls += 1;
+                        }
+                    }
+                }
+                Some(Ok(Line::Status(flags))) => {
+                    let r = status::slcan_flags(flags, self.poll.profile);
+                    Self::status(
+                        &mut self.counts.status,
+                        &mut self.bus_off,
+                        self.adapter.is_some(),
+                        now_ns,
+                        &r,
+                    );
+                }
+                Some(Ok(Line::State { state, .. })) => {
+                    let r = status::Report {
+                        state: Some(state),
+                        warning: state == ControllerState::Warning,
+                        passive: state == ControllerState::Passive,
+                        ..status::Report::default()
+                    };
+                    Self::status(
+                        &mut self.counts.status,
+                        &mut self.bus_off,
+                        self.adapter.is_some(),
+                        now_ns,
+                        &r,
+                    );
+                }
+                Some(Ok(Line::ErrorReport)) => {
+                    let r = status::Report {
+                        bus_error: true,
+                        ..status::Report::default()
+                    };
+                    Self::status(
+                        &mut self.counts.status,
+                        &mut self.bus_off,
+                        self.adapter.is_some(),
+                        now_ns,
+                        &r,
+                    );
+                }
                 Some(Err(_)) | None => {}
             }
         }
@@ -601,14 +769,26 @@ impl SlcanBus {
 }
 
 impl Bus for SlcanBus {
-    fn receive(&mut self, _now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError> {
+    fn receive(&mut self, now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError> {
         if self.closed {
             return Err(BusError::Closed);
+        }
+        if self.bus_off {
+            return Err(BusError::BusOff);
+        }
+        if let Some(period) = self.poll.period_ns {
+            if self.next_poll_ns.is_none_or(|t| now_ns >= t) && self.tx.append(b"F\r") {
+                self.counts.polls += 1;
+                self.next_poll_ns = Some(now_ns + period);
+            }
         }
         self.flush()?;
         let mut n = 0;
         loop {
-            self.parse(out, &mut n);
+            self.parse(now_ns, out, &mut n);
+            if self.bus_off {
+                return Err(BusError::BusOff);
+            }
             if n == out.len() {
                 return Ok(n);
             }
@@ -635,6 +815,9 @@ impl Bus for SlcanBus {
         if self.closed {
             return Err(BusError::Closed);
         }
+        if self.bus_off {
+            return Err(BusError::BusOff);
+        }
         let mut line = [0u8; MAX_FRAME_LINE];
         let len = encode(frame, &mut line);
         if !self.tx.append(&line[..len]) {
@@ -646,6 +829,16 @@ impl Bus for SlcanBus {
         }
         self.counts.tx_frames += 1;
         self.flush()
+    }
+
+    fn report_bus_off(&mut self, _now_ns: u64) {
+        if let Some(flags) = self.adapter {
+            if flags != BUS_OFF_FLAGS {
+                self.adapter = Some(BUS_OFF_FLAGS);
+                self.tx.append(BUS_OFF_LINE);
+                let _ = self.flush();
+            }
+        }
     }
 }
 
@@ -846,7 +1039,8 @@ mod tests {
             b"S8",
             b"V1013",
             b"N1234",
-            b"F00",
+            b"F",
+            b"s0314",
             b"Z1",
             b"L",
         ] {
@@ -855,6 +1049,45 @@ mod tests {
         let (out, counts) = lines(b"\x07");
         assert_eq!(out, [Ok(Line::Bell)]);
         assert_eq!(counts.malformed, 0);
+    }
+
+    #[test]
+    fn status_flags_state_lines_and_error_lines_are_read() {
+        assert_eq!(decode_line(b"F00"), Ok(Line::Status(0)));
+        assert_eq!(decode_line(b"FA4"), Ok(Line::Status(0xA4)));
+        assert_eq!(decode_line(b"Fx4"), Err(LineError::NotHex(1)));
+        assert_eq!(
+            decode_line(b"sb256256"),
+            Ok(Line::State {
+                state: ControllerState::BusOff,
+                rx: 256,
+                tx: 256
+            })
+        );
+        assert_eq!(
+            decode_line(b"sp057133"),
+            Ok(Line::State {
+                state: ControllerState::Passive,
+                rx: 57,
+                tx: 133
+            })
+        );
+        // Lawicel's `s` (custom bit timing) and a state letter we do not know stay commands.
+        assert_eq!(decode_line(b"sx000000"), Ok(Line::Control(b's')));
+        assert_eq!(decode_line(b"e1a"), Ok(Line::ErrorReport));
+        // The adapter's bus-off announcement is what its side sends.
+        assert_eq!(
+            decode_line(&BUS_OFF_LINE[..BUS_OFF_LINE.len() - 1]),
+            Ok(Line::State {
+                state: ControllerState::BusOff,
+                rx: 256,
+                tx: 256
+            })
+        );
+        assert_eq!(
+            status::slcan_flags(BUS_OFF_FLAGS, FlagProfile::Usbtin).state,
+            Some(ControllerState::BusOff)
+        );
     }
 
     #[test]

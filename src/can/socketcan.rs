@@ -6,9 +6,16 @@
 //! has only standard data frames, so the others are counted and dropped ([`Refused`]). The
 //! interface is brought up outside `ccp` (`ip link set can0 up type can bitrate 1000000`).
 //!
+//! Error frames are enabled (every class, `CAN_RAW_ERR_FILTER`) and decoded
+//! ([`crate::can::status::linux_error_frame`]): bus-off (`CAN_ERR_BUSOFF`) makes `receive` and
+//! `send` fail with [`BusError::BusOff`] from then on (a later restart, `restart-ms`, does not
+//! undo it: the run has already gone to its safe state); error warning, error passive, bus
+//! errors, overflows and lost arbitration are counted ([`SocketCanBus::events`]).
+//!
 //! A kernel without CAN support (no `can` / `can_raw` modules: `socket(AF_CAN)` fails with
 //! EAFNOSUPPORT) is reported as such when opening, not as a missing interface.
 
+use super::status::{self, ControllerState, LinkEvents};
 use super::{Bus, BusError, Frame};
 use socketcan::{
     CanDataFrame, CanFilter, CanFrame, CanSocket, EmbeddedFrame, Id, Socket, SocketOptions,
@@ -108,20 +115,23 @@ pub struct SocketCanCounts {
     pub tx_full: u64,
     /// Read and write errors.
     pub io_errors: u64,
+    /// What the error frames said.
+    pub status: LinkEvents,
 }
 
 impl fmt::Display for SocketCanCounts {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "{} frames in, {} out; {} filtered, {} refused (extended/remote), {} error frames; {} tx full, {} I/O errors",
+            "{} frames in, {} out; {} filtered, {} refused (extended/remote), {} error frames; {} tx full, {} I/O errors; {}",
             self.rx_frames,
             self.tx_frames,
             self.filtered,
             self.refused,
             self.error_frames,
             self.tx_full,
-            self.io_errors
+            self.io_errors,
+            self.status
         )
     }
 }
@@ -168,6 +178,7 @@ pub struct SocketCanBus {
     filter: Option<IdFilter>,
     counts: SocketCanCounts,
     last_error: Option<i32>,
+    bus_off: bool,
 }
 
 impl SocketCanBus {
@@ -190,12 +201,16 @@ impl SocketCanBus {
                 .set_filters(&[f.kernel()])
                 .map_err(|e| io("installing the id filter", e))?;
         }
+        socket
+            .set_error_filter_accept_all()
+            .map_err(|e| io("enabling error frames", e))?;
         Ok(Self {
             socket,
             iface: iface.to_string(),
             filter,
             counts: SocketCanCounts::default(),
             last_error: None,
+            bus_off: false,
         })
     }
 
@@ -225,8 +240,29 @@ impl SocketCanBus {
         }
     }
 
+    /// What the controller's error frames said so far.
+    pub fn events(&self) -> LinkEvents {
+        self.counts.status
+    }
+
+    /// Reads one error frame (its class bits and data) at `now_ns`: counted, and a bus-off
+    /// latches.
+    pub fn on_error_frame(&mut self, now_ns: u64, bits: u32, data: &[u8]) {
+        let r = status::linux_error_frame(bits, data);
+        self.counts.status.note(now_ns, &r);
+        if r.state == Some(ControllerState::BusOff) {
+            self.bus_off = true;
+        }
+    }
+
     /// Sorts one received kernel frame: delivered, filtered or refused.
-    fn accept(&mut self, frame: &CanFrame) -> Option<Frame> {
+    fn accept(&mut self, now_ns: u64, frame: &CanFrame) -> Option<Frame> {
+        if let CanFrame::Error(e) = frame {
+            use socketcan::Frame as _;
+            self.counts.error_frames += 1;
+            self.on_error_frame(now_ns, e.error_bits(), e.data());
+            return None;
+        }
         match from_kernel(frame) {
             Ok(f) if self.filter.is_some_and(|flt| !flt.matches(f.can_id())) => {
                 self.counts.filtered += 1;
@@ -276,14 +312,20 @@ fn open_error(iface: &str, e: std::io::Error) -> SocketCanOpenError {
 }
 
 impl Bus for SocketCanBus {
-    fn receive(&mut self, _now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError> {
+    fn receive(&mut self, now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError> {
+        if self.bus_off {
+            return Err(BusError::BusOff);
+        }
         let mut n = 0;
         while n < out.len() {
             match self.socket.read_frame() {
                 Ok(f) => {
-                    if let Some(f) = self.accept(&f) {
+                    if let Some(f) = self.accept(now_ns, &f) {
                         out[n] = f;
                         n += 1;
+                    }
+                    if self.bus_off {
+                        return Err(BusError::BusOff);
                     }
                 }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => break,
@@ -298,6 +340,9 @@ impl Bus for SocketCanBus {
     }
 
     fn send(&mut self, _now_ns: u64, frame: &Frame) -> Result<(), BusError> {
+        if self.bus_off {
+            return Err(BusError::BusOff);
+        }
         match self.socket.write_frame(&to_kernel(frame)) {
             Ok(()) => {
                 self.counts.tx_frames += 1;
@@ -361,6 +406,40 @@ mod tests {
         assert!(Refused::Extended(0x1234_5678)
             .to_string()
             .contains("11-bit"));
+    }
+
+    #[test]
+    fn error_frames_the_kernel_would_send_decode_to_the_controllers_state() {
+        use crate::can::status::linux::*;
+        // As a driver sends them (can_bus_off, can_change_state): the class bits in the id, the
+        // controller's detail in data[1], the counters in data[6..8].
+        let state = |bits: u32, data: &[u8]| {
+            let e = CanErrorFrame::new_error(bits, data).unwrap();
+            status::linux_error_frame(e.error_bits(), e.data())
+        };
+        assert_eq!(
+            state(CAN_ERR_BUSOFF, &[]).state,
+            Some(ControllerState::BusOff)
+        );
+        let r = state(
+            CAN_ERR_CRTL | CAN_ERR_CNT,
+            &[0, CAN_ERR_CRTL_RX_PASSIVE, 0, 0, 0, 0, 12, 130],
+        );
+        assert_eq!(r.state, Some(ControllerState::Passive));
+        assert!(r.passive);
+        let r = state(
+            CAN_ERR_CRTL | CAN_ERR_CNT,
+            &[0, CAN_ERR_CRTL_TX_WARNING, 0, 0, 0, 0, 97, 0],
+        );
+        assert_eq!(r.state, Some(ControllerState::Warning));
+        let r = state(CAN_ERR_PROT | CAN_ERR_BUSERROR, &[0, 0, 0x08, 0x0A]);
+        assert!(r.bus_error && r.state.is_none());
+        // socketcan's own decoding agrees on bus-off.
+        let e = CanErrorFrame::new_error(CAN_ERR_BUSOFF, &[]).unwrap();
+        assert!(e
+            .into_error()
+            .causes()
+            .any(|c| matches!(c, socketcan::errors::ErrorCause::BusOff)));
     }
 
     #[test]

@@ -87,7 +87,8 @@ pub fn run(args: &Args) -> Result<()> {
         Some(s) => ((s * 1e9).round() as u64).min(protocol_ns),
         None => protocol_ns,
     };
-    let field = FieldBus::open(&spec).map_err(|e| anyhow!("--bus: {e}"))?;
+    let mut field = FieldBus::open(&spec).map_err(|e| anyhow!("--bus: {e}"))?;
+    field.act_as_adapter();
     let node = Node {
         spec: spec.to_string(),
         dt_ns,

@@ -164,7 +164,15 @@ impl<F: Bus, S: Bus> Bridge<F, S> {
     /// Sends what the nodes produce at `t_ns`; `Err` when the bus closed.
     fn forward_out(&mut self, t_ns: u64) -> Result<(), BusError> {
         let mut buf = [Frame::default(); BATCH];
-        let n = self.sim.receive(t_ns, &mut buf).unwrap_or(0);
+        let n = match self.sim.receive(t_ns, &mut buf) {
+            Ok(n) => n,
+            // The simulated drives' bus went off (`sim::faults` `BusOff`): the adapter says so.
+            Err(BusError::BusOff) => {
+                self.field.report_bus_off(t_ns);
+                0
+            }
+            Err(_) => 0,
+        };
         for f in &buf[..n] {
             match self.field.send(t_ns, f) {
                 Ok(()) => self.counts.frames_out += 1,

@@ -559,7 +559,7 @@ impl Emu {
     /// This tick's command to the simulated node: mode and joint torque.
     fn node_command(&mut self, now_ns: u64) -> (Mode, f64) {
         match self.plan.protocol {
-            ProtocolPlan::AkMit(_) => {
+            ProtocolPlan::AkMit(a) => {
                 let timed_out = now_ns.saturating_sub(self.last_cmd_ns) > AK_CAN_TIMEOUT_NS;
                 if !self.motor_mode || self.error != 0 || timed_out {
                     self.torque_nm = 0.0;
@@ -571,6 +571,15 @@ impl Emu {
                 let tau = c.kp_nm_per_rad * (c.position_rad - p)
                     + c.kd_nm_s_per_rad * (c.velocity_rad_s - v)
                     + c.torque_ff_nm;
+                // The drive's own limit: its torque range (the current it can drive). With
+                // kp = kd = 0 the feed-forward is already inside it.
+                let limit = match a.codec.firmware() {
+                    Firmware::Torque => a.codec.ranges().torque.max,
+                    Firmware::Current {
+                        torque_constant_nm_per_a,
+                    } => a.codec.ranges().torque.max * torque_constant_nm_per_a,
+                };
+                let tau = tau.clamp(-limit, limit);
                 self.torque_nm = tau;
                 (Mode::Torque, self.sign() * tau)
             }
