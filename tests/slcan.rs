@@ -931,6 +931,73 @@ fn run_drives_each_simulated_drive_across_processes() {
     }
 }
 
+/// The seconds after `label` (`bus-off at 1.234 s`, `is off at t = 1.235 s`) in `text`.
+fn seconds_after(text: &str, label: &str) -> f64 {
+    let at = text
+        .find(label)
+        .unwrap_or_else(|| panic!("no {label:?} in:\n{text}"));
+    text[at + label.len()..]
+        .split_whitespace()
+        .next()
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no seconds after {label:?} in:\n{text}"))
+}
+
+/// Bus-off reported by the adapter: `sim-nodes --drive ak-mit` plays the SLCAN adapter and,
+/// when its drives' bus goes off (`BusOff` at 1.0 s), sends the state line `sb256256` and
+/// answers the host's `F` polls with the error-passive and bus-error flags; `run` reads the
+/// line as it comes with the frames and reaches the safe state (`link_errors`, "the drives'
+/// CAN bus is off") within 2 control periods of it, on its own clock.
+#[test]
+fn run_reaches_the_safe_state_within_2_periods_of_the_adapters_bus_off_report() {
+    let _t = timing();
+    let wd = Workdir::new();
+    wd.write(
+        "drive.ron",
+        "(format_version: 1, kind: \"run_config\", safety: (state_timeout_s: 0.5, encoder_window_s: 0.0), \
+         drives: {\"knee\": (kind: \"ak-mit\", can_id: 1, timeout_ms: Some(500.0), strap: Node, heel: Node)})\n",
+    );
+    wd.write(
+        "nodes.ron",
+        "(format_version: 1, kind: \"run_config\", faults: [(at_s: 1.0, fault: BusOff)])\n",
+    );
+    let pair = PtyPair::new();
+    let (mut nodes, mut nodes_err) = start_sim_nodes(
+        &wd,
+        &pair,
+        &["--drive", "ak-mit", "--config", "nodes.ron"],
+    );
+    let run = wall_run(
+        &wd,
+        &pair,
+        &["--duration", "3", "--config", "drive.ron", "-o", "s.mcap"],
+    );
+    let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
+    let nodes_text = nodes_err.all();
+    assert!(status.success(), "sim-nodes failed: {status}\n{nodes_text}");
+    let err = run.stderr();
+    assert_eq!(run.code(), Some(1), "{err}");
+    // The host polled the adapter's flags (every 100 ms) and the adapter answered.
+    assert!(count(&err, "link:", "status polls") >= 5, "{err}");
+    assert!(count(&nodes_text, "link: slcan", "status polls") >= 5, "{nodes_text}");
+    // It read no error before the bus went off, then the bus-off line.
+    assert!(err.contains("state BusOff"), "{err}");
+    let reported = seconds_after(&err, "bus-off at ");
+    let safe = seconds_after(&err, "the drives' CAN bus is off at t = ");
+    // The nodes' clock starts at the controller's first frame, and a host stall (hundreds of
+    // milliseconds on a loaded VM) shifts the two clocks: only roughly 1 s on the run's.
+    assert!(
+        (0.3..2.5).contains(&reported),
+        "bus-off reported at {reported} s\n{err}"
+    );
+    assert!(
+        safe >= reported && safe - reported <= 0.002 + 1e-9,
+        "safe state at {safe} s, bus-off reported at {reported} s\n{err}"
+    );
+    let v = validate(&wd, "s.mcap");
+    assert!(v["channels"]["/safety/event"].as_u64().unwrap() >= 1, "{v}");
+}
+
 /// `ccp calibrate` against `ccp sim-nodes --drive` over a pseudo-terminal pair, the simulated
 /// pilot standing at 5° and then flexing slowly (a 4 s sine cycle of 40°): each drive kind's
 /// zero (AK: the set-zero frame, a small residual; CiA 402: the stored offset, the standing

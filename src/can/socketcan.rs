@@ -258,7 +258,6 @@ impl SocketCanBus {
     /// Sorts one received kernel frame: delivered, filtered or refused.
     fn accept(&mut self, now_ns: u64, frame: &CanFrame) -> Option<Frame> {
         if let CanFrame::Error(e) = frame {
-            use socketcan::Frame as _;
             self.counts.error_frames += 1;
             self.on_error_frame(now_ns, e.error_bits(), e.data());
             return None;
