@@ -663,7 +663,9 @@ fn ak_drive_pd_commands_decode_in_tmotorcancontrol_as_the_split_of_the_hosts_law
         &json!({"model": "AK10-9", "manual_ranges": manual_ranges, "commands": cases_json,
                 "replies": []}),
     );
-    let r = *AkCodec::new(1, m.ranges(), Firmware::Torque).unwrap().ranges();
+    let r = *AkCodec::new(1, m.ranges(), Firmware::Torque)
+        .unwrap()
+        .ranges();
     let lsb = [
         r.position_rad.lsb(16),
         r.velocity_rad_s.lsb(12),
@@ -671,7 +673,13 @@ fn ak_drive_pd_commands_decode_in_tmotorcancontrol_as_the_split_of_the_hosts_law
         r.kd.lsb(12),
         r.torque.lsb(12),
     ];
-    for (i, (o, w)) in out["commands"].as_array().unwrap().iter().zip(&want).enumerate() {
+    for (i, (o, w)) in out["commands"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(&want)
+        .enumerate()
+    {
         // Our integers are the manual's for the expected floats (within one LSB: the
         // expected floats are computed in another order).
         for (j, k) in ["p", "v", "kp", "kd", "t"].into_iter().enumerate() {

@@ -234,8 +234,12 @@ fn slcan_frames_cross_a_pty_pair_both_ways() {
     let (ca, cb) = (a.counts(), b.counts());
     assert_eq!((ca.tx_frames, ca.rx_frames), (400, 400));
     assert_eq!((cb.tx_frames, cb.rx_frames), (400, 400));
-    // a was open when b sent its open sequence C, S8, O; b discarded a's when it opened.
-    assert_eq!(ca.control, 3, "{ca}");
+    // a was open when b sent its open sequence C, S8, O and its first status poll F (the
+    // clock here stays at 0: one poll each); b discarded a's open sequence when it opened.
+    assert_eq!(ca.control, 4, "{ca}");
+    assert_eq!((ca.polls, cb.polls), (1, 1), "{ca} / {cb}");
+    // Two hosts: neither answers the other's poll.
+    assert_eq!(ca.status.reports + cb.status.reports, 0, "{ca} / {cb}");
     assert_eq!(ca.lines.malformed + cb.lines.malformed, 0, "{ca} / {cb}");
     assert_eq!(ca.io_errors + cb.io_errors, 0);
 }
@@ -870,6 +874,7 @@ fn run_drives_each_simulated_drive_across_processes() {
              heel: Dbc((message: \"SHOE_L\", signal: \"Force\", threshold: 200.0)))",
         ),
     ] {
+        eprintln!("case: {kind} {entry}");
         let wd = Workdir::new();
         // Besides the relaxed watchdog, no encoder plausibility check (`encoder_window_s` 0): a
         // host stall of tens of milliseconds delivers the drive's replies late and in a burst,
@@ -962,11 +967,8 @@ fn run_reaches_the_safe_state_within_2_periods_of_the_adapters_bus_off_report() 
         "(format_version: 1, kind: \"run_config\", faults: [(at_s: 1.0, fault: BusOff)])\n",
     );
     let pair = PtyPair::new();
-    let (mut nodes, mut nodes_err) = start_sim_nodes(
-        &wd,
-        &pair,
-        &["--drive", "ak-mit", "--config", "nodes.ron"],
-    );
+    let (mut nodes, mut nodes_err) =
+        start_sim_nodes(&wd, &pair, &["--drive", "ak-mit", "--config", "nodes.ron"]);
     let run = wall_run(
         &wd,
         &pair,
@@ -979,7 +981,10 @@ fn run_reaches_the_safe_state_within_2_periods_of_the_adapters_bus_off_report() 
     assert_eq!(run.code(), Some(1), "{err}");
     // The host polled the adapter's flags (every 100 ms) and the adapter answered.
     assert!(count(&err, "link:", "status polls") >= 5, "{err}");
-    assert!(count(&nodes_text, "link: slcan", "status polls") >= 5, "{nodes_text}");
+    assert!(
+        count(&nodes_text, "link: slcan", "status polls") >= 5,
+        "{nodes_text}"
+    );
     // It read no error before the bus went off, then the bus-off line.
     assert!(err.contains("state BusOff"), "{err}");
     let reported = seconds_after(&err, "bus-off at ");

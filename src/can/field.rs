@@ -10,8 +10,8 @@ use thiserror::Error;
 /// An open field bus.
 #[derive(Debug)]
 pub enum FieldBus {
-    /// An SLCAN adapter.
-    Slcan(SlcanBus),
+    /// An SLCAN adapter (boxed: its buffers' bookkeeping and counts make it the larger).
+    Slcan(Box<SlcanBus>),
     /// A SocketCAN interface.
     SocketCan(SocketCanBus),
 }
@@ -36,7 +36,7 @@ impl FieldBus {
         match spec {
             BusSpec::Sim(_) => Err(OpenError::Simulated(spec.to_string())),
             BusSpec::Slcan { device, bitrate } => {
-                Ok(FieldBus::Slcan(SlcanBus::open(device, *bitrate)?))
+                Ok(FieldBus::Slcan(Box::new(SlcanBus::open(device, *bitrate)?)))
             }
             BusSpec::SocketCan { iface } => {
                 Ok(FieldBus::SocketCan(SocketCanBus::open(iface, None)?))

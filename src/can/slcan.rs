@@ -457,7 +457,8 @@ impl Default for StatusPoll {
 
 /// The status an adapter's side reports once its bus is off (`SlcanBus::act_as_adapter`):
 /// error warning, error passive and bit 7 (a Lawicel bus error, a USBtin bus-off).
-pub const BUS_OFF_FLAGS: u8 = status::flag::ERROR_WARNING | status::flag::ERROR_PASSIVE | status::flag::BIT7;
+pub const BUS_OFF_FLAGS: u8 =
+    status::flag::ERROR_WARNING | status::flag::ERROR_PASSIVE | status::flag::BIT7;
 
 /// The state line an adapter's side sends when its bus goes off (Linux slcan's form).
 pub const BUS_OFF_LINE: &[u8] = b"sb256256\r";

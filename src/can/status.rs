@@ -285,7 +285,10 @@ mod tests {
         );
         assert_eq!(r.state, Some(ControllerState::Passive));
         assert!(r.passive && !r.warning);
-        let r = linux_error_frame(CAN_ERR_CRTL, &[0, CAN_ERR_CRTL_RX_WARNING, 0, 0, 0, 0, 0, 0]);
+        let r = linux_error_frame(
+            CAN_ERR_CRTL,
+            &[0, CAN_ERR_CRTL_RX_WARNING, 0, 0, 0, 0, 0, 0],
+        );
         assert_eq!(r.state, Some(ControllerState::Warning));
         let r = linux_error_frame(CAN_ERR_PROT | CAN_ERR_ACK, &[0; 8]);
         assert_eq!(r.state, None);
@@ -294,7 +297,10 @@ mod tests {
         assert_eq!(r.state, Some(ControllerState::Active));
         assert!(r.restarted);
         // Controller bits without the CRTL class are not read.
-        let r = linux_error_frame(CAN_ERR_LOSTARB, &[3, CAN_ERR_CRTL_TX_PASSIVE, 0, 0, 0, 0, 0, 0]);
+        let r = linux_error_frame(
+            CAN_ERR_LOSTARB,
+            &[3, CAN_ERR_CRTL_TX_PASSIVE, 0, 0, 0, 0, 0, 0],
+        );
         assert!(r.arbitration_lost && !r.passive);
     }
 
@@ -307,6 +313,9 @@ mod tests {
         assert_eq!((e.reports, e.warnings, e.passive), (3, 1, 1));
         assert_eq!(e.bus_off_at_ns, Some(5));
         assert_eq!(e.state, ControllerState::BusOff);
-        assert!(e.to_string().ends_with("state BusOff, bus-off at 0.000 s"), "{e}");
+        assert!(
+            e.to_string().ends_with("state BusOff, bus-off at 0.000 s"),
+            "{e}"
+        );
     }
 }

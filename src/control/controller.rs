@@ -13,8 +13,8 @@
 use super::lowlevel::LowLevelParams;
 use super::primitive::{Measurement, Motion, Reference};
 use super::safety::{JointView, SafeReason, SafeState, SafetyParams, Supervisor};
-use crate::can::DriveReference;
 use crate::can::protocol::{self, Command, Foot, GaitEventKind, Joint, Message, Mode, StatusFlags};
+use crate::can::DriveReference;
 use crate::can::{AliveCounter, Bus, E2eChecker, E2eStatus, Frame};
 
 /// Most joints a controller drives.

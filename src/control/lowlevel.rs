@@ -237,12 +237,28 @@ mod tests {
             + p.torque_ff_nm;
         assert!((total - tau).abs() < 1e-12, "{total} vs {tau}");
         // The soft start scales the gains with the torque.
-        let half = drive_pd(tau * 0.5, &crate::can::DriveReference { scale: 0.5, ..r }, 300.0, 5.0);
+        let half = drive_pd(
+            tau * 0.5,
+            &crate::can::DriveReference { scale: 0.5, ..r },
+            300.0,
+            5.0,
+        );
         assert_eq!(half.kp_nm_per_rad, 150.0);
         assert!((half.torque_ff_nm - p.torque_ff_nm * 0.5).abs() < 1e-12);
         // A non-finite reference falls back to torque only.
-        let nan = drive_pd(tau, &crate::can::DriveReference { angle_rad: f64::NAN, ..r }, 300.0, 5.0);
-        assert_eq!((nan.kp_nm_per_rad, nan.kd_nms_per_rad, nan.torque_ff_nm), (0.0, 0.0, tau));
+        let nan = drive_pd(
+            tau,
+            &crate::can::DriveReference {
+                angle_rad: f64::NAN,
+                ..r
+            },
+            300.0,
+            5.0,
+        );
+        assert_eq!(
+            (nan.kp_nm_per_rad, nan.kd_nms_per_rad, nan.torque_ff_nm),
+            (0.0, 0.0, tau)
+        );
     }
 
     #[test]

@@ -350,7 +350,9 @@ pub fn drive_pd_torque_check(
     limit_nm: Option<f64>,
 ) -> Option<crate::drive::host::DriveFault> {
     match (mode, limit_nm) {
-        (AkMode::DrivePd { .. }, Some(limit)) if torque_nm.abs() > DRIVE_PD_TORQUE_MARGIN * limit => {
+        (AkMode::DrivePd { .. }, Some(limit))
+            if torque_nm.abs() > DRIVE_PD_TORQUE_MARGIN * limit =>
+        {
             Some(crate::drive::host::DriveFault::TorqueAboveLimit {
                 torque_nm,
                 limit_nm: limit,

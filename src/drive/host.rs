@@ -11,8 +11,11 @@
 //!   (kp = kd = 0, the feed-forward field carries the torque): the paper's low level
 //!   (`control::lowlevel`) closes the loop on the host at the control rate with the gains the
 //!   experiments were tuned with, and the safety supervisor sees every torque that reaches the
-//!   joint; the drive's own PD would need the reference trajectory on the wire, which the node
-//!   protocol's command does not carry. The safe state is damping (kp = 0, kd =
+//!   joint. With `mode: "drive-pd"` the controller's reference for the command
+//!   ([`Bus::reference`], the same tick) becomes p_des, v_des, the drive's gains kp, kd, and
+//!   the rest of the command t_ff (`control::lowlevel::drive_pd`); a command without this
+//!   tick's reference is sent torque-only. The reply's torque beyond 1.1 × τ_max and a
+//!   reference outside the model's ranges are faults. The safe state is damping (kp = 0, kd =
 //!   `damping_nms_per_rad`) while the drive is healthy: the joint is braked but back-drivable,
 //!   as the node protocol's safe mode; after a drive fault the task sends exit motor mode once
 //!   and nothing more (a faulted drive is not trusted to damp);
@@ -1506,7 +1509,11 @@ mod tests {
             t.command(0, Mode::SafeDamping, 0.0),
             Some(a.codec.exit_motor_mode())
         );
-        assert_eq!(t.command(0, Mode::SafeDamping, 0.0), None, "exit is sent once");
+        assert_eq!(
+            t.command(0, Mode::SafeDamping, 0.0),
+            None,
+            "exit is sent once"
+        );
 
         let mut t = Task::new(plan(DriveKind::Cia402));
         t.scaling = Some(Scaling::new(4096.0, 100.0, 0.5, cia402::VelocityUnit::Rpm).unwrap());
