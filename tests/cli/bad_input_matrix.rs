@@ -172,6 +172,10 @@ fn fixtures(wd: &Workdir) {
         drives("\"knee\": (kind: \"ak-mit\", can_id: 1, model: \"AK99-1\")"),
     );
     wd.write(
+        "config_drive_kd.ron",
+        drives("\"knee\": (kind: \"ak-mit\", can_id: 1, mode: \"drive-pd\", drive_kd: 10.0)"),
+    );
+    wd.write(
         "config_drive_hot.ron",
         drives("\"knee\": (kind: \"ak-mit\", can_id: 1, max_temperature_c: 20.0)"),
     );
