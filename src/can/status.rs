@@ -4,7 +4,7 @@
 //!
 //! | source | what it says | read as |
 //! |---|---|---|
-//! | SLCAN `Fxx\r`, the reply to `F\r` (Lawicel CANUSB manual, "F[CR] Read Status Flags") | bit 0 receive FIFO full, 1 transmit FIFO full, 2 error warning (EI), 3 data overrun (DOI), 5 error passive (EPI), 6 arbitration lost (ALI), 7 bus error (BEI) | [`FlagProfile::Lawicel`]: events only, no bus-off bit |
+//! | SLCAN `Fxx\r`, the reply to `F\r` (Lawicel CANUSB manual, "F\[CR\] Read Status Flags") | bit 0 receive FIFO full, 1 transmit FIFO full, 2 error warning (EI), 3 data overrun (DOI), 5 error passive (EPI), 6 arbitration lost (ALI), 7 bus error (BEI) | [`FlagProfile::Lawicel`]: events only, no bus-off bit |
 //! | the same reply from a USBtin (MCP2515 EFLG, USBtin firmware manual) | bit 2 error warning (EWARN), 3 data overrun (RX0/1OVR), 5 error passive (TXEP/RXEP), 7 bus-off (TXBO) | [`FlagProfile::Usbtin`]: bit 7 is bus-off |
 //! | SLCAN state line `s<a\|w\|p\|b><rx 3 digits><tx 3 digits>\r` (the Linux `slcan` driver's extension, Linux 6.1, `slcan_bump_state`: `sb256256` is bus-off) | error active, warning, passive, bus-off, with the error counters | the state |
 //! | SocketCAN error frame (`linux/can/error.h`): class bits in the id, details in the data | `CAN_ERR_BUSOFF` 0x40, `CAN_ERR_CRTL` 0x04 with data\[1\] (0x04/0x08 rx/tx warning, 0x10/0x20 rx/tx passive, 0x01/0x02 overflow, 0x40 back to active), `CAN_ERR_LOSTARB` 0x02, `CAN_ERR_PROT` 0x08, `CAN_ERR_ACK` 0x20, `CAN_ERR_BUSERROR` 0x80, `CAN_ERR_RESTARTED` 0x100 | the state and the events |
