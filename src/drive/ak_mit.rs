@@ -897,6 +897,51 @@ mod tests {
     /// The figure: four AK joints at 1 kHz on one classic 1 Mbit/s bus need 108 % of
     /// it (worst-case stuffing); one leg (two joints) 54 %.
     #[test]
+    fn drive_pd_checks_the_reported_torque_and_torque_mode_does_not() {
+        let pd = AkMode::DrivePd {
+            kp_nm_per_rad: 300.0,
+            kd_nms_per_rad: 5.0,
+        };
+        assert_eq!(drive_pd_torque_check(pd, 65.0, Some(60.0)), None);
+        assert_eq!(
+            drive_pd_torque_check(pd, -66.5, Some(60.0)),
+            Some(crate::drive::host::DriveFault::TorqueAboveLimit {
+                torque_nm: -66.5,
+                limit_nm: 60.0
+            })
+        );
+        // No reference yet (no limit known), or torque mode: nothing to check here.
+        assert_eq!(drive_pd_torque_check(pd, 100.0, None), None);
+        assert_eq!(
+            drive_pd_torque_check(AkMode::Torque, 100.0, Some(60.0)),
+            None
+        );
+        // The split mapped to an inverted drive with a zero offset.
+        let r = crate::can::DriveReference {
+            angle_rad: 0.5,
+            velocity_rad_s: 1.0,
+            measured_angle_rad: 0.4,
+            measured_velocity_rad_s: 1.0,
+            scale: 1.0,
+            torque_limit_nm: 60.0,
+        };
+        let c = drive_pd_command(pd, 40.0, &r, -1.0, 0.2);
+        assert!((c.position_rad + 0.7).abs() < 1e-12, "{c:?}");
+        assert_eq!(
+            (c.velocity_rad_s, c.kp_nm_per_rad, c.kd_nm_s_per_rad),
+            (-1.0, 300.0, 5.0)
+        );
+        assert!(
+            (c.torque_ff_nm + (40.0 - 300.0 * 0.1)).abs() < 1e-9,
+            "{c:?}"
+        );
+        assert_eq!(
+            drive_pd_command(AkMode::Torque, 40.0, &r, -1.0, 0.2),
+            MitCommand::torque(-40.0)
+        );
+    }
+
+    #[test]
     fn bus_load_of_four_joints_and_of_one_leg() {
         use crate::can::load::bus_load;
         let four = bus_load(&traffic(4, 1000.0), 1e6).unwrap();
