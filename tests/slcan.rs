@@ -234,8 +234,12 @@ fn slcan_frames_cross_a_pty_pair_both_ways() {
     let (ca, cb) = (a.counts(), b.counts());
     assert_eq!((ca.tx_frames, ca.rx_frames), (400, 400));
     assert_eq!((cb.tx_frames, cb.rx_frames), (400, 400));
-    // a was open when b sent its open sequence C, S8, O; b discarded a's when it opened.
-    assert_eq!(ca.control, 3, "{ca}");
+    // a was open when b sent its open sequence C, S8, O and its first status poll F (the
+    // clock here stays at 0: one poll each); b discarded a's open sequence when it opened.
+    assert_eq!(ca.control, 4, "{ca}");
+    assert_eq!((ca.polls, cb.polls), (1, 1), "{ca} / {cb}");
+    // Two hosts: neither answers the other's poll.
+    assert_eq!(ca.status.reports + cb.status.reports, 0, "{ca} / {cb}");
     assert_eq!(ca.lines.malformed + cb.lines.malformed, 0, "{ca} / {cb}");
     assert_eq!(ca.io_errors + cb.io_errors, 0);
 }
@@ -857,6 +861,12 @@ fn run_drives_each_simulated_drive_across_processes() {
             "ak-mit",
             "(kind: \"ak-mit\", can_id: 1, model: \"AK10-9\", timeout_ms: Some(500.0), strap: Node, heel: Node)",
         ),
+        // The drive's own PD: the emulated drive runs the MIT law on the reference and gains
+        // it is sent (sim-nodes needs no setting: the law is the drive's).
+        (
+            "ak-mit",
+            "(kind: \"ak-mit\", can_id: 1, model: \"AK10-9\", timeout_ms: Some(500.0), strap: Node, heel: Node, mode: \"drive-pd\")",
+        ),
         (
             "cia402",
             "(kind: \"cia402\", can_id: 1, timeout_ms: Some(500.0), heartbeat_timeout_ms: 1000, \
@@ -864,6 +874,7 @@ fn run_drives_each_simulated_drive_across_processes() {
              heel: Dbc((message: \"SHOE_L\", signal: \"Force\", threshold: 200.0)))",
         ),
     ] {
+        eprintln!("case: {kind} {entry}");
         let wd = Workdir::new();
         // Besides the relaxed watchdog, no encoder plausibility check (`encoder_window_s` 0): a
         // host stall of tens of milliseconds delivers the drive's replies late and in a burst,
@@ -923,6 +934,73 @@ fn run_drives_each_simulated_drive_across_processes() {
         let v = validate(&wd, "s.mcap");
         assert_eq!(v["channels"]["/joint/knee/state"], ticks, "{v}");
     }
+}
+
+/// The seconds after `label` (`bus-off at 1.234 s`, `is off at t = 1.235 s`) in `text`.
+fn seconds_after(text: &str, label: &str) -> f64 {
+    let at = text
+        .find(label)
+        .unwrap_or_else(|| panic!("no {label:?} in:\n{text}"));
+    text[at + label.len()..]
+        .split_whitespace()
+        .next()
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no seconds after {label:?} in:\n{text}"))
+}
+
+/// Bus-off reported by the adapter: `sim-nodes --drive ak-mit` plays the SLCAN adapter and,
+/// when its drives' bus goes off (`BusOff` at 1.0 s), sends the state line `sb256256` and
+/// answers the host's `F` polls with the error-passive and bus-error flags; `run` reads the
+/// line as it comes with the frames and reaches the safe state (`link_errors`, "the drives'
+/// CAN bus is off") within 2 control periods of it, on its own clock.
+#[test]
+fn run_reaches_the_safe_state_within_2_periods_of_the_adapters_bus_off_report() {
+    let _t = timing();
+    let wd = Workdir::new();
+    wd.write(
+        "drive.ron",
+        "(format_version: 1, kind: \"run_config\", safety: (state_timeout_s: 0.5, encoder_window_s: 0.0), \
+         drives: {\"knee\": (kind: \"ak-mit\", can_id: 1, timeout_ms: Some(500.0), strap: Node, heel: Node)})\n",
+    );
+    wd.write(
+        "nodes.ron",
+        "(format_version: 1, kind: \"run_config\", faults: [(at_s: 1.0, fault: BusOff)])\n",
+    );
+    let pair = PtyPair::new();
+    let (mut nodes, mut nodes_err) =
+        start_sim_nodes(&wd, &pair, &["--drive", "ak-mit", "--config", "nodes.ron"]);
+    let run = wall_run(
+        &wd,
+        &pair,
+        &["--duration", "3", "--config", "drive.ron", "-o", "s.mcap"],
+    );
+    let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
+    let nodes_text = nodes_err.all();
+    assert!(status.success(), "sim-nodes failed: {status}\n{nodes_text}");
+    let err = run.stderr();
+    assert_eq!(run.code(), Some(1), "{err}");
+    // The host polled the adapter's flags (every 100 ms) and the adapter answered.
+    assert!(count(&err, "link:", "status polls") >= 5, "{err}");
+    assert!(
+        count(&nodes_text, "link: slcan", "status polls") >= 5,
+        "{nodes_text}"
+    );
+    // It read no error before the bus went off, then the bus-off line.
+    assert!(err.contains("state BusOff"), "{err}");
+    let reported = seconds_after(&err, "bus-off at ");
+    let safe = seconds_after(&err, "the drives' CAN bus is off at t = ");
+    // The nodes' clock starts at the controller's first frame, and a host stall (hundreds of
+    // milliseconds on a loaded VM) shifts the two clocks: only roughly 1 s on the run's.
+    assert!(
+        (0.3..2.5).contains(&reported),
+        "bus-off reported at {reported} s\n{err}"
+    );
+    assert!(
+        safe >= reported && safe - reported <= 0.002 + 1e-9,
+        "safe state at {safe} s, bus-off reported at {reported} s\n{err}"
+    );
+    let v = validate(&wd, "s.mcap");
+    assert!(v["channels"]["/safety/event"].as_u64().unwrap() >= 1, "{v}");
 }
 
 /// `ccp calibrate` against `ccp sim-nodes --drive` over a pseudo-terminal pair, the simulated

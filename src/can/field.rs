@@ -10,8 +10,8 @@ use thiserror::Error;
 /// An open field bus.
 #[derive(Debug)]
 pub enum FieldBus {
-    /// An SLCAN adapter.
-    Slcan(SlcanBus),
+    /// An SLCAN adapter (boxed: its buffers' bookkeeping and counts make it the larger).
+    Slcan(Box<SlcanBus>),
     /// A SocketCAN interface.
     SocketCan(SocketCanBus),
 }
@@ -36,11 +36,20 @@ impl FieldBus {
         match spec {
             BusSpec::Sim(_) => Err(OpenError::Simulated(spec.to_string())),
             BusSpec::Slcan { device, bitrate } => {
-                Ok(FieldBus::Slcan(SlcanBus::open(device, *bitrate)?))
+                Ok(FieldBus::Slcan(Box::new(SlcanBus::open(device, *bitrate)?)))
             }
             BusSpec::SocketCan { iface } => {
                 Ok(FieldBus::SocketCan(SocketCanBus::open(iface, None)?))
             }
+        }
+    }
+
+    /// Plays the adapter's side of the bus (`sim-nodes`): an SLCAN port answers the host's
+    /// status polls and reports bus-off ([`SlcanBus::act_as_adapter`]); SocketCAN has no such
+    /// side (the kernel reports the controller's state).
+    pub fn act_as_adapter(&mut self) {
+        if let FieldBus::Slcan(b) = self {
+            b.act_as_adapter();
         }
     }
 
@@ -88,6 +97,13 @@ impl Bus for FieldBus {
         match self {
             FieldBus::Slcan(b) => b.send(now_ns, frame),
             FieldBus::SocketCan(b) => b.send(now_ns, frame),
+        }
+    }
+
+    fn report_bus_off(&mut self, now_ns: u64) {
+        match self {
+            FieldBus::Slcan(b) => b.report_bus_off(now_ns),
+            FieldBus::SocketCan(b) => b.report_bus_off(now_ns),
         }
     }
 }

@@ -31,6 +31,7 @@ pub mod queue;
 pub mod slcan;
 pub mod socketcan;
 pub mod spec;
+pub mod status;
 
 pub use e2e::{AliveCounter, E2eChecker, E2eCounts, E2eStatus};
 pub use protocol::{decode, DecodeError, EncodeError, Encoded, Message};
@@ -194,6 +195,41 @@ pub trait Bus {
     fn receive(&mut self, now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError>;
     /// Queues one frame for transmission at `now_ns`. Never blocks, never allocates.
     fn send(&mut self, now_ns: u64, frame: &Frame) -> Result<(), BusError>;
+    /// The tracking reference behind the torque command the controller sends next, at the
+    /// same `now_ns`, for joint `joint` (protocol order). Only a drive layer whose drive
+    /// closes its own PD (`drive::host`, AK `mode: "drive-pd"`) uses it; every other bus
+    /// ignores it (the default). Never blocks, never allocates.
+    fn reference(&mut self, now_ns: u64, joint: usize, reference: &DriveReference) {
+        let _ = (now_ns, joint, reference);
+    }
+    /// The device's side of a field bus (`sim-nodes` playing an adapter): tells the host that
+    /// the CAN controller is bus-off, as the adapter would (SLCAN: a state line and the status
+    /// flags it answers `F` with). Every other bus ignores it (the default). Never blocks,
+    /// never allocates.
+    fn report_bus_off(&mut self, now_ns: u64) {
+        let _ = now_ns;
+    }
+}
+
+/// What the controller hands a drive layer beside a torque command, so that a drive that runs
+/// its own PD can be given the reference instead of the whole torque
+/// (`control::lowlevel::LowLevelParams::drive_pd`). Joint coordinates, SI.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DriveReference {
+    /// The reference angle y, rad.
+    pub angle_rad: f64,
+    /// Its velocity ẏ, rad/s.
+    pub velocity_rad_s: f64,
+    /// The measured angle θ_e the command was computed from, rad.
+    pub measured_angle_rad: f64,
+    /// The measured velocity θ̇_e, rad/s.
+    pub measured_velocity_rad_s: f64,
+    /// The factor the command was scaled by (soft start × shutdown ramp, 0..=1): the drive's
+    /// gains are scaled by it too.
+    pub scale: f64,
+    /// The joint's torque limit τ_max, N·m (the supervisor's bound on the torque the drive
+    /// reports).
+    pub torque_limit_nm: f64,
 }
 
 #[cfg(test)]
