@@ -22,6 +22,9 @@ pub enum OpenError {
     /// The spec names a simulated bus.
     #[error("`{0}` is a simulated bus, not a field bus (expected slcan:<device>[@bitrate] or socketcan:<iface>)")]
     Simulated(String),
+    /// The spec names one bus per group of joints: each group's bus is opened on its own.
+    #[error("`{0}` names one bus per group of joints; open each group's bus (`run` does)")]
+    Grouped(String),
     /// The SLCAN port.
     #[error("slcan:{0}")]
     Slcan(#[from] SlcanOpenError),
@@ -35,6 +38,7 @@ impl FieldBus {
     pub fn open(spec: &BusSpec) -> Result<Self, OpenError> {
         match spec {
             BusSpec::Sim(_) => Err(OpenError::Simulated(spec.to_string())),
+            BusSpec::Groups(_) => Err(OpenError::Grouped(spec.to_string())),
             BusSpec::Slcan { device, bitrate } => {
                 Ok(FieldBus::Slcan(SlcanBus::open(device, *bitrate)?))
             }

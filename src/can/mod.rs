@@ -12,10 +12,11 @@
 //! | [`e2e`] | CRC-8/SAE-J1850 and AUTOSAR E2E profile 1 protect / check, [`E2eChecker`] |
 //! | [`protocol`] | the typed messages, their encoders and the total decoder |
 //! | [`load`] | worst-case frame length with bit stuffing and the bus load of a message set |
-//! | [`spec`] | bus specs: `sim:knee`, `sim:hualex`, `slcan:<device>[@bitrate]`, `socketcan:<iface>` |
+//! | [`spec`] | bus specs: `sim:knee`, `sim:hualex`, `slcan:<device>[@bitrate]`, `socketcan:<iface>`, `left=…,right=…` |
 //! | [`slcan`] | the serial-line CAN (Lawicel) codec, and [`SlcanBus`](slcan::SlcanBus) over a serial port (I/O, never blocks) |
 //! | [`socketcan`] | [`SocketCanBus`](socketcan::SocketCanBus) over a Linux CAN socket (I/O, never blocks), frame conversion, id filter |
 //! | [`field`] | [`FieldBus`](field::FieldBus): the field bus a spec names, opened |
+//! | [`split`] | [`SplitBus`](split::SplitBus): one bus per group of joints, presented as one |
 //!
 //! The wire format is documented for people in `schemas/can.md` and for tools (cantools,
 //! SavvyCAN, …) in `schemas/ccp_node.dbc`; the integration tests check both against our codec.
@@ -31,6 +32,7 @@ pub mod queue;
 pub mod slcan;
 pub mod socketcan;
 pub mod spec;
+pub mod split;
 
 pub use e2e::{AliveCounter, E2eChecker, E2eCounts, E2eStatus};
 pub use protocol::{decode, DecodeError, EncodeError, Encoded, Message};

@@ -6,6 +6,13 @@
 //! | `sim:hualex` | the simulated 4-joint exoskeleton |
 //! | `slcan:<device>[@bitrate]` | an SLCAN adapter on a serial port, CAN bitrate in bit/s (default 1000000; one of the rates SLCAN has an `S` code for) |
 //! | `socketcan:<iface>` | a Linux SocketCAN interface |
+//! | `left=<field bus>,right=<field bus>` | one field bus per group of joints (`left`, `right`: the exoskeleton's legs) |
+//! | `NAME(JOINT,…)=<field bus>,…` | one field bus per group, its joints named (`left_hip`) or by index (`0`) |
+//!
+//! A grouped spec is recognised by a `=` before the first `:`. Each group's bus is a field bus
+//! (SLCAN or SocketCAN), no device is named twice, and group names are unique; which joints
+//! exist is the platform's business (`runtime::plan::bus_groups` checks that every joint is
+//! on exactly one bus).
 //!
 //! Parsing only validates; opening is [`super::field::FieldBus::open`]. An error names the spec,
 //! the part that is wrong and what was expected.
@@ -18,6 +25,24 @@ use thiserror::Error;
 
 /// Every form of spec, for messages.
 pub const FORMS: &str = "sim, sim:knee, sim:hualex, slcan:<device>[@bitrate] or socketcan:<iface>";
+
+/// The grouped forms, for messages.
+pub const GROUP_FORMS: &str = "left=<bus>,right=<bus> or NAME(JOINT,…)=<bus>,…, each <bus> slcan:<device>[@bitrate] or socketcan:<iface>";
+
+/// Group names that need no joint list: the exoskeleton's legs.
+pub const LEG_GROUPS: &str = "left, right";
+
+/// One group of a grouped spec: a name, its joints (`None`: the leg the name names) and its
+/// field bus.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BusGroup {
+    /// The group's name (`left`).
+    pub name: String,
+    /// The joints as written, names or indices (`None`: the leg `name`).
+    pub joints: Option<Vec<String>>,
+    /// The group's field bus (never `Sim` nor `Groups`).
+    pub bus: BusSpec,
+}
 
 /// A simulated plant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -45,6 +70,8 @@ pub enum BusSpec {
         /// The interface name.
         iface: String,
     },
+    /// One field bus per group of joints (at least one group).
+    Groups(Vec<BusGroup>),
 }
 
 /// A spec that does not parse.
@@ -67,6 +94,13 @@ impl BusSpec {
             problem,
             expected,
         };
+        if spec
+            .split(':')
+            .next()
+            .is_some_and(|head| head.contains('='))
+        {
+            return parse_groups(spec);
+        }
         let (kind, rest) = match spec.split_once(':') {
             Some((k, r)) => (k, Some(r)),
             None => (spec, None),
@@ -88,6 +122,111 @@ impl BusSpec {
     pub fn is_field(&self) -> bool {
         !matches!(self, BusSpec::Sim(_))
     }
+
+    /// The groups of a grouped spec (empty for one bus).
+    pub fn groups(&self) -> &[BusGroup] {
+        match self {
+            BusSpec::Groups(g) => g,
+            _ => &[],
+        }
+    }
+
+    /// The device or interface a field bus opens, for the same-device check.
+    fn device(&self) -> Option<String> {
+        match self {
+            BusSpec::Slcan { device, .. } => Some(device.display().to_string()),
+            BusSpec::SocketCan { iface } => Some(format!("socketcan:{iface}")),
+            _ => None,
+        }
+    }
+}
+
+/// Splits at the commas outside parentheses.
+fn top_level(spec: &str) -> Vec<&str> {
+    let (mut out, mut depth, mut from) = (Vec::new(), 0i32, 0);
+    for (i, c) in spec.char_indices() {
+        match c {
+            '(' => depth += 1,
+            ')' => depth -= 1,
+            ',' if depth == 0 => {
+                out.push(&spec[from..i]);
+                from = i + 1;
+            }
+            _ => {}
+        }
+    }
+    out.push(&spec[from..]);
+    out
+}
+
+fn parse_groups(spec: &str) -> Result<BusSpec, SpecError> {
+    let err = |problem: String| SpecError {
+        spec: spec.to_string(),
+        problem,
+        expected: GROUP_FORMS.into(),
+    };
+    let mut groups: Vec<BusGroup> = Vec::new();
+    for part in top_level(spec) {
+        let Some((head, bus)) = part.split_once('=') else {
+            return Err(err(format!("group `{part}` has no `=<bus>`")));
+        };
+        let (name, joints) = match head.split_once('(') {
+            Some((name, rest)) => {
+                let Some(list) = rest.strip_suffix(')') else {
+                    return Err(err(format!(
+                        "group `{head}`: the joint list does not end with `)`"
+                    )));
+                };
+                let joints: Vec<String> = list.split(',').map(|j| j.trim().to_string()).collect();
+                if joints.iter().any(String::is_empty) {
+                    return Err(err(format!("group `{head}`: an empty joint name")));
+                }
+                (name.trim(), Some(joints))
+            }
+            None => (head.trim(), None),
+        };
+        let identifier = |s: &str| {
+            !s.is_empty()
+                && s.bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+        };
+        if !identifier(name) {
+            return Err(err(format!(
+                "group name `{name}` is not a name (letters, digits, _ and -)"
+            )));
+        }
+        if joints.is_none() && !LEG_GROUPS.split(", ").any(|l| l == name) {
+            return Err(err(format!(
+                "unknown group `{name}` (without a joint list a group is a leg: {LEG_GROUPS}; name its joints as `{name}(JOINT,…)=<bus>`)"
+            )));
+        }
+        if groups.iter().any(|g| g.name == name) {
+            return Err(err(format!("group `{name}` is given twice")));
+        }
+        let inner = BusSpec::parse(bus).map_err(|e| SpecError {
+            spec: spec.to_string(),
+            problem: format!("group `{name}`: {}", e.problem),
+            expected: e.expected,
+        })?;
+        if !inner.is_field() || matches!(inner, BusSpec::Groups(_)) {
+            return Err(err(format!(
+                "group `{name}`: `{bus}` is not a field bus (each group's bus is slcan:<device>[@bitrate] or socketcan:<iface>)"
+            )));
+        }
+        if let Some(other) = groups.iter().find(|g| g.bus.device() == inner.device()) {
+            return Err(err(format!(
+                "groups `{}` and `{name}` both name {} (each group needs its own adapter)",
+                other.name,
+                inner.device().unwrap_or_default()
+            )));
+        }
+        groups.push(BusGroup {
+            name: name.to_string(),
+            joints,
+            bus: inner,
+        });
+    }
+    Ok(BusSpec::Groups(groups))
 }
 
 /// "unknown bus", with a guess at what was meant.
@@ -177,6 +316,16 @@ impl fmt::Display for BusSpec {
                 write!(f, "slcan:{}@{bitrate}", device.display())
             }
             BusSpec::SocketCan { iface } => write!(f, "socketcan:{iface}"),
+            BusSpec::Groups(groups) => {
+                for (i, g) in groups.iter().enumerate() {
+                    let sep = if i == 0 { "" } else { "," };
+                    match &g.joints {
+                        Some(j) => write!(f, "{sep}{}({})={}", g.name, j.join(","), g.bus)?,
+                        None => write!(f, "{sep}{}={}", g.name, g.bus)?,
+                    }
+                }
+                Ok(())
+            }
         }
     }
 }
@@ -268,6 +417,64 @@ mod tests {
             message("tcp:1234"),
             format!("bus `tcp:1234`: unknown kind of bus (expected {FORMS})")
         );
+    }
+
+    #[test]
+    fn grouped_specs_parse_and_print_back() {
+        let spec = BusSpec::parse("left=slcan:/dev/a,right=socketcan:can1").unwrap();
+        assert!(spec.is_field());
+        let g = spec.groups();
+        assert_eq!(g.len(), 2);
+        assert_eq!((g[0].name.as_str(), &g[0].joints), ("left", &None));
+        assert_eq!(g[0].bus, slcan("/dev/a", 1_000_000));
+        assert_eq!(
+            spec.to_string(),
+            "left=slcan:/dev/a@1000000,right=socketcan:can1"
+        );
+        let spec = BusSpec::parse(
+            "front(left_hip,2)=slcan:/dev/a@500000,back(1, right_knee)=slcan:/dev/b",
+        )
+        .unwrap();
+        let g = spec.groups();
+        assert_eq!(
+            g[0].joints,
+            Some(vec!["left_hip".to_string(), "2".to_string()])
+        );
+        assert_eq!(
+            g[1].joints,
+            Some(vec!["1".to_string(), "right_knee".to_string()])
+        );
+        assert_eq!(BusSpec::parse(&spec.to_string()), Ok(spec));
+        assert!(BusSpec::parse("slcan:/dev/ttyACM0")
+            .unwrap()
+            .groups()
+            .is_empty());
+    }
+
+    #[test]
+    fn bad_groups_name_what_is_wrong() {
+        let m = message("left=slcan:/dev/a,right=slcan:/dev/a@500000");
+        assert!(
+            m.contains(
+                "groups `left` and `right` both name /dev/a (each group needs its own adapter)"
+            ),
+            "{m}"
+        );
+        assert!(m.ends_with(&format!("(expected {GROUP_FORMS})")), "{m}");
+        let m = message("arm=slcan:/dev/a");
+        assert!(m.contains("unknown group `arm`"), "{m}");
+        let m = message("left=slcan:/dev/a,left=slcan:/dev/b");
+        assert!(m.contains("group `left` is given twice"), "{m}");
+        let m = message("left=sim:hualex");
+        assert!(m.contains("`sim:hualex` is not a field bus"), "{m}");
+        let m = message("left=tcp:1");
+        assert!(m.contains("group `left`: unknown kind of bus"), "{m}");
+        let m = message("a(0,1=slcan:/dev/a");
+        assert!(m.contains("does not end with `)`"), "{m}");
+        let m = message("a(0,)=slcan:/dev/a");
+        assert!(m.contains("an empty joint name"), "{m}");
+        let m = message("left=slcan:/dev/a,right");
+        assert!(m.contains("group `right` has no `=<bus>`"), "{m}");
     }
 
     #[test]

@@ -17,6 +17,7 @@ use super::{warn, ChoiceParser};
 use anyhow::{anyhow, bail, Context, Result};
 use ccp::can::field::FieldBus;
 use ccp::can::spec::BusSpec;
+use ccp::can::split::SplitBus;
 use ccp::config::{Choices, ClockKind, ControllerKind, RunConfig};
 use ccp::control::controller::JointSetup;
 use ccp::control::primitive::Kind;
@@ -27,6 +28,7 @@ use ccp::model::ModelFile;
 use ccp::platform::{JointPlan, Platform};
 use ccp::runtime::plan;
 use ccp::runtime::stop::StopCause;
+use ccp::runtime::world::SplitWorld;
 use ccp::runtime::{clock, Clock, End, LearnPlan, Runtime, RuntimeError, Setup, SimClock};
 use ccp::runtime::{WallClock, World};
 use ccp::session::{self, schema, SessionWriter, WriterOptions};
@@ -225,21 +227,26 @@ pub fn run(args: &Args) -> Result<()> {
         }
         None => None,
     };
-    let drives = ccp::drive::plan::plans(
+    // One bus, or one per group of joints (`--bus left=…,right=…`): every joint on one.
+    let buses = plan::bus_groups(&spec, joints)?;
+    let grouped = matches!(spec, BusSpec::Groups(_));
+    let bus_joints: Vec<&[usize]> = buses.iter().map(|b| b.joints.as_slice()).collect();
+    let drives = ccp::drive::plan::plans_on_buses(
         &config.drives,
         joints,
         &plan::state_timeouts(&config, joints),
         config.rate_hz,
+        &bus_joints,
     )
     .map_err(|e| match &args.config {
         Some(p) => anyhow!("{}: {e}", p.display()),
         None => anyhow!("{e}"),
     })?;
-    if spec.is_field() {
-        match &drives {
-            None => plan::check_bus_load(platform, config.rate_hz)?,
-            Some(d) => plan::check_drive_load(d, config.rate_hz)?,
-        }
+    match (spec.is_field(), grouped, &drives) {
+        (false, ..) => {}
+        (true, true, d) => plan::check_group_loads(&buses, joints, d.as_deref(), config.rate_hz)?,
+        (true, false, None) => plan::check_bus_load(platform, config.rate_hz)?,
+        (true, false, Some(d)) => plan::check_drive_load(d, config.rate_hz)?,
     }
     // A field bus has a real pilot: no simulated one, no protocol.
     let (pilot, protocol_ron) = match spec.is_field() {
@@ -255,7 +262,7 @@ pub fn run(args: &Args) -> Result<()> {
         None => models[0].period_s(),
     };
     // Opened before the session, so that a bus that is not there leaves no file behind.
-    let field = match spec.is_field() {
+    let field = match spec.is_field() && !grouped {
         true => Some(FieldBus::open(&spec).context("--bus")?),
         false => None,
     };
@@ -263,6 +270,15 @@ pub fn run(args: &Args) -> Result<()> {
         (Some(f), Some(plans)) => (None, Some(DriveBus::new(f, plans).context("drives")?)),
         (f, _) => (f, None),
     };
+    // Each group's bus, opened before the session as the single one is.
+    let mut group_fields = Vec::with_capacity(buses.len());
+    if grouped {
+        for b in &buses {
+            let f =
+                FieldBus::open(&b.spec).with_context(|| format!("--bus: group `{}`", b.name))?;
+            group_fields.push(f);
+        }
+    }
     let learning = args.learn || args.explore;
     let recording = plan::Recording {
         joints: &names,
@@ -271,6 +287,7 @@ pub fn run(args: &Args) -> Result<()> {
         can_frames: args.log_can,
         learning,
         meta: &args.meta,
+        buses: grouped.then(|| plan::describe_buses(&buses, joints)),
     };
     let files = plan::Attachments {
         model: model_ron,
@@ -359,6 +376,16 @@ pub fn run(args: &Args) -> Result<()> {
         );
         return execute(bus, parts);
     }
+    if grouped {
+        return execute_grouped(
+            &buses,
+            group_fields,
+            drives.as_deref(),
+            &limits,
+            &config,
+            parts,
+        );
+    }
     match (field, pilot) {
         (Some(bus), _) => execute(bus, parts),
         (None, Some(pilot)) => {
@@ -381,6 +408,54 @@ pub fn run(args: &Args) -> Result<()> {
         }
         (None, None) => bail!("{}: neither a simulated nor a field bus", config.bus),
     }
+}
+
+/// A field run on one bus per group of joints: each group's drives started on its bus (or
+/// our nodes on it), the buses presented to the controller as one (`SplitWorld`).
+fn execute_grouped(
+    buses: &[plan::BusPlan],
+    fields: Vec<FieldBus>,
+    drives: Option<&[ccp::drive::DrivePlan]>,
+    limits: &[(&str, f64, f64)],
+    config: &RunConfig,
+    parts: Parts,
+) -> Result<()> {
+    let joints = parts.setups.len();
+    let Some(plans) = drives else {
+        let inner = buses
+            .iter()
+            .zip(fields)
+            .map(|(b, f)| (b.name.clone(), f, b.joints.clone()))
+            .collect();
+        let split = SplitBus::new(inner, joints).context("--bus")?;
+        return execute(SplitWorld::new(split), parts);
+    };
+    let mut inner = Vec::with_capacity(buses.len());
+    for (b, f) in buses.iter().zip(fields) {
+        let mine: Vec<_> = b.joints.iter().map(|&j| plans[j]).collect();
+        let mut bus = DriveBus::new(f, &mine)
+            .and_then(|d| d.with_joints(&b.joints))
+            .with_context(|| format!("drives on bus `{}`", b.name))?;
+        bus.start_up_within(&mut WallClock::new(0), DRIVE_STARTUP_NS, limits)
+            .map_err(|e| {
+                anyhow!(
+                    "{}: starting the drives on bus `{}` ({}): {e}",
+                    config.bus,
+                    b.name,
+                    b.spec
+                )
+            })?;
+        eprintln!(
+            "drives: {} {} drive(s) started on bus `{}` ({})",
+            mine.len(),
+            bus.kind().name(),
+            b.name,
+            b.spec
+        );
+        inner.push((b.name.clone(), bus, b.joints.clone()));
+    }
+    let split = SplitBus::new(inner, joints).context("--bus")?;
+    execute(SplitWorld::new(split), parts)
 }
 
 /// A simulated run: the pilot, the plant and its sensors behind the simulated nodes — or

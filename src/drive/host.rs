@@ -362,6 +362,24 @@ pub enum DriveStartError {
     Bus(String),
 }
 
+impl DriveStartError {
+    /// The same error with the bus's joint index `j` replaced by `map[j]` (the platform's
+    /// joint index of a bus that carries some of the joints).
+    fn on_joints(mut self, map: &[u8]) -> Self {
+        match &mut self {
+            DriveStartError::Silent { joint, .. }
+            | DriveStartError::Sdo { joint, .. }
+            | DriveStartError::Fault { joint, .. }
+            | DriveStartError::Bad { joint, .. }
+            | DriveStartError::OutsideLimits { joint, .. } => {
+                *joint = map.get(*joint).map_or(*joint, |&g| usize::from(g));
+            }
+            DriveStartError::Bus(_) => {}
+        }
+        self
+    }
+}
+
 /// The latest reading of a drive, in joint coordinates.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct DriveReading {
@@ -714,6 +732,8 @@ pub struct DriveBus<B: Bus> {
     /// The wire's frames for `--log-can` (capacity reserved by [`DriveBus::log_wire`]).
     wire: Vec<Tapped>,
     wire_on: bool,
+    /// The platform's joint index of each drive (identity on a bus with every joint).
+    joints: [u8; MAX_DRIVES],
 }
 
 /// Why a [`DriveBus`] could not be built (`config` reports both with the joints first).
@@ -728,6 +748,14 @@ pub enum DriveBusError {
     /// Drives of two protocols.
     #[error("a drive bus carries one drive protocol")]
     MixedProtocols,
+    /// A joint map that does not give each drive its own joint of the platform.
+    #[error("a drive bus's joint map gives {got} joints for {drives} drives, or a joint beyond the protocol's 4 or twice")]
+    JointMap {
+        /// The joints given.
+        got: usize,
+        /// The drives.
+        drives: usize,
+    },
 }
 
 impl<B: Bus> DriveBus<B> {
@@ -773,7 +801,38 @@ impl<B: Bus> DriveBus<B> {
             bus_off: false,
             wire: Vec::new(),
             wire_on: false,
+            joints: [0, 1, 2, 3],
         })
+    }
+
+    /// The same drive bus carrying joints `joints` of the platform (per drive, in `plans`
+    /// order): its states, heartbeats and faults name those joints, it takes the commands of
+    /// those joints only, and a `Node` strap listens for their `STATE_j`. For a run with one
+    /// bus per group of joints (`can::split::SplitBus`).
+    pub fn with_joints(mut self, joints: &[usize]) -> Result<Self, DriveBusError> {
+        let bad = joints.len() != self.tasks.len()
+            || joints
+                .iter()
+                .any(|&j| j >= usize::from(protocol::MAX_JOINTS))
+            || joints
+                .iter()
+                .enumerate()
+                .any(|(i, j)| joints[..i].contains(j));
+        if bad {
+            return Err(DriveBusError::JointMap {
+                got: joints.len(),
+                drives: self.tasks.len(),
+            });
+        }
+        for (k, &j) in joints.iter().enumerate() {
+            self.joints[k] = j as u8;
+        }
+        Ok(self)
+    }
+
+    /// The platform's joint index of each drive.
+    pub fn joints(&self) -> &[u8] {
+        &self.joints[..self.tasks.len()]
     }
 
     /// The drives' bus.
@@ -861,7 +920,7 @@ impl<B: Bus> DriveBus<B> {
             t.check(now_ns);
             if let (Some(f), false) = (t.fault, t.reported) {
                 t.reported = true;
-                first = first.or(Some((j, f)));
+                first = first.or(Some((usize::from(self.joints[j]), f)));
             }
             if t.fresh
                 && t.sensor
@@ -869,7 +928,7 @@ impl<B: Bus> DriveBus<B> {
             {
                 self.feet[usize::from(t.plan.sensors.foot.index())].strike = true;
             }
-            let joint = Joint::new(j as u8).expect("at most 4 drives");
+            let joint = Joint::new(self.joints[j]).expect("at most 4 joints (with_joints)");
             t.node_frames(joint, now_ns, &mut self.pending);
         }
         for (i, foot) in [Foot::Left, Foot::Right].into_iter().enumerate() {
@@ -922,7 +981,7 @@ impl<B: Bus> DriveBus<B> {
         // The pilot's sensors first: an AK reply is recognised by its id and payload only.
         let mut claimed = false;
         for (j, t) in self.tasks.iter_mut().enumerate() {
-            match t.sensor.on_frame(now_ns, j as u8, f) {
+            match t.sensor.on_frame(now_ns, self.joints[j], f) {
                 Claimed::No => {}
                 Claimed::Yes => claimed = true,
                 Claimed::HeelStrike => {
@@ -979,6 +1038,16 @@ impl<B: Bus> DriveBus<B> {
         clock: &mut C,
         timeout_ns: u64,
     ) -> Result<(), DriveStartError> {
+        let map = self.joints;
+        self.start_up_local(clock, timeout_ns)
+            .map_err(|e| e.on_joints(&map))
+    }
+
+    fn start_up_local<C: Clock>(
+        &mut self,
+        clock: &mut C,
+        timeout_ns: u64,
+    ) -> Result<(), DriveStartError> {
         let polls = (timeout_ns / STARTUP_POLL_NS).max(1);
         for j in 0..self.tasks.len() {
             match self.tasks[j].plan.protocol {
@@ -1002,8 +1071,8 @@ impl<B: Bus> DriveBus<B> {
     }
 
     /// [`DriveBus::start_up`], then the start-up check of the joints' angles: each joint's
-    /// angle as its drive last reported it must be within `limits` (per joint: name, lowest,
-    /// highest angle, rad).
+    /// angle as its drive last reported it must be within `limits` (per joint of the platform:
+    /// name, lowest, highest angle, rad).
     pub fn start_up_within<C: Clock>(
         &mut self,
         clock: &mut C,
@@ -1012,6 +1081,7 @@ impl<B: Bus> DriveBus<B> {
     ) -> Result<(), DriveStartError> {
         self.start_up(clock, timeout_ns)?;
         for (j, t) in self.tasks.iter().enumerate() {
+            let j = usize::from(self.joints[j]);
             let Some(&(name, lo, hi)) = limits.get(j) else {
                 continue;
             };
@@ -1262,14 +1332,22 @@ impl<B: Bus> Bus for DriveBus<B> {
     }
 
     fn send(&mut self, now_ns: u64, frame: &Frame) -> Result<(), BusError> {
-        let cmd = match protocol::decode(frame) {
-            Ok(Message::Command(c)) if usize::from(c.joint.index()) < self.tasks.len() => c,
+        let n = self.tasks.len();
+        let (cmd, j) = match protocol::decode(frame) {
+            Ok(Message::Command(c)) => {
+                match self.joints[..n].iter().position(|&j| j == c.joint.index()) {
+                    Some(j) => (c, j),
+                    None => {
+                        self.counts.unexpected_commands += 1;
+                        return Ok(());
+                    }
+                }
+            }
             _ => {
                 self.counts.unexpected_commands += 1;
                 return Ok(());
             }
         };
-        let j = usize::from(cmd.joint.index());
         if let Some(f) = self.tasks[j].command(cmd.mode, cmd.torque_nm) {
             self.send_inner(now_ns, &f);
         }

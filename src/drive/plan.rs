@@ -620,6 +620,20 @@ pub fn plans(
     timeouts_s: &[f64],
     rate_hz: f64,
 ) -> Result<Option<Vec<DrivePlan>>, DrivePlanError> {
+    let all: Vec<usize> = (0..joints.len()).collect();
+    plans_on_buses(drives, joints, timeouts_s, rate_hz, &[&all])
+}
+
+/// [`plans`] with the joints on several buses (`buses`: each bus's joint indices): one
+/// protocol, unique ids and DBC ids that are no drive's, per bus (the same AK id may appear
+/// on two buses); a foot's heel strikes from one joint, across buses.
+pub fn plans_on_buses(
+    drives: &BTreeMap<String, DriveEntry>,
+    joints: &[JointPlan],
+    timeouts_s: &[f64],
+    rate_hz: f64,
+    buses: &[&[usize]],
+) -> Result<Option<Vec<DrivePlan>>, DrivePlanError> {
     if drives.is_empty() {
         return Ok(None);
     }
@@ -640,26 +654,29 @@ pub fn plans(
         let timeout_s = timeouts_s.get(k).copied().unwrap_or(0.02);
         out.push(e.plan_for(&format!("drives.\"{name}\""), rate_hz, timeout_s, joint)?);
     }
-    let first = out[0].kind();
-    if let Some(i) = out.iter().position(|p| p.kind() != first) {
-        return Err(DrivePlanError::MixedKinds {
-            first: names[0],
-            first_kind: first,
-            other: names[i],
-            other_kind: out[i].kind(),
-        });
-    }
-    for (i, e) in names.iter().enumerate() {
-        let id = drives[*e].can_id;
-        if let Some(other) = names[..i].iter().find(|o| drives[**o].can_id == id) {
-            return Err(DrivePlanError::SharedCanId {
-                first: other,
-                second: e,
-                can_id: id,
+    for bus in buses {
+        let Some(&b0) = bus.first() else { continue };
+        let first = out[b0].kind();
+        if let Some(&i) = bus.iter().find(|&&i| out[i].kind() != first) {
+            return Err(DrivePlanError::MixedKinds {
+                first: names[b0],
+                first_kind: first,
+                other: names[i],
+                other_kind: out[i].kind(),
             });
         }
+        for (k, &i) in bus.iter().enumerate() {
+            let id = drives[names[i]].can_id;
+            if let Some(&other) = bus[..k].iter().find(|&&o| drives[names[o]].can_id == id) {
+                return Err(DrivePlanError::SharedCanId {
+                    first: names[other],
+                    second: names[i],
+                    can_id: id,
+                });
+            }
+        }
     }
-    check_sensors(&out, &names)?;
+    check_sensors(&out, &names, buses)?;
     Ok(Some(out))
 }
 
@@ -711,7 +728,11 @@ pub fn traffic(plans: &[DrivePlan], tick_hz: f64) -> Vec<crate::can::load::Traff
 }
 
 /// The pilot-side checks of [`plans`] across joints.
-fn check_sensors(out: &[DrivePlan], names: &[&'static str]) -> Result<(), DrivePlanError> {
+fn check_sensors(
+    out: &[DrivePlan],
+    names: &[&'static str],
+    buses: &[&[usize]],
+) -> Result<(), DrivePlanError> {
     use crate::sensor::HeelPlan;
     for (i, p) in out.iter().enumerate() {
         if p.kind() == DriveKind::Cia402 && p.sensors.uses_node_frames() {
@@ -729,8 +750,13 @@ fn check_sensors(out: &[DrivePlan], names: &[&'static str]) -> Result<(), DriveP
                 });
             }
         }
+        let bus = buses
+            .iter()
+            .find(|b| b.contains(&i))
+            .copied()
+            .unwrap_or(&[]);
         for id in p.sensors.dbc_ids().into_iter().flatten() {
-            if let Some(k) = out.iter().position(|q| q.claims(id)) {
+            if let Some(&k) = bus.iter().find(|&&k| out[k].claims(id)) {
                 return Err(DrivePlanError::DbcIdIsDriveId {
                     joint: names[i],
                     id,
@@ -973,7 +999,7 @@ mod tests {
 
     /// The cross-joint checks of one plan, as a message (empty when it passes).
     fn plans_one(p: DrivePlan) -> String {
-        check_sensors(&[p], &["knee"])
+        check_sensors(&[p], &["knee"], &[&[0]])
             .err()
             .map(|e| e.to_string())
             .unwrap_or_default()

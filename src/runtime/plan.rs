@@ -85,7 +85,7 @@ pub enum PlanError {
     /// the target.
     #[error(
         "--rate {rate_hz}: {drives} {kind} drives with their pilot sensors would load the 1 Mbit/s bus to {:.1} %, above the {:.0} % target \
-         (schemas/drives.md, Bus load; one bus per leg is not offered yet); use --rate {fits} or lower",
+         (schemas/drives.md, Bus load); use --rate {fits} or lower, or one bus per leg (--bus left=…,right=…, docs/field.md)",
         100.0 * load,
         100.0 * TARGET_LOAD
     )]
@@ -100,6 +100,65 @@ pub enum PlanError {
         load: f64,
         /// The highest usual rate that fits, Hz.
         fits: f64,
+    },
+    /// The steady traffic of one group's bus would load it above the target.
+    #[error(
+        "--rate {rate_hz}: bus `{group}` ({spec}) with {what} would be loaded to {:.1} %, above the {:.0} % target \
+         (schemas/drives.md, Bus load); use --rate {fits} or lower, or move joints to another bus",
+        100.0 * load,
+        100.0 * TARGET_LOAD
+    )]
+    GroupLoad {
+        /// The rate asked for, Hz.
+        rate_hz: f64,
+        /// The group.
+        group: String,
+        /// Its bus, canonical.
+        spec: String,
+        /// What the bus carries (`2 ak-mit drives and their pilot sensors`).
+        what: String,
+        /// The load at that rate, 0–1.
+        load: f64,
+        /// The highest usual rate that fits, Hz.
+        fits: f64,
+    },
+    /// A group names a joint the platform does not have.
+    #[error("bus: group `{group}`: no joint `{joint}` on this platform (its joints: {joints}; or their indices 0..{count})")]
+    GroupJoint {
+        /// The group.
+        group: String,
+        /// The joint as written.
+        joint: String,
+        /// The platform's joints, joined with `, `.
+        joints: String,
+        /// How many joints the platform has.
+        count: usize,
+    },
+    /// A joint on two buses.
+    #[error("bus: joint `{joint}` is on two buses, `{first}` and `{second}` (each joint is on exactly one)")]
+    JointOnTwoBuses {
+        /// The joint.
+        joint: &'static str,
+        /// The first group.
+        first: String,
+        /// The second group.
+        second: String,
+    },
+    /// A joint on no bus.
+    #[error("bus: joint `{joint}` is on no bus (groups: {groups}; each joint is on exactly one)")]
+    JointOnNoBus {
+        /// The joint.
+        joint: &'static str,
+        /// The groups, joined with `, `.
+        groups: String,
+    },
+    /// A group without joints.
+    #[error("bus: group `{group}` holds no joint of this platform (its joints: {joints}; a leg group needs the exoskeleton, --plant hualex)")]
+    EmptyGroup {
+        /// The group.
+        group: String,
+        /// The platform's joints, joined with `, `.
+        joints: String,
     },
     /// `--drive` names no drive kind.
     #[error("--drive: {0}")]
@@ -231,9 +290,170 @@ pub fn platform_of(spec: &BusSpec, plant: Option<&str>) -> Result<Platform, Plan
         (BusSpec::Sim(SimPlant::Hualex), None) => Ok(Platform::Exoskeleton),
         (BusSpec::Sim(_), None) => Ok(Platform::Knee),
         (BusSpec::Sim(_), Some(_)) => Err(PlanError::PlantOnSimBus),
+        (BusSpec::Groups(_), None) => Ok(Platform::Exoskeleton),
         (_, None) => Ok(Platform::Knee),
         (_, Some(p)) => Platform::parse(p).map_err(PlanError::Plant),
     }
+}
+
+/// One field bus of a run and the joints it carries (indices in joint order, ascending).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BusPlan {
+    /// The group's name (`left`; the spec itself for a run on one bus).
+    pub name: String,
+    /// Its bus.
+    pub spec: BusSpec,
+    /// Its joints, indices into the platform's joints, ascending.
+    pub joints: Vec<usize>,
+}
+
+/// The buses of a field run: one bus with every joint, or one per group of a grouped spec
+/// (`--bus left=…,right=…`): a leg group holds the joints of that leg's foot, an explicit one
+/// the joints it names (by name or index). Every joint is on exactly one bus.
+pub fn bus_groups(spec: &BusSpec, joints: &[JointPlan]) -> Result<Vec<BusPlan>, PlanError> {
+    let BusSpec::Groups(groups) = spec else {
+        return Ok(vec![BusPlan {
+            name: spec.to_string(),
+            spec: spec.clone(),
+            joints: (0..joints.len()).collect(),
+        }]);
+    };
+    let names = || joints.iter().map(|j| j.name).collect::<Vec<_>>().join(", ");
+    let mut owner: Vec<Option<usize>> = vec![None; joints.len()];
+    let mut out = Vec::with_capacity(groups.len());
+    for (g, group) in groups.iter().enumerate() {
+        let mine: Vec<usize> = match &group.joints {
+            None => {
+                let foot = match group.name.as_str() {
+                    "left" => crate::can::protocol::Foot::Left,
+                    _ => crate::can::protocol::Foot::Right,
+                };
+                (0..joints.len())
+                    .filter(|&j| joints[j].foot == foot)
+                    .collect()
+            }
+            Some(list) => {
+                let mut v = Vec::with_capacity(list.len());
+                for name in list {
+                    let j = joints
+                        .iter()
+                        .position(|j| j.name == name)
+                        .or_else(|| name.parse::<usize>().ok().filter(|&i| i < joints.len()))
+                        .ok_or_else(|| PlanError::GroupJoint {
+                            group: group.name.clone(),
+                            joint: name.clone(),
+                            joints: names(),
+                            count: joints.len(),
+                        })?;
+                    v.push(j);
+                }
+                v
+            }
+        };
+        if mine.is_empty() {
+            return Err(PlanError::EmptyGroup {
+                group: group.name.clone(),
+                joints: names(),
+            });
+        }
+        let mut sorted = Vec::with_capacity(mine.len());
+        for j in mine {
+            match owner[j] {
+                Some(first) => {
+                    return Err(PlanError::JointOnTwoBuses {
+                        joint: joints[j].name,
+                        first: groups[first].name.clone(),
+                        second: group.name.clone(),
+                    })
+                }
+                None => owner[j] = Some(g),
+            }
+            sorted.push(j);
+        }
+        sorted.sort_unstable();
+        out.push(BusPlan {
+            name: group.name.clone(),
+            spec: group.bus.clone(),
+            joints: sorted,
+        });
+    }
+    if let Some(j) = owner.iter().position(Option::is_none) {
+        return Err(PlanError::JointOnNoBus {
+            joint: joints[j].name,
+            groups: groups
+                .iter()
+                .map(|g| g.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        });
+    }
+    Ok(out)
+}
+
+/// Which joints are on which bus, for the session's `buses` metadata:
+/// `left: left_hip, left_knee on slcan:/dev/ttyACM0@1000000; right: …`.
+pub fn describe_buses(buses: &[BusPlan], joints: &[JointPlan]) -> String {
+    buses
+        .iter()
+        .map(|b| {
+            let names: Vec<&str> = b.joints.iter().map(|&j| joints[j].name).collect();
+            format!("{}: {} on {}", b.name, names.join(", "), b.spec)
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// The load check of each bus of a grouped field run: the node protocol's traffic of the
+/// group's joints and shoes (the main controller's heartbeat on every bus), or the group's
+/// drives with their pilot sensors.
+pub fn check_group_loads(
+    buses: &[BusPlan],
+    joints: &[JointPlan],
+    drives: Option<&[DrivePlan]>,
+    rate_hz: f64,
+) -> Result<(), PlanError> {
+    for b in buses {
+        let (what, load): (String, Box<dyn Fn(f64) -> Result<f64, LoadError>>) = match drives {
+            Some(d) => {
+                let mine: Vec<DrivePlan> = b.joints.iter().map(|&j| d[j]).collect();
+                let what = format!(
+                    "{} {} drive(s) and their pilot sensors",
+                    mine.len(),
+                    mine[0].kind().name()
+                );
+                let f = move |r: f64| bus_load(&crate::drive::plan::traffic(&mine, r), BITRATE_BPS);
+                (what, Box::new(f))
+            }
+            None => {
+                let mut feet: Vec<_> = b.joints.iter().map(|&j| joints[j].foot).collect();
+                feet.dedup();
+                let nodes = crate::can::load::Nodes {
+                    name: "group",
+                    joints: b.joints.len() as u8,
+                    shoes: feet.len() as u8,
+                };
+                let what = format!("{} joint node(s) and {} shoe(s)", nodes.joints, nodes.shoes);
+                let f = move |r: f64| bus_load(&node_traffic(&nodes, r)?, BITRATE_BPS);
+                (what, Box::new(f))
+            }
+        };
+        let l = load(rate_hz)?;
+        if l > TARGET_LOAD {
+            let fits = [1000.0, 500.0, 250.0, 200.0, 100.0]
+                .into_iter()
+                .find(|&r| load(r).is_ok_and(|l| l <= TARGET_LOAD))
+                .unwrap_or(100.0);
+            return Err(PlanError::GroupLoad {
+                rate_hz,
+                group: b.name.clone(),
+                spec: b.spec.to_string(),
+                what,
+                load: l,
+                fits,
+            });
+        }
+    }
+    Ok(())
 }
 
 /// The simulated pilot `profile` walking `protocol` for the joints of `platform`: cut to the
@@ -485,7 +705,7 @@ pub struct Attachments {
 }
 
 /// What the session of a run records besides the ticks.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Recording<'a> {
     /// The run's joints.
     pub joints: &'a [&'a str],
@@ -499,6 +719,9 @@ pub struct Recording<'a> {
     pub learning: bool,
     /// `--meta KEY=VALUE`.
     pub meta: &'a [(String, String)],
+    /// The buses of a run on one bus per group of joints ([`describe_buses`]), recorded as
+    /// the `buses` metadata (`None`: one bus, no such key).
+    pub buses: Option<String>,
 }
 
 /// The session header of a run of `config`: its joints and configuration, the metadata
@@ -522,6 +745,9 @@ pub fn session_header(
     }
     if let Some(p) = rec.protocol {
         header.metadata.insert("protocol".into(), p.into());
+    }
+    if let Some(b) = &rec.buses {
+        header.metadata.insert("buses".into(), b.clone());
     }
     session::provenance::stamp_run(&mut header.metadata, rec.wall, rec.meta)?;
     let calibration = files.calibration.map(|(name, text)| {
@@ -730,6 +956,7 @@ mod tests {
             can_frames: true,
             learning: true,
             meta: &[("subject".into(), "S01".into())],
+            buses: None,
         };
         let files = Attachments {
             model: "(model)".into(),

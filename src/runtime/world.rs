@@ -3,6 +3,7 @@
 //! asks: only the logger and the summary do.
 
 use crate::can::field::FieldBus;
+use crate::can::split::{SplitBus, MAX_BUSES};
 use crate::can::Bus;
 use crate::control::tap::Tapped;
 use crate::drive::{DriveBus, DriveFault};
@@ -119,5 +120,113 @@ impl<W: World> World for DriveEmulator<W> {
     }
     fn is_field(&self) -> bool {
         self.nodes().is_field()
+    }
+}
+
+/// Several buses, one per group of joints: the inner worlds' drive faults reach the
+/// supervisor (one per tick; a second bus's fault in the same tick follows at the next), every
+/// bus is shut down, and the link line names each bus.
+pub struct SplitWorld<W: World> {
+    split: SplitBus<W>,
+    /// Faults seen in a tick after the one returned, for the next ticks.
+    later: [Option<(usize, DriveFault)>; MAX_BUSES],
+}
+
+impl<W: World> SplitWorld<W> {
+    /// The world of `split`.
+    pub fn new(split: SplitBus<W>) -> Self {
+        Self {
+            split,
+            later: [None; MAX_BUSES],
+        }
+    }
+
+    /// The buses.
+    pub fn split(&self) -> &SplitBus<W> {
+        &self.split
+    }
+
+    /// Mutable access to the buses.
+    pub fn split_mut(&mut self) -> &mut SplitBus<W> {
+        &mut self.split
+    }
+}
+
+impl<W: World> Bus for SplitWorld<W> {
+    fn receive(
+        &mut self,
+        now_ns: u64,
+        out: &mut [crate::can::Frame],
+    ) -> Result<usize, crate::can::BusError> {
+        self.split.receive(now_ns, out)
+    }
+    fn send(&mut self, now_ns: u64, frame: &crate::can::Frame) -> Result<(), crate::can::BusError> {
+        self.split.send(now_ns, frame)
+    }
+}
+
+impl<W: World> World for SplitWorld<W> {
+    fn ground_truth(&self) -> Option<Truth> {
+        self.split
+            .buses()
+            .next()
+            .and_then(|(_, b)| b.ground_truth())
+    }
+    fn cycle_specs(&self) -> &[CycleSpec] {
+        self.split
+            .buses()
+            .next()
+            .map_or(&[], |(_, b)| b.cycle_specs())
+    }
+    fn link(&self) -> Option<String> {
+        let parts: Vec<String> = self
+            .split
+            .buses()
+            .enumerate()
+            .map(|(k, (name, b))| {
+                let c = self.split.counts(k);
+                let own = format!(
+                    "bus {name}: {} frames in, {} out, {} rx errors, {} tx errors",
+                    c.rx_frames, c.tx_frames, c.rx_errors, c.tx_errors
+                );
+                match b.link() {
+                    Some(l) => format!("{own}; {l}"),
+                    None => own,
+                }
+            })
+            .collect();
+        Some(parts.join(" | "))
+    }
+    fn is_field(&self) -> bool {
+        self.split.buses().next().is_none_or(|(_, b)| b.is_field())
+    }
+    fn prepare(&mut self, now_ns: u64) -> Option<(usize, DriveFault)> {
+        let mut first = self.later.iter_mut().find_map(Option::take);
+        for (k, b) in self.split.buses_mut().enumerate() {
+            if let Some(f) = b.prepare(now_ns) {
+                match first {
+                    None => first = Some(f),
+                    Some(_) => self.later[k] = self.later[k].or(Some(f)),
+                }
+            }
+        }
+        first
+    }
+    fn shutdown(&mut self, now_ns: u64) {
+        for b in self.split.buses_mut() {
+            b.shutdown(now_ns);
+        }
+    }
+    fn log_wire(&mut self) -> bool {
+        let mut any = false;
+        for b in self.split.buses_mut() {
+            any |= b.log_wire();
+        }
+        any
+    }
+    fn drain_wire(&mut self, f: &mut dyn FnMut(&Tapped)) {
+        for b in self.split.buses_mut() {
+            b.drain_wire(f);
+        }
     }
 }
