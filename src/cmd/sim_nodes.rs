@@ -87,7 +87,16 @@ pub fn run(args: &Args) -> Result<()> {
         Some(s) => ((s * 1e9).round() as u64).min(protocol_ns),
         None => protocol_ns,
     };
-    let field = FieldBus::open(&spec).map_err(|e| anyhow!("--bus: {e}"))?;
+    let buses = plan::bus_groups(&spec, platform.joints())?;
+    let grouped = matches!(spec, BusSpec::Groups(_));
+    let mut fields = Vec::with_capacity(buses.len());
+    for b in &buses {
+        let f = FieldBus::open(&b.spec).map_err(|e| match grouped {
+            true => anyhow!("--bus: group `{}`: {e}", b.name),
+            false => anyhow!("--bus: {e}"),
+        })?;
+        fields.push(f);
+    }
     let node = Node {
         spec: spec.to_string(),
         dt_ns,
@@ -101,11 +110,13 @@ pub fn run(args: &Args) -> Result<()> {
         args.pilot_sensors.as_deref(),
         platform.joints(),
     )?;
-    let drives = ccp::drive::plan::plans(
+    let bus_joints: Vec<&[usize]> = buses.iter().map(|b| b.joints.as_slice()).collect();
+    let drives = ccp::drive::plan::plans_on_buses(
         &entries,
         platform.joints(),
         &plan::state_timeouts(&config, platform.joints()),
         config.rate_hz,
+        &bus_joints,
     )?;
     if let Some(plans) = &drives {
         eprintln!(
@@ -118,7 +129,9 @@ pub fn run(args: &Args) -> Result<()> {
         config: &config,
         pilot,
         drives: drives.as_deref(),
-        field,
+        fields,
+        buses: grouped.then_some(buses),
+        feet: platform.joints().iter().map(|j| j.foot).collect(),
         duration_ns,
     };
     match platform.is_exoskeleton() {
@@ -133,7 +146,12 @@ struct Simulated<'a> {
     config: &'a RunConfig,
     pilot: ccp::sim::pilot::Pilot,
     drives: Option<&'a [ccp::drive::DrivePlan]>,
-    field: FieldBus,
+    /// One field bus, or one per group (in `buses` order).
+    fields: Vec<FieldBus>,
+    /// The groups of a grouped `--bus` (`None`: one bus).
+    buses: Option<Vec<plan::BusPlan>>,
+    /// Each joint's foot (a shoe's frames go to the bus of its leg).
+    feet: Vec<ccp::can::protocol::Foot>,
     duration_ns: u64,
 }
 
@@ -179,12 +197,37 @@ impl Node {
     fn serve_plant<P: Plant>(self, plant: P, s: Simulated) -> Result<()> {
         let (c, dt_ns) = (s.config, self.dt_ns);
         let sim = SimBus::new(plant, s.pilot, &c.sensors, dt_ns, c.seed).with_faults(&c.faults);
+        if let Some(buses) = &s.buses {
+            // One machine, one port per bus (`sim::split`), each bridged onto its field bus.
+            let groups: Vec<Vec<usize>> = buses.iter().map(|b| b.joints.clone()).collect();
+            let ports = ccp::sim::split::split(sim, &groups, &s.feet);
+            let fields = s.fields.into_iter();
+            return match s.drives {
+                Some(plans) => {
+                    let links = fields
+                        .zip(ports)
+                        .zip(buses)
+                        .map(|((f, p), b)| {
+                            let mine: Vec<_> = b.joints.iter().map(|&j| plans[j]).collect();
+                            let emu = DriveEmulator::new(p, &mine, &c.faults).with_joints(&b.joints);
+                            (f, emu)
+                        })
+                        .collect();
+                    self.serve(Bridge::grouped(links, dt_ns, s.duration_ns))
+                }
+                None => {
+                    let links = fields.zip(ports).collect();
+                    self.serve(Bridge::grouped(links, dt_ns, s.duration_ns))
+                }
+            };
+        }
+        let field = s.fields.into_iter().next().expect("one field bus");
         match s.drives {
             Some(plans) => {
                 let emu = DriveEmulator::new(sim, plans, &c.faults);
-                self.serve(Bridge::new(s.field, emu, dt_ns, s.duration_ns))
+                self.serve(Bridge::new(field, emu, dt_ns, s.duration_ns))
             }
-            None => self.serve(Bridge::new(s.field, sim, dt_ns, s.duration_ns)),
+            None => self.serve(Bridge::new(field, sim, dt_ns, s.duration_ns)),
         }
     }
 
@@ -220,7 +263,10 @@ impl Node {
             BridgeEnd::Signal => "interrupted",
             BridgeEnd::Closed => "the bus closed",
         };
-        let (c, sim, field) = (bridge.counts(), bridge.sim(), bridge.field());
+        let c = bridge.counts();
+        let malformed: u64 = bridge.links().iter().map(|(f, _)| f.malformed()).sum();
+        let overflows: u64 = bridge.links().iter().map(|(_, s)| s.overflows()).sum();
+        let unexpected: u64 = bridge.links().iter().map(|(_, s)| s.unexpected()).sum();
         eprintln!(
             "sim-nodes: {} ticks ({:.3} s), {why}; frames: {} in, {} out, {} tx full, {} tx errors, {} rx errors; nodes: {} unexpected frames, {} queue overflows; {} late ticks; {} malformed",
             c.ticks,
@@ -230,12 +276,14 @@ impl Node {
             c.tx_full,
             c.tx_errors,
             c.rx_errors,
-            sim.unexpected(),
-            sim.overflows(),
+            unexpected,
+            overflows,
             c.late_ticks,
-            field.malformed()
+            malformed
         );
-        eprintln!("link: {}", field.report());
+        for (field, _) in bridge.links() {
+            eprintln!("link: {}", field.report());
+        }
     }
 }
 
@@ -267,5 +315,37 @@ impl<P: Plant> NodeSide for DriveEmulator<SimBus<P>> {
     }
     fn overflows(&self) -> u64 {
         self.nodes().rx_overflows()
+    }
+}
+
+impl<P: Plant> NodeSide for ccp::sim::split::NodePort<SimBus<P>> {
+    fn joints(&self) -> usize {
+        self.with_nodes(|n| n.plant().joints())
+    }
+    fn unexpected(&self) -> u64 {
+        // The machine's count, once (the report sums the ports): the first port has it.
+        match self.index() {
+            0 => self.with_nodes(|n| n.unexpected_frames()),
+            _ => 0,
+        }
+    }
+    fn overflows(&self) -> u64 {
+        let machine = match self.index() {
+            0 => self.with_nodes(|n| n.rx_overflows()),
+            _ => 0,
+        };
+        machine + ccp::sim::split::NodePort::overflows(self)
+    }
+}
+
+impl<P: Plant> NodeSide for DriveEmulator<ccp::sim::split::NodePort<SimBus<P>>> {
+    fn joints(&self) -> usize {
+        self.nodes().with_nodes(|n| n.plant().joints())
+    }
+    fn unexpected(&self) -> u64 {
+        self.unexpected_frames()
+    }
+    fn overflows(&self) -> u64 {
+        self.nodes().overflows()
     }
 }

@@ -64,8 +64,8 @@ pub struct BridgeCounts {
 
 /// The simulated nodes `S` (a `SimBus`, or simulated drives in front of one) on a field bus.
 pub struct Bridge<F: Bus, S: Bus> {
-    field: F,
-    sim: S,
+    /// Each field bus with the node side behind it (one pair, or one per group of joints).
+    links: Vec<(F, S)>,
     dt_ns: u64,
     duration_ns: u64,
     counts: BridgeCounts,
@@ -74,9 +74,15 @@ pub struct Bridge<F: Bus, S: Bus> {
 impl<F: Bus, S: Bus> Bridge<F, S> {
     /// The nodes of `sim` on `field`, ticking every `dt_ns` for `duration_ns`.
     pub fn new(field: F, sim: S, dt_ns: u64, duration_ns: u64) -> Self {
+        Self::grouped(vec![(field, sim)], dt_ns, duration_ns)
+    }
+
+    /// Several field buses, each with its node side (`sim::split`'s ports of one machine),
+    /// ticked together: every tick all frames in first, then all frames out, so that every
+    /// bus's commands reach the machine before it steps.
+    pub fn grouped(links: Vec<(F, S)>, dt_ns: u64, duration_ns: u64) -> Self {
         Self {
-            field,
-            sim,
+            links,
             dt_ns,
             duration_ns,
             counts: BridgeCounts::default(),
@@ -138,10 +144,19 @@ impl<F: Bus, S: Bus> Bridge<F, S> {
     /// Moves every frame that arrived from the field bus to the nodes; `Err` when the bus
     /// closed.
     fn forward_in(&mut self, t_ns: u64) -> Result<usize, BusError> {
+        let mut total = 0;
+        for k in 0..self.links.len() {
+            total += self.forward_in_link(k, t_ns)?;
+        }
+        Ok(total)
+    }
+
+    fn forward_in_link(&mut self, k: usize, t_ns: u64) -> Result<usize, BusError> {
         let mut buf = [Frame::default(); BATCH];
         let mut total = 0;
+        let (field, sim) = &mut self.links[k];
         loop {
-            let n = match self.field.receive(t_ns, &mut buf) {
+            let n = match field.receive(t_ns, &mut buf) {
                 Ok(n) => n,
                 Err(BusError::Closed) => return Err(BusError::Closed),
                 Err(_) => {
@@ -151,7 +166,7 @@ impl<F: Bus, S: Bus> Bridge<F, S> {
             };
             for f in &buf[..n] {
                 // A simulated node takes every frame (unexpected ones are counted by SimBus).
-                let _ = self.sim.send(t_ns, f);
+                let _ = sim.send(t_ns, f);
             }
             self.counts.frames_in += n as u64;
             total += n;
@@ -163,10 +178,18 @@ impl<F: Bus, S: Bus> Bridge<F, S> {
 
     /// Sends what the nodes produce at `t_ns`; `Err` when the bus closed.
     fn forward_out(&mut self, t_ns: u64) -> Result<(), BusError> {
+        for k in 0..self.links.len() {
+            self.forward_out_link(k, t_ns)?;
+        }
+        Ok(())
+    }
+
+    fn forward_out_link(&mut self, k: usize, t_ns: u64) -> Result<(), BusError> {
         let mut buf = [Frame::default(); BATCH];
-        let n = self.sim.receive(t_ns, &mut buf).unwrap_or(0);
+        let (field, sim) = &mut self.links[k];
+        let n = sim.receive(t_ns, &mut buf).unwrap_or(0);
         for f in &buf[..n] {
-            match self.field.send(t_ns, f) {
+            match field.send(t_ns, f) {
                 Ok(()) => self.counts.frames_out += 1,
                 Err(BusError::TxFull) => self.counts.tx_full += 1,
                 Err(BusError::Closed) => return Err(BusError::Closed),
@@ -181,14 +204,19 @@ impl<F: Bus, S: Bus> Bridge<F, S> {
         self.counts
     }
 
-    /// The simulated nodes.
+    /// The simulated nodes (of the first link).
     pub fn sim(&self) -> &S {
-        &self.sim
+        &self.links[0].1
     }
 
-    /// The field bus.
+    /// The field bus (of the first link).
     pub fn field(&self) -> &F {
-        &self.field
+        &self.links[0].0
+    }
+
+    /// Every field bus with its node side.
+    pub fn links(&self) -> &[(F, S)] {
+        &self.links
     }
 }
 

@@ -104,6 +104,8 @@ pub struct DriveEmulator<B: Bus> {
     reports: [(u64, u8, Report); MAX_ERRORS],
     nreports: usize,
     bus_off_at: Option<u64>,
+    /// The platform's joint index of each drive (identity unless [`DriveEmulator::with_joints`]).
+    joints: [u8; 4],
 }
 
 /// An injected change of what a drive reports.
@@ -201,7 +203,26 @@ impl<B: Bus> DriveEmulator<B> {
             reports,
             nreports,
             bus_off_at,
+            joints: [0, 1, 2, 3],
         }
+    }
+
+    /// The same drives standing for joints `joints` of the platform (per drive, in `plans`
+    /// order; at most 4): their commands to the nodes and the node states they read are those
+    /// joints', and a fault `joint` in the configuration is the platform's index. For one bus
+    /// per group of joints (`sim-nodes --bus left=…,right=…`).
+    pub fn with_joints(mut self, joints: &[usize]) -> Self {
+        for (k, &j) in joints.iter().enumerate().take(self.joints.len()) {
+            self.joints[k] = j.min(3) as u8;
+        }
+        self
+    }
+
+    /// The drive standing for the platform's joint `joint`.
+    fn local(&self, joint: u8) -> Option<usize> {
+        self.joints[..self.drives.len().min(4)]
+            .iter()
+            .position(|&j| j == joint)
     }
 
     /// The simulated nodes behind the drives.
@@ -308,7 +329,7 @@ impl<B: Bus> DriveEmulator<B> {
     fn inject(&mut self, now_ns: u64) {
         for k in 0..self.nreports {
             let (at, joint, r) = self.reports[k];
-            let Some(d) = self.drives.get_mut(usize::from(joint)) else {
+            let Some(d) = self.local(joint).and_then(|j| self.drives.get_mut(j)) else {
                 continue;
             };
             if now_ns < at {
@@ -335,7 +356,7 @@ impl<B: Bus> DriveEmulator<B> {
         }
         for k in 0..self.nerrors {
             let (at, joint, code) = self.errors[k];
-            let Some(d) = self.drives.get_mut(usize::from(joint)) else {
+            let Some(d) = self.local(joint).and_then(|j| self.drives.get_mut(j)) else {
                 continue;
             };
             if now_ns < at || d.error != 0 || d.state == State::Fault {
@@ -612,7 +633,7 @@ impl<B: Bus> Bus for DriveEmulator<B> {
             let (mode, torque_nm) = self.drives[j].node_command(now_ns);
             let d = &mut self.drives[j];
             d.counter = d.counter.next();
-            let Some(joint) = Joint::new(j as u8) else {
+            let Some(joint) = self.joints.get(j).and_then(|&g| Joint::new(g)) else {
                 continue;
             };
             let cmd = Message::Command(Command {
@@ -635,7 +656,8 @@ impl<B: Bus> Bus for DriveEmulator<B> {
                 let f = self.rx[i];
                 match protocol::decode(&f) {
                     Ok(Message::State(st)) => {
-                        let Some(d) = self.drives.get_mut(usize::from(st.joint.index())) else {
+                        let local = self.local(st.joint.index());
+                        let Some(d) = local.and_then(|j| self.drives.get_mut(j)) else {
                             continue;
                         };
                         d.angle = st.angle_rad;

@@ -10,3 +10,4 @@ pub mod pilot;
 pub mod population;
 pub mod profile;
 pub mod sensors;
+pub mod split;
