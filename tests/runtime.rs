@@ -607,3 +607,197 @@ fn the_torque_ramps_in_over_ramp_in_s_once_the_drive_answers() {
         );
     }
 }
+
+/// The exoskeleton walking `walk` behind four simulated AK drives (the uniform `--drive ak-mit`
+/// set-up with node sensors), on one bus or on one bus per leg (`SplitWorld` over two drive
+/// buses, each over its port of the one machine), with `faults`; the session goes to `buf`.
+fn exo_drives<W: World>(
+    bus: W,
+    walk_s: f64,
+    buf: SharedBuf,
+) -> (Runtime<W, SimClock>, SessionWriter) {
+    let (writer, sink) = SessionWriter::create(
+        &header(&EXO, false),
+        Output::Stream(Box::new(buf)),
+        WriterOptions::default(),
+    )
+    .unwrap();
+    let setup = Setup {
+        bus,
+        joints: joints(&EXO, 1.1),
+        sink,
+        dt_ns: DT_NS,
+        seed: 3,
+        log_can: false,
+        learning: None,
+        period_s: 1.1,
+        duration_ns: Some((walk_s * 1e9).round() as u64),
+    };
+    (Runtime::new(setup, SimClock).unwrap(), writer)
+}
+
+fn exo_machine(faults: &[FaultSpec]) -> (SimHualexBus, Vec<ccp::drive::DrivePlan>, f64) {
+    let body = PilotBody::parse("C").unwrap();
+    let protocol = Protocol::walk("free*2", body.leg_length_m()).unwrap();
+    let walk_s = protocol.duration_s();
+    let pilot = Pilot::new(protocol, Layout::TwoLegs).unwrap();
+    let plant = HualexPlant::new(HualexParams::default(), &body, &pilot.sample(0.0));
+    let sim =
+        SimHualexBus::new(plant, pilot, &SensorParams::default(), DT_NS, 3).with_faults(faults);
+    let joints = ccp::platform::Platform::Exoskeleton.joints();
+    let plans = joints
+        .iter()
+        .enumerate()
+        .map(|(j, joint)| {
+            DriveEntry::uniform(DriveKind::AkMit, j)
+                .with_pilot_sensors("node", j, joint)
+                .unwrap()
+                .plan_for("drives", 1000.0, 0.02, joint)
+                .unwrap()
+        })
+        .collect();
+    (sim, plans, walk_s)
+}
+
+type LegBus = DriveBus<DriveEmulator<ccp::sim::split::NodePort<SimHualexBus>>>;
+
+/// One drive bus per leg over the ports of one machine, started up, as `SplitWorld`.
+fn two_legs(faults: &[FaultSpec]) -> (ccp::runtime::world::SplitWorld<LegBus>, f64) {
+    let (sim, plans, walk_s) = exo_machine(faults);
+    let feet = [Foot::Left, Foot::Left, Foot::Right, Foot::Right];
+    let groups = [vec![0, 1], vec![2, 3]];
+    let ports = ccp::sim::split::split_world(sim, &groups, &feet);
+    let inner = ports
+        .into_iter()
+        .zip(&groups)
+        .zip(["left", "right"])
+        .map(|((port, g), name)| {
+            let mine: Vec<_> = g.iter().map(|&j| plans[j]).collect();
+            let emu = DriveEmulator::new(port, &mine, faults).with_joints(g);
+            let mut bus = DriveBus::new(emu, &mine).unwrap().with_joints(g).unwrap();
+            bus.start_up(&mut SimClock, 1_000_000_000).unwrap();
+            (name.to_string(), bus, g.clone())
+        })
+        .collect();
+    let split = ccp::can::split::SplitBus::new(inner, 4).unwrap();
+    (ccp::runtime::world::SplitWorld::new(split), walk_s)
+}
+
+#[test]
+fn the_exoskeleton_on_one_bus_per_leg_walks_as_on_one_bus_and_a_tick_does_not_allocate() {
+    // One bus with the four drives.
+    let one = SharedBuf::default();
+    let (sim, plans, walk_s) = exo_machine(&[]);
+    let mut bus = DriveBus::new(DriveEmulator::new(sim, &plans, &[]), &plans).unwrap();
+    bus.start_up(&mut SimClock, 1_000_000_000).unwrap();
+    let (mut rt, writer) = exo_drives(bus, walk_s, one.clone());
+    assert_eq!(rt.run(&Default::default(), |_| {}), End::Completed);
+    assert_eq!(rt.controller().safe_reason(), None);
+    writer.finish().unwrap();
+    // One bus per leg: the same ticks, commands and states, frame for frame.
+    let two = SharedBuf::default();
+    let (split, walk_s) = two_legs(&[]);
+    let (mut rt, writer) = exo_drives(split, walk_s, two.clone());
+    let (steps, allocations) = run_to_end_counting(&mut rt);
+    assert_eq!(
+        allocations, 0,
+        "allocations in {steps} steps over two buses"
+    );
+    assert_eq!(rt.ended(), Some(End::Completed));
+    assert_eq!(rt.controller().safe_reason(), None);
+    let world = rt.controller().bus().inner();
+    for (k, (name, b)) in world.split().buses().enumerate() {
+        let c = b.counts();
+        assert!(
+            c.replies + 4 >= 2 * steps,
+            "bus {name}: {c:?} in {steps} steps"
+        );
+        assert_eq!(
+            (c.bad, c.unclaimed, c.unexpected_commands),
+            (0, 0, 0),
+            "bus {name}: {c:?}"
+        );
+        assert_eq!(b.joints(), [2 * k as u8, 2 * k as u8 + 1]);
+    }
+    let link = world.link().unwrap();
+    assert!(
+        link.starts_with("bus left: ") && link.contains(" | bus right: "),
+        "{link}"
+    );
+    writer.finish().unwrap();
+    assert!(one.bytes().len() > 100_000);
+    // The simulated drives of the two buses step the one machine in turn (the left leg's
+    // commands reach it before the right's within a tick), so the plant's state differs in
+    // the last digits; the controller sees the same ticks, cycles and joint motion.
+    use ccp::session::{records, Decoded, Record};
+    let states = |b: &[u8]| -> Vec<(u64, u64, usize, u32, f64)> {
+        records(b)
+            .filter_map(|r| match r.unwrap() {
+                Decoded::Record(Record::JointState(s)) => Some((
+                    s.t_ns,
+                    s.seq,
+                    s.joint as usize,
+                    s.cycle as u32,
+                    s.theta_e_rad,
+                )),
+                _ => None,
+            })
+            .collect()
+    };
+    let (a, b) = (states(&one.bytes()), states(&two.bytes()));
+    assert_eq!(a.len(), b.len());
+    assert!(
+        a.len() as u64 >= 4 * (steps - 2),
+        "{} joint states in {steps} steps",
+        a.len()
+    );
+    let mut worst = 0.0f64;
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(
+            (x.0, x.1, x.2, x.3),
+            (y.0, y.1, y.2, y.3),
+            "tick, joint or cycle"
+        );
+        worst = worst.max((x.4 - y.4).abs());
+    }
+    // Measured: 0.0115 rad (0.66°) at most over the walk.
+    assert!(worst < 0.02, "the joint angles differ by up to {worst} rad");
+}
+
+#[test]
+fn a_drive_fault_on_one_leg_s_bus_puts_the_whole_exoskeleton_in_the_safe_state() {
+    for (fault, kind, joint) in [
+        (Fault::DriveError { joint: 3, code: 2 }, "drive_error", 3),
+        (
+            Fault::Silence {
+                joint: 2,
+                duration_s: 0.5,
+            },
+            "drive_timeout",
+            2,
+        ),
+    ] {
+        let spec = FaultSpec { at_s: 1.0, fault };
+        let (split, walk_s) = two_legs(&[spec]);
+        let (mut rt, _writer) = exo_drives(split, walk_s, SharedBuf::default());
+        rt.start();
+        while rt.step(0).is_none() && rt.controller().safe_reason().is_none() {}
+        let (t, reason) = rt.controller().safe_reason().expect("a safe state");
+        assert_eq!(
+            (reason.kind(), reason.joint()),
+            (kind, Some(joint)),
+            "{reason}"
+        );
+        assert!(
+            t >= 1_000_000_000 && t <= 1_030_000_000,
+            "{kind}: latched at {t} ns"
+        );
+        // Every joint, on both buses, is in the safe state from then on: the left leg's drives
+        // are sent damping (kp = 0) as the right's.
+        let world = rt.controller().bus().inner();
+        for (name, b) in world.split().buses() {
+            assert!(b.counts().replies > 0, "bus {name}");
+        }
+        assert!(rt.controller().safe_reason().is_some());
+    }
+}

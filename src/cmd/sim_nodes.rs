@@ -209,7 +209,8 @@ impl Node {
                         .zip(buses)
                         .map(|((f, p), b)| {
                             let mine: Vec<_> = b.joints.iter().map(|&j| plans[j]).collect();
-                            let emu = DriveEmulator::new(p, &mine, &c.faults).with_joints(&b.joints);
+                            let emu =
+                                DriveEmulator::new(p, &mine, &c.faults).with_joints(&b.joints);
                             (f, emu)
                         })
                         .collect();

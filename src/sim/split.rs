@@ -14,6 +14,9 @@
 
 use crate::can::protocol::{Foot, MessageKind, Node, MAX_JOINTS};
 use crate::can::{Bus, BusError, Frame, FrameQueue};
+use crate::runtime::World;
+use crate::sim::bus::Truth;
+use crate::sim::pilot::CycleSpec;
 use std::cell::RefCell;
 use std::rc::Rc;
 
@@ -30,10 +33,13 @@ struct Shared<B: Bus> {
 
 impl<B: Bus> Shared<B> {
     fn port_of(&self, f: &Frame) -> usize {
-        let joint = |j: crate::can::protocol::Joint| usize::from(self.joint_port[usize::from(j.index())]);
+        let joint =
+            |j: crate::can::protocol::Joint| usize::from(self.joint_port[usize::from(j.index())]);
         let foot = |ft: Foot| usize::from(self.foot_port[usize::from(ft.index())]);
         match MessageKind::from_id(f.can_id()) {
-            Some(MessageKind::State(j) | MessageKind::Diagnostic(j) | MessageKind::Command(j)) => joint(j),
+            Some(MessageKind::State(j) | MessageKind::Diagnostic(j) | MessageKind::Command(j)) => {
+                joint(j)
+            }
             Some(MessageKind::Heartbeat(Node::Joint(j))) => joint(j),
             Some(MessageKind::GaitEvent(ft) | MessageKind::Heartbeat(Node::Shoe(ft))) => foot(ft),
             _ => 0,
@@ -61,6 +67,8 @@ impl<B: Bus> Shared<B> {
 pub struct NodePort<B: Bus> {
     shared: Rc<RefCell<Shared<B>>>,
     k: usize,
+    /// The machine's protocol cycles (a copy: they cannot be lent out of the `RefCell`).
+    cycles: Rc<[CycleSpec]>,
 }
 
 /// Splits `nodes` into one port per group (`groups`: each group's joint indices; `feet`: the
@@ -101,8 +109,39 @@ pub fn split<B: Bus>(nodes: B, groups: &[Vec<usize>], feet: &[Foot]) -> Vec<Node
         .map(|k| NodePort {
             shared: Rc::clone(&shared),
             k,
+            cycles: Rc::from(Vec::new()),
         })
         .collect()
+}
+
+/// [`split`] of a simulated world: each port also answers for the machine's ground truth and
+/// protocol (`runtime::World`), so that a run over the ports logs and summarises as over the
+/// machine itself.
+pub fn split_world<B: World>(nodes: B, groups: &[Vec<usize>], feet: &[Foot]) -> Vec<NodePort<B>> {
+    let cycles: Rc<[CycleSpec]> = Rc::from(nodes.cycle_specs().to_vec());
+    let mut ports = split(nodes, groups, feet);
+    for p in &mut ports {
+        p.cycles = Rc::clone(&cycles);
+    }
+    ports
+}
+
+impl<B: World> World for NodePort<B> {
+    fn ground_truth(&self) -> Option<Truth> {
+        self.shared.borrow().nodes.ground_truth()
+    }
+    fn cycle_specs(&self) -> &[CycleSpec] {
+        &self.cycles
+    }
+    fn link(&self) -> Option<String> {
+        match self.k {
+            0 => self.shared.borrow().nodes.link(),
+            _ => None,
+        }
+    }
+    fn is_field(&self) -> bool {
+        self.shared.borrow().nodes.is_field()
+    }
 }
 
 impl<B: Bus> NodePort<B> {
