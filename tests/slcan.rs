@@ -352,16 +352,12 @@ fn wall_run(wd: &Workdir, pair: &PtyPair, args: &[&str]) -> common::Run {
 /// Starts `ccp sim-nodes` on the pair's end b for 4 s with `extra` arguments and waits until
 /// it listens for the controller.
 fn start_sim_nodes(wd: &Workdir, pair: &PtyPair, extra: &[&str]) -> (Child, Lines) {
-    let bus = PtyPair::spec(&pair.b);
-    let mut args = vec![
-        "sim-nodes",
-        "--bus",
-        &bus,
-        "--duration",
-        "4",
-        "--wait",
-        "20",
-    ];
+    start_sim_nodes_on(wd, &PtyPair::spec(&pair.b), extra)
+}
+
+/// [`start_sim_nodes`] on the bus spec `bus`.
+fn start_sim_nodes_on(wd: &Workdir, bus: &str, extra: &[&str]) -> (Child, Lines) {
+    let mut args = vec!["sim-nodes", "--bus", bus, "--duration", "4", "--wait", "20"];
     args.extend_from_slice(extra);
     let mut nodes = wd
         .command(&args)
@@ -1135,5 +1131,158 @@ fn run_drives_drives_that_are_not_ours_across_processes() {
                 assert!(count(&err, "link: drives", "replies") > 0, "{err}");
             }
         }
+    }
+}
+
+/// The test walk's configuration on one bus per leg: the exoskeleton's shipped set-up (CCP,
+/// coupling lag 25 ms) with the relaxed watchdog of the node tests above; with the drives,
+/// no encoder plausibility check either, as in the drive test above.
+const LEGS: &str = "(format_version: 1, kind: \"run_config\", controller: \"ccp\", motion: (coupling_lag_s: 0.025), \
+    safety: (state_timeout_s: 0.5, encoder_window_s: 0.0), hip_safety: (state_timeout_s: 0.5, encoder_window_s: 0.0))\n";
+
+/// The number before `label` in the segment of `run`'s link line about bus `name`.
+fn on_bus(err: &str, name: &str, label: &str) -> u64 {
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("link: bus "))
+        .unwrap_or_else(|| panic!("no link line of a split bus in:\n{err}"));
+    let seg = line
+        .trim_start_matches("link: ")
+        .split(" | ")
+        .find(|s| s.starts_with(&format!("bus {name}:")))
+        .unwrap_or_else(|| panic!("no bus {name} in {line:?}"));
+    count(seg, "bus", label)
+}
+
+/// The exoskeleton on one bus per leg, across processes: `run --bus left=…,right=…` against
+/// one `sim-nodes --bus left=…,right=…` (one simulated machine behind two pty pairs). With our
+/// node protocol at 1 kHz (98 % of one bus, about 49 % per leg) and with four AK drives at
+/// 1 kHz and no strap sensors (108 % of one bus, refused; 54 % per leg): both buses' drives
+/// start and answer, the frames are counted per bus, every tick is in the session, and a run
+/// that ends normally has the 3 s and both legs' heel strikes. The safe state is not asserted
+/// absent: over a pty on this loaded 2-core VM, the exoskeleton (4 joints, each leg's host
+/// low level behind the wire) reaches it after a stall of tens of milliseconds within 0.2–2 s
+/// in some runs, on one bus at 500 Hz as on two at 1 kHz (docs/field.md).
+#[test]
+fn run_drives_the_exoskeleton_on_one_bus_per_leg_across_processes() {
+    let _t = timing();
+    for drive in ["ccp", "ak-mit"] {
+        let wd = Workdir::new();
+        wd.write("legs.ron", LEGS);
+        let (left, right) = (PtyPair::new(), PtyPair::new());
+        let spec = |a: bool| {
+            let (l, r) = match a {
+                true => (&left.a, &right.a),
+                false => (&left.b, &right.b),
+            };
+            format!("left={},right={}", PtyPair::spec(l), PtyPair::spec(r))
+        };
+        let (nodes_bus, run_bus) = (spec(false), spec(true));
+        let mut common = vec!["--plant", "hualex", "--drive", drive];
+        if drive == "ak-mit" {
+            common.extend(["--pilot-sensors", "joint+angles"]);
+            // One bus for the four drives at 1 kHz is refused before anything is opened.
+            let one = PtyPair::spec(&left.a);
+            let mut args = vec!["run", "--bus", &one, "--clock", "wall", "--duration", "3"];
+            args.extend(&common);
+            args.extend(["-o", "one.mcap"]);
+            wd.run(&args).fails_with(
+                "4 ak-mit drives with their pilot sensors would load the 1 Mbit/s bus to 108.0 %",
+            );
+            assert!(!wd.path("one.mcap").exists());
+        }
+        let mut extra = common.clone();
+        extra.extend(["--protocol", "walk:free*4"]);
+        let (mut nodes, mut nodes_err) = start_sim_nodes_on(&wd, &nodes_bus, &extra);
+        let mut args = vec![
+            "run",
+            "--bus",
+            &run_bus,
+            "--clock",
+            "wall",
+            "--duration",
+            "3",
+        ];
+        args.extend(&common);
+        args.extend(["--config", "legs.ron", "-o", "s.mcap"]);
+        let run = wd.run(&args);
+        let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
+        let nodes_text = nodes_err.all();
+        let err = run.stderr();
+        assert!(
+            status.success(),
+            "{drive}: sim-nodes failed: {status}\n{nodes_text}"
+        );
+        let ticks = count(&err, "left_hip:", "ticks");
+        let late_ticks = longest_overrun_us(&err) / 1000;
+        // 0: a normal end, every tick of the 3 s; 1: the safe state, held, then the end (see
+        // above: a stall of tens of milliseconds on this VM lets a joint run away). Either way
+        // the session has every tick the loop ran, and the buses carried both legs throughout.
+        assert!(
+            matches!(run.code(), Some(0 | 1)),
+            "{drive}: run failed\n{err}\n--- sim-nodes\n{nodes_text}"
+        );
+        if run.code() == Some(0) {
+            assert_eq!(ticks, 3001, "{drive}: {err}");
+            for j in ["left_knee", "right_knee"] {
+                assert!(
+                    count(&err, &format!("{j}:"), "cycles") >= 2,
+                    "{drive}: {err}"
+                );
+            }
+        } else {
+            assert!(ticks > 100, "{drive}: {err}");
+            eprintln!("{drive} on two buses: the safe state after {ticks} ticks (a host stall; see the doc)");
+        }
+        for bus in ["left", "right"] {
+            if drive == "ak-mit" {
+                assert!(
+                    err.contains(&format!("2 ak-mit drive(s) started on bus `{bus}`")),
+                    "{err}"
+                );
+                // Two replies per tick (one per drive), less those on the wire at the end and
+                // the ticks a host stall made run late.
+                let replies = on_bus(&err, bus, "replies");
+                assert!(
+                    replies + 10 + 2 * late_ticks >= 2 * ticks,
+                    "{bus}: {replies} replies in {ticks} ticks\n{err}"
+                );
+                for label in ["bad", "unclaimed frames"] {
+                    assert_eq!(on_bus(&err, bus, label), 0, "{bus} {label}: {err}");
+                }
+            } else {
+                // Two states per tick (one per joint node) and the shoe's and nodes' frames.
+                let frames = on_bus(&err, bus, "frames in");
+                assert!(
+                    frames + 10 + 2 * late_ticks >= 2 * ticks,
+                    "{bus}: {frames} frames in {ticks} ticks\n{err}"
+                );
+            }
+            assert_eq!(on_bus(&err, bus, "tx errors"), 0, "{bus}: {err}");
+        }
+        assert_eq!(
+            count(&nodes_text, "sim-nodes:", "unexpected frames"),
+            0,
+            "{nodes_text}"
+        );
+        let info = wd.run(&["inspect", "s.mcap"]).ok().stdout();
+        for j in ["left_hip", "left_knee", "right_hip", "right_knee"] {
+            let topic = format!("/joint/{j}/state");
+            assert_eq!(
+                count(&info, &format!("  {topic}"), "messages"),
+                ticks,
+                "{drive}: {info}"
+            );
+        }
+        // (No `validate_session.py` here: its range checks assume a walk, and a run that a
+        // stall threw off its walk can hold a DMP reference beyond ±π before any check trips.)
+        assert!(
+            info.contains("buses: left: left_hip, left_knee on slcan:"),
+            "{info}"
+        );
+        assert!(
+            info.contains("; right: right_hip, right_knee on slcan:"),
+            "{info}"
+        );
     }
 }

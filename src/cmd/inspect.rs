@@ -99,7 +99,7 @@ fn session(name: &str, bytes: &[u8]) -> Result<String> {
     }
     if let Some(meta) = s.metadata.get("ccp") {
         writeln!(o, "run:")?;
-        for k in ["bus", "controller", "protocol", "pilot", "seed"] {
+        for k in ["bus", "buses", "controller", "protocol", "pilot", "seed"] {
             if let Some(v) = meta.get(k) {
                 writeln!(o, "  {k}: {v}")?;
             }
