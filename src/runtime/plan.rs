@@ -981,3 +981,124 @@ mod tests {
         assert_eq!(epoch_ns(&h), 0, "a simulated session has no UTC origin");
     }
 }
+
+#[cfg(test)]
+mod group_tests {
+    use super::*;
+    use crate::can::load::{bus_load, BITRATE_BPS};
+
+    fn legs() -> Vec<BusPlan> {
+        let spec = BusSpec::parse("left=slcan:/dev/a,right=slcan:/dev/b").unwrap();
+        bus_groups(&spec, Platform::Exoskeleton.joints()).unwrap()
+    }
+
+    #[test]
+    fn leg_groups_hold_their_legs_joints_and_explicit_groups_name_them() {
+        let b = legs();
+        assert_eq!(
+            (b[0].name.as_str(), b[0].joints.as_slice()),
+            ("left", &[0, 1][..])
+        );
+        assert_eq!(
+            (b[1].name.as_str(), b[1].joints.as_slice()),
+            ("right", &[2, 3][..])
+        );
+        let joints = Platform::Exoskeleton.joints();
+        assert_eq!(
+            describe_buses(&b, joints),
+            "left: left_hip, left_knee on slcan:/dev/a@1000000; right: right_hip, right_knee on slcan:/dev/b@1000000"
+        );
+        let spec = BusSpec::parse("hips(left_hip,2)=slcan:/dev/a,knees(3,left_knee)=slcan:/dev/b")
+            .unwrap();
+        let b = bus_groups(&spec, joints).unwrap();
+        assert_eq!(
+            (b[0].joints.as_slice(), b[1].joints.as_slice()),
+            (&[0, 2][..], &[1, 3][..])
+        );
+        let spec = BusSpec::parse("a(0,1,2)=slcan:/dev/a,b(2,3)=slcan:/dev/b").unwrap();
+        assert!(matches!(
+            bus_groups(&spec, joints),
+            Err(PlanError::JointOnTwoBuses {
+                joint: "right_hip",
+                ..
+            })
+        ));
+        let spec = BusSpec::parse("a(0,1,9)=slcan:/dev/a").unwrap();
+        assert!(
+            matches!(bus_groups(&spec, joints), Err(PlanError::GroupJoint { joint, .. }) if joint == "9")
+        );
+        let one = BusSpec::parse("slcan:/dev/a").unwrap();
+        assert_eq!(bus_groups(&one, joints).unwrap()[0].joints, [0, 1, 2, 3]);
+    }
+
+    /// The per-bus loads of docs/field.md's table, to 0.1 %.
+    #[test]
+    fn per_leg_loads_match_the_documented_table() {
+        let joints = Platform::Exoskeleton.joints();
+        let leg = |kind: Option<DriveKind>, sensors: &str, hz: f64| -> f64 {
+            let Some(kind) = kind else {
+                let nodes = crate::can::load::Nodes {
+                    name: "leg",
+                    joints: 2,
+                    shoes: 1,
+                };
+                return bus_load(&node_traffic(&nodes, hz).unwrap(), BITRATE_BPS).unwrap();
+            };
+            let plans: Vec<DrivePlan> = joints[..2]
+                .iter()
+                .enumerate()
+                .map(|(j, joint)| {
+                    DriveEntry::uniform(kind, j)
+                        .with_pilot_sensors(sensors, j, joint)
+                        .unwrap()
+                        .plan_for("d", hz, 0.02, joint)
+                        .unwrap()
+                })
+                .collect();
+            bus_load(&crate::drive::plan::traffic(&plans, hz), BITRATE_BPS).unwrap()
+        };
+        let cases = [
+            (None, "", 1000.0, 0.4920),
+            (None, "", 500.0, 0.2620),
+            (Some(DriveKind::AkMit), "none", 1000.0, 0.5400),
+            (Some(DriveKind::AkMit), "node", 1000.0, 0.8103),
+            (Some(DriveKind::AkMit), "node", 500.0, 0.4053),
+            (Some(DriveKind::Cia402), "none", 1000.0, 0.7083),
+            (Some(DriveKind::Cia402), "dbc", 1000.0, 0.9732),
+            (Some(DriveKind::Cia402), "dbc", 500.0, 0.4883),
+        ];
+        for (kind, sensors, hz, expected) in cases {
+            let l = leg(kind, sensors, hz);
+            assert!(
+                (l - expected).abs() < 1e-3,
+                "{kind:?} {sensors} {hz} Hz: {l}"
+            );
+        }
+        // The grouped check accepts 54 % per leg and refuses 81 %.
+        let b = legs();
+        let plans = |s: &str| -> Vec<DrivePlan> {
+            joints
+                .iter()
+                .enumerate()
+                .map(|(j, joint)| {
+                    DriveEntry::uniform(DriveKind::AkMit, j)
+                        .with_pilot_sensors(s, j, joint)
+                        .unwrap()
+                        .plan_for("d", 1000.0, 0.02, joint)
+                        .unwrap()
+                })
+                .collect()
+        };
+        check_group_loads(&b, joints, Some(&plans("none")), 1000.0).unwrap();
+        match check_group_loads(&b, joints, Some(&plans("node")), 1000.0) {
+            Err(PlanError::GroupLoad {
+                group, load, fits, ..
+            }) => {
+                assert_eq!((group.as_str(), fits), ("left", 500.0));
+                assert!((load - 0.81).abs() < 1e-3, "{load}");
+            }
+            other => panic!("{other:?}"),
+        }
+        check_group_loads(&b, joints, None, 1000.0).unwrap();
+    }
+}
