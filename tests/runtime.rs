@@ -733,13 +733,9 @@ fn the_exoskeleton_on_one_bus_per_leg_walks_as_on_one_bus_and_a_tick_does_not_al
     let states = |b: &[u8]| -> Vec<(u64, u64, usize, u32, f64)> {
         records(b)
             .filter_map(|r| match r.unwrap() {
-                Decoded::Record(Record::JointState(s)) => Some((
-                    s.t_ns,
-                    s.seq,
-                    s.joint as usize,
-                    s.cycle as u32,
-                    s.theta_e_rad,
-                )),
+                Decoded::Record(Record::JointState(s)) => {
+                    Some((s.t_ns, s.seq, s.joint as usize, s.cycle, s.theta_e_rad))
+                }
                 _ => None,
             })
             .collect()
@@ -766,8 +762,15 @@ fn the_exoskeleton_on_one_bus_per_leg_walks_as_on_one_bus_and_a_tick_does_not_al
 
 #[test]
 fn a_drive_fault_on_one_leg_s_bus_puts_the_whole_exoskeleton_in_the_safe_state() {
-    for (fault, kind, joint) in [
-        (Fault::DriveError { joint: 3, code: 2 }, "drive_error", 3),
+    // (fault, event kind, joint, from when it must latch: the fault, or the 20 ms timeout after a
+    // silence; within 2 periods of that)
+    for (fault, kind, joint, from_ns) in [
+        (
+            Fault::DriveError { joint: 3, code: 2 },
+            "drive_error",
+            3,
+            1_000_000_000,
+        ),
         (
             Fault::Silence {
                 joint: 2,
@@ -775,11 +778,12 @@ fn a_drive_fault_on_one_leg_s_bus_puts_the_whole_exoskeleton_in_the_safe_state()
             },
             "drive_timeout",
             2,
+            1_020_000_000,
         ),
     ] {
         let spec = FaultSpec { at_s: 1.0, fault };
         let (split, walk_s) = two_legs(&[spec]);
-        let (mut rt, _writer) = exo_drives(split, walk_s, SharedBuf::default());
+        let (mut rt, _writer) = exo_drives(Recording::new(split), walk_s, SharedBuf::default());
         rt.start();
         while rt.step(0).is_none() && rt.controller().safe_reason().is_none() {}
         let (t, reason) = rt.controller().safe_reason().expect("a safe state");
@@ -789,14 +793,29 @@ fn a_drive_fault_on_one_leg_s_bus_puts_the_whole_exoskeleton_in_the_safe_state()
             "{reason}"
         );
         assert!(
-            t >= 1_000_000_000 && t <= 1_030_000_000,
+            (from_ns..=from_ns + 2 * DT_NS).contains(&t),
             "{kind}: latched at {t} ns"
         );
-        // Every joint, on both buses, is in the safe state from then on: the left leg's drives
-        // are sent damping (kp = 0) as the right's.
-        let world = rt.controller().bus().inner();
-        for (name, b) in world.split().buses() {
+        // Every joint, on both buses, is in the safe state from then on: each of the four
+        // joints' next commands (routed to its own bus) are the safe state's.
+        for _ in 0..3 {
+            rt.step(0);
+        }
+        let rec = rt.controller().bus().inner();
+        for j in 0..4u8 {
+            let mode =
+                rec.sent
+                    .iter()
+                    .rev()
+                    .find_map(|(_, f)| match ccp::can::protocol::decode(f) {
+                        Ok(Message::Command(c)) if c.joint.index() == j => Some(c.mode),
+                        _ => None,
+                    });
+            assert_eq!(mode, Some(Mode::SafeDamping), "{kind}: joint {j}");
+        }
+        for (name, b) in rec.inner.split().buses() {
             assert!(b.counts().replies > 0, "bus {name}");
+            assert_eq!(b.counts().unexpected_commands, 0, "bus {name}");
         }
         assert!(rt.controller().safe_reason().is_some());
     }

@@ -47,7 +47,8 @@ use std::sync::Arc;
 #[derive(clap::Args, Debug, Default)]
 pub struct Args {
     /// Bus: sim or sim:knee (the simulated single-DOF knee platform), sim:hualex (4 joints),
-    /// or a field bus with --clock wall: `slcan:<device>[@bitrate]`, `socketcan:<iface>`.
+    /// or a field bus with --clock wall: `slcan:<device>[@bitrate]`, `socketcan:<iface>`; one
+    /// per leg: `left=<bus>,right=<bus>`, or per group of joints `NAME(JOINT,…)=<bus>,…`.
     #[arg(long)]
     pub bus: Option<String>,
     /// Joints behind a field bus: knee (1 joint, the default) or hualex (4 joints).

@@ -6,7 +6,9 @@
 //! library's [`Bridge`] (`runtime::bridge`: frames both ways every tick, absolute deadlines on
 //! the wall clock, the nodes' clock starting at the controller's first frame). The process
 //! ends at the end of the protocol or of `--duration`, at Ctrl-C or SIGTERM, or when the bus
-//! closes, and prints its counts.
+//! closes, and prints its counts. With one bus per group of joints (`--bus left=…,right=…`)
+//! one simulated machine is split into a port per bus (`sim::split`), each bridged onto its
+//! bus, all ticked together.
 
 use super::io::read_artifact;
 use anyhow::{anyhow, bail, Context, Result};
@@ -28,7 +30,8 @@ use std::sync::Arc;
 /// Arguments of `ccp sim-nodes`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Field bus: `slcan:<device>[@bitrate]` or `socketcan:<iface>`.
+    /// Field bus: `slcan:<device>[@bitrate]` or `socketcan:<iface>`; one per leg
+    /// `left=<bus>,right=<bus>` or per group `NAME(JOINT,…)=<bus>,…` (as `run --bus`).
     #[arg(long)]
     pub bus: String,
     /// Plant: knee (the single-DOF platform) or hualex (the 4-joint exoskeleton).

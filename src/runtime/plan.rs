@@ -390,6 +390,9 @@ pub fn bus_groups(spec: &BusSpec, joints: &[JointPlan]) -> Result<Vec<BusPlan>, 
     Ok(out)
 }
 
+/// A bus's load at a rate, Hz.
+type LoadAt = Box<dyn Fn(f64) -> Result<f64, LoadError>>;
+
 /// Which joints are on which bus, for the session's `buses` metadata:
 /// `left: left_hip, left_knee on slcan:/dev/ttyACM0@1000000; right: …`.
 pub fn describe_buses(buses: &[BusPlan], joints: &[JointPlan]) -> String {
@@ -413,7 +416,7 @@ pub fn check_group_loads(
     rate_hz: f64,
 ) -> Result<(), PlanError> {
     for b in buses {
-        let (what, load): (String, Box<dyn Fn(f64) -> Result<f64, LoadError>>) = match drives {
+        let (what, load): (String, LoadAt) = match drives {
             Some(d) => {
                 let mine: Vec<DrivePlan> = b.joints.iter().map(|&j| d[j]).collect();
                 let what = format!(
