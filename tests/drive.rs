@@ -720,3 +720,90 @@ fn ak_drive_pd_commands_decode_in_tmotorcancontrol_as_the_split_of_the_hosts_law
         bus.fault(0)
     );
 }
+
+/// AK `drive-pd` with one bus per leg: the controller's reference for a platform joint
+/// reaches the drive at that joint's place in its bus's map (`can::split::SplitBus` to the
+/// right leg's `DriveBus::with_joints`), so the right knee's command is the drive-PD frame the
+/// same reference and torque give on one bus, and not a torque-only one.
+#[test]
+fn ak_drive_pd_reference_reaches_its_joints_drive_on_one_bus_per_leg() {
+    use ccp::can::protocol::{Command, Joint, Message, Mode};
+    use ccp::can::split::SplitBus;
+    use ccp::can::{AliveCounter, Bus, DriveReference};
+    use ccp::drive::host::{DriveBus, DriveKind};
+    use ccp::drive::plan::DriveEntry;
+
+    let plan = |j: usize, mode: &str| {
+        DriveEntry {
+            mode: mode.into(),
+            drive_kp: 300.0,
+            drive_kd: 5.0,
+            ..DriveEntry::uniform(DriveKind::AkMit, j)
+        }
+        .plan("drives.knee", 1000.0, 0.02)
+        .unwrap()
+    };
+    let r = DriveReference {
+        angle_rad: 0.4,
+        velocity_rad_s: 1.5,
+        measured_angle_rad: 0.35,
+        measured_velocity_rad_s: 1.2,
+        scale: 1.0,
+        torque_limit_nm: 60.0,
+    };
+    let drive = |bus: &mut dyn Bus, joint: u8| {
+        bus.reference(0, usize::from(joint), &r);
+        let cmd = Message::Command(Command {
+            joint: Joint::new(joint).unwrap(),
+            mode: Mode::Torque,
+            torque_nm: 12.34,
+        });
+        let counter = AliveCounter::new(0).unwrap().next();
+        bus.send(0, &cmd.encode(counter).unwrap().frame).unwrap();
+    };
+    // One bus: joint 1 (drive id 2) in drive-pd, and in torque mode for contrast.
+    let mut one = DriveBus::new(
+        Capture(Vec::new()),
+        &[plan(0, "drive-pd"), plan(1, "drive-pd")],
+    )
+    .unwrap();
+    drive(&mut one, 1);
+    let want = one.inner().0.clone();
+    let mut torque =
+        DriveBus::new(Capture(Vec::new()), &[plan(0, "torque"), plan(1, "torque")]).unwrap();
+    drive(&mut torque, 1);
+    assert_eq!(want.len(), 1);
+    assert_ne!(
+        want[0].bytes(),
+        torque.inner().0[0].bytes(),
+        "drive-pd frame = torque frame"
+    );
+
+    // One bus per leg: the right leg's joints 2, 3 on drive ids 1, 2.
+    let leg = |joints: &[usize]| {
+        DriveBus::new(
+            Capture(Vec::new()),
+            &[plan(0, "drive-pd"), plan(1, "drive-pd")],
+        )
+        .unwrap()
+        .with_joints(joints)
+        .unwrap()
+    };
+    let mut split = SplitBus::new(
+        vec![
+            ("left".to_string(), leg(&[0, 1]), vec![0, 1]),
+            ("right".to_string(), leg(&[2, 3]), vec![2, 3]),
+        ],
+        4,
+    )
+    .unwrap();
+    drive(&mut split, 3);
+    let sent: Vec<(String, Vec<Frame>)> = split
+        .buses()
+        .map(|(name, b)| (name.to_string(), b.inner().0.clone()))
+        .collect();
+    assert!(sent[0].1.is_empty(), "the left bus got {:?}", sent[0].1);
+    assert_eq!(sent[1].1.len(), 1);
+    assert_eq!(sent[1].1[0].can_id(), 2);
+    assert_eq!(sent[1].1[0].bytes(), want[0].bytes());
+}
