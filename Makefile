@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build install man venv tools test check msrv fmt-check clippy doc demo knee-demo bench bench-peers bench-worst-tick bench-logging clean fit-table reproduce learn-table cma-table transfer-table hualex-replay-table phase-table population faults soak fuzz
+.PHONY: all build install man venv tools test check msrv fmt-check clippy doc demo knee-demo bench bench-peers bench-worst-tick bench-worst-tick-aarch64 bench-logging clean fit-table reproduce learn-table cma-table transfer-table hualex-replay-table phase-table population faults soak fuzz
 
 all: build
 
@@ -154,6 +154,23 @@ bench-logging: venv
 ## takes on a Cortex-A72 / A76 (docs/performance.md).
 bench-worst-tick:
 	$(CARGO) bench --bench worst_tick -- --count
+
+## bench-worst-tick-aarch64: the same counts in AArch64 instructions: benches/worst_tick.rs built
+## for aarch64 and run under qemu-aarch64 with a TCG plugin that counts the guest's
+## instructions between the benchmark's markers (benches/qemu/insn_count.c, built here with the
+## host's gcc), once with the NEON builds of the refit's loops and once with the portable code
+## (`--features portable-aarch64`), then the two side by side (docs/performance.md).
+QEMU_INSN_PLUGIN := target/qemu/insn_count.so
+ARM_BENCH = CCP_QEMU_INSN_PLUGIN=$(abspath $(QEMU_INSN_PLUGIN)) $(ARM_CARGO) bench --locked \
+  --target $(AARCH64) --target-dir $(ARM_DIR) --bench worst_tick
+bench-worst-tick-aarch64: aarch64-tools $(QEMU_INSN_PLUGIN)
+	$(ARM_BENCH) --features portable-aarch64 -- --count --summary target/worst-tick-aarch64-portable.tsv
+	$(ARM_BENCH) -- --count --summary target/worst-tick-aarch64-neon.tsv
+	$(ARM_BENCH) -- --compare target/worst-tick-aarch64-portable.tsv target/worst-tick-aarch64-neon.tsv
+
+$(QEMU_INSN_PLUGIN): benches/qemu/insn_count.c
+	@mkdir -p $(@D)
+	gcc -shared -fPIC -O2 -Wall -Wextra -o $@ $<
 
 ## bench-peers: ccp's 25-kernel DMP (fit, 1 s rollout at 1 kHz, step, reproduction RMSE) against
 ## movement-primitives and pydmps from PyPI, timed in one run on the same knee cycle

@@ -340,13 +340,15 @@ fn timed() {
     report(&times, "µs");
 }
 
-/// The distribution of per-tick costs, overall and by class.
-fn report(costs: &[(f64, Class)], unit: &str) {
+/// The distribution of per-tick costs, overall and by class; the table's rows (name, n,
+/// p50, p99, max).
+fn report(costs: &[(f64, Class)], unit: &str) -> Vec<(String, usize, f64, f64, f64)> {
     let mut classes: Vec<Class> = costs.iter().map(|c| c.1).collect();
     classes.sort();
     classes.dedup();
     println!("| ticks | n | p50 | p99 | max ({unit}) |\n|---|---|---|---|---|");
-    let row = |name: &str, mut v: Vec<f64>| {
+    let mut rows = Vec::new();
+    let mut row = |name: &str, mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
         println!(
@@ -356,6 +358,7 @@ fn report(costs: &[(f64, Class)], unit: &str) {
             q(0.99),
             q(1.0)
         );
+        rows.push((name.to_string(), v.len(), q(0.5), q(0.99), q(1.0)));
     };
     row("all", costs.iter().map(|c| c.0).collect());
     for class in classes {
@@ -363,6 +366,7 @@ fn report(costs: &[(f64, Class)], unit: &str) {
         let safe = if class.safe { ", safe state" } else { "" };
         row(&format!("{}{safe}", class.name()), v);
     }
+    rows
 }
 
 /// Runs the walk under callgrind counting only tick `k`, and keeps callgrind's file of it
@@ -393,20 +397,96 @@ fn run_callgrind(out: &str, args: &[&str]) {
     assert!(status.success(), "valgrind: {status}");
 }
 
-/// Runs this benchmark under callgrind and reports the instructions of every tick.
-fn count() {
-    run_callgrind(OUT_FILE, &["--counted"]);
-    let text = std::fs::read_to_string(OUT_FILE).unwrap();
-    let (labelled, costs) = parse_dumps(&text);
-    for (label, i) in labelled {
+/// What this build runs: the architecture and, on AArch64, whether the NEON or the portable
+/// build of the refit's loops.
+fn build_name() -> &'static str {
+    if cfg!(target_arch = "aarch64") {
+        if cfg!(feature = "portable-aarch64") {
+            "aarch64, portable"
+        } else {
+            "aarch64, NEON"
+        }
+    } else if cfg!(target_arch = "x86_64") {
+        "x86-64, AVX2 where the CPU has it"
+    } else {
+        "portable"
+    }
+}
+
+/// The counted run's dumps as (label, instructions), in order: callgrind's combined dump file
+/// on x86-64, the QEMU plugin's counts beside the labels the run wrote on AArch64.
+fn counted_dumps() -> (&'static str, Vec<(String, u64)>) {
+    if cfg!(target_arch = "aarch64") {
+        let (counts_file, labels_file) = ("target/worst-tick.counts", "target/worst-tick.labels");
+        run_qemu(counts_file, labels_file);
+        let read = |p: &str| std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{p}: {e}"));
+        let (c, l) = (read(counts_file), read(labels_file));
+        let counts: Vec<u64> = c.lines().map(|v| v.trim().parse().unwrap()).collect();
+        let labels: Vec<String> = l.lines().map(String::from).collect();
+        assert_eq!(
+            counts.len(),
+            labels.len(),
+            "{counts:?} counts and {labels:?} labels: the plugin and the run disagree"
+        );
+        let _ = (
+            std::fs::remove_file(counts_file),
+            std::fs::remove_file(labels_file),
+        );
+        (
+            "AArch64 instructions, qemu plugin",
+            labels.into_iter().zip(counts).collect(),
+        )
+    } else {
+        run_callgrind(OUT_FILE, &["--counted"]);
+        let text = std::fs::read_to_string(OUT_FILE).unwrap();
+        let _ = std::fs::remove_file(OUT_FILE);
+        ("instructions, callgrind", parse_dumps(&text))
+    }
+}
+
+/// This benchmark (the aarch64 build) under qemu-aarch64 with the counting plugin
+/// (benches/qemu/insn_count.c, built by `make bench-worst-tick-aarch64`, named by
+/// `CCP_QEMU_INSN_PLUGIN`): the counts into `counts`, the labels into `labels`.
+fn run_qemu(counts: &str, labels: &str) {
+    let plugin = std::env::var("CCP_QEMU_INSN_PLUGIN").unwrap_or_else(|_| {
+        panic!(
+            "CCP_QEMU_INSN_PLUGIN must name the plugin (make bench-worst-tick-aarch64 builds it)"
+        )
+    });
+    let exe = std::env::current_exe().unwrap();
+    let status = std::process::Command::new("qemu-aarch64")
+        .arg("-plugin")
+        .arg(format!("{plugin},out={counts}"))
+        .arg(exe)
+        .args(["--counted", "--labels", labels])
+        .status()
+        .expect("qemu-aarch64 (make aarch64-tools installs it)");
+    assert!(status.success(), "qemu-aarch64: {status}");
+}
+
+/// Runs this benchmark under an instruction counter (callgrind, or on AArch64 QEMU's plugin)
+/// and reports the instructions of every tick; with `summary`, also writes the numbers to
+/// that file for `--compare`.
+fn count(summary: Option<&str>) {
+    let (counter, dumps) = counted_dumps();
+    let (labelled, costs) = classify(dumps);
+    let mut lines = vec![format!("build\t{}", build_name())];
+    println!("build: {}", build_name());
+    for (label, i) in &labelled {
         println!("{label}: {i} instructions");
+        lines.push(format!("{label}\t{i}"));
     }
     let walk_ticks = costs.len();
-    println!(
-        "worst_tick (instructions, callgrind, {walk_ticks} ticks of {WALK}, pilot B, learning on)"
-    );
+    println!("worst_tick ({counter}, {walk_ticks} ticks of {WALK}, pilot B, learning on)");
     let thousands: Vec<(f64, Class)> = costs.iter().map(|&(_, i, c)| (i as f64 / 1e3, c)).collect();
-    report(&thousands, "thousand instructions");
+    for (name, n, p50, p99, max) in report(&thousands, "thousand instructions") {
+        lines.push(format!(
+            "ticks: {name} (n = {n}): p50, p99, max\t{:.0}, {:.0}, {:.0}",
+            p50 * 1e3,
+            p99 * 1e3,
+            max * 1e3
+        ));
+    }
     let mut worst = costs.clone();
     worst.sort_by_key(|c| std::cmp::Reverse(c.1));
     println!("\nThe ten worst ticks:");
@@ -418,35 +498,86 @@ fn count() {
         );
     }
     let max = worst[0].1 as f64;
-    println!("\nCortex-A72 at 1.5 GHz (Raspberry Pi 4), 1 instruction per cycle: {:.0} µs; Cortex-A76 at 2.4 GHz (Raspberry Pi 5), 1.5 instructions per cycle: {:.0} µs", max / 1.5e3, max / (1.5 * 2.4e3));
-    let _ = std::fs::remove_file(OUT_FILE);
+    let (a72, a76) = (max / 1.5e3, max / (1.5 * 2.4e3));
+    println!("\nCortex-A72 at 1.5 GHz (Raspberry Pi 4), 1 instruction per cycle: {a72:.0} µs; Cortex-A76 at 2.4 GHz (Raspberry Pi 5), 1.5 instructions per cycle: {a76:.0} µs");
+    lines.push(format!(
+        "worst tick on a Cortex-A72 at 1.5 GHz, 1 instruction a cycle (µs)\t{a72:.0}"
+    ));
+    lines.push(format!(
+        "worst tick on a Cortex-A76 at 2.4 GHz, 1.5 instructions a cycle (µs)\t{a76:.0}"
+    ));
+    if let Some(path) = summary {
+        std::fs::write(path, lines.join("\n") + "\n").unwrap_or_else(|e| panic!("{path}: {e}"));
+    }
 }
 
-/// The dumps: (label, instructions) of every labelled one, and (tick, instructions, class)
-/// of every `tick K h u s`.
-type Dumps = (Vec<(String, u64)>, Vec<(u64, u64, Class)>);
+/// Prints the summaries of two `--count --summary` runs side by side (a Markdown table).
+fn compare(a: &str, b: &str) {
+    let read = |p: &str| -> Vec<(String, String)> {
+        std::fs::read_to_string(p)
+            .unwrap_or_else(|e| panic!("{p}: {e}"))
+            .lines()
+            .filter_map(|l| l.split_once('\t'))
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
+    };
+    let (a, b) = (read(a), read(b));
+    let get = |v: &[(String, String)], k: &str| {
+        v.iter()
+            .find(|(key, _)| key == k)
+            .map_or("—".to_string(), |(_, v)| v.clone())
+    };
+    println!(
+        "| | {} | {} |\n|---|---|---|",
+        get(&a, "build"),
+        get(&b, "build")
+    );
+    let mut keys: Vec<&String> = a.iter().map(|(k, _)| k).collect();
+    keys.extend(
+        b.iter()
+            .map(|(k, _)| k)
+            .filter(|k| !a.iter().any(|(ka, _)| ka == *k)),
+    );
+    for k in keys.into_iter().filter(|k| k.as_str() != "build") {
+        println!("| {k} | {} | {} |", get(&a, k), get(&b, k));
+    }
+}
 
-fn parse_dumps(text: &str) -> Dumps {
-    let (mut labelled, mut ticks) = (Vec::new(), Vec::new());
+/// The dumps of callgrind's combined file as (label, instructions), in order.
+fn parse_dumps(text: &str) -> Vec<(String, u64)> {
+    let mut dumps = Vec::new();
     let mut label: Option<&str> = None;
     for line in text.lines() {
         if let Some(desc) = line.strip_prefix("desc: Trigger: Client Request: ") {
             label = Some(desc);
         } else if let Some(total) = line.strip_prefix("totals: ") {
             let total = total.trim().parse().unwrap();
-            match label.take() {
-                Some(desc) if desc.starts_with("tick ") => {
-                    let f: Vec<u64> = desc[5..].split(' ').map(|v| v.parse().unwrap()).collect();
-                    let class = Class {
-                        heel_strikes: f[1] as u8,
-                        updates: f[2] as u8,
-                        safe: f[3] == 1,
-                    };
-                    ticks.push((f[0], total, class));
-                }
-                Some(desc) => labelled.push((desc.to_string(), total)),
-                None => {}
+            if let Some(desc) = label.take() {
+                dumps.push((desc.to_string(), total));
             }
+        }
+    }
+    dumps
+}
+
+/// The dumps: (label, instructions) of every labelled one, and (tick, instructions, class)
+/// of every `tick K h u s`.
+type Dumps = (Vec<(String, u64)>, Vec<(u64, u64, Class)>);
+
+fn classify(dumps: Vec<(String, u64)>) -> Dumps {
+    let (mut labelled, mut ticks) = (Vec::new(), Vec::new());
+    for (desc, total) in dumps {
+        match desc.strip_prefix("tick ") {
+            Some(fields) => {
+                let f: Vec<u64> = fields.split(' ').map(|v| v.parse().unwrap()).collect();
+                let class = Class {
+                    heel_strikes: f[1] as u8,
+                    updates: f[2] as u8,
+                    safe: f[3] == 1,
+                };
+                ticks.push((f[0], total, class));
+            }
+            None => labelled.push((desc, total)),
         }
     }
     (labelled, ticks)
@@ -459,12 +590,20 @@ fn tick_arg(args: &[String], flag: &str) -> Option<u64> {
     Some(value.unwrap_or_else(|| panic!("{flag} takes a tick index")))
 }
 
+/// The value after `flag` on the command line.
+fn str_arg<'a>(args: &'a [String], flag: &str) -> Option<&'a str> {
+    let at = args.iter().position(|a| a == flag)?;
+    let value = args.get(at + 1).map(String::as_str);
+    Some(value.unwrap_or_else(|| panic!("{flag} takes a value")))
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.iter().any(|a| a == "--counted") {
+        let labels = str_arg(&args, "--labels");
         assert!(
-            callgrind::running_on_valgrind(),
-            "--counted runs under valgrind"
+            callgrind::running_on_valgrind() || (cfg!(target_arch = "aarch64") && labels.is_some()),
+            "--counted runs under valgrind (or on AArch64 under qemu with the plugin, --labels FILE)"
         );
         let only = tick_arg(&args, "--only-tick");
         if only.is_none() {
@@ -472,10 +611,22 @@ fn main() {
             counted_refits();
         }
         counted(only);
+        if let Some(path) = labels {
+            let text: String = callgrind::take_labels()
+                .iter()
+                .map(|l| l.clone() + "\n")
+                .collect();
+            std::fs::write(path, text).unwrap_or_else(|e| panic!("{path}: {e}"));
+        }
     } else if let Some(k) = tick_arg(&args, "--profile-tick") {
         profile(k);
+    } else if let Some(at) = args.iter().position(|a| a == "--compare") {
+        match (args.get(at + 1), args.get(at + 2)) {
+            (Some(a), Some(b)) => compare(a, b),
+            _ => panic!("--compare takes two summary files"),
+        }
     } else if args.iter().any(|a| a == "--count") {
-        count();
+        count(str_arg(&args, "--summary"));
     } else {
         timed();
     }

@@ -2,6 +2,12 @@
 //! under `valgrind --tool=callgrind` can count the instructions of each control tick on its
 //! own. Outside valgrind each request is a few register rotations that change nothing (the
 //! documented "special instruction preamble"), so the same binary runs natively.
+//!
+//! On AArch64 (valgrind is x86-only here) the same two requests are marker instructions for
+//! the QEMU plugin benches/qemu/insn_count.c: `HINT #101` toggles collection, `HINT #102`
+//! writes the count since the last dump to the plugin's file. Both are NOPs on any AArch64
+//! CPU (unallocated hint space). The plugin cannot read the label, so [`dump_stats_at`]
+//! keeps it here, in order, for [`take_labels`].
 
 /// `VG_USERREQ__RUNNING_ON_VALGRIND` (valgrind.h).
 const RUNNING_ON_VALGRIND: u64 = 0x1001;
@@ -37,6 +43,16 @@ fn request(default: u64, _args: [u64; 6]) -> u64 {
     default
 }
 
+thread_local! {
+    /// The labels of the dumps so far (AArch64: the plugin writes only the counts).
+    static LABELS: std::cell::RefCell<Vec<String>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The labels of the dumps since the last call, in order.
+pub fn take_labels() -> Vec<String> {
+    LABELS.with(|l| std::mem::take(&mut *l.borrow_mut()))
+}
+
 /// Whether the program runs under valgrind.
 pub fn running_on_valgrind() -> bool {
     request(0, [RUNNING_ON_VALGRIND, 0, 0, 0, 0, 0]) != 0
@@ -45,10 +61,24 @@ pub fn running_on_valgrind() -> bool {
 /// Switches callgrind's collection of events on or off (start it with `--collect-atstart=no`).
 pub fn toggle_collect() {
     request(0, [TOGGLE_COLLECT, 0, 0, 0, 0, 0]);
+    #[cfg(target_arch = "aarch64")]
+    // SAFETY: HINT #101 executes as a NOP (unallocated hint space); the plugin counts around it.
+    unsafe {
+        std::arch::asm!("hint #101", options(nostack, preserves_flags));
+    }
 }
 
 /// Writes the events collected since the last dump, described by `reason` (NUL-terminated),
 /// and zeroes them.
 pub fn dump_stats_at(reason: &std::ffi::CStr) {
     request(0, [DUMP_STATS_AT, reason.as_ptr() as u64, 0, 0, 0, 0]);
+    #[cfg(target_arch = "aarch64")]
+    {
+        // SAFETY: HINT #102 executes as a NOP (unallocated hint space); the plugin writes the
+        // count since the last dump when it executes.
+        unsafe {
+            std::arch::asm!("hint #102", options(nostack, preserves_flags));
+        }
+        LABELS.with(|l| l.borrow_mut().push(reason.to_string_lossy().into_owned()));
+    }
 }
