@@ -16,6 +16,14 @@ use std::process::Command;
 const BUILD_INPUTS: [&str; 5] = ["src", "schemas", "build.rs", "Cargo.toml", "Cargo.lock"];
 
 fn main() {
+    // `ccp_neon`: the NEON builds of the refit's loops (AArch64; the feature
+    // `portable-aarch64` keeps the portable code there, to measure one against the other).
+    println!("cargo:rustc-check-cfg=cfg(ccp_neon)");
+    if std::env::var("CARGO_CFG_TARGET_ARCH").as_deref() == Ok("aarch64")
+        && std::env::var_os("CARGO_FEATURE_PORTABLE_AARCH64").is_none()
+    {
+        println!("cargo:rustc-cfg=ccp_neon");
+    }
     println!("cargo:rerun-if-env-changed=CCP_GIT_COMMIT");
     for input in BUILD_INPUTS {
         println!("cargo:rerun-if-changed={input}");

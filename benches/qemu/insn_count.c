@@ -60,6 +60,9 @@ size_t qemu_plugin_tb_n_insns(const struct qemu_plugin_tb *tb);
 struct qemu_plugin_insn *qemu_plugin_tb_get_insn(const struct qemu_plugin_tb *tb, size_t idx);
 const void *qemu_plugin_insn_data(const struct qemu_plugin_insn *insn);
 size_t qemu_plugin_insn_size(const struct qemu_plugin_insn *insn);
+const char *qemu_plugin_insn_symbol(const struct qemu_plugin_insn *insn);
+void qemu_plugin_register_vcpu_tb_exec_cb(struct qemu_plugin_tb *tb, qemu_plugin_vcpu_udata_cb_t cb,
+                                          enum qemu_plugin_cb_flags flags, void *userdata);
 void qemu_plugin_register_atexit_cb(qemu_plugin_id_t id, qemu_plugin_udata_cb_t cb, void *userdata);
 
 __attribute__((visibility("default"))) int qemu_plugin_version = 1;
@@ -74,6 +77,52 @@ static uint64_t started;
 static uint64_t collected, opened_at;
 static bool collecting;
 static FILE *out;
+
+/* With `symbols=PATH`: the collected instructions by function (the symbol of each block's
+ * first instruction: a block ends at every branch and call, so it lies in one function),
+ * written to PATH at exit, for a profile of the counted regions. */
+struct function {
+    const char *name;
+    uint64_t count;
+};
+#define MAX_FUNCTIONS 65536
+static struct function functions[MAX_FUNCTIONS];
+static size_t n_functions;
+static const char *symbols_path;
+
+struct block {
+    struct function *f;
+    uint64_t n;
+};
+
+static struct function *function_of(const char *name) {
+    if (name == NULL) {
+        name = "?";
+    }
+    for (size_t i = 0; i < n_functions; i++) {
+        if (strcmp(functions[i].name, name) == 0) {
+            return &functions[i];
+        }
+    }
+    if (n_functions == MAX_FUNCTIONS) {
+        return &functions[0];
+    }
+    functions[n_functions].name = strdup(name);
+    return &functions[n_functions++];
+}
+
+static void on_block(unsigned int vcpu, void *userdata) {
+    (void)vcpu;
+    struct block *b = userdata;
+    if (collecting) {
+        b->f->count += b->n;
+    }
+}
+
+static int by_count(const void *a, const void *b) {
+    uint64_t x = ((const struct function *)a)->count, y = ((const struct function *)b)->count;
+    return x < y ? 1 : x > y ? -1 : 0;
+}
 
 /* A marker's userdata: its kind, and how many instructions of its block follow it. */
 #define AFTER_BITS 32
@@ -106,6 +155,12 @@ static void on_translate(qemu_plugin_id_t id, struct qemu_plugin_tb *tb) {
     (void)id;
     size_t n = qemu_plugin_tb_n_insns(tb);
     qemu_plugin_register_vcpu_tb_exec_inline(tb, QEMU_PLUGIN_INLINE_ADD_U64, &started, n);
+    if (symbols_path != NULL && n > 0) {
+        struct block *b = malloc(sizeof *b);
+        b->f = function_of(qemu_plugin_insn_symbol(qemu_plugin_tb_get_insn(tb, 0)));
+        b->n = n;
+        qemu_plugin_register_vcpu_tb_exec_cb(tb, on_block, QEMU_PLUGIN_CB_NO_REGS, b);
+    }
     for (size_t i = 0; i < n; i++) {
         struct qemu_plugin_insn *insn = qemu_plugin_tb_get_insn(tb, i);
         uint32_t word;
@@ -125,6 +180,16 @@ static void at_exit(qemu_plugin_id_t id, void *userdata) {
     (void)id;
     (void)userdata;
     fclose(out);
+    if (symbols_path != NULL) {
+        FILE *f = fopen(symbols_path, "w");
+        if (f != NULL) {
+            qsort(functions, n_functions, sizeof functions[0], by_count);
+            for (size_t i = 0; i < n_functions && functions[i].count > 0; i++) {
+                fprintf(f, "%llu %s\n", (unsigned long long)functions[i].count, functions[i].name);
+            }
+            fclose(f);
+        }
+    }
 }
 
 __attribute__((visibility("default"))) int qemu_plugin_install(qemu_plugin_id_t id,
@@ -135,6 +200,8 @@ __attribute__((visibility("default"))) int qemu_plugin_install(qemu_plugin_id_t 
     for (int i = 0; i < argc; i++) {
         if (strncmp(argv[i], "out=", 4) == 0) {
             path = argv[i] + 4;
+        } else if (strncmp(argv[i], "symbols=", 8) == 0) {
+            symbols_path = argv[i] + 8;
         }
     }
     if (path == NULL) {

@@ -159,7 +159,15 @@ fn walk_grid(
         // SAFETY: the CPU has AVX2, the only requirement of the AVX2 build.
         return unsafe { avx2::walk_grid(params, spline, out) };
     }
-    walk_grid_portable(params, spline, out)
+    #[cfg(ccp_neon)]
+    {
+        // SAFETY: every AArch64 CPU has NEON, the only requirement of the NEON build.
+        unsafe { neon::walk_grid(params, spline, out) }
+    }
+    #[cfg(not(ccp_neon))]
+    {
+        walk_grid_portable(params, spline, out)
+    }
 }
 
 /// The constants of a walk over the fit grid of the cycle a spline describes.
@@ -210,6 +218,7 @@ impl GridWalk {
 }
 
 /// [`walk_grid`] for any CPU.
+#[cfg_attr(ccp_neon, allow(dead_code))]
 fn walk_grid_portable(
     params: &DmpParams,
     spline: &CubicSpline,
@@ -409,6 +418,138 @@ mod avx2 {
     }
 }
 
+/// The refit's grid walk and Σ f φ for NEON (AArch64): the same operations in the same order
+/// as the portable functions, two lanes to a register (a block of four grid points, or a
+/// group of four kernels, in two registers), no fused multiply-add, hence the same bits
+/// (the bit-identity tests compare them under qemu, `make test-aarch64`; docs/performance.md).
+/// NEON is part of every AArch64 CPU: compiled in, no run-time selection (the feature
+/// `portable-aarch64` leaves it out).
+#[cfg(ccp_neon)]
+mod neon {
+    use super::{CubicSpline, DmpError, DmpParams, GridFeatures};
+    use crate::numeric::spline::neon::Sweep4;
+    use std::arch::aarch64::*;
+
+    /// [`super::walk_grid`] in NEON intrinsics, arranged as the AVX2 build: the first point
+    /// on its own (z = 0 there), then four grid points at a time: their spline values by
+    /// [`Sweep4`], the drives v = a β_z (g − y) and the terms g0 v_prev and g1 (v − v_prev)
+    /// of z's update side by side, z itself point after point (each update in the portable
+    /// order), f_d side by side again. Every value is the bits of the portable walk.
+    ///
+    /// # Safety
+    /// None beyond NEON (which every AArch64 CPU has); unsafe for the intrinsics' loads.
+    pub(super) unsafe fn walk_grid(
+        params: &DmpParams,
+        spline: &CubicSpline,
+        out: &mut [f64],
+    ) -> Result<(f64, f64, f64), DmpError> {
+        let g = super::GridWalk::new(params, spline)?;
+        let m = super::FIT_GRID_STEPS;
+        let out = &mut out[..=m];
+        let (_, dy) = spline.eval(g.t0 + 0.0 * g.h);
+        out[0] = g.tau * dy - 0.0;
+        let (mut z, mut prev) = (0.0, g.drive(g.start));
+        let splat = vdupq_n_f64;
+        let (t0, h, tau) = (splat(g.t0), splat(g.h), splat(g.tau));
+        let (goal, gain) = (splat(g.goal), splat(g.drive_gain));
+        let mut sweep = Sweep4::new(spline);
+        let (mut k_lo, mut k_hi) = (
+            vcombine_f64(vdup_n_f64(1.0), vdup_n_f64(2.0)),
+            vcombine_f64(vdup_n_f64(3.0), vdup_n_f64(4.0)),
+        );
+        let four = splat(4.0);
+        let blocks = m / 4;
+        for block in out[1..=4 * blocks].chunks_exact_mut(4) {
+            let t = [
+                vaddq_f64(t0, vmulq_f64(k_lo, h)),
+                vaddq_f64(t0, vmulq_f64(k_hi, h)),
+            ];
+            let ([y_lo, y_hi], [dy_lo, dy_hi]) = sweep.eval(t);
+            let (v_lo, v_hi) = (
+                vmulq_f64(gain, vsubq_f64(goal, y_lo)),
+                vmulq_f64(gain, vsubq_f64(goal, y_hi)),
+            );
+            // v_prev of each lane: the lane before, the last block's last for the first.
+            let (p_lo, p_hi) = (
+                vextq_f64::<1>(splat(prev), v_lo),
+                vextq_f64::<1>(v_lo, v_hi),
+            );
+            let (mut from_prev, mut from_step) = ([0.0; 4], [0.0; 4]);
+            vst1q_f64(from_prev.as_mut_ptr(), vmulq_n_f64(p_lo, g.g0));
+            vst1q_f64(from_prev.as_mut_ptr().add(2), vmulq_n_f64(p_hi, g.g0));
+            vst1q_f64(
+                from_step.as_mut_ptr(),
+                vmulq_n_f64(vsubq_f64(v_lo, p_lo), g.g1),
+            );
+            vst1q_f64(
+                from_step.as_mut_ptr().add(2),
+                vmulq_n_f64(vsubq_f64(v_hi, p_hi), g.g1),
+            );
+            let mut zs = [0.0; 4];
+            for l in 0..4 {
+                z = g.e * z + from_prev[l] + from_step[l];
+                zs[l] = z;
+            }
+            prev = vgetq_lane_f64::<1>(v_hi);
+            let f = block.as_mut_ptr();
+            vst1q_f64(f, vsubq_f64(vmulq_f64(tau, dy_lo), vld1q_f64(zs.as_ptr())));
+            vst1q_f64(
+                f.add(2),
+                vsubq_f64(vmulq_f64(tau, dy_hi), vld1q_f64(zs.as_ptr().add(2))),
+            );
+            k_lo = vaddq_f64(k_lo, four);
+            k_hi = vaddq_f64(k_hi, four);
+        }
+        for (k, f) in out.iter_mut().enumerate().skip(4 * blocks + 1) {
+            let (y, dy) = spline.eval(g.t0 + k as f64 * g.h);
+            let v = g.drive(y);
+            z = g.e * z + g.g0 * prev + g.g1 * (v - prev);
+            prev = v;
+            *f = g.tau * dy - z;
+        }
+        Ok((g.start, g.goal, g.tau))
+    }
+
+    /// [`GridFeatures::add_targets`] in NEON intrinsics: a group's four sums in two
+    /// registers, each row's product added in turn (k order), two rows an iteration.
+    ///
+    /// # Safety
+    /// None beyond NEON (which every AArch64 CPU has); unsafe for the intrinsics' loads.
+    pub(super) unsafe fn add_targets(grid: &GridFeatures, targets: &[f64], rhs: &mut [f64]) {
+        let mut columns = &grid.columns[..];
+        for (lanes, &(first, rows)) in rhs.chunks_mut(4).zip(&grid.groups) {
+            let (group, rest) = columns.split_at(rows);
+            let f = &targets[first..first + rows];
+            let mut sums = [0.0; 4];
+            sums[..lanes.len()].copy_from_slice(lanes);
+            let (mut lo, mut hi) = (vld1q_f64(sums.as_ptr()), vld1q_f64(sums.as_ptr().add(2)));
+            // In bounds: row k of the group is 4 values at 4k, k < rows = f.len() = group.len().
+            let (fp, phi) = (f.as_ptr(), group.as_ptr().cast::<f64>());
+            macro_rules! row {
+                ($k:expr) => {{
+                    let f = *fp.add($k);
+                    lo = vaddq_f64(lo, vmulq_n_f64(vld1q_f64(phi.add(4 * $k)), f));
+                    hi = vaddq_f64(hi, vmulq_n_f64(vld1q_f64(phi.add(4 * $k + 2)), f));
+                }};
+            }
+            let mut k = 0;
+            while k + 2 <= rows {
+                row!(k);
+                row!(k + 1);
+                k += 2;
+            }
+            if k < rows {
+                row!(k);
+            }
+            vst1q_f64(sums.as_mut_ptr(), lo);
+            vst1q_f64(sums.as_mut_ptr().add(2), hi);
+            let used = lanes.len();
+            lanes.copy_from_slice(&sums[..used]);
+            columns = rest;
+        }
+    }
+}
+
 /// How well a primitive reproduces a demonstration, at the demonstration's own sample times.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Reproduction {
@@ -556,10 +697,19 @@ impl GridFeatures {
             // SAFETY: the CPU has AVX2, the only requirement of the AVX2 build.
             return unsafe { avx2::add_targets(self, targets, rhs) };
         }
-        self.add_targets_portable(targets, rhs)
+        #[cfg(ccp_neon)]
+        {
+            // SAFETY: every AArch64 CPU has NEON, the only requirement of the NEON build.
+            unsafe { neon::add_targets(self, targets, rhs) }
+        }
+        #[cfg(not(ccp_neon))]
+        {
+            self.add_targets_portable(targets, rhs)
+        }
     }
 
     /// [`GridFeatures::add_targets`] for any CPU.
+    #[cfg_attr(ccp_neon, allow(dead_code))]
     fn add_targets_portable(&self, targets: &[f64], rhs: &mut [f64]) {
         let mut columns = &self.columns[..];
         for (lanes, &(first, rows)) in rhs.chunks_mut(RHS_LANES).zip(&self.groups) {

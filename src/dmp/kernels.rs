@@ -419,7 +419,15 @@ impl Kernels {
             // SAFETY: the CPU has AVX2, the only requirement of `avx2::forcing`.
             return unsafe { avx2::forcing(self, w, x) };
         }
-        self.forcing_with(w, x, window_sums_portable)
+        #[cfg(ccp_neon)]
+        {
+            // SAFETY: every AArch64 CPU has NEON, the only requirement of `neon::window_sums`.
+            self.forcing_with(w, x, |c, h, w, x| unsafe { neon::window_sums(c, h, w, x) })
+        }
+        #[cfg(not(ccp_neon))]
+        {
+            self.forcing_with(w, x, window_sums_portable)
+        }
     }
 
     /// [`Kernels::forcing`] with `sums` for [`window_sums_portable`] (or its AVX2 twin): inlined
@@ -680,12 +688,100 @@ pub(super) mod avx2 {
     }
 }
 
+/// The NEON build of [`Kernels::forcing`]'s sums (AArch64): [`window_sums_portable`] and
+/// [`exp_neg`] in NEON intrinsics, a group of four kernels in two registers of two lanes, the
+/// same operations in the same order (no fused multiply-add), so the same bits (tested).
+#[cfg(ccp_neon)]
+mod neon {
+    use super::{totals, EXP2_NEG, LANES, TABLE_BITS, WINDOW_EXPONENT};
+    use std::arch::aarch64::*;
+
+    /// [`super::window_sums_portable`] in NEON intrinsics.
+    ///
+    /// # Safety
+    /// None beyond NEON (which every AArch64 CPU has); unsafe for the intrinsics' loads.
+    #[inline(always)]
+    pub(super) unsafe fn window_sums(
+        centres: &[f64],
+        widths: &[f64],
+        w: &[f64],
+        x: f64,
+    ) -> (f64, f64, f64, f64) {
+        let n = centres.len().min(widths.len()).min(w.len()) / LANES * LANES;
+        let (xv, window) = (vdupq_n_f64(x), vdupq_n_f64(WINDOW_EXPONENT));
+        let mut acc = [[vdupq_n_f64(0.0); 2]; 4];
+        for i in (0..n).step_by(LANES) {
+            for half in 0..2 {
+                // In bounds: i + LANES ≤ n ≤ the length of each slice.
+                let at = i + 2 * half;
+                let c = vld1q_f64(centres.as_ptr().add(at));
+                let h = vld1q_f64(widths.as_ptr().add(at));
+                let wi = vld1q_f64(w.as_ptr().add(at));
+                let d = vsubq_f64(xv, c);
+                let hd = vmulq_f64(h, d);
+                let e = vmulq_f64(hd, d);
+                // FMINNM returns the number for a NaN, as f64::min does.
+                let psi = exp_neg(vminnmq_f64(e, window));
+                let psi = vreinterpretq_f64_u64(vandq_u64(
+                    vreinterpretq_u64_f64(psi),
+                    vcleq_f64(e, window),
+                ));
+                let half_slope = vmulq_f64(hd, psi);
+                acc[0][half] = vaddq_f64(acc[0][half], vmulq_f64(wi, psi));
+                acc[1][half] = vaddq_f64(acc[1][half], psi);
+                acc[2][half] = vaddq_f64(acc[2][half], vmulq_f64(wi, half_slope));
+                acc[3][half] = vaddq_f64(acc[3][half], half_slope);
+            }
+        }
+        let mut lanes = [[0.0; LANES]; 4];
+        for (out, [lo, hi]) in lanes.iter_mut().zip(acc) {
+            vst1q_f64(out.as_mut_ptr(), lo);
+            vst1q_f64(out.as_mut_ptr().add(2), hi);
+        }
+        totals(lanes, centres, widths, w, x)
+    }
+
+    /// [`super::exp_neg`] on two lanes (the table read lane by lane: NEON has no gather).
+    ///
+    /// # Safety
+    /// None beyond NEON (which every AArch64 CPU has).
+    #[inline(always)]
+    unsafe fn exp_neg(e: float64x2_t) -> float64x2_t {
+        use super::exp_consts::*;
+        let splat = vdupq_n_f64;
+        let t = vaddq_f64(vmulq_f64(e, splat(SCALE)), splat(ROUND));
+        let n = vsubq_f64(t, splat(ROUND));
+        let r = vaddq_f64(
+            vsubq_f64(vmulq_f64(n, splat(STEP_HI)), e),
+            vmulq_f64(n, splat(STEP_LO)),
+        );
+        let r2 = vmulq_f64(r, r);
+        let low = vaddq_f64(splat(0.5), vmulq_f64(r, splat(1.0 / 6.0)));
+        let high = vaddq_f64(splat(1.0 / 24.0), vmulq_f64(r, splat(1.0 / 120.0)));
+        let q = vaddq_f64(
+            vaddq_f64(r, vmulq_f64(r2, low)),
+            vmulq_f64(vmulq_f64(r2, r2), high),
+        );
+        let bits = vsubq_s64(vreinterpretq_s64_f64(t), vdupq_n_s64(ROUND_BITS));
+        let mask = (1 << TABLE_BITS) - 1;
+        let (i0, i1) = (
+            (vgetq_lane_s64::<0>(bits) & mask) as usize,
+            (vgetq_lane_s64::<1>(bits) & mask) as usize,
+        );
+        let scale = vsetq_lane_f64::<1>(EXP2_NEG[i1], vdupq_n_f64(EXP2_NEG[i0]));
+        let m = vshrq_n_u64::<{ TABLE_BITS as i32 }>(vreinterpretq_u64_s64(bits));
+        let p = vaddq_f64(scale, vmulq_f64(scale, q));
+        vreinterpretq_f64_u64(vsubq_u64(vreinterpretq_u64_f64(p), vshlq_n_u64::<52>(m)))
+    }
+}
+
 /// Σ wΨ, ΣΨ and their derivatives in x over the kernels of one window whose exponent is at most
 /// `WINDOW_EXPONENT`, with [`exp_neg`] for the activations; the window's length is a multiple
 /// of [`LANES`] (or the whole set). The kernels go through in groups of [`LANES`] with one
 /// partial sum per lane, added at the end: without that order of summation the compiler must
 /// add one kernel after the other and cannot evaluate several at once. For any x86-64 (SSE2)
 /// or other target; `avx2::window_sums` is its twin.
+#[cfg_attr(ccp_neon, allow(dead_code))]
 #[inline(always)]
 fn window_sums_portable(
     centres: &[f64],
@@ -789,8 +885,8 @@ mod exp_consts {
     use super::TABLE_BITS;
     /// Adding 1.5·2⁵² rounds to an integer, which then sits in the low bits of the sum.
     pub const ROUND: f64 = 6_755_399_441_055_744.0;
-    /// The bits of [`ROUND`], as the AVX2 code subtracts them.
-    #[cfg(target_arch = "x86_64")]
+    /// The bits of [`ROUND`], as the AVX2 and NEON code subtracts them.
+    #[cfg(any(target_arch = "x86_64", ccp_neon))]
     pub const ROUND_BITS: i64 = 0x4338_0000_0000_0000;
     /// 64/ln 2.
     pub const SCALE: f64 = (1 << TABLE_BITS) as f64 * std::f64::consts::LOG2_E;
@@ -949,6 +1045,23 @@ mod tests {
 
     /// The AVX2 path must give the bits of the portable one, or results would depend on the CPU.
     /// (`#[cfg]`, not `cfg!`: the detection macro does not compile for other architectures.)
+    /// The NEON build likewise (AArch64: run under qemu by `make test-aarch64`).
+    #[cfg(ccp_neon)]
+    #[test]
+    fn the_neon_forcing_is_bit_identical_to_the_portable_one() {
+        for n in [1, 2, 5, 10, 25, 50] {
+            let k = Kernels::paper(n, 2.0).unwrap();
+            let w: Vec<f64> = (0..n).map(|i| 100.0 * (i as f64 * 0.9).sin()).collect();
+            for i in 0..=3000 {
+                let x = -0.05 + 1.1 * i as f64 / 3000.0;
+                let (f, d) = k.forcing(&w, x);
+                let (f_portable, d_portable) = k.forcing_with(&w, x, window_sums_portable);
+                assert_eq!(f.to_bits(), f_portable.to_bits(), "N = {n}, x = {x}");
+                assert_eq!(d.to_bits(), d_portable.to_bits(), "N = {n}, x = {x}");
+            }
+        }
+    }
+
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn the_avx2_forcing_is_bit_identical_to_the_portable_one() {

@@ -47,10 +47,19 @@ pub fn solve(a: &[f64], delta: f64, b: &[f64], factor: &mut [f64], w: &mut [f64]
         // SAFETY: the CPU has AVX2, and the lengths are checked above.
         return unsafe { avx2::solve(a, delta, b, factor, w) };
     }
-    solve_portable(a, delta, b, factor, w)
+    #[cfg(ccp_neon)]
+    {
+        // SAFETY: every AArch64 CPU has NEON, and the lengths are checked above.
+        unsafe { neon::solve(a, delta, b, factor, w) }
+    }
+    #[cfg(not(ccp_neon))]
+    {
+        solve_portable(a, delta, b, factor, w)
+    }
 }
 
 /// [`solve`] for any CPU (the lengths checked by the caller).
+#[cfg_attr(ccp_neon, allow(dead_code))]
 fn solve_portable(a: &[f64], delta: f64, b: &[f64], factor: &mut [f64], w: &mut [f64]) -> bool {
     let n = b.len();
     for j in 0..n {
@@ -173,7 +182,7 @@ mod avx2 {
             }
         }
         forward(n, f, b, w);
-        backward(n, f, w);
+        super::backward(n, f, w);
         true
     }
 
@@ -222,32 +231,159 @@ mod avx2 {
             }
         }
     }
+}
 
-    /// Lᵀ w = y in place, row by row from the last: w_i = (y_i − Σ_{k>i} L_ki w_k) / L_ii,
-    /// the sum with k increasing, four terms an iteration.
+/// Lᵀ w = y in place, row by row from the last: w_i = (y_i − Σ_{k>i} L_ki w_k) / L_ii,
+/// the sum with k increasing, four terms an iteration.
+///
+/// # Safety
+/// `f` the factor of N unknowns, `w` N long. (Scalar code: the AVX2 and NEON solves share
+/// it.)
+#[cfg(any(target_arch = "x86_64", ccp_neon))]
+#[inline(always)]
+pub(crate) unsafe fn backward(n: usize, f: *const f64, w: &mut [f64]) {
+    let wp = w.as_mut_ptr();
+    for i in (0..n).rev() {
+        // SAFETY: every index is below N within the column and within w.
+        let column = f.add(i * n);
+        let mut v = *wp.add(i);
+        let mut k = i + 1;
+        while k + 4 <= n {
+            v -= *column.add(k) * *wp.add(k);
+            v -= *column.add(k + 1) * *wp.add(k + 1);
+            v -= *column.add(k + 2) * *wp.add(k + 2);
+            v -= *column.add(k + 3) * *wp.add(k + 3);
+            k += 4;
+        }
+        while k < n {
+            v -= *column.add(k) * *wp.add(k);
+            k += 1;
+        }
+        *wp.add(i) = v / *column.add(i);
+    }
+}
+
+/// [`solve`] in NEON intrinsics: the same operations in the same order as the portable code,
+/// two rows to a register, eight rows a pass (four registers), as the AVX2 build.
+#[cfg(ccp_neon)]
+mod neon {
+    use super::PAD;
+    use std::arch::aarch64::*;
+
+    /// # Safety
+    /// `a` is N², `b` and `w` N, `factor` at least N² + [`PAD`] long (NEON is part of every
+    /// AArch64 CPU).
+    pub(super) unsafe fn solve(
+        a: &[f64],
+        delta: f64,
+        b: &[f64],
+        factor: &mut [f64],
+        w: &mut [f64],
+    ) -> bool {
+        let n = b.len();
+        debug_assert!(a.len() == n * n && w.len() == n && factor.len() >= n * n + PAD);
+        let f = factor.as_mut_ptr();
+        for j in 0..n {
+            // SAFETY (all of this loop): every access is at k·N + r + 8 or below for
+            // k ≤ j < N and r < N, within N² + PAD; `a` is read only within its N².
+            let mut r = j;
+            while r < n {
+                let at = j * n + r;
+                let mut acc = [
+                    load_column(a, at),
+                    load_column(a, at + 2),
+                    load_column(a, at + 4),
+                    load_column(a, at + 6),
+                ];
+                if r == j {
+                    acc[0] = vsetq_lane_f64::<0>(vgetq_lane_f64::<0>(acc[0]) + delta, acc[0]);
+                }
+                let (mut k, ljk) = (0, f.add(j));
+                while k + 2 <= j {
+                    let (c0, c1) = (f.add(k * n + r), f.add((k + 1) * n + r));
+                    let (l0, l1) = (*ljk.add(k * n), *ljk.add((k + 1) * n));
+                    for (q, v) in acc.iter_mut().enumerate() {
+                        *v = vsubq_f64(*v, vmulq_n_f64(vld1q_f64(c0.add(2 * q)), l0));
+                    }
+                    for (q, v) in acc.iter_mut().enumerate() {
+                        *v = vsubq_f64(*v, vmulq_n_f64(vld1q_f64(c1.add(2 * q)), l1));
+                    }
+                    k += 2;
+                }
+                if k < j {
+                    let c0 = f.add(k * n + r);
+                    let l0 = *ljk.add(k * n);
+                    for (q, v) in acc.iter_mut().enumerate() {
+                        *v = vsubq_f64(*v, vmulq_n_f64(vld1q_f64(c0.add(2 * q)), l0));
+                    }
+                }
+                // Lanes past the last row land above the diagonal of later columns (scratch,
+                // written before it is read) or in the padding.
+                for (q, v) in acc.iter().enumerate() {
+                    vst1q_f64(f.add(at + 2 * q), *v);
+                }
+                r += 8;
+            }
+            let diag = f.add(j * n + j);
+            let d = *diag;
+            if !(d > 0.0) {
+                return false;
+            }
+            let d = d.sqrt();
+            *diag = d;
+            let dv = vdupq_n_f64(d);
+            let mut i = j + 1;
+            while i < n {
+                let p = f.add(j * n + i);
+                vst1q_f64(p, vdivq_f64(vld1q_f64(p), dv));
+                i += 2;
+            }
+        }
+        forward(n, f, b, w);
+        super::backward(n, f, w);
+        true
+    }
+
+    /// Two entries of a column of A from `at`, zero past its end.
+    #[inline(always)]
+    fn load_column(a: &[f64], at: usize) -> float64x2_t {
+        match a.get(at..at + 2) {
+            // SAFETY: two values, in bounds.
+            Some(v) => unsafe { vld1q_f64(v.as_ptr()) },
+            None => {
+                let mut v = [0.0; 2];
+                for (o, &x) in v.iter_mut().zip(a.get(at..).unwrap_or(&[])) {
+                    *o = x;
+                }
+                // SAFETY: a local array of two.
+                unsafe { vld1q_f64(v.as_ptr()) }
+            }
+        }
+    }
+
+    /// L y = b into `w`, column by column: y_k = w_k / L_kk, then w_i −= L_ik y_k below.
     ///
     /// # Safety
-    /// `f` the factor of N unknowns, `w` N long.
+    /// `f` the factor of N unknowns ([`PAD`] long past N²), `b` and `w` N long.
     #[inline(always)]
-    unsafe fn backward(n: usize, f: *const f64, w: &mut [f64]) {
+    unsafe fn forward(n: usize, f: *const f64, b: &[f64], w: &mut [f64]) {
+        w.copy_from_slice(b);
         let wp = w.as_mut_ptr();
-        for i in (0..n).rev() {
-            // SAFETY: every index is below N within the column and within w.
-            let column = f.add(i * n);
-            let mut v = *wp.add(i);
-            let mut k = i + 1;
-            while k + 4 <= n {
-                v -= *column.add(k) * *wp.add(k);
-                v -= *column.add(k + 1) * *wp.add(k + 1);
-                v -= *column.add(k + 2) * *wp.add(k + 2);
-                v -= *column.add(k + 3) * *wp.add(k + 3);
-                k += 4;
+        for k in 0..n {
+            // SAFETY: k < N, and the vector accesses stop at i + 2 ≤ N.
+            let column = f.add(k * n);
+            let wk = *wp.add(k) / *column.add(k);
+            *wp.add(k) = wk;
+            let mut i = k + 1;
+            while i + 2 <= n {
+                let v = vld1q_f64(wp.add(i));
+                let l = vld1q_f64(column.add(i));
+                vst1q_f64(wp.add(i), vsubq_f64(v, vmulq_n_f64(l, wk)));
+                i += 2;
             }
-            while k < n {
-                v -= *column.add(k) * *wp.add(k);
-                k += 1;
+            if i < n {
+                *wp.add(i) -= *column.add(i) * wk;
             }
-            *wp.add(i) = v / *column.add(i);
         }
     }
 }

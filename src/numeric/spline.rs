@@ -395,6 +395,117 @@ pub(crate) mod avx2 {
     }
 }
 
+/// The NEON twins of [`CubicSpline::eval_lanes`] and of a sweep, for the fit grid's walk
+/// (`dmp::fit`'s NEON build): the segments found by the portable sweep
+/// ([`CubicSpline::sweep_segments`]), the knots' values and slopes loaded a segment's pair at
+/// a time and interleaved into two lanes, then the operations of `eval_lanes` in its order,
+/// two lanes to a register and without fused multiply-add, so the same bits (tested in
+/// `dmp::fit` and below).
+#[cfg(ccp_neon)]
+pub(crate) mod neon {
+    use super::CubicSpline;
+    use std::arch::aarch64::*;
+
+    /// Four points of an increasing sweep at a time, as two registers of two lanes.
+    pub(crate) struct Sweep4<'a> {
+        s: &'a CubicSpline,
+        cursor: usize,
+    }
+
+    impl<'a> Sweep4<'a> {
+        /// A sweep from the first segment.
+        #[inline(always)]
+        pub(crate) fn new(s: &'a CubicSpline) -> Self {
+            Self { s, cursor: 0 }
+        }
+
+        /// Value and slope at four points (increasing across calls, as
+        /// [`CubicSpline::eval_sweep_lanes`] needs; any points give `eval`'s results, only
+        /// slower), each as [`CubicSpline::eval`] gives them, bit for bit.
+        ///
+        /// # Safety
+        /// None beyond NEON (which every AArch64 CPU has).
+        #[inline(always)]
+        pub(crate) unsafe fn eval(
+            &mut self,
+            t: [float64x2_t; 2],
+        ) -> ([float64x2_t; 2], [float64x2_t; 2]) {
+            let at = [
+                vgetq_lane_f64::<0>(t[0]),
+                vgetq_lane_f64::<1>(t[0]),
+                vgetq_lane_f64::<0>(t[1]),
+                vgetq_lane_f64::<1>(t[1]),
+            ];
+            let i = self.s.sweep_segments(at, &mut self.cursor);
+            let lo = self.pair(t[0], [i[0], i[1]]);
+            let hi = self.pair(t[1], [i[2], i[3]]);
+            ([lo.0, hi.0], [lo.1, hi.1])
+        }
+
+        /// Value and slope at two points of segments `i`.
+        ///
+        /// # Safety
+        /// None beyond NEON (which every AArch64 CPU has).
+        #[inline(always)]
+        unsafe fn pair(&self, t: float64x2_t, i: [usize; 2]) -> (float64x2_t, float64x2_t) {
+            let s = self.s;
+            let n = s.x.len();
+            let (x, y, slope) = (&s.x[..n], &s.y[..n], &s.slope[..n]);
+            // Each segment's two knots, [v[i], v[i + 1]], as one load: i ≤ len − 2.
+            let knots = |v: &[f64]| -> (float64x2_t, float64x2_t) {
+                let (a, b) = (&v[i[0]..i[0] + 2], &v[i[1]..i[1] + 2]);
+                // SAFETY: two values each, in bounds (the slices above).
+                unsafe {
+                    let (a, b) = (vld1q_f64(a.as_ptr()), vld1q_f64(b.as_ptr()));
+                    (vzip1q_f64(a, b), vzip2q_f64(a, b))
+                }
+            };
+            let (x0, x1) = knots(x);
+            let (y0, y1) = knots(y);
+            let (d0, d1) = knots(slope);
+            hermite(t, [x0, x1], [y0, y1], [d0, d1])
+        }
+    }
+
+    /// The cubic Hermite pieces' value and slope at `t` (the operations of
+    /// [`CubicSpline::eval_lanes`], in its order).
+    ///
+    /// # Safety
+    /// None beyond NEON (which every AArch64 CPU has).
+    #[inline(always)]
+    unsafe fn hermite(
+        tv: float64x2_t,
+        [x0, x1]: [float64x2_t; 2],
+        [y0, y1]: [float64x2_t; 2],
+        [d0, d1]: [float64x2_t; 2],
+    ) -> (float64x2_t, float64x2_t) {
+        let c = vdupq_n_f64;
+        let (add, sub, mul) = (vaddq_f64, vsubq_f64, vmulq_f64);
+        let h = sub(x1, x0);
+        let sv = vdivq_f64(sub(tv, x0), h);
+        let (m0, m1) = (mul(d0, h), mul(d1, h));
+        let s2 = mul(sv, sv);
+        let s3 = mul(s2, sv);
+        let a0 = add(sub(mul(c(2.0), s3), mul(c(3.0), s2)), c(1.0));
+        let b0 = add(sub(s3, mul(c(2.0), s2)), sv);
+        let a1 = add(mul(c(-2.0), s3), mul(c(3.0), s2));
+        let b1 = sub(s3, s2);
+        let value = add(add(add(mul(a0, y0), mul(b0, m0)), mul(a1, y1)), mul(b1, m1));
+        let da0 = sub(mul(c(6.0), s2), mul(c(6.0), sv));
+        let db0 = add(sub(mul(c(3.0), s2), mul(c(4.0), sv)), c(1.0));
+        let da1 = add(mul(c(-6.0), s2), mul(c(6.0), sv));
+        let db1 = sub(mul(c(3.0), s2), mul(c(2.0), sv));
+        let deriv = vdivq_f64(
+            add(
+                add(add(mul(da0, y0), mul(db0, m0)), mul(da1, y1)),
+                mul(db1, m1),
+            ),
+            h,
+        );
+        (value, deriv)
+    }
+}
+
 /// A not-a-knot spline built one sample at a time, for a controller that refits at every heel
 /// strike: each [`SplineBuilder::push`] forms the new interior row of the tridiagonal system
 /// and eliminates it at once (O(1), allocation-free within the capacity), so that
@@ -646,6 +757,44 @@ mod tests {
             for l in 0..4 {
                 assert_eq!(
                     bits((v[l], d[l])),
+                    bits(s.eval(block[l])),
+                    "t = {}",
+                    block[l]
+                );
+            }
+        }
+    }
+
+    /// The NEON sweep (AArch64; run under qemu by `make test-aarch64`) against `eval`.
+    #[cfg(ccp_neon)]
+    #[test]
+    fn the_neon_sweep_is_bit_identical_to_single_evaluations() {
+        use std::arch::aarch64::*;
+        let x: Vec<f64> = (0..60)
+            .map(|i| 0.01 * i as f64 + 1e-3 * (i as f64).sin())
+            .collect();
+        let y: Vec<f64> = (0..60).map(|i| (i as f64 * 0.2).sin()).collect();
+        let s = CubicSpline::not_a_knot(&x, &y).unwrap();
+        let bits = |v: (f64, f64)| (v.0.to_bits(), v.1.to_bits());
+        let mut sweep = neon::Sweep4::new(&s);
+        // Several points in one segment, points on knots, before the start and past the end.
+        let t: Vec<f64> = (0..64).map(|k| -0.002 + k as f64 * 0.0097).collect();
+        for block in t.chunks_exact(4) {
+            // SAFETY: loads of two values from a block of four.
+            let tv = unsafe { [vld1q_f64(block.as_ptr()), vld1q_f64(block.as_ptr().add(2))] };
+            // SAFETY: NEON, which every AArch64 CPU has.
+            let (v, d) = unsafe { sweep.eval(tv) };
+            let mut got = [0.0; 8];
+            // SAFETY: stores of two values each into an array of eight.
+            unsafe {
+                vst1q_f64(got.as_mut_ptr(), v[0]);
+                vst1q_f64(got.as_mut_ptr().add(2), v[1]);
+                vst1q_f64(got.as_mut_ptr().add(4), d[0]);
+                vst1q_f64(got.as_mut_ptr().add(6), d[1]);
+            }
+            for l in 0..4 {
+                assert_eq!(
+                    bits((got[l], got[4 + l])),
                     bits(s.eval(block[l])),
                     "t = {}",
                     block[l]
