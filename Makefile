@@ -161,8 +161,10 @@ bench-worst-tick:
 ## host's gcc), once with the NEON builds of the refit's loops and once with the portable code
 ## (`--features portable-aarch64`), then the two side by side (docs/performance.md).
 QEMU_INSN_PLUGIN := target/qemu/insn_count.so
-ARM_BENCH = CCP_QEMU_INSN_PLUGIN=$(abspath $(QEMU_INSN_PLUGIN)) $(ARM_CARGO) bench --locked \
-  --target $(AARCH64) --target-dir $(ARM_DIR) --bench worst_tick
+# `cargo test --release` rather than `cargo bench`: the release profile of test-aarch64-build, whose
+# dependencies are then built already (the bench profile adds debug information, a second copy).
+ARM_BENCH = CCP_QEMU_INSN_PLUGIN=$(abspath $(QEMU_INSN_PLUGIN)) $(ARM_CARGO) test $(ARM_FLAGS) \
+  --bench worst_tick
 bench-worst-tick-aarch64: aarch64-tools $(QEMU_INSN_PLUGIN)
 	$(ARM_BENCH) --features portable-aarch64 -- --count --summary target/worst-tick-aarch64-portable.tsv
 	$(ARM_BENCH) -- --count --summary target/worst-tick-aarch64-neon.tsv
