@@ -18,6 +18,11 @@
 //! (docs/performance.md). `make bench-worst-tick` runs that. `--profile-tick K` counts only
 //! tick K and keeps callgrind's file of it (target/worst-tick-K.callgrind) for
 //! `callgrind_annotate`: where that tick's instructions go, function by function.
+//!
+//! Built for aarch64, `--count` runs itself under `qemu-aarch64` with the counting plugin
+//! benches/qemu/insn_count.c (named by `CCP_QEMU_INSN_PLUGIN`) instead, and reports AArch64
+//! instructions; `--summary FILE` writes the numbers for `--compare A B`, which prints two
+//! builds side by side (`make bench-worst-tick-aarch64`: portable and NEON).
 
 use ccp::can::{Bus, BusError, Frame};
 use ccp::control::primitive::{Kind, Motion, MotionParams, Theta};
