@@ -148,7 +148,8 @@ const GRID_LANES: usize = 4;
 /// ([`CubicSpline::eval_sweep_lanes`]: the same operations lane by lane, so that the compiler
 /// can put them side by side in vector registers), then z is integrated and f_d formed point
 /// by point: every value is the same bits as point-by-point evaluation. On x86-64 with AVX2
-/// the walk runs in intrinsics (`avx2::walk_grid`, the same operations again).
+/// the walk runs in intrinsics (`avx2::walk_grid`, the same operations again), on AArch64 in
+/// NEON intrinsics (`neon::walk_grid`).
 fn walk_grid(
     params: &DmpParams,
     spline: &CubicSpline,

@@ -14,7 +14,9 @@
 //!
 //! On x86-64 with AVX2 the factorisation and the substitutions run in AVX2 intrinsics (eight
 //! rows a pass, two registers; no FMA, which would round differently), selected at run time
-//! like [`crate::dmp::Kernels::forcing`]; elsewhere the portable code, whose inner loops the
+//! like [`crate::dmp::Kernels::forcing`]; on AArch64 in NEON intrinsics (eight rows a pass,
+//! four registers of two; compiled in: every AArch64 CPU has NEON, and the feature
+//! `portable-aarch64` leaves it out); elsewhere the portable code, whose inner loops the
 //! compiler vectorises for the target's lanes. Both give the same bits (tested below). Why it
 //! is written out: the solve of a 25 × 25 system is ≈ 3,000 products, and in the portable
 //! form the bookkeeping of 25 short columns cost several times the arithmetic
