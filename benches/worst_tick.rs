@@ -17,7 +17,8 @@
 //! instructions of every tick: the worst, by kind of tick, and the budget on a Cortex-A72/A76
 //! (docs/performance.md). `make bench-worst-tick` runs that. `--profile-tick K` counts only
 //! tick K and keeps callgrind's file of it (target/worst-tick-K.callgrind) for
-//! `callgrind_annotate`: where that tick's instructions go, function by function.
+//! `callgrind_annotate`: where that tick's instructions go, function by function. `--fits`
+//! counts only the fits of `fit-dmp` (`make bench-fits`) and keeps target/fits.callgrind.
 
 use ccp::can::{Bus, BusError, Frame};
 use ccp::control::primitive::{Kind, Motion, MotionParams, Theta};
@@ -277,8 +278,11 @@ fn counted_refits() {
     }
 }
 
-/// Under callgrind: `fit-dmp`'s two fits of the shipped knee curve (25 kernels, 51 samples),
-/// each after a warm-up fit.
+/// Under callgrind: `fit-dmp`'s fits of the shipped free-walking curves (25 kernels, 51
+/// samples), each solver: one fit from scratch of the knee curve (`dmp::fit`: the grid's
+/// work and the fit) after a warm-up fit; a following fit with a kept `Fitter` (what every
+/// curve after the first costs); the whole of `fit-dmp`'s fits of the file (a `Fitter` and
+/// every angle column); the plain fit of before the first `h-worst` branch.
 fn counted_fits() {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -288,7 +292,16 @@ fn counted_fits() {
     let cols = ["knee_flexion_mean_deg".to_string()];
     let data = parse_csv(&bytes[..], "free", &cols).unwrap();
     let demo = demonstration(&data, Some(1.1)).unwrap();
+    // Every angle column, as `fit-dmp` chooses them by default.
+    let all = parse_csv(&bytes[..], "free", &[]).unwrap();
+    let all = demonstration(&all, Some(1.1)).unwrap();
+    // `CCP_FITS=lwr` (or `ls`): that solver's fits only, so that callgrind's first dump is its
+    // fit from scratch (callgrind_annotate reads the functions of the first part only).
+    let only = std::env::var("CCP_FITS").ok();
     for solver in [Solver::Ls, Solver::Lwr] {
+        if only.as_deref().is_some_and(|s| s != solver.name()) {
+            continue;
+        }
         let opts = FitOptions {
             params: Default::default(),
             kernels: Kernels::paper(25, 2.0).unwrap(),
@@ -300,8 +313,28 @@ fn counted_fits() {
         std::hint::black_box(dmp::fit(&opts, t, y).unwrap());
         callgrind::toggle_collect();
         dump(&format!(
-            "fit-dmp {} fit, 25 kernels, 51 samples of the shipped knee curve (dmp::fit)",
+            "fit-dmp {} fit, 25 kernels, 51 samples of the shipped knee curve (dmp::fit: the grid's work and the fit)",
             solver.name()
+        ));
+        let mut fitter = dmp::Fitter::new(&opts).unwrap();
+        std::hint::black_box(fitter.fit(t, y).unwrap());
+        callgrind::toggle_collect();
+        std::hint::black_box(fitter.fit(t, y).unwrap());
+        callgrind::toggle_collect();
+        dump(&format!(
+            "fit-dmp {} fit of a following curve, the same (Fitter::fit with the grid's work kept)",
+            solver.name()
+        ));
+        callgrind::toggle_collect();
+        let mut fitter = dmp::Fitter::new(&opts).unwrap();
+        for j in &all.joints {
+            std::hint::black_box(fitter.fit(&all.times_s, &j.y_rad).unwrap());
+        }
+        callgrind::toggle_collect();
+        dump(&format!(
+            "fit-dmp {} fits of the {} angle curves of the shipped free-walking file (Fitter::new, then Fitter::fit each)",
+            solver.name(),
+            all.joints.len()
         ));
         // The same fit as before this branch: the targets as `dmp::fit` forms them, then the
         // plain regression.
@@ -422,6 +455,18 @@ fn count() {
     let _ = std::fs::remove_file(OUT_FILE);
 }
 
+/// Runs only the fits under callgrind and reports their instructions; keeps callgrind's file
+/// (target/fits.callgrind) for `callgrind_annotate`: where a fit's instructions go.
+fn count_fits() {
+    let out = "target/fits.callgrind";
+    run_callgrind(out, &["--counted", "--fits"]);
+    let text = std::fs::read_to_string(out).unwrap();
+    for (label, i) in parse_dumps(&text).0 {
+        println!("{label}: {i} instructions");
+    }
+    println!("callgrind_annotate {out}");
+}
+
 /// The dumps: (label, instructions) of every labelled one, and (tick, instructions, class)
 /// of every `tick K h u s`.
 type Dumps = (Vec<(String, u64)>, Vec<(u64, u64, Class)>);
@@ -466,12 +511,18 @@ fn main() {
             callgrind::running_on_valgrind(),
             "--counted runs under valgrind"
         );
+        if args.iter().any(|a| a == "--fits") {
+            counted_fits();
+            return;
+        }
         let only = tick_arg(&args, "--only-tick");
         if only.is_none() {
             counted_fits();
             counted_refits();
         }
         counted(only);
+    } else if args.iter().any(|a| a == "--fits") {
+        count_fits();
     } else if let Some(k) = tick_arg(&args, "--profile-tick") {
         profile(k);
     } else if args.iter().any(|a| a == "--count") {

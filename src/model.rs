@@ -397,10 +397,11 @@ pub fn shipped_free_walking(
         kernels: Kernels::evenly_in_time(25, 2.0, sigma)?,
         solver: crate::dmp::Solver::Ls,
     };
+    let mut fitter = crate::dmp::Fitter::new(&opts)?;
     let mut prims = Vec::new();
     let mut joints = Vec::new();
     for j in &demo.joints {
-        let d = crate::dmp::fit(&opts, &demo.times_s, &j.y_rad)?;
+        let d = fitter.fit(&demo.times_s, &j.y_rad)?;
         let q = crate::dmp::fit::reproduction(&d, &demo.times_s, &j.y_rad)?;
         let report = FitReport {
             samples: demo.times_s.len(),

@@ -127,10 +127,12 @@ fn fit_all(
         kernels,
         solver: args.solver.into(),
     };
+    // One fitter for every column: the grid's features (and ΦᵀΦ) are computed once.
+    let mut fitter = dmp::Fitter::new(&opts)?;
     let mut joints = Vec::new();
     for j in &demo.joints {
         let ctx = || format!("{}: column {}", input.name, j.column);
-        let prim = dmp::fit(&opts, &demo.times_s, &j.y_rad).with_context(ctx)?;
+        let prim = fitter.fit(&demo.times_s, &j.y_rad).with_context(ctx)?;
         let q = dmp::fit::reproduction(&prim, &demo.times_s, &j.y_rad).with_context(ctx)?;
         let report = FitReport {
             samples: demo.times_s.len(),

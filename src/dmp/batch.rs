@@ -36,6 +36,7 @@ pub(super) const LWR_WINDOW_EXPONENT: f64 = 40.0;
 
 /// The features of every point, row by row, and per group of [`GROUP`] kernels the rows
 /// where any of them is non-zero.
+#[derive(Debug, Clone)]
 struct FeatureTable {
     /// Row k's features at k·stride (stride = N rounded up to a multiple of [`GROUP`]).
     values: Vec<f64>,
@@ -78,44 +79,76 @@ impl FeatureTable {
     }
 }
 
+/// What least squares keeps of a grid between fits: ΦᵀΦ (both triangles) and its default
+/// ridge, and the feature table for Φᵀf. All of it depends only on the kernels and the grid's
+/// phases, not on the targets (the fit grid's phases are the same for every cycle).
+#[derive(Debug, Clone)]
+pub(super) struct LsGrid {
+    n: usize,
+    /// ΦᵀΦ, column-major N × N, both triangles.
+    ata: DMatrix<f64>,
+    /// 10⁻¹⁰ · tr(ΦᵀΦ)/N.
+    default_ridge: f64,
+    table: FeatureTable,
+    /// Φᵀf and the Cholesky factor of a solve.
+    atb: Vec<f64>,
+    factor: Vec<f64>,
+}
+
+impl LsGrid {
+    /// ΦᵀΦ and the features of `phases`.
+    pub(super) fn new(kernels: &Kernels, phases: &[f64]) -> Self {
+        let n = kernels.len();
+        let table = FeatureTable::new(kernels, phases);
+        let mut ata = DMatrix::<f64>::zeros(n, n);
+        gram(&table, n, ata.as_mut_slice());
+        super::fit::mirror_upper(&mut ata);
+        let default_ridge = 1e-10 * ata.trace() / n as f64;
+        Self {
+            n,
+            ata,
+            default_ridge,
+            table,
+            atb: vec![0.0; n],
+            factor: vec![0.0; cholesky::factor_len(n)],
+        }
+    }
+
+    /// The weights for the targets `f` of the grid's points, with the ridge δ (`None`:
+    /// 10⁻¹⁰ · tr(ΦᵀΦ)/N).
+    pub(super) fn solve(&mut self, f: &[f64], ridge: Option<f64>) -> Result<Vec<f64>, DmpError> {
+        rhs(&self.table, f, &mut self.atb);
+        let ridge = ridge.unwrap_or(self.default_ridge);
+        let mut w = vec![0.0; self.n];
+        if !cholesky::solve(self.ata.as_slice(), ridge, &self.atb, &mut self.factor, &mut w) {
+            return Err(DmpError::Singular("normal equations not positive definite"));
+        }
+        Ok(w)
+    }
+}
+
 /// Least squares with the ridge δ (`None`: 10⁻¹⁰ · tr(ΦᵀΦ)/N), over the points of `t`.
 pub(super) fn least_squares(
     kernels: &Kernels,
     t: &ForcingTargets,
     ridge: Option<f64>,
 ) -> Result<Vec<f64>, DmpError> {
-    let n = kernels.len();
     let rows = t.phase.len().min(t.target.len());
-    let table = FeatureTable::new(kernels, &t.phase[..rows]);
-    let (mut ata, mut atb) = (DMatrix::<f64>::zeros(n, n), vec![0.0; n]);
-    normal_equations(&table, &t.target[..rows], n, ata.as_mut_slice(), &mut atb);
-    super::fit::mirror_upper(&mut ata);
-    let ridge = ridge.unwrap_or(1e-10 * ata.trace() / n as f64);
-    let (mut factor, mut w) = (vec![0.0; cholesky::factor_len(n)], vec![0.0; n]);
-    if !cholesky::solve(ata.as_slice(), ridge, &atb, &mut factor, &mut w) {
-        return Err(DmpError::Singular("normal equations not positive definite"));
-    }
-    Ok(w)
+    LsGrid::new(kernels, &t.phase[..rows]).solve(&t.target[..rows], ridge)
 }
 
-/// The upper triangle of ΦᵀΦ (column-major N × N, 0 on entry) and Φᵀf into `ata` and `atb`.
-fn normal_equations(table: &FeatureTable, f: &[f64], n: usize, ata: &mut [f64], atb: &mut [f64]) {
+/// The upper triangle of ΦᵀΦ (column-major N × N, 0 on entry) into `ata`.
+fn gram(table: &FeatureTable, n: usize, ata: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, the only requirement of the AVX2 build.
-        return unsafe { avx2::normal_equations(table, f, n, ata, atb) };
+        return unsafe { avx2::gram(table, n, ata) };
     }
-    normal_equations_portable(table, f, n, ata, atb)
+    gram_portable(table, n, ata)
 }
 
-/// [`normal_equations`] for any CPU: the same blocks, lane by lane.
-fn normal_equations_portable(
-    table: &FeatureTable,
-    f: &[f64],
-    n: usize,
-    ata: &mut [f64],
-    atb: &mut [f64],
-) {
+/// [`gram`] for any CPU: the same blocks, lane by lane.
+fn gram_portable(table: &FeatureTable, n: usize, ata: &mut [f64]) {
     let (s, groups) = (table.stride, table.groups.len());
     for gi in 0..groups {
         for gj in gi..groups {
@@ -132,15 +165,32 @@ fn normal_equations_portable(
             }
             store_block(&acc, gi, gj, n, ata);
         }
+    }
+}
+
+/// Φᵀf (N long) from the feature table: per group, four sums side by side, each in k order
+/// over the group's rows.
+fn rhs(table: &FeatureTable, f: &[f64], atb: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, the only requirement of the AVX2 build.
+        return unsafe { avx2::rhs(table, f, atb) };
+    }
+    rhs_portable(table, f, atb)
+}
+
+/// [`rhs`] for any CPU.
+fn rhs_portable(table: &FeatureTable, f: &[f64], atb: &mut [f64]) {
+    let s = table.stride;
+    for (g, &(first, end)) in table.groups.iter().enumerate() {
         let mut acc = [0.0; GROUP];
-        let (first, end) = table.groups[gi];
         for (k, &fk) in (first..end).zip(&f[first..end]) {
-            let row = &table.values[k * s + gi * GROUP..k * s + (gi + 1) * GROUP];
+            let row = &table.values[k * s + g * GROUP..k * s + (g + 1) * GROUP];
             for (v, &p) in acc.iter_mut().zip(row) {
                 *v += fk * p;
             }
         }
-        store_rhs(&acc, gi, atb);
+        store_rhs(&acc, g, atb);
     }
 }
 
@@ -166,38 +216,81 @@ fn store_rhs(acc: &[f64; GROUP], g: usize, atb: &mut [f64]) {
     }
 }
 
+/// What LWR keeps of a grid between fits: per group of [`GROUP`] kernels the products ψ x of
+/// its rows (ψ = 0 outside a kernel's window) and per kernel the denominator Σ ψ x², all of
+/// which depend only on the kernels and the grid's phases; the numerator Σ (ψ x) f is what a
+/// fit adds, in the same order as before, so the same bits.
+#[derive(Debug, Clone)]
+pub(super) struct LwrGrid {
+    n: usize,
+    /// Per group, the rows it sums over (from [`lwr_rows`]).
+    ranges: Vec<std::ops::Range<usize>>,
+    /// The groups' rows of ψ x, one after the other (one value per kernel of the padded
+    /// group).
+    px: Vec<[f64; GROUP]>,
+    /// Σ ψ x² per kernel (N long).
+    den: Vec<f64>,
+    /// The kernels without a point in their window: (kernel, ψ x at every point, with
+    /// `f64::exp`), summed over every point after the window's (empty) sum.
+    fallback: Vec<(usize, Vec<f64>)>,
+}
+
+impl LwrGrid {
+    /// The products and denominators of `phases`.
+    pub(super) fn new(kernels: &Kernels, x: &[f64]) -> Self {
+        let n = kernels.len();
+        let groups = n.div_ceil(GROUP);
+        let (mut c, mut h) = (vec![0.0; groups * GROUP], vec![1.0; groups * GROUP]);
+        c[..n].copy_from_slice(kernels.centres());
+        h[..n].copy_from_slice(kernels.widths());
+        let ranges = lwr_rows(&c[..n], &h[..n], x);
+        let (px, mut den) = products(&c, &h, x, &ranges, lwr_products);
+        den.truncate(n);
+        let mut fallback = Vec::new();
+        for (i, d) in den.iter_mut().enumerate() {
+            if *d == 0.0 {
+                let (c, h) = (c[i], h[i]);
+                let q: Vec<f64> = x
+                    .iter()
+                    .map(|&x| (-h * (x - c) * (x - c)).exp() * x)
+                    .collect();
+                for (&q, &x) in q.iter().zip(x) {
+                    *d += q * x;
+                }
+                fallback.push((i, q));
+            }
+        }
+        Self {
+            n,
+            ranges,
+            px,
+            den,
+            fallback,
+        }
+    }
+
+    /// The weights for the targets `f` of the grid's points.
+    pub(super) fn solve(&self, f: &[f64]) -> Vec<f64> {
+        let groups = self.n.div_ceil(GROUP);
+        let mut num = vec![0.0; groups * GROUP];
+        lwr_numerators(&self.px, &self.ranges, f, &mut num);
+        for (i, q) in &self.fallback {
+            for (&q, &f) in q.iter().zip(f) {
+                num[*i] += q * f;
+            }
+        }
+        num.iter()
+            .zip(&self.den)
+            .map(|(&num, &den)| if den > 0.0 { num / den } else { 0.0 })
+            .collect()
+    }
+}
+
 /// Per-kernel locally weighted regression over the points of `t` (see the module doc); a
 /// kernel without a point in its window gets the sums over every point (with `f64::exp`).
 pub(super) fn lwr(kernels: &Kernels, t: &ForcingTargets) -> Vec<f64> {
-    let n = kernels.len();
     let rows = t.phase.len().min(t.target.len());
-    let (x, f) = (&t.phase[..rows], &t.target[..rows]);
-    let groups = n.div_ceil(GROUP);
-    let (mut c, mut h) = (vec![0.0; groups * GROUP], vec![1.0; groups * GROUP]);
-    c[..n].copy_from_slice(kernels.centres());
-    h[..n].copy_from_slice(kernels.widths());
-    let ranges = lwr_rows(&c[..n], &h[..n], x);
-    let mut sums = vec![(0.0, 0.0); groups * GROUP];
-    lwr_sums(&c, &h, x, f, &ranges, &mut sums);
-    sums.truncate(n);
-    c.iter()
-        .zip(&h)
-        .zip(sums)
-        .map(|((&c, &h), (mut num, mut den))| {
-            if den == 0.0 {
-                for (&x, &f) in x.iter().zip(f) {
-                    let psi = (-h * (x - c) * (x - c)).exp();
-                    num += psi * x * f;
-                    den += psi * x * x;
-                }
-            }
-            if den > 0.0 {
-                num / den
-            } else {
-                0.0
-            }
-        })
-        .collect()
+    LwrGrid::new(kernels, &t.phase[..rows]).solve(&t.target[..rows])
 }
 
 /// Per group of [`GROUP`] kernels, the rows that can be within [`LWR_WINDOW_EXPONENT`] of any
@@ -225,50 +318,115 @@ fn lwr_rows(c: &[f64], h: &[f64], x: &[f64]) -> Vec<std::ops::Range<usize>> {
         .collect()
 }
 
-/// The LWR sums (Σ ψ x f, Σ ψ x²) of every kernel over its group's rows, into `sums` (one
-/// per kernel of the padded `c` and `h`).
-fn lwr_sums(
+/// The signature of [`lwr_products`] and its portable twin.
+type Products = fn(&[f64], &[f64], &[f64], &[std::ops::Range<usize>], Slots, &mut [f64]);
+
+/// Rows of ψ x not yet written.
+type Slots<'a> = &'a mut [std::mem::MaybeUninit<[f64; GROUP]>];
+
+/// The products ψ x of every group's rows and the denominators, by `f` ([`lwr_products`]),
+/// into a table that is not zeroed first (zeroing it was a sixth of a fit's instructions).
+fn products(
     c: &[f64],
     h: &[f64],
     x: &[f64],
-    f: &[f64],
     ranges: &[std::ops::Range<usize>],
-    sums: &mut [(f64, f64)],
+    f: Products,
+) -> (Vec<[f64; GROUP]>, Vec<f64>) {
+    let rows: usize = ranges.iter().map(|r| r.len()).sum();
+    let mut px = Vec::with_capacity(rows);
+    let mut den = vec![0.0; c.len()];
+    f(c, h, x, ranges, &mut px.spare_capacity_mut()[..rows], &mut den);
+    // SAFETY: `f` writes every one of the `rows` slots (the groups' rows, one after the other).
+    unsafe { px.set_len(rows) };
+    (px, den)
+}
+
+/// The products ψ x of every group's rows into `px` (their total long), group after group, and
+/// the denominators Σ ψ x² of every kernel of the padded `c` and `h` into `den` (that long).
+fn lwr_products(
+    c: &[f64],
+    h: &[f64],
+    x: &[f64],
+    ranges: &[std::ops::Range<usize>],
+    px: Slots,
+    den: &mut [f64],
 ) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, the only requirement of the AVX2 build.
-        return unsafe { avx2::lwr_sums(c, h, x, f, ranges, sums) };
+        return unsafe { avx2::lwr_products(c, h, x, ranges, px, den) };
     }
-    lwr_sums_portable(c, h, x, f, ranges, sums)
+    lwr_products_portable(c, h, x, ranges, px, den)
 }
 
-/// [`lwr_sums`] for any CPU: four kernels lane by lane.
-fn lwr_sums_portable(
+/// [`lwr_products`] for any CPU: four kernels lane by lane.
+fn lwr_products_portable(
     c: &[f64],
     h: &[f64],
     x: &[f64],
-    f: &[f64],
     ranges: &[std::ops::Range<usize>],
-    sums: &mut [(f64, f64)],
+    px: Slots,
+    den: &mut [f64],
 ) {
     let groups = c
         .chunks(GROUP)
         .zip(h.chunks(GROUP))
-        .zip(sums.chunks_mut(GROUP));
-    for (((c, h), out), rows) in groups.zip(ranges) {
-        for (l, o) in out.iter_mut().enumerate() {
-            let (mut num, mut den) = (0.0, 0.0);
-            for (&x, &f) in x[rows.clone()].iter().zip(&f[rows.clone()]) {
+        .zip(den.chunks_mut(GROUP));
+    let mut px = px;
+    for (((c, h), den), rows) in groups.zip(ranges) {
+        let (group, rest) = std::mem::take(&mut px).split_at_mut(rows.len());
+        let mut sums = [0.0; GROUP];
+        for (&x, slot) in x[rows.clone()].iter().zip(group) {
+            let mut row = [0.0; GROUP];
+            for (l, (p, s)) in row.iter_mut().zip(&mut sums).enumerate() {
                 let e = h[l] * (x - c[l]) * (x - c[l]);
                 if e <= LWR_WINDOW_EXPONENT {
-                    let psi = exp_neg(e);
-                    num += psi * x * f;
-                    den += psi * x * x;
+                    *p = exp_neg(e) * x;
+                    *s += *p * x;
                 }
             }
-            *o = (num, den);
+            slot.write(row);
         }
+        den.copy_from_slice(&sums);
+        px = rest;
+    }
+}
+
+/// The numerators Σ (ψ x) f of every kernel (`num`, one per kernel of the padded groups),
+/// each over its group's rows in k order.
+fn lwr_numerators(
+    px: &[[f64; GROUP]],
+    ranges: &[std::ops::Range<usize>],
+    f: &[f64],
+    num: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, the only requirement of the AVX2 build.
+        return unsafe { avx2::lwr_numerators(px, ranges, f, num) };
+    }
+    lwr_numerators_portable(px, ranges, f, num)
+}
+
+/// [`lwr_numerators`] for any CPU.
+fn lwr_numerators_portable(
+    px: &[[f64; GROUP]],
+    ranges: &[std::ops::Range<usize>],
+    f: &[f64],
+    num: &mut [f64],
+) {
+    let mut px = px;
+    for (rows, out) in ranges.iter().zip(num.chunks_mut(GROUP)) {
+        let (group, rest) = px.split_at(rows.len());
+        let mut acc = [0.0; GROUP];
+        for (&f, p) in f[rows.clone()].iter().zip(group) {
+            for (a, &p) in acc.iter_mut().zip(p) {
+                *a += p * f;
+            }
+        }
+        out.copy_from_slice(&acc);
+        px = rest;
     }
 }
 
@@ -284,13 +442,7 @@ mod avx2 {
     /// # Safety
     /// The CPU must support AVX2.
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn normal_equations(
-        table: &FeatureTable,
-        f: &[f64],
-        n: usize,
-        ata: &mut [f64],
-        atb: &mut [f64],
-    ) {
+    pub(super) unsafe fn gram(table: &FeatureTable, n: usize, ata: &mut [f64]) {
         let (s, groups) = (table.stride, table.groups.len());
         let values = table.values.as_ptr();
         for gi in 0..groups {
@@ -311,50 +463,79 @@ mod avx2 {
                 }
                 store_block(&block, gi, gj, n, ata);
             }
-            let (first, end) = table.groups[gi];
-            let mut acc = _mm256_setzero_pd();
-            for (k, &fk) in (first..end).zip(&f[first..end]) {
-                let phi = _mm256_loadu_pd(values.add(k * s + gi * GROUP));
-                acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(fk), phi));
-            }
-            let mut sums = [0.0; GROUP];
-            _mm256_storeu_pd(sums.as_mut_ptr(), acc);
-            store_rhs(&sums, gi, atb);
         }
     }
 
     /// # Safety
     /// The CPU must support AVX2.
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn lwr_sums(
+    pub(super) unsafe fn rhs(table: &FeatureTable, f: &[f64], atb: &mut [f64]) {
+        let (s, values) = (table.stride, table.values.as_ptr());
+        for (g, &(first, end)) in table.groups.iter().enumerate() {
+            let mut acc = _mm256_setzero_pd();
+            for (k, &fk) in (first..end).zip(&f[first..end]) {
+                // In bounds: row k < the table's rows, group g within its stride.
+                let phi = _mm256_loadu_pd(values.add(k * s + g * GROUP));
+                acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(fk), phi));
+            }
+            let mut sums = [0.0; GROUP];
+            _mm256_storeu_pd(sums.as_mut_ptr(), acc);
+            store_rhs(&sums, g, atb);
+        }
+    }
+
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn lwr_numerators(
+        px: &[[f64; GROUP]],
+        ranges: &[std::ops::Range<usize>],
+        f: &[f64],
+        num: &mut [f64],
+    ) {
+        let mut px = px;
+        for (rows, out) in ranges.iter().zip(num.chunks_exact_mut(GROUP)) {
+            let (group, rest) = px.split_at(rows.len());
+            let mut acc = _mm256_setzero_pd();
+            for (&f, p) in f[rows.clone()].iter().zip(group) {
+                acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_loadu_pd(p.as_ptr()), _mm256_set1_pd(f)));
+            }
+            _mm256_storeu_pd(out.as_mut_ptr(), acc);
+            px = rest;
+        }
+    }
+
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn lwr_products(
         c: &[f64],
         h: &[f64],
         x: &[f64],
-        f: &[f64],
         ranges: &[std::ops::Range<usize>],
-        sums: &mut [(f64, f64)],
+        px: super::Slots,
+        den: &mut [f64],
     ) {
         let window = _mm256_set1_pd(LWR_WINDOW_EXPONENT);
         let groups = c.chunks_exact(GROUP).zip(h.chunks_exact(GROUP));
+        let mut px = px;
         for (g, ((c, h), rows)) in groups.zip(ranges).enumerate() {
+            let (group, rest) = std::mem::take(&mut px).split_at_mut(rows.len());
             let (c, h) = (_mm256_loadu_pd(c.as_ptr()), _mm256_loadu_pd(h.as_ptr()));
-            let (mut num, mut den) = (_mm256_setzero_pd(), _mm256_setzero_pd());
-            for (&x, &f) in x[rows.clone()].iter().zip(&f[rows.clone()]) {
+            let mut sum = _mm256_setzero_pd();
+            for (&x, slot) in x[rows.clone()].iter().zip(group) {
                 let xv = _mm256_set1_pd(x);
                 let d = _mm256_sub_pd(xv, c);
                 let e = _mm256_mul_pd(_mm256_mul_pd(h, d), d);
                 let psi = exp_neg(_mm256_min_pd(e, window));
                 let psi = _mm256_and_pd(psi, _mm256_cmp_pd::<_CMP_LE_OQ>(e, window));
-                let px = _mm256_mul_pd(psi, xv);
-                num = _mm256_add_pd(num, _mm256_mul_pd(px, _mm256_set1_pd(f)));
-                den = _mm256_add_pd(den, _mm256_mul_pd(px, xv));
+                let p = _mm256_mul_pd(psi, xv);
+                sum = _mm256_add_pd(sum, _mm256_mul_pd(p, xv));
+                // A slot holds four f64: the store initialises all of it.
+                _mm256_storeu_pd(slot.as_mut_ptr().cast::<f64>(), p);
             }
-            let (mut nums, mut dens) = ([0.0; GROUP], [0.0; GROUP]);
-            _mm256_storeu_pd(nums.as_mut_ptr(), num);
-            _mm256_storeu_pd(dens.as_mut_ptr(), den);
-            for (l, o) in sums[g * GROUP..(g + 1) * GROUP].iter_mut().enumerate() {
-                *o = (nums[l], dens[l]);
-            }
+            _mm256_storeu_pd(den[g * GROUP..(g + 1) * GROUP].as_mut_ptr(), sum);
+            px = rest;
         }
     }
 }
@@ -403,8 +584,10 @@ mod tests {
                     (vec![0.0; n * n], vec![0.0; n]),
                     (vec![0.0; n * n], vec![0.0; n]),
                 );
-                normal_equations(&table, &t.target, n, &mut a1, &mut b1);
-                normal_equations_portable(&table, &t.target, n, &mut a2, &mut b2);
+                gram(&table, n, &mut a1);
+                gram_portable(&table, n, &mut a2);
+                rhs(&table, &t.target, &mut b1);
+                rhs_portable(&table, &t.target, &mut b2);
                 assert_eq!(bits(&a1), bits(&a2), "N = {n}: ΦᵀΦ");
                 assert_eq!(bits(&b1), bits(&b2), "N = {n}: Φᵀf");
                 let groups = n.div_ceil(GROUP);
@@ -412,15 +595,15 @@ mod tests {
                 c[..n].copy_from_slice(kernels.centres());
                 h[..n].copy_from_slice(kernels.widths());
                 let ranges = lwr_rows(&c[..n], &h[..n], &t.phase);
-                let (mut s1, mut s2) = (vec![(0.0, 0.0); c.len()], vec![(0.0, 0.0); c.len()]);
-                lwr_sums(&c, &h, &t.phase, &t.target, &ranges, &mut s1);
-                lwr_sums_portable(&c, &h, &t.phase, &t.target, &ranges, &mut s2);
-                let pairs = |s: &[(f64, f64)]| {
-                    s.iter()
-                        .flat_map(|p| [p.0.to_bits(), p.1.to_bits()])
-                        .collect::<Vec<_>>()
-                };
-                assert_eq!(pairs(&s1), pairs(&s2), "N = {n}: LWR sums");
+                let (p1, d1) = products(&c, &h, &t.phase, &ranges, lwr_products);
+                let (p2, d2) = products(&c, &h, &t.phase, &ranges, lwr_products_portable);
+                let flat = |p: &[[f64; GROUP]]| bits(p.as_flattened());
+                assert_eq!(flat(&p1), flat(&p2), "N = {n}: LWR's ψ x");
+                assert_eq!(bits(&d1), bits(&d2), "N = {n}: LWR's Σ ψ x²");
+                let (mut n1, mut n2) = (vec![0.0; c.len()], vec![0.0; c.len()]);
+                lwr_numerators(&p1, &ranges, &t.target, &mut n1);
+                lwr_numerators_portable(&p1, &ranges, &t.target, &mut n2);
+                assert_eq!(bits(&n1), bits(&n2), "N = {n}: LWR's Σ ψ x f");
             }
         }
     }

@@ -245,8 +245,15 @@ fn walk_grid_portable(
     Ok((g.start, g.goal, g.tau))
 }
 
-/// Fits a primitive to one demonstrated cycle.
+/// Fits a primitive to one demonstrated cycle ([`Fitter::new`], then [`Fitter::fit`]; to fit
+/// several cycles or joints with the same options, keep the [`Fitter`]).
 pub fn fit(opts: &FitOptions, times_s: &[f64], y_rad: &[f64]) -> Result<Dmp, DmpError> {
+    check_samples(opts, times_s)?;
+    Fitter::new(opts)?.fit(times_s, y_rad)
+}
+
+/// At least as many samples as kernels.
+fn check_samples(opts: &FitOptions, times_s: &[f64]) -> Result<(), DmpError> {
     let n = opts.kernels.len();
     if times_s.len() < n {
         return Err(DmpError::TooFewSamples {
@@ -254,19 +261,76 @@ pub fn fit(opts: &FitOptions, times_s: &[f64], y_rad: &[f64]) -> Result<Dmp, Dmp
             kernels: n,
         });
     }
-    let t = ForcingTargets::from_cycle(&opts.params, times_s, y_rad)?;
-    let w = match opts.solver {
-        Solver::Lwr => lwr(&opts.kernels, &t),
-        Solver::Ls => least_squares(&opts.kernels, &t)?,
-    };
-    Dmp::new(
-        opts.params,
-        opts.kernels.clone(),
-        w,
-        t.start_rad,
-        t.goal_rad,
-        t.period_s,
-    )
+    Ok(())
+}
+
+/// A batch fit's work on the fit grid that does not depend on the demonstration, done once
+/// for a set of [`FitOptions`]: the grid's phases exp(−α_x k/M) (the grid is uniform in t/τ,
+/// so they are the same for every cycle) and, for least squares, the features of every grid
+/// point by group and ΦᵀΦ with its ridge; for LWR, the products ψ x of every kernel's points
+/// and the denominators Σ ψ x². A fit then resamples its demonstration on the grid and forms
+/// Φᵀf (or the LWR numerators) and solves: the same operations in the same order as a fit
+/// from scratch, so the same weights, bit for bit (tested), for about a tenth of the
+/// instructions (docs/performance.md, "Fitting"). `fit-dmp` and `run` fit every joint of a
+/// demonstration with one.
+#[derive(Debug, Clone)]
+pub struct Fitter {
+    opts: FitOptions,
+    grid: GridFit,
+    /// The spline's workspace and the targets of the last fit.
+    spline: CubicSpline,
+    targets: Vec<f64>,
+}
+
+/// The solver's part of a [`Fitter`].
+#[derive(Debug, Clone)]
+enum GridFit {
+    Ls(super::batch::LsGrid),
+    Lwr(super::batch::LwrGrid),
+}
+
+impl Fitter {
+    /// The grid's work for `opts` (about as much as one fit from scratch).
+    pub fn new(opts: &FitOptions) -> Result<Self, DmpError> {
+        opts.params.validate()?;
+        let phases: Vec<f64> = (0..=FIT_GRID_STEPS)
+            .map(|k| grid_phase(&opts.params, k))
+            .collect();
+        let grid = match opts.solver {
+            Solver::Ls => GridFit::Ls(super::batch::LsGrid::new(&opts.kernels, &phases)),
+            Solver::Lwr => GridFit::Lwr(super::batch::LwrGrid::new(&opts.kernels, &phases)),
+        };
+        Ok(Self {
+            opts: opts.clone(),
+            grid,
+            spline: CubicSpline::default(),
+            targets: vec![0.0; FIT_GRID_STEPS + 1],
+        })
+    }
+
+    /// The options this fitter fits with.
+    pub fn options(&self) -> &FitOptions {
+        &self.opts
+    }
+
+    /// Fits a primitive to one demonstrated cycle: the same primitive as [`fit`].
+    pub fn fit(&mut self, times_s: &[f64], y_rad: &[f64]) -> Result<Dmp, DmpError> {
+        check_samples(&self.opts, times_s)?;
+        self.spline.refit(times_s, y_rad).map_err(spline_error)?;
+        let (start, goal, tau) = walk_grid(&self.opts.params, &self.spline, &mut self.targets)?;
+        let w = match &mut self.grid {
+            GridFit::Ls(grid) => grid.solve(&self.targets, None)?,
+            GridFit::Lwr(grid) => grid.solve(&self.targets),
+        };
+        Dmp::new(
+            self.opts.params,
+            self.opts.kernels.clone(),
+            w,
+            start,
+            goal,
+            tau,
+        )
+    }
 }
 
 /// Per-kernel locally weighted regression: w_i = Σ Ψ_i x f / Σ Ψ_i x², over the grid points
@@ -851,6 +915,37 @@ mod tests {
                         "{name}, {solver}, N = {n}: max |Δw| {gap:e} (max |w| {scale})"
                     );
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn a_kept_fitter_gives_the_primitives_of_fits_from_scratch() {
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for solver in [Solver::Ls, Solver::Lwr] {
+            for n in [10, 25] {
+                let o = opts(n, solver);
+                let mut fitter = Fitter::new(&o).unwrap();
+                // Every shipped curve after the others through one fitter, and a curve of
+                // other times and samples in between.
+                let mut cycles = shipped_cycles();
+                let (t, y) = sampled(0.9, 77);
+                cycles.insert(3, ("analytic".into(), t, y));
+                for (name, t, y) in cycles {
+                    let kept = fitter.fit(&t, &y).unwrap();
+                    let fresh = fit(&o, &t, &y).unwrap();
+                    let label = format!("{name}, {}, N = {n}", solver.name());
+                    assert_eq!(bits(kept.weights()), bits(fresh.weights()), "{label}");
+                    assert_eq!(kept, fresh, "{label}");
+                }
+                let (t, y) = sampled(1.0, n - 1);
+                assert_eq!(
+                    fitter.fit(&t, &y).unwrap_err(),
+                    DmpError::TooFewSamples {
+                        samples: n - 1,
+                        kernels: n
+                    }
+                );
             }
         }
     }

@@ -29,7 +29,7 @@ pub mod fit;
 pub mod integrate;
 pub mod kernels;
 
-pub use fit::{fit, FitOptions, ForcingTargets, Rls, Solver};
+pub use fit::{fit, FitOptions, Fitter, ForcingTargets, Rls, Solver};
 pub use integrate::{Integrator, State};
 pub use kernels::Kernels;
 
