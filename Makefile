@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build install man venv tools test check msrv fmt-check clippy doc demo knee-demo bench bench-peers bench-worst-tick bench-logging clean fit-table reproduce learn-table cma-table transfer-table hualex-replay-table phase-table population faults soak fuzz
+.PHONY: all build install man venv tools test check msrv fmt-check clippy doc demo knee-demo bench bench-fits bench-peers bench-worst-tick bench-logging clean fit-table reproduce learn-table cma-table transfer-table hualex-replay-table phase-table population faults soak fuzz
 
 all: build
 
@@ -154,6 +154,12 @@ bench-logging: venv
 ## takes on a Cortex-A72 / A76 (docs/performance.md).
 bench-worst-tick:
 	$(CARGO) bench --bench worst_tick -- --count
+
+## bench-fits: only the fit lines of bench-worst-tick (`fit-dmp`'s fits: from scratch, a following
+## curve with the grid's work kept, the whole file per curve, the original), counted by callgrind;
+## keeps target/fits.callgrind for callgrind_annotate (docs/performance.md, "Fitting").
+bench-fits:
+	$(CARGO) bench --bench worst_tick -- --fits
 
 ## bench-peers: ccp's 25-kernel DMP (fit, 1 s rollout at 1 kHz, step, reproduction RMSE) against
 ## movement-primitives and pydmps from PyPI, timed in one run on the same knee cycle

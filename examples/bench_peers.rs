@@ -181,6 +181,14 @@ fn main() -> Result<()> {
     let fit_lwr_s = median_s(200, 21, || {
         black_box(dmp::fit(black_box(&lwr), &t, &y).ok());
     });
+    // A following curve: the grid's work kept in a `Fitter` (as `fit-dmp` fits its columns).
+    let (mut kept_ls, mut kept_lwr) = (dmp::Fitter::new(&ls)?, dmp::Fitter::new(&lwr)?);
+    let fit_ls_kept_s = median_s(200, 21, || {
+        black_box(kept_ls.fit(&t, &y).ok());
+    });
+    let fit_lwr_kept_s = median_s(200, 21, || {
+        black_box(kept_lwr.fit(&t, &y).ok());
+    });
     let steps = (ROLLOUT_S / DT_S).round() as usize;
     let rollout_s = median_s(20, 21, || {
         black_box(rollout(&mut it, steps));
@@ -196,6 +204,8 @@ fn main() -> Result<()> {
         "rollout_duration_s": ROLLOUT_S,
         "fit_ls_s": fit_ls_s,
         "fit_lwr_s": fit_lwr_s,
+        "fit_ls_kept_s": fit_ls_kept_s,
+        "fit_lwr_kept_s": fit_lwr_kept_s,
         "rollout_s": rollout_s,
         "step_s": step_s,
         "rmse_ls_deg": rmse_deg(&d, &t, &y)?,

@@ -148,6 +148,10 @@ def table(ccp, peers):
         rows.append(f"| ccp ({solver}) | {fmt_time(ccp[f'fit_{solver}_s'])} | "
                     f"{fmt_time(ccp['rollout_s'])} | {fmt_time(ccp['step_s'])} | "
                     f"{ccp[f'rmse_{solver}_deg']:.4f} | 1 | 1 | 1 |")
+    for solver in ("ls", "lwr"):
+        rows.append(f"| ccp ({solver}), a following curve | "
+                    f"{fmt_time(ccp[f'fit_{solver}_kept_s'])} | | | "
+                    f"{ccp[f'rmse_{solver}_deg']:.4f} | | | |")
     for p in peers:
         same = ccp["fit_ls_s"] if p["library"] == "movement_primitives" else ccp["fit_lwr_s"]
         rows.append(
@@ -182,7 +186,9 @@ def main():
     print()
     print(table(ccp, peers))
     print()
-    print("- ccp: fit = dmp::fit (ls: ridge-guarded least squares, lwr: per-kernel LWR); "
+    print("- ccp: fit = dmp::fit (ls: ridge-guarded least squares, lwr: per-kernel LWR), "
+          "from scratch; a following curve = dmp::Fitter::fit with the grid's features kept "
+          "(what fit-dmp pays for every column after the first; the same weights); "
           "rollout = Integrator::reset + 1000 steps (exact discretisation), positions "
           "collected in a Vec; step = Integrator::step.")
     for p in peers:

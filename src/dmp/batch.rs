@@ -120,7 +120,13 @@ impl LsGrid {
         rhs(&self.table, f, &mut self.atb);
         let ridge = ridge.unwrap_or(self.default_ridge);
         let mut w = vec![0.0; self.n];
-        if !cholesky::solve(self.ata.as_slice(), ridge, &self.atb, &mut self.factor, &mut w) {
+        if !cholesky::solve(
+            self.ata.as_slice(),
+            ridge,
+            &self.atb,
+            &mut self.factor,
+            &mut w,
+        ) {
             return Err(DmpError::Singular("normal equations not positive definite"));
         }
         Ok(w)
@@ -336,7 +342,14 @@ fn products(
     let rows: usize = ranges.iter().map(|r| r.len()).sum();
     let mut px = Vec::with_capacity(rows);
     let mut den = vec![0.0; c.len()];
-    f(c, h, x, ranges, &mut px.spare_capacity_mut()[..rows], &mut den);
+    f(
+        c,
+        h,
+        x,
+        ranges,
+        &mut px.spare_capacity_mut()[..rows],
+        &mut den,
+    );
     // SAFETY: `f` writes every one of the `rows` slots (the groups' rows, one after the other).
     unsafe { px.set_len(rows) };
     (px, den)
@@ -498,7 +511,10 @@ mod avx2 {
             let (group, rest) = px.split_at(rows.len());
             let mut acc = _mm256_setzero_pd();
             for (&f, p) in f[rows.clone()].iter().zip(group) {
-                acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_loadu_pd(p.as_ptr()), _mm256_set1_pd(f)));
+                acc = _mm256_add_pd(
+                    acc,
+                    _mm256_mul_pd(_mm256_loadu_pd(p.as_ptr()), _mm256_set1_pd(f)),
+                );
             }
             _mm256_storeu_pd(out.as_mut_ptr(), acc);
             px = rest;
