@@ -10,8 +10,8 @@
 //! Φ is the 1,001 × N matrix of the normalised features φ_i(x_k) = Ψ_i(x_k) x_k / Σ_j Ψ_j(x_k)
 //! on the fit grid ([`Kernels::features`]: every kernel, libm's exponential, as
 //! `dmp::fit::plain`); the targets are `dmp::fit`'s. The QR fit solves min ‖Φ w − f‖ without
-//! a ridge (the normal equations' ridge, 10⁻¹⁰ · tr(ΦᵀΦ)/N, moves the weights by less than
-//! the rounding of either method; the difference is printed). docs/performance.md,
+//! the normal equations' ridge δ = 10⁻¹⁰ · tr(ΦᵀΦ)/N, so the printed difference of the weights
+//! holds the ridge's effect as well as the two methods' rounding. docs/performance.md,
 //! "Fitting", has the numbers and why the normal equations stay.
 
 use ccp::dmp::{self, DmpParams, FitOptions, Fitter, ForcingTargets, Kernels, Solver};
