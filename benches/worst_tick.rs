@@ -17,7 +17,8 @@
 //! instructions of every tick: the worst, by kind of tick, and the budget on a Cortex-A72/A76
 //! (docs/performance.md). `make bench-worst-tick` runs that. `--profile-tick K` counts only
 //! tick K and keeps callgrind's file of it (target/worst-tick-K.callgrind) for
-//! `callgrind_annotate`: where that tick's instructions go, function by function.
+//! `callgrind_annotate`: where that tick's instructions go, function by function. `--fits`
+//! counts only the fits of `fit-dmp` (`make bench-fits`) and keeps target/fits.callgrind.
 //!
 //! Built for aarch64, `--count` runs itself under `qemu-aarch64` with the counting plugin
 //! benches/qemu/insn_count.c (named by `CCP_QEMU_INSN_PLUGIN`) instead, and reports AArch64
@@ -282,8 +283,11 @@ fn counted_refits() {
     }
 }
 
-/// Under callgrind: `fit-dmp`'s two fits of the shipped knee curve (25 kernels, 51 samples),
-/// each after a warm-up fit.
+/// Under callgrind: `fit-dmp`'s fits of the shipped free-walking curves (25 kernels, 51
+/// samples), each solver: one fit from scratch of the knee curve (`dmp::fit`: the grid's
+/// work and the fit) after a warm-up fit; a following fit with a kept `Fitter` (what every
+/// curve after the first costs); the whole of `fit-dmp`'s fits of the file (a `Fitter` and
+/// every angle column); the plain fit of before the first `h-worst` branch.
 fn counted_fits() {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -293,7 +297,16 @@ fn counted_fits() {
     let cols = ["knee_flexion_mean_deg".to_string()];
     let data = parse_csv(&bytes[..], "free", &cols).unwrap();
     let demo = demonstration(&data, Some(1.1)).unwrap();
+    // Every angle column, as `fit-dmp` chooses them by default.
+    let all = parse_csv(&bytes[..], "free", &[]).unwrap();
+    let all = demonstration(&all, Some(1.1)).unwrap();
+    // `CCP_FITS=lwr` (or `ls`): that solver's fits only, so that callgrind's first dump is its
+    // fit from scratch (callgrind_annotate reads the functions of the first part only).
+    let only = std::env::var("CCP_FITS").ok();
     for solver in [Solver::Ls, Solver::Lwr] {
+        if only.as_deref().is_some_and(|s| s != solver.name()) {
+            continue;
+        }
         let opts = FitOptions {
             params: Default::default(),
             kernels: Kernels::paper(25, 2.0).unwrap(),
@@ -305,8 +318,28 @@ fn counted_fits() {
         std::hint::black_box(dmp::fit(&opts, t, y).unwrap());
         callgrind::toggle_collect();
         dump(&format!(
-            "fit-dmp {} fit, 25 kernels, 51 samples of the shipped knee curve (dmp::fit)",
+            "fit-dmp {} fit, 25 kernels, 51 samples of the shipped knee curve (dmp::fit: the grid's work and the fit)",
             solver.name()
+        ));
+        let mut fitter = dmp::Fitter::new(&opts).unwrap();
+        std::hint::black_box(fitter.fit(t, y).unwrap());
+        callgrind::toggle_collect();
+        std::hint::black_box(fitter.fit(t, y).unwrap());
+        callgrind::toggle_collect();
+        dump(&format!(
+            "fit-dmp {} fit of a following curve, the same (Fitter::fit with the grid's work kept)",
+            solver.name()
+        ));
+        callgrind::toggle_collect();
+        let mut fitter = dmp::Fitter::new(&opts).unwrap();
+        for j in &all.joints {
+            std::hint::black_box(fitter.fit(&all.times_s, &j.y_rad).unwrap());
+        }
+        callgrind::toggle_collect();
+        dump(&format!(
+            "fit-dmp {} fits of the {} angle curves of the shipped free-walking file (Fitter::new, then Fitter::fit each)",
+            solver.name(),
+            all.joints.len()
         ));
         // The same fit as before this branch: the targets as `dmp::fit` forms them, then the
         // plain regression.
@@ -548,6 +581,18 @@ fn compare(a: &str, b: &str) {
     }
 }
 
+/// Runs only the fits under callgrind and reports their instructions; keeps callgrind's file
+/// (target/fits.callgrind) for `callgrind_annotate`: where a fit's instructions go.
+fn count_fits() {
+    let out = "target/fits.callgrind";
+    run_callgrind(out, &["--counted", "--fits"]);
+    let text = std::fs::read_to_string(out).unwrap();
+    for (label, i) in parse_dumps(&text) {
+        println!("{label}: {i} instructions");
+    }
+    println!("callgrind_annotate {out}");
+}
+
 /// The dumps of callgrind's combined file as (label, instructions), in order.
 fn parse_dumps(text: &str) -> Vec<(String, u64)> {
     let mut dumps = Vec::new();
@@ -610,6 +655,10 @@ fn main() {
             callgrind::running_on_valgrind() || (cfg!(target_arch = "aarch64") && labels.is_some()),
             "--counted runs under valgrind (or on AArch64 under qemu with the plugin, --labels FILE)"
         );
+        if args.iter().any(|a| a == "--fits") {
+            counted_fits();
+            return;
+        }
         let only = tick_arg(&args, "--only-tick");
         if only.is_none() {
             counted_fits();
@@ -623,6 +672,8 @@ fn main() {
                 .collect();
             std::fs::write(path, text).unwrap_or_else(|e| panic!("{path}: {e}"));
         }
+    } else if args.iter().any(|a| a == "--fits") {
+        count_fits();
     } else if let Some(k) = tick_arg(&args, "--profile-tick") {
         profile(k);
     } else if let Some(at) = args.iter().position(|a| a == "--compare") {
