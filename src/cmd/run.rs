@@ -144,6 +144,11 @@ pub struct Args {
     /// FileDescriptorSet per channel, derived from the same schemas) [default: json].
     #[arg(long, value_name = "json|protobuf", value_parser = parse_encoding)]
     pub encoding: Option<session::Encoding>,
+    /// Chunk compression: zstd (smallest files), lz4 (a third of zstd's writer CPU, larger
+    /// files) or none; every choice is plain MCAP that Foxglove and the Python readers
+    /// read [default: zstd].
+    #[arg(long, value_name = "zstd|lz4|none", value_parser = parse_compression)]
+    pub compression: Option<session::Compression>,
     /// Serve the session's channels live over the Foxglove WebSocket protocol while it runs
     /// [default address: 127.0.0.1:8765]; open it in Foxglove (data/foxglove/ccp-layout.json).
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = session::live::DEFAULT_ADDR)]
@@ -298,6 +303,7 @@ pub fn run(args: &Args) -> Result<()> {
         WriterOptions::default()
     };
     options.encoding = args.encoding.unwrap_or_default();
+    options.compression = args.compression.unwrap_or_default();
     // Bound before the session is opened: a bad address or a port in use leaves no file.
     // Kept until the run has finished the session (dropping it closes the connections).
     let _live = match &args.live {
@@ -744,6 +750,11 @@ fn progress_bar(ticks: u64, wall: bool) -> indicatif::ProgressBar {
     } else {
         indicatif::ProgressBar::hidden()
     }
+}
+
+/// `--compression`: zstd, lz4 or none.
+fn parse_compression(s: &str) -> std::result::Result<session::Compression, String> {
+    session::Compression::parse(s).ok_or_else(|| format!("{s:?}: expected zstd, lz4 or none"))
 }
 
 /// `--encoding`: json or protobuf.

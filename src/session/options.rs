@@ -92,6 +92,8 @@ pub struct WriterOptions {
     pub wall_flush_period: Duration,
     /// How messages are encoded (default JSON).
     pub encoding: Encoding,
+    /// How chunks are compressed (default zstd).
+    pub compression: Compression,
     /// Shown every message the writer thread writes, after it is written (the live view,
     /// `session::live`); `None` by default. It runs on the writer thread, never in the control
     /// tick, and cannot change the file: it sees the bytes, it does not return any.
@@ -124,6 +126,49 @@ impl Encoding {
         match self {
             Encoding::Json => "json",
             Encoding::Protobuf => "protobuf",
+        }
+    }
+}
+
+/// How the session's chunks are compressed (`run --compression`). Every choice is plain MCAP
+/// that the `mcap` crate, the Python `mcap` reader (with its `lz4` and `zstandard` packages)
+/// and Foxglove read; the messages in the chunks are the same bytes whichever is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Compression {
+    /// zstd at level 1 ([`ZSTD_LEVEL`](super::writer::ZSTD_LEVEL)): the smallest files.
+    #[default]
+    Zstd,
+    /// LZ4 frames (fast mode): larger files for much less of the writer's and the reader's CPU.
+    Lz4,
+    /// Uncompressed chunks: the largest files, the least CPU.
+    None,
+}
+
+impl Compression {
+    /// Every choice, in the order `--help` lists them.
+    pub const ALL: [Compression; 3] = [Compression::Zstd, Compression::Lz4, Compression::None];
+
+    /// `zstd`, `lz4` or `none`.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == s)
+    }
+
+    /// Its name, as `parse` takes it (MCAP's chunk records name zstd and lz4 the same way,
+    /// and no compression as the empty string).
+    pub fn name(self) -> &'static str {
+        match self {
+            Compression::Zstd => "zstd",
+            Compression::Lz4 => "lz4",
+            Compression::None => "none",
+        }
+    }
+
+    /// The `mcap` crate's setting.
+    pub(crate) fn mcap(self) -> Option<mcap::Compression> {
+        match self {
+            Compression::Zstd => Some(mcap::Compression::Zstd),
+            Compression::Lz4 => Some(mcap::Compression::Lz4),
+            Compression::None => None,
         }
     }
 }
@@ -172,6 +217,7 @@ impl Default for WriterOptions {
             wall_clock: None,
             wall_flush_period: Duration::from_secs(1),
             encoding: Encoding::Json,
+            compression: Compression::Zstd,
             tap: None,
         }
     }
@@ -203,6 +249,7 @@ impl std::fmt::Debug for WriterOptions {
             .field("wall_clock", &self.wall_clock.is_some())
             .field("wall_flush_period", &self.wall_flush_period)
             .field("encoding", &self.encoding)
+            .field("compression", &self.compression)
             .field("tap", &self.tap.is_some())
             .finish()
     }

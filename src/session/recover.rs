@@ -140,7 +140,8 @@ fn open<W: Write + Seek>(
     library: &str,
 ) -> Result<mcap::Writer<W>, RecoverError> {
     let out = out.ok_or(RecoverError::Nothing("no output".to_string()))?;
-    Ok(super::writer::mcap_options(false)
+    // zstd, whatever the source used: a rebuilt session is an archive.
+    Ok(super::writer::mcap_options(false, super::Compression::Zstd)
         .profile(profile)
         .library(library)
         .create(out)?)

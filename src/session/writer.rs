@@ -17,7 +17,7 @@
 
 use super::event::Event;
 use super::header::{Header, JsonChannel};
-use super::options::{Encoding, Output, TapChannel, WriterOptions};
+use super::options::{Compression, Encoding, Output, TapChannel, WriterOptions};
 use super::proto;
 use super::record::{Record, RecordKind};
 use super::schema::{self, SchemaDef};
@@ -391,7 +391,9 @@ impl SessionWriter {
             target: target.clone(),
             source: e,
         };
-        let mut mcap = mcap_options(streaming).create(out).map_err(io_err)?;
+        let mut mcap = mcap_options(streaming, options.compression)
+            .create(out)
+            .map_err(io_err)?;
         write_header(&mut mcap, header).map_err(io_err)?;
         let ids = add_channels(&mut mcap, header, options.encoding).map_err(io_err)?;
         // Closes the chunk holding the channel records, so a streaming reader knows every
@@ -581,12 +583,13 @@ pub fn partial_path(path: &Path) -> PathBuf {
 /// The zstd level of the session chunks (see `mcap_options`).
 pub const ZSTD_LEVEL: u32 = 1;
 
-pub(crate) fn mcap_options(streaming: bool) -> mcap::WriteOptions {
+pub(crate) fn mcap_options(streaming: bool, compression: Compression) -> mcap::WriteOptions {
     mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        // Level 1 ("fast"): zstd is most of the writer thread's work; on a 4-joint simulated
-        // session level 1 takes 16 % fewer instructions than the default level 3 (callgrind
-        // of `cargo bench --bench sim`) for a file of about the same size.
+        .compression(compression.mcap())
+        // zstd level 1 ("fast"): zstd is most of the writer thread's work; on a 4-joint
+        // simulated session level 1 takes 16 % fewer instructions than the default level 3
+        // (callgrind of `cargo bench --bench sim`) for a file of about the same size. For lz4
+        // the crate passes the same number on: levels below 3 are LZ4's fast mode.
         .compression_level(ZSTD_LEVEL)
         // Multithreaded zstd output depends on the worker count (the default is the number of
         // physical CPUs): single-threaded keeps the bytes identical on every machine.
