@@ -143,11 +143,12 @@ bench:
 
 ## bench-logging: what a user gets: the whole `ccp run` process (release build) for the knee
 ## (learning:300) and the exoskeleton (walk:free*130), timed from exec to exit, with the session
-## written to a file: × real time, CPU per simulated second, bytes per joint and tick
+## written to a file, for each encoding (json, protobuf) and chunk compression (zstd, lz4, none):
+## × real time, CPU per simulated second, bytes per joint and tick
 ## (scripts/bench_logging.py; docs/performance.md, "Logging").
 bench-logging: venv
 	$(CARGO) build --release
-	$(PYTHON) scripts/bench_logging.py target/release/ccp target/bench-logging --encoding json --encoding protobuf $(BENCH_LOGGING_ARGS)
+	$(PYTHON) scripts/bench_logging.py target/release/ccp target/bench-logging --encoding json --encoding protobuf --compression zstd --compression lz4 --compression none $(BENCH_LOGGING_ARGS)
 
 ## bench-worst-tick: the instructions of every control tick of that walk, counted by callgrind
 ## (benches/worst_tick.rs; valgrind must be installed): the worst tick, by kind, and what it
@@ -215,6 +216,11 @@ CFG := data/config
 EVAL_WALK := walk:free*4,fast*4,free*3
 # exit code 1 (the safe state) is a result; stderr goes beside the output
 SAFE = 2> $@.log || [ $$? -eq 1 ]
+# The sessions' format: protobuf in LZ4 chunks, from which the report reads the same records,
+# bit for bit, as from the default JSON in zstd (its tables, figures and results.json are the
+# same), for about half the CPU of writing and reading them (docs/performance.md, "make
+# reproduce"). The same words as `report::plan::SESSION_FORMAT`, which `ccp report` runs.
+SESSION_FORMAT := --encoding protobuf --compression lz4
 KNEE := dmp feedback ccp ccp-lag learned replayed
 SESSIONS := $(foreach s,$(SEEDS), \
   $(foreach c,$(KNEE),$(S)/knee-$(c)-s$(s).mcap $(S)/knee-irregular-$(c)-s$(s).mcap) \
@@ -246,66 +252,66 @@ $(S):
 
 # The knee on paper-sine and on the irregular walk (Table III, Figs 5, 6).
 $(S)/knee-dmp-s%.mcap: $(RCCP) | $(S)
-	$(RCCP) run --config $(CFG)/paper.ron --controller dmp --protocol paper-sine --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/paper.ron --controller dmp --protocol paper-sine $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-feedback-s%.mcap: $(RCCP) | $(S)
-	$(RCCP) run --config $(CFG)/paper.ron --controller feedback --protocol paper-sine --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/paper.ron --controller feedback --protocol paper-sine $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-ccp-s%.mcap: $(RCCP) | $(S)
-	$(RCCP) run --config $(CFG)/paper.ron --controller ccp --protocol paper-sine --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/paper.ron --controller ccp --protocol paper-sine $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-ccp-lag-s%.mcap: $(RCCP) $(CFG)/knee-lag-matched.ron | $(S)
-	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --protocol paper-sine --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --protocol paper-sine $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-learned-s%.mcap: $(S)/knee-learn-s%.theta.ron $(CFG)/knee-lag-matched.ron
-	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol paper-sine --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol paper-sine $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-replayed-s%.mcap: $(S)/knee-replay-s%.theta.ron $(CFG)/knee-lag-matched.ron
-	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol paper-sine --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol paper-sine $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-irregular-dmp-s%.mcap: $(RCCP) | $(S)
-	$(RCCP) run --config $(CFG)/paper.ron --controller dmp --protocol irregular --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/paper.ron --controller dmp --protocol irregular $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-irregular-feedback-s%.mcap: $(RCCP) | $(S)
-	$(RCCP) run --config $(CFG)/paper.ron --controller feedback --protocol irregular --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/paper.ron --controller feedback --protocol irregular $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-irregular-ccp-s%.mcap: $(RCCP) | $(S)
-	$(RCCP) run --config $(CFG)/paper.ron --controller ccp --protocol irregular --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/paper.ron --controller ccp --protocol irregular $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-irregular-ccp-lag-s%.mcap: $(RCCP) $(CFG)/knee-lag-matched.ron | $(S)
-	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --protocol irregular --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --protocol irregular $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-irregular-learned-s%.mcap: $(S)/knee-learn-s%.theta.ron $(CFG)/knee-lag-matched.ron
-	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol irregular --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol irregular $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-irregular-replayed-s%.mcap: $(S)/knee-replay-s%.theta.ron $(CFG)/knee-lag-matched.ron
-	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol irregular --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/knee-lag-matched.ron --params $< --protocol irregular $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 
 # Learning on the knee: online (Figs 3, 4), and by replaying a recorded walk.
 $(S)/knee-learn-s%.mcap $(S)/knee-learn-s%.theta.ron: $(RCCP) $(CFG)/knee-learn.ron | $(S)
-	$(RCCP) run --config $(CFG)/knee-learn.ron --learn --params-out $(S)/knee-learn-s$*.theta.ron --seed $* -o $(S)/knee-learn-s$*.mcap $(SAFE)
+	$(RCCP) run --config $(CFG)/knee-learn.ron --learn --params-out $(S)/knee-learn-s$*.theta.ron $(SESSION_FORMAT) --seed $* -o $(S)/knee-learn-s$*.mcap $(SAFE)
 $(S)/knee-walk-s%.mcap: $(RCCP) $(CFG)/knee-learn.ron | $(S)
-	$(RCCP) run --config $(CFG)/knee-learn.ron --protocol learning:40 --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/knee-learn.ron --protocol learning:40 $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/knee-replay-s%.theta.ron: $(S)/knee-walk-s%.mcap
 	$(RCCP) learn-ccp $< --mode replay --cycles 16 --iterations 15 --seed $* -o $@ 2> $@.log
 
 # The exoskeleton: pilots A -> B -> C, each from the previous Θ (Fig. 8, Table IV), and the
 # evaluation walk before and after learning, beside DMP-HIL and feedback (Table V, Fig. 9).
 $(S)/hualex-learn-A-s%.mcap $(S)/hualex-learn-A-s%.theta.ron: $(RCCP) $(CFG)/hualex-learn.ron | $(S)
-	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot A --params-out $(S)/hualex-learn-A-s$*.theta.ron --seed $* -o $(S)/hualex-learn-A-s$*.mcap $(SAFE)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot A --params-out $(S)/hualex-learn-A-s$*.theta.ron $(SESSION_FORMAT) --seed $* -o $(S)/hualex-learn-A-s$*.mcap $(SAFE)
 $(S)/hualex-learn-B-s%.mcap $(S)/hualex-learn-B-s%.theta.ron: $(S)/hualex-learn-A-s%.theta.ron
-	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot B --params $< --cycles 50 --params-out $(S)/hualex-learn-B-s$*.theta.ron --seed $* -o $(S)/hualex-learn-B-s$*.mcap $(SAFE)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot B --params $< --cycles 50 --params-out $(S)/hualex-learn-B-s$*.theta.ron $(SESSION_FORMAT) --seed $* -o $(S)/hualex-learn-B-s$*.mcap $(SAFE)
 $(S)/hualex-learn-C-s%.mcap $(S)/hualex-learn-C-s%.theta.ron: $(S)/hualex-learn-B-s%.theta.ron
-	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot C --params $< --cycles 50 --params-out $(S)/hualex-learn-C-s$*.theta.ron --seed $* -o $(S)/hualex-learn-C-s$*.mcap $(SAFE)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot C --params $< --cycles 50 --params-out $(S)/hualex-learn-C-s$*.theta.ron $(SESSION_FORMAT) --seed $* -o $(S)/hualex-learn-C-s$*.mcap $(SAFE)
 $(S)/hualex-before-B-s%.mcap: $(S)/hualex-learn-A-s%.theta.ron
-	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot B --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot B --protocol '$(EVAL_WALK)' $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/hualex-after-B-s%.mcap: $(S)/hualex-learn-B-s%.theta.ron
-	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot B --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot B --protocol '$(EVAL_WALK)' $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/hualex-before-C-s%.mcap: $(S)/hualex-learn-B-s%.theta.ron
-	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot C --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot C --protocol '$(EVAL_WALK)' $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/hualex-after-C-s%.mcap: $(S)/hualex-learn-C-s%.theta.ron
-	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot C --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot C --protocol '$(EVAL_WALK)' $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/hualex-learn-alone-B-s%.mcap $(S)/hualex-learn-alone-B-s%.theta.ron: $(RCCP) $(CFG)/hualex-learn.ron | $(S)
-	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot B --params-out $(S)/hualex-learn-alone-B-s$*.theta.ron --seed $* -o $(S)/hualex-learn-alone-B-s$*.mcap $(SAFE)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot B --params-out $(S)/hualex-learn-alone-B-s$*.theta.ron $(SESSION_FORMAT) --seed $* -o $(S)/hualex-learn-alone-B-s$*.mcap $(SAFE)
 $(S)/hualex-learn-alone-C-s%.mcap $(S)/hualex-learn-alone-C-s%.theta.ron: $(RCCP) $(CFG)/hualex-learn.ron | $(S)
-	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot C --params-out $(S)/hualex-learn-alone-C-s$*.theta.ron --seed $* -o $(S)/hualex-learn-alone-C-s$*.mcap $(SAFE)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --learn --pilot C --params-out $(S)/hualex-learn-alone-C-s$*.theta.ron $(SESSION_FORMAT) --seed $* -o $(S)/hualex-learn-alone-C-s$*.mcap $(SAFE)
 $(S)/hualex-alone-B-s%.mcap: $(S)/hualex-learn-alone-B-s%.theta.ron
-	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot B --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot B --protocol '$(EVAL_WALK)' $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/hualex-alone-C-s%.mcap: $(S)/hualex-learn-alone-C-s%.theta.ron
-	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot C --protocol '$(EVAL_WALK)' --seed $* -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/hualex-learn.ron --params $< --pilot C --protocol '$(EVAL_WALK)' $(SESSION_FORMAT) --seed $* -o $@ $(SAFE)
 $(S)/hualex-dmp-%.mcap: $(RCCP) | $(S)
-	$(RCCP) run --config $(CFG)/paper.ron --bus sim:hualex --controller dmp --pilot $(word 1,$(subst -s, ,$*)) --protocol '$(EVAL_WALK)' --seed $(word 2,$(subst -s, ,$*)) -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/paper.ron --bus sim:hualex --controller dmp --pilot $(word 1,$(subst -s, ,$*)) --protocol '$(EVAL_WALK)' $(SESSION_FORMAT) --seed $(word 2,$(subst -s, ,$*)) -o $@ $(SAFE)
 $(S)/hualex-feedback-%.mcap: $(RCCP) | $(S)
-	$(RCCP) run --config $(CFG)/paper.ron --bus sim:hualex --controller feedback --pilot $(word 1,$(subst -s, ,$*)) --protocol '$(EVAL_WALK)' --seed $(word 2,$(subst -s, ,$*)) -o $@ $(SAFE)
+	$(RCCP) run --config $(CFG)/paper.ron --bus sim:hualex --controller feedback --pilot $(word 1,$(subst -s, ,$*)) --protocol '$(EVAL_WALK)' $(SESSION_FORMAT) --seed $(word 2,$(subst -s, ,$*)) -o $@ $(SAFE)
 
 ## ---- The exoskeleton's ARM computer (docs/field.md, section 7) ----------------------------------
 ## aarch64: the release binary for aarch64-unknown-linux-gnu (Raspberry Pi 4/5, Jetson) in

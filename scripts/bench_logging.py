@@ -1,13 +1,15 @@
 """What a user gets from `ccp run`: whole-process throughput and session size, side by side.
 
-usage: bench_logging.py CCP OUTDIR [--repeat N] [--encoding E ...]
+usage: bench_logging.py CCP OUTDIR [--repeat N] [--encoding E ...] [--compression C ...]
 
 Runs the release `ccp` (CCP) as a user would, writing a real file into OUTDIR, for the knee
 (`--protocol learning:300`), the exoskeleton (`--bus sim:hualex --protocol walk:free*130`) and
 a whole online learning run of the knee (`--config data/config/knee-learn.ron --learn
 --protocol learning:100`), from the repository root,
-N times each (default 3) and for every session encoding given (default: json; an encoding
-is passed as `--encoding E` only when more than one is asked for, so the default needs none).
+N times each (default 3) and for every session encoding and chunk compression given, each
+encoding with each compression (default: json, zstd; an encoding or a compression is passed
+as `--encoding E` / `--compression C` only when more than one is asked for, so the default
+needs none).
 Timed: the whole process, from exec to exit (start-up, the model fit, the loop, draining the
 writer, `finish`, the rename), by the wall clock, and its CPU time (user + system, of the
 process and its threads). From the session (read with the Python `mcap` package): the ticks
@@ -92,7 +94,7 @@ def main():
     if len(argv) < 2:
         sys.exit(__doc__.strip().splitlines()[2])
     ccp, outdir = argv[0], pathlib.Path(argv[1])
-    repeat, encodings = 3, []
+    repeat, encodings, compressions = 3, [], []
     rest = argv[2:]
     while rest:
         flag = rest.pop(0)
@@ -100,18 +102,23 @@ def main():
             repeat = int(rest.pop(0))
         elif flag == "--encoding":
             encodings.append(rest.pop(0))
+        elif flag == "--compression":
+            compressions.append(rest.pop(0))
         else:
             sys.exit(f"bench_logging: unknown argument {flag}")
     encodings = encodings or ["json"]
+    compressions = compressions or ["zstd"]
+    formats = [(e, c) for e in encodings for c in compressions]
     outdir.mkdir(parents=True, exist_ok=True)
     version = subprocess.run([ccp, "--version"], capture_output=True, text=True).stdout.strip()
     m = machine()
     m["load_before"] = os.getloadavg()
     rows = []
     for name, args in CASES:
-        for enc in encodings:
+        for enc, comp in formats:
             a = args + (["--encoding", enc] if len(encodings) > 1 else [])
-            out = outdir / f"{name.replace(', ', '-')}-{enc}.mcap"
+            a += ["--compression", comp] if len(compressions) > 1 else []
+            out = outdir / f"{name.replace(', ', '-')}-{enc}-{comp}.mcap"
             times = [run_once(ccp, a, out) for _ in range(repeat)]
             ticks, joints, rate = session_facts(out)
             sim_s = ticks / rate
@@ -122,6 +129,7 @@ def main():
                 {
                     "case": name,
                     "encoding": enc,
+                    "compression": comp,
                     "command": "ccp " + " ".join(a) + f" -o {out.name}",
                     "simulated_s": sim_s,
                     "ticks": ticks,
@@ -140,11 +148,11 @@ def main():
     print(f"{version}; {m['nproc']} CPUs, {m['cpu']}, {m['cpu_mhz']} MHz; load average "
           f"{m['load_before'][0]:.1f} before, {m['load_after'][0]:.1f} after; {repeat} runs each")
     print()
-    print("| case | encoding | simulated | wall, best / median | × real time, best / median | CPU per simulated s | file | B per joint and tick |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| case | encoding | compression | simulated | wall, best / median | × real time, best / median | CPU per simulated s | file | B per joint and tick |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['case']} | {r['encoding']} | {r['simulated_s']:.1f} s, {r['joints']} joints | "
+            f"| {r['case']} | {r['encoding']} | {r['compression']} | {r['simulated_s']:.1f} s, {r['joints']} joints | "
             f"{r['wall_s'][0]:.2f} / {statistics.median(r['wall_s']):.2f} s | "
             f"{r['x_real_time_best']:.0f}× / {r['x_real_time_median']:.0f}× | "
             f"{r['cpu_ms_per_sim_s']:.1f} ms | {r['bytes'] / 1e6:.1f} MB | {r['bytes_per_joint_tick']:.0f} |"

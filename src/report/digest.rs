@@ -30,7 +30,7 @@
 
 use super::ReportError;
 use crate::config::RunConfig;
-use crate::session::{self, Decoded, JointState, Record, Summary};
+use crate::session::{self, Decoded, JointState, Record};
 use std::collections::BTreeMap;
 
 /// Cycles with fewer ticks are not cycles (see the module doc).
@@ -147,9 +147,19 @@ pub fn digest(
     bytes: &[u8],
     check: impl Fn(&BTreeMap<String, String>) -> Result<(), super::error::MetadataMismatch>,
 ) -> Result<Digest, ReportError> {
-    let summary = Summary::from_bytes(bytes)?;
-    let meta = summary
-        .metadata
+    // One pass: the header (metadata, attachments, channels) is read with the first message,
+    // and the session is judged on it before any record is used. (Reading a summary first,
+    // then the model attachment, then the records read and decompressed the file three
+    // times.)
+    let mut items = session::records(bytes).keep_attachment("model.ron");
+    let first = match items.next() {
+        // Cut (or not a session) before the first message: that is the news.
+        Some(Err(e)) => return Err(e.into()),
+        first => first,
+    };
+    let toolkit_version = items.toolkit_version()?.to_string();
+    let meta = items
+        .metadata()
         .get(session::METADATA_NAME)
         .cloned()
         .unwrap_or_default();
@@ -160,22 +170,24 @@ pub fn digest(
         .ok_or_else(|| invalid("no run configuration in the session's metadata".into()))?;
     let config =
         RunConfig::parse(config_text).map_err(|e| invalid(format!("its configuration: {e}")))?;
-    let model = match session::attachment(bytes, "model.ron")? {
+    let model = match items.attachment() {
         Some(b) => {
-            let text =
-                String::from_utf8(b).map_err(|_| invalid("its model.ron is not UTF-8".into()))?;
+            let text = std::str::from_utf8(b)
+                .map_err(|_| invalid("its model.ron is not UTF-8".into()))?;
             Some(
-                crate::model::ModelFile::parse(&text)
+                crate::model::ModelFile::parse(text)
                     .map_err(|e| invalid(format!("its model.ron: {e}")))?,
             )
         }
         None => None,
     };
-    let n = summary.joints.len();
-    let mut acc: Vec<Accumulator> = (0..n).map(|_| Accumulator::default()).collect();
+    let joints = items.joints().to_vec();
+    let n = joints.len();
+    let impedance = reference_impedance();
+    let mut acc: Vec<Accumulator> = (0..n).map(|_| Accumulator::new(impedance)).collect();
     let mut scan = SafeScan::default();
     let mut event: Option<(u64, String)> = None;
-    for item in session::records(bytes) {
+    for item in first.into_iter().chain(items) {
         match item? {
             Decoded::Record(Record::JointState(s)) => {
                 let a = acc
@@ -204,7 +216,7 @@ pub fn digest(
             Decoded::Json { topic, .. } if topic == session::schema::SAFETY_EVENT_TOPIC => {}
             Decoded::Json { topic, value, .. } => {
                 let joint = value["joint"].as_str().unwrap_or("");
-                if let Some(j) = summary.joints.iter().position(|x| x == joint) {
+                if let Some(j) = joints.iter().position(|x| x == joint) {
                     acc[j].json(&topic, &value)?;
                 }
             }
@@ -213,7 +225,7 @@ pub fn digest(
     }
     let inferred = scan
         .finish()
-        .map(|states| safe_reason(&states, &summary.joints, &config));
+        .map(|states| safe_reason(&states, &joints, &config));
     // The logged event is the word of the supervisor; older sessions have only the inference.
     let safe_stop = match (event, inferred) {
         (Some((t_ns, reason)), inferred) => Some(SafeStop {
@@ -226,9 +238,9 @@ pub fn digest(
     let per_joint = acc.into_iter().map(Accumulator::finish).collect();
     Ok(Digest {
         metadata: meta,
-        toolkit_version: summary.toolkit_version,
+        toolkit_version,
         config,
-        joints: summary.joints,
+        joints,
         per_joint,
         safe_stop,
         model,
@@ -312,6 +324,8 @@ fn safe_reason(at: &[JointState], joints: &[String], config: &RunConfig) -> Safe
 /// Running sums of one joint.
 #[derive(Default)]
 struct Accumulator {
+    /// (k_p, k_d) of the eq (6) value ([`reference_impedance`], built once per session).
+    impedance: (f64, f64),
     cycles: Vec<(u32, CycleSums)>,
     all: CycleSums,
     /// θ_e of the ticks whose pilot truth has not come yet.
@@ -355,6 +369,13 @@ impl CycleSums {
 }
 
 impl Accumulator {
+    fn new(impedance: (f64, f64)) -> Self {
+        Self {
+            impedance,
+            ..Self::default()
+        }
+    }
+
     fn state(&mut self, s: &JointState) -> Result<(), ReportError> {
         let tau = s.torque_interaction_nm.ok_or_else(|| {
             ReportError::Invalid(
@@ -362,7 +383,7 @@ impl Accumulator {
                     .into(),
             )
         })?;
-        let (kp, kd) = reference_impedance();
+        let (kp, kd) = self.impedance;
         let i6 = kp * (s.theta_h_meas_rad - s.theta_e_rad)
             + kd * (s.dtheta_h_meas_rad_s - s.dtheta_e_rad_s);
         let cycle = s.cycle + 1;

@@ -165,13 +165,23 @@ fn lit(words: &[&str]) -> Vec<Arg> {
     words.iter().map(|w| Arg::Lit(w.to_string())).collect()
 }
 
+/// How the experiments' sessions are written: protobuf messages in LZ4 chunks. The report
+/// reads the same records from them, bit for bit, as from the default JSON in zstd
+/// (`session::proto`; tests/cli/encoding.rs), so its tables, figures and results.json are the
+/// same; writing and reading them takes about half the CPU (docs/performance.md,
+/// "make reproduce"). The Makefile's `SESSION_FORMAT` is the same words.
+pub const SESSION_FORMAT: [&str; 4] = ["--encoding", "protobuf", "--compression", "lz4"];
+
+/// The session format, the seed and the output of a `run` job.
 fn seed_args(s: u64, out: &str) -> Vec<Arg> {
-    vec![
+    let mut args = lit(&SESSION_FORMAT);
+    args.extend([
         Arg::Lit("--seed".into()),
         Arg::Lit(s.to_string()),
         Arg::Lit("-o".into()),
         Arg::File(out.into()),
-    ]
+    ]);
+    args
 }
 
 impl Plan {
@@ -461,6 +471,6 @@ mod tests {
             .unwrap();
         assert!(walk
             .command(".", "data/config")
-            .ends_with("--protocol 'walk:free*4,fast*4,free*3' --seed 3 -o hualex-dmp-B-s3.mcap"));
+            .ends_with("--protocol 'walk:free*4,fast*4,free*3' --encoding protobuf --compression lz4 --seed 3 -o hualex-dmp-B-s3.mcap"));
     }
 }

@@ -196,6 +196,27 @@ impl Records<'_> {
         &self.session.metadata
     }
 
+    /// Keeps the data of the first attachment called `name` as it is read (attachments
+    /// precede the messages in a ccp session): [`attachment`](Self::attachment). For one pass
+    /// over a session where [`attachment`](super::attachment) and [`Summary`] would each scan
+    /// it again.
+    pub fn keep_attachment(mut self, name: &str) -> Self {
+        self.session.keep = Some(name.to_string());
+        self
+    }
+
+    /// The attachment [`keep_attachment`](Self::keep_attachment) asked for, once read.
+    pub fn attachment(&self) -> Option<&[u8]> {
+        self.session.kept.as_deref()
+    }
+
+    /// The toolkit version of the `ccp` metadata; an error if none was read (not a ccp
+    /// session, as [`Summary::from_bytes`] says it).
+    pub fn toolkit_version(&self) -> Result<&str, ReadError> {
+        self.session.require_ccp()?;
+        Ok(self.session.ccp.as_ref().map_or("", |c| c.1.as_str()))
+    }
+
     fn wanted(&self, channel: &Channel) -> bool {
         match (self.only, channel.kind) {
             (None, _) => true,
@@ -326,6 +347,9 @@ struct Session<'a> {
     metadata: BTreeMap<String, BTreeMap<String, String>>,
     schemas: HashMap<u16, (String, String)>,
     channels: BTreeMap<u16, Channel>,
+    /// The attachment whose data is kept ([`Records::keep_attachment`]), and its data.
+    keep: Option<String>,
+    kept: Option<Vec<u8>>,
 }
 
 impl<'a> Session<'a> {
@@ -342,6 +366,8 @@ impl<'a> Session<'a> {
             metadata: BTreeMap::new(),
             schemas: HashMap::new(),
             channels: BTreeMap::new(),
+            keep: None,
+            kept: None,
         }
     }
 
@@ -362,6 +388,9 @@ impl<'a> Session<'a> {
             }
             McapRecord::Channel(c) => self.absorb_channel(c)?,
             McapRecord::Attachment { header, data, .. } => {
+                if self.kept.is_none() && self.keep.as_deref() == Some(header.name.as_str()) {
+                    self.kept = Some(data.to_vec());
+                }
                 return Ok(Item::Attachment(AttachmentSummary {
                     name: header.name,
                     media_type: header.media_type,
