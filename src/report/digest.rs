@@ -172,8 +172,8 @@ pub fn digest(
         RunConfig::parse(config_text).map_err(|e| invalid(format!("its configuration: {e}")))?;
     let model = match items.attachment() {
         Some(b) => {
-            let text = std::str::from_utf8(b)
-                .map_err(|_| invalid("its model.ron is not UTF-8".into()))?;
+            let text =
+                std::str::from_utf8(b).map_err(|_| invalid("its model.ron is not UTF-8".into()))?;
             Some(
                 crate::model::ModelFile::parse(text)
                     .map_err(|e| invalid(format!("its model.ron: {e}")))?,

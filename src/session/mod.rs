@@ -83,7 +83,8 @@ pub use header::{
 };
 pub use json::{log_message, DecodeError, EncodeError, LogLevel};
 pub use options::{
-    is_device, Compression, Encoding, MonotonicClock, Output, Tap, TapChannel, WallClock, WriterOptions,
+    is_device, Compression, Encoding, MonotonicClock, Output, Tap, TapChannel, WallClock,
+    WriterOptions,
 };
 pub use reader::{
     attachment, read_file, records, records_from_reader, AttachmentSummary, ChannelSummary,

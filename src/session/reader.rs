@@ -395,7 +395,7 @@ impl<'a> Session<'a> {
                     name: header.name,
                     media_type: header.media_type,
                     bytes: data.len() as u64,
-                }))
+                }));
             }
             McapRecord::Message { header, data } => {
                 return self.absorb_message(header, data.into_owned())

@@ -111,7 +111,10 @@ fn every_chunk_compression_holds_the_same_messages_for_python_and_for_ccp() {
     run("json", Some("none"), "none.mcap");
     run("protobuf", Some("lz4"), "p-lz4.mcap");
     // The default is zstd, the same bytes as asking for it.
-    assert!(std::fs::read(wd.path("default.mcap")).unwrap() == std::fs::read(wd.path("zstd.mcap")).unwrap());
+    assert!(
+        std::fs::read(wd.path("default.mcap")).unwrap()
+            == std::fs::read(wd.path("zstd.mcap")).unwrap()
+    );
     for (file, compression) in [
         ("zstd.mcap", "zstd"),
         ("lz4.mcap", "lz4"),
@@ -123,12 +126,18 @@ fn every_chunk_compression_holds_the_same_messages_for_python_and_for_ccp() {
             &[wd.path(file).as_os_str(), std::ffi::OsStr::new(compression)],
         );
         let counts: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
-        assert!(counts["messages"].as_u64().unwrap() > 1_000, "{file}: {counts}");
+        assert!(
+            counts["messages"].as_u64().unwrap() > 1_000,
+            "{file}: {counts}"
+        );
     }
     // Python decodes the protobuf lz4 session to the values of the uncompressed JSON one.
     run_python(
         "check_protobuf_session.py",
-        &[wd.path("p-lz4.mcap").as_os_str(), wd.path("none.mcap").as_os_str()],
+        &[
+            wd.path("p-lz4.mcap").as_os_str(),
+            wd.path("none.mcap").as_os_str(),
+        ],
     );
     let read = |f: &str| -> Vec<String> {
         let bytes = std::fs::read(wd.path(f)).unwrap();
@@ -139,22 +148,39 @@ fn every_chunk_compression_holds_the_same_messages_for_python_and_for_ccp() {
     let zstd = read("zstd.mcap");
     assert!(zstd.len() > 1_000, "{} messages", zstd.len());
     for f in ["lz4.mcap", "none.mcap", "p-lz4.mcap"] {
-        assert!(read(f) == zstd, "{f}: its messages differ from the zstd session's");
+        assert!(
+            read(f) == zstd,
+            "{f}: its messages differ from the zstd session's"
+        );
     }
     let sizes: Vec<u64> = ["zstd.mcap", "lz4.mcap", "none.mcap"]
         .iter()
         .map(|f| std::fs::metadata(wd.path(f)).unwrap().len())
         .collect();
-    assert!(sizes[0] < sizes[1] && sizes[1] < sizes[2], "sizes {sizes:?}");
+    assert!(
+        sizes[0] < sizes[1] && sizes[1] < sizes[2],
+        "sizes {sizes:?}"
+    );
     wd.run(&["export", "lz4.mcap", "-o", "lz4.csv"]).ok();
     wd.run(&["export", "zstd.mcap", "-o", "zstd.csv"]).ok();
-    assert!(wd.read("lz4.csv") == wd.read("zstd.csv"), "the exports differ");
+    assert!(
+        wd.read("lz4.csv") == wd.read("zstd.csv"),
+        "the exports differ"
+    );
 }
 
 #[test]
 fn an_unknown_compression_is_refused() {
     let wd = Workdir::new();
-    wd.run(&["run", "--cycles", "1", "--compression", "gzip", "-o", "s.mcap"])
-        .fails_with("\"gzip\": expected zstd, lz4 or none");
+    wd.run(&[
+        "run",
+        "--cycles",
+        "1",
+        "--compression",
+        "gzip",
+        "-o",
+        "s.mcap",
+    ])
+    .fails_with("\"gzip\": expected zstd, lz4 or none");
     assert!(!wd.path("s.mcap").exists());
 }
