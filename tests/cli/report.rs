@@ -220,7 +220,7 @@ fn quick_report_reproduces_every_table_and_figure_and_reads_its_sessions_back() 
     std::fs::rename(&walk, &aside).unwrap();
     wd.run(&["report", "--quick", "--from", "out/sessions", "--out", "x"])
         .fails_with("out/sessions/knee-walk-s1.mcap: missing")
-        .stderr_has("ccp run --config data/config/knee-learn.ron --protocol learning:10 --seed 1 -o out/sessions/knee-walk-s1.mcap");
+        .stderr_has("ccp run --config data/config/knee-learn.ron --protocol learning:10 --encoding protobuf --compression lz4 --seed 1 -o out/sessions/knee-walk-s1.mcap");
     std::fs::rename(&aside, &walk).unwrap();
 
     // A session made with other settings is refused, with the command that remakes it.
@@ -240,7 +240,7 @@ fn quick_report_reproduces_every_table_and_figure_and_reads_its_sessions_back() 
     .ok();
     wd.run(&["report", "--quick", "--from", "out/sessions", "--out", "x"])
         .fails_with("knee-dmp-s1.mcap: made with seed 2, but the report's experiment has seed 1")
-        .stderr_has("ccp run --config data/config/paper.ron --controller dmp --protocol paper-sine --seed 1 -o out/sessions/knee-dmp-s1.mcap");
+        .stderr_has("ccp run --config data/config/paper.ron --controller dmp --protocol paper-sine --encoding protobuf --compression lz4 --seed 1 -o out/sessions/knee-dmp-s1.mcap");
 
     // A session of an unknown format version.
     std::fs::write(&dmp, future_session()).unwrap();
@@ -277,7 +277,7 @@ fn report_refuses_an_unwritable_output_folder_and_bad_arguments() {
         .fails_with("--seeds");
     wd.run(&["report", "--from", "nothing", "--out", "r"])
         .fails_with("nothing/knee-learn-s1.mcap: missing")
-        .stderr_has("ccp run --config data/config/knee-learn.ron --learn --params-out nothing/knee-learn-s1.theta.ron --seed 1 -o nothing/knee-learn-s1.mcap");
+        .stderr_has("ccp run --config data/config/knee-learn.ron --learn --params-out nothing/knee-learn-s1.theta.ron --encoding protobuf --compression lz4 --seed 1 -o nothing/knee-learn-s1.mcap");
 }
 
 #[test]
