@@ -144,8 +144,8 @@ pub struct Args {
     /// FileDescriptorSet per channel, derived from the same schemas) [default: json].
     #[arg(long, value_name = "json|protobuf", value_parser = parse_encoding)]
     pub encoding: Option<session::Encoding>,
-    /// Chunk compression: zstd (smallest files), lz4 (a third of zstd's writer CPU, larger
-    /// files) or none; every choice is plain MCAP that Foxglove and the Python readers
+    /// Chunk compression: zstd (smallest files), lz4 (less CPU, larger files) or none (least
+    /// CPU, largest files); every choice is plain MCAP that Foxglove and the Python readers
     /// read [default: zstd].
     #[arg(long, value_name = "zstd|lz4|none", value_parser = parse_compression)]
     pub compression: Option<session::Compression>,
