@@ -568,7 +568,7 @@ mod tests {
 
     #[test]
     fn a_cycle_with_a_null_inclinometer_tick_has_no_eq6_value_and_the_others_keep_theirs() {
-        let mut a = Accumulator::default();
+        let mut a = Accumulator::new(reference_impedance());
         for i in 0..2 * MIN_CYCLE_TICKS as u64 {
             let cycle = (i / MIN_CYCLE_TICKS as u64) as u32;
             let theta_h = if i == 7 { f64::NAN } else { 0.3 };
