@@ -135,7 +135,7 @@ impl Encoding {
 /// and Foxglove read; the messages in the chunks are the same bytes whichever is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Compression {
-    /// zstd at level 1 ([`ZSTD_LEVEL`](super::writer::ZSTD_LEVEL)): the smallest files.
+    /// zstd at level 1 (the writer's `ZSTD_LEVEL`): the smallest files.
     #[default]
     Zstd,
     /// LZ4 frames (fast mode): larger files for much less of the writer's and the reader's CPU.
