@@ -5,7 +5,8 @@ Usage: make_timing.py LOG
 
 Prints a Markdown table: per kind the number of recipes, their wall seconds summed, their CPU
 (user + system) seconds summed and its share; then the span from the first start to the last
-end (the wall time of the whole make) and the CPU over all recipes (docs/performance.md,
+end (the wall time of the whole make, a `cargo build` recipe left out) and the CPU over all
+recipes (docs/performance.md,
 "make reproduce").
 """
 import re
@@ -61,14 +62,18 @@ def main():
         k[1] += end - start
         k[2] += user + system
     total_cpu = sum(v[2] for v in by.values())
-    span = max(r[1] for r in rows) - min(r[0] for r in rows)
+    # The span of the experiments: a release build that make ran first (and the mkdir beside
+    # it) is left out of it.
+    timed = [r for r in rows if kind(r[5]) not in ("cargo build", "mkdir")] or rows
+    span = max(r[1] for r in timed) - min(r[0] for r in timed)
     print("| recipes | n | wall, s (summed) | CPU, s | CPU share |")
     print("|---|---|---|---|---|")
     for name, (n, wall, cpu) in sorted(by.items(), key=lambda kv: -kv[1][2]):
         print(f"| {name} | {n} | {wall:.1f} | {cpu:.1f} | {100 * cpu / total_cpu:.0f} % |")
     print(f"| all | {len(rows)} | {sum(v[1] for v in by.values()):.1f} | {total_cpu:.1f} | |")
     print()
-    print(f"wall time, first start to last end: {span:.1f} s; CPU / wall: {total_cpu / span:.2f}")
+    cpu = sum(r[2] + r[3] for r in timed)
+    print(f"wall time, first start to last end (any cargo build left out): {span:.1f} s; CPU / wall: {cpu / span:.2f}")
 
 
 if __name__ == "__main__":
