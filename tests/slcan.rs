@@ -1234,8 +1234,9 @@ fn on_bus(err: &str, name: &str, label: &str) -> u64 {
 
 /// The exoskeleton on one bus per leg, across processes: `run --bus left=…,right=…` against
 /// one `sim-nodes --bus left=…,right=…` (one simulated machine behind two pty pairs). With our
-/// node protocol at 1 kHz (98 % of one bus, about 49 % per leg) and with four AK drives at
-/// 1 kHz and no strap sensors (108 % of one bus, refused; 54 % per leg): both buses' drives
+/// node protocol at 1 kHz (98 % of one bus, about 49 % per leg) and with four AK drives (at
+/// 1 kHz 108 % of one bus even without strap sensors, refused; with our strap nodes and shoes
+/// at 500 Hz 40.5 % per leg): both buses' drives
 /// start and answer, the frames are counted per bus, every tick is in the session, and a run
 /// that ends normally has the 3 s and both legs' heel strikes. The safe state is not asserted
 /// absent: over a pty on this loaded 2-core VM, the exoskeleton (4 joints, each leg's host
@@ -1258,16 +1259,21 @@ fn run_drives_the_exoskeleton_on_one_bus_per_leg_across_processes() {
         let (nodes_bus, run_bus) = (spec(false), spec(true));
         let mut common = vec!["--plant", "hualex", "--drive", drive];
         if drive == "ak-mit" {
-            common.extend(["--pilot-sensors", "joint+angles"]);
-            // One bus for the four drives at 1 kHz is refused before anything is opened.
+            // One bus for the four drives at 1 kHz is refused before anything is opened, even
+            // without strap sensors.
             let one = PtyPair::spec(&left.a);
             let mut args = vec!["run", "--bus", &one, "--clock", "wall", "--duration", "3"];
             args.extend(&common);
-            args.extend(["-o", "one.mcap"]);
+            args.extend(["--pilot-sensors", "joint+angles", "-o", "one.mcap"]);
             wd.run(&args).fails_with(
                 "4 ak-mit drives with their pilot sensors would load the 1 Mbit/s bus to 108.0 %",
             );
             assert!(!wd.path("one.mcap").exists());
+            // Per leg: the drives with our strap nodes and shoes at 500 Hz (40.5 % per bus;
+            // 81 % at 1 kHz, refused). Without strap sensors (`joint+angles`) the CCP has no
+            // interaction to couple to and the exoskeleton leaves its limits even in one
+            // process (docs/field.md, §8).
+            common.extend(["--pilot-sensors", "node", "--rate", "500"]);
         }
         let mut extra = common.clone();
         extra.extend(["--protocol", "walk:free*4"]);
@@ -1301,7 +1307,9 @@ fn run_drives_the_exoskeleton_on_one_bus_per_leg_across_processes() {
             "{drive}: run failed\n{err}\n--- sim-nodes\n{nodes_text}"
         );
         if run.code() == Some(0) {
-            assert_eq!(ticks, 3001, "{drive}: {err}");
+            // 3 s at 1 kHz (our nodes) or at 500 Hz (the AK drives).
+            let want = if drive == "ak-mit" { 1501 } else { 3001 };
+            assert_eq!(ticks, want, "{drive}: {err}");
             for j in ["left_knee", "right_knee"] {
                 assert!(
                     count(&err, &format!("{j}:"), "cycles") >= 2,

@@ -57,6 +57,14 @@ impl FieldBus {
         }
     }
 
+    /// Sets an SLCAN adapter's status polling ([`SlcanBus::set_status_poll`]); SocketCAN reports
+    /// the controller's state in error frames and polls nothing.
+    pub fn set_status_poll(&mut self, poll: super::slcan::StatusPoll) {
+        if let FieldBus::Slcan(b) = self {
+            b.set_status_poll(poll);
+        }
+    }
+
     /// The bus's counts as one line, for end-of-run summaries.
     pub fn report(&self) -> String {
         let (name, counts, last) = match self {

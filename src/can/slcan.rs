@@ -446,6 +446,26 @@ pub struct StatusPoll {
     pub profile: FlagProfile,
 }
 
+/// A status poll period that is not a finite number of milliseconds ≥ 0.
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+#[error("status poll period {0} ms: expected a finite number of milliseconds, 0 (never) or more")]
+pub struct PollPeriodError(pub f64);
+
+impl StatusPoll {
+    /// Polls every `period_ms` milliseconds (0: never; state lines are still read) and reads
+    /// the replies with `profile` (`run --slcan-poll-ms`, `--slcan-flags`).
+    pub fn new(period_ms: f64, profile: FlagProfile) -> Result<Self, PollPeriodError> {
+        if !period_ms.is_finite() || period_ms < 0.0 {
+            return Err(PollPeriodError(period_ms));
+        }
+        let ns = (period_ms * 1e6).round() as u64;
+        Ok(Self {
+            period_ns: (ns > 0).then_some(ns),
+            profile,
+        })
+    }
+}
+
 impl Default for StatusPoll {
     fn default() -> Self {
         Self {
@@ -1089,6 +1109,68 @@ mod tests {
             status::slcan_flags(BUS_OFF_FLAGS, FlagProfile::Usbtin).state,
             Some(ControllerState::BusOff)
         );
+    }
+
+    /// A pseudo-terminal pair: the adapter's end (master) and the path of the host's (slave).
+    fn pty() -> (std::fs::File, PathBuf) {
+        use std::os::fd::FromRawFd;
+        let (mut master, mut slave) = (0, 0);
+        // SAFETY: openpty writes two descriptors into the two integers; the others may be null.
+        let rc = unsafe {
+            libc::openpty(
+                &mut master,
+                &mut slave,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        assert_eq!(rc, 0, "openpty: {}", std::io::Error::last_os_error());
+        let path = std::fs::read_link(format!("/proc/self/fd/{slave}")).unwrap();
+        // The slave's descriptor stays open (for the test's life), so that the master never
+        // reads as hung up while the bus opens its own.
+        // SAFETY: the descriptor is fresh and ours; the File owns it from here on.
+        (unsafe { std::fs::File::from_raw_fd(master) }, path)
+    }
+
+    /// A USBtin's `F` reply with bit 7 (TXBO) is bus-off with `--slcan-flags usbtin`: the bus
+    /// fails with `BusError::BusOff` from then on; the same reply read as Lawicel's is a bus
+    /// error, counted, and the bus goes on. The poll itself goes out at the configured period.
+    #[test]
+    fn a_usbtin_status_reply_with_bit_7_is_bus_off_and_a_lawicel_one_a_bus_error() {
+        for (profile, off) in [(FlagProfile::Usbtin, true), (FlagProfile::Lawicel, false)] {
+            let (mut adapter, path) = pty();
+            let mut bus = SlcanBus::open(&path, DEFAULT_BITRATE).unwrap();
+            bus.set_status_poll(StatusPoll::new(10.0, profile).unwrap());
+            let mut out = [Frame::default(); 8];
+            // The host asks for the flags at its first read and again 10 ms later, not before.
+            for t_ms in [0, 5, 10] {
+                assert_eq!(bus.receive(t_ms * 1_000_000, &mut out), Ok(0));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            let mut wire = [0u8; 256];
+            let n = adapter.read(&mut wire).unwrap();
+            let text = String::from_utf8_lossy(&wire[..n]).into_owned();
+            assert_eq!(text.matches("F\r").count(), 2, "{text:?}");
+            adapter.write_all(b"FA4\r").unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            let got = bus.receive(20_000_000, &mut out);
+            match off {
+                true => {
+                    assert_eq!(got, Err(BusError::BusOff), "{profile:?}");
+                    assert_eq!(bus.receive(21_000_000, &mut out), Err(BusError::BusOff));
+                }
+                false => assert_eq!(got, Ok(0), "{profile:?}"),
+            }
+        }
+        assert!(StatusPoll::new(-1.0, FlagProfile::Lawicel).is_err());
+        assert!(StatusPoll::new(f64::NAN, FlagProfile::Lawicel).is_err());
+        assert_eq!(
+            StatusPoll::new(0.0, FlagProfile::Usbtin).unwrap().period_ns,
+            None
+        );
+        assert_eq!("usbtin".parse::<FlagProfile>(), Ok(FlagProfile::Usbtin));
+        assert!("canable".parse::<FlagProfile>().is_err());
     }
 
     #[test]

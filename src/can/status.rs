@@ -40,6 +40,35 @@ pub enum FlagProfile {
     Usbtin,
 }
 
+impl FlagProfile {
+    /// Every profile's name, as `--slcan-flags` takes it.
+    pub const NAMES: [&'static str; 2] = ["lawicel", "usbtin"];
+
+    /// The profile's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            FlagProfile::Lawicel => "lawicel",
+            FlagProfile::Usbtin => "usbtin",
+        }
+    }
+}
+
+/// A flag profile's name that is none of [`FlagProfile::NAMES`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown SLCAN flag profile `{0}` (expected lawicel or usbtin)")]
+pub struct UnknownProfile(pub String);
+
+impl std::str::FromStr for FlagProfile {
+    type Err = UnknownProfile;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "lawicel" => Ok(FlagProfile::Lawicel),
+            "usbtin" => Ok(FlagProfile::Usbtin),
+            other => Err(UnknownProfile(other.to_string())),
+        }
+    }
+}
+
 /// What one status report says.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Report {

@@ -114,6 +114,14 @@ pub struct Args {
     /// Also record every CAN frame on /can/frames.
     #[arg(long)]
     pub log_can: bool,
+    /// An SLCAN adapter's status flags (its reply to `F`): lawicel (no bus-off bit; bit 7 a
+    /// bus error) or usbtin (bit 7 bus-off). docs/field.md, "Bus-off from the adapters".
+    #[arg(long, value_name = "lawicel|usbtin", default_value = "lawicel")]
+    pub slcan_flags: ccp::can::status::FlagProfile,
+    /// How often to ask an SLCAN adapter for its status flags, ms (0: never; state lines are
+    /// read either way).
+    #[arg(long, value_name = "MS", default_value_t = 100.0)]
+    pub slcan_poll_ms: f64,
     /// Learn Θ online during the walk (Table I; without --config PI^BB in the reduced
     /// parameterisation from Θ = (0, 0, 1, 0)); needs the ccp controller (the default with
     /// --learn).
@@ -267,9 +275,15 @@ pub fn run(args: &Args) -> Result<()> {
         Some(p) => p.protocol().cycles[0].period_s,
         None => models[0].period_s(),
     };
+    let poll = ccp::can::slcan::StatusPoll::new(args.slcan_poll_ms, args.slcan_flags)
+        .context("--slcan-poll-ms")?;
     // Opened before the session, so that a bus that is not there leaves no file behind.
     let field = match spec.is_field() && !grouped {
-        true => Some(FieldBus::open(&spec).context("--bus")?),
+        true => {
+            let mut f = FieldBus::open(&spec).context("--bus")?;
+            f.set_status_poll(poll);
+            Some(f)
+        }
         false => None,
     };
     let (field, field_drives) = match (field, &drives) {
@@ -280,8 +294,9 @@ pub fn run(args: &Args) -> Result<()> {
     let mut group_fields = Vec::with_capacity(buses.len());
     if grouped {
         for b in &buses {
-            let f =
+            let mut f =
                 FieldBus::open(&b.spec).with_context(|| format!("--bus: group `{}`", b.name))?;
+            f.set_status_poll(poll);
             group_fields.push(f);
         }
     }
