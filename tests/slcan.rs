@@ -1232,6 +1232,59 @@ fn on_bus(err: &str, name: &str, label: &str) -> u64 {
     count(seg, "bus", label)
 }
 
+/// `ccp calibrate` on one bus per leg: each leg's AK drives are calibrated on their own bus in
+/// turn (against one `sim-nodes` serving both pty pairs while the pilot walks), into one file
+/// with all four joints, the right leg's drives named by the platform's joints.
+#[test]
+fn calibrate_on_one_bus_per_leg_measures_every_joint_into_one_file() {
+    let _t = timing();
+    let wd = Workdir::new();
+    let (left, right) = (PtyPair::new(), PtyPair::new());
+    let spec = |a: bool| {
+        let (l, r) = match a {
+            true => (&left.a, &right.a),
+            false => (&left.b, &right.b),
+        };
+        format!("left={},right={}", PtyPair::spec(l), PtyPair::spec(r))
+    };
+    let common = ["--plant", "hualex", "--drive", "ak-mit", "--rate", "500"];
+    let mut extra = common.to_vec();
+    extra.extend(["--pilot-sensors", "node", "--protocol", "walk:free*4"]);
+    let (mut nodes, mut nodes_err) = start_sim_nodes_on(&wd, &spec(false), &extra);
+    let bus = spec(true);
+    let mut args = vec!["calibrate", "--bus", &bus];
+    args.extend(common.iter().filter(|a| **a != "--rate" && **a != "500"));
+    args.extend(["--hold", "0.4", "--flex", "0.8", "-o", "cal.ron"]);
+    let r = wd.run(&args);
+    let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
+    let err = r.stderr();
+    assert_eq!(
+        r.code(),
+        Some(0),
+        "{err}\n--- sim-nodes\n{}",
+        nodes_err.all()
+    );
+    assert!(status.success(), "{}", nodes_err.all());
+    for b in ["left", "right"] {
+        assert!(err.contains(&format!("calibrate: bus `{b}`")), "{err}");
+    }
+    let c = ccp::drive::calibrate::Calibration::parse(&wd.read("cal.ron"), "cal.ron").unwrap();
+    let names: Vec<&str> = c.joints.keys().map(String::as_str).collect();
+    assert_eq!(
+        names,
+        ["left_hip", "left_knee", "right_hip", "right_knee"],
+        "{err}"
+    );
+    for (name, j) in &c.joints {
+        assert_eq!(
+            (j.drive.as_str(), j.method.as_str()),
+            ("ak-mit", "set-zero"),
+            "{name}"
+        );
+        assert!(j.travel_rad > 10f64.to_radians(), "{name}: {j:?}\n{err}");
+    }
+}
+
 /// The exoskeleton on one bus per leg, across processes: `run --bus left=…,right=…` against
 /// one `sim-nodes --bus left=…,right=…` (one simulated machine behind two pty pairs). With our
 /// node protocol at 1 kHz (98 % of one bus, about 49 % per leg) and with four AK drives (at

@@ -14,7 +14,9 @@ use std::path::PathBuf;
 /// Arguments of `ccp calibrate`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Field bus of the drives: `slcan:<device>[@bitrate]` or `socketcan:<iface>`.
+    /// Field bus of the drives: `slcan:<device>[@bitrate]` or `socketcan:<iface>`; one per leg
+    /// (`left=<bus>,right=<bus>`, or `NAME(JOINT,…)=<bus>,…`) calibrates each group's drives
+    /// on its bus in turn, into one file.
     #[arg(long)]
     pub bus: String,
     /// Joints: knee (1 joint, the default) or hualex (4 joints).
@@ -40,6 +42,7 @@ pub struct Args {
 /// Runs the stage.
 pub fn run(args: &Args) -> Result<()> {
     let spec = BusSpec::parse(&args.bus).map_err(|e| anyhow!("--bus: {e}"))?;
+    let grouped = matches!(spec, BusSpec::Groups(_));
     if !spec.is_field() {
         bail!("--bus: calibrate measures real drives: expected slcan:<device>[@bitrate] or socketcan:<iface>, not `{}`", args.bus);
     }
@@ -59,39 +62,59 @@ pub fn run(args: &Args) -> Result<()> {
         bail!("calibrate: no drives: give --drive ak-mit|cia402 or a --config with `drives`");
     }
     let cal_entries = calibration_entries(&entries);
-    let plans = ccp::drive::plan::plans(
-        &cal_entries,
-        joints,
-        &plan::state_timeouts(&config, joints),
-        config.rate_hz,
-    )?
+    let timeouts = plan::state_timeouts(&config, joints);
+    // One bus, or one per group of joints (`left=…,right=…`): each group's drives are
+    // calibrated on their own bus, one group after the other, into one file.
+    let buses = plan::bus_groups(&spec, joints)?;
+    let plans = match grouped {
+        false => ccp::drive::plan::plans(&cal_entries, joints, &timeouts, config.rate_hz)?,
+        true => {
+            let on: Vec<&[usize]> = buses.iter().map(|b| b.joints.as_slice()).collect();
+            ccp::drive::plan::plans_on_buses(&cal_entries, joints, &timeouts, config.rate_hz, &on)?
+        }
+    }
     .ok_or_else(|| anyhow!("calibrate: no drives"))?;
     let inputs: Vec<&std::path::Path> = args.config.as_deref().into_iter().collect();
     let out = super::io::Output::create(Some(&args.output), &inputs)?;
-    let field = FieldBus::open(&spec).map_err(|e| anyhow!("--bus: {e}"))?;
-    let mut bus = DriveBus::new(field, &plans).map_err(|e| anyhow!("drives: {e}"))?;
-    let names: Vec<&str> = joints.iter().map(|j| j.name).collect();
-    let procedure = Procedure {
-        hold_s: args.hold,
-        flex_s: args.flex,
-        min_travel_rad: 10f64.to_radians(),
-        dt_ns: (1e9 / config.rate_hz).round() as u64,
-        startup_timeout_ns: 2_000_000_000,
-    };
-    let hold = args.hold;
-    let flex = args.flex;
-    let c = calibrate(
-        &mut bus,
-        &mut WallClock::new(0),
-        &names,
-        &cal_entries,
-        &procedure,
-        &mut |phase| match phase {
-            "hold" => eprintln!("calibrate: hold the zero pose (leg straight) for {hold} s"),
-            _ => eprintln!("calibrate: now flex each joint (about 30°) within {flex} s"),
-        },
-    )
-    .map_err(|e| anyhow!("{}: {e}", args.bus))?;
+    let mut fields = Vec::with_capacity(buses.len());
+    for b in &buses {
+        let f = FieldBus::open(&b.spec).map_err(|e| match grouped {
+            true => anyhow!("--bus: group `{}`: {e}", b.name),
+            false => anyhow!("--bus: {e}"),
+        })?;
+        fields.push(f);
+    }
+    let mut all: Option<ccp::drive::calibrate::Calibration> = None;
+    for (b, field) in buses.iter().zip(fields) {
+        let mine: Vec<_> = match grouped {
+            true => b.joints.iter().map(|&j| plans[j]).collect(),
+            false => plans.clone(),
+        };
+        let mut bus = DriveBus::new(field, &mine)
+            .and_then(|d| match grouped {
+                true => d.with_joints(&b.joints),
+                false => Ok(d),
+            })
+            .map_err(|e| anyhow!("drives: {e}"))?;
+        let names: Vec<&str> = match grouped {
+            true => b.joints.iter().map(|&j| joints[j].name).collect(),
+            false => joints.iter().map(|j| j.name).collect(),
+        };
+        if grouped {
+            eprintln!(
+                "calibrate: bus `{}` ({}): {}",
+                b.name,
+                b.spec,
+                names.join(", ")
+            );
+        }
+        let c = calibrate_bus(args, &config, &mut bus, &names, &cal_entries)?;
+        match &mut all {
+            None => all = Some(c),
+            Some(a) => a.joints.extend(c.joints),
+        }
+    }
+    let c = all.ok_or_else(|| anyhow!("calibrate: no drives"))?;
     for (name, j) in &c.joints {
         eprintln!(
             "calibrate: {name}: {} id {}, {}, zero offset {:.4} rad ({:.2}°), invert {}, travel {:.1}°",
@@ -107,4 +130,35 @@ pub fn run(args: &Args) -> Result<()> {
     out.commit(c.to_ron().as_bytes())?;
     eprintln!("calibrate: wrote {}", args.output.display());
     Ok(())
+}
+
+/// The calibration procedure on one bus's drives.
+fn calibrate_bus(
+    args: &Args,
+    config: &RunConfig,
+    bus: &mut DriveBus<FieldBus>,
+    names: &[&str],
+    cal_entries: &std::collections::BTreeMap<String, ccp::drive::plan::DriveEntry>,
+) -> Result<ccp::drive::calibrate::Calibration> {
+    let procedure = Procedure {
+        hold_s: args.hold,
+        flex_s: args.flex,
+        min_travel_rad: 10f64.to_radians(),
+        dt_ns: (1e9 / config.rate_hz).round() as u64,
+        startup_timeout_ns: 2_000_000_000,
+    };
+    let hold = args.hold;
+    let flex = args.flex;
+    calibrate(
+        bus,
+        &mut WallClock::new(0),
+        names,
+        cal_entries,
+        &procedure,
+        &mut |phase| match phase {
+            "hold" => eprintln!("calibrate: hold the zero pose (leg straight) for {hold} s"),
+            _ => eprintln!("calibrate: now flex each joint (about 30°) within {flex} s"),
+        },
+    )
+    .map_err(|e| anyhow!("{}: {e}", args.bus))
 }

@@ -208,6 +208,12 @@ pub fn calibrate<B: Bus, C: Clock>(
 ) -> Result<Calibration, CalibrateError> {
     bus.start_up(clock, p.startup_timeout_ns)?;
     let n = names.len();
+    // The platform's joint of each of the bus's drives (`DriveBus::with_joints`: on one bus
+    // per leg, the right leg's drives are joints 2 and 3); commands and faults name those.
+    let map: Vec<u8> = (0..n)
+        .map(|j| bus.joints().get(j).copied().unwrap_or(j as u8))
+        .collect();
+    let local = |pj: usize| map.iter().position(|&m| usize::from(m) == pj).unwrap_or(0);
     let start = clock.now_ns();
     let hold_ns = (p.hold_s * 1e9) as u64;
     let flex_ns = (p.flex_s * 1e9) as u64;
@@ -229,7 +235,7 @@ pub fn calibrate<B: Bus, C: Clock>(
         if let Some((j, fault)) = bus.prepare(now) {
             bus.shutdown(now);
             return Err(CalibrateError::Fault {
-                name: names[j].to_string(),
+                name: names[local(j)].to_string(),
                 fault: fault.to_string(),
             });
         }
@@ -259,7 +265,7 @@ pub fn calibrate<B: Bus, C: Clock>(
             }
             counter = counter.next();
             let cmd = Message::Command(Command {
-                joint: Joint::new(j as u8).expect("at most 4 drives"),
+                joint: Joint::new(map[j]).expect("at most 4 drives"),
                 mode: Mode::Disabled,
                 torque_nm: 0.0,
             });
