@@ -65,6 +65,15 @@ impl FieldBus {
         }
     }
 
+    /// True once, after the adapter reported bus-off ([`SlcanBus::take_bus_off`],
+    /// [`SocketCanBus::take_bus_off`]).
+    pub fn take_bus_off(&mut self) -> bool {
+        match self {
+            FieldBus::Slcan(b) => b.take_bus_off(),
+            FieldBus::SocketCan(b) => b.take_bus_off(),
+        }
+    }
+
     /// The bus's counts as one line, for end-of-run summaries.
     pub fn report(&self) -> String {
         let (name, counts, last) = match self {

@@ -592,6 +592,7 @@ pub struct SlcanBus {
     /// The adapter's side (sim-nodes): its status flags, and whether it answers `F`.
     adapter: Option<u8>,
     bus_off: bool,
+    bus_off_taken: bool,
 }
 
 impl SlcanBus {
@@ -615,6 +616,7 @@ impl SlcanBus {
             next_poll_ns: None,
             adapter: None,
             bus_off: false,
+            bus_off_taken: false,
         };
         bus.tx.append(&sequence);
         bus.flush().map_err(|_| SlcanOpenError::Port {
@@ -624,6 +626,14 @@ impl SlcanBus {
                 .unwrap_or_else(|| std::io::ErrorKind::Other.into()),
         })?;
         Ok(bus)
+    }
+
+    /// True once, the first time it is asked after the adapter reported bus-off (the runtime's
+    /// `World::prepare` for our node protocol, which has no drive layer to latch it).
+    pub fn take_bus_off(&mut self) -> bool {
+        let first = self.bus_off && !self.bus_off_taken;
+        self.bus_off_taken |= first;
+        first
     }
 
     /// Sets the status polling (the default: `F\r` every [`STATUS_POLL_NS`], Lawicel bits).
@@ -933,7 +943,7 @@ mod port {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn frame(id: u16, data: &[u8]) -> Frame {
@@ -1112,7 +1122,7 @@ mod tests {
     }
 
     /// A pseudo-terminal pair: the adapter's end (master) and the path of the host's (slave).
-    fn pty() -> (std::fs::File, PathBuf) {
+    pub(crate) fn pty() -> (std::fs::File, PathBuf) {
         use std::os::fd::FromRawFd;
         let (mut master, mut slave) = (0, 0);
         // SAFETY: openpty writes two descriptors into the two integers; the others may be null.
@@ -1159,8 +1169,14 @@ mod tests {
                 true => {
                     assert_eq!(got, Err(BusError::BusOff), "{profile:?}");
                     assert_eq!(bus.receive(21_000_000, &mut out), Err(BusError::BusOff));
+                    // Reported once to the runtime (`World::prepare` of our node protocol).
+                    assert!(bus.take_bus_off());
+                    assert!(!bus.take_bus_off());
                 }
-                false => assert_eq!(got, Ok(0), "{profile:?}"),
+                false => {
+                    assert_eq!(got, Ok(0), "{profile:?}");
+                    assert!(!bus.take_bus_off());
+                }
             }
         }
         assert!(StatusPoll::new(-1.0, FlagProfile::Lawicel).is_err());

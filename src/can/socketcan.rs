@@ -179,6 +179,7 @@ pub struct SocketCanBus {
     counts: SocketCanCounts,
     last_error: Option<i32>,
     bus_off: bool,
+    bus_off_taken: bool,
 }
 
 impl SocketCanBus {
@@ -211,6 +212,7 @@ impl SocketCanBus {
             counts: SocketCanCounts::default(),
             last_error: None,
             bus_off: false,
+            bus_off_taken: false,
         })
     }
 
@@ -243,6 +245,14 @@ impl SocketCanBus {
     /// What the controller's error frames said so far.
     pub fn events(&self) -> LinkEvents {
         self.counts.status
+    }
+
+    /// True once, the first time it is asked after the adapter reported bus-off (the runtime's
+    /// `World::prepare` for our node protocol, which has no drive layer to latch it).
+    pub fn take_bus_off(&mut self) -> bool {
+        let first = self.bus_off && !self.bus_off_taken;
+        self.bus_off_taken |= first;
+        first
     }
 
     /// Reads one error frame (its class bits and data) at `now_ns`: counted, and a bus-off

@@ -106,6 +106,12 @@ impl World for FieldBus {
     fn link(&self) -> Option<String> {
         Some(self.report())
     }
+    /// Our node protocol on a field bus: the adapter's bus-off, reported once, is a fault of
+    /// the bus (as a drive layer's `DriveFault::BusOff`), latched in the tick that reads it
+    /// instead of the nodes' watchdog a `state_timeout_s` later.
+    fn prepare(&mut self, _now_ns: u64) -> Option<(usize, DriveFault)> {
+        self.take_bus_off().then_some((0, DriveFault::BusOff))
+    }
 }
 
 impl<W: World> World for DriveEmulator<W> {
@@ -231,5 +237,36 @@ impl<W: World> World for SplitWorld<W> {
         for b in self.split.buses_mut() {
             b.drain_wire(f);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::can::slcan::SlcanBus;
+    use std::io::Write;
+
+    /// Our node protocol on an SLCAN adapter: the adapter's bus-off state line reaches the
+    /// runtime through `World::prepare` once, in the tick that reads it, as a drive layer's
+    /// `DriveFault::BusOff` would.
+    #[test]
+    fn an_adapters_bus_off_is_a_fault_of_the_node_protocols_field_bus_once() {
+        let (mut adapter, path) = crate::can::slcan::tests::pty();
+        let bus = SlcanBus::open(&path, crate::can::slcan::DEFAULT_BITRATE).unwrap();
+        let mut field = FieldBus::Slcan(Box::new(bus));
+        let mut out = [crate::can::Frame::default(); 4];
+        assert_eq!(field.receive(0, &mut out), Ok(0));
+        assert_eq!(World::prepare(&mut field, 0), None);
+        adapter.write_all(b"sb256256\r").unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        assert_eq!(
+            field.receive(1_000_000, &mut out),
+            Err(crate::can::BusError::BusOff)
+        );
+        assert_eq!(
+            World::prepare(&mut field, 1_000_000),
+            Some((0, DriveFault::BusOff))
+        );
+        assert_eq!(World::prepare(&mut field, 2_000_000), None);
     }
 }
