@@ -410,9 +410,14 @@ test-aarch64-build: aarch64-tools
 #   are the x86 ones byte for byte, which `make test` validates) and that cut a stream at
 #   every offset, and rollout's closed pipe (a 110 000-sample rollout: it passes under qemu,
 #   in 24 s alone on the loaded machine).
+# - the library's two tests of an SLCAN bus over a pty (the USBtin status reply, the node
+#   protocol's bus-off through `World::prepare`): `SlcanBus::open` fails under qemu-user with
+#   ENOSYS ("Function not implemented": a serial-port ioctl qemu does not emulate), as
+#   tests/slcan.rs would; `make test` runs them.
 # (Two runs: a filter is a substring of the test's path, and the library has modules named
 # learn, report and recover too.)
-ARM_SKIP := python_mcap_validates recover_rebuilds_a_cut_stream
+ARM_SKIP := python_mcap_validates recover_rebuilds_a_cut_stream \
+  a_usbtin_status_reply_with_bit_7_is_bus_off an_adapters_bus_off_is_a_fault
 ARM_CLI_SKIP := recover::a_killed_run recover::sigterm run::ctrl_c safety::a_signal_ramps \
   learn:: report:: soak:: rollout::a_closed_pipe
 
