@@ -709,23 +709,6 @@ impl SlcanBus {
         BusError::Closed
     }
 
-    /// Counts a status report (the host's side); a bus-off latches.
-    fn status(
-        events: &mut LinkEvents,
-        bus_off: &mut bool,
-        adapter: bool,
-        now_ns: u64,
-        r: &status::Report,
-    ) {
-        if adapter {
-            return;
-        }
-        events.note(now_ns, r);
-        if r.state == Some(ControllerState::BusOff) {
-            *bus_off = true;
-        }
-    }
-
     /// Decodes buffered bytes into `out[*n..]`; stops when `out` is full.
     fn parse(&mut self, now_ns: u64, out: &mut [Frame], n: &mut usize) {
         let mut used = 0;
@@ -734,16 +717,31 @@ impl SlcanBus {
                 break;
             }
             used += 1;
-            match self.assembler.push(b) {
+            // A status flag reply, a state line or an error line says what the controller
+            // reports; every other line is counted.
+            let report = match self.assembler.push(b) {
                 Some(Ok(Line::Frame(f))) => {
                     out[*n] = f;
                     *n += 1;
                     self.counts.rx_frames += 1;
+                    None
                 }
-                Some(Ok(Line::Remote { .. })) => self.counts.remote += 1,
-                Some(Ok(Line::Ack)) => self.counts.acks += 1,
-                Some(Ok(Line::Queued)) => self.counts.queued += 1,
-                Some(Ok(Line::Bell)) => self.counts.bells += 1,
+                Some(Ok(Line::Remote { .. })) => {
+                    self.counts.remote += 1;
+                    None
+                }
+                Some(Ok(Line::Ack)) => {
+                    self.counts.acks += 1;
+                    None
+                }
+                Some(Ok(Line::Queued)) => {
+                    self.counts.queued += 1;
+                    None
+                }
+                Some(Ok(Line::Bell)) => {
+                    self.counts.bells += 1;
+                    None
+                }
                 Some(Ok(Line::Control(c))) => {
                     self.counts.control += 1;
                     if let (Some(flags), b'F') = (self.adapter, c) {
@@ -753,46 +751,30 @@ impl SlcanBus {
                             self.counts.polls += 1;
                         }
                     }
+                    None
                 }
                 Some(Ok(Line::Status(flags))) => {
-                    let r = status::slcan_flags(flags, self.poll.profile);
-                    Self::status(
-                        &mut self.counts.status,
-                        &mut self.bus_off,
-                        self.adapter.is_some(),
-                        now_ns,
-                        &r,
-                    );
+                    Some(status::slcan_flags(flags, self.poll.profile))
                 }
-                Some(Ok(Line::State { state, .. })) => {
-                    let r = status::Report {
-                        state: Some(state),
-                        warning: state == ControllerState::Warning,
-                        passive: state == ControllerState::Passive,
-                        ..status::Report::default()
-                    };
-                    Self::status(
-                        &mut self.counts.status,
-                        &mut self.bus_off,
-                        self.adapter.is_some(),
-                        now_ns,
-                        &r,
-                    );
+                Some(Ok(Line::State { state, .. })) => Some(status::Report {
+                    state: Some(state),
+                    warning: state == ControllerState::Warning,
+                    passive: state == ControllerState::Passive,
+                    ..status::Report::default()
+                }),
+                Some(Ok(Line::ErrorReport)) => Some(status::Report {
+                    bus_error: true,
+                    ..status::Report::default()
+                }),
+                Some(Err(_)) | None => None,
+            };
+            // The host's side counts it, and a bus-off latches; the adapter's side (sim-nodes)
+            // reads no reports.
+            if let (Some(r), None) = (report, self.adapter) {
+                self.counts.status.note(now_ns, &r);
+                if r.state == Some(ControllerState::BusOff) {
+                    self.bus_off = true;
                 }
-                Some(Ok(Line::ErrorReport)) => {
-                    let r = status::Report {
-                        bus_error: true,
-                        ..status::Report::default()
-                    };
-                    Self::status(
-                        &mut self.counts.status,
-                        &mut self.bus_off,
-                        self.adapter.is_some(),
-                        now_ns,
-                        &r,
-                    );
-                }
-                Some(Err(_)) | None => {}
             }
         }
         self.rx.consume(used);

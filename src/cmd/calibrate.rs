@@ -63,17 +63,14 @@ pub fn run(args: &Args) -> Result<()> {
     }
     let cal_entries = calibration_entries(&entries);
     let timeouts = plan::state_timeouts(&config, joints);
-    // One bus, or one per group of joints (`left=…,right=…`): each group's drives are
-    // calibrated on their own bus, one group after the other, into one file.
+    // One bus (one group of every joint), or one per group of joints (`left=…,right=…`):
+    // each group's drives are calibrated on their own bus, one group after the other, into
+    // one file. Every joint has a plan, in joint order.
     let buses = plan::bus_groups(&spec, joints)?;
-    let plans = match grouped {
-        false => ccp::drive::plan::plans(&cal_entries, joints, &timeouts, config.rate_hz)?,
-        true => {
-            let on: Vec<&[usize]> = buses.iter().map(|b| b.joints.as_slice()).collect();
-            ccp::drive::plan::plans_on_buses(&cal_entries, joints, &timeouts, config.rate_hz, &on)?
-        }
-    }
-    .ok_or_else(|| anyhow!("calibrate: no drives"))?;
+    let on: Vec<&[usize]> = buses.iter().map(|b| b.joints.as_slice()).collect();
+    let plans =
+        ccp::drive::plan::plans_on_buses(&cal_entries, joints, &timeouts, config.rate_hz, &on)?
+            .ok_or_else(|| anyhow!("calibrate: no drives"))?;
     let inputs: Vec<&std::path::Path> = args.config.as_deref().into_iter().collect();
     let out = super::io::Output::create(Some(&args.output), &inputs)?;
     let mut fields = Vec::with_capacity(buses.len());
@@ -86,20 +83,11 @@ pub fn run(args: &Args) -> Result<()> {
     }
     let mut all: Option<ccp::drive::calibrate::Calibration> = None;
     for (b, field) in buses.iter().zip(fields) {
-        let mine: Vec<_> = match grouped {
-            true => b.joints.iter().map(|&j| plans[j]).collect(),
-            false => plans.clone(),
-        };
+        let mine: Vec<_> = b.joints.iter().map(|&j| plans[j]).collect();
         let mut bus = DriveBus::new(field, &mine)
-            .and_then(|d| match grouped {
-                true => d.with_joints(&b.joints),
-                false => Ok(d),
-            })
+            .and_then(|d| d.with_joints(&b.joints))
             .map_err(|e| anyhow!("drives: {e}"))?;
-        let names: Vec<&str> = match grouped {
-            true => b.joints.iter().map(|&j| joints[j].name).collect(),
-            false => joints.iter().map(|j| j.name).collect(),
-        };
+        let names: Vec<&str> = b.joints.iter().map(|&j| joints[j].name).collect();
         if grouped {
             eprintln!(
                 "calibrate: bus `{}` ({}): {}",
