@@ -591,8 +591,7 @@ pub struct SlcanBus {
     next_poll_ns: Option<u64>,
     /// The adapter's side (sim-nodes): its status flags, and whether it answers `F`.
     adapter: Option<u8>,
-    bus_off: bool,
-    bus_off_taken: bool,
+    bus_off: status::BusOffLatch,
 }
 
 impl SlcanBus {
@@ -615,8 +614,7 @@ impl SlcanBus {
             poll: StatusPoll::default(),
             next_poll_ns: None,
             adapter: None,
-            bus_off: false,
-            bus_off_taken: false,
+            bus_off: status::BusOffLatch::default(),
         };
         bus.tx.append(&sequence);
         bus.flush().map_err(|_| SlcanOpenError::Port {
@@ -631,9 +629,7 @@ impl SlcanBus {
     /// True once, the first time it is asked after the adapter reported bus-off (the runtime's
     /// `World::prepare` for our node protocol, which has no drive layer to latch it).
     pub fn take_bus_off(&mut self) -> bool {
-        let first = self.bus_off && !self.bus_off_taken;
-        self.bus_off_taken |= first;
-        first
+        self.bus_off.take()
     }
 
     /// Sets the status polling (the default: `F\r` every [`STATUS_POLL_NS`], Lawicel bits).
@@ -772,9 +768,7 @@ impl SlcanBus {
             // reads no reports.
             if let (Some(r), None) = (report, self.adapter) {
                 self.counts.status.note(now_ns, &r);
-                if r.state == Some(ControllerState::BusOff) {
-                    self.bus_off = true;
-                }
+                self.bus_off.note(&r);
             }
         }
         self.rx.consume(used);
@@ -786,7 +780,7 @@ impl Bus for SlcanBus {
         if self.closed {
             return Err(BusError::Closed);
         }
-        if self.bus_off {
+        if self.bus_off.is_off() {
             return Err(BusError::BusOff);
         }
         if let Some(period) = self.poll.period_ns {
@@ -799,7 +793,7 @@ impl Bus for SlcanBus {
         let mut n = 0;
         loop {
             self.parse(now_ns, out, &mut n);
-            if self.bus_off {
+            if self.bus_off.is_off() {
                 return Err(BusError::BusOff);
             }
             if n == out.len() {
@@ -828,7 +822,7 @@ impl Bus for SlcanBus {
         if self.closed {
             return Err(BusError::Closed);
         }
-        if self.bus_off {
+        if self.bus_off.is_off() {
             return Err(BusError::BusOff);
         }
         let mut line = [0u8; MAX_FRAME_LINE];

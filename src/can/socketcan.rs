@@ -15,7 +15,7 @@
 //! A kernel without CAN support (no `can` / `can_raw` modules: `socket(AF_CAN)` fails with
 //! EAFNOSUPPORT) is reported as such when opening, not as a missing interface.
 
-use super::status::{self, ControllerState, LinkEvents};
+use super::status::{self, LinkEvents};
 use super::{Bus, BusError, Frame};
 use socketcan::{
     CanDataFrame, CanFilter, CanFrame, CanSocket, EmbeddedFrame, Id, Socket, SocketOptions,
@@ -178,8 +178,7 @@ pub struct SocketCanBus {
     filter: Option<IdFilter>,
     counts: SocketCanCounts,
     last_error: Option<i32>,
-    bus_off: bool,
-    bus_off_taken: bool,
+    bus_off: status::BusOffLatch,
 }
 
 impl SocketCanBus {
@@ -211,8 +210,7 @@ impl SocketCanBus {
             filter,
             counts: SocketCanCounts::default(),
             last_error: None,
-            bus_off: false,
-            bus_off_taken: false,
+            bus_off: status::BusOffLatch::default(),
         })
     }
 
@@ -250,9 +248,7 @@ impl SocketCanBus {
     /// True once, the first time it is asked after the adapter reported bus-off (the runtime's
     /// `World::prepare` for our node protocol, which has no drive layer to latch it).
     pub fn take_bus_off(&mut self) -> bool {
-        let first = self.bus_off && !self.bus_off_taken;
-        self.bus_off_taken |= first;
-        first
+        self.bus_off.take()
     }
 
     /// Reads one error frame (its class bits and data) at `now_ns`: counted, and a bus-off
@@ -260,9 +256,7 @@ impl SocketCanBus {
     pub fn on_error_frame(&mut self, now_ns: u64, bits: u32, data: &[u8]) {
         let r = status::linux_error_frame(bits, data);
         self.counts.status.note(now_ns, &r);
-        if r.state == Some(ControllerState::BusOff) {
-            self.bus_off = true;
-        }
+        self.bus_off.note(&r);
     }
 
     /// Sorts one received kernel frame: delivered, filtered or refused.
@@ -322,7 +316,7 @@ fn open_error(iface: &str, e: std::io::Error) -> SocketCanOpenError {
 
 impl Bus for SocketCanBus {
     fn receive(&mut self, now_ns: u64, out: &mut [Frame]) -> Result<usize, BusError> {
-        if self.bus_off {
+        if self.bus_off.is_off() {
             return Err(BusError::BusOff);
         }
         let mut n = 0;
@@ -333,7 +327,7 @@ impl Bus for SocketCanBus {
                         out[n] = f;
                         n += 1;
                     }
-                    if self.bus_off {
+                    if self.bus_off.is_off() {
                         return Err(BusError::BusOff);
                     }
                 }
@@ -349,7 +343,7 @@ impl Bus for SocketCanBus {
     }
 
     fn send(&mut self, _now_ns: u64, frame: &Frame) -> Result<(), BusError> {
-        if self.bus_off {
+        if self.bus_off.is_off() {
             return Err(BusError::BusOff);
         }
         match self.socket.write_frame(&to_kernel(frame)) {
@@ -373,6 +367,7 @@ impl Bus for SocketCanBus {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::can::status::ControllerState;
     use socketcan::{CanErrorFrame, CanRemoteFrame, ExtendedId, Frame as _};
 
     fn frame(id: u16, data: &[u8]) -> Frame {

@@ -69,6 +69,33 @@ impl std::str::FromStr for FlagProfile {
     }
 }
 
+/// A bus's bus-off, latched (a restart after it does not undo it), and whether the runtime
+/// has been told (SLCAN and SocketCAN keep one each).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct BusOffLatch {
+    off: bool,
+    told: bool,
+}
+
+impl BusOffLatch {
+    /// Latches when `r` names the bus-off state.
+    pub fn note(&mut self, r: &Report) {
+        self.off |= r.state == Some(ControllerState::BusOff);
+    }
+
+    /// Whether the bus is off.
+    pub fn is_off(&self) -> bool {
+        self.off
+    }
+
+    /// True once, the first time it is asked after the bus went off.
+    pub fn take(&mut self) -> bool {
+        let first = self.off && !self.told;
+        self.told |= first;
+        first
+    }
+}
+
 /// What one status report says.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Report {
