@@ -1,5 +1,6 @@
 //! DMP benchmarks: one integration step at N = 10, 25, 50 kernels, a 25-kernel fit (LS and
-//! LWR) of one 51-sample cycle of the shipped knee curve, and a 1 s rollout at 1 kHz (1000 steps
+//! LWR) of one 51-sample cycle of the shipped knee curve, `fit-dmp`'s fits of the shipped
+//! free-walking file (one `Fitter`, its 3 angle curves), and a 1 s rollout at 1 kHz (1000 steps
 //! from the start state, positions collected). Run with `make bench`; the numbers are in
 //! docs/performance.md.
 
@@ -57,6 +58,32 @@ fn fit(c: &mut Criterion) {
         };
         g.bench_function(solver.name(), |b| {
             b.iter(|| dmp::fit(black_box(&opts), &t, &y).unwrap())
+        });
+    }
+    g.finish();
+    // What `fit-dmp` runs on the shipped free-walking file: one `Fitter` (the grid's work) and
+    // a fit of every angle column (3 curves); the time per curve is this divided by 3.
+    let bytes = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/data/gait/schwartz2008_free.csv"
+    ))
+    .expect("shipped gait curves");
+    let all = parse_csv(&bytes[..], "free", &[]).unwrap();
+    let all = demonstration(&all, Some(1.1)).unwrap();
+    let mut g = c.benchmark_group("fit_dmp_shipped_file_3_curves");
+    for solver in [Solver::Ls, Solver::Lwr] {
+        let opts = FitOptions {
+            params: DmpParams::default(),
+            kernels: Kernels::paper(25, 2.0).unwrap(),
+            solver,
+        };
+        g.bench_function(solver.name(), |b| {
+            b.iter(|| {
+                let mut fitter = dmp::Fitter::new(black_box(&opts)).unwrap();
+                for j in &all.joints {
+                    black_box(fitter.fit(&all.times_s, &j.y_rad).unwrap());
+                }
+            })
         });
     }
     g.finish();
