@@ -1,15 +1,16 @@
 """What a user gets from `ccp run`: whole-process throughput and session size, side by side.
 
-usage: bench_logging.py CCP OUTDIR [--repeat N] [--encoding E ...] [--compression C ...]
+usage: bench_logging.py CCP OUTDIR [--repeat N] [--encoding E ...] [--compression C ...] [--against OLD_CCP]
 
 Runs the release `ccp` (CCP) as a user would, writing a real file into OUTDIR, for the knee
 (`--protocol learning:300`), the exoskeleton (`--bus sim:hualex --protocol walk:free*130`) and
 a whole online learning run of the knee (`--config data/config/knee-learn.ron --learn
 --protocol learning:100`), from the repository root,
 N times each (default 3) and for every session encoding and chunk compression given, each
-encoding with each compression (default: json, zstd; an encoding or a compression is passed
-as `--encoding E` / `--compression C` only when more than one is asked for, so the default
-needs none).
+encoding with each compression (an encoding or a compression is passed as `--encoding E` /
+`--compression C` when it is asked for; with none asked for, `run`'s defaults, unnamed).
+`--against OLD_CCP` runs a second binary on the same cases, each repeat of the one right after
+the other's, so that both sides see the same machine (the table gets a `binary` column).
 Timed: the whole process, from exec to exit (start-up, the model fit, the loop, draining the
 writer, `finish`, the rename), by the wall clock, and its CPU time (user + system, of the
 process and its threads). From the session (read with the Python `mcap` package): the ticks
@@ -94,7 +95,7 @@ def main():
     if len(argv) < 2:
         sys.exit(__doc__.strip().splitlines()[2])
     ccp, outdir = argv[0], pathlib.Path(argv[1])
-    repeat, encodings, compressions = 3, [], []
+    repeat, encodings, compressions, against = 3, [], [], None
     rest = argv[2:]
     while rest:
         flag = rest.pop(0)
@@ -104,62 +105,80 @@ def main():
             encodings.append(rest.pop(0))
         elif flag == "--compression":
             compressions.append(rest.pop(0))
+        elif flag == "--against":
+            against = rest.pop(0)
         else:
             sys.exit(f"bench_logging: unknown argument {flag}")
-    encodings = encodings or ["json"]
-    compressions = compressions or ["zstd"]
+    name_enc, name_comp = bool(encodings), bool(compressions)
+    encodings = encodings or ["default"]
+    compressions = compressions or ["default"]
     formats = [(e, c) for e in encodings for c in compressions]
     outdir.mkdir(parents=True, exist_ok=True)
-    version = subprocess.run([ccp, "--version"], capture_output=True, text=True).stdout.strip()
+    binaries = [("new", ccp)] + ([("old", against)] if against else [])
+    versions = {
+        b: subprocess.run([path, "--version"], capture_output=True, text=True).stdout.strip()
+        for b, path in binaries
+    }
+    version = "; ".join(f"{b}: {v}" for b, v in versions.items()) if against else versions["new"]
     m = machine()
     m["load_before"] = os.getloadavg()
     rows = []
     for name, args in CASES:
         for enc, comp in formats:
-            a = args + (["--encoding", enc] if len(encodings) > 1 else [])
-            a += ["--compression", comp] if len(compressions) > 1 else []
-            out = outdir / f"{name.replace(', ', '-')}-{enc}-{comp}.mcap"
-            times = [run_once(ccp, a, out) for _ in range(repeat)]
-            ticks, joints, rate = session_facts(out)
-            sim_s = ticks / rate
-            walls = sorted(w for w, _ in times)
-            cpu = statistics.median(c for _, c in times)
-            size = out.stat().st_size
-            rows.append(
-                {
-                    "case": name,
-                    "encoding": enc,
-                    "compression": comp,
-                    "command": "ccp " + " ".join(a) + f" -o {out.name}",
-                    "simulated_s": sim_s,
-                    "ticks": ticks,
-                    "joints": joints,
-                    "wall_s": walls,
-                    "x_real_time_best": sim_s / walls[0],
-                    "x_real_time_median": sim_s / statistics.median(walls),
-                    "cpu_ms_per_sim_s": 1e3 * cpu / sim_s,
-                    "bytes": size,
-                    "bytes_per_joint_tick": size / (ticks * joints),
-                }
-            )
+            a = args + (["--encoding", enc] if name_enc else [])
+            a += ["--compression", comp] if name_comp else []
+            stem = f"{name.replace(', ', '-')}-{enc}-{comp}"
+            outs = {b: outdir / f"{stem}{'-' + b if against else ''}.mcap" for b, _ in binaries}
+            times = {b: [] for b, _ in binaries}
+            for _ in range(repeat):
+                for b, path in binaries:
+                    times[b].append(run_once(path, a, outs[b]))
+            for b, _ in binaries:
+                out = outs[b]
+                ticks, joints, rate = session_facts(out)
+                sim_s = ticks / rate
+                walls = sorted(w for w, _ in times[b])
+                cpu = statistics.median(c for _, c in times[b])
+                size = out.stat().st_size
+                rows.append(
+                    {
+                        "binary": b,
+                        "case": name,
+                        "encoding": enc,
+                        "compression": comp,
+                        "command": "ccp " + " ".join(a) + f" -o {out.name}",
+                        "simulated_s": sim_s,
+                        "ticks": ticks,
+                        "joints": joints,
+                        "wall_s": walls,
+                        "x_real_time_best": sim_s / walls[0],
+                        "x_real_time_median": sim_s / statistics.median(walls),
+                        "cpu_ms_per_sim_s": 1e3 * cpu / sim_s,
+                        "bytes": size,
+                        "bytes_per_joint_tick": size / (ticks * joints),
+                    }
+                )
     m["load_after"] = os.getloadavg()
     report = {"ccp": version, "machine": m, "repeat": repeat, "rows": rows}
     (outdir / "bench-logging.json").write_text(json.dumps(report, indent=2) + "\n")
     print(f"{version}; {m['nproc']} CPUs, {m['cpu']}, {m['cpu_mhz']} MHz; load average "
           f"{m['load_before'][0]:.1f} before, {m['load_after'][0]:.1f} after; {repeat} runs each")
     print()
-    print("| case | encoding | compression | simulated | wall, best / median | × real time, best / median | CPU per simulated s | file | B per joint and tick |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    col = "| binary " if against else ""
+    print(f"{col}| case | encoding | compression | simulated | wall, best / median | × real time, best / median | CPU per simulated s | file | B per joint and tick |")
+    print(("|---" if against else "") + "|---|---|---|---|---|---|---|---|---|")
     for r in rows:
+        cell = f"| {r['binary']} " if against else ""
         print(
-            f"| {r['case']} | {r['encoding']} | {r['compression']} | {r['simulated_s']:.1f} s, {r['joints']} joints | "
+            f"{cell}| {r['case']} | {r['encoding']} | {r['compression']} | {r['simulated_s']:.1f} s, {r['joints']} joints | "
             f"{r['wall_s'][0]:.2f} / {statistics.median(r['wall_s']):.2f} s | "
             f"{r['x_real_time_best']:.0f}× / {r['x_real_time_median']:.0f}× | "
             f"{r['cpu_ms_per_sim_s']:.1f} ms | {r['bytes'] / 1e6:.1f} MB | {r['bytes_per_joint_tick']:.0f} |"
         )
     print()
     for r in rows:
-        print(f"- `{r['command']}`")
+        if r["binary"] == "new":
+            print(f"- `{r['command']}`")
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@
 //! | `event` | the loop's [`Event`]s (roll-outs, updates, timing, safety) and their JSON form |
 //! | `writer` | [`SessionWriter`], [`SessionSink`] (lock-free, allocation-free), [`JsonSink`] |
 //! | `worker` | the writer thread: ordering and flushing rules |
+//! | `mcap_out` | the MCAP file the writer thread writes: a chunk's records in one buffer, compressed in one call, its indexes and the summary |
 //! | `scan`, `reader` | [`Summary`], [`records`], [`Trajectories`], [`attachment`] |
 //! | `recover` | [`recover`]: a valid, indexed file from the readable part of a broken one |
 //! | `export` | [`export::export`]: a session as a CSV table, streamed |
@@ -63,6 +64,7 @@ mod header;
 mod json;
 #[cfg(feature = "live")]
 pub mod live;
+mod mcap_out;
 mod options;
 pub mod proto;
 pub mod provenance;

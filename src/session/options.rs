@@ -163,6 +163,15 @@ impl Compression {
         }
     }
 
+    /// The chunk records' `compression` field: `zstd`, `lz4`, or empty for none.
+    pub(crate) fn mcap_name(self) -> &'static str {
+        match self {
+            Compression::Zstd => "zstd",
+            Compression::Lz4 => "lz4",
+            Compression::None => "",
+        }
+    }
+
     /// The `mcap` crate's setting.
     pub(crate) fn mcap(self) -> Option<mcap::Compression> {
         match self {

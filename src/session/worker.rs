@@ -19,6 +19,7 @@
 use super::event::{Assembler, Event};
 use super::header::END_METADATA_NAME;
 use super::json;
+use super::mcap_out::{McapWriter, Written, MESSAGE_RECORD_OVERHEAD};
 use super::options::{Tap, WallClock, WriterOptions};
 use super::proto;
 use super::record::{Record, RecordKind};
@@ -94,8 +95,6 @@ const IDLE: Duration = Duration::from_millis(1);
 /// A chunk is closed before a message once it holds more than this, uncompressed: the `mcap`
 /// crate's default, applied here so that every chunk is closed by [`Worker::flush`].
 const CHUNK_MAX_BYTES: u64 = mcap::WriteOptions::DEFAULT_CHUNK_SIZE;
-/// A message record's bytes besides its data: opcode, length, channel id, sequence, two times.
-const MESSAGE_RECORD_OVERHEAD: u64 = 1 + 8 + 2 + 4 + 8 + 8;
 
 struct WallFlush {
     clock: Box<dyn WallClock>,
@@ -104,7 +103,7 @@ struct WallFlush {
 }
 
 pub(crate) struct Worker<W: Write + Seek> {
-    mcap: mcap::Writer<W>,
+    mcap: McapWriter<W>,
     ids: ChannelIds,
     joints: Vec<String>,
     consumer: rtrb::Consumer<Record>,
@@ -152,7 +151,7 @@ enum Step {
 impl<W: Write + Seek> Worker<W> {
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn new(
-        mcap: mcap::Writer<W>,
+        mcap: McapWriter<W>,
         ids: ChannelIds,
         joints: Vec<String>,
         (consumer, events): (rtrb::Consumer<Record>, rtrb::Consumer<Event>),
@@ -424,21 +423,16 @@ impl<W: Write + Seek> Worker<W> {
             self.chunk_start_ns = start;
         }
         let sequence = self.sequence.entry(channel).or_insert(0);
-        let header = mcap::records::MessageHeader {
-            channel_id: channel,
-            sequence: *sequence,
-            log_time: t_ns,
-            publish_time: t_ns,
-        };
+        let this = *sequence;
         *sequence = sequence.wrapping_add(1);
         self.mcap
-            .write_to_known_channel(&header, &self.buf)
+            .write_message(channel, this, t_ns, t_ns, &self.buf)
             .map_err(|e| self.write_err(e))?;
         if let Some(t) = &mut self.tap {
             t.message(channel, t_ns, &self.buf);
         }
         self.chunk_start_ns.get_or_insert(t_ns);
-        self.chunk_bytes += MESSAGE_RECORD_OVERHEAD + self.buf.len() as u64;
+        self.chunk_bytes += (MESSAGE_RECORD_OVERHEAD + self.buf.len()) as u64;
         self.dirty = true;
         self.written += 1;
         self.last_t_ns = Some(self.last_t_ns.map_or(t_ns, |t| t.max(t_ns)));
@@ -472,11 +466,10 @@ impl<W: Write + Seek> Worker<W> {
 
     /// Writes the `ccp_end` record, the summary and footer, and commits the output.
     fn close(mut self, extra: Extra) -> Result<Outcome, Box<Failure>> {
-        let summary = match self.write_end(extra) {
+        let stats = match self.write_end(extra) {
             Ok(s) => s,
             Err(e) => return Err(self.fail(e)),
         };
-        let stats = summary.stats.unwrap_or_default();
         let written = self
             .ids
             .topics
@@ -497,16 +490,10 @@ impl<W: Write + Seek> Worker<W> {
         })
     }
 
-    fn write_end(
-        &mut self,
-        extra: BTreeMap<String, String>,
-    ) -> Result<mcap::Summary, SessionError> {
+    fn write_end(&mut self, extra: BTreeMap<String, String>) -> Result<Written, SessionError> {
         let metadata = self.end_metadata(extra);
         self.mcap
-            .write_metadata(&mcap::records::Metadata {
-                name: END_METADATA_NAME.to_string(),
-                metadata,
-            })
+            .write_metadata(END_METADATA_NAME, &metadata)
             .map_err(|e| self.write_err(e))?;
         self.mcap.finish().map_err(|e| self.write_err(e))
     }
@@ -541,8 +528,7 @@ impl<W: Write + Seek> Worker<W> {
 
     /// Drops the output without writing a summary (for a file: the temporary file goes).
     fn discard(self) {
-        // `into_inner` skips the summary that dropping an unfinished `mcap::Writer` would
-        // write: an abandoned stream must not look complete.
+        // No summary: an abandoned stream must not look complete.
         drop(self.mcap.into_inner());
     }
 

@@ -17,6 +17,7 @@
 
 use super::event::Event;
 use super::header::{Header, JsonChannel};
+use super::mcap_out::McapWriter;
 use super::options::{Compression, Encoding, Output, TapChannel, WriterOptions};
 use super::proto;
 use super::record::{Record, RecordKind};
@@ -335,7 +336,6 @@ impl SessionWriter {
                 Self::start(
                     header,
                     BufWriter::new(tmp),
-                    false,
                     options,
                     target,
                     worker::commit_file(path.clone()),
@@ -370,7 +370,6 @@ impl SessionWriter {
         Self::start(
             header,
             out,
-            true,
             options,
             target,
             worker::commit_stream(),
@@ -381,7 +380,6 @@ impl SessionWriter {
     fn start<W: Write + Seek + Send + 'static>(
         header: &Header,
         out: W,
-        streaming: bool,
         options: WriterOptions,
         target: String,
         commit: worker::Commit<W>,
@@ -391,9 +389,8 @@ impl SessionWriter {
             target: target.clone(),
             source: e,
         };
-        let mut mcap = mcap_options(streaming, options.compression)
-            .create(out)
-            .map_err(io_err)?;
+        let mut mcap =
+            McapWriter::new(out, options.compression, ZSTD_LEVEL, &library()).map_err(io_err)?;
         write_header(&mut mcap, header).map_err(io_err)?;
         let ids = add_channels(&mut mcap, header, options.encoding).map_err(io_err)?;
         // Closes the chunk holding the channel records, so a streaming reader knows every
@@ -597,27 +594,26 @@ pub(crate) fn mcap_options(streaming: bool, compression: Compression) -> mcap::W
         // The worker closes chunks itself (at 1 s of log time and at the same 1 MiB the crate
         // would), so that it knows what each flush made durable.
         .chunk_size(None)
-        .library(format!(
-            "ccp {} ({})",
-            crate::FULL_VERSION,
-            mcap::LIBRARY_IDENTIFIER
-        ))
+        .library(library())
         .disable_seeking(streaming)
 }
 
-fn write_header<W: Write + Seek>(w: &mut mcap::Writer<W>, header: &Header) -> mcap::McapResult<()> {
-    w.write_metadata(&mcap::records::Metadata {
-        name: super::header::METADATA_NAME.to_string(),
-        metadata: header.metadata_record(),
-    })?;
+/// The header record's `library`: this toolkit's version and the `mcap` crate's (which
+/// `ccp recover` writes with, and whose files `session::mcap_out` writes the same bytes as).
+pub(crate) fn library() -> String {
+    format!("ccp {} ({})", crate::FULL_VERSION, mcap::LIBRARY_IDENTIFIER)
+}
+
+fn write_header<W: Write>(w: &mut McapWriter<W>, header: &Header) -> mcap::McapResult<()> {
+    w.write_metadata(super::header::METADATA_NAME, &header.metadata_record())?;
     for a in &header.attachments {
-        w.attach(&mcap::Attachment {
-            log_time: header.start_t_ns,
-            create_time: header.start_t_ns,
-            name: a.name.clone(),
-            media_type: a.media_type.clone(),
-            data: std::borrow::Cow::Borrowed(&a.data),
-        })?;
+        w.attach(
+            header.start_t_ns,
+            header.start_t_ns,
+            &a.name,
+            &a.media_type,
+            &a.data,
+        )?;
     }
     Ok(())
 }
@@ -631,8 +627,8 @@ struct Added {
     proto: BTreeMap<u16, proto::MessageType>,
 }
 
-fn add_channel<W: Write + Seek>(
-    w: &mut mcap::Writer<W>,
+fn add_channel<W: Write>(
+    w: &mut McapWriter<W>,
     added: &mut Added,
     topic: &str,
     def: &SchemaDef,
@@ -679,8 +675,8 @@ fn add_channel<W: Write + Seek>(
     Ok(id)
 }
 
-fn add_channels<W: Write + Seek>(
-    w: &mut mcap::Writer<W>,
+fn add_channels<W: Write>(
+    w: &mut McapWriter<W>,
     header: &Header,
     encoding: Encoding,
 ) -> mcap::McapResult<ChannelIds> {
