@@ -137,10 +137,20 @@ fn log_line(t_ns: u64, cycle: u64) -> serde_json::Value {
     )
 }
 
-/// Writes the synthetic session; a log line at each cycle start, logged after that tick.
+/// The writer's options with JSON messages: the synthetic session is checked against its
+/// JSON Schemas (`validate_session.py`), where the default encoding is protobuf.
+fn json_options() -> WriterOptions {
+    WriterOptions {
+        encoding: session::Encoding::Json,
+        ..WriterOptions::default()
+    }
+}
+
+/// Writes the synthetic session (JSON messages); a log line at each cycle start, logged after
+/// that tick.
 fn write_session(output: Output) -> Stats {
     let (writer, mut sink) =
-        SessionWriter::create(&header(), output, WriterOptions::default()).expect("create");
+        SessionWriter::create(&header(), output, json_options()).expect("create");
     for tick in 0..TICKS {
         for r in tick_records(tick) {
             assert!(sink.push_or_wait(r), "tick {tick}: {r:?}");
@@ -1089,7 +1099,7 @@ fn loop_events_become_their_messages_and_a_full_event_queue_counts_its_drops() {
     }
     let options = WriterOptions {
         event_capacity: 8,
-        ..WriterOptions::default()
+        ..json_options()
     };
     let (writer, mut sink, buf, open) = stalled_writer(&h, options);
     let state = knee_state;

@@ -151,8 +151,9 @@ pub struct Args {
     /// `{seq}` make a new name each run, never an existing one: `sessions/{date}-{seq}.mcap`.
     #[arg(short = 'o', long, value_name = "SESSION.mcap")]
     pub output: Option<PathBuf>,
-    /// Session message encoding: json (a JSON Schema per channel) or protobuf (a
-    /// FileDescriptorSet per channel, derived from the same schemas) [default: json].
+    /// Session message encoding: protobuf (a FileDescriptorSet per channel, derived from the
+    /// JSON Schemas; Foxglove's native encoding) or json (a JSON Schema per channel)
+    /// [default: protobuf].
     #[arg(long, value_name = "json|protobuf", value_parser = parse_encoding)]
     pub encoding: Option<session::Encoding>,
     /// Chunk compression: zstd (smallest files), lz4 (less CPU, larger files) or none (least

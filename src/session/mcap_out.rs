@@ -170,7 +170,8 @@ pub(crate) struct McapWriter<W: Write> {
     attachment_indexes: Vec<Vec<u8>>,
     metadata_indexes: Vec<Vec<u8>>,
     message_bounds: Option<(u64, u64)>,
-    channel_message_counts: BTreeMap<u16, u64>,
+    /// Messages per channel id − 1.
+    counts: Vec<u64>,
 }
 
 fn failed() -> mcap::McapError {
@@ -206,7 +207,7 @@ impl<W: Write> McapWriter<W> {
             attachment_indexes: Vec::new(),
             metadata_indexes: Vec::new(),
             message_bounds: None,
-            channel_message_counts: BTreeMap::new(),
+            counts: Vec::new(),
         };
         let mut b = Vec::new();
         b.extend_from_slice(mcap::MAGIC);
@@ -295,6 +296,7 @@ impl<W: Write> McapWriter<W> {
         put_channel(&mut self.chunk, &c);
         self.channels.push(c);
         self.chunk_index.push(Vec::new());
+        self.counts.push(0);
         Ok(id)
     }
 
@@ -308,20 +310,19 @@ impl<W: Write> McapWriter<W> {
         data: &[u8],
     ) -> Result<()> {
         self.check()?;
-        let Some(index) = usize::from(channel)
-            .checked_sub(1)
-            .and_then(|i| self.chunk_index.get_mut(i))
+        let i = usize::from(channel).wrapping_sub(1);
+        let (Some(index), Some(count)) = (self.chunk_index.get_mut(i), self.counts.get_mut(i))
         else {
             return Err(mcap::McapError::UnknownChannel(sequence, channel));
         };
         index.push((log_time, self.chunk.len() as u64));
+        *count += 1;
         let widen = |b: Option<(u64, u64)>| match b {
             None => (log_time, log_time),
             Some((s, e)) => (s.min(log_time), e.max(log_time)),
         };
         self.chunk_bounds = Some(widen(self.chunk_bounds));
         self.message_bounds = Some(widen(self.message_bounds));
-        *self.channel_message_counts.entry(channel).or_insert(0) += 1;
 
         let c = &mut self.chunk;
         c.reserve(MESSAGE_RECORD_OVERHEAD + data.len());
@@ -559,7 +560,12 @@ impl<W: Write> McapWriter<W> {
         let from = s.len();
         let at = s.open(op::STATISTICS);
         let (start, end) = self.message_bounds.unwrap_or((0, 0));
-        s.u64le(self.channel_message_counts.values().sum());
+        // Channels with messages only, as the crate's statistics count them.
+        let counts: BTreeMap<u16, u64> = (1u16..)
+            .zip(self.counts.iter().copied())
+            .filter(|&(_, n)| n > 0)
+            .collect();
+        s.u64le(counts.values().sum());
         s.u16le(self.schemas.len() as u16);
         s.u32le(self.channels.len() as u32);
         s.u32le(self.attachment_indexes.len() as u32);
@@ -567,8 +573,8 @@ impl<W: Write> McapWriter<W> {
         s.u32le(self.chunk_indexes.len() as u32);
         s.u64le(start);
         s.u64le(end);
-        s.u32le((self.channel_message_counts.len() * 10) as u32);
-        for (&id, &n) in &self.channel_message_counts {
+        s.u32le((counts.len() * 10) as u32);
+        for (&id, &n) in &counts {
             s.u16le(id);
             s.u64le(n);
         }
@@ -626,7 +632,7 @@ impl<W: Write> McapWriter<W> {
         self.put(&s)?;
         self.flush()?;
         Ok(Written {
-            channel_message_counts: self.channel_message_counts.clone(),
+            channel_message_counts: counts,
             chunk_count: self.chunk_indexes.len() as u32,
         })
     }

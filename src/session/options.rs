@@ -90,7 +90,7 @@ pub struct WriterOptions {
     pub wall_clock: Option<Box<dyn WallClock>>,
     /// See `wall_clock` (default 1 s).
     pub wall_flush_period: Duration,
-    /// How messages are encoded (default JSON).
+    /// How messages are encoded (default protobuf).
     pub encoding: Encoding,
     /// How chunks are compressed (default zstd).
     pub compression: Compression,
@@ -101,13 +101,17 @@ pub struct WriterOptions {
 }
 
 /// The session's message encoding (`run --encoding`).
+///
+/// Protobuf is the default: against JSON it halves the writer's CPU, is read 2.2× faster and
+/// makes 5–12 % smaller files (docs/performance.md, "Logging"), and Foxglove and the Python
+/// readers (`mcap-protobuf-support`) decode it from the FileDescriptorSet in the file alone.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Encoding {
     /// JSON messages, a JSON Schema per channel (`schema_encoding: jsonschema`).
-    #[default]
     Json,
     /// Protobuf messages, a `FileDescriptorSet` per channel derived from the same JSON Schema
     /// (`session::proto`).
+    #[default]
     Protobuf,
 }
 
@@ -225,7 +229,7 @@ impl Default for WriterOptions {
             chunk_period_ns: 1_000_000_000,
             wall_clock: None,
             wall_flush_period: Duration::from_secs(1),
-            encoding: Encoding::Json,
+            encoding: Encoding::default(),
             compression: Compression::Zstd,
             tap: None,
         }

@@ -184,3 +184,52 @@ fn an_unknown_compression_is_refused() {
     .fails_with("\"gzip\": expected zstd, lz4 or none");
     assert!(!wd.path("s.mcap").exists());
 }
+
+#[test]
+fn the_default_encoding_is_protobuf_and_json_stays_one_flag_away() {
+    let wd = Workdir::new();
+    let run = |extra: &[&str], out: &str| {
+        let mut args = vec!["run", "--protocol", "learning:4", "--seed", "2"];
+        args.extend_from_slice(extra);
+        args.extend(["-o", out]);
+        wd.run(&args).ok();
+    };
+    run(&[], "default.mcap");
+    run(&["--encoding", "protobuf"], "protobuf.mcap");
+    run(&["--encoding", "json"], "json.mcap");
+    // The default is protobuf: the same bytes as asking for it.
+    assert!(
+        std::fs::read(wd.path("default.mcap")).unwrap()
+            == std::fs::read(wd.path("protobuf.mcap")).unwrap()
+    );
+    for (file, message, schema) in [
+        ("default.mcap", "protobuf", "protobuf"),
+        ("json.mcap", "json", "jsonschema"),
+    ] {
+        let bytes = std::fs::read(wd.path(file)).unwrap();
+        let s = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        assert!(
+            s.channels.len() >= 3,
+            "{file}: {} channels",
+            s.channels.len()
+        );
+        for c in s.channels.values() {
+            let schema_encoding = c.schema.as_ref().map(|s| s.encoding.as_str());
+            assert_eq!(
+                (c.message_encoding.as_str(), schema_encoding),
+                (message, Some(schema)),
+                "{file}: {}",
+                c.topic
+            );
+        }
+    }
+    // And the Python reader decodes the default session without ccp's code, to the values of
+    // the JSON one.
+    run_python(
+        "check_protobuf_session.py",
+        &[
+            wd.path("default.mcap").as_os_str(),
+            wd.path("json.mcap").as_os_str(),
+        ],
+    );
+}

@@ -52,7 +52,16 @@ fn run_with_client(
 #[test]
 fn a_foxglove_client_decodes_joint_states_and_the_session_is_the_same_without_it() {
     let wd = Workdir::new();
-    let common = ["run", "--protocol", "learning:15", "--seed", "3"];
+    // JSON messages: the client validates them against their JSON Schemas.
+    let common = [
+        "run",
+        "--protocol",
+        "learning:15",
+        "--seed",
+        "3",
+        "--encoding",
+        "json",
+    ];
     let mut live: Vec<&str> = common.to_vec();
     live.extend(["--live", "127.0.0.1:0", "-o", "live.mcap"]);
     let (report, stderr) = run_with_client(&wd, &live, "/joint/knee/state", 25);
@@ -102,6 +111,8 @@ fn a_wall_clock_run_serves_utc_log_times_and_logs_its_warnings_in_the_session() 
     let wd = Workdir::new();
     let args = [
         "run",
+        "--encoding",
+        "json",
         "--clock",
         "wall",
         "--cycles",

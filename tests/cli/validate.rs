@@ -21,8 +21,11 @@ fn validate_fails(wd: &Workdir, name: &str) -> String {
 #[test]
 fn the_validator_refuses_nulls_out_of_range_values_gaps_and_cycles_going_back() {
     let wd = Workdir::new();
+    // JSON messages: corrupt_session.py rewrites their text.
     wd.run(&[
         "run",
+        "--encoding",
+        "json",
         "--controller",
         "ccp",
         "--cycles",

@@ -21,6 +21,7 @@ import sys
 from collections import defaultdict
 
 from mcap.reader import NonSeekingReader
+from session_values import Values
 
 STATE_FIELDS = [
     ("cycle", "cycle"),
@@ -53,24 +54,23 @@ def read_session(path, only):
                 ccp = dict(record.metadata)
     with open(path, "rb") as f:
         reader = NonSeekingReader(f, validate_crcs=True)
-        for _schema, channel, message in reader.iter_messages():
+        decode = Values()
+        for schema, channel, message in reader.iter_messages():
             topic, t = channel.topic, message.log_time
+            if topic in ("/pilot/truth", "/gait/event", "/safety/event") or topic.startswith("/joint/"):
+                value = decode.value(schema, channel, message)
             if topic == "/pilot/truth":
                 truth_channel = True
             if topic.startswith("/joint/"):
-                value = json.loads(message.data)
                 if only is None or value["joint"] == only:
                     rows[t]["state"][value["joint"]] = value
             elif topic == "/pilot/truth":
-                value = json.loads(message.data)
                 for j in value["joints"]:
                     if only is None or j["joint"] == only:
                         rows[t]["truth"][j["joint"]] = j
             elif topic == "/gait/event":
-                value = json.loads(message.data)
                 rows[t]["gait"].append(f'{value["kind"]}_{value["foot"]}')
             elif topic == "/safety/event":
-                value = json.loads(message.data)
                 text = value["kind"] if value.get("joint") is None else f'{value["kind"]}({value["joint"]})'
                 rows[t]["safety"].append((text, value["safe_state"]))
     return ccp, truth_channel, rows

@@ -5,8 +5,10 @@ usage: validate_session.py FILE.mcap SCHEMA_DIR
 Reads the file twice: once through the summary section and chunk indexes (SeekingReader), once
 front to back as a pipe with every CRC checked (NonSeekingReader), and requires both to give
 the same messages. Every channel must use JSON messages with a `jsonschema` schema equal, byte
-for byte, to the file in SCHEMA_DIR whose `title` is the schema name; every message must
-validate against it, carry its log time as `t_ns`, and (joint states) name the joint of its
+for byte, to the file in SCHEMA_DIR whose `title` is the schema name, or protobuf messages with
+a `protobuf` schema (a FileDescriptorSet) of that name, decoded by `mcap-protobuf-support` and
+laid out as their JSON twins (`session_values.py`); every message must validate against the
+JSON Schema, carry its log time as `t_ns`, and (joint states) name the joint of its
 topic. The `ccp` metadata record must hold the documented keys.
 
 The schemas let every physical field be `number|null` (a NaN is written as null), so a session
@@ -34,6 +36,7 @@ import sys
 
 import jsonschema
 from mcap.reader import NonSeekingReader, SeekingReader
+from session_values import Values
 
 REQUIRED_CCP_KEYS = {"format_version", "toolkit_version", "joints", "config_ron"}
 
@@ -72,28 +75,30 @@ def load_schemas(schema_dir):
 
 
 def validators_for(channels, schemas, reference):
-    """One validator per channel id, from the schema embedded in the file."""
+    """One validator per channel id: the schema embedded in the file (JSON), or the catalogue's
+    schema of the protobuf message's name."""
     validators = {}
     for cid, channel in channels.items():
-        if channel.message_encoding != "json":
-            fail(f"{channel.topic}: message encoding {channel.message_encoding!r}, expected 'json'")
+        expected = {"json": "jsonschema", "protobuf": "protobuf"}.get(channel.message_encoding)
+        if expected is None:
+            fail(f"{channel.topic}: message encoding {channel.message_encoding!r}, expected 'json' or 'protobuf'")
         schema = schemas.get(channel.schema_id)
-        if schema is None or schema.encoding != "jsonschema":
-            fail(f"{channel.topic}: no jsonschema schema")
+        if schema is None or schema.encoding != expected:
+            fail(f"{channel.topic}: no {expected} schema")
         if schema.name not in reference:
             fail(f"{channel.topic}: schema {schema.name!r} has no file in the schema directory")
         file_name, raw = reference[schema.name]
-        if bytes(schema.data) != raw:
+        if expected == "jsonschema" and bytes(schema.data) != raw:
             fail(f"{channel.topic}: the embedded schema {schema.name} differs from {file_name}")
-        validators[cid] = jsonschema.Draft202012Validator(json.loads(schema.data))
+        validators[cid] = jsonschema.Draft202012Validator(json.loads(raw))
     return validators
 
 
-def check_message(channel, validator, message):
+def check_message(values, schema, channel, validator, message):
     try:
-        value = json.loads(message.data)
-    except ValueError as e:
-        fail(f"{channel.topic}: message at {message.log_time} is not JSON: {e}")
+        value = values.value(schema, channel, message)
+    except Exception as e:  # a JSON or a protobuf decoding error, whichever its kind
+        fail(f"{channel.topic}: message at {message.log_time} does not decode: {e}")
     errors = sorted(validator.iter_errors(value), key=str)
     if errors:
         fail(f"{channel.topic}: message at {message.log_time}: {errors[0].message}")
@@ -200,8 +205,9 @@ def indexed_pass(path, reference, injected_fault_ns):
         validators = validators_for(summary.channels, summary.schemas, reference)
         counts = {c.topic: 0 for c in summary.channels.values()}
         values = ValueChecks(injected_fault_ns)
-        for _schema, channel, message in reader.iter_messages(log_time_order=True):
-            value = check_message(channel, validators[channel.id], message)
+        decode = Values()
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            value = check_message(decode, schema, channel, validators[channel.id], message)
             values.see(channel.topic, value, message.log_time)
             counts[channel.topic] += 1
         stats = summary.statistics
