@@ -69,8 +69,9 @@ def observe(ccp, path, out):
     name = path.stem
     mcap = out / f"{name}.mcap"
     args = (header(text, "args") or "").split()
+    # JSON messages: `session` reads them with `json` alone.
     run = subprocess.run(
-        [ccp, "run", "--config", str(path), "-o", str(mcap), *args],
+        [ccp, "run", "--config", str(path), "--encoding", "json", "-o", str(mcap), *args],
         capture_output=True,
         text=True,
     )
