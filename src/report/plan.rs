@@ -166,7 +166,7 @@ fn lit(words: &[&str]) -> Vec<Arg> {
 }
 
 /// How the experiments' sessions are written: protobuf messages in LZ4 chunks. The report
-/// reads the same records from them, bit for bit, as from the default JSON in zstd
+/// reads the same records from them, bit for bit, as from JSON or from zstd chunks
 /// (`session::proto`; tests/cli/encoding.rs), so its tables, figures and results.json are the
 /// same; writing and reading them takes about half the CPU (docs/performance.md,
 /// "make reproduce"). The Makefile's `SESSION_FORMAT` is the same words.

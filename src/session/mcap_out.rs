@@ -44,6 +44,9 @@ mod op {
 /// publish time.
 pub(crate) const MESSAGE_RECORD_OVERHEAD: usize = 1 + 8 + 2 + 4 + 8 + 8;
 
+/// What LZ4 is handed at a time: less than its 64 kB block (see `McapWriter::compress`).
+const LZ4_PIECE: usize = 32 * 1024;
+
 /// Little-endian serialisation of MCAP's field types into a buffer.
 trait Put {
     fn u16le(&mut self, v: u16);
@@ -386,7 +389,13 @@ impl<W: Write> McapWriter<W> {
                     .level(self.level as u32)
                     .block_checksum(lz4::liblz4::BlockChecksum::NoBlockChecksum)
                     .build(sink)?;
-                enc.write_all(&self.chunk)?;
+                // In pieces under LZ4's 64 kB block: then every block is compressed from the
+                // frame's own input buffer, as the crate's small writes had it, which keeps the
+                // frames the same bytes (a whole block handed over at once is compressed in
+                // place, and LZ4 then finds other matches).
+                for piece in self.chunk.chunks(LZ4_PIECE) {
+                    enc.write_all(piece)?;
+                }
                 let (sink, result) = enc.finish();
                 self.compressed = sink;
                 result?;
@@ -669,7 +678,31 @@ mod tests {
     use crate::session::writer::{library, mcap_options, ZSTD_LEVEL};
     use std::io::Cursor;
 
-    /// Bytes like a session's: small integers, and f64 mantissas that hardly compress.
+    /// A record like a session's: protobuf-like field tags and the f64s of smooth signals
+    /// (every other message), or JSON-like text of the same (the rest); a session's LZ4 and
+    /// zstd find their matches in such bytes.
+    fn record(i: u64) -> Vec<u8> {
+        let x = i as f64 * 1e-3;
+        if i % 2 == 0 {
+            let mut b = vec![0x08, (i % 128) as u8, 0x10, (i / 128 % 128) as u8];
+            for f in 0..11u8 {
+                b.push((f + 3) << 3 | 1);
+                b.extend_from_slice(&(f64::from(f) + x).sin().to_le_bytes());
+            }
+            b
+        } else {
+            format!(
+                "{{\"t_ns\":{},\"seq\":{i},\"joint\":\"knee\",\"phase\":{},\"theta_e_rad\":{},\"torque_cmd_nm\":{}}}",
+                i * 1_000_000,
+                (x % 1.1) / 1.1,
+                x.sin() * 0.6,
+                (2.0 * x).cos() * 40.0
+            )
+            .into_bytes()
+        }
+    }
+
+    /// Bytes that hardly compress: small integers, and f64 mantissas.
     fn payload(i: u64, len: usize) -> Vec<u8> {
         let mut x = i.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
         (0..len)
@@ -776,7 +809,10 @@ mod tests {
 
         for i in 0..messages {
             let channel = [c1, c2, c1, c3][(i % 4) as usize];
-            let data = payload(i, 40 + (i % 200) as usize);
+            let data = match i % 3 {
+                0 => payload(i, 40 + (i % 200) as usize),
+                _ => record(i),
+            };
             // Log times not monotonic within a chunk now and then, as JSON messages placed
             // by their time are not.
             let t = 1_000 * i + (i % 3) * 7;
@@ -789,7 +825,7 @@ mod tests {
             theirs.write_to_known_channel(&header, &data).unwrap();
             ours.write_message(channel, i as u32, t, t + 1, &data)
                 .unwrap();
-            if i % 1500 == 1499 {
+            if i % 6000 == 5999 {
                 theirs.flush().unwrap();
                 ours.flush().unwrap();
             }
@@ -809,10 +845,11 @@ mod tests {
 
     #[test]
     fn the_same_bytes_as_the_mcap_crate_for_every_compression() {
-        // 4,000 messages of 40–240 bytes: chunks of 1,500 (≈ 250 kB, more than one zstd block
-        // of 128 kB and several LZ4 blocks of 64 kB) and a last short one.
+        // 16,000 messages of 40–240 bytes: chunks of 6,000 (≈ 1 MB, as a session's, many
+        // zstd blocks of 128 kB and LZ4 blocks of 64 kB, past the wrap of either's window) and
+        // a last shorter one.
         for compression in Compression::ALL {
-            let (theirs, ours, written) = both(compression, 4_000);
+            let (theirs, ours, written) = both(compression, 16_000);
             assert!(
                 theirs.len() > 100_000,
                 "{compression:?}: {} bytes",
@@ -822,12 +859,12 @@ mod tests {
             let first = theirs.iter().zip(&ours).position(|(a, b)| a != b);
             assert_eq!(first, None, "{compression:?}: first differing byte");
             assert_eq!(written.chunk_count, 4, "{compression:?}");
-            assert_eq!(written.channel_message_counts.values().sum::<u64>(), 4_000);
+            assert_eq!(written.channel_message_counts.values().sum::<u64>(), 16_000);
             // And the crate reads it back whole.
             let summary = mcap::Summary::read(&ours).unwrap().unwrap();
-            assert_eq!(summary.stats.unwrap().message_count, 4_000);
+            assert_eq!(summary.stats.unwrap().message_count, 16_000);
             let n = mcap::MessageStream::new(&ours).unwrap().count();
-            assert_eq!(n, 4_000);
+            assert_eq!(n, 16_000);
         }
     }
 
