@@ -152,7 +152,8 @@ speed-sitting: venv
 ## (learning:300) and the exoskeleton (walk:free*130), timed from exec to exit, with the session
 ## written to a file, for each encoding (json, protobuf) and chunk compression (zstd, lz4, none):
 ## × real time, CPU per simulated second, bytes per joint and tick
-## (scripts/bench_logging.py; docs/performance.md, "Logging").
+## (scripts/bench_logging.py; docs/performance.md, "Logging"). Before and after a change in one
+## sitting: `make bench-logging BENCH_LOGGING_ARGS='--against OLD/ccp'`.
 bench-logging: venv
 	$(CARGO) build --release
 	$(PYTHON) scripts/bench_logging.py target/release/ccp target/bench-logging --encoding json --encoding protobuf --compression zstd --compression lz4 --compression none $(BENCH_LOGGING_ARGS)

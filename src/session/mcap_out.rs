@@ -2,9 +2,9 @@
 //! compressed in one call when the chunk closes.
 //!
 //! The `mcap` crate's writer (which `ccp recover` still uses) writes every field of every
-//! record as its own small write into its compressor: on a 4-joint session that was 11 % of the
-//! writer thread's instructions in zstd's per-call entry and 17 % in the crate's record writing
-//! (callgrind, docs/performance.md). Here a message is one append to the open chunk's buffer
+//! record as its own small write into its compressor: on a 4-joint protobuf session that was
+//! 22 % of the writer thread's instructions in zstd's per-call entry and 18 % in the crate's
+//! record writing (callgrind, docs/performance.md, "The writer's own chunks"). Here a message is one append to the open chunk's buffer
 //! and one entry in its channel's message index; closing the chunk hands the whole buffer to
 //! the compressor at once, hashes it once, and writes the chunk record and its message
 //! indexes with one write each. Nothing is ever sought: a file and a stream get the same bytes.
@@ -13,8 +13,9 @@
 //! `writer::mcap_options` sets them: chunks closed only by [`McapWriter::flush`], every
 //! index, summary and CRC): the same records in the same order, the same zstd frames (the
 //! stream fed the whole chunk, then ended: no content size in the frame header, as the crate's
-//! stream has none) and the same LZ4 frames. A unit test compares the bytes with the crate's
-//! for every compression.
+//! stream has none) and the same LZ4 frames (LZ4 fed the chunk in pieces under its block size,
+//! as the crate's small writes fed it). A unit test compares the bytes with the crate's for
+//! every compression, on session-like records in chunks of about 1 MB.
 
 use super::options::Compression;
 use std::collections::BTreeMap;
@@ -365,22 +366,25 @@ impl<W: Write> McapWriter<W> {
                 self.compressed
                     .reserve(zstd::zstd_safe::compress_bound(self.chunk.len()) + 64);
                 let mut input = InBuffer::around(&self.chunk);
-                let mut output = OutBuffer::around(&mut self.compressed);
-                // One "continue" call with the whole chunk, then the end: the frame the
-                // crate's stream of small writes makes (no content size in its header).
-                while input.pos() < input.src.len() {
-                    enc.run(&mut input, &mut output)?;
-                }
+                let mut pos = 0;
+                // One "continue" pass over the whole chunk, then the end: the frame the
+                // crate's stream of small writes makes (no content size in its header). The
+                // bound reserved holds it; should it not, the buffer grows and zstd goes on.
                 loop {
-                    let left = enc.finish(&mut output, true)?;
-                    if left == 0 {
+                    let mut output = OutBuffer::around_pos(&mut self.compressed, pos);
+                    let more = if input.pos() < input.src.len() {
+                        enc.run(&mut input, &mut output)?;
+                        true
+                    } else {
+                        enc.finish(&mut output, true)? > 0
+                    };
+                    pos = output.pos();
+                    if !more {
                         break;
                     }
-                    // Not reached with the bound reserved; grow and go on if it is.
-                    let pos = output.pos();
-                    drop(output);
-                    self.compressed.reserve(left.max(4096));
-                    output = OutBuffer::around_pos(&mut self.compressed, pos);
+                    if pos == self.compressed.capacity() {
+                        self.compressed.reserve(64 * 1024);
+                    }
                 }
             }
             Compression::Lz4 => {
@@ -683,7 +687,7 @@ mod tests {
     /// zstd find their matches in such bytes.
     fn record(i: u64) -> Vec<u8> {
         let x = i as f64 * 1e-3;
-        if i % 2 == 0 {
+        if i.is_multiple_of(2) {
             let mut b = vec![0x08, (i % 128) as u8, 0x10, (i / 128 % 128) as u8];
             for f in 0..11u8 {
                 b.push((f + 3) << 3 | 1);
