@@ -726,9 +726,10 @@ fn the_exoskeleton_on_one_bus_per_leg_walks_as_on_one_bus_and_a_tick_does_not_al
     );
     writer.finish().unwrap();
     assert!(one.bytes().len() > 100_000);
-    // The simulated drives of the two buses step the one machine in turn (the left leg's
-    // commands reach it before the right's within a tick), so the plant's state differs in
-    // the last digits; the controller sees the same ticks, cycles and joint motion.
+    // Every bus's simulated drives hand their torques to the one machine before either bus
+    // reads it (`Bus::stage`, called by `SplitWorld::prepare`), so that it steps with both
+    // legs' commands of the tick, as on one bus: the same states, bit for bit. (Without it
+    // the right leg's torques reached the machine a tick late: 0.0115 rad apart at most.)
     use ccp::session::{records, Decoded, Record};
     let states = |b: &[u8]| -> Vec<(u64, u64, usize, u32, f64)> {
         records(b)
@@ -747,17 +748,13 @@ fn the_exoskeleton_on_one_bus_per_leg_walks_as_on_one_bus_and_a_tick_does_not_al
         "{} joint states in {steps} steps",
         a.len()
     );
-    let mut worst = 0.0f64;
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(
-            (x.0, x.1, x.2, x.3),
-            (y.0, y.1, y.2, y.3),
-            "tick, joint or cycle"
+            (x.0, x.1, x.2, x.3, x.4.to_bits()),
+            (y.0, y.1, y.2, y.3, y.4.to_bits()),
+            "tick, joint, cycle or angle"
         );
-        worst = worst.max((x.4 - y.4).abs());
     }
-    // Measured: 0.0115 rad (0.66°) at most over the walk.
-    assert!(worst < 0.02, "the joint angles differ by up to {worst} rad");
 }
 
 #[test]

@@ -211,6 +211,18 @@ pub trait Bus {
     fn report_bus_off(&mut self, now_ns: u64) {
         let _ = now_ns;
     }
+    /// The device's side of one of several buses to one simulated machine (`sim::split`: one
+    /// bus per leg, in `sim-nodes` or in one process): hands the machine what this side has
+    /// for it at `now_ns` (a simulated drive's torque for its node) before any bus is read at
+    /// `now_ns`, so that the machine steps with every bus's commands and not with the first
+    /// bus's only; the `receive` at the same `now_ns` that follows does not hand them again. A
+    /// drive layer passes it to the bus behind it, a split bus to each of its buses
+    /// (`runtime::world::SplitWorld` calls it before it prepares them, `runtime::bridge`
+    /// before it reads them); every other bus ignores it (the default). Never blocks, never
+    /// allocates.
+    fn stage(&mut self, now_ns: u64) {
+        let _ = now_ns;
+    }
 }
 
 /// What the controller hands a drive layer beside a torque command, so that a drive that runs

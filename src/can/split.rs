@@ -170,6 +170,13 @@ impl<B: Bus> Bus for SplitBus<B> {
         first
     }
 
+    /// To every bus, in group order.
+    fn stage(&mut self, now_ns: u64) {
+        for (_, b) in &mut self.buses {
+            b.stage(now_ns);
+        }
+    }
+
     /// To the bus that carries `joint` (its drive layer uses it; a node bus ignores it).
     fn reference(&mut self, now_ns: u64, joint: usize, reference: &super::DriveReference) {
         if let Some(k) = self.bus_of(joint) {

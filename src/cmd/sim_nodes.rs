@@ -219,7 +219,11 @@ impl Node {
                             (f, emu)
                         })
                         .collect();
-                    self.serve(Bridge::grouped(links, dt_ns, s.duration_ns))
+                    self.serve(
+                        Bridge::grouped(links, dt_ns, s.duration_ns)
+                            .following()
+                            .holding_start_up(),
+                    )
                 }
                 None => {
                     let links = fields.zip(ports).collect();
@@ -231,7 +235,11 @@ impl Node {
         match s.drives {
             Some(plans) => {
                 let emu = DriveEmulator::new(sim, plans, &c.faults);
-                self.serve(Bridge::new(field, emu, dt_ns, s.duration_ns))
+                self.serve(
+                    Bridge::new(field, emu, dt_ns, s.duration_ns)
+                        .following()
+                        .holding_start_up(),
+                )
             }
             None => self.serve(Bridge::new(field, sim, dt_ns, s.duration_ns)),
         }
@@ -274,7 +282,7 @@ impl Node {
         let overflows: u64 = bridge.links().iter().map(|(_, s)| s.overflows()).sum();
         let unexpected: u64 = bridge.links().iter().map(|(_, s)| s.unexpected()).sum();
         eprintln!(
-            "sim-nodes: {} ticks ({:.3} s), {why}; frames: {} in, {} out, {} tx full, {} tx errors, {} rx errors; nodes: {} unexpected frames, {} queue overflows; {} late ticks; {} malformed",
+            "sim-nodes: {} ticks ({:.3} s), {why}; frames: {} in, {} out, {} tx full, {} tx errors, {} rx errors; nodes: {} unexpected frames, {} queue overflows; {} late ticks, {} held for the drives' start-up; {} malformed",
             c.ticks,
             c.ticks as f64 * self.dt_ns as f64 * 1e-9,
             c.frames_in,
@@ -285,6 +293,7 @@ impl Node {
             unexpected,
             overflows,
             c.late_ticks,
+            c.held_ticks,
             malformed
         );
         for (field, _) in bridge.links() {
@@ -294,7 +303,7 @@ impl Node {
 }
 
 /// What the report reads off the node side: the simulated nodes, or drives in front of them.
-trait NodeSide: ccp::can::Bus {
+trait NodeSide: ccp::runtime::bridge::Side {
     fn joints(&self) -> usize;
     fn unexpected(&self) -> u64;
     fn overflows(&self) -> u64;

@@ -1425,6 +1425,10 @@ impl<B: Bus> Bus for DriveBus<B> {
         Ok(())
     }
 
+    fn stage(&mut self, now_ns: u64) {
+        self.inner.stage(now_ns);
+    }
+
     fn reference(&mut self, now_ns: u64, joint: usize, reference: &DriveReference) {
         // `joint` is the platform's joint (protocol order); on one bus of several
         // (`with_joints`) it is this bus's drive at that joint's place in the map.

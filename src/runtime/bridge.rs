@@ -21,6 +21,23 @@ pub const BATCH: usize = 256;
 /// How often the bridge looks for the controller's first frame, ns.
 pub const FIRST_FRAME_POLL_NS: u64 = 200_000;
 
+/// The node side of a bridge: a [`Bus`] for the field bus's frames (whose [`Bus::stage`] the
+/// bridge calls on every side before it reads any), with the start-up a bridge of simulated
+/// drives holds for (nothing by default: our simulated nodes and the ports of a split machine
+/// have none).
+pub trait Side: Bus {
+    /// Whether start-up frames (a drive's configuration before it operates: CiA 402 NMT and
+    /// SDO requests and the controlwords before the first enable operation, AK enter motor
+    /// mode and set zero) came since the last call ([`Bridge::holding_start_up`]).
+    fn take_start_up(&mut self) -> bool {
+        false
+    }
+}
+
+/// A following bridge ([`Bridge::following`]) moves its ticks by a period over this many
+/// steps at most.
+pub const FOLLOW_STEPS: i64 = 64;
+
 /// What ended the bridge.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BridgeEnd {
@@ -60,18 +77,25 @@ pub struct BridgeCounts {
     pub rx_errors: u64,
     /// Ticks that started more than a period after their deadline.
     pub late_ticks: u64,
+    /// Ticks run at the last tick's time while the drives started
+    /// ([`Bridge::holding_start_up`]).
+    pub held_ticks: u64,
 }
 
 /// The simulated nodes `S` (a `SimBus`, or simulated drives in front of one) on a field bus.
-pub struct Bridge<F: Bus, S: Bus> {
+pub struct Bridge<F: Bus, S: Side> {
     /// Each field bus with the node side behind it (one pair, or one per group of joints).
     links: Vec<(F, S)>,
     dt_ns: u64,
     duration_ns: u64,
+    /// Whether the ticks follow the controller's (see [`Bridge::following`]).
+    follow: bool,
+    /// Whether the machine's time stands still during start-up ([`Bridge::holding_start_up`]).
+    hold: bool,
     counts: BridgeCounts,
 }
 
-impl<F: Bus, S: Bus> Bridge<F, S> {
+impl<F: Bus, S: Side> Bridge<F, S> {
     /// The nodes of `sim` on `field`, ticking every `dt_ns` for `duration_ns`.
     pub fn new(field: F, sim: S, dt_ns: u64, duration_ns: u64) -> Self {
         Self::grouped(vec![(field, sim)], dt_ns, duration_ns)
@@ -85,8 +109,41 @@ impl<F: Bus, S: Bus> Bridge<F, S> {
             links,
             dt_ns,
             duration_ns,
+            follow: false,
+            hold: false,
             counts: BridgeCounts::default(),
         }
+    }
+
+    /// The same bridge with its ticks following the controller's: half a period after each
+    /// tick it looks at the field bus again, and moves its next ticks by 1/[`FOLLOW_STEPS`] of
+    /// a period, earlier when the controller's frames had come in that first half and later
+    /// when they came in the second, so that they come half a period before a tick.
+    ///
+    /// Simulated drives answer a request (an AK command, a CiA 402 SYNC) at the tick after it
+    /// arrives. Ticking at a fixed offset from the first frame the controller sent (the
+    /// default; for drives, the start-up's, at no fixed place in its control period) can put
+    /// the controller's frames of one period right at a tick, before or after it by the jitter
+    /// of its compute time: then some replies miss its next tick (it reads a state twice) and
+    /// two commands meet in one tick (one is lost). Half a period away from both sides' ticks,
+    /// requests and replies each have half a period to arrive. `sim-nodes --drive` follows;
+    /// our nodes, which send their states every tick unasked, do not.
+    pub fn following(mut self) -> Self {
+        self.follow = true;
+        self
+    }
+
+    /// The same bridge with the machine's time standing still while the controller starts
+    /// its drives: a tick after start-up frames came ([`Side::take_start_up`]) runs again at
+    /// the last tick's time (the plant does not step, the pilot does not walk), and every frame
+    /// is handed to the nodes at the last tick's time, before the tick decides. `run` in one
+    /// process starts its drives at t = 0 of a simulated clock that does not move meanwhile;
+    /// over a field bus the start-up takes wall time (a CiA 402 drive's SDO sequence, one SDO
+    /// a tick, and its state machine: about 0.12 s a bus at 500 Hz), which without the hold
+    /// the pilot would walk before the controller's first tick. `sim-nodes --drive` holds.
+    pub fn holding_start_up(mut self) -> Self {
+        self.hold = true;
+        self
     }
 
     /// Waits (polling every [`FIRST_FRAME_POLL_NS`]) for the controller's first frame and
@@ -115,14 +172,19 @@ impl<F: Bus, S: Bus> Bridge<F, S> {
 
     /// Ticks until the end (the duration, a signal, or the bus closing).
     pub fn run<C: Clock>(&mut self, clock: &mut C, stop: &AtomicBool) -> BridgeEnd {
-        let start = clock.now_ns();
-        let mut k = 0u64;
+        let dt = self.dt_ns as i64;
+        // The ticks' shift from the grid (`following`), within ±1 period: a full period either
+        // way is the same grid.
+        let start = clock.now_ns() + self.dt_ns;
+        let mut shift = -dt;
+        let step = (dt / FOLLOW_STEPS).max(1);
+        // Wall ticks run (`w`) and the machine's ticks (`k`: fewer while `holding_start_up`).
+        let (mut w, mut k) = (0u64, 0u64);
         loop {
-            let t_ns = k * self.dt_ns;
-            if t_ns > self.duration_ns {
+            if (k + u64::from(w > 0)) * self.dt_ns > self.duration_ns {
                 return BridgeEnd::Done;
             }
-            let deadline = start + t_ns;
+            let deadline = (start + w * self.dt_ns).saturating_add_signed(shift);
             clock.wait_until(deadline);
             if clock.now_ns().saturating_sub(deadline) > self.dt_ns {
                 self.counts.late_ticks += 1;
@@ -130,14 +192,48 @@ impl<F: Bus, S: Bus> Bridge<F, S> {
             if stop.load(Ordering::Relaxed) {
                 return BridgeEnd::Signal;
             }
-            if k > 0 && self.forward_in(t_ns).is_err() {
-                return BridgeEnd::Closed;
+            let mut late_half = 0;
+            if w > 0 {
+                // Holding: the frames at the last tick's time, then whether the machine steps.
+                let t_in = (k + u64::from(!self.hold)) * self.dt_ns;
+                late_half = match self.forward_in(t_in) {
+                    Ok(n) => n,
+                    Err(_) => return BridgeEnd::Closed,
+                };
+                let held = self.hold
+                    && self
+                        .links
+                        .iter_mut()
+                        .fold(false, |any, (_, s)| s.take_start_up() | any);
+                match held {
+                    true => self.counts.held_ticks += 1,
+                    false => k += 1,
+                }
             }
-            if self.forward_out(t_ns).is_err() {
+            if self.forward_out(k * self.dt_ns).is_err() {
                 return BridgeEnd::Closed;
             }
             self.counts.ticks += 1;
-            k += 1;
+            w += 1;
+            if self.follow {
+                // The frames of the next tick that are here half a period on.
+                clock.wait_until(deadline + self.dt_ns / 2);
+                let t_in = (k + u64::from(!self.hold)) * self.dt_ns;
+                let early_half = match self.forward_in(t_in) {
+                    Ok(n) => n,
+                    Err(_) => return BridgeEnd::Closed,
+                };
+                if early_half > 0 {
+                    shift -= step;
+                } else if late_half > 0 {
+                    shift += step;
+                }
+                if shift < -dt {
+                    shift += dt;
+                } else if shift > dt {
+                    shift -= dt;
+                }
+            }
         }
     }
 
@@ -178,6 +274,11 @@ impl<F: Bus, S: Bus> Bridge<F, S> {
 
     /// Sends what the nodes produce at `t_ns`; `Err` when the bus closed.
     fn forward_out(&mut self, t_ns: u64) -> Result<(), BusError> {
+        // Every side hands the machine its commands first (`Bus::stage`): the machine steps
+        // when the first side reads it, with every bus's torques.
+        for (_, sim) in &mut self.links {
+            sim.stage(t_ns);
+        }
         for k in 0..self.links.len() {
             self.forward_out_link(k, t_ns)?;
         }

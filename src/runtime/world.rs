@@ -210,6 +210,9 @@ impl<W: World> World for SplitWorld<W> {
         self.split.buses().next().is_none_or(|(_, b)| b.is_field())
     }
     fn prepare(&mut self, now_ns: u64) -> Option<(usize, DriveFault)> {
+        // One machine behind the buses (simulated drives over `sim::split`'s ports) steps when
+        // the first bus reads it: every bus's commands go to it first (`Bus::stage`).
+        self.split.stage(now_ns);
         let mut first = self.later.iter_mut().find_map(Option::take);
         for (k, b) in self.split.buses_mut().enumerate() {
             if let Some(f) = b.prepare(now_ns) {

@@ -517,3 +517,6 @@ impl<P: Plant> Bus for SimBus<P> {
         Ok(())
     }
 }
+
+/// Our simulated nodes behind `sim-nodes`' bridge: they need neither hook.
+impl<P: Plant> crate::runtime::bridge::Side for SimBus<P> {}

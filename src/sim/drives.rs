@@ -38,6 +38,7 @@ use crate::drive::cia402::{
     self, AbortCode, Emcy, NmtState, NodeId, Scaling, SdoRequest, SdoResponse, State, Tpdo1, Tpdo2,
 };
 use crate::drive::host::{CurrentPlan, DrivePlan, ProtocolPlan};
+use crate::runtime::bridge::Side;
 use crate::sensor::{HeelPlan, StrapPlan};
 
 /// An AK drive's CAN timeout, ns (set with R-Link on a real drive).
@@ -76,6 +77,8 @@ struct Emu {
     nmt: NmtState,
     state: State,
     target_pm: i16,
+    /// The drive reached operation enabled once (its start-up is over).
+    enabled_once: bool,
     sync_due: u32,
     hb_consumer: Option<(u8, u16)>,
     abort_option: i16,
@@ -106,6 +109,12 @@ pub struct DriveEmulator<B: Bus> {
     bus_off_at: Option<u64>,
     /// The platform's joint index of each drive (identity unless [`DriveEmulator::with_joints`]).
     joints: [u8; 4],
+    /// The time [`Bus::stage`] handed the nodes this tick's commands at (the next `receive` at
+    /// that time does not hand them again).
+    staged_at: Option<u64>,
+    /// Start-up frames came since [`Side::take_start_up`] (NMT, SDO requests, controlwords
+    /// before enable operation, AK enter motor mode and set zero).
+    start_up_seen: bool,
 }
 
 /// An injected change of what a drive reports.
@@ -147,6 +156,7 @@ impl<B: Bus> DriveEmulator<B> {
                     nmt: NmtState::PreOperational,
                     state: State::SwitchOnDisabled,
                     target_pm: 0,
+                    enabled_once: false,
                     sync_due: 0,
                     hb_consumer: None,
                     abort_option: 1,
@@ -204,6 +214,8 @@ impl<B: Bus> DriveEmulator<B> {
             nreports,
             bus_off_at,
             joints: [0, 1, 2, 3],
+            staged_at: None,
+            start_up_seen: false,
         }
     }
 
@@ -251,9 +263,15 @@ impl<B: Bus> DriveEmulator<B> {
         }
         let d = &mut self.drives[j];
         match a.codec.decode_command(f) {
-            Ok(MitFrame::EnterMotorMode) => d.motor_mode = true,
+            Ok(MitFrame::EnterMotorMode) => {
+                d.motor_mode = true;
+                self.start_up_seen = true;
+            }
             Ok(MitFrame::ExitMotorMode) => d.motor_mode = false,
-            Ok(MitFrame::SetZero) => d.zero = d.raw_angle(),
+            Ok(MitFrame::SetZero) => {
+                d.zero = d.raw_angle();
+                self.start_up_seen = true;
+            }
             Ok(MitFrame::Command(c)) => {
                 d.cmd = c;
                 d.last_cmd_ns = now_ns;
@@ -280,6 +298,7 @@ impl<B: Bus> DriveEmulator<B> {
         let b = f.bytes();
         let d = &mut self.drives[j];
         if id == cia402::NMT_ID && b.len() == 2 && (b[1] == 0 || b[1] == node.get()) {
+            self.start_up_seen = true;
             d.nmt = match b[0] {
                 0x01 => NmtState::Operational,
                 0x02 => NmtState::Stopped,
@@ -309,12 +328,16 @@ impl<B: Bus> DriveEmulator<B> {
         }
         if id == node.rpdo1_id() && d.nmt == NmtState::Operational {
             if let Ok((cw, pm)) = cia402::decode_rpdo1(f) {
+                // The state machine's way up to the first operation enabled is start-up.
+                self.start_up_seen |= !d.enabled_once;
                 d.state = transition(d.state, cw);
+                d.enabled_once |= d.state == State::OperationEnabled;
                 d.target_pm = pm;
             }
             return true;
         }
         if id == node.sdo_rx_id() {
+            self.start_up_seen = true;
             let resp = match SdoRequest::decode(f) {
                 Ok(Some(req)) => d.sdo(req),
                 _ => return true,
@@ -396,6 +419,41 @@ impl<B: Bus> DriveEmulator<B> {
                         vendor: [0; 5],
                     });
                 }
+            }
+        }
+    }
+}
+
+impl<B: Bus> DriveEmulator<B> {
+    /// The first half of a tick (`receive`, or [`Bus::stage`] before it): the injected faults
+    /// and the drives' watchdogs, the sensors' frames of the last node state queued, and each
+    /// drive's torque handed to its node.
+    fn hand_commands(&mut self, now_ns: u64) {
+        self.inject(now_ns);
+        self.watchdogs(now_ns);
+        // The sensors' frames of the last node state, a tick after it as the drives' replies
+        // to it (a sensor and its drive sample the same instant; neither is read earlier).
+        for j in 0..self.drives.len() {
+            for k in 0..2 {
+                if let Some(f) = self.drives[j].sensor_out[k].take() {
+                    self.push(f);
+                }
+            }
+        }
+        for j in 0..self.drives.len() {
+            let (mode, torque_nm) = self.drives[j].node_command(now_ns);
+            let d = &mut self.drives[j];
+            d.counter = d.counter.next();
+            let Some(joint) = self.joints.get(j).and_then(|&g| Joint::new(g)) else {
+                continue;
+            };
+            let cmd = Message::Command(Command {
+                joint,
+                mode,
+                torque_nm,
+            });
+            if let Ok(enc) = cmd.encode(d.counter) {
+                let _ = self.nodes.send(now_ns, &enc.frame);
             }
         }
     }
@@ -627,32 +685,8 @@ impl<B: Bus> Bus for DriveEmulator<B> {
         if self.bus_off_at.is_some_and(|at| now_ns >= at) {
             return Err(BusError::BusOff);
         }
-        self.inject(now_ns);
-        self.watchdogs(now_ns);
-        // The sensors' frames of the last node state, a tick after it as the drives' replies
-        // to it (a sensor and its drive sample the same instant; neither is read earlier).
-        for j in 0..self.drives.len() {
-            for k in 0..2 {
-                if let Some(f) = self.drives[j].sensor_out[k].take() {
-                    self.push(f);
-                }
-            }
-        }
-        for j in 0..self.drives.len() {
-            let (mode, torque_nm) = self.drives[j].node_command(now_ns);
-            let d = &mut self.drives[j];
-            d.counter = d.counter.next();
-            let Some(joint) = self.joints.get(j).and_then(|&g| Joint::new(g)) else {
-                continue;
-            };
-            let cmd = Message::Command(Command {
-                joint,
-                mode,
-                torque_nm,
-            });
-            if let Ok(enc) = cmd.encode(d.counter) {
-                let _ = self.nodes.send(now_ns, &enc.frame);
-            }
+        if self.staged_at.take() != Some(now_ns) {
+            self.hand_commands(now_ns);
         }
         // A drive answers from its encoder: with a new node state, or again at the same
         // instant (start-up exchanges many frames at one simulated time).
@@ -766,6 +800,14 @@ impl<B: Bus> Bus for DriveEmulator<B> {
         Ok(n)
     }
 
+    fn stage(&mut self, now_ns: u64) {
+        if self.bus_off_at.is_some_and(|at| now_ns >= at) {
+            return;
+        }
+        self.hand_commands(now_ns);
+        self.staged_at = Some(now_ns);
+    }
+
     fn send(&mut self, now_ns: u64, frame: &Frame) -> Result<(), BusError> {
         if self.bus_off_at.is_some_and(|at| now_ns >= at) {
             return Err(BusError::BusOff);
@@ -786,5 +828,12 @@ impl<B: Bus> Bus for DriveEmulator<B> {
             self.unexpected += 1;
         }
         Ok(())
+    }
+}
+
+/// The side of `sim-nodes --drive`'s bridge (`runtime::bridge`): the drives' start-up seen.
+impl<B: Bus> Side for DriveEmulator<B> {
+    fn take_start_up(&mut self) -> bool {
+        std::mem::take(&mut self.start_up_seen)
     }
 }

@@ -182,6 +182,10 @@ impl<B: Bus> Bus for NodePort<B> {
     }
 }
 
+/// A port behind `sim-nodes`' bridge: the machine steps when a port is first read at a new
+/// time (a drive emulator in front of a port stages its commands first).
+impl<B: Bus> crate::runtime::bridge::Side for NodePort<B> {}
+
 #[cfg(test)]
 mod tests {
     use super::*;
