@@ -1438,3 +1438,191 @@ fn run_drives_the_exoskeleton_on_one_bus_per_leg_across_processes() {
         );
     }
 }
+
+/// The rows of `ccp export`'s table of `session` (every joint side by side), as text: the
+/// header, then one row per tick.
+fn exported(wd: &Workdir, session: &str) -> (Vec<String>, Vec<Vec<String>>) {
+    let csv = format!("{session}.csv");
+    wd.run(&["export", session, "-o", &csv]).ok();
+    let text = wd.read(&csv);
+    let mut lines = text
+        .lines()
+        .map(|l| l.split(',').map(str::to_string).collect());
+    let header: Vec<String> = lines.next().expect("a header");
+    (header, lines.collect())
+}
+
+/// CiA 402 on one bus per leg, across processes: `run --bus left=…,right=… --drive cia402`
+/// against one `sim-nodes` serving both pty pairs (at 500 Hz: at 1 kHz the load check refuses
+/// it). Each leg's two drives are configured by SDO, enabled and driven by PDO on their own
+/// bus; the session is the one `run` makes in one process over the same simulated drives
+/// (`--bus sim:hualex`), tick for tick and bit for bit, until the first reply that missed its
+/// tick (a stall of either process): the simulated machine steps with both legs' torques of a
+/// tick (`Bus::stage`), holds its time while the drives start (the pilot does not walk before
+/// the controller's first tick), and ticks half a period from the controller's ticks
+/// (`Bridge::following`). A missed reply may then end the walk in the safe state: this walk's
+/// right hip comes within 0.1° of its limit in one process too (docs/field.md), so exit 1 is
+/// accepted after a missed reply, and the wire is checked either way.
+#[test]
+fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
+    let _t = timing();
+    let wd = Workdir::new();
+    wd.write("legs.ron", LEGS);
+    let (left, right) = (PtyPair::new(), PtyPair::new());
+    let spec = |a: bool| {
+        let (l, r) = match a {
+            true => (&left.a, &right.a),
+            false => (&left.b, &right.b),
+        };
+        format!("left={},right={}", PtyPair::spec(l), PtyPair::spec(r))
+    };
+    let (nodes_bus, run_bus) = (spec(false), spec(true));
+    let common = [
+        "--plant",
+        "hualex",
+        "--drive",
+        "cia402",
+        "--pilot-sensors",
+        "dbc",
+    ];
+    // At 1 kHz one leg's two drives with their strap sensors and shoe load a bus beyond the
+    // target: refused before anything is opened.
+    let mut args = vec![
+        "run",
+        "--bus",
+        &run_bus,
+        "--clock",
+        "wall",
+        "--duration",
+        "3",
+    ];
+    args.extend(common);
+    args.extend(["-o", "k.mcap"]);
+    wd.run(&args)
+        .fails_with("with 2 cia402 drive(s) and their pilot sensors would be loaded to 97.3 %");
+    assert!(!wd.path("k.mcap").exists());
+    let mut extra = common.to_vec();
+    extra.extend(["--rate", "500", "--protocol", "walk:free*4"]);
+    let (mut nodes, mut nodes_err) = start_sim_nodes_on(&wd, &nodes_bus, &extra);
+    let mut args = vec![
+        "run",
+        "--bus",
+        &run_bus,
+        "--clock",
+        "wall",
+        "--duration",
+        "3",
+    ];
+    args.extend(common);
+    args.extend(["--rate", "500", "--config", "legs.ron", "-o", "s.mcap"]);
+    let run = wd.run(&args);
+    let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
+    let nodes_text = nodes_err.all();
+    let err = run.stderr();
+    assert!(status.success(), "sim-nodes failed: {status}\n{nodes_text}");
+    assert!(
+        matches!(run.code(), Some(0 | 1)),
+        "run failed\n{err}\n--- sim-nodes\n{nodes_text}"
+    );
+    let ticks = count(&err, "left_hip:", "ticks");
+    let late_ticks = longest_overrun_us(&err) / 1000;
+    for bus in ["left", "right"] {
+        assert!(
+            err.contains(&format!("2 cia402 drive(s) started on bus `{bus}`")),
+            "{err}"
+        );
+        // A TPDO1 per drive and tick (two per tick), less those a stall made late.
+        let replies = on_bus(&err, bus, "replies");
+        assert!(
+            replies + 10 + 2 * late_ticks >= 2 * ticks,
+            "{bus}: {replies} replies in {ticks} ticks\n{err}"
+        );
+        for label in ["bad", "unclaimed frames", "tx errors"] {
+            assert_eq!(on_bus(&err, bus, label), 0, "{bus} {label}: {err}");
+        }
+    }
+    assert_eq!(
+        count(&nodes_text, "sim-nodes:", "unexpected frames"),
+        0,
+        "{nodes_text}"
+    );
+    // Both buses' start-up (the SDO sequences, one SDO a tick, and the state machines).
+    let held = count(&nodes_text, "sim-nodes:", "held for the drives' start-up");
+    assert!(held > 20, "{held} ticks held\n{nodes_text}");
+    // The same walk in one process.
+    let mut args = vec!["run", "--bus", "sim:hualex", "--protocol", "walk:free*4"];
+    args.extend(
+        common
+            .iter()
+            .filter(|a| **a != "--plant" && **a != "hualex"),
+    );
+    args.extend(["--rate", "500", "--config", "legs.ron", "-o", "one.mcap"]);
+    wd.run(&args).ok();
+    let (head, two) = exported(&wd, "s.mcap");
+    let (head1, one) = exported(&wd, "one.mcap");
+    // Each joint's measured state and commanded torque (the one-process table also has the
+    // truth, the field run's the wall clock).
+    let names: Vec<&String> = head
+        .iter()
+        .filter(|h| {
+            [
+                "theta_e_rad",
+                "dtheta_e_rad_s",
+                "theta_h_meas_rad",
+                "torque_cmd_nm",
+            ]
+            .iter()
+            .any(|c| h.ends_with(c))
+        })
+        .collect();
+    assert_eq!(names.len(), 16, "{head:?}");
+    let at = |h: &[String]| -> Vec<usize> {
+        names
+            .iter()
+            .map(|n| {
+                h.iter()
+                    .position(|x| x == *n)
+                    .expect("the column in both tables")
+            })
+            .collect()
+    };
+    let (cols, cols1) = (at(&head), at(&head1));
+    let pick = |r: &[String], c: &[usize]| c.iter().map(|&i| r[i].clone()).collect::<Vec<_>>();
+    let same = two
+        .iter()
+        .zip(&one)
+        .take_while(|(a, b)| pick(a, &cols) == pick(b, &cols1))
+        .count();
+    if run.code() == Some(0) {
+        assert_eq!(ticks, 1501, "{err}");
+        for j in ["left_knee", "right_knee"] {
+            assert!(count(&err, &format!("{j}:"), "cycles") >= 2, "{err}");
+        }
+    } else {
+        assert!(ticks > 100, "{err}");
+    }
+    if same < two.len() {
+        // The first difference is a reply that missed its tick: some joint's state repeats
+        // the tick before's (the one-process run has a new one).
+        let states = |r: &[String]| {
+            head.iter()
+                .zip(r)
+                .filter(|(h, _)| h.ends_with("_theta_e_rad"))
+                .map(|(_, v)| v.clone())
+                .collect::<Vec<_>>()
+        };
+        let (now, before) = (states(&two[same]), states(&two[same - 1]));
+        assert!(
+            now.iter().zip(&before).any(|(a, b)| a == b),
+            "tick {same}: the walk left the one-process run without a missed reply: {now:?} after {before:?}\n{err}"
+        );
+    }
+    eprintln!(
+        "cia402 on two buses: {ticks} ticks, exit {:?}; replies: left {}, right {}; {held} ticks held for start-up; the same as in one process for {same} of {} ticks; {}",
+        run.code(),
+        on_bus(&err, "left", "replies"),
+        on_bus(&err, "right", "replies"),
+        two.len(),
+        err.lines().find(|l| l.starts_with("timing:")).unwrap_or("")
+    );
+}

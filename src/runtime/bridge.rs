@@ -34,6 +34,10 @@ pub trait Side: Bus {
     }
 }
 
+/// How long a bridge holding the start-up ([`Bridge::holding_start_up`]) waits at most, after
+/// the last start-up frame, for the controller's first tick, ns.
+pub const START_GAP_NS: u64 = 1_000_000_000;
+
 /// A following bridge ([`Bridge::following`]) moves its ticks by a period over this many
 /// steps at most.
 pub const FOLLOW_STEPS: i64 = 64;
@@ -135,8 +139,10 @@ impl<F: Bus, S: Side> Bridge<F, S> {
 
     /// The same bridge with the machine's time standing still while the controller starts
     /// its drives: a tick after start-up frames came ([`Side::take_start_up`]) runs again at
-    /// the last tick's time (the plant does not step, the pilot does not walk), and every frame
-    /// is handed to the nodes at the last tick's time, before the tick decides. `run` in one
+    /// the last tick's time (the plant does not step, the pilot does not walk), and so do the
+    /// silent ticks after them until the controller's first tick (frames, none of start-up;
+    /// at most [`START_GAP_NS`]: the controller prepares its loop after its start-up). Every
+    /// frame is handed to the nodes at the last tick's time, before the tick decides. `run` in one
     /// process starts its drives at t = 0 of a simulated clock that does not move meanwhile;
     /// over a field bus the start-up takes wall time (a CiA 402 drive's SDO sequence, one SDO
     /// a tick, and its state machine: about 0.12 s a bus at 500 Hz), which without the hold
@@ -180,6 +186,9 @@ impl<F: Bus, S: Side> Bridge<F, S> {
         let step = (dt / FOLLOW_STEPS).max(1);
         // Wall ticks run (`w`) and the machine's ticks (`k`: fewer while `holding_start_up`).
         let (mut w, mut k) = (0u64, 0u64);
+        // Before the controller's first tick (`holding_start_up`), and the frames that came
+        // at the last look half a period on (`following`).
+        let (mut starting, mut early_half, mut silent_ns) = (true, 0, 0u64);
         loop {
             if (k + u64::from(w > 0)) * self.dt_ns > self.duration_ns {
                 return BridgeEnd::Done;
@@ -200,11 +209,20 @@ impl<F: Bus, S: Side> Bridge<F, S> {
                     Ok(n) => n,
                     Err(_) => return BridgeEnd::Closed,
                 };
-                let held = self.hold
-                    && self
-                        .links
-                        .iter_mut()
-                        .fold(false, |any, (_, s)| s.take_start_up() | any);
+                let start_up = self
+                    .links
+                    .iter_mut()
+                    .fold(false, |any, (_, s)| s.take_start_up() | any);
+                // Until the controller's first tick (frames, none of start-up) its silence
+                // holds too: it prepares its loop after the start-up.
+                let frames = early_half + late_half;
+                if starting && !start_up {
+                    silent_ns += self.dt_ns;
+                    if frames > 0 || silent_ns > START_GAP_NS {
+                        starting = false;
+                    }
+                }
+                let held = self.hold && (start_up || starting);
                 match held {
                     true => self.counts.held_ticks += 1,
                     false => k += 1,
@@ -219,7 +237,7 @@ impl<F: Bus, S: Side> Bridge<F, S> {
                 // The frames of the next tick that are here half a period on.
                 clock.wait_until(deadline + self.dt_ns / 2);
                 let t_in = (k + u64::from(!self.hold)) * self.dt_ns;
-                let early_half = match self.forward_in(t_in) {
+                early_half = match self.forward_in(t_in) {
                     Ok(n) => n,
                     Err(_) => return BridgeEnd::Closed,
                 };
@@ -467,5 +485,201 @@ mod tests {
         // A stall every fifth wait (8 in 41 ticks): the stalled tick starts 3 ms late and the next
         // 2 ms (both late: more than a period), the one after 1 ms (not counted).
         assert_eq!(c.late_ticks, 16, "{c:?}");
+    }
+
+    /// What a node side was asked, in order: (link, "stage" or "receive" or "send", now).
+    type Log = std::rc::Rc<std::cell::RefCell<Vec<(usize, &'static str, u64)>>>;
+
+    /// A node side that logs its calls, answers nothing and reports start-up frames for the
+    /// first `start_up` looks.
+    struct Logged {
+        k: usize,
+        log: Log,
+        start_up: u32,
+    }
+
+    impl Bus for Logged {
+        fn receive(&mut self, now_ns: u64, _: &mut [Frame]) -> Result<usize, BusError> {
+            self.log.borrow_mut().push((self.k, "receive", now_ns));
+            Ok(0)
+        }
+        fn send(&mut self, now_ns: u64, _: &Frame) -> Result<(), BusError> {
+            self.log.borrow_mut().push((self.k, "send", now_ns));
+            Ok(())
+        }
+        fn stage(&mut self, now_ns: u64) {
+            self.log.borrow_mut().push((self.k, "stage", now_ns));
+        }
+    }
+
+    impl Side for Logged {
+        fn take_start_up(&mut self) -> bool {
+            let seen = self.start_up > 0;
+            self.start_up = self.start_up.saturating_sub(1);
+            seen
+        }
+    }
+
+    #[test]
+    fn every_side_hands_the_machine_its_commands_before_any_side_reads_it() {
+        let log = Log::default();
+        let side = |k| Logged {
+            k,
+            log: log.clone(),
+            start_up: 0,
+        };
+        let links = vec![
+            (controller(1, usize::MAX), side(0)),
+            (controller(0, usize::MAX), side(1)),
+        ];
+        let mut b = Bridge::grouped(links, 1_000_000, 2_000_000);
+        let (mut clock, stop) = (Stepping::default(), AtomicBool::new(false));
+        assert_eq!(b.first_frame(&mut clock, &stop, 1_000_000), Ok(None));
+        assert_eq!(b.run(&mut clock, &stop), BridgeEnd::Done);
+        let calls: Vec<_> = log
+            .borrow()
+            .iter()
+            .map(|&(k, what, t)| (k, what, t / 1_000_000))
+            .collect();
+        // The first frame went to link 0 at t = 0; then per tick both stages, then both reads.
+        let mut want = vec![(0, "send", 0)];
+        for t in 0..3 {
+            want.extend([
+                (0, "stage", t),
+                (1, "stage", t),
+                (0, "receive", t),
+                (1, "receive", t),
+            ]);
+        }
+        assert_eq!(calls, want);
+    }
+
+    #[test]
+    fn holding_start_up_keeps_the_machine_at_the_last_ticks_time() {
+        const DT: u64 = 1_000_000;
+        let log = Log::default();
+        let side = Logged {
+            k: 0,
+            log: log.clone(),
+            start_up: 3,
+        };
+        // The controller: its start-up frame, then silence until 5.5 ms (it prepares its
+        // loop), then a frame every period.
+        let now = std::rc::Rc::new(std::cell::Cell::new(0));
+        let ctl = Periodic {
+            now: now.clone(),
+            next: 0,
+            period: DT,
+            sent_at: Vec::new(),
+        };
+        let mut b = Bridge::new(ctl, side, DT, 2 * DT).holding_start_up();
+        let (mut clock, stop) = (Shared(now.clone()), AtomicBool::new(false));
+        assert_eq!(b.first_frame(&mut clock, &stop, DT), Ok(None));
+        b.links[0].0.next = 5_500_000;
+        assert_eq!(b.run(&mut clock, &stop), BridgeEnd::Done);
+        let reads: Vec<u64> = log
+            .borrow()
+            .iter()
+            .filter(|c| c.1 == "receive")
+            .map(|c| c.2 / 1_000_000)
+            .collect();
+        // Tick 0 at t = 0; held there by three ticks of start-up frames and the silence after
+        // them; the controller's first frame (at 5.5 ms) lets the machine step: 1, then 2 ms.
+        assert_eq!(reads, [0, 0, 0, 0, 0, 0, 1, 2]);
+        let c = b.counts();
+        assert_eq!((c.ticks, c.held_ticks), (8, 5), "{c:?}");
+        // A controller silent for good holds the machine no longer than `START_GAP_NS`.
+        let side = Logged {
+            k: 0,
+            log: Log::default(),
+            start_up: 1,
+        };
+        let mut b = Bridge::new(controller(1, usize::MAX), side, DT, 2 * DT).holding_start_up();
+        let mut clock = Stepping::default();
+        assert_eq!(b.first_frame(&mut clock, &stop, DT), Ok(None));
+        assert_eq!(b.run(&mut clock, &stop), BridgeEnd::Done);
+        let held = b.counts().held_ticks;
+        assert_eq!(held, START_GAP_NS / DT + 1, "{:?}", b.counts());
+    }
+
+    /// The controller's end of a field bus on the wall clock `now`: one frame every `period`
+    /// from `first` on; records when it is sent to.
+    struct Periodic {
+        now: std::rc::Rc<std::cell::Cell<u64>>,
+        next: u64,
+        period: u64,
+        sent_at: Vec<u64>,
+    }
+
+    impl Bus for Periodic {
+        fn receive(&mut self, _: u64, out: &mut [Frame]) -> Result<usize, BusError> {
+            let now = self.now.get();
+            let mut n = 0;
+            while self.next <= now && n < out.len() {
+                out[n] = Frame::new(0x7FF, &[1]).unwrap();
+                self.next += self.period;
+                n += 1;
+            }
+            Ok(n)
+        }
+        fn send(&mut self, _: u64, _: &Frame) -> Result<(), BusError> {
+            self.sent_at.push(self.now.get());
+            Ok(())
+        }
+    }
+
+    /// [`Stepping`] on a shared cell.
+    struct Shared(std::rc::Rc<std::cell::Cell<u64>>);
+
+    impl Clock for Shared {
+        fn is_wall(&self) -> bool {
+            true
+        }
+        fn now_ns(&mut self) -> u64 {
+            self.0.get()
+        }
+        fn wait_until(&mut self, deadline_ns: u64) {
+            self.0.set(self.0.get().max(deadline_ns));
+        }
+    }
+
+    #[test]
+    fn a_following_bridge_ticks_half_a_period_after_the_controllers_frames() {
+        const DT: u64 = 2_000_000;
+        // The bridge starts when it has seen the first frame (0.1 ms on), and the controller's
+        // frames come every period from then on: without following, each tick falls on the
+        // instant its frames arrive (a jitter of either sign puts them on either side of it);
+        // following, the ticks move to half a period after them.
+        for follow in [false, true] {
+            let now = std::rc::Rc::new(std::cell::Cell::new(0));
+            let ctl = Periodic {
+                now: now.clone(),
+                next: 0,
+                period: DT,
+                sent_at: Vec::new(),
+            };
+            let mut b = Bridge::new(ctl, knee(), DT, 400 * DT);
+            if follow {
+                b = b.following();
+            }
+            let (mut clock, stop) = (Shared(now.clone()), AtomicBool::new(false));
+            assert_eq!(b.first_frame(&mut clock, &stop, DT), Ok(None));
+            now.set(100_000);
+            b.links[0].0.next = 100_000 + DT;
+            assert_eq!(b.run(&mut clock, &stop), BridgeEnd::Done);
+            // Where the last ticks fall in the controller's period (its frames at 0.1 ms).
+            let sent = &b.links[0].0.sent_at;
+            let phases: Vec<u64> = sent[sent.len() - 20..]
+                .iter()
+                .map(|t| (t + DT - 100_000) % DT)
+                .collect();
+            let step = DT / FOLLOW_STEPS as u64;
+            for p in phases {
+                match follow {
+                    false => assert_eq!(p, 0),
+                    true => assert!(p.abs_diff(DT / 2) <= step, "{p} ns after the frames"),
+                }
+            }
+        }
     }
 }

@@ -77,8 +77,8 @@ struct Emu {
     nmt: NmtState,
     state: State,
     target_pm: i16,
-    /// The drive reached operation enabled once (its start-up is over).
-    enabled_once: bool,
+    /// Ticks (receives) since the drive first reached operation enabled (its start-up).
+    ticks_enabled: Option<u32>,
     sync_due: u32,
     hb_consumer: Option<(u8, u16)>,
     abort_option: i16,
@@ -156,7 +156,7 @@ impl<B: Bus> DriveEmulator<B> {
                     nmt: NmtState::PreOperational,
                     state: State::SwitchOnDisabled,
                     target_pm: 0,
-                    enabled_once: false,
+                    ticks_enabled: None,
                     sync_due: 0,
                     hb_consumer: None,
                     abort_option: 1,
@@ -328,10 +328,13 @@ impl<B: Bus> DriveEmulator<B> {
         }
         if id == node.rpdo1_id() && d.nmt == NmtState::Operational {
             if let Ok((cw, pm)) = cia402::decode_rpdo1(f) {
-                // The state machine's way up to the first operation enabled is start-up.
-                self.start_up_seen |= !d.enabled_once;
+                // The state machine's way up to the first operation enabled is start-up, and
+                // so are the host's polls until it has read that state (a tick on).
+                self.start_up_seen |= d.ticks_enabled.is_none_or(|n| n < 2);
                 d.state = transition(d.state, cw);
-                d.enabled_once |= d.state == State::OperationEnabled;
+                if d.state == State::OperationEnabled && d.ticks_enabled.is_none() {
+                    d.ticks_enabled = Some(0);
+                }
                 d.target_pm = pm;
             }
             return true;
@@ -687,6 +690,11 @@ impl<B: Bus> Bus for DriveEmulator<B> {
         }
         if self.staged_at.take() != Some(now_ns) {
             self.hand_commands(now_ns);
+        }
+        for d in &mut self.drives {
+            if let Some(n) = &mut d.ticks_enabled {
+                *n = n.saturating_add(1);
+            }
         }
         // A drive answers from its encoder: with a new node state, or again at the same
         // instant (start-up exchanges many frames at one simulated time).
