@@ -1601,24 +1601,38 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     } else {
         assert!(ticks > 100, "{err}");
     }
-    if same < two.len() {
-        // The first difference is a reply that missed its tick: some joint's state repeats
-        // the tick before's (the one-process run has a new one).
-        let states = |r: &[String]| {
-            head.iter()
-                .zip(r)
-                .filter(|(h, _)| h.ends_with("_theta_e_rad"))
-                .map(|(_, v)| v.clone())
-                .collect::<Vec<_>>()
-        };
-        let (now, before) = (states(&two[same]), states(&two[same - 1]));
-        assert!(
-            now.iter().zip(&before).any(|(a, b)| a == b),
-            "tick {same}: the walk left the one-process run without a missed reply: {now:?} after {before:?}\n{err}"
-        );
-    }
+    // The pilot (the strap inclinometers' readings: the pilot's walk and the seeded sensor
+    // noise, whatever the exoskeleton does) is the one-process run's at the same tick, give or
+    // take one: the machine held its time while the drives started. (Without the hold the
+    // pilot had walked the start-up's 0.25 s, and the 26-38 ms the controller then took to
+    // start its loop, before the controller's first tick.)
+    let pilot_cols = |h: &[String]| -> Vec<usize> {
+        h.iter()
+            .enumerate()
+            .filter(|(_, x)| x.ends_with("_theta_h_meas_rad"))
+            .map(|(i, _)| i)
+            .collect()
+    };
+    let (p2, p1) = (pilot_cols(&head), pilot_cols(&head1));
+    let matching = |shift: isize| {
+        let (a, b) = (shift.min(0).unsigned_abs(), shift.max(0).unsigned_abs());
+        two.iter()
+            .skip(a)
+            .zip(one.iter().skip(b))
+            .filter(|(x, y)| pick(x, &p2) == pick(y, &p1))
+            .count()
+    };
+    let (shift, matched) = (-4..=16)
+        .map(|s| (s, matching(s)))
+        .max_by_key(|m| m.1)
+        .unwrap();
+    assert!(
+        shift.abs() <= 1 && 2 * matched > two.len(),
+        "the pilot at the controller's ticks is the one-process run's {shift} ticks on, in {matched} of {} ticks\n{err}",
+        two.len()
+    );
     eprintln!(
-        "cia402 on two buses: {ticks} ticks, exit {:?}; replies: left {}, right {}; {held} ticks held for start-up; the same as in one process for {same} of {} ticks; {}",
+        "cia402 on two buses: {ticks} ticks, exit {:?}; replies: left {}, right {}; {held} ticks held for start-up; the same as in one process for the first {same} of {} ticks, the pilot {shift} ticks apart in {matched}; {}",
         run.code(),
         on_bus(&err, "left", "replies"),
         on_bus(&err, "right", "replies"),
