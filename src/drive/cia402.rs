@@ -1367,6 +1367,17 @@ mod tests {
             load(2, 1000.0)
         );
         assert!((load(2, 500.0) - 0.385).abs() < 1e-12, "{}", load(2, 500.0));
+        // With the host's heartbeat every `HOST_HEARTBEAT_NS` (20 ms), as `run` sends it and
+        // its load check counts it (schemas/drives.md's table): 65 bits at 50 Hz.
+        let hb = 1e9 / crate::drive::host::HOST_HEARTBEAT_NS as f64;
+        let run = |j, hz| bus_load(&traffic(j, hz, hb), 1e6).unwrap();
+        for (j, hz, want) in [
+            (4, 1000.0, 1.35825),
+            (2, 1000.0, 0.70825),
+            (2, 500.0, 0.35575),
+        ] {
+            assert!((run(j, hz) - want).abs() < 1e-12, "{j} at {hz}: {}", run(j, hz));
+        }
     }
 
     #[test]

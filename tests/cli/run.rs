@@ -212,6 +212,29 @@ fn print_config_round_trips_through_config() {
     .ok();
 }
 
+/// One bus per group of joints: `--print-config` prints the `bus` text as given (the grouped
+/// form, each group's bitrate as written), which a `--config` reads back to the same text.
+#[test]
+fn print_config_shows_a_grouped_bus_as_given_and_round_trips() {
+    let wd = Workdir::new();
+    let bus = "legA(left_hip,left_knee)=slcan:/dev/ttyACM0@500000,legB(right_hip,right_knee)=slcan:/dev/ttyACM1";
+    let r = wd
+        .run(&["run", "--print-config", "--clock", "wall", "--bus", bus])
+        .ok();
+    let out = r.stdout();
+    let line = out
+        .lines()
+        .find(|l| l.trim_start().starts_with("bus:"))
+        .unwrap_or_else(|| panic!("no bus line in:\n{out}"));
+    assert!(line.contains(&format!("bus: \"{bus}\", //")), "{line}");
+    assert!(line.contains("left=<bus>,right=<bus>"), "{line}");
+    wd.write("run.ron", &out);
+    let again = wd
+        .run(&["run", "--config", "run.ron", "--print-config"])
+        .ok();
+    assert_eq!(out, again.stdout());
+}
+
 #[test]
 fn params_files_set_theta() {
     let wd = Workdir::new();
