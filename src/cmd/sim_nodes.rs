@@ -8,7 +8,10 @@
 //! ends at the end of the protocol or of `--duration`, at Ctrl-C or SIGTERM, or when the bus
 //! closes, and prints its counts. With one bus per group of joints (`--bus left=…,right=…`)
 //! one simulated machine is split into a port per bus (`sim::split`), each bridged onto its
-//! bus, all ticked together.
+//! bus, all ticked together (every bus's simulated drives hand the machine their torques
+//! before any bus reads it: `Bus::stage`). With simulated drives the bridge follows the
+//! controller's ticks and holds the machine's time during their start-up
+//! (`Bridge::following`, `Bridge::holding_start_up`).
 
 use super::io::read_artifact;
 use anyhow::{anyhow, bail, Context, Result};

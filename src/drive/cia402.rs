@@ -1377,7 +1377,11 @@ mod tests {
             (2, 500.0, 0.35575),
             (4, 500.0, 0.68075),
         ] {
-            assert!((run(j, hz) - want).abs() < 1e-12, "{j} at {hz}: {}", run(j, hz));
+            assert!(
+                (run(j, hz) - want).abs() < 1e-12,
+                "{j} at {hz}: {}",
+                run(j, hz)
+            );
         }
     }
 

@@ -9,7 +9,11 @@
 //! is due at start + k·period on the injected [`Clock`] (absolute deadlines: a late tick does
 //! not delay the next). The nodes start silent and their clock starts at the controller's first
 //! frame, so a bus whose other end is not open yet (a pseudo-terminal pair buffers what nobody
-//! reads) holds no stale states when the controller starts.
+//! reads) holds no stale states when the controller starts. A bridge of simulated drives
+//! (`sim-nodes --drive`) also follows the controller's ticks, half a period apart
+//! ([`Bridge::following`]), and holds the machine's time while the drives start up
+//! ([`Bridge::holding_start_up`]), so that a run over the wire is the run in one process
+//! until a reply misses its tick.
 
 use super::clock::Clock;
 use crate::can::{Bus, BusError, Frame};
