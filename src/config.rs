@@ -266,7 +266,7 @@ const COMMENTS: &[(&str, &str)] = &[
     ("kind", "always \"run_config\""),
     (
         "bus",
-        "sim:knee (the single-DOF platform), sim:hualex (4 joints); field buses (clock wall): slcan:<device>[@bitrate], socketcan:<iface>; one per leg left=<bus>,right=<bus>, or per group NAME(JOINT,...)=<bus>,...",
+        "sim:knee (the single-DOF platform), sim:hualex (4 joints); field buses (clock wall): slcan:<device>[@bitrate], socketcan:<iface>",
     ),
     (
         "clock",
