@@ -329,8 +329,8 @@ impl<B: Bus> DriveEmulator<B> {
         if id == node.rpdo1_id() && d.nmt == NmtState::Operational {
             if let Ok((cw, pm)) = cia402::decode_rpdo1(f) {
                 // The state machine's way up to the first operation enabled is start-up, and
-                // so are the host's polls until it has read that state (a tick on).
-                self.start_up_seen |= d.ticks_enabled.is_none_or(|n| n < 2);
+                // so are the host's polls before the drive's next tick (which reports it).
+                self.start_up_seen |= d.ticks_enabled.is_none_or(|n| n < 1);
                 d.state = transition(d.state, cw);
                 if d.state == State::OperationEnabled && d.ticks_enabled.is_none() {
                     d.ticks_enabled = Some(0);
