@@ -1604,8 +1604,8 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     // The pilot (the strap inclinometers' readings: the pilot's walk and the seeded sensor
     // noise, whatever the exoskeleton does) is the one-process run's at the same tick, give or
     // take one: the machine held its time while the drives started. (Without the hold the
-    // pilot had walked the start-up's 0.25 s, and the 26-38 ms the controller then took to
-    // start its loop, before the controller's first tick.)
+    // pilot had walked the start-up's 0.25 s, and the 26-38 ms without frames after it,
+    // before the controller's first tick.)
     let pilot_cols = |h: &[String]| -> Vec<usize> {
         h.iter()
             .enumerate()
