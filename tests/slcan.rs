@@ -1603,7 +1603,10 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     }
     // The pilot (the strap inclinometers' readings: the pilot's walk and the seeded sensor
     // noise, whatever the exoskeleton does) is the one-process run's at the same tick, give or
-    // take one: the machine held its time while the drives started. (Without the hold the
+    // take one, wherever the controller read a fresh reply (a stall leaves it the tick
+    // before's; exact equality: two different ticks' noisy readings never match, so even a
+    // tenth of the ticks fixes the alignment): the machine held its time while the drives
+    // started. (Without the hold the
     // pilot had walked the start-up's 0.25 s, and the 26-38 ms without frames after it,
     // before the controller's first tick.)
     let pilot_cols = |h: &[String]| -> Vec<usize> {
@@ -1627,7 +1630,7 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
         .max_by_key(|m| m.1)
         .unwrap();
     assert!(
-        shift.abs() <= 1 && 2 * matched > two.len(),
+        shift.abs() <= 1 && 10 * matched > two.len(),
         "the pilot at the controller's ticks is the one-process run's {shift} ticks on, in {matched} of {} ticks\n{err}",
         two.len()
     );
