@@ -8,7 +8,10 @@
 //! ends at the end of the protocol or of `--duration`, at Ctrl-C or SIGTERM, or when the bus
 //! closes, and prints its counts. With one bus per group of joints (`--bus left=…,right=…`)
 //! one simulated machine is split into a port per bus (`sim::split`), each bridged onto its
-//! bus, all ticked together.
+//! bus, all ticked together (every bus's simulated drives hand the machine their torques
+//! before any bus reads it: `Bus::stage`). With simulated drives the bridge follows the
+//! controller's ticks and holds the machine's time during their start-up
+//! (`Bridge::following`, `Bridge::holding_start_up`).
 
 use super::io::read_artifact;
 use anyhow::{anyhow, bail, Context, Result};
@@ -219,7 +222,11 @@ impl Node {
                             (f, emu)
                         })
                         .collect();
-                    self.serve(Bridge::grouped(links, dt_ns, s.duration_ns))
+                    self.serve(
+                        Bridge::grouped(links, dt_ns, s.duration_ns)
+                            .following()
+                            .holding_start_up(),
+                    )
                 }
                 None => {
                     let links = fields.zip(ports).collect();
@@ -231,7 +238,11 @@ impl Node {
         match s.drives {
             Some(plans) => {
                 let emu = DriveEmulator::new(sim, plans, &c.faults);
-                self.serve(Bridge::new(field, emu, dt_ns, s.duration_ns))
+                self.serve(
+                    Bridge::new(field, emu, dt_ns, s.duration_ns)
+                        .following()
+                        .holding_start_up(),
+                )
             }
             None => self.serve(Bridge::new(field, sim, dt_ns, s.duration_ns)),
         }
@@ -274,7 +285,7 @@ impl Node {
         let overflows: u64 = bridge.links().iter().map(|(_, s)| s.overflows()).sum();
         let unexpected: u64 = bridge.links().iter().map(|(_, s)| s.unexpected()).sum();
         eprintln!(
-            "sim-nodes: {} ticks ({:.3} s), {why}; frames: {} in, {} out, {} tx full, {} tx errors, {} rx errors; nodes: {} unexpected frames, {} queue overflows; {} late ticks; {} malformed",
+            "sim-nodes: {} ticks ({:.3} s), {why}; frames: {} in, {} out, {} tx full, {} tx errors, {} rx errors; nodes: {} unexpected frames, {} queue overflows; {} late ticks, {} held for the drives' start-up; {} malformed",
             c.ticks,
             c.ticks as f64 * self.dt_ns as f64 * 1e-9,
             c.frames_in,
@@ -285,6 +296,7 @@ impl Node {
             unexpected,
             overflows,
             c.late_ticks,
+            c.held_ticks,
             malformed
         );
         for (field, _) in bridge.links() {
@@ -294,7 +306,7 @@ impl Node {
 }
 
 /// What the report reads off the node side: the simulated nodes, or drives in front of them.
-trait NodeSide: ccp::can::Bus {
+trait NodeSide: ccp::runtime::bridge::Side {
     fn joints(&self) -> usize;
     fn unexpected(&self) -> u64;
     fn overflows(&self) -> u64;
