@@ -19,6 +19,8 @@
 //! tick K and keeps callgrind's file of it (target/worst-tick-K.callgrind) for
 //! `callgrind_annotate`: where that tick's instructions go, function by function. `--fits`
 //! counts only the fits of `fit-dmp` (`make bench-fits`) and keeps target/fits.callgrind.
+//! `--count --refits` counts only the heel-strike refits of the lines above the walk (a quick
+//! check of a change to the refit: seconds instead of the walk's minutes).
 //!
 //! Built for aarch64, `--count` runs itself under `qemu-aarch64` with the counting plugin
 //! benches/qemu/insn_count.c (named by `CCP_QEMU_INSN_PLUGIN`) instead, and reports AArch64
@@ -453,10 +455,10 @@ fn build_name() -> &'static str {
 
 /// The counted run's dumps as (label, instructions), in order: callgrind's combined dump file
 /// on x86-64, the QEMU plugin's counts beside the labels the run wrote on AArch64.
-fn counted_dumps() -> (&'static str, Vec<(String, u64)>) {
+fn counted_dumps(extra: &[&str]) -> (&'static str, Vec<(String, u64)>) {
     if cfg!(target_arch = "aarch64") {
         let (counts_file, labels_file) = ("target/worst-tick.counts", "target/worst-tick.labels");
-        run_qemu(counts_file, labels_file);
+        run_qemu(counts_file, labels_file, extra);
         let read = |p: &str| std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{p}: {e}"));
         let (c, l) = (read(counts_file), read(labels_file));
         let counts: Vec<u64> = c.lines().map(|v| v.trim().parse().unwrap()).collect();
@@ -475,7 +477,7 @@ fn counted_dumps() -> (&'static str, Vec<(String, u64)>) {
             labels.into_iter().zip(counts).collect(),
         )
     } else {
-        run_callgrind(OUT_FILE, &["--counted"]);
+        run_callgrind(OUT_FILE, &[&["--counted"], extra].concat());
         let text = std::fs::read_to_string(OUT_FILE).unwrap();
         let _ = std::fs::remove_file(OUT_FILE);
         ("instructions, callgrind", parse_dumps(&text))
@@ -485,7 +487,7 @@ fn counted_dumps() -> (&'static str, Vec<(String, u64)>) {
 /// This benchmark (the aarch64 build) under qemu-aarch64 with the counting plugin
 /// (benches/qemu/insn_count.c, built by `make bench-worst-tick-aarch64`, named by
 /// `CCP_QEMU_INSN_PLUGIN`): the counts into `counts`, the labels into `labels`.
-fn run_qemu(counts: &str, labels: &str) {
+fn run_qemu(counts: &str, labels: &str, extra: &[&str]) {
     let plugin = std::env::var("CCP_QEMU_INSN_PLUGIN").unwrap_or_else(|_| {
         panic!(
             "CCP_QEMU_INSN_PLUGIN must name the plugin (make bench-worst-tick-aarch64 builds it)"
@@ -497,6 +499,7 @@ fn run_qemu(counts: &str, labels: &str) {
         .arg(format!("{plugin},out={counts}"))
         .arg(exe)
         .args(["--counted", "--labels", labels])
+        .args(extra)
         .status()
         .expect("qemu-aarch64 (make aarch64-tools installs it)");
     assert!(status.success(), "qemu-aarch64: {status}");
@@ -505,14 +508,22 @@ fn run_qemu(counts: &str, labels: &str) {
 /// Runs this benchmark under an instruction counter (callgrind, or on AArch64 QEMU's plugin)
 /// and reports the instructions of every tick; with `summary`, also writes the numbers to
 /// that file for `--compare`.
-fn count(summary: Option<&str>) {
-    let (counter, dumps) = counted_dumps();
+fn count(summary: Option<&str>, refits_only: bool) {
+    let extra: &[&str] = if refits_only { &["--refits"] } else { &[] };
+    let (counter, dumps) = counted_dumps(extra);
     let (labelled, costs) = classify(dumps);
     let mut lines = vec![format!("build\t{}", build_name())];
     println!("build: {}", build_name());
     for (label, i) in &labelled {
         println!("{label}: {i} instructions");
         lines.push(format!("{label}\t{i}"));
+    }
+    if costs.is_empty() {
+        // `--refits`: the refits only, no walk.
+        if let Some(path) = summary {
+            std::fs::write(path, lines.join("\n") + "\n").unwrap_or_else(|e| panic!("{path}: {e}"));
+        }
+        return;
     }
     let walk_ticks = costs.len();
     println!("worst_tick ({counter}, {walk_ticks} ticks of {WALK}, pilot B, learning on)");
@@ -660,11 +671,15 @@ fn main() {
             return;
         }
         let only = tick_arg(&args, "--only-tick");
-        if only.is_none() {
-            counted_fits();
+        if args.iter().any(|a| a == "--refits") {
             counted_refits();
+        } else {
+            if only.is_none() {
+                counted_fits();
+                counted_refits();
+            }
+            counted(only);
         }
-        counted(only);
         if let Some(path) = labels {
             let text: String = callgrind::take_labels()
                 .iter()
@@ -682,7 +697,8 @@ fn main() {
             _ => panic!("--compare takes two summary files"),
         }
     } else if args.iter().any(|a| a == "--count") {
-        count(str_arg(&args, "--summary"));
+        let refits_only = args.iter().any(|a| a == "--refits");
+        count(str_arg(&args, "--summary"), refits_only);
     } else {
         timed();
     }

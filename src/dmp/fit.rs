@@ -176,6 +176,8 @@ struct GridWalk {
     t0: f64,
     tau: f64,
     start: f64,
+    /// The spline's slope at t0 (`eval(t0)`'s).
+    start_slope: f64,
     goal: f64,
     /// The grid step, s.
     h: f64,
@@ -192,8 +194,7 @@ impl GridWalk {
     fn new(params: &DmpParams, spline: &CubicSpline) -> Result<Self, DmpError> {
         let (t0, t1) = spline.domain();
         let tau = positive("period", t1 - t0)?;
-        let (start, _) = spline.eval(t0);
-        let (goal, _) = spline.eval(t1);
+        let ((start, start_slope), (goal, _)) = spline.eval_ends();
         let h = tau / FIT_GRID_STEPS as f64;
         let a = params.alpha_z / tau;
         let e = (-a * h).exp();
@@ -203,6 +204,7 @@ impl GridWalk {
             t0,
             tau,
             start,
+            start_slope,
             goal,
             h,
             e,
@@ -511,13 +513,13 @@ mod neon {
         let g = super::GridWalk::new(params, spline)?;
         let m = super::FIT_GRID_STEPS;
         let out = &mut out[..=m];
-        let (_, dy) = spline.eval(g.t0 + 0.0 * g.h);
-        out[0] = g.tau * dy - 0.0;
+        // t0 + 0 h is t0: the slope there is the walk's (no search).
+        out[0] = g.tau * g.start_slope - 0.0;
         let (mut z, mut prev) = (0.0, g.drive(g.start));
         let splat = vdupq_n_f64;
         let (t0, h, tau) = (splat(g.t0), splat(g.h), splat(g.tau));
         let (goal, gain) = (splat(g.goal), splat(g.drive_gain));
-        let mut sweep = Sweep4::new(spline);
+        let sweep = Sweep4::new(spline);
         let (mut k_lo, mut k_hi) = (
             vcombine_f64(vdup_n_f64(1.0), vdup_n_f64(2.0)),
             vcombine_f64(vdup_n_f64(3.0), vdup_n_f64(4.0)),
@@ -576,7 +578,8 @@ mod neon {
     }
 
     /// [`GridFeatures::add_targets`] in NEON intrinsics: a group's four sums in two
-    /// registers, each row's product added in turn (k order), two rows an iteration.
+    /// registers, each row's product added in turn (k order), eight rows an iteration (their
+    /// targets two to a load, multiplied in by element).
     ///
     /// # Safety
     /// None beyond NEON (which every AArch64 CPU has); unsafe for the intrinsics' loads.
@@ -591,20 +594,38 @@ mod neon {
             // In bounds: row k of the group is 4 values at 4k, k < rows = f.len() = group.len().
             let (fp, phi) = (f.as_ptr(), group.as_ptr().cast::<f64>());
             macro_rules! row {
-                ($k:expr) => {{
-                    let f = *fp.add($k);
-                    lo = vaddq_f64(lo, vmulq_n_f64(vld1q_f64(phi.add(4 * $k)), f));
-                    hi = vaddq_f64(hi, vmulq_n_f64(vld1q_f64(phi.add(4 * $k + 2)), f));
+                ($k:expr, $f:expr, $lane:literal) => {{
+                    let (a, b) = (vld1q_f64(phi.add(4 * $k)), vld1q_f64(phi.add(4 * $k + 2)));
+                    lo = vaddq_f64(lo, vmulq_laneq_f64::<$lane>(a, $f));
+                    hi = vaddq_f64(hi, vmulq_laneq_f64::<$lane>(b, $f));
                 }};
             }
             let mut k = 0;
-            while k + 2 <= rows {
-                row!(k);
-                row!(k + 1);
-                k += 2;
+            while k + 8 <= rows {
+                let (f01, f23) = (vld1q_f64(fp.add(k)), vld1q_f64(fp.add(k + 2)));
+                let (f45, f67) = (vld1q_f64(fp.add(k + 4)), vld1q_f64(fp.add(k + 6)));
+                row!(k, f01, 0);
+                row!(k + 1, f01, 1);
+                row!(k + 2, f23, 0);
+                row!(k + 3, f23, 1);
+                row!(k + 4, f45, 0);
+                row!(k + 5, f45, 1);
+                row!(k + 6, f67, 0);
+                row!(k + 7, f67, 1);
+                k += 8;
             }
-            if k < rows {
-                row!(k);
+            if k + 4 <= rows {
+                let (f01, f23) = (vld1q_f64(fp.add(k)), vld1q_f64(fp.add(k + 2)));
+                row!(k, f01, 0);
+                row!(k + 1, f01, 1);
+                row!(k + 2, f23, 0);
+                row!(k + 3, f23, 1);
+                k += 4;
+            }
+            while k < rows {
+                let f = vdupq_n_f64(*fp.add(k));
+                row!(k, f, 0);
+                k += 1;
             }
             vst1q_f64(sums.as_mut_ptr(), lo);
             vst1q_f64(sums.as_mut_ptr().add(2), hi);

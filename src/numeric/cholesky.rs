@@ -290,39 +290,12 @@ mod neon {
             // k ≤ j < N and r < N, within N² + PAD; `a` is read only within its N².
             let mut r = j;
             while r < n {
-                let at = j * n + r;
-                let mut acc = [
-                    load_column(a, at),
-                    load_column(a, at + 2),
-                    load_column(a, at + 4),
-                    load_column(a, at + 6),
-                ];
-                if r == j {
-                    acc[0] = vsetq_lane_f64::<0>(vgetq_lane_f64::<0>(acc[0]) + delta, acc[0]);
-                }
-                let (mut k, ljk) = (0, f.add(j));
-                while k + 2 <= j {
-                    let (c0, c1) = (f.add(k * n + r), f.add((k + 1) * n + r));
-                    let (l0, l1) = (*ljk.add(k * n), *ljk.add((k + 1) * n));
-                    for (q, v) in acc.iter_mut().enumerate() {
-                        *v = vsubq_f64(*v, vmulq_n_f64(vld1q_f64(c0.add(2 * q)), l0));
-                    }
-                    for (q, v) in acc.iter_mut().enumerate() {
-                        *v = vsubq_f64(*v, vmulq_n_f64(vld1q_f64(c1.add(2 * q)), l1));
-                    }
-                    k += 2;
-                }
-                if k < j {
-                    let c0 = f.add(k * n + r);
-                    let l0 = *ljk.add(k * n);
-                    for (q, v) in acc.iter_mut().enumerate() {
-                        *v = vsubq_f64(*v, vmulq_n_f64(vld1q_f64(c0.add(2 * q)), l0));
-                    }
-                }
-                // Lanes past the last row land above the diagonal of later columns (scratch,
-                // written before it is read) or in the padding.
-                for (q, v) in acc.iter().enumerate() {
-                    vst1q_f64(f.add(at + 2 * q), *v);
+                // Eight rows a pass, four or two for the last rows of the column (the same
+                // operations for every row it forms: rows are independent).
+                match n - r {
+                    1..=2 => rows::<1>(a, delta, f, n, j, r),
+                    3..=4 => rows::<2>(a, delta, f, n, j, r),
+                    _ => rows::<4>(a, delta, f, n, j, r),
                 }
                 r += 8;
             }
@@ -344,6 +317,61 @@ mod neon {
         forward(n, f, b, w);
         super::backward(n, f, w);
         true
+    }
+
+    /// Rows r .. r + 2R of column j of L (before the scaling by L_jj): A's entries less
+    /// Σ_k L_ik L_jk, the k loop by two; the lanes past the column's last row land above the
+    /// diagonal of later columns (scratch, written before it is read) or in the padding.
+    ///
+    /// # Safety
+    /// As [`solve`]'s loop: `f` the factor of N unknowns ([`PAD`] long past N²), `a` N², and
+    /// j ≤ r < N.
+    #[inline(always)]
+    unsafe fn rows<const R: usize>(
+        a: &[f64],
+        delta: f64,
+        f: *mut f64,
+        n: usize,
+        j: usize,
+        r: usize,
+    ) {
+        let at = j * n + r;
+        let mut acc = [vdupq_n_f64(0.0); R];
+        if at + 2 * R <= a.len() {
+            let p = a.as_ptr().add(at);
+            for (q, v) in acc.iter_mut().enumerate() {
+                *v = vld1q_f64(p.add(2 * q));
+            }
+        } else {
+            for (q, v) in acc.iter_mut().enumerate() {
+                *v = load_column(a, at + 2 * q);
+            }
+        }
+        if r == j {
+            acc[0] = vsetq_lane_f64::<0>(vgetq_lane_f64::<0>(acc[0]) + delta, acc[0]);
+        }
+        let (mut k, ljk) = (0, f.add(j));
+        while k + 2 <= j {
+            let (c0, c1) = (f.add(k * n + r), f.add((k + 1) * n + r));
+            let (l0, l1) = (*ljk.add(k * n), *ljk.add((k + 1) * n));
+            for (q, v) in acc.iter_mut().enumerate() {
+                *v = vsubq_f64(*v, vmulq_n_f64(vld1q_f64(c0.add(2 * q)), l0));
+            }
+            for (q, v) in acc.iter_mut().enumerate() {
+                *v = vsubq_f64(*v, vmulq_n_f64(vld1q_f64(c1.add(2 * q)), l1));
+            }
+            k += 2;
+        }
+        if k < j {
+            let c0 = f.add(k * n + r);
+            let l0 = *ljk.add(k * n);
+            for (q, v) in acc.iter_mut().enumerate() {
+                *v = vsubq_f64(*v, vmulq_n_f64(vld1q_f64(c0.add(2 * q)), l0));
+            }
+        }
+        for (q, v) in acc.iter().enumerate() {
+            vst1q_f64(f.add(at + 2 * q), *v);
+        }
     }
 
     /// Two entries of a column of A from `at`, zero past its end.

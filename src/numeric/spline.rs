@@ -110,6 +110,16 @@ impl CubicSpline {
         (self.x[0], self.x[self.x.len() - 1])
     }
 
+    /// [`CubicSpline::eval`] at the first and the last knot, bit for bit (their segments
+    /// are the first and the last: no search).
+    pub fn eval_ends(&self) -> ((f64, f64), (f64, f64)) {
+        let n = self.x.len();
+        (
+            self.eval_in(0, self.x[0]),
+            self.eval_in(n.saturating_sub(2), self.x[n - 1]),
+        )
+    }
+
     /// Value and first derivative at `t` (the end pieces are extended outside the domain).
     pub fn eval(&self, t: f64) -> (f64, f64) {
         self.eval_in(self.segment(t), t)
@@ -396,73 +406,226 @@ pub(crate) mod avx2 {
 }
 
 /// The NEON twins of [`CubicSpline::eval_lanes`] and of a sweep, for the fit grid's walk
-/// (`dmp::fit`'s NEON build): the segments found by the portable sweep
-/// ([`CubicSpline::sweep_segments`]), the knots' values and slopes loaded a segment's pair at
-/// a time and interleaved into two lanes, then the operations of `eval_lanes` in its order,
-/// two lanes to a register and without fused multiply-add, so the same bits (tested in
-/// `dmp::fit` and below).
+/// (`dmp::fit`'s NEON build): each point's segment guessed from the knots' mean spacing in
+/// vectors and checked against the segment's two knots, which the evaluation loads anyway (a
+/// segment's pair as one load, interleaved into two lanes), then the operations of
+/// `eval_lanes` in its order, two lanes to a register and without fused multiply-add, so the
+/// same bits (tested in `dmp::fit` and below).
 #[cfg(ccp_neon)]
 pub(crate) mod neon {
     use super::CubicSpline;
     use std::arch::aarch64::*;
 
-    /// Four points of an increasing sweep at a time, as two registers of two lanes.
+    /// Four points at a time, as two registers of two lanes. Each point's segment is guessed
+    /// from the knots' mean spacing (a cycle recorded at a steady rate has its knots within a
+    /// fraction of a spacing of the uniform grid) and checked against the guessed segment's
+    /// knots; a block with a point outside its guessed segment moves that point by one knot
+    /// and, if that is still not its segment, takes the search of [`CubicSpline::eval`]. So
+    /// every point gets the segment `eval` gives it, whatever the knots and in any order.
     pub(crate) struct Sweep4<'a> {
         s: &'a CubicSpline,
-        cursor: usize,
+        x0: float64x2_t,
+        per_unit: float64x2_t,
+        /// The last segment, len − 2, as a float (the guess's clamp) and as an integer.
+        last_f: float64x2_t,
+        last: uint64x2_t,
+    }
+
+    /// Two lanes' knot indices as byte offsets into an `f64` slice (shifted in the vector,
+    /// once for the three slices a segment's knots are loaded from).
+    #[derive(Clone, Copy)]
+    struct Offsets(usize, usize);
+
+    impl Offsets {
+        /// # Safety
+        /// None beyond NEON (which every AArch64 CPU has).
+        #[inline(always)]
+        unsafe fn of(i: uint64x2_t) -> Self {
+            let bytes = vshlq_n_u64::<3>(i);
+            Self(
+                vgetq_lane_u64::<0>(bytes) as usize,
+                vgetq_lane_u64::<1>(bytes) as usize,
+            )
+        }
     }
 
     impl<'a> Sweep4<'a> {
-        /// A sweep from the first segment.
+        /// A sweep over `s`'s segments.
         #[inline(always)]
         pub(crate) fn new(s: &'a CubicSpline) -> Self {
-            Self { s, cursor: 0 }
+            let (x, n) = (&s.x, s.x.len());
+            let last = n.saturating_sub(2);
+            let mut per_unit = (n - 1) as f64 / (x[n - 1] - x[0]);
+            if !per_unit.is_finite() {
+                per_unit = 0.0;
+            }
+            // SAFETY: register set-ups only (NEON, which every AArch64 CPU has).
+            unsafe {
+                Self {
+                    s,
+                    x0: vdupq_n_f64(x[0]),
+                    per_unit: vdupq_n_f64(per_unit),
+                    last_f: vdupq_n_f64(last as f64),
+                    last: vdupq_n_u64(last as u64),
+                }
+            }
         }
 
-        /// Value and slope at four points (increasing across calls, as
-        /// [`CubicSpline::eval_sweep_lanes`] needs; any points give `eval`'s results, only
-        /// slower), each as [`CubicSpline::eval`] gives them, bit for bit.
+        /// The guessed segments of two points, in [0, len − 2].
+        ///
+        /// # Safety
+        /// None beyond NEON (which every AArch64 CPU has).
+        #[inline(always)]
+        unsafe fn guess(&self, t: float64x2_t) -> uint64x2_t {
+            let g = vmulq_f64(vsubq_f64(t, self.x0), self.per_unit);
+            // FMAXNM takes 0 for a NaN; the clamped float truncates into range.
+            vcvtq_u64_f64(vminnmq_f64(vmaxnmq_f64(g, vdupq_n_f64(0.0)), self.last_f))
+        }
+
+        /// Segment `i`'s knots [v[i], v[i + 1]] of two lanes, as (v[i₀], v[i₁]) and
+        /// (v[i₀ + 1], v[i₁ + 1]).
+        ///
+        /// # Safety
+        /// NEON, and i ≤ len − 2 in both lanes, `v` as long as the knots.
+        #[inline(always)]
+        unsafe fn knots(v: &[f64], i: uint64x2_t) -> (float64x2_t, float64x2_t) {
+            Self::knots_at(v, Offsets::of(i))
+        }
+
+        /// [`Sweep4::knots`] at the byte offsets of the indices.
+        ///
+        /// # Safety
+        /// As [`Sweep4::knots`].
+        #[inline(always)]
+        unsafe fn knots_at(v: &[f64], at: Offsets) -> (float64x2_t, float64x2_t) {
+            let p = v.as_ptr().cast::<u8>();
+            let a = vld1q_f64(p.add(at.0).cast());
+            let b = vld1q_f64(p.add(at.1).cast());
+            (vzip1q_f64(a, b), vzip2q_f64(a, b))
+        }
+
+        /// The lanes that may not be in their guessed segment (knots `lo`, `hi`): below x[i]
+        /// or at or above x[i + 1]. Every lane outside this mask has its segment (the first
+        /// and last segments, extended outside the domain, are right below x[0] and at or
+        /// above x[len − 1] as well: [`Sweep4::wrong`] decides those, on the slow path).
+        ///
+        /// # Safety
+        /// None beyond NEON (which every AArch64 CPU has).
+        #[inline(always)]
+        unsafe fn maybe_wrong(t: float64x2_t, (lo, hi): (float64x2_t, float64x2_t)) -> uint64x2_t {
+            vorrq_u64(vcltq_f64(t, lo), vcleq_f64(hi, t))
+        }
+
+        /// The lanes whose point `t` is not in segment `i` (knots `lo`, `hi`) in `eval`'s
+        /// sense: below x[i] with i > 0, or at or above x[i + 1] with i < len − 2.
+        ///
+        /// # Safety
+        /// None beyond NEON (which every AArch64 CPU has).
+        #[inline(always)]
+        unsafe fn wrong(
+            &self,
+            t: float64x2_t,
+            i: uint64x2_t,
+            (lo, hi): (float64x2_t, float64x2_t),
+        ) -> (uint64x2_t, uint64x2_t) {
+            let down = vandq_u64(vcltq_f64(t, lo), vtstq_u64(i, i));
+            let up = vandq_u64(vcleq_f64(hi, t), vcltq_u64(i, self.last));
+            (down, up)
+        }
+
+        /// Value and slope at four points (any points; increasing ones at a steady spacing
+        /// take the fast path), each as [`CubicSpline::eval`] gives them, bit for bit.
         ///
         /// # Safety
         /// None beyond NEON (which every AArch64 CPU has).
         #[inline(always)]
         pub(crate) unsafe fn eval(
-            &mut self,
+            &self,
             t: [float64x2_t; 2],
         ) -> ([float64x2_t; 2], [float64x2_t; 2]) {
-            let at = [
-                vgetq_lane_f64::<0>(t[0]),
-                vgetq_lane_f64::<1>(t[0]),
-                vgetq_lane_f64::<0>(t[1]),
-                vgetq_lane_f64::<1>(t[1]),
-            ];
-            let i = self.s.sweep_segments(at, &mut self.cursor);
-            let lo = self.pair(t[0], [i[0], i[1]]);
-            let hi = self.pair(t[1], [i[2], i[3]]);
+            let x = &self.s.x[..];
+            let i = [self.guess(t[0]), self.guess(t[1])];
+            // In bounds (here and below): every index is in [0, len − 2].
+            let xs = [Self::knots(x, i[0]), Self::knots(x, i[1])];
+            let any = vorrq_u64(
+                Self::maybe_wrong(t[0], xs[0]),
+                Self::maybe_wrong(t[1], xs[1]),
+            );
+            if vmaxvq_u32(vreinterpretq_u32_u64(any)) != 0 {
+                // Only the points go on (the slow path guesses again): nothing of the fast
+                // path stays live into it.
+                return self.eval_repaired(t[0], t[1]);
+            }
+            self.eval_at(t, i, xs)
+        }
+
+        /// The four points' values and slopes from their segments and the segments' knots.
+        ///
+        /// # Safety
+        /// NEON, and every index in [0, len − 2].
+        #[inline(always)]
+        unsafe fn eval_at(
+            &self,
+            t: [float64x2_t; 2],
+            i: [uint64x2_t; 2],
+            xs: [(float64x2_t, float64x2_t); 2],
+        ) -> ([float64x2_t; 2], [float64x2_t; 2]) {
+            let lo = self.pair(t[0], i[0], xs[0]);
+            let hi = self.pair(t[1], i[1], xs[1]);
             ([lo.0, hi.0], [lo.1, hi.1])
         }
 
-        /// Value and slope at two points of segments `i`.
+        /// The slow path of [`Sweep4::eval`], out of the fast path's way: the lanes not in
+        /// their segment in `eval`'s sense moved by one knot (a mask is all ones, −1:
+        /// i + down − up, within [0, len − 2] by the masks), checked again, and a block
+        /// still wrong searched as `eval` searches.
         ///
         /// # Safety
         /// None beyond NEON (which every AArch64 CPU has).
         #[inline(always)]
-        unsafe fn pair(&self, t: float64x2_t, i: [usize; 2]) -> (float64x2_t, float64x2_t) {
-            let s = self.s;
-            let n = s.x.len();
-            let (x, y, slope) = (&s.x[..n], &s.y[..n], &s.slope[..n]);
-            // Each segment's two knots, [v[i], v[i + 1]], as one load: i ≤ len − 2.
-            let knots = |v: &[f64]| -> (float64x2_t, float64x2_t) {
-                let (a, b) = (&v[i[0]..i[0] + 2], &v[i[1]..i[1] + 2]);
-                // SAFETY: two values each, in bounds (the slices above).
-                unsafe {
-                    let (a, b) = (vld1q_f64(a.as_ptr()), vld1q_f64(b.as_ptr()));
-                    (vzip1q_f64(a, b), vzip2q_f64(a, b))
+        unsafe fn eval_repaired(
+            &self,
+            t0: float64x2_t,
+            t1: float64x2_t,
+        ) -> ([float64x2_t; 2], [float64x2_t; 2]) {
+            let (t, x) = ([t0, t1], &self.s.x[..]);
+            let mut i = [self.guess(t[0]), self.guess(t[1])];
+            let mut xs = [Self::knots(x, i[0]), Self::knots(x, i[1])];
+            let mut still = vdupq_n_u64(0);
+            for h in 0..2 {
+                let (down, up) = self.wrong(t[h], i[h], xs[h]);
+                i[h] = vsubq_u64(vaddq_u64(i[h], down), up);
+                xs[h] = Self::knots(x, i[h]);
+                let (d, u) = self.wrong(t[h], i[h], xs[h]);
+                still = vorrq_u64(still, vorrq_u64(d, u));
+            }
+            if vmaxvq_u32(vreinterpretq_u32_u64(still)) != 0 {
+                for h in 0..2 {
+                    let found = [
+                        self.s.segment(vgetq_lane_f64::<0>(t[h])) as u64,
+                        self.s.segment(vgetq_lane_f64::<1>(t[h])) as u64,
+                    ];
+                    i[h] = vld1q_u64(found.as_ptr());
+                    xs[h] = Self::knots(x, i[h]);
                 }
-            };
-            let (x0, x1) = knots(x);
-            let (y0, y1) = knots(y);
-            let (d0, d1) = knots(slope);
+            }
+            self.eval_at(t, i, xs)
+        }
+
+        /// Value and slope at two points of segments `i`, whose knots are `xs`.
+        ///
+        /// # Safety
+        /// NEON, and i ≤ len − 2 in both lanes.
+        #[inline(always)]
+        unsafe fn pair(
+            &self,
+            t: float64x2_t,
+            i: uint64x2_t,
+            (x0, x1): (float64x2_t, float64x2_t),
+        ) -> (float64x2_t, float64x2_t) {
+            let (s, at) = (self.s, Offsets::of(i));
+            let (y0, y1) = Self::knots_at(&s.y, at);
+            let (d0, d1) = Self::knots_at(&s.slope, at);
             hermite(t, [x0, x1], [y0, y1], [d0, d1])
         }
     }
@@ -719,15 +882,53 @@ fn solve_tridiagonal(sub: &[f64], diag: &mut [f64], sup: &[f64], rhs: &mut [f64]
 /// The second half of the Thomas algorithm, on the eliminated system.
 fn back_substitute(diag: &[f64], sup: &[f64], rhs: &mut [f64]) {
     let n = diag.len();
-    rhs[n - 1] /= diag[n - 1];
-    for i in (0..n - 1).rev() {
-        rhs[i] = (rhs[i] - sup[i] * rhs[i + 1]) / diag[i];
+    assert!(n > 0 && sup.len() >= n && rhs.len() >= n);
+    let mut next = rhs[n - 1] / diag[n - 1];
+    rhs[n - 1] = next;
+    // Rows i = n − 2 down to 0, four a step (the loads in pairs): each row's operations
+    // as rhs[i] = (rhs[i] − sup[i] rhs[i + 1]) / diag[i].
+    let (d, s, r) = (diag.as_ptr(), sup.as_ptr(), rhs.as_mut_ptr());
+    let mut i = n - 1;
+    // SAFETY: every index is below n − 1, within the three slices (checked above).
+    unsafe {
+        let row = |i: usize, next: f64| -> f64 {
+            let v = (*r.add(i) - *s.add(i) * next) / *d.add(i);
+            *r.add(i) = v;
+            v
+        };
+        while i >= 4 {
+            i -= 4;
+            next = row(i + 3, next);
+            next = row(i + 2, next);
+            next = row(i + 1, next);
+            next = row(i, next);
+        }
+        while i > 0 {
+            i -= 1;
+            next = row(i, next);
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_ends_evaluate_exactly_as_single_evaluations() {
+        let bits = |v: (f64, f64)| (v.0.to_bits(), v.1.to_bits());
+        for x in [
+            &[0.0, 0.1, 0.35, 0.4, 0.8, 1.3, 1.31, 2.0][..],
+            &[0.5, 1.5],
+            &[0.0, 0.2, 1.0],
+        ] {
+            let y: Vec<f64> = x.iter().map(|t| (3.0 * t).sin()).collect();
+            let s = CubicSpline::not_a_knot(x, &y).unwrap();
+            let (first, last) = s.eval_ends();
+            assert_eq!(bits(first), bits(s.eval(x[0])), "{x:?}");
+            assert_eq!(bits(last), bits(s.eval(x[x.len() - 1])), "{x:?}");
+        }
+    }
 
     #[test]
     fn a_sweep_evaluates_exactly_as_single_evaluations() {
@@ -769,14 +970,29 @@ mod tests {
     #[cfg(ccp_neon)]
     #[test]
     fn the_neon_sweep_is_bit_identical_to_single_evaluations() {
-        use std::arch::aarch64::*;
-        let x: Vec<f64> = (0..60)
+        // The sweep's three paths: knots near the uniform grid (the guess right, or off by
+        // one knot near a knot: moved), one knot far off it (moved, or off by more than one:
+        // searched) and quadratically spaced knots (searched).
+        let jittered: Vec<f64> = (0..60)
             .map(|i| 0.01 * i as f64 + 1e-3 * (i as f64).sin())
             .collect();
-        let y: Vec<f64> = (0..60).map(|i| (i as f64 * 0.2).sin()).collect();
-        let s = CubicSpline::not_a_knot(&x, &y).unwrap();
+        let mut shifted: Vec<f64> = (0..60).map(|i| 0.01 * i as f64).collect();
+        shifted[30] += 0.0085;
+        shifted[31] += 0.0088;
+        let quadratic: Vec<f64> = (0..60).map(|i| 0.6 * (i as f64 / 59.0).powi(2)).collect();
+        for x in [jittered, shifted, quadratic] {
+            let y: Vec<f64> = (0..60).map(|i| (i as f64 * 0.2).sin()).collect();
+            let s = CubicSpline::not_a_knot(&x, &y).unwrap();
+            neon_sweep_matches(&s);
+        }
+    }
+
+    /// The NEON sweep of `s` at points before, across and past its knots against `eval`.
+    #[cfg(ccp_neon)]
+    fn neon_sweep_matches(s: &CubicSpline) {
+        use std::arch::aarch64::*;
         let bits = |v: (f64, f64)| (v.0.to_bits(), v.1.to_bits());
-        let mut sweep = neon::Sweep4::new(&s);
+        let sweep = neon::Sweep4::new(s);
         // Several points in one segment, points on knots, before the start and past the end.
         let t: Vec<f64> = (0..64).map(|k| -0.002 + k as f64 * 0.0097).collect();
         for block in t.chunks_exact(4) {
