@@ -20,9 +20,10 @@
 //! room for `max_cycle_s` of samples (a longer cycle keeps only its first part and says so).
 //! The refit at a heel strike runs in the tick that sees the heel strike: the cycle's spline is
 //! eliminated sample by sample as the ticks come, so the heel strike only back-substitutes and
-//! passes once over the fit grid (about 117,000 instructions at 25 kernels with AVX2,
-//! bit-identical to the plain refit; docs/performance.md, "The worst tick and the heel-strike
-//! refit"); the new primitive's transition is computed by its first step, the tick after.
+//! passes once over the fit grid (about 80,000 instructions at 25 kernels with AVX2, 100,000
+//! with NEON on AArch64, bit-identical to the plain refit; docs/performance.md, "The worst
+//! tick and the heel-strike refit"); the new primitive's transition is computed by its first
+//! step, the tick after.
 
 use super::ccp;
 pub use super::ccp::{Theta, MAX_THETA};

@@ -176,7 +176,8 @@ struct GridWalk {
     t0: f64,
     tau: f64,
     start: f64,
-    /// The spline's slope at t0 (`eval(t0)`'s).
+    /// The spline's slope at t0 (`eval(t0)`'s: the AVX2 and NEON walks' first point).
+    #[cfg_attr(not(any(target_arch = "x86_64", ccp_neon)), allow(dead_code))]
     start_slope: f64,
     goal: f64,
     /// The grid step, s.
@@ -401,8 +402,8 @@ mod avx2 {
         let g = super::GridWalk::new(params, spline)?;
         let m = super::FIT_GRID_STEPS;
         let out = &mut out[..=m];
-        let (_, dy) = spline.eval(g.t0 + 0.0 * g.h);
-        out[0] = g.tau * dy - 0.0;
+        // t0 + 0 h is t0: the slope there is the walk's (no search).
+        out[0] = g.tau * g.start_slope - 0.0;
         let (mut z, mut prev) = (0.0, g.drive(g.start));
         let splat = _mm256_set1_pd;
         let (t0, h, tau) = (splat(g.t0), splat(g.h), splat(g.tau));

@@ -917,11 +917,12 @@ mod tests {
     #[test]
     fn the_ends_evaluate_exactly_as_single_evaluations() {
         let bits = |v: (f64, f64)| (v.0.to_bits(), v.1.to_bits());
-        for x in [
-            &[0.0, 0.1, 0.35, 0.4, 0.8, 1.3, 1.31, 2.0][..],
+        let knots: [&[f64]; 3] = [
+            &[0.0, 0.1, 0.35, 0.4, 0.8, 1.3, 1.31, 2.0],
             &[0.5, 1.5],
             &[0.0, 0.2, 1.0],
-        ] {
+        ];
+        for x in knots {
             let y: Vec<f64> = x.iter().map(|t| (3.0 * t).sin()).collect();
             let s = CubicSpline::not_a_knot(x, &y).unwrap();
             let (first, last) = s.eval_ends();
