@@ -22,12 +22,16 @@ fn knee_cycle() -> (Vec<f64>, Vec<f64>) {
 
 fn fitted(n: usize) -> Dmp {
     let (t, y) = knee_cycle();
-    let opts = FitOptions {
+    dmp::fit(&options(n, Solver::Ls), &t, &y).unwrap()
+}
+
+/// The paper's `n` kernels with `solver`.
+fn options(n: usize, solver: Solver) -> FitOptions {
+    FitOptions {
         params: DmpParams::default(),
         kernels: Kernels::paper(n, 2.0).unwrap(),
-        solver: Solver::Ls,
-    };
-    dmp::fit(&opts, &t, &y).unwrap()
+        solver,
+    }
 }
 
 fn step(c: &mut Criterion) {
@@ -51,11 +55,7 @@ fn fit(c: &mut Criterion) {
     let (t, y) = knee_cycle();
     let mut g = c.benchmark_group("dmp_fit_25_kernels_51_samples");
     for solver in [Solver::Ls, Solver::Lwr] {
-        let opts = FitOptions {
-            params: DmpParams::default(),
-            kernels: Kernels::paper(25, 2.0).unwrap(),
-            solver,
-        };
+        let opts = options(25, solver);
         g.bench_function(solver.name(), |b| {
             b.iter(|| dmp::fit(black_box(&opts), &t, &y).unwrap())
         });
@@ -72,11 +72,7 @@ fn fit(c: &mut Criterion) {
     let all = demonstration(&all, Some(1.1)).unwrap();
     let mut g = c.benchmark_group("fit_dmp_shipped_file_3_curves");
     for solver in [Solver::Ls, Solver::Lwr] {
-        let opts = FitOptions {
-            params: DmpParams::default(),
-            kernels: Kernels::paper(25, 2.0).unwrap(),
-            solver,
-        };
+        let opts = options(25, solver);
         g.bench_function(solver.name(), |b| {
             b.iter(|| {
                 let mut fitter = dmp::Fitter::new(black_box(&opts)).unwrap();

@@ -145,6 +145,15 @@ impl PtyPair {
     fn spec(path: &std::path::Path) -> String {
         format!("slcan:{}", path.display())
     }
+
+    /// `--bus` for one bus per leg on two pairs: the `b` ends (`sim-nodes`' side), then the
+    /// `a` ends (`run`'s side).
+    fn legs(left: &PtyPair, right: &PtyPair) -> (String, String) {
+        let bus = |l: &std::path::Path, r: &std::path::Path| {
+            format!("left={},right={}", Self::spec(l), Self::spec(r))
+        };
+        (bus(&left.b, &right.b), bus(&left.a, &right.a))
+    }
 }
 
 impl Drop for PtyPair {
@@ -154,8 +163,6 @@ impl Drop for PtyPair {
     }
 }
 
-/// The number just before `label` on the first line of `text` that starts with `prefix` and
-/// holds `label`.
 /// The longest overrun `run` reported on its `timing:` line, µs (0 without one).
 fn longest_overrun_us(text: &str) -> u64 {
     text.lines()
@@ -167,6 +174,8 @@ fn longest_overrun_us(text: &str) -> u64 {
         .map_or(0, |us| us.ceil() as u64)
 }
 
+/// The number just before `label` on the first line of `text` that starts with `prefix` and
+/// holds `label`.
 fn count(text: &str, prefix: &str, label: &str) -> u64 {
     let (line, at) = text
         .lines()
@@ -1240,18 +1249,11 @@ fn calibrate_on_one_bus_per_leg_measures_every_joint_into_one_file() {
     let _t = timing();
     let wd = Workdir::new();
     let (left, right) = (PtyPair::new(), PtyPair::new());
-    let spec = |a: bool| {
-        let (l, r) = match a {
-            true => (&left.a, &right.a),
-            false => (&left.b, &right.b),
-        };
-        format!("left={},right={}", PtyPair::spec(l), PtyPair::spec(r))
-    };
     let common = ["--plant", "hualex", "--drive", "ak-mit", "--rate", "500"];
     let mut extra = common.to_vec();
     extra.extend(["--pilot-sensors", "node", "--protocol", "walk:free*4"]);
-    let (mut nodes, mut nodes_err) = start_sim_nodes_on(&wd, &spec(false), &extra);
-    let bus = spec(true);
+    let (nodes_bus, bus) = PtyPair::legs(&left, &right);
+    let (mut nodes, mut nodes_err) = start_sim_nodes_on(&wd, &nodes_bus, &extra);
     let mut args = vec!["calibrate", "--bus", &bus];
     args.extend(common.iter().filter(|a| **a != "--rate" && **a != "500"));
     args.extend(["--hold", "0.4", "--flex", "0.8", "-o", "cal.ron"]);
@@ -1302,14 +1304,7 @@ fn run_drives_the_exoskeleton_on_one_bus_per_leg_across_processes() {
         let wd = Workdir::new();
         wd.write("legs.ron", LEGS);
         let (left, right) = (PtyPair::new(), PtyPair::new());
-        let spec = |a: bool| {
-            let (l, r) = match a {
-                true => (&left.a, &right.a),
-                false => (&left.b, &right.b),
-            };
-            format!("left={},right={}", PtyPair::spec(l), PtyPair::spec(r))
-        };
-        let (nodes_bus, run_bus) = (spec(false), spec(true));
+        let (nodes_bus, run_bus) = PtyPair::legs(&left, &right);
         let mut common = vec!["--plant", "hualex", "--drive", drive];
         if drive == "ak-mit" {
             // One bus for the four drives at 1 kHz is refused before anything is opened, even
@@ -1469,14 +1464,7 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     let wd = Workdir::new();
     wd.write("legs.ron", LEGS);
     let (left, right) = (PtyPair::new(), PtyPair::new());
-    let spec = |a: bool| {
-        let (l, r) = match a {
-            true => (&left.a, &right.a),
-            false => (&left.b, &right.b),
-        };
-        format!("left={},right={}", PtyPair::spec(l), PtyPair::spec(r))
-    };
-    let (nodes_bus, run_bus) = (spec(false), spec(true));
+    let (nodes_bus, run_bus) = PtyPair::legs(&left, &right);
     let common = [
         "--plant",
         "hualex",
