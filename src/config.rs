@@ -748,8 +748,25 @@ impl RunConfig {
             ron::ser::to_string_pretty(self, cfg).expect("a configuration always serialises");
         let mut out =
             String::from("// ccp run configuration; every field is optional (defaults shown).\n");
+        // The entries of a map (the drives per joint) are the user's data: their fields are
+        // not the configuration's own, so a comment keyed by a field's name (`kind`) would be
+        // the wrong one there. `map` is the indentation of the open map's line.
+        let mut map: Option<usize> = None;
         for line in body.lines() {
+            let indent = line.len() - line.trim_start().len();
+            if let Some(m) = map {
+                if indent <= m {
+                    map = None;
+                } else {
+                    out.push_str(line);
+                    out.push('\n');
+                    continue;
+                }
+            }
             let key = line.trim_start().split(':').next().unwrap_or("");
+            if line.trim_end().ends_with('{') {
+                map = Some(indent);
+            }
             match COMMENTS.iter().find(|(k, _)| *k == key) {
                 Some((_, c)) if line.contains(':') => out.push_str(&format!("{line} // {c}\n")),
                 _ => {

@@ -190,6 +190,18 @@ impl std::error::Error for SafeStateExit {}
 pub fn run(args: &Args) -> Result<()> {
     let config = configuration(args)?;
     if args.print_config {
+        let mut config = config;
+        // `--drive` and `--pilot-sensors` fill the drives' table as `run` would (without them
+        // the configuration is printed as it was read).
+        if args.drive.is_some() || args.pilot_sensors.is_some() {
+            let platform = platform_of(args, &config.choices()?.bus)?;
+            plan::drive_entries(
+                &mut config.drives,
+                args.drive.as_deref(),
+                args.pilot_sensors.as_deref(),
+                platform.joints(),
+            )?;
+        }
         print!("{}", config.to_commented_ron());
         return Ok(());
     }

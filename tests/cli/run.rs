@@ -237,6 +237,49 @@ fn print_config_shows_a_grouped_bus_as_given_and_round_trips() {
 }
 
 #[test]
+fn print_config_with_drive_shows_the_drives_run_would_use_and_round_trips() {
+    let wd = Workdir::new();
+    let r = wd
+        .run(&[
+            "run",
+            "--print-config",
+            "--bus",
+            "sim:hualex",
+            "--drive",
+            "cia402",
+        ])
+        .ok();
+    let out = r.stdout();
+    for joint in ["left_hip", "left_knee", "right_hip", "right_knee"] {
+        assert!(
+            out.contains(&format!("\"{joint}\": (")),
+            "no {joint} in:\n{out}"
+        );
+    }
+    let kinds: Vec<&str> = out
+        .lines()
+        .filter(|l| l.trim_start().starts_with("kind: \"cia402\""))
+        .collect();
+    assert_eq!(kinds.len(), 4, "{out}");
+    // A drive's fields are not the configuration's own: no comment of the top-level `kind`.
+    for l in &kinds {
+        assert!(!l.contains("//"), "{l}");
+    }
+    wd.write("run.ron", &out);
+    let again = wd
+        .run(&[
+            "run",
+            "--config",
+            "run.ron",
+            "--bus",
+            "sim:hualex",
+            "--print-config",
+        ])
+        .ok();
+    assert_eq!(out, again.stdout());
+}
+
+#[test]
 fn params_files_set_theta() {
     let wd = Workdir::new();
     let example = repo().join("schemas/ccp_params.ron");
