@@ -1475,7 +1475,8 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     ];
     // At 1 kHz one leg's two drives with their strap sensors and shoe load a bus beyond the
     // target: refused before anything is opened.
-    let mut args = vec![
+    // `run`'s arguments on the wall clock for 3 s, the drives' options after them.
+    let mut base = vec![
         "run",
         "--bus",
         &run_bus,
@@ -1484,7 +1485,8 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
         "--duration",
         "3",
     ];
-    args.extend(common);
+    base.extend(common);
+    let mut args = base.clone();
     args.extend(["-o", "k.mcap"]);
     wd.run(&args)
         .fails_with("with 2 cia402 drive(s) and their pilot sensors would be loaded to 97.3 %");
@@ -1492,16 +1494,7 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     let mut extra = common.to_vec();
     extra.extend(["--rate", "500", "--protocol", "walk:free*4"]);
     let (mut nodes, mut nodes_err) = start_sim_nodes_on(&wd, &nodes_bus, &extra);
-    let mut args = vec![
-        "run",
-        "--bus",
-        &run_bus,
-        "--clock",
-        "wall",
-        "--duration",
-        "3",
-    ];
-    args.extend(common);
+    let mut args = base;
     args.extend(["--rate", "500", "--config", "legs.ron", "-o", "s.mcap"]);
     let run = wd.run(&args);
     let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
