@@ -208,8 +208,7 @@ impl<F: Bus, S: Side> Bridge<F, S> {
             let mut late_half = 0;
             if w > 0 {
                 // Holding: the frames at the last tick's time, then whether the machine steps.
-                let t_in = (k + u64::from(!self.hold)) * self.dt_ns;
-                late_half = match self.forward_in(t_in) {
+                late_half = match self.forward_in_tick(k) {
                     Ok(n) => n,
                     Err(_) => return BridgeEnd::Closed,
                 };
@@ -240,8 +239,7 @@ impl<F: Bus, S: Side> Bridge<F, S> {
             if self.follow {
                 // The frames of the next tick that are here half a period on.
                 clock.wait_until(deadline + self.dt_ns / 2);
-                let t_in = (k + u64::from(!self.hold)) * self.dt_ns;
-                early_half = match self.forward_in(t_in) {
+                early_half = match self.forward_in_tick(k) {
                     Ok(n) => n,
                     Err(_) => return BridgeEnd::Closed,
                 };
@@ -257,6 +255,13 @@ impl<F: Bus, S: Side> Bridge<F, S> {
                 }
             }
         }
+    }
+
+    /// [`Bridge::forward_in`] at the time of the frames of the machine's tick `k`: the next
+    /// tick's, or, holding the start-up, the last tick's (the tick decides then whether the
+    /// machine steps).
+    fn forward_in_tick(&mut self, k: u64) -> Result<usize, BusError> {
+        self.forward_in((k + u64::from(!self.hold)) * self.dt_ns)
     }
 
     /// Moves every frame that arrived from the field bus to the nodes; `Err` when the bus
