@@ -152,9 +152,15 @@ pub struct Args {
     #[arg(short = 'o', long, value_name = "SESSION.mcap")]
     pub output: Option<PathBuf>,
     /// Session message encoding: protobuf (a FileDescriptorSet per channel, derived from the
-    /// JSON Schemas; Foxglove's native encoding) or json (a JSON Schema per channel)
-    /// [default: protobuf].
-    #[arg(long, value_name = "json|protobuf", value_parser = parse_encoding)]
+    /// JSON Schemas; Foxglove's native encoding), json (a JSON Schema per channel), or, for
+    /// long field sessions, protobuf-block (the joint states 256 ticks a message, as columns,
+    /// bit for bit) or protobuf-block-f32 (the same with f32 floats; `learn-ccp --mode replay`
+    /// refuses it) [default: protobuf].
+    #[arg(
+        long,
+        value_name = "protobuf|json|protobuf-block|protobuf-block-f32",
+        value_parser = parse_encoding
+    )]
     pub encoding: Option<session::Encoding>,
     /// Chunk compression: zstd (smallest files), lz4 (less CPU, larger files) or none (least
     /// CPU, largest files); every choice is plain MCAP that Foxglove and the Python readers
@@ -861,7 +867,10 @@ fn parse_compression(s: &str) -> std::result::Result<session::Compression, Strin
     session::Compression::parse(s).ok_or_else(|| format!("{s:?}: expected zstd, lz4 or none"))
 }
 
-/// `--encoding`: json or protobuf.
+/// `--encoding`: protobuf, json, protobuf-block or protobuf-block-f32.
 fn parse_encoding(s: &str) -> std::result::Result<session::Encoding, String> {
-    session::Encoding::parse(s).ok_or_else(|| format!("{s:?}: expected json or protobuf"))
+    session::Encoding::parse(s).ok_or_else(|| {
+        let names: Vec<&str> = session::Encoding::ALL.iter().map(|e| e.name()).collect();
+        format!("{s:?}: expected one of {}", names.join(", "))
+    })
 }

@@ -10,7 +10,8 @@ use super::schema::{self, SchemaDef};
 use super::SessionError;
 use std::collections::{BTreeMap, BTreeSet};
 
-/// The `format_version` this toolkit writes and reads, in the `ccp` metadata record.
+/// The `format_version` this toolkit writes (one message per record) and reads, in the `ccp`
+/// metadata record; a block session has [`BLOCK_FORMAT_VERSION`].
 pub const FORMAT_VERSION: u32 = 1;
 
 /// Name of the metadata record written at the start of a session.
@@ -19,7 +20,21 @@ pub const METADATA_NAME: &str = "ccp";
 pub const END_METADATA_NAME: &str = "ccp_end";
 
 /// Keys of the `ccp` metadata record that the toolkit sets itself.
-pub const RESERVED_KEYS: [&str; 4] = ["format_version", "toolkit_version", "joints", "config_ron"];
+pub const RESERVED_KEYS: [&str; 5] = [
+    "format_version",
+    "toolkit_version",
+    "joints",
+    "config_ron",
+    ENCODING_KEY,
+];
+
+/// The `ccp` metadata key naming a block session's encoding (`protobuf-block`,
+/// `protobuf-block-f32`); absent in a session of one message per record.
+pub const ENCODING_KEY: &str = "encoding";
+
+/// `format_version` of a session whose joint states are blocks (`session::block`): a reader
+/// of only [`FORMAT_VERSION`] refuses it by its version instead of by an unknown schema.
+pub const BLOCK_FORMAT_VERSION: u32 = 2;
 
 /// The session header: everything known before the control loop starts.
 #[derive(Debug, Clone, Default)]

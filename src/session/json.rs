@@ -151,6 +151,16 @@ pub enum DecodeError {
     /// A required protobuf field is absent.
     #[error("missing field `{0}`")]
     Missing(&'static str),
+    /// A column of a joint-state block (`session::block`) that is not one entry per tick.
+    #[error("column {field} has {len} entries, the block's dt_ns has {ticks} (one per tick)")]
+    BlockColumn {
+        /// The column.
+        field: &'static str,
+        /// Its entries.
+        len: usize,
+        /// The block's ticks.
+        ticks: usize,
+    },
     /// An integer beyond its field's type (`cycle` beyond u32).
     #[error("{field}: {value} is out of range for {ty}")]
     IntOutOfRange {

@@ -22,6 +22,7 @@
 //! | `recover` | [`recover`]: a valid, indexed file from the readable part of a broken one |
 //! | `export` | [`export::export`]: a session as a CSV table, streamed |
 //! | `live` | the live view: the writer's messages over the Foxglove WebSocket protocol (`run --live`, feature `live`) |
+//! | [`block`] | the block encoding of the joint states (`--encoding protobuf-block`, `-f32`): 256 ticks of a joint a message, as columns |
 //! | `proto` | the protobuf encoding: message types from the JSON Schemas, FileDescriptorSets, encode and decode |
 //! | `provenance` | `start_utc`, `--meta` pairs, output name templates |
 //! | [`walk`] | a recorded walk for replay learning: platform, configuration, inclinometer angles, heel strikes, primitives |
@@ -58,6 +59,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod block;
 mod event;
 pub mod export;
 mod header;
@@ -80,8 +82,8 @@ mod writer;
 
 pub use event::{Event, Reason, REASON_BYTES};
 pub use header::{
-    Attachment, Header, JsonChannel, END_METADATA_NAME, FORMAT_VERSION, METADATA_NAME,
-    RESERVED_KEYS, RON_MEDIA_TYPE,
+    Attachment, Header, JsonChannel, BLOCK_FORMAT_VERSION, ENCODING_KEY, END_METADATA_NAME,
+    FORMAT_VERSION, METADATA_NAME, RESERVED_KEYS, RON_MEDIA_TYPE,
 };
 pub use json::{log_message, DecodeError, EncodeError, LogLevel};
 pub use options::{
@@ -254,7 +256,7 @@ pub enum ReadError {
     NotASession(String),
     /// A session of another format version.
     #[error(
-        "session format_version {found} is not supported (this ccp {} reads format_version {FORMAT_VERSION})",
+        "session format_version {found} is not supported (this ccp {} reads format_version {FORMAT_VERSION}, and {BLOCK_FORMAT_VERSION} for a block session)",
         crate::VERSION
     )]
     WrongVersion {

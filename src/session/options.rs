@@ -105,6 +105,8 @@ pub struct WriterOptions {
 /// Protobuf is the default: against JSON it halves the writer's CPU, is read 2.2× faster and
 /// makes 5–12 % smaller files (docs/performance.md, "Logging"), and Foxglove and the Python
 /// readers (`mcap-protobuf-support`) decode it from the FileDescriptorSet in the file alone.
+/// The two block encodings are opt-in, for long field sessions: protobuf, with the joint
+/// states as blocks of 256 ticks a message in columns (`session::block`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Encoding {
     /// JSON messages, a JSON Schema per channel (`schema_encoding: jsonschema`).
@@ -113,23 +115,45 @@ pub enum Encoding {
     /// (`session::proto`).
     #[default]
     Protobuf,
+    /// As `Protobuf`, but the joint states in blocks (`ccp.JointStateBlock`, f64 columns:
+    /// read back bit for bit).
+    ProtobufBlock,
+    /// As `ProtobufBlock` with f32 columns (`ccp.JointStateBlockF32`): about 7 significant
+    /// digits, refused where replay must be exact (`learn-ccp`).
+    ProtobufBlockF32,
 }
 
 impl Encoding {
-    /// `json` or `protobuf`.
+    /// Every encoding, in the order `--help` lists them.
+    pub const ALL: [Encoding; 4] = [
+        Encoding::Protobuf,
+        Encoding::Json,
+        Encoding::ProtobufBlock,
+        Encoding::ProtobufBlockF32,
+    ];
+
+    /// `json`, `protobuf`, `protobuf-block` or `protobuf-block-f32`.
     pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "json" => Some(Encoding::Json),
-            "protobuf" => Some(Encoding::Protobuf),
-            _ => None,
-        }
+        Self::ALL.into_iter().find(|e| e.name() == s)
     }
 
-    /// Its name, as `parse` takes it and MCAP records it (`message_encoding`).
+    /// Its name, as `parse` takes it (a block session's `ccp` metadata records it as
+    /// `encoding`).
     pub fn name(self) -> &'static str {
         match self {
             Encoding::Json => "json",
             Encoding::Protobuf => "protobuf",
+            Encoding::ProtobufBlock => "protobuf-block",
+            Encoding::ProtobufBlockF32 => "protobuf-block-f32",
+        }
+    }
+
+    /// The precision of the joint-state blocks; `None` for one message per joint and tick.
+    pub fn block(self) -> Option<super::block::Precision> {
+        match self {
+            Encoding::ProtobufBlock => Some(super::block::Precision::F64),
+            Encoding::ProtobufBlockF32 => Some(super::block::Precision::F32),
+            Encoding::Json | Encoding::Protobuf => None,
         }
     }
 }

@@ -35,6 +35,9 @@ pub const ENCODING: &str = "protobuf";
 pub(crate) enum Ty {
     U64,
     F64,
+    /// A `number` with `"format": "float"` (the block encoding's f32 columns): protobuf
+    /// `float`.
+    F32,
     Str,
     Bool,
     /// A nested message.
@@ -54,6 +57,8 @@ pub(crate) struct Field {
     pub nullable: bool,
     /// The schema requires it (absent on the wire then reads as `null` or the default).
     pub required: bool,
+    /// A repeated number declared `[packed = true]` (the block schemas' columns).
+    pub packed: bool,
 }
 
 /// A message type derived from a JSON Schema object.
@@ -206,12 +211,16 @@ pub fn message_type(def: &super::schema::SchemaDef) -> Result<MessageType, Proto
         file: def.file,
         title: def.name,
     })?;
-    let desc = object_desc(name, &schema).map_err(|source| ProtoError::Mapping {
+    let block = super::schema::block_precision(def).is_some();
+    let desc = object_desc(name, &schema, block).map_err(|source| ProtoError::Mapping {
         file: def.file,
         source: Box::new(source),
     })?;
     let descriptor_set = file_descriptor_set(package, &desc, def.file);
-    let numbers = Numbers::of(&desc, def.kind);
+    let numbers = match block {
+        true => Numbers::top(&desc, &super::block::BLOCK_FIELDS),
+        false => Numbers::of(&desc, def.kind),
+    };
     Ok(MessageType {
         package: package.to_string(),
         desc,
@@ -260,9 +269,12 @@ fn types_of(v: &Value) -> (Vec<String>, bool) {
     (types, nullable)
 }
 
-fn scalar(t: &str) -> Option<Ty> {
+/// The type of a scalar schema `v` whose JSON type is `t`: `number` is `double`, or `float`
+/// with `"format": "float"` (as OpenAPI has it).
+fn scalar(t: &str, v: &Value) -> Option<Ty> {
     Some(match t {
         "integer" => Ty::U64,
+        "number" if v["format"] == "float" => Ty::F32,
         "number" => Ty::F64,
         "string" => Ty::Str,
         "boolean" => Ty::Bool,
@@ -270,7 +282,8 @@ fn scalar(t: &str) -> Option<Ty> {
     })
 }
 
-fn object_desc(name: &str, schema: &Value) -> Result<Desc, ProtoError> {
+/// `packed`: repeated numbers are declared `[packed = true]` (the block schemas).
+fn object_desc(name: &str, schema: &Value, packed: bool) -> Result<Desc, ProtoError> {
     let props = schema["properties"]
         .as_object()
         .ok_or_else(|| ProtoError::NoProperties(name.to_string()))?;
@@ -292,19 +305,26 @@ fn object_desc(name: &str, schema: &Value) -> Result<Desc, ProtoError> {
             return Err(what());
         };
         let (ty, repeated) = match t.as_str() {
-            "object" => (Ty::Msg(Box::new(object_desc(&camel(prop), v)?)), false),
+            "object" => (
+                Ty::Msg(Box::new(object_desc(&camel(prop), v, packed)?)),
+                false,
+            ),
             "array" => {
                 let items = &v["items"];
                 let (it, _) = types_of(items);
                 match it.first().map(String::as_str) {
-                    Some("object") => (Ty::Msg(Box::new(object_desc(&camel(prop), items)?)), true),
+                    Some("object") => (
+                        Ty::Msg(Box::new(object_desc(&camel(prop), items, packed)?)),
+                        true,
+                    ),
                     Some("array") => (Ty::Row(format!("{}Row", camel(prop))), true),
-                    Some(s) => (scalar(s).ok_or_else(what)?, true),
+                    Some(s) => (scalar(s, items).ok_or_else(what)?, true),
                     None => return Err(what()),
                 }
             }
-            s => (scalar(s).ok_or_else(what)?, false),
+            s => (scalar(s, v).ok_or_else(what)?, false),
         };
+        let packed = packed && repeated && matches!(ty, Ty::U64 | Ty::F64 | Ty::F32 | Ty::Bool);
         fields.push(Field {
             name: prop.clone(),
             number: i as u32 + 1,
@@ -312,6 +332,7 @@ fn object_desc(name: &str, schema: &Value) -> Result<Desc, ProtoError> {
             repeated,
             nullable,
             required: required.contains(&prop.as_str()),
+            packed,
         });
     }
     Ok(Desc {
@@ -322,11 +343,12 @@ fn object_desc(name: &str, schema: &Value) -> Result<Desc, ProtoError> {
 
 // --- wire format -------------------------------------------------------------------------
 
-const VARINT: u32 = 0;
-const FIXED64: u32 = 1;
-const LEN: u32 = 2;
+pub(crate) const VARINT: u32 = 0;
+pub(crate) const FIXED64: u32 = 1;
+pub(crate) const LEN: u32 = 2;
+pub(crate) const FIXED32: u32 = 5;
 
-fn put_varint(out: &mut Vec<u8>, mut v: u64) {
+pub(crate) fn put_varint(out: &mut Vec<u8>, mut v: u64) {
     while v >= 0x80 {
         out.push((v as u8) | 0x80);
         v >>= 7;
@@ -334,11 +356,11 @@ fn put_varint(out: &mut Vec<u8>, mut v: u64) {
     out.push(v as u8);
 }
 
-fn put_tag(out: &mut Vec<u8>, number: u32, wire: u32) {
+pub(crate) fn put_tag(out: &mut Vec<u8>, number: u32, wire: u32) {
     put_varint(out, u64::from(number << 3 | wire));
 }
 
-fn put_u64(out: &mut Vec<u8>, number: u32, v: u64) {
+pub(crate) fn put_u64(out: &mut Vec<u8>, number: u32, v: u64) {
     put_tag(out, number, VARINT);
     put_varint(out, v);
 }
@@ -348,7 +370,12 @@ fn put_f64(out: &mut Vec<u8>, number: u32, v: f64) {
     out.extend_from_slice(&v.to_le_bytes());
 }
 
-fn put_bytes(out: &mut Vec<u8>, number: u32, v: &[u8]) {
+pub(crate) fn put_f32(out: &mut Vec<u8>, number: u32, v: f32) {
+    put_tag(out, number, FIXED32);
+    out.extend_from_slice(&v.to_le_bytes());
+}
+
+pub(crate) fn put_bytes(out: &mut Vec<u8>, number: u32, v: &[u8]) {
     put_tag(out, number, LEN);
     put_varint(out, v.len() as u64);
     out.extend_from_slice(v);
@@ -379,7 +406,7 @@ fn put_nested(out: &mut Vec<u8>, number: u32, body: impl FnOnce(&mut Vec<u8>)) {
 
 /// Field numbers of the realtime records' fields, looked up once per channel.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub(crate) struct Numbers(Vec<u32>);
+pub(crate) struct Numbers(pub(crate) Vec<u32>);
 
 /// The realtime records' fields in the order [`encode_record`] writes them.
 const JOINT_FIELDS: [&str; 15] = [
@@ -404,6 +431,15 @@ const TRUTH_FIELDS: [&str; 5] = ["t_ns", "joints", "joint", "theta_h_rad", "dthe
 const CAN_FIELDS: [&str; 6] = ["t_ns", "dir", "id", "extended", "dlc", "data"];
 
 impl Numbers {
+    /// The numbers of the top-level fields `names` of `desc`; empty if one is missing.
+    fn top(desc: &Desc, names: &[&str]) -> Self {
+        let numbers: Option<Vec<u32>> = names
+            .iter()
+            .map(|f| desc.field(f).map(|x| x.number))
+            .collect();
+        Numbers(numbers.unwrap_or_default())
+    }
+
     /// The numbers of `kind`'s fields in `desc`; empty for a channel of no realtime record.
     fn of(desc: &Desc, kind: Option<RecordKind>) -> Self {
         let top = |names: &[&str]| -> Option<Vec<u32>> {
@@ -575,9 +611,11 @@ fn encode_one(v: &Value, f: &Field, desc: &Desc, out: &mut Vec<u8>) -> Result<()
     };
     match (&f.ty, v) {
         (Ty::F64, Value::Null) => put_f64(out, f.number, f64::NAN),
+        (Ty::F32, Value::Null) => put_f32(out, f.number, f32::NAN),
         (_, Value::Null) => {}
         (Ty::U64, _) => put_u64(out, f.number, v.as_u64().ok_or_else(bad)?),
         (Ty::F64, _) => put_f64(out, f.number, v.as_f64().ok_or_else(bad)?),
+        (Ty::F32, _) => put_f32(out, f.number, v.as_f64().ok_or_else(bad)? as f32),
         (Ty::Str, Value::String(s)) => put_bytes(out, f.number, s.as_bytes()),
         (Ty::Bool, Value::Bool(b)) => put_u64(out, f.number, u64::from(*b)),
         (Ty::Msg(d), Value::Object(_)) => {
@@ -599,13 +637,13 @@ fn encode_one(v: &Value, f: &Field, desc: &Desc, out: &mut Vec<u8>) -> Result<()
 
 // --- decoding --------------------------------------------------------------------------------
 
-struct Reader<'a> {
-    data: &'a [u8],
-    at: usize,
+pub(crate) struct Reader<'a> {
+    pub(crate) data: &'a [u8],
+    pub(crate) at: usize,
 }
 
 impl<'a> Reader<'a> {
-    fn varint(&mut self) -> Result<u64, ProtoError> {
+    pub(crate) fn varint(&mut self) -> Result<u64, ProtoError> {
         let mut v = 0u64;
         for shift in (0..64).step_by(7) {
             let b = *self.data.get(self.at).ok_or(ProtoError::VarintEnd)?;
@@ -617,7 +655,7 @@ impl<'a> Reader<'a> {
         }
         Err(ProtoError::VarintLong)
     }
-    fn take(&mut self, n: usize) -> Result<&'a [u8], ProtoError> {
+    pub(crate) fn take(&mut self, n: usize) -> Result<&'a [u8], ProtoError> {
         let end = self
             .at
             .checked_add(n)
@@ -645,6 +683,7 @@ fn row_desc(name: String) -> Desc {
             repeated: true,
             nullable: true,
             required: false,
+            packed: false,
         }],
     }
 }
@@ -694,7 +733,11 @@ pub(crate) fn decode_value(data: &[u8], desc: &Desc) -> Result<Value, ProtoError
                 let b: [u8; 8] = r.take(8)?.try_into().map_err(|_| bad_wire())?;
                 values.push(number(f64::from_le_bytes(b)));
             }
-            (Ty::F64 | Ty::U64 | Ty::Bool, LEN) if f.repeated => {
+            (Ty::F32, FIXED32) => {
+                let b: [u8; 4] = r.take(4)?.try_into().map_err(|_| bad_wire())?;
+                values.push(number(f64::from(f32::from_le_bytes(b))));
+            }
+            (Ty::F64 | Ty::F32 | Ty::U64 | Ty::Bool, LEN) if f.repeated => {
                 // A packed repeated field.
                 let n = r.varint()? as usize;
                 let mut p = Reader {
@@ -706,6 +749,10 @@ pub(crate) fn decode_value(data: &[u8], desc: &Desc) -> Result<Value, ProtoError
                         Ty::F64 => {
                             let b: [u8; 8] = p.take(8)?.try_into().map_err(|_| bad_wire())?;
                             number(f64::from_le_bytes(b))
+                        }
+                        Ty::F32 => {
+                            let b: [u8; 4] = p.take(4)?.try_into().map_err(|_| bad_wire())?;
+                            number(f64::from(f32::from_le_bytes(b)))
                         }
                         Ty::Bool => Value::Bool(p.varint()? != 0),
                         _ => Value::from(p.varint()?),
@@ -746,7 +793,7 @@ pub(crate) fn decode_value(data: &[u8], desc: &Desc) -> Result<Value, ProtoError
         }
         if f.repeated && f.required {
             obj.insert(f.name.clone(), Value::Array(Vec::new()));
-        } else if f.nullable && (f.required || f.ty != Ty::F64) {
+        } else if f.nullable && (f.required || !matches!(f.ty, Ty::F64 | Ty::F32)) {
             // A null string is written as absent; a null number is NaN, so an absent number
             // of an optional field stays absent (`torque_interaction_nm` in the field).
             obj.insert(f.name.clone(), Value::Null);
@@ -759,27 +806,28 @@ pub(crate) fn decode_value(data: &[u8], desc: &Desc) -> Result<Value, ProtoError
 
 /// One field's value on the wire.
 #[derive(Clone, Copy)]
-enum Wire<'a> {
+pub(crate) enum Wire<'a> {
     Varint(u64),
     Fixed64(f64),
     Len(&'a [u8]),
-    /// No schema field has this wire type: an error on a known field, skipped on another.
-    Fixed32,
+    /// A `float` (the block encoding's f32 columns, unpacked); no other field has this
+    /// wire type: an error on a known field, skipped on another.
+    Fixed32(f32),
 }
 
 impl Wire<'_> {
-    fn code(self) -> u32 {
+    pub(crate) fn code(self) -> u32 {
         match self {
             Wire::Varint(_) => VARINT,
             Wire::Fixed64(_) => FIXED64,
             Wire::Len(_) => LEN,
-            Wire::Fixed32 => 5,
+            Wire::Fixed32(_) => FIXED32,
         }
     }
 }
 
 /// Calls `f` with the number and value of every field of `data`, in wire order.
-fn each_field<'a>(
+pub(crate) fn each_field<'a>(
     data: &'a [u8],
     mut f: impl FnMut(u32, Wire<'a>) -> Result<(), DecodeError>,
 ) -> Result<(), DecodeError> {
@@ -797,9 +845,9 @@ fn each_field<'a>(
                 let n = r.varint()? as usize;
                 Wire::Len(r.take(n)?)
             }
-            5 => {
-                r.take(4)?;
-                Wire::Fixed32
+            FIXED32 => {
+                let b: [u8; 4] = r.take(4)?.try_into().map_err(|_| ProtoError::PastEnd)?;
+                Wire::Fixed32(f32::from_le_bytes(b))
             }
             w => {
                 return Err(ProtoError::UnsupportedWire {
@@ -816,7 +864,7 @@ fn each_field<'a>(
 
 /// A value as the JSON encoding reads it back: a float that is not finite is written as
 /// `null` there and read as NaN, so it is NaN here too (the same record from both encodings).
-fn json_float(v: f64) -> f64 {
+pub(crate) fn json_float(v: f64) -> f64 {
     if v.is_finite() {
         v
     } else {
@@ -1055,6 +1103,7 @@ pub(crate) fn decode_record(
 fn type_code(ty: &Ty) -> u64 {
     match ty {
         Ty::F64 => 1,
+        Ty::F32 => 2,
         Ty::U64 => 4,
         Ty::Bool => 8,
         Ty::Str => 9,
@@ -1075,6 +1124,10 @@ fn descriptor_proto(desc: &Desc, path: &str, out: &mut Vec<u8>) {
             Ty::Msg(d) => put_bytes(&mut fd, 6, format!("{path}.{}", d.name).as_bytes()),
             Ty::Row(name) => put_bytes(&mut fd, 6, format!("{path}.{name}").as_bytes()),
             _ => {}
+        }
+        if f.packed {
+            // `options { packed: true }`: FieldOptions.packed is field 2.
+            put_bytes(&mut fd, 8, &[2 << 3, 1]);
         }
         put_bytes(out, 2, &fd);
     }

@@ -5,15 +5,25 @@
 //! schema name ([`super::schema::CATALOGUE`]). Errors are typed ([`ReadError`]): not an MCAP
 //! file, truncated (with how much was readable), not a ccp session or another format version,
 //! an unknown schema, a message that does not parse.
+//!
+//! A block session's joint-state messages (`session::block`) are expanded into the same
+//! records as the default's, and yielded in the default's order: the writer puts every joint
+//! state up to a message's log time before that message, and writes the messages it held
+//! behind a set of blocks before the next set, so a record of a block is held until a message
+//! of another channel at a later or equal time, or a block starting after it, shows that
+//! nothing earlier can follow (the records of one tick in joint order, before the tick's other
+//! messages; a CAN frame stamped before the tick's joint states but logged after them comes
+//! after them here).
 
-use super::header::{is_joint_name, FORMAT_VERSION, METADATA_NAME};
+use super::block::Precision;
+use super::header::{is_joint_name, BLOCK_FORMAT_VERSION, FORMAT_VERSION, METADATA_NAME};
 use super::json;
 use super::record::{GaitEvent, JointState, Record, RecordKind, MAX_JOINTS};
 use super::scan::Scanner;
 use super::schema::{self, MESSAGE_ENCODING, SCHEMA_ENCODING};
 use super::ReadError;
 use mcap::records::Record as McapRecord;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::Path;
 
 /// One channel of a session.
@@ -133,12 +143,72 @@ pub enum Decoded {
     },
 }
 
-/// The decoded messages of a session, in file order.
+/// The decoded messages of a session, in file order (a block session's joint states expanded
+/// and in the order of the default's file: see the module's documentation).
 pub struct Records<'a> {
     session: Session<'a>,
     only: Option<[bool; 4]>,
     /// With `only`: the JSON channels still wanted.
     json: Vec<String>,
+    blocks: Expanded,
+}
+
+/// A block session's joint states read but not yet yielded.
+#[derive(Default)]
+struct Expanded {
+    /// In (time, joint) order.
+    queue: VecDeque<JointState>,
+    /// What is ready to be yielded, in order.
+    ready: VecDeque<Result<Decoded, ReadError>>,
+    /// A block's records, as decoded.
+    scratch: Vec<JointState>,
+    ended: bool,
+}
+
+impl Expanded {
+    fn new() -> Self {
+        Self::default()
+    }
+
+    /// Makes every queued record up to `t_ns` ready.
+    fn release(&mut self, t_ns: u64) {
+        while self.queue.front().is_some_and(|s| s.t_ns <= t_ns) {
+            let s = self.queue.pop_front().expect("checked");
+            self.ready
+                .push_back(Ok(Decoded::Record(Record::JointState(s))));
+        }
+    }
+
+    /// Releases the records before a block's first tick (the messages held behind the blocks
+    /// before it have been read), then merges the block's records (`scratch`, in tick order)
+    /// into the queue.
+    fn take_block(&mut self) {
+        let key = |s: &JointState| (s.t_ns, s.joint);
+        if let Some(first) = self.scratch.first() {
+            self.release(first.t_ns.saturating_sub(1));
+        }
+        let in_order = match (self.queue.back(), self.scratch.first()) {
+            (Some(b), Some(f)) => key(b) <= key(f),
+            _ => true,
+        };
+        if in_order {
+            self.queue.extend(self.scratch.drain(..));
+        } else {
+            let old = std::mem::take(&mut self.queue);
+            let mut a = old.into_iter().peekable();
+            let mut b = self.scratch.drain(..).peekable();
+            loop {
+                let take_a = match (a.peek(), b.peek()) {
+                    (Some(x), Some(y)) => key(x) <= key(y),
+                    (Some(_), None) => true,
+                    (None, Some(_)) => false,
+                    (None, None) => break,
+                };
+                let next = if take_a { a.next() } else { b.next() };
+                self.queue.extend(next);
+            }
+        }
+    }
 }
 
 /// The messages of `bytes`, decoded; an unknown schema is an error.
@@ -147,6 +217,7 @@ pub fn records(bytes: &[u8]) -> Records<'_> {
         session: Session::new(bytes),
         only: None,
         json: Vec::new(),
+        blocks: Expanded::new(),
     }
 }
 
@@ -159,6 +230,7 @@ pub fn records_from_reader<'a>(reader: impl std::io::Read + 'a, name: &Path) -> 
         session: Session::with_scanner(Scanner::from_reader(reader, name.to_path_buf()), 0),
         only: None,
         json: Vec::new(),
+        blocks: Expanded::new(),
     }
 }
 
@@ -217,6 +289,12 @@ impl Records<'_> {
         Ok(self.session.ccp.as_ref().map_or("", |c| c.1.as_str()))
     }
 
+    /// The precision of the joint-state blocks, if the channels read so far include a block
+    /// channel (`None`: one message per joint and tick, every float as written).
+    pub fn block_precision(&self) -> Option<Precision> {
+        self.session.channels.values().find_map(|c| c.block)
+    }
+
     fn wanted(&self, channel: &Channel) -> bool {
         match (self.only, channel.kind) {
             (None, _) => true,
@@ -232,18 +310,59 @@ impl Iterator for Records<'_> {
 
     fn next(&mut self) -> Option<Self::Item> {
         loop {
-            let message = match self.session.next_item()? {
-                Ok(Item::Message(m)) => m,
-                Ok(_) => continue,
-                Err(e) => return Some(Err(e)),
+            if let Some(x) = self.blocks.ready.pop_front() {
+                return Some(x);
+            }
+            if self.blocks.ended {
+                return None;
+            }
+            let message = match self.session.next_item() {
+                Some(Ok(Item::Message(m))) => m,
+                Some(Ok(_)) => continue,
+                Some(Err(e)) => {
+                    // What was read before the error comes first.
+                    self.blocks.release(u64::MAX);
+                    self.blocks.ready.push_back(Err(e));
+                    continue;
+                }
+                None => {
+                    self.blocks.release(u64::MAX);
+                    self.blocks.ended = true;
+                    continue;
+                }
             };
             let Some(channel) = self.session.channels.get(&message.channel) else {
-                return Some(Err(ReadError::UnknownChannel {
+                self.blocks.release(u64::MAX);
+                self.blocks.ready.push_back(Err(ReadError::UnknownChannel {
                     id: message.channel,
                 }));
+                continue;
             };
-            if self.wanted(channel) {
-                return Some(self.session.decode(&message));
+            let wanted = self.wanted(channel);
+            if let Some(precision) = channel.block {
+                if !wanted {
+                    continue;
+                }
+                let mut scratch = std::mem::take(&mut self.blocks.scratch);
+                scratch.clear();
+                match self.session.decode_block(&message, precision, &mut scratch) {
+                    Ok(()) => {
+                        self.blocks.scratch = scratch;
+                        self.blocks.take_block();
+                    }
+                    Err(e) => {
+                        self.blocks.scratch = scratch;
+                        self.blocks.release(u64::MAX);
+                        self.blocks.ready.push_back(Err(e));
+                    }
+                }
+                continue;
+            }
+            // Every joint state up to this message's time precedes it in the file.
+            self.blocks.release(message.log_time);
+            if wanted {
+                let decoded = self.session.decode(&message);
+                self.blocks.ready.push_back(decoded);
             }
         }
     }
@@ -320,6 +439,8 @@ struct Channel {
     kind: ChannelKind,
     /// A protobuf channel's message type (`None`: JSON).
     proto: Option<super::proto::MessageType>,
+    /// A joint-state block channel's precision (`session::block`).
+    block: Option<Precision>,
     /// For a joint-state channel: the joint index its topic names.
     joint: Option<u8>,
     messages: u64,
@@ -458,12 +579,17 @@ impl<'a> Session<'a> {
                 c.topic, self.joints
             )));
         }
+        let block = match (&proto, schema::by_name(&schema)) {
+            (Some(_), Some(def)) => schema::block_precision(def),
+            _ => None,
+        };
         let channel = Channel {
             topic: c.topic,
             schema,
             encoding: c.message_encoding,
             kind,
             proto,
+            block,
             joint,
             messages: 0,
             time_range_ns: None,
@@ -533,6 +659,32 @@ impl<'a> Session<'a> {
                 encoding: channel.encoding.clone(),
             }),
         }
+    }
+
+    /// Expands a block message of a joint-state channel into `out`.
+    fn decode_block(
+        &self,
+        m: &Message,
+        precision: Precision,
+        out: &mut Vec<JointState>,
+    ) -> Result<(), ReadError> {
+        let channel = &self.channels[&m.channel];
+        let bad = |reason: super::MessageProblem| ReadError::BadMessage {
+            topic: channel.topic.clone(),
+            index: channel.messages - 1,
+            t_ns: m.log_time,
+            reason,
+        };
+        let Some(t) = &channel.proto else {
+            return Err(bad(super::proto::ProtoError::WrongType.into()));
+        };
+        super::block::decode_block(&m.data, &t.numbers, precision, &self.joints, out)
+            .map_err(|e| bad(e.into()))?;
+        if let Some(first) = out.first() {
+            check_record(&Record::JointState(*first), m.log_time, channel.joint)
+                .map_err(|e| bad(e.into()))?;
+        }
+        Ok(())
     }
 
     fn into_summary(self, attachments: Vec<AttachmentSummary>) -> Result<Summary, ReadError> {
@@ -621,7 +773,7 @@ fn parse_ccp_metadata(
     let version = found
         .parse::<u32>()
         .ok()
-        .filter(|&v| v == FORMAT_VERSION)
+        .filter(|&v| v == FORMAT_VERSION || v == BLOCK_FORMAT_VERSION)
         .ok_or_else(|| ReadError::WrongVersion {
             found: found.clone(),
         })?;

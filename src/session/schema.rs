@@ -38,6 +38,24 @@ pub const JOINT_STATE: SchemaDef = SchemaDef {
     kind: Some(RecordKind::JointState),
 };
 
+/// `/joint/<joint>/state` with `--encoding protobuf-block`: 256 ticks a message, f64 columns
+/// (`session::block`).
+pub const JOINT_STATE_BLOCK: SchemaDef = SchemaDef {
+    name: "ccp.JointStateBlock",
+    file: "joint_state_block.json",
+    text: include_str!("../../schemas/session/joint_state_block.json"),
+    kind: Some(RecordKind::JointState),
+};
+
+/// `/joint/<joint>/state` with `--encoding protobuf-block-f32`: as [`JOINT_STATE_BLOCK`], the
+/// floats rounded to f32.
+pub const JOINT_STATE_BLOCK_F32: SchemaDef = SchemaDef {
+    name: "ccp.JointStateBlockF32",
+    file: "joint_state_block_f32.json",
+    text: include_str!("../../schemas/session/joint_state_block_f32.json"),
+    kind: Some(RecordKind::JointState),
+};
+
 /// `/gait/event`.
 pub const GAIT_EVENT: SchemaDef = SchemaDef {
     name: "ccp.GaitEvent",
@@ -113,7 +131,19 @@ pub const CATALOGUE: &[&SchemaDef] = &[
     &CCP_UPDATE,
     &SAFETY_EVENT,
     &RT_TIMING,
+    &JOINT_STATE_BLOCK,
+    &JOINT_STATE_BLOCK_F32,
 ];
+
+/// The precision of a block schema's floats; `None` for a schema of one message per record.
+pub fn block_precision(def: &SchemaDef) -> Option<super::block::Precision> {
+    use super::block::Precision;
+    match def.name {
+        n if n == JOINT_STATE_BLOCK.name => Some(Precision::F64),
+        n if n == JOINT_STATE_BLOCK_F32.name => Some(Precision::F32),
+        _ => None,
+    }
+}
 
 /// The schema of a realtime record kind.
 pub const fn for_kind(kind: RecordKind) -> &'static SchemaDef {

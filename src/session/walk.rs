@@ -42,6 +42,19 @@ pub enum WalkError {
         /// The session's joints.
         joints: Vec<String>,
     },
+    /// Its joint states are rounded (`--encoding protobuf-block-f32`): a replay of them would
+    /// not be the run's walk.
+    #[error(
+        "its joint states are f32 (channel {topic}, schema {schema}: recorded with `run --encoding \
+         protobuf-block-f32`, about 7 significant digits), and replay needs the inclinometer angles \
+         bit for bit; record the walk with `--encoding protobuf` (the default) or `protobuf-block`"
+    )]
+    Rounded {
+        /// The first rounded channel.
+        topic: String,
+        /// Its schema.
+        schema: String,
+    },
     /// No configuration in the metadata.
     #[error("no run configuration in the session's metadata")]
     NoConfig,
@@ -65,6 +78,15 @@ pub enum WalkError {
 /// Reads the walk of a session (the readable part of a truncated one).
 pub fn read(bytes: &[u8]) -> Result<RecordedWalk, WalkError> {
     let (summary, truncation) = Summary::from_readable_bytes(bytes)?;
+    if let Some(c) = summary.channels.iter().find(|c| {
+        super::schema::by_name(&c.schema).and_then(super::schema::block_precision)
+            == Some(super::block::Precision::F32)
+    }) {
+        return Err(WalkError::Rounded {
+            topic: c.topic.clone(),
+            schema: c.schema.clone(),
+        });
+    }
     let platform =
         Platform::of_joint_names(&summary.joints).ok_or_else(|| WalkError::Platform {
             joints: summary.joints.clone(),

@@ -13,9 +13,17 @@
 //! marks the session failed (the control loop sees it through the sink and stops), and counts
 //! what the run still sends until it finishes, so that `finish` can say what was lost.
 //!
+//! With a block encoding (`session::block`) the joint states of each joint gather in an open
+//! block, closed for every joint at once when one is full (256 ticks) or a tick's strap torque
+//! presence differs from its block's, at a wall flush, and at the end. While blocks are open,
+//! every other message is held and written after them, so that the file's order keeps the
+//! rule a reader relies on: every joint state up to a message's log time precedes it. A tap
+//! is shown each tick's `ccp.JointState` as it comes, and a held message when it is held.
+//!
 //! When the queue is empty the thread sleeps 1 ms: the producer never signals it (a wake-up
 //! would be a system call in the tick), and a 16 k-record queue covers seconds of data.
 
+use super::block::{Columns, Precision};
 use super::event::{Assembler, Event};
 use super::header::END_METADATA_NAME;
 use super::json;
@@ -139,6 +147,32 @@ pub(crate) struct Worker<W: Write + Seek> {
     finish: Option<Extra>,
     /// Shown every message written (the live view).
     tap: Option<Box<dyn Tap>>,
+    /// With a block encoding: the open blocks and the messages held behind them.
+    blocks: Option<Blocks>,
+}
+
+/// The open joint-state blocks of a block encoding, and the messages held until they close.
+struct Blocks {
+    precision: Precision,
+    /// The per-tick `ccp.JointState` type, for the tap.
+    tick: proto::MessageType,
+    /// One open block per joint.
+    open: Vec<Columns>,
+    /// Held messages: channel, log time, and their bytes' end in `held_bytes`.
+    held: Vec<(u16, u64, usize)>,
+    held_bytes: Vec<u8>,
+}
+
+impl Blocks {
+    fn any_open(&self) -> bool {
+        self.open.iter().any(|c| !c.is_empty())
+    }
+
+    /// Records in the open blocks and messages held: what a failure loses besides.
+    fn unwritten(&self) -> u64 {
+        let records: usize = self.open.iter().map(Columns::len).sum();
+        (records + self.held.len()) as u64
+    }
 }
 
 enum Step {
@@ -171,6 +205,13 @@ impl<W: Write + Seek> Worker<W> {
             period: options.wall_flush_period,
         });
         let topics = ids.topics.iter().map(|(&id, t)| (t.clone(), id)).collect();
+        let blocks = ids.block.clone().map(|(precision, tick)| Blocks {
+            precision,
+            tick,
+            open: ids.joints.iter().map(|_| Columns::new()).collect(),
+            held: Vec::new(),
+            held_bytes: Vec::new(),
+        });
         Self {
             mcap,
             ids,
@@ -199,6 +240,7 @@ impl<W: Write + Seek> Worker<W> {
             dirty: false,
             finish: None,
             tap,
+            blocks,
         }
     }
 
@@ -224,7 +266,8 @@ impl<W: Write + Seek> Worker<W> {
     fn fail(mut self, error: SessionError) -> Box<Failure> {
         self.shared.failed.store(true, Ordering::Release);
         self.shared.closed.store(true, Ordering::Release);
-        let unwritten = self.written - self.kept.0 + self.in_flight + self.drain();
+        let in_blocks = self.blocks.as_ref().map_or(0, Blocks::unwritten);
+        let unwritten = self.written - self.kept.0 + self.in_flight + in_blocks + self.drain();
         let keep = std::mem::replace(&mut self.keep, Box::new(|_| None));
         let partial = keep(self.mcap.into_inner());
         Box::new(Failure {
@@ -275,6 +318,7 @@ impl<W: Write + Seek> Worker<W> {
         }
         self.receive();
         self.write_pending(u64::MAX, true)?;
+        self.close_blocks()?;
         Ok(self.finish.take())
     }
 
@@ -357,6 +401,9 @@ impl<W: Write + Seek> Worker<W> {
 
     fn write_record(&mut self, record: Record) -> Result<(), SessionError> {
         let channel = self.channel_of(&record)?;
+        if let (Some(_), Record::JointState(s)) = (&self.blocks, &record) {
+            return self.block_record(channel, s);
+        }
         self.buf.clear();
         let encoded = match self.ids.proto.get(&channel) {
             Some(t) => proto::encode_record(&record, &t.numbers, &self.joints, &mut self.buf)
@@ -365,6 +412,99 @@ impl<W: Write + Seek> Worker<W> {
         };
         encoded.map_err(|message| self.encode_err(channel, message))?;
         self.write_message(channel, record.t_ns())
+    }
+
+    /// A joint state into its joint's open block (closing every block first when it does not
+    /// fit); the tap is shown its per-tick message.
+    fn block_record(
+        &mut self,
+        channel: u16,
+        s: &super::record::JointState,
+    ) -> Result<(), SessionError> {
+        let j = usize::from(s.joint);
+        let fits = self
+            .blocks
+            .as_ref()
+            .and_then(|b| b.open.get(j))
+            .is_some_and(|c| c.fits(s));
+        if !fits {
+            self.close_blocks()?;
+        }
+        let Some(b) = &mut self.blocks else {
+            return Ok(());
+        };
+        match b.open.get_mut(j) {
+            Some(c) => c.push(s),
+            // `channel_of` found the joint's channel, so it has a block.
+            None => {
+                return Err(SessionError::Encode {
+                    topic: RecordKind::JointState.name().to_string(),
+                    source: json::EncodeError::NoChannel,
+                })
+            }
+        }
+        if let Some(t) = &mut self.tap {
+            self.buf.clear();
+            proto::encode_record(
+                &Record::JointState(*s),
+                &b.tick.numbers,
+                &self.joints,
+                &mut self.buf,
+            )
+            .map_err(|e| SessionError::Encode {
+                topic: self.ids.topics.get(&channel).cloned().unwrap_or_default(),
+                source: e.into(),
+            })?;
+            t.message(channel, s.t_ns, &self.buf);
+        }
+        Ok(())
+    }
+
+    /// Writes every open block (in joint order), then the messages held behind them.
+    fn close_blocks(&mut self) -> Result<(), SessionError> {
+        let Some(mut b) = self.blocks.take() else {
+            return Ok(());
+        };
+        let result = self.write_blocks(&mut b);
+        self.blocks = Some(b);
+        result
+    }
+
+    fn write_blocks(&mut self, b: &mut Blocks) -> Result<(), SessionError> {
+        for j in 0..b.open.len() {
+            let Some(t0) = b.open[j].first_t_ns() else {
+                continue;
+            };
+            let channel = self.ids.joints[j];
+            self.buf.clear();
+            let encoded = match self.ids.proto.get(&channel) {
+                Some(t) => {
+                    b.open[j].encode(&t.numbers, &self.joints[j], b.precision, &mut self.buf)
+                }
+                None => Err(proto::ProtoError::WrongType),
+            };
+            encoded.map_err(|e| self.encode_err(channel, e.into()))?;
+            let ticks = b.open[j].len() as u64;
+            b.open[j].clear();
+            if let Err(e) = self.put_message(channel, t0, false) {
+                self.in_flight += ticks;
+                return Err(e);
+            }
+        }
+        let mut start = 0;
+        for (k, &(channel, t, end)) in b.held.iter().enumerate() {
+            self.buf.clear();
+            self.buf.extend_from_slice(&b.held_bytes[start..end]);
+            start = end;
+            if let Err(e) = self.put_message(channel, t, false) {
+                self.in_flight += (b.held.len() - k) as u64;
+                b.held.clear();
+                return Err(e);
+            }
+        }
+        b.held.clear();
+        b.held_bytes.clear();
+        Ok(())
     }
 
     /// Writes the pending JSON messages logged before `t_ns` (`all`: every one).
@@ -409,7 +549,22 @@ impl<W: Write + Seek> Worker<W> {
         })
     }
 
+    /// Writes the message in `buf`, or holds it behind the open blocks.
     fn write_message(&mut self, channel: u16, t_ns: u64) -> Result<(), SessionError> {
+        if let Some(b) = self.blocks.as_mut().filter(|b| b.any_open()) {
+            b.held_bytes.extend_from_slice(&self.buf);
+            b.held.push((channel, t_ns, b.held_bytes.len()));
+            if let Some(t) = &mut self.tap {
+                t.message(channel, t_ns, &self.buf);
+            }
+            return Ok(());
+        }
+        self.put_message(channel, t_ns, true)
+    }
+
+    /// Writes the message in `buf` into the file (closing the chunk first by the chunk rules);
+    /// `tap`: shows it to the tap.
+    fn put_message(&mut self, channel: u16, t_ns: u64, tap: bool) -> Result<(), SessionError> {
         let late = self
             .chunk_start_ns
             .is_some_and(|start| t_ns >= start.saturating_add(self.chunk_period_ns));
@@ -428,7 +583,7 @@ impl<W: Write + Seek> Worker<W> {
         self.mcap
             .write_message(channel, this, t_ns, t_ns, &self.buf)
             .map_err(|e| self.write_err(e))?;
-        if let Some(t) = &mut self.tap {
+        if let Some(t) = self.tap.as_mut().filter(|_| tap) {
             t.message(channel, t_ns, &self.buf);
         }
         self.chunk_start_ns.get_or_insert(t_ns);
@@ -457,8 +612,11 @@ impl<W: Write + Seek> Worker<W> {
             return Ok(());
         };
         let due = w.clock.elapsed().saturating_sub(w.last) >= w.period;
-        if due && (self.dirty || !self.pending.is_empty()) {
+        let open = self.blocks.as_ref().is_some_and(Blocks::any_open);
+        if due && (self.dirty || open || !self.pending.is_empty()) {
             self.write_pending(u64::MAX, true)?;
+            // The blocks too, so that a kill loses no more than without them.
+            self.close_blocks()?;
             self.flush()?;
         }
         Ok(())

@@ -310,8 +310,12 @@ pub(crate) struct ChannelIds {
     pub topics: BTreeMap<u16, String>,
     /// Every channel as a [`Tap`](super::options::Tap) is shown it.
     pub described: Vec<TapChannel>,
-    /// With the protobuf encoding, each channel's message type.
+    /// With the protobuf encoding, each channel's message type (a block encoding's joint
+    /// channels: the block type).
     pub proto: BTreeMap<u16, proto::MessageType>,
+    /// With a block encoding: its precision and the per-tick `ccp.JointState` type, in which
+    /// a tap (the live view) is shown every tick.
+    pub block: Option<(super::block::Precision, proto::MessageType)>,
 }
 
 impl SessionWriter {
@@ -391,7 +395,7 @@ impl SessionWriter {
         };
         let mut mcap =
             McapWriter::new(out, options.compression, ZSTD_LEVEL, &library()).map_err(io_err)?;
-        write_header(&mut mcap, header).map_err(io_err)?;
+        write_header(&mut mcap, header, options.encoding).map_err(io_err)?;
         let ids = add_channels(&mut mcap, header, options.encoding).map_err(io_err)?;
         // Closes the chunk holding the channel records, so a streaming reader knows every
         // channel before the first message arrives.
@@ -604,8 +608,22 @@ pub(crate) fn library() -> String {
     format!("ccp {} ({})", crate::FULL_VERSION, mcap::LIBRARY_IDENTIFIER)
 }
 
-fn write_header<W: Write>(w: &mut McapWriter<W>, header: &Header) -> mcap::McapResult<()> {
-    w.write_metadata(super::header::METADATA_NAME, &header.metadata_record())?;
+fn write_header<W: Write>(
+    w: &mut McapWriter<W>,
+    header: &Header,
+    encoding: Encoding,
+) -> mcap::McapResult<()> {
+    let mut metadata = header.metadata_record();
+    if encoding.block().is_some() {
+        // A block session says so in its version and names its encoding (the header refuses
+        // these keys from the caller).
+        metadata.insert(
+            "format_version".into(),
+            super::header::BLOCK_FORMAT_VERSION.to_string(),
+        );
+        metadata.insert(super::header::ENCODING_KEY.into(), encoding.name().into());
+    }
+    w.write_metadata(super::header::METADATA_NAME, &metadata)?;
     for a in &header.attachments {
         w.attach(
             header.start_t_ns,
@@ -627,6 +645,11 @@ struct Added {
     proto: BTreeMap<u16, proto::MessageType>,
 }
 
+/// The message type of a catalogued schema (they all map: a unit test of `session::proto`).
+fn message_type(def: &SchemaDef) -> mcap::McapResult<proto::MessageType> {
+    proto::message_type(def).map_err(|e| mcap::McapError::Io(std::io::Error::other(e)))
+}
+
 fn add_channel<W: Write>(
     w: &mut McapWriter<W>,
     added: &mut Added,
@@ -634,17 +657,27 @@ fn add_channel<W: Write>(
     def: &SchemaDef,
     metadata: BTreeMap<String, String>,
 ) -> mcap::McapResult<u16> {
-    let (schema_encoding, schema_data, message_encoding, message_type) = match added.encoding {
+    // A block encoding writes the joint states as blocks; a tap still sees one `ccp.JointState`
+    // per tick (the live view plots them), so it is shown the per-tick schema.
+    let (file_def, tap_def) = match (added.encoding.block(), def.kind) {
+        (Some(p), Some(RecordKind::JointState)) => (
+            match p {
+                super::block::Precision::F64 => &schema::JOINT_STATE_BLOCK,
+                super::block::Precision::F32 => &schema::JOINT_STATE_BLOCK_F32,
+            },
+            def,
+        ),
+        _ => (def, def),
+    };
+    let (schema_encoding, schema_data, message_encoding, file_type) = match added.encoding {
         Encoding::Json => (
             schema::SCHEMA_ENCODING,
             def.text.as_bytes().to_vec(),
             schema::MESSAGE_ENCODING,
             None,
         ),
-        Encoding::Protobuf => {
-            // The catalogue's schemas all map (a unit test of `session::proto`).
-            let t = proto::message_type(def)
-                .map_err(|e| mcap::McapError::Io(std::io::Error::other(e)))?;
+        Encoding::Protobuf | Encoding::ProtobufBlock | Encoding::ProtobufBlockF32 => {
+            let t = message_type(file_def)?;
             (
                 proto::ENCODING,
                 t.descriptor_set.clone(),
@@ -653,18 +686,22 @@ fn add_channel<W: Write>(
             )
         }
     };
-    let schema_id = w.add_schema(def.name, schema_encoding, &schema_data)?;
+    let schema_id = w.add_schema(file_def.name, schema_encoding, &schema_data)?;
     let id = w.add_channel(schema_id, topic, message_encoding, &metadata)?;
     added.topics.insert(id, topic.to_string());
-    if let Some(t) = message_type {
+    if let Some(t) = file_type {
         added.proto.insert(id, t);
     }
+    let tap_schema = match std::ptr::eq(file_def, tap_def) {
+        true => schema_data,
+        false => message_type(tap_def)?.descriptor_set,
+    };
     added.described.push(TapChannel {
         id,
         topic: topic.to_string(),
-        schema_name: def.name.to_string(),
+        schema_name: tap_def.name.to_string(),
         schema_encoding: schema_encoding.to_string(),
-        schema_data,
+        schema_data: tap_schema,
         message_encoding: message_encoding.to_string(),
         metadata,
         per_tick: matches!(
@@ -736,6 +773,10 @@ fn add_channels<W: Write>(
         topics: topics.topics,
         described: topics.described,
         proto: topics.proto,
+        block: match encoding.block() {
+            Some(p) => Some((p, message_type(&schema::JOINT_STATE)?)),
+            None => None,
+        },
     })
 }
 

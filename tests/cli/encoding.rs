@@ -79,7 +79,7 @@ fn a_protobuf_session_holds_the_json_sessions_values_for_python_and_for_ccp() {
 fn an_unknown_encoding_is_refused() {
     let wd = Workdir::new();
     wd.run(&["run", "--cycles", "1", "--encoding", "xml", "-o", "s.mcap"])
-        .fails_with("\"xml\": expected json or protobuf");
+        .fails_with("\"xml\": expected one of protobuf, json, protobuf-block, protobuf-block-f32");
 }
 
 /// `--compression zstd|lz4|none`: the chunks say which, Foxglove's Python reader reads every
