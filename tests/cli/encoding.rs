@@ -233,3 +233,134 @@ fn the_default_encoding_is_protobuf_and_json_stays_one_flag_away() {
         ],
     );
 }
+
+/// `--encoding protobuf-block` and `protobuf-block-f32`: the joint states 256 ticks a message;
+/// the Python decoder reads them from the file alone to the default session's values (f64: bit
+/// for bit, f32: rounded to the nearest f32), and ccp's readers give the default's records:
+/// the same CSV (f64), the same report digest and replay (f64); replay refuses f32.
+#[test]
+fn a_block_session_holds_the_default_sessions_values_for_python_and_for_ccp() {
+    let wd = Workdir::new();
+    let run = |extra: &[&str], out: &str| {
+        let mut args = vec!["run", "--protocol", "learning:14", "--log-can"];
+        args.extend_from_slice(extra);
+        args.extend(["-o", out]);
+        wd.run(&args).ok();
+    };
+    run(&[], "d.mcap");
+    run(&["--encoding", "protobuf-block"], "b.mcap");
+    run(&["--encoding", "protobuf-block-f32"], "f.mcap");
+    let size = |f: &str| std::fs::metadata(wd.path(f)).unwrap().len();
+    assert!(size("f.mcap") < size("b.mcap") && size("b.mcap") < size("d.mcap"));
+    for (file, precision) in [("b.mcap", "f64"), ("f.mcap", "f32")] {
+        let counts = run_python(
+            "check_block_session.py",
+            &[
+                wd.path(file).as_os_str(),
+                wd.path("d.mcap").as_os_str(),
+                std::ffi::OsStr::new(precision),
+            ],
+        );
+        let counts: serde_json::Value =
+            serde_json::from_str(counts.lines().last().unwrap()).unwrap();
+        let knee = &counts["/joint/knee/state"];
+        let (messages, records) = (knee["messages"].as_u64(), knee["records"].as_u64());
+        // 256 ticks a block: the 15,000-odd ticks in 60-odd messages.
+        assert!(
+            records.unwrap() > 15_000 && messages.unwrap() * 256 >= records.unwrap(),
+            "{counts}"
+        );
+        assert!(messages.unwrap() * 250 < records.unwrap(), "{counts}");
+        assert!(counts["/can/frames"]["records"].as_u64().unwrap() > 10_000);
+        // And the validator: the blocks against their schema, every tick against JointState's.
+        run_python(
+            "validate_session.py",
+            &[
+                wd.path(file).as_os_str(),
+                crate::common::repo().join("schemas/session").as_os_str(),
+            ],
+        );
+    }
+    // ccp's reader: every joint state of the default, bit for bit (f64) and, for every
+    // channel, the same records in the same order (a CAN frame stamped before its tick's joint
+    // states may move after them: compared per kind).
+    let read = |f: &str| -> Vec<Vec<String>> {
+        let bytes = std::fs::read(wd.path(f)).unwrap();
+        let mut by_kind = vec![Vec::new(); 3];
+        for d in ccp::session::records(&bytes) {
+            let d = d.unwrap();
+            let k = match &d {
+                ccp::session::Decoded::Record(ccp::session::Record::JointState(_)) => 0,
+                ccp::session::Decoded::Record(ccp::session::Record::CanFrame(_)) => 1,
+                _ => 2,
+            };
+            by_kind[k].push(format!("{d:?}"));
+        }
+        by_kind
+    };
+    let (d, b) = (read("d.mcap"), read("b.mcap"));
+    for k in 0..3 {
+        assert!(!d[k].is_empty());
+        if let Some(i) = (0..d[k].len().min(b[k].len())).find(|&i| d[k][i] != b[k][i]) {
+            panic!("kind {k}, record {i} differs:\n{}\n{}", d[k][i], b[k][i]);
+        }
+        assert_eq!(d[k].len(), b[k].len());
+    }
+    // The CSV export, byte for byte; the f32 one has the same rows.
+    for f in ["d", "b", "f"] {
+        wd.run(&["export", &format!("{f}.mcap"), "-o", &format!("{f}.csv")])
+            .ok();
+    }
+    assert!(wd.read("b.csv") == wd.read("d.csv"), "the exports differ");
+    assert_eq!(
+        wd.read("f.csv").lines().count(),
+        wd.read("d.csv").lines().count()
+    );
+    assert!(wd.read("f.csv") != wd.read("d.csv"));
+    // The report's digest of a session: the same from the f64 blocks; the f32 one reads.
+    let digest = |f: &str| {
+        let bytes = std::fs::read(wd.path(f)).unwrap();
+        let mut d = ccp::report::digest::digest(&bytes, |_| Ok(())).unwrap();
+        // The header names the encoding (and its format version): nothing else may differ.
+        d.metadata.remove("encoding");
+        d.metadata.remove("format_version");
+        d
+    };
+    assert!(digest("b.mcap") == digest("d.mcap"), "the digests differ");
+    digest("f.mcap");
+    // Replay learning: the same Θ from the f64 blocks; f32 is refused, naming why.
+    let replay = |f: &str, out: &str| {
+        wd.run(&[
+            "learn-ccp",
+            f,
+            "--mode",
+            "replay",
+            "--cycles",
+            "6",
+            "--iterations",
+            "2",
+            "-o",
+            out,
+        ])
+    };
+    replay("d.mcap", "td.ron").ok();
+    replay("b.mcap", "tb.ron").ok();
+    let strip = |s: String| -> Vec<String> {
+        s.lines()
+            .filter(|l| !l.contains(".mcap"))
+            .map(String::from)
+            .collect()
+    };
+    assert_eq!(strip(wd.read("td.ron")), strip(wd.read("tb.ron")));
+    replay("f.mcap", "tf.ron").fails_with(
+        "its joint states are f32 (channel /joint/knee/state, schema ccp.JointStateBlockF32",
+    );
+    assert!(!wd.path("tf.ron").exists());
+    // The header says what it is; inspect reads it.
+    let inspect = wd.run(&["inspect", "b.mcap"]).ok().stdout();
+    assert!(inspect.contains("format_version 2"), "{inspect}");
+    assert!(inspect.contains("ccp.JointStateBlock"), "{inspect}");
+    let s = ccp::session::Summary::from_path(&wd.path("f.mcap")).unwrap();
+    assert_eq!(s.metadata["ccp"]["encoding"], "protobuf-block-f32");
+    assert_eq!(s.format_version, ccp::session::BLOCK_FORMAT_VERSION);
+}

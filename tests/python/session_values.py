@@ -64,3 +64,30 @@ class Values:
                 raise ValueError(f"{channel.topic}: no protobuf decoder for schema {schema.name!r}")
             self._decoders[channel.id] = decoder
         return as_json(decoder(message.data))
+
+
+BLOCK_SCHEMAS = ("ccp.JointStateBlock", "ccp.JointStateBlockF32")
+_BLOCK_KEYS = ("t_ns", "seq", "joint", "dt_ns", "dseq", "cycle")
+_U64 = 1 << 64
+
+
+def expand_block(block):
+    """A `ccp.JointStateBlock(F32)` value as the `ccp.JointState` values of its ticks
+    (schemas/session.md): tick i takes the i-th entry of every column, its `t_ns` and `seq`
+    summed from the deltas modulo 2^64; `torque_interaction_nm` only where the block has it."""
+    n = len(block["dt_ns"])
+    columns = [k for k in block if k not in _BLOCK_KEYS]
+    for k in ["dseq", "cycle"] + columns:
+        if len(block[k]) != n and not (k == "torque_interaction_nm" and not block[k]):
+            raise ValueError(f"block at {block['t_ns']}: column {k} has {len(block[k])} entries, dt_ns {n}")
+    ticks = []
+    t, seq = block["t_ns"], block["seq"]
+    for i in range(n):
+        t = (t + block["dt_ns"][i]) % _U64
+        seq = (seq + block["dseq"][i]) % _U64
+        tick = {"t_ns": t, "seq": seq, "joint": block["joint"], "cycle": block["cycle"][i]}
+        for k in columns:
+            if block[k]:
+                tick[k] = block[k][i]
+        ticks.append(tick)
+    return ticks

@@ -9,7 +9,13 @@ for byte, to the file in SCHEMA_DIR whose `title` is the schema name, or protobu
 a `protobuf` schema (a FileDescriptorSet) of that name, decoded by `mcap-protobuf-support` and
 laid out as their JSON twins (`session_values.py`); every message must validate against the
 JSON Schema, carry its log time as `t_ns`, and (joint states) name the joint of its
-topic. The `ccp` metadata record must hold the documented keys.
+topic. The `ccp` metadata record must hold the documented keys. A block session
+(`run --encoding protobuf-block`, `protobuf-block-f32`: `format_version` 2, `encoding` naming
+it) has its joint states as `ccp.JointStateBlock(F32)` messages: each block is validated
+against its own schema, then expanded into its ticks (`session_values.expand_block`), and
+every tick is validated against `ccp.JointState`'s schema and checked as a message of one
+joint state would be (after the whole file is read: a block's later ticks can follow a safety
+event that comes after the block's log time).
 
 The schemas let every physical field be `number|null` (a NaN is written as null), so a session
 of nulls would conform; the values are checked too (`ValueChecks`): on every channel the log
@@ -36,7 +42,7 @@ import sys
 
 import jsonschema
 from mcap.reader import NonSeekingReader, SeekingReader
-from session_values import Values
+from session_values import BLOCK_SCHEMAS, Values, expand_block
 
 REQUIRED_CCP_KEYS = {"format_version", "toolkit_version", "joints", "config_ron"}
 
@@ -206,10 +212,25 @@ def indexed_pass(path, reference, injected_fault_ns):
         counts = {c.topic: 0 for c in summary.channels.values()}
         values = ValueChecks(injected_fault_ns)
         decode = Values()
+        tick_schema = jsonschema.Draft202012Validator(json.loads(reference["ccp.JointState"][1]))
+        blocks = []
         for schema, channel, message in reader.iter_messages(log_time_order=True):
             value = check_message(decode, schema, channel, validators[channel.id], message)
-            values.see(channel.topic, value, message.log_time)
+            if schema.name in BLOCK_SCHEMAS:
+                blocks.append((channel.topic, value))
+            else:
+                values.see(channel.topic, value, message.log_time)
             counts[channel.topic] += 1
+        for topic, block in blocks:
+            try:
+                ticks = expand_block(block)
+            except ValueError as e:
+                fail(f"{topic}: {e}")
+            for tick in ticks:
+                errors = sorted(tick_schema.iter_errors(tick), key=str)
+                if errors:
+                    fail(f"{topic}: tick at {tick['t_ns']} of the block at {block['t_ns']}: {errors[0].message}")
+                values.see(topic, tick, tick["t_ns"])
         stats = summary.statistics
         for cid, channel in summary.channels.items():
             if stats.channel_message_counts.get(cid, 0) != counts[channel.topic]:
@@ -240,8 +261,11 @@ def metadata_and_attachments(path):
     missing = REQUIRED_CCP_KEYS - ccp.keys()
     if missing:
         fail(f"the `ccp` metadata lacks {sorted(missing)}")
-    if ccp["format_version"] != "1":
-        fail(f"format_version {ccp['format_version']!r}, expected '1'")
+    expected = {None: "1", "protobuf-block": "2", "protobuf-block-f32": "2"}.get(ccp.get("encoding"))
+    if expected is None:
+        fail(f"encoding {ccp['encoding']!r}, expected protobuf-block or protobuf-block-f32")
+    if ccp["format_version"] != expected:
+        fail(f"format_version {ccp['format_version']!r}, expected {expected!r}")
     joints = json.loads(ccp["joints"])
     if not (isinstance(joints, list) and joints and all(isinstance(j, str) for j in joints)):
         fail(f"joints {ccp['joints']!r} is not a list of names")
