@@ -16,12 +16,17 @@
 //! either every tick's `torque_interaction_nm` or none: a tick whose presence differs starts
 //! a new block.
 //!
-//! [`Columns`] is the writer thread's open block of one joint (`session::worker` decides when
-//! blocks close), [`decode_block`] the reader's expansion back into records.
+//! The simulation's `/pilot/truth` is written the same way (`ccp.PilotTruthBlock`,
+//! `ccp.PilotTruthBlockF32`): a block's ticks have the same joints in the same order, each
+//! joint's angles and velocities a column.
+//!
+//! [`Columns`] and [`TruthColumns`] are the writer thread's open blocks (`session::worker`
+//! decides when blocks close), [`decode_block`] and [`decode_truth_block`] the reader's
+//! expansion back into records.
 
 use super::json::DecodeError;
 use super::proto::{self, Numbers, ProtoError, Reader, Wire};
-use super::record::JointState;
+use super::record::{JointState, PilotTruth, MAX_JOINTS};
 
 /// Ticks in a full block: 0.256 s at 1 kHz, 0.512 s at 500 Hz.
 pub const BLOCK_TICKS: usize = 256;
@@ -57,6 +62,16 @@ pub(crate) const BLOCK_FIELDS: [&str; 17] = [
     "torque_cmd_nm",
     "torque_interaction_nm",
     "cost",
+];
+
+/// A truth block's fields: `t_ns`, `dt_ns`, `joints`, then those of a `joints` entry.
+pub(crate) const TRUTH_BLOCK_FIELDS: [&str; 6] = [
+    "t_ns",
+    "dt_ns",
+    "joints",
+    "joint",
+    "theta_h_rad",
+    "dtheta_h_rad_s",
 ];
 
 /// The float columns, in [`BLOCK_FIELDS`]' order from `phase`.
@@ -219,6 +234,276 @@ fn put_packed_deltas(out: &mut Vec<u8>, number: u32, values: &[u64]) {
             Some(d)
         });
     put_packed_varints(out, number, deltas);
+}
+
+/// The writer thread's open block of `/pilot/truth`: up to [`BLOCK_TICKS`] ticks of the same
+/// joints. Allocated once, reused.
+#[derive(Debug)]
+pub(crate) struct TruthColumns {
+    t_ns: Vec<u64>,
+    count: u8,
+    joint: [u8; MAX_JOINTS],
+    theta: [Vec<f64>; MAX_JOINTS],
+    dtheta: [Vec<f64>; MAX_JOINTS],
+}
+
+impl TruthColumns {
+    pub(crate) fn new() -> Self {
+        Self {
+            t_ns: Vec::with_capacity(BLOCK_TICKS),
+            count: 0,
+            joint: [0; MAX_JOINTS],
+            theta: std::array::from_fn(|_| Vec::with_capacity(BLOCK_TICKS)),
+            dtheta: std::array::from_fn(|_| Vec::with_capacity(BLOCK_TICKS)),
+        }
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.t_ns.len()
+    }
+
+    pub(crate) fn is_empty(&self) -> bool {
+        self.t_ns.is_empty()
+    }
+
+    pub(crate) fn first_t_ns(&self) -> Option<u64> {
+        self.t_ns.first().copied()
+    }
+
+    fn entries(t: &PilotTruth) -> usize {
+        usize::from(t.count).min(MAX_JOINTS)
+    }
+
+    /// Whether `t` can join: there is room and it has the block's joints in its order.
+    pub(crate) fn fits(&self, t: &PilotTruth) -> bool {
+        let n = Self::entries(t);
+        self.is_empty()
+            || (self.len() < BLOCK_TICKS
+                && usize::from(self.count) == n
+                && self.joint[..n] == t.joint[..n])
+    }
+
+    /// Adds a tick (the caller checked [`fits`](Self::fits)).
+    pub(crate) fn push(&mut self, t: &PilotTruth) {
+        let n = Self::entries(t);
+        if self.is_empty() {
+            self.count = n as u8;
+            self.joint = t.joint;
+        }
+        self.t_ns.push(t.t_ns);
+        for k in 0..n {
+            self.theta[k].push(t.theta_h_rad[k]);
+            self.dtheta[k].push(t.dtheta_h_rad_s[k]);
+        }
+    }
+
+    pub(crate) fn clear(&mut self) {
+        self.t_ns.clear();
+        for c in self.theta.iter_mut().chain(self.dtheta.iter_mut()) {
+            c.clear();
+        }
+    }
+
+    /// Appends the block's protobuf message; `numbers` in [`TRUTH_BLOCK_FIELDS`]' order,
+    /// `joints` names the joint indices.
+    pub(crate) fn encode(
+        &self,
+        numbers: &Numbers,
+        joints: &[String],
+        precision: Precision,
+        out: &mut Vec<u8>,
+    ) -> Result<(), ProtoError> {
+        let n = numbers.0.as_slice();
+        if n.len() != TRUTH_BLOCK_FIELDS.len() {
+            return Err(ProtoError::WrongType);
+        }
+        let Some(&t0) = self.t_ns.first() else {
+            return Ok(());
+        };
+        proto::put_u64(out, n[0], t0);
+        put_packed_deltas(out, n[1], &self.t_ns);
+        for k in 0..usize::from(self.count) {
+            let j = self.joint[k];
+            let name = joints.get(usize::from(j)).ok_or(ProtoError::JointIndex {
+                joint: j,
+                joints: joints.len(),
+            })?;
+            proto::put_nested(out, n[2], |o| {
+                proto::put_bytes(o, n[3], name.as_bytes());
+                put_packed_floats(o, n[4], &self.theta[k], precision);
+                put_packed_floats(o, n[5], &self.dtheta[k], precision);
+            });
+        }
+        Ok(())
+    }
+}
+
+fn put_packed_floats(out: &mut Vec<u8>, number: u32, column: &[f64], precision: Precision) {
+    proto::put_tag(out, number, proto::LEN);
+    match precision {
+        Precision::F64 => {
+            proto::put_varint(out, 8 * column.len() as u64);
+            for v in column {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        Precision::F32 => {
+            proto::put_varint(out, 4 * column.len() as u64);
+            for &v in column {
+                out.extend_from_slice(&(v as f32).to_le_bytes());
+            }
+        }
+    }
+}
+
+/// The floats of a float column's field `w` (packed or one value), appended to `out`; `None`
+/// when the wire type does not fit the precision.
+fn read_floats(
+    w: Wire<'_>,
+    precision: Precision,
+    out: &mut Vec<f64>,
+) -> Option<Result<(), ProtoError>> {
+    match (w, precision) {
+        (Wire::Fixed64(v), Precision::F64) => out.push(v),
+        (Wire::Fixed32(v), Precision::F32) => out.push(f64::from(v)),
+        (Wire::Len(b), _) => {
+            let size = match precision {
+                Precision::F64 => 8,
+                Precision::F32 => 4,
+            };
+            if b.len() % size != 0 {
+                return Some(Err(ProtoError::PastEnd));
+            }
+            out.extend(b.chunks_exact(size).map(|x| match precision {
+                Precision::F64 => f64::from_le_bytes(x.try_into().expect("8 bytes")),
+                Precision::F32 => f64::from(f32::from_le_bytes(x.try_into().expect("4 bytes"))),
+            }));
+        }
+        _ => return None,
+    }
+    Some(Ok(()))
+}
+
+/// The varints of an integer column's field `w` (packed or one value), appended to `out`.
+fn read_varints(w: Wire<'_>, out: &mut Vec<u64>) -> Option<Result<(), ProtoError>> {
+    match w {
+        Wire::Varint(v) => out.push(v),
+        Wire::Len(b) => {
+            let mut r = Reader { data: b, at: 0 };
+            while r.at < b.len() {
+                match r.varint() {
+                    Ok(v) => out.push(v),
+                    Err(e) => return Some(Err(e)),
+                }
+            }
+        }
+        _ => return None,
+    }
+    Some(Ok(()))
+}
+
+/// Expands a `/pilot/truth` block into its records, appended to `out` in tick order (floats
+/// read as [`decode_block`] reads them). Refused as the per-tick truth is (more joints than a
+/// plant has, a joint twice, a joint the session does not have), and a column whose length is
+/// not the block's tick count.
+pub(crate) fn decode_truth_block(
+    data: &[u8],
+    numbers: &Numbers,
+    precision: Precision,
+    joints: &[String],
+    out: &mut Vec<PilotTruth>,
+) -> Result<(), DecodeError> {
+    let n = numbers.0.as_slice();
+    if n.len() != TRUTH_BLOCK_FIELDS.len() {
+        return Err(ProtoError::WrongType.into());
+    }
+    let wrong = |k: usize, w: Wire<'_>| DecodeError::WireType {
+        field: TRUTH_BLOCK_FIELDS[k],
+        wire: w.code(),
+    };
+    let mut t0 = None;
+    let mut dt = Vec::new();
+    let mut entries: Vec<(u8, Vec<f64>, Vec<f64>)> = Vec::new();
+    proto::each_field(data, |num, w| {
+        if num == n[0] {
+            match w {
+                Wire::Varint(v) => t0 = Some(v),
+                w => return Err(wrong(0, w)),
+            }
+        } else if num == n[1] {
+            read_varints(w, &mut dt).ok_or_else(|| wrong(1, w))??;
+        } else if num == n[2] {
+            let Wire::Len(body) = w else {
+                return Err(wrong(2, w));
+            };
+            if entries.len() == MAX_JOINTS {
+                return Err(DecodeError::TooManyJoints {
+                    joints: MAX_JOINTS + 1,
+                });
+            }
+            let (mut name, mut theta, mut dtheta) = (None, Vec::new(), Vec::new());
+            proto::each_field(body, |num, w| {
+                if num == n[3] {
+                    let Wire::Len(b) = w else {
+                        return Err(wrong(3, w));
+                    };
+                    name = Some(std::str::from_utf8(b).map_err(|_| ProtoError::NotUtf8 {
+                        field: TRUTH_BLOCK_FIELDS[3].to_string(),
+                    })?);
+                } else if num == n[4] {
+                    read_floats(w, precision, &mut theta).ok_or_else(|| wrong(4, w))??;
+                } else if num == n[5] {
+                    read_floats(w, precision, &mut dtheta).ok_or_else(|| wrong(5, w))??;
+                }
+                Ok(())
+            })?;
+            let name = name.ok_or(DecodeError::Missing(TRUTH_BLOCK_FIELDS[3]))?;
+            let j = joints
+                .iter()
+                .position(|j| j == name)
+                .and_then(|i| u8::try_from(i).ok())
+                .ok_or_else(|| DecodeError::UnknownJoint {
+                    name: name.to_string(),
+                    joints: joints.to_vec(),
+                })?;
+            if entries.iter().any(|e| e.0 == j) {
+                return Err(DecodeError::DuplicateJoint);
+            }
+            entries.push((j, theta, dtheta));
+        }
+        Ok(())
+    })?;
+    let t0 = t0.ok_or(DecodeError::Missing(TRUTH_BLOCK_FIELDS[0]))?;
+    let ticks = dt.len();
+    if ticks == 0 {
+        return Err(DecodeError::Missing(TRUTH_BLOCK_FIELDS[1]));
+    }
+    for (_, theta, dtheta) in &entries {
+        for (k, c) in [(4, theta), (5, dtheta)] {
+            if c.len() != ticks {
+                return Err(DecodeError::BlockColumn {
+                    field: TRUTH_BLOCK_FIELDS[k],
+                    len: c.len(),
+                    ticks,
+                });
+            }
+        }
+    }
+    out.reserve(ticks);
+    let mut t = t0;
+    for (i, d) in dt.iter().enumerate() {
+        t = t.wrapping_add(*d);
+        let mut truth = PilotTruth::new(t);
+        for (j, theta, dtheta) in &entries {
+            truth.push(
+                *j,
+                proto::json_float(theta[i]),
+                proto::json_float(dtheta[i]),
+            );
+        }
+        out.push(truth);
+    }
+    Ok(())
 }
 
 /// One column as it is read: integers, or floats widened to `f64`.
@@ -528,6 +813,55 @@ mod tests {
         )
         .unwrap_err();
         assert!(matches!(e, DecodeError::UnknownJoint { .. }), "{e:?}");
+    }
+
+    #[test]
+    fn a_truth_block_reads_back_as_its_ticks() {
+        let joints: Vec<String> = vec!["a".into(), "b".into(), "c".into()];
+        for (precision, def) in [
+            (Precision::F64, &schema::PILOT_TRUTH_BLOCK),
+            (Precision::F32, &schema::PILOT_TRUTH_BLOCK_F32),
+        ] {
+            let t = message_type(def).unwrap();
+            let mut c = TruthColumns::new();
+            let mut ticks = Vec::new();
+            for i in 0..BLOCK_TICKS as u64 {
+                let mut p = PilotTruth::new(1_000_000 * i);
+                p.push(2, 0.1 + 0.2 * i as f64, f64::NAN);
+                p.push(0, -0.0, 1e-310 * i as f64);
+                assert!(c.fits(&p));
+                c.push(&p);
+                ticks.push(p);
+            }
+            let mut other = PilotTruth::new(0);
+            other.push(0, 1.0, 1.0);
+            assert!(!c.fits(&other));
+            let mut buf = Vec::new();
+            c.encode(&t.numbers, &joints, precision, &mut buf).unwrap();
+            let mut back = Vec::new();
+            decode_truth_block(&buf, &t.numbers, precision, &joints, &mut back).unwrap();
+            assert_eq!(back.len(), ticks.len());
+            let read = |v: f64| match precision {
+                Precision::F64 => proto::json_float(v),
+                Precision::F32 => proto::json_float(f64::from(v as f32)),
+            };
+            for (a, b) in ticks.iter().zip(&back) {
+                assert_eq!((a.t_ns, a.count, a.joint), (b.t_ns, b.count, b.joint));
+                for k in 0..2 {
+                    assert_eq!(read(a.theta_h_rad[k]).to_bits(), b.theta_h_rad[k].to_bits());
+                    assert_eq!(
+                        read(a.dtheta_h_rad_s[k]).to_bits(),
+                        b.dtheta_h_rad_s[k].to_bits()
+                    );
+                }
+            }
+            for cut in 0..buf.len() {
+                let _ = decode_truth_block(&buf[..cut], &t.numbers, precision, &joints, &mut back);
+            }
+            let e = decode_truth_block(&buf, &t.numbers, precision, &joints[..1], &mut back)
+                .unwrap_err();
+            assert!(matches!(e, DecodeError::UnknownJoint { .. }), "{e:?}");
+        }
     }
 
     #[test]

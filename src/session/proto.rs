@@ -217,9 +217,10 @@ pub fn message_type(def: &super::schema::SchemaDef) -> Result<MessageType, Proto
         source: Box::new(source),
     })?;
     let descriptor_set = file_descriptor_set(package, &desc, def.file);
-    let numbers = match block {
-        true => Numbers::top(&desc, &super::block::BLOCK_FIELDS),
-        false => Numbers::of(&desc, def.kind),
+    let numbers = match (block, def.kind) {
+        (true, Some(RecordKind::PilotTruth)) => Numbers::truth_block(&desc),
+        (true, _) => Numbers::top(&desc, &super::block::BLOCK_FIELDS),
+        (false, kind) => Numbers::of(&desc, kind),
     };
     Ok(MessageType {
         package: package.to_string(),
@@ -384,7 +385,7 @@ pub(crate) fn put_bytes(out: &mut Vec<u8>, number: u32, v: &[u8]) {
 /// Writes a length-delimited field whose body `body` appends (the length is patched in:
 /// bodies here are below 16 KiB, so two bytes of varint are reserved and shrunk if one
 /// suffices).
-fn put_nested(out: &mut Vec<u8>, number: u32, body: impl FnOnce(&mut Vec<u8>)) {
+pub(crate) fn put_nested(out: &mut Vec<u8>, number: u32, body: impl FnOnce(&mut Vec<u8>)) {
     put_tag(out, number, LEN);
     let at = out.len();
     out.extend_from_slice(&[0, 0]);
@@ -438,6 +439,21 @@ impl Numbers {
             .map(|f| desc.field(f).map(|x| x.number))
             .collect();
         Numbers(numbers.unwrap_or_default())
+    }
+
+    /// The numbers of a truth block's fields ([`super::block::TRUTH_BLOCK_FIELDS`]: the outer
+    /// ones, then those of `joints`' entries); empty if one is missing.
+    fn truth_block(desc: &Desc) -> Self {
+        use super::block::TRUTH_BLOCK_FIELDS as F;
+        let outer = Self::top(desc, &F[..3]).0;
+        let inner = match desc.field("joints").map(|f| &f.ty) {
+            Some(Ty::Msg(d)) => Self::top(d, &F[3..]).0,
+            _ => Vec::new(),
+        };
+        match outer.len() == 3 && inner.len() == 3 {
+            true => Numbers([outer, inner].concat()),
+            false => Numbers::default(),
+        }
     }
 
     /// The numbers of `kind`'s fields in `desc`; empty for a channel of no realtime record.

@@ -153,15 +153,16 @@ pub struct Records<'a> {
     blocks: Expanded,
 }
 
-/// A block session's joint states read but not yet yielded.
+/// A block session's records read from blocks but not yet yielded.
 #[derive(Default)]
 struct Expanded {
-    /// In (time, joint) order.
-    queue: VecDeque<JointState>,
+    /// In [`Expanded::key`] order.
+    queue: VecDeque<Record>,
     /// What is ready to be yielded, in order.
     ready: VecDeque<Result<Decoded, ReadError>>,
     /// A block's records, as decoded.
-    scratch: Vec<JointState>,
+    states: Vec<JointState>,
+    truths: Vec<super::record::PilotTruth>,
     ended: bool,
 }
 
@@ -170,36 +171,70 @@ impl Expanded {
         Self::default()
     }
 
+    /// A tick's joint states (in joint order) before its pilot truth, as the loop logs them.
+    fn key(r: &Record) -> (u64, u8, u8) {
+        match r {
+            Record::JointState(s) => (s.t_ns, 0, s.joint),
+            other => (other.t_ns(), 1, 0),
+        }
+    }
+
+    /// Makes every queued record before `key` ready.
+    fn release_before(&mut self, key: (u64, u8, u8)) {
+        while self.queue.front().is_some_and(|r| Self::key(r) < key) {
+            let r = self.queue.pop_front().expect("checked");
+            self.ready.push_back(Ok(Decoded::Record(r)));
+        }
+    }
+
     /// Makes every queued record up to `t_ns` ready.
     fn release(&mut self, t_ns: u64) {
-        while self.queue.front().is_some_and(|s| s.t_ns <= t_ns) {
-            let s = self.queue.pop_front().expect("checked");
+        match t_ns.checked_add(1) {
+            Some(t) => self.release_before((t, 0, 0)),
+            None => self.release_before((u64::MAX, u8::MAX, u8::MAX)),
+        }
+        if t_ns == u64::MAX {
+            let rest: Vec<Record> = self.queue.drain(..).collect();
             self.ready
-                .push_back(Ok(Decoded::Record(Record::JointState(s))));
+                .extend(rest.into_iter().map(|r| Ok(Decoded::Record(r))));
+        }
+    }
+
+    /// Before a message of another channel at `t_ns`: the records logged before it. A gait
+    /// event comes after its tick's joint states and before its tick's truth.
+    fn release_for(&mut self, t_ns: u64, gait_event: bool) {
+        match gait_event {
+            true => self.release_before((t_ns, 1, 0)),
+            false => self.release(t_ns),
         }
     }
 
     /// Releases the records before a block's first tick (the messages held behind the blocks
-    /// before it have been read), then merges the block's records (`scratch`, in tick order)
-    /// into the queue.
+    /// before it have been read), then merges the block's records (`states` or `truths`, in
+    /// tick order) into the queue.
     fn take_block(&mut self) {
-        let key = |s: &JointState| (s.t_ns, s.joint);
-        if let Some(first) = self.scratch.first() {
-            self.release(first.t_ns.saturating_sub(1));
+        let block: Vec<Record> = self
+            .states
+            .drain(..)
+            .map(Record::JointState)
+            .chain(self.truths.drain(..).map(Record::PilotTruth))
+            .collect();
+        if let Some(first) = block.first() {
+            self.release_before((first.t_ns(), 0, 0));
         }
-        let in_order = match (self.queue.back(), self.scratch.first()) {
-            (Some(b), Some(f)) => key(b) <= key(f),
+        let in_order = match (self.queue.back(), block.first()) {
+            (Some(b), Some(f)) => Self::key(b) <= Self::key(f),
             _ => true,
         };
         if in_order {
-            self.queue.extend(self.scratch.drain(..));
+            self.queue.extend(block);
         } else {
             let old = std::mem::take(&mut self.queue);
             let mut a = old.into_iter().peekable();
-            let mut b = self.scratch.drain(..).peekable();
+            let mut b = block.into_iter().peekable();
             loop {
                 let take_a = match (a.peek(), b.peek()) {
-                    (Some(x), Some(y)) => key(x) <= key(y),
+                    (Some(x), Some(y)) => Self::key(x) <= Self::key(y),
                     (Some(_), None) => true,
                     (None, Some(_)) => false,
                     (None, None) => break,
@@ -343,23 +378,27 @@ impl Iterator for Records<'_> {
                 if !wanted {
                     continue;
                 }
-                let mut scratch = std::mem::take(&mut self.blocks.scratch);
-                scratch.clear();
-                match self.session.decode_block(&message, precision, &mut scratch) {
-                    Ok(()) => {
-                        self.blocks.scratch = scratch;
-                        self.blocks.take_block();
-                    }
+                let blocks = &mut self.blocks;
+                blocks.states.clear();
+                blocks.truths.clear();
+                let decoded = self.session.decode_block(
+                    &message,
+                    precision,
+                    &mut blocks.states,
+                    &mut blocks.truths,
+                );
+                match decoded {
+                    Ok(()) => blocks.take_block(),
                     Err(e) => {
-                        self.blocks.scratch = scratch;
-                        self.blocks.release(u64::MAX);
-                        self.blocks.ready.push_back(Err(e));
+                        blocks.release(u64::MAX);
+                        blocks.ready.push_back(Err(e));
                     }
                 }
                 continue;
             }
-            // Every joint state up to this message's time precedes it in the file.
-            self.blocks.release(message.log_time);
+            // Every block record up to this message's time precedes it in the file.
+            let gait = channel.kind == ChannelKind::Realtime(RecordKind::GaitEvent);
+            self.blocks.release_for(message.log_time, gait);
             if wanted {
                 let decoded = self.session.decode(&message);
                 self.blocks.ready.push_back(decoded);
@@ -661,12 +700,14 @@ impl<'a> Session<'a> {
         }
     }
 
-    /// Expands a block message of a joint-state channel into `out`.
+    /// Expands a block message of a joint-state channel into `states`, of the truth channel
+    /// into `truths`.
     fn decode_block(
         &self,
         m: &Message,
         precision: Precision,
-        out: &mut Vec<JointState>,
+        states: &mut Vec<JointState>,
+        truths: &mut Vec<super::record::PilotTruth>,
     ) -> Result<(), ReadError> {
         let channel = &self.channels[&m.channel];
         let bad = |reason: super::MessageProblem| ReadError::BadMessage {
@@ -678,11 +719,26 @@ impl<'a> Session<'a> {
         let Some(t) = &channel.proto else {
             return Err(bad(super::proto::ProtoError::WrongType.into()));
         };
-        super::block::decode_block(&m.data, &t.numbers, precision, &self.joints, out)
-            .map_err(|e| bad(e.into()))?;
-        if let Some(first) = out.first() {
-            check_record(&Record::JointState(*first), m.log_time, channel.joint)
+        let first = match channel.kind {
+            ChannelKind::Realtime(RecordKind::PilotTruth) => {
+                super::block::decode_truth_block(
+                    &m.data,
+                    &t.numbers,
+                    precision,
+                    &self.joints,
+                    truths,
+                )
                 .map_err(|e| bad(e.into()))?;
+                truths.first().copied().map(Record::PilotTruth)
+            }
+            _ => {
+                super::block::decode_block(&m.data, &t.numbers, precision, &self.joints, states)
+                    .map_err(|e| bad(e.into()))?;
+                states.first().copied().map(Record::JointState)
+            }
+        };
+        if let Some(first) = first {
+            check_record(&first, m.log_time, channel.joint).map_err(|e| bad(e.into()))?;
         }
         Ok(())
     }

@@ -56,6 +56,22 @@ pub const JOINT_STATE_BLOCK_F32: SchemaDef = SchemaDef {
     kind: Some(RecordKind::JointState),
 };
 
+/// `/pilot/truth` with `--encoding protobuf-block`: 256 ticks a message, f64 columns.
+pub const PILOT_TRUTH_BLOCK: SchemaDef = SchemaDef {
+    name: "ccp.PilotTruthBlock",
+    file: "pilot_truth_block.json",
+    text: include_str!("../../schemas/session/pilot_truth_block.json"),
+    kind: Some(RecordKind::PilotTruth),
+};
+
+/// `/pilot/truth` with `--encoding protobuf-block-f32`: f32 columns.
+pub const PILOT_TRUTH_BLOCK_F32: SchemaDef = SchemaDef {
+    name: "ccp.PilotTruthBlockF32",
+    file: "pilot_truth_block_f32.json",
+    text: include_str!("../../schemas/session/pilot_truth_block_f32.json"),
+    kind: Some(RecordKind::PilotTruth),
+};
+
 /// `/gait/event`.
 pub const GAIT_EVENT: SchemaDef = SchemaDef {
     name: "ccp.GaitEvent",
@@ -133,14 +149,34 @@ pub const CATALOGUE: &[&SchemaDef] = &[
     &RT_TIMING,
     &JOINT_STATE_BLOCK,
     &JOINT_STATE_BLOCK_F32,
+    &PILOT_TRUTH_BLOCK,
+    &PILOT_TRUTH_BLOCK_F32,
 ];
 
 /// The precision of a block schema's floats; `None` for a schema of one message per record.
 pub fn block_precision(def: &SchemaDef) -> Option<super::block::Precision> {
     use super::block::Precision;
     match def.name {
-        n if n == JOINT_STATE_BLOCK.name => Some(Precision::F64),
-        n if n == JOINT_STATE_BLOCK_F32.name => Some(Precision::F32),
+        n if n == JOINT_STATE_BLOCK.name || n == PILOT_TRUTH_BLOCK.name => Some(Precision::F64),
+        n if n == JOINT_STATE_BLOCK_F32.name || n == PILOT_TRUTH_BLOCK_F32.name => {
+            Some(Precision::F32)
+        }
+        _ => None,
+    }
+}
+
+/// The block schema of a realtime record `kind` in `precision`; `None` for a kind written one
+/// message per record in every encoding (gait events, CAN frames).
+pub fn block_for_kind(
+    kind: RecordKind,
+    precision: super::block::Precision,
+) -> Option<&'static SchemaDef> {
+    use super::block::Precision::{F32, F64};
+    match (kind, precision) {
+        (RecordKind::JointState, F64) => Some(&JOINT_STATE_BLOCK),
+        (RecordKind::JointState, F32) => Some(&JOINT_STATE_BLOCK_F32),
+        (RecordKind::PilotTruth, F64) => Some(&PILOT_TRUTH_BLOCK),
+        (RecordKind::PilotTruth, F32) => Some(&PILOT_TRUTH_BLOCK_F32),
         _ => None,
     }
 }

@@ -13,9 +13,10 @@
 //! marks the session failed (the control loop sees it through the sink and stops), and counts
 //! what the run still sends until it finishes, so that `finish` can say what was lost.
 //!
-//! With a block encoding (`session::block`) the joint states of each joint gather in an open
-//! block, closed for every joint at once when one is full (256 ticks) or a tick's strap torque
-//! presence differs from its block's, at a wall flush, and at the end. While blocks are open,
+//! With a block encoding (`session::block`) the joint states of each joint (and the pilot
+//! truth) gather in an open block, closed for every channel at once when one is full (256
+//! ticks) or a tick's strap torque presence (the truth's joints) differs from its block's, at
+//! a wall flush, and at the end. While blocks are open,
 //! every other message is held and written after them, so that the file's order keeps the
 //! rule a reader relies on: every joint state up to a message's log time precedes it. A tap
 //! is shown each tick's `ccp.JointState` as it comes, and a held message when it is held.
@@ -23,7 +24,7 @@
 //! When the queue is empty the thread sleeps 1 ms: the producer never signals it (a wake-up
 //! would be a system call in the tick), and a 16 k-record queue covers seconds of data.
 
-use super::block::{Columns, Precision};
+use super::block::{Columns, Precision, TruthColumns};
 use super::event::{Assembler, Event};
 use super::header::END_METADATA_NAME;
 use super::json;
@@ -154,10 +155,12 @@ pub(crate) struct Worker<W: Write + Seek> {
 /// The open joint-state blocks of a block encoding, and the messages held until they close.
 struct Blocks {
     precision: Precision,
-    /// The per-tick `ccp.JointState` type, for the tap.
-    tick: proto::MessageType,
+    /// The per-tick `ccp.JointState` and `ccp.PilotTruth` types, for the tap.
+    tick: super::writer::BlockTypes,
     /// One open block per joint.
     open: Vec<Columns>,
+    /// The open block of `/pilot/truth`.
+    truth: TruthColumns,
     /// Held messages: channel, log time, and their bytes' end in `held_bytes`.
     held: Vec<(u16, u64, usize)>,
     held_bytes: Vec<u8>,
@@ -165,13 +168,13 @@ struct Blocks {
 
 impl Blocks {
     fn any_open(&self) -> bool {
-        self.open.iter().any(|c| !c.is_empty())
+        !self.truth.is_empty() || self.open.iter().any(|c| !c.is_empty())
     }
 
     /// Records in the open blocks and messages held: what a failure loses besides.
     fn unwritten(&self) -> u64 {
         let records: usize = self.open.iter().map(Columns::len).sum();
-        (records + self.held.len()) as u64
+        (records + self.truth.len() + self.held.len()) as u64
     }
 }
 
@@ -205,10 +208,11 @@ impl<W: Write + Seek> Worker<W> {
             period: options.wall_flush_period,
         });
         let topics = ids.topics.iter().map(|(&id, t)| (t.clone(), id)).collect();
-        let blocks = ids.block.clone().map(|(precision, tick)| Blocks {
-            precision,
+        let blocks = ids.block.clone().map(|tick| Blocks {
+            precision: tick.precision,
             tick,
             open: ids.joints.iter().map(|_| Columns::new()).collect(),
+            truth: TruthColumns::new(),
             held: Vec::new(),
             held_bytes: Vec::new(),
         });
@@ -401,8 +405,10 @@ impl<W: Write + Seek> Worker<W> {
 
     fn write_record(&mut self, record: Record) -> Result<(), SessionError> {
         let channel = self.channel_of(&record)?;
-        if let (Some(_), Record::JointState(s)) = (&self.blocks, &record) {
-            return self.block_record(channel, s);
+        match (&self.blocks, &record) {
+            (Some(_), Record::JointState(s)) => return self.block_record(channel, s),
+            (Some(_), Record::PilotTruth(t)) => return self.truth_record(channel, t),
+            _ => {}
         }
         self.buf.clear();
         let encoded = match self.ids.proto.get(&channel) {
@@ -447,7 +453,7 @@ impl<W: Write + Seek> Worker<W> {
             self.buf.clear();
             proto::encode_record(
                 &Record::JointState(*s),
-                &b.tick.numbers,
+                &b.tick.joint_state.numbers,
                 &self.joints,
                 &mut self.buf,
             )
@@ -460,7 +466,39 @@ impl<W: Write + Seek> Worker<W> {
         Ok(())
     }
 
-    /// Writes every open block (in joint order), then the messages held behind them.
+    /// A pilot truth into the open truth block (closing every block first when it does not
+    /// fit); the tap is shown its per-tick message.
+    fn truth_record(
+        &mut self,
+        channel: u16,
+        t: &super::record::PilotTruth,
+    ) -> Result<(), SessionError> {
+        if !self.blocks.as_ref().is_some_and(|b| b.truth.fits(t)) {
+            self.close_blocks()?;
+        }
+        let Some(b) = &mut self.blocks else {
+            return Ok(());
+        };
+        b.truth.push(t);
+        if let Some(tap) = &mut self.tap {
+            self.buf.clear();
+            proto::encode_record(
+                &Record::PilotTruth(*t),
+                &b.tick.pilot_truth.numbers,
+                &self.joints,
+                &mut self.buf,
+            )
+            .map_err(|e| SessionError::Encode {
+                topic: self.ids.topics.get(&channel).cloned().unwrap_or_default(),
+                source: e.into(),
+            })?;
+            tap.message(channel, t.t_ns, &self.buf);
+        }
+        Ok(())
+    }
+
+    /// Writes every open block (the joints in order, then the truth), then the messages held
+    /// behind them.
     fn close_blocks(&mut self) -> Result<(), SessionError> {
         let Some(mut b) = self.blocks.take() else {
             return Ok(());
@@ -486,6 +524,22 @@ impl<W: Write + Seek> Worker<W> {
             encoded.map_err(|e| self.encode_err(channel, e.into()))?;
             let ticks = b.open[j].len() as u64;
             b.open[j].clear();
+            if let Err(e) = self.put_message(channel, t0, false) {
+                self.in_flight += ticks;
+                return Err(e);
+            }
+        }
+        if let (Some(t0), Some(channel)) = (b.truth.first_t_ns(), self.ids.pilot_truth) {
+            self.buf.clear();
+            let encoded = match self.ids.proto.get(&channel) {
+                Some(t) => b
+                    .truth
+                    .encode(&t.numbers, &self.joints, b.precision, &mut self.buf),
+                None => Err(proto::ProtoError::WrongType),
+            };
+            encoded.map_err(|e| self.encode_err(channel, e.into()))?;
+            let ticks = b.truth.len() as u64;
+            b.truth.clear();
             if let Err(e) = self.put_message(channel, t0, false) {
                 self.in_flight += ticks;
                 return Err(e);

@@ -313,9 +313,19 @@ pub(crate) struct ChannelIds {
     /// With the protobuf encoding, each channel's message type (a block encoding's joint
     /// channels: the block type).
     pub proto: BTreeMap<u16, proto::MessageType>,
-    /// With a block encoding: its precision and the per-tick `ccp.JointState` type, in which
-    /// a tap (the live view) is shown every tick.
-    pub block: Option<(super::block::Precision, proto::MessageType)>,
+    /// With a block encoding: its precision and the per-tick types, in which a tap (the live
+    /// view) is shown every tick.
+    pub block: Option<BlockTypes>,
+}
+
+/// A block encoding's precision and the per-tick message types of its block channels.
+#[derive(Clone)]
+pub(crate) struct BlockTypes {
+    pub precision: super::block::Precision,
+    /// `ccp.JointState`.
+    pub joint_state: proto::MessageType,
+    /// `ccp.PilotTruth`.
+    pub pilot_truth: proto::MessageType,
 }
 
 impl SessionWriter {
@@ -659,15 +669,14 @@ fn add_channel<W: Write>(
 ) -> mcap::McapResult<u16> {
     // A block encoding writes the joint states as blocks; a tap still sees one `ccp.JointState`
     // per tick (the live view plots them), so it is shown the per-tick schema.
-    let (file_def, tap_def) = match (added.encoding.block(), def.kind) {
-        (Some(p), Some(RecordKind::JointState)) => (
-            match p {
-                super::block::Precision::F64 => &schema::JOINT_STATE_BLOCK,
-                super::block::Precision::F32 => &schema::JOINT_STATE_BLOCK_F32,
-            },
-            def,
-        ),
-        _ => (def, def),
+    let block = added
+        .encoding
+        .block()
+        .zip(def.kind)
+        .and_then(|(p, kind)| schema::block_for_kind(kind, p));
+    let (file_def, tap_def) = match block {
+        Some(b) => (b, def),
+        None => (def, def),
     };
     let (schema_encoding, schema_data, message_encoding, file_type) = match added.encoding {
         Encoding::Json => (
@@ -774,7 +783,11 @@ fn add_channels<W: Write>(
         described: topics.described,
         proto: topics.proto,
         block: match encoding.block() {
-            Some(p) => Some((p, message_type(&schema::JOINT_STATE)?)),
+            Some(precision) => Some(BlockTypes {
+                precision,
+                joint_state: message_type(&schema::JOINT_STATE)?,
+                pilot_truth: message_type(&schema::PILOT_TRUTH)?,
+            }),
             None => None,
         },
     })

@@ -7,7 +7,8 @@ builds each message class from the FileDescriptorSet stored in the file: none of
 Requires the same topics in both; on every `/joint/<joint>/state` channel BLOCK.mcap's
 `ccp.JointStateBlock` (f64) or `ccp.JointStateBlockF32` (f32) messages, expanded into their
 ticks by the documented rule (`session_values.expand_block`), to give DEFAULT.mcap's joint
-states one for one: integers and the joint equal, every float the same double bit for bit
+states one for one, and likewise `/pilot/truth`'s `ccp.PilotTruthBlock(F32)` its
+`ccp.PilotTruth` messages (`expand_truth_block`): integers and the joint equal, every float the same double bit for bit
 (f64), or the default's double rounded to the nearest f32 (f32; `struct` rounds as IEEE 754
 does), NaN for NaN; and every other channel to hold the same messages (log time, sequence,
 bytes).
@@ -22,7 +23,7 @@ import struct
 import sys
 
 from mcap.reader import make_reader
-from session_values import BLOCK_SCHEMAS, Values, expand_block
+from session_values import BLOCK_SCHEMAS, TRUTH_BLOCK_SCHEMAS, Values, expand_block, expand_truth_block
 
 
 def fail(message):
@@ -45,6 +46,24 @@ def same_float(a, b, precision, where):
         fail(f"{where}: {a!r} against {want!r} (the default's {b!r})")
 
 
+def same_value(a, b, precision, where):
+    """a: a tick expanded from a block, b: the default's record (JSON twins)."""
+    if isinstance(b, dict):
+        if not isinstance(a, dict) or set(a) != set(b):
+            fail(f"{where}: fields {sorted(a) if isinstance(a, dict) else a!r} against {sorted(b)}")
+        for k, v in b.items():
+            same_value(a[k], v, precision, f"{where}.{k}")
+    elif isinstance(b, list):
+        if not isinstance(a, list) or len(a) != len(b):
+            fail(f"{where}: {a!r} against {b!r}")
+        for i, (x, y) in enumerate(zip(a, b)):
+            same_value(x, y, precision, f"{where}[{i}]")
+    elif isinstance(b, float) or b is None:
+        same_float(a, b, precision, where)
+    elif a != b:
+        fail(f"{where}: {a!r} against {b!r}")
+
+
 def messages(path):
     """Per topic: (schema name, [(log time, sequence, value, data)])."""
     values = Values()
@@ -63,30 +82,28 @@ def main():
     block, default, precision = messages(sys.argv[1]), messages(sys.argv[2]), sys.argv[3]
     if sorted(block) != sorted(default):
         fail(f"topics {sorted(block)} against {sorted(default)}")
-    want_schema = BLOCK_SCHEMAS[0] if precision == "f64" else BLOCK_SCHEMAS[1]
+    k = 0 if precision == "f64" else 1
     counts = {}
     for topic, (schema, got) in block.items():
         ref_schema, ref = default[topic]
-        if topic.startswith("/joint/"):
-            if schema != want_schema or ref_schema != "ccp.JointState":
-                fail(f"{topic}: schemas {schema} and {ref_schema}, expected {want_schema} and ccp.JointState")
+        blocked = topic.startswith("/joint/") or topic == "/pilot/truth"
+        if blocked:
+            want_schema, tick_schema, expand = {
+                True: (TRUTH_BLOCK_SCHEMAS[k], "ccp.PilotTruth", expand_truth_block),
+                False: (BLOCK_SCHEMAS[k], "ccp.JointState", expand_block),
+            }[topic == "/pilot/truth"]
+            if schema != want_schema or ref_schema != tick_schema:
+                fail(f"{topic}: schemas {schema} and {ref_schema}, expected {want_schema} and {tick_schema}")
             ticks = []
             for log_time, _, value, _ in got:
-                expanded = expand_block(value)
+                expanded = expand(value)
                 if expanded[0]["t_ns"] != log_time:
                     fail(f"{topic}: block at log time {log_time} starts at {expanded[0]['t_ns']}")
                 ticks.extend(expanded)
             if len(ticks) != len(ref):
                 fail(f"{topic}: {len(ticks)} ticks in blocks, {len(ref)} joint states")
             for i, (tick, (_, _, r, _)) in enumerate(zip(ticks, ref)):
-                where = f"{topic} tick {i}"
-                if set(tick) != set(r):
-                    fail(f"{where}: fields {sorted(tick)} against {sorted(r)}")
-                for k, v in r.items():
-                    if isinstance(v, float) or v is None:
-                        same_float(tick[k], v, precision, f"{where}.{k}")
-                    elif tick[k] != v:
-                        fail(f"{where}.{k}: {tick[k]!r} against {v!r}")
+                same_value(tick, r, precision, f"{topic} tick {i}")
             counts[topic] = {"messages": len(got), "records": len(ticks)}
         else:
             if schema != ref_schema:

@@ -67,6 +67,7 @@ class Values:
 
 
 BLOCK_SCHEMAS = ("ccp.JointStateBlock", "ccp.JointStateBlockF32")
+TRUTH_BLOCK_SCHEMAS = ("ccp.PilotTruthBlock", "ccp.PilotTruthBlockF32")
 _BLOCK_KEYS = ("t_ns", "seq", "joint", "dt_ns", "dseq", "cycle")
 _U64 = 1 << 64
 
@@ -90,4 +91,21 @@ def expand_block(block):
             if block[k]:
                 tick[k] = block[k][i]
         ticks.append(tick)
+    return ticks
+
+
+def expand_truth_block(block):
+    """A `ccp.PilotTruthBlock(F32)` value as the `ccp.PilotTruth` values of its ticks: tick i
+    at `t_ns` summed from the deltas, with the block's joints, each with its i-th entries."""
+    n = len(block["dt_ns"])
+    for j in block["joints"]:
+        for k in ("theta_h_rad", "dtheta_h_rad_s"):
+            if len(j[k]) != n:
+                raise ValueError(f"truth block at {block['t_ns']}: {j['joint']}.{k} has {len(j[k])} entries, dt_ns {n}")
+    ticks = []
+    t = block["t_ns"]
+    for i in range(n):
+        t = (t + block["dt_ns"][i]) % _U64
+        joints = [{"joint": j["joint"], "theta_h_rad": j["theta_h_rad"][i], "dtheta_h_rad_s": j["dtheta_h_rad_s"][i]} for j in block["joints"]]
+        ticks.append({"t_ns": t, "joints": joints})
     return ticks

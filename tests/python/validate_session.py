@@ -11,10 +11,11 @@ laid out as their JSON twins (`session_values.py`); every message must validate 
 JSON Schema, carry its log time as `t_ns`, and (joint states) name the joint of its
 topic. The `ccp` metadata record must hold the documented keys. A block session
 (`run --encoding protobuf-block`, `protobuf-block-f32`: `format_version` 2, `encoding` naming
-it) has its joint states as `ccp.JointStateBlock(F32)` messages: each block is validated
-against its own schema, then expanded into its ticks (`session_values.expand_block`), and
-every tick is validated against `ccp.JointState`'s schema and checked as a message of one
-joint state would be (after the whole file is read: a block's later ticks can follow a safety
+it) has its joint states as `ccp.JointStateBlock(F32)` messages and its pilot truth as
+`ccp.PilotTruthBlock(F32)`: each block is validated against its own schema, then expanded
+into its ticks (`session_values.expand_block`, `expand_truth_block`), and every tick is
+validated against `ccp.JointState`'s (`ccp.PilotTruth`'s) schema and checked as a message of
+one record would be (after the whole file is read: a block's later ticks can follow a safety
 event that comes after the block's log time).
 
 The schemas let every physical field be `number|null` (a NaN is written as null), so a session
@@ -42,7 +43,7 @@ import sys
 
 import jsonschema
 from mcap.reader import NonSeekingReader, SeekingReader
-from session_values import BLOCK_SCHEMAS, Values, expand_block
+from session_values import BLOCK_SCHEMAS, TRUTH_BLOCK_SCHEMAS, Values, expand_block, expand_truth_block
 
 REQUIRED_CCP_KEYS = {"format_version", "toolkit_version", "joints", "config_ron"}
 
@@ -212,22 +213,26 @@ def indexed_pass(path, reference, injected_fault_ns):
         counts = {c.topic: 0 for c in summary.channels.values()}
         values = ValueChecks(injected_fault_ns)
         decode = Values()
-        tick_schema = jsonschema.Draft202012Validator(json.loads(reference["ccp.JointState"][1]))
+        tick_schema = {
+            name: jsonschema.Draft202012Validator(json.loads(reference[name][1]))
+            for name in ("ccp.JointState", "ccp.PilotTruth")
+        }
         blocks = []
         for schema, channel, message in reader.iter_messages(log_time_order=True):
             value = check_message(decode, schema, channel, validators[channel.id], message)
-            if schema.name in BLOCK_SCHEMAS:
-                blocks.append((channel.topic, value))
+            if schema.name in BLOCK_SCHEMAS + TRUTH_BLOCK_SCHEMAS:
+                blocks.append((channel.topic, schema.name in TRUTH_BLOCK_SCHEMAS, value))
             else:
                 values.see(channel.topic, value, message.log_time)
             counts[channel.topic] += 1
-        for topic, block in blocks:
+        for topic, truth, block in blocks:
             try:
-                ticks = expand_block(block)
+                ticks = expand_truth_block(block) if truth else expand_block(block)
             except ValueError as e:
                 fail(f"{topic}: {e}")
+            validator = tick_schema["ccp.PilotTruth" if truth else "ccp.JointState"]
             for tick in ticks:
-                errors = sorted(tick_schema.iter_errors(tick), key=str)
+                errors = sorted(validator.iter_errors(tick), key=str)
                 if errors:
                     fail(f"{topic}: tick at {tick['t_ns']} of the block at {block['t_ns']}: {errors[0].message}")
                 values.see(topic, tick, tick["t_ns"])
