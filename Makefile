@@ -7,7 +7,7 @@ PYTHON := $(VENV)/bin/python
 # The integration tests run the independent Python implementations through this interpreter.
 export CCP_PYTHON := $(abspath $(PYTHON))
 
-.PHONY: all build install man venv tools test check msrv fmt-check clippy doc demo knee-demo bench bench-fits bench-peers bench-worst-tick bench-worst-tick-aarch64 bench-logging speed-sitting clean fit-table reproduce learn-table cma-table transfer-table hualex-replay-table phase-table population faults soak fuzz
+.PHONY: all build install man venv tools test check msrv fmt-check clippy doc demo knee-demo bench bench-fits bench-peers bench-worst-tick bench-worst-tick-aarch64 bench-logging bench-logging-block speed-sitting clean fit-table reproduce learn-table cma-table transfer-table hualex-replay-table phase-table population faults soak fuzz
 
 all: build
 
@@ -157,6 +157,13 @@ speed-sitting: venv
 bench-logging: venv
 	$(CARGO) build --release
 	$(PYTHON) scripts/bench_logging.py target/release/ccp target/bench-logging --encoding json --encoding protobuf --compression zstd --compression lz4 --compression none $(BENCH_LOGGING_ARGS)
+
+## bench-logging-block: the same for the knee and the exoskeleton with zstd, the default
+## encoding against the opt-in block encodings (`--encoding protobuf-block`, f64 columns;
+## `protobuf-block-f32`): docs/performance.md, "What ≤ 50 bytes per joint and tick takes".
+bench-logging-block: venv
+	$(CARGO) build --release
+	$(PYTHON) scripts/bench_logging.py target/release/ccp target/bench-logging-block --case knee --case exoskeleton --encoding protobuf --encoding protobuf-block --encoding protobuf-block-f32 $(BENCH_LOGGING_ARGS)
 
 ## bench-worst-tick: the instructions of every control tick of that walk, counted by callgrind
 ## (benches/worst_tick.rs; valgrind must be installed): the worst tick, by kind, and what it

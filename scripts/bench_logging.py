@@ -1,6 +1,6 @@
 """What a user gets from `ccp run`: whole-process throughput and session size, side by side.
 
-usage: bench_logging.py CCP OUTDIR [--repeat N] [--encoding E ...] [--compression C ...] [--against OLD_CCP]
+usage: bench_logging.py CCP OUTDIR [--repeat N] [--encoding E ...] [--compression C ...] [--case NAME ...] [--against OLD_CCP]
 
 Runs the release `ccp` (CCP) as a user would, writing a real file into OUTDIR, for the knee
 (`--protocol learning:300`), the exoskeleton (`--bus sim:hualex --protocol walk:free*130`) and
@@ -9,6 +9,9 @@ a whole online learning run of the knee (`--config data/config/knee-learn.ron --
 N times each (default 3) and for every session encoding and chunk compression given, each
 encoding with each compression (an encoding or a compression is passed as `--encoding E` /
 `--compression C` when it is asked for; with none asked for, `run`'s defaults, unnamed).
+`--case NAME` (knee, exoskeleton, `knee, learning`) keeps only the cases named.
+The encodings are `run --encoding`'s names: `protobuf`, `json`, and the block encodings
+`protobuf-block`, `protobuf-block-f32` (`make bench-logging-block` compares those three).
 `--against OLD_CCP` runs a second binary on the same cases, each repeat of the one right after
 the other's, so that both sides see the same machine (the table gets a `binary` column).
 Timed: the whole process, from exec to exit (start-up, the model fit, the loop, draining the
@@ -95,7 +98,7 @@ def main():
     if len(argv) < 2:
         sys.exit(__doc__.strip().splitlines()[2])
     ccp, outdir = argv[0], pathlib.Path(argv[1])
-    repeat, encodings, compressions, against = 3, [], [], None
+    repeat, encodings, compressions, against, cases = 3, [], [], None, []
     rest = argv[2:]
     while rest:
         flag = rest.pop(0)
@@ -107,6 +110,8 @@ def main():
             compressions.append(rest.pop(0))
         elif flag == "--against":
             against = rest.pop(0)
+        elif flag == "--case":
+            cases.append(rest.pop(0))
         else:
             sys.exit(f"bench_logging: unknown argument {flag}")
     name_enc, name_comp = bool(encodings), bool(compressions)
@@ -123,7 +128,12 @@ def main():
     m = machine()
     m["load_before"] = os.getloadavg()
     rows = []
+    unknown = set(cases) - {name for name, _ in CASES}
+    if unknown:
+        sys.exit(f"bench_logging: unknown case {sorted(unknown)}; the cases are {[n for n, _ in CASES]}")
     for name, args in CASES:
+        if cases and name not in cases:
+            continue
         for enc, comp in formats:
             a = args + (["--encoding", enc] if name_enc else [])
             a += ["--compression", comp] if name_comp else []

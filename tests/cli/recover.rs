@@ -268,3 +268,67 @@ fn recover_of_a_target_that_only_has_its_partial_file_names_the_file_to_use() {
     wd.run(&["recover", "none.mcap", "-o", "x.mcap"])
         .fails_with("none.mcap: cannot read");
 }
+
+/// A block session (`--encoding protobuf-block`) killed mid-run: the blocks close at every
+/// wall flush, so what `recover` gets back is bounded as for the default; a complete block
+/// session is recovered byte for byte.
+#[test]
+fn a_killed_block_session_is_recovered_within_the_same_bound() {
+    let wd = Workdir::new();
+    let mut child = wd
+        .command(&[
+            "run",
+            "--clock",
+            "wall",
+            "--encoding",
+            "protobuf-block",
+            "-o",
+            "s.mcap",
+        ])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    stderr.read_line(&mut line).unwrap();
+    assert!(
+        line.starts_with("session: writing s.mcap.partial"),
+        "{line}"
+    );
+    let started = Instant::now();
+    std::thread::sleep(Duration::from_millis(2500));
+    child.kill().unwrap();
+    let elapsed = started.elapsed();
+    child.wait().unwrap();
+    wd.run(&["recover", "s.mcap.partial", "-o", "fixed.mcap"])
+        .ok()
+        .stderr_has("/joint/knee/state");
+    let v = validate(&wd, "fixed.mcap");
+    assert_eq!(v["metadata"]["ccp"]["encoding"], "protobuf-block");
+    let states = knee_states(&wd, "fixed.mcap");
+    assert!(!states.is_empty());
+    assert_contiguous(&states);
+    let dt_ns = states[1].t_ns - states[0].t_ns;
+    let ran = elapsed.as_nanos() as u64 / dt_ns + 1;
+    let lost = ran.saturating_sub(states.len() as u64);
+    let bound = 2 * 1_000_000_000 / dt_ns;
+    assert!(lost <= bound, "{lost} ticks lost, more than {bound}");
+
+    wd.run(&[
+        "run",
+        "--cycles",
+        "2",
+        "--encoding",
+        "protobuf-block-f32",
+        "-o",
+        "c.mcap",
+    ])
+    .ok();
+    wd.run(&["recover", "c.mcap", "-o", "r.mcap"])
+        .ok()
+        .stderr_has("a complete session; nothing was lost");
+    assert!(
+        std::fs::read(wd.path("c.mcap")).unwrap() == std::fs::read(wd.path("r.mcap")).unwrap(),
+        "the rebuilt block session differs from the complete one"
+    );
+}
