@@ -254,3 +254,48 @@ fn the_shipped_foxglove_layout_names_only_channels_and_fields_of_the_schemas() {
         assert!(plotted.contains(f), "the layout does not plot {f}");
     }
 }
+
+/// A block session (`--encoding protobuf-block`) still serves one `ccp.JointState` per tick:
+/// the client decodes them with `mcap-protobuf-support` from the advertised schema; the file
+/// has the blocks, the same as without the client.
+#[test]
+fn a_block_session_serves_one_joint_state_per_tick_to_a_live_client() {
+    let wd = Workdir::new();
+    let common = [
+        "run",
+        "--protocol",
+        "learning:60",
+        "--seed",
+        "3",
+        "--encoding",
+        "protobuf-block",
+    ];
+    let mut live: Vec<&str> = common.to_vec();
+    live.extend(["--live", "127.0.0.1:0", "-o", "live.mcap"]);
+    let (report, _) = run_with_client(&wd, &live, "/joint/knee/state", 25);
+    let channel = &report["channels"]["/joint/knee/state"];
+    assert_eq!(channel["schemaName"], "ccp.JointState", "{report}");
+    assert_eq!(channel["encoding"], "protobuf", "{report}");
+    assert_eq!(
+        report["channels"]["/pilot/truth"]["schemaName"],
+        "ccp.PilotTruth"
+    );
+    let messages = report["messages"].as_array().unwrap();
+    assert_eq!(messages.len(), 25);
+    for m in messages {
+        let (t, log) = (m["t_ns"].as_u64().unwrap(), m["log_time"].as_u64().unwrap());
+        assert_eq!(t, log, "{m}");
+        assert_eq!(m["seq"].as_u64().unwrap() * 1_000_000, t, "{m}");
+        assert_eq!(t % 20_000_000, 0, "not on the 50 Hz grid: {m}");
+    }
+    let mut plain: Vec<&str> = common.to_vec();
+    plain.extend(["-o", "plain.mcap"]);
+    wd.run(&plain).ok();
+    assert!(
+        std::fs::read(wd.path("live.mcap")).unwrap()
+            == std::fs::read(wd.path("plain.mcap")).unwrap(),
+        "the block session with a live client differs from the one without"
+    );
+    let v = validate(&wd, "live.mcap");
+    assert_eq!(v["metadata"]["ccp"]["encoding"], "protobuf-block");
+}

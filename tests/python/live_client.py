@@ -6,20 +6,38 @@ Connects with `websocket-client` and the subprotocol `foxglove.websocket.v1` (re
 the server is up, for at most TIMEOUT_S, default 30), reads `serverInfo` and `advertise`,
 subscribes to TOPIC, decodes COUNT binary "message data" frames (opcode 1: subscription id
 u32 LE, log time u64 LE ns, payload) as JSON, validates each against the JSON Schema the server
-advertised for the channel, then closes the connection (the run goes on without it).
+advertised for the channel, then closes the connection (the run goes on without it). A
+protobuf channel (its schema a base64 FileDescriptorSet) is decoded by `mcap-protobuf-support`
+from the advertised schema alone, laid out as its JSON twin (`session_values.py`) and validated
+against the catalogue's JSON Schema of its name (`schemas/session/`).
 
 Prints, as JSON: the server's name and capabilities, every advertised topic with its schema name
 and encoding, and per received message its log time, `t_ns`, `seq` and `joint`.
 Exits with a message on stderr and status 1 at the first problem.
 """
 
+import base64
 import json
+import pathlib
 import struct
 import sys
 import time
 
 import jsonschema
 import websocket
+from mcap.records import Schema
+from mcap_protobuf.decoder import DecoderFactory
+from session_values import as_json
+
+SCHEMA_DIR = pathlib.Path(__file__).resolve().parents[2] / "schemas" / "session"
+
+
+def catalogue_schema(name):
+    for path in SCHEMA_DIR.glob("*.json"):
+        schema = json.loads(path.read_text())
+        if schema.get("title") == name:
+            return schema
+    fail(f"no schema titled {name!r} in {SCHEMA_DIR}")
 
 
 def fail(message):
@@ -48,7 +66,7 @@ def main():
     ws = connect(url, deadline)
     if ws.subprotocol != "foxglove.websocket.v1":
         fail(f"the server chose subprotocol {ws.subprotocol!r}")
-    info, channels, sub_id, schema = None, {}, 7, None
+    info, channels, sub_id, schema, decode = None, {}, 7, None, json.loads
     received = []
     while len(received) < count:
         if time.monotonic() > deadline:
@@ -63,9 +81,15 @@ def main():
                     channels[c["topic"]] = c
                 if topic in channels and schema is None:
                     c = channels[topic]
-                    if c["encoding"] != "json" or c["schemaEncoding"] != "jsonschema":
+                    if c["encoding"] == "json" and c["schemaEncoding"] == "jsonschema":
+                        schema = json.loads(c["schema"])
+                    elif c["encoding"] == "protobuf" and c["schemaEncoding"] == "protobuf":
+                        fds = Schema(id=1, name=c["schemaName"], encoding="protobuf", data=base64.b64decode(c["schema"]))
+                        decoder = DecoderFactory().decoder_for("protobuf", fds)
+                        decode = lambda data, d=decoder: as_json(d(data))  # noqa: E731
+                        schema = catalogue_schema(c["schemaName"])
+                    else:
                         fail(f"{topic}: encoding {c['encoding']}, schema {c['schemaEncoding']}")
-                    schema = json.loads(c["schema"])
                     ws.send(
                         json.dumps(
                             {
@@ -80,7 +104,7 @@ def main():
             sid, log_time = struct.unpack_from("<IQ", data, 1)
             if sid != sub_id:
                 fail(f"message data for subscription {sid}, expected {sub_id}")
-            value = json.loads(data[13:])
+            value = decode(bytes(data[13:]))
             try:
                 jsonschema.validate(value, schema)
             except jsonschema.ValidationError as e:
