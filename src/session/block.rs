@@ -20,8 +20,8 @@
 //! `ccp.PilotTruthBlockF32`): a block's ticks have the same joints in the same order, each
 //! joint's angles and velocities a column.
 //!
-//! [`Columns`] and [`TruthColumns`] are the writer thread's open blocks (`session::worker`
-//! decides when blocks close), [`decode_block`] and [`decode_truth_block`] the reader's
+//! `Columns` and `TruthColumns` are the writer thread's open blocks (`session::worker`
+//! decides when blocks close), `decode_block` and `decode_truth_block` the reader's
 //! expansion back into records.
 
 use super::json::DecodeError;
