@@ -364,3 +364,69 @@ fn a_block_session_holds_the_default_sessions_values_for_python_and_for_ccp() {
     assert_eq!(s.metadata["ccp"]["encoding"], "protobuf-block-f32");
     assert_eq!(s.format_version, ccp::session::BLOCK_FORMAT_VERSION);
 }
+
+/// The loop's own messages (a safety event and its ramp, learning roll-outs and updates) wait
+/// behind the open blocks and come back where the default session has them: the reader's
+/// records, message for message, and the CSV export are the default's.
+#[test]
+fn a_block_session_keeps_safety_events_and_learning_messages_in_place() {
+    let wd = Workdir::new();
+    let repo = crate::common::repo();
+    let estop = repo.join("data/faults/estop.ron");
+    let learn = repo.join("data/config/knee-learn.ron");
+    let cases: [(&str, Vec<&str>); 2] = [
+        (
+            "estop",
+            vec![
+                "run",
+                "--protocol",
+                "paper-sine",
+                "--config",
+                estop.to_str().unwrap(),
+            ],
+        ),
+        (
+            "learn",
+            vec![
+                "run",
+                "--config",
+                learn.to_str().unwrap(),
+                "--learn",
+                "--protocol",
+                "learning:12",
+            ],
+        ),
+    ];
+    for (name, args) in cases {
+        let mut files = Vec::new();
+        for enc in ["protobuf", "protobuf-block"] {
+            let out = format!("{name}-{enc}.mcap");
+            let mut a = args.clone();
+            a.extend(["--encoding", enc, "-o", &out]);
+            // The e-stop ends in the safe state: exit code 1, a complete session.
+            let r = wd.run(&a);
+            assert!(matches!(r.code(), Some(0 | 1)), "{name} {enc}");
+            files.push(out);
+        }
+        let read = |f: &str| -> Vec<String> {
+            let bytes = std::fs::read(wd.path(f)).unwrap();
+            ccp::session::records(&bytes)
+                .map(|d| format!("{:?}", d.unwrap()))
+                .collect()
+        };
+        let (d, b) = (read(&files[0]), read(&files[1]));
+        if let Some(i) = (0..d.len().min(b.len())).find(|&i| d[i] != b[i]) {
+            panic!("{name}: message {i} differs:\n{}\n{}", d[i], b[i]);
+        }
+        assert_eq!(d.len(), b.len(), "{name}");
+        let json = d.iter().filter(|m| m.starts_with("Json")).count();
+        assert!(json > 0, "{name}: no loop messages");
+        for f in &files {
+            wd.run(&["export", f, "-o", &format!("{f}.csv")]).ok();
+        }
+        assert!(
+            wd.read(&format!("{}.csv", files[0])) == wd.read(&format!("{}.csv", files[1])),
+            "{name}: the exports differ"
+        );
+    }
+}
