@@ -5,15 +5,25 @@
 //! schema name ([`super::schema::CATALOGUE`]). Errors are typed ([`ReadError`]): not an MCAP
 //! file, truncated (with how much was readable), not a ccp session or another format version,
 //! an unknown schema, a message that does not parse.
+//!
+//! A block session's joint-state messages (`session::block`) are expanded into the same
+//! records as the default's, and yielded in the default's order: the writer puts every joint
+//! state up to a message's log time before that message, and writes the messages it held
+//! behind a set of blocks before the next set, so a record of a block is held until a message
+//! of another channel at a later or equal time, or a block starting after it, shows that
+//! nothing earlier can follow (the records of one tick in joint order, before the tick's other
+//! messages; a CAN frame stamped before the tick's joint states but logged after them comes
+//! after them here).
 
-use super::header::{is_joint_name, FORMAT_VERSION, METADATA_NAME};
+use super::block::Precision;
+use super::header::{is_joint_name, BLOCK_FORMAT_VERSION, FORMAT_VERSION, METADATA_NAME};
 use super::json;
 use super::record::{GaitEvent, JointState, Record, RecordKind, MAX_JOINTS};
 use super::scan::Scanner;
 use super::schema::{self, MESSAGE_ENCODING, SCHEMA_ENCODING};
 use super::ReadError;
 use mcap::records::Record as McapRecord;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::Path;
 
 /// One channel of a session.
@@ -133,12 +143,107 @@ pub enum Decoded {
     },
 }
 
-/// The decoded messages of a session, in file order.
+/// The decoded messages of a session, in file order (a block session's joint states expanded
+/// and in the order of the default's file: see the module's documentation).
 pub struct Records<'a> {
     session: Session<'a>,
     only: Option<[bool; 4]>,
     /// With `only`: the JSON channels still wanted.
     json: Vec<String>,
+    blocks: Expanded,
+}
+
+/// A block session's records read from blocks but not yet yielded.
+#[derive(Default)]
+struct Expanded {
+    /// In [`Expanded::key`] order.
+    queue: VecDeque<Record>,
+    /// What is ready to be yielded, in order.
+    ready: VecDeque<Result<Decoded, ReadError>>,
+    /// A block's records, as decoded.
+    states: Vec<JointState>,
+    truths: Vec<super::record::PilotTruth>,
+    ended: bool,
+}
+
+impl Expanded {
+    fn new() -> Self {
+        Self::default()
+    }
+
+    /// A tick's joint states (in joint order) before its pilot truth, as the loop logs them.
+    fn key(r: &Record) -> (u64, u8, u8) {
+        match r {
+            Record::JointState(s) => (s.t_ns, 0, s.joint),
+            other => (other.t_ns(), 1, 0),
+        }
+    }
+
+    /// Makes every queued record before `key` ready.
+    fn release_before(&mut self, key: (u64, u8, u8)) {
+        while self.queue.front().is_some_and(|r| Self::key(r) < key) {
+            let r = self.queue.pop_front().expect("checked");
+            self.ready.push_back(Ok(Decoded::Record(r)));
+        }
+    }
+
+    /// Makes every queued record up to `t_ns` ready.
+    fn release(&mut self, t_ns: u64) {
+        match t_ns.checked_add(1) {
+            Some(t) => self.release_before((t, 0, 0)),
+            None => self.release_before((u64::MAX, u8::MAX, u8::MAX)),
+        }
+        if t_ns == u64::MAX {
+            let rest: Vec<Record> = self.queue.drain(..).collect();
+            self.ready
+                .extend(rest.into_iter().map(|r| Ok(Decoded::Record(r))));
+        }
+    }
+
+    /// Before a message of another channel at `t_ns`: the records logged before it. A gait
+    /// event comes after its tick's joint states and before its tick's truth.
+    fn release_for(&mut self, t_ns: u64, gait_event: bool) {
+        match gait_event {
+            true => self.release_before((t_ns, 1, 0)),
+            false => self.release(t_ns),
+        }
+    }
+
+    /// Releases the records before a block's first tick (the messages held behind the blocks
+    /// before it have been read), then merges the block's records (`states` or `truths`, in
+    /// tick order) into the queue.
+    fn take_block(&mut self) {
+        let block: Vec<Record> = self
+            .states
+            .drain(..)
+            .map(Record::JointState)
+            .chain(self.truths.drain(..).map(Record::PilotTruth))
+            .collect();
+        if let Some(first) = block.first() {
+            self.release_before((first.t_ns(), 0, 0));
+        }
+        let in_order = match (self.queue.back(), block.first()) {
+            (Some(b), Some(f)) => Self::key(b) <= Self::key(f),
+            _ => true,
+        };
+        if in_order {
+            self.queue.extend(block);
+        } else {
+            let old = std::mem::take(&mut self.queue);
+            let mut a = old.into_iter().peekable();
+            let mut b = block.into_iter().peekable();
+            loop {
+                let take_a = match (a.peek(), b.peek()) {
+                    (Some(x), Some(y)) => Self::key(x) <= Self::key(y),
+                    (Some(_), None) => true,
+                    (None, Some(_)) => false,
+                    (None, None) => break,
+                };
+                let next = if take_a { a.next() } else { b.next() };
+                self.queue.extend(next);
+            }
+        }
+    }
 }
 
 /// The messages of `bytes`, decoded; an unknown schema is an error.
@@ -147,6 +252,7 @@ pub fn records(bytes: &[u8]) -> Records<'_> {
         session: Session::new(bytes),
         only: None,
         json: Vec::new(),
+        blocks: Expanded::new(),
     }
 }
 
@@ -159,6 +265,7 @@ pub fn records_from_reader<'a>(reader: impl std::io::Read + 'a, name: &Path) -> 
         session: Session::with_scanner(Scanner::from_reader(reader, name.to_path_buf()), 0),
         only: None,
         json: Vec::new(),
+        blocks: Expanded::new(),
     }
 }
 
@@ -217,6 +324,12 @@ impl Records<'_> {
         Ok(self.session.ccp.as_ref().map_or("", |c| c.1.as_str()))
     }
 
+    /// The precision of the joint-state blocks, if the channels read so far include a block
+    /// channel (`None`: one message per joint and tick, every float as written).
+    pub fn block_precision(&self) -> Option<Precision> {
+        self.session.channels.values().find_map(|c| c.block)
+    }
+
     fn wanted(&self, channel: &Channel) -> bool {
         match (self.only, channel.kind) {
             (None, _) => true,
@@ -232,18 +345,63 @@ impl Iterator for Records<'_> {
 
     fn next(&mut self) -> Option<Self::Item> {
         loop {
-            let message = match self.session.next_item()? {
-                Ok(Item::Message(m)) => m,
-                Ok(_) => continue,
-                Err(e) => return Some(Err(e)),
+            if let Some(x) = self.blocks.ready.pop_front() {
+                return Some(x);
+            }
+            if self.blocks.ended {
+                return None;
+            }
+            let message = match self.session.next_item() {
+                Some(Ok(Item::Message(m))) => m,
+                Some(Ok(_)) => continue,
+                Some(Err(e)) => {
+                    // What was read before the error comes first.
+                    self.blocks.release(u64::MAX);
+                    self.blocks.ready.push_back(Err(e));
+                    continue;
+                }
+                None => {
+                    self.blocks.release(u64::MAX);
+                    self.blocks.ended = true;
+                    continue;
+                }
             };
             let Some(channel) = self.session.channels.get(&message.channel) else {
-                return Some(Err(ReadError::UnknownChannel {
+                self.blocks.release(u64::MAX);
+                self.blocks.ready.push_back(Err(ReadError::UnknownChannel {
                     id: message.channel,
                 }));
+                continue;
             };
-            if self.wanted(channel) {
-                return Some(self.session.decode(&message));
+            let wanted = self.wanted(channel);
+            if let Some(precision) = channel.block {
+                if !wanted {
+                    continue;
+                }
+                let blocks = &mut self.blocks;
+                blocks.states.clear();
+                blocks.truths.clear();
+                let decoded = self.session.decode_block(
+                    &message,
+                    precision,
+                    &mut blocks.states,
+                    &mut blocks.truths,
+                );
+                match decoded {
+                    Ok(()) => blocks.take_block(),
+                    Err(e) => {
+                        blocks.release(u64::MAX);
+                        blocks.ready.push_back(Err(e));
+                    }
+                }
+                continue;
+            }
+            // Every block record up to this message's time precedes it in the file.
+            let gait = channel.kind == ChannelKind::Realtime(RecordKind::GaitEvent);
+            self.blocks.release_for(message.log_time, gait);
+            if wanted {
+                let decoded = self.session.decode(&message);
+                self.blocks.ready.push_back(decoded);
             }
         }
     }
@@ -320,6 +478,8 @@ struct Channel {
     kind: ChannelKind,
     /// A protobuf channel's message type (`None`: JSON).
     proto: Option<super::proto::MessageType>,
+    /// A joint-state block channel's precision (`session::block`).
+    block: Option<Precision>,
     /// For a joint-state channel: the joint index its topic names.
     joint: Option<u8>,
     messages: u64,
@@ -458,12 +618,17 @@ impl<'a> Session<'a> {
                 c.topic, self.joints
             )));
         }
+        let block = match (&proto, schema::by_name(&schema)) {
+            (Some(_), Some(def)) => schema::block_precision(def),
+            _ => None,
+        };
         let channel = Channel {
             topic: c.topic,
             schema,
             encoding: c.message_encoding,
             kind,
             proto,
+            block,
             joint,
             messages: 0,
             time_range_ns: None,
@@ -533,6 +698,49 @@ impl<'a> Session<'a> {
                 encoding: channel.encoding.clone(),
             }),
         }
+    }
+
+    /// Expands a block message of a joint-state channel into `states`, of the truth channel
+    /// into `truths`.
+    fn decode_block(
+        &self,
+        m: &Message,
+        precision: Precision,
+        states: &mut Vec<JointState>,
+        truths: &mut Vec<super::record::PilotTruth>,
+    ) -> Result<(), ReadError> {
+        let channel = &self.channels[&m.channel];
+        let bad = |reason: super::MessageProblem| ReadError::BadMessage {
+            topic: channel.topic.clone(),
+            index: channel.messages - 1,
+            t_ns: m.log_time,
+            reason,
+        };
+        let Some(t) = &channel.proto else {
+            return Err(bad(super::proto::ProtoError::WrongType.into()));
+        };
+        let first = match channel.kind {
+            ChannelKind::Realtime(RecordKind::PilotTruth) => {
+                super::block::decode_truth_block(
+                    &m.data,
+                    &t.numbers,
+                    precision,
+                    &self.joints,
+                    truths,
+                )
+                .map_err(|e| bad(e.into()))?;
+                truths.first().copied().map(Record::PilotTruth)
+            }
+            _ => {
+                super::block::decode_block(&m.data, &t.numbers, precision, &self.joints, states)
+                    .map_err(|e| bad(e.into()))?;
+                states.first().copied().map(Record::JointState)
+            }
+        };
+        if let Some(first) = first {
+            check_record(&first, m.log_time, channel.joint).map_err(|e| bad(e.into()))?;
+        }
+        Ok(())
     }
 
     fn into_summary(self, attachments: Vec<AttachmentSummary>) -> Result<Summary, ReadError> {
@@ -621,7 +829,7 @@ fn parse_ccp_metadata(
     let version = found
         .parse::<u32>()
         .ok()
-        .filter(|&v| v == FORMAT_VERSION)
+        .filter(|&v| v == FORMAT_VERSION || v == BLOCK_FORMAT_VERSION)
         .ok_or_else(|| ReadError::WrongVersion {
             found: found.clone(),
         })?;

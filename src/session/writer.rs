@@ -310,8 +310,22 @@ pub(crate) struct ChannelIds {
     pub topics: BTreeMap<u16, String>,
     /// Every channel as a [`Tap`](super::options::Tap) is shown it.
     pub described: Vec<TapChannel>,
-    /// With the protobuf encoding, each channel's message type.
+    /// With the protobuf encoding, each channel's message type (a block encoding's joint
+    /// channels: the block type).
     pub proto: BTreeMap<u16, proto::MessageType>,
+    /// With a block encoding: its precision and the per-tick types, in which a tap (the live
+    /// view) is shown every tick.
+    pub block: Option<BlockTypes>,
+}
+
+/// A block encoding's precision and the per-tick message types of its block channels.
+#[derive(Clone)]
+pub(crate) struct BlockTypes {
+    pub precision: super::block::Precision,
+    /// `ccp.JointState`.
+    pub joint_state: proto::MessageType,
+    /// `ccp.PilotTruth`.
+    pub pilot_truth: proto::MessageType,
 }
 
 impl SessionWriter {
@@ -391,7 +405,7 @@ impl SessionWriter {
         };
         let mut mcap =
             McapWriter::new(out, options.compression, ZSTD_LEVEL, &library()).map_err(io_err)?;
-        write_header(&mut mcap, header).map_err(io_err)?;
+        write_header(&mut mcap, header, options.encoding).map_err(io_err)?;
         let ids = add_channels(&mut mcap, header, options.encoding).map_err(io_err)?;
         // Closes the chunk holding the channel records, so a streaming reader knows every
         // channel before the first message arrives.
@@ -604,8 +618,22 @@ pub(crate) fn library() -> String {
     format!("ccp {} ({})", crate::FULL_VERSION, mcap::LIBRARY_IDENTIFIER)
 }
 
-fn write_header<W: Write>(w: &mut McapWriter<W>, header: &Header) -> mcap::McapResult<()> {
-    w.write_metadata(super::header::METADATA_NAME, &header.metadata_record())?;
+fn write_header<W: Write>(
+    w: &mut McapWriter<W>,
+    header: &Header,
+    encoding: Encoding,
+) -> mcap::McapResult<()> {
+    let mut metadata = header.metadata_record();
+    if encoding.block().is_some() {
+        // A block session says so in its version and names its encoding (the header refuses
+        // these keys from the caller).
+        metadata.insert(
+            "format_version".into(),
+            super::header::BLOCK_FORMAT_VERSION.to_string(),
+        );
+        metadata.insert(super::header::ENCODING_KEY.into(), encoding.name().into());
+    }
+    w.write_metadata(super::header::METADATA_NAME, &metadata)?;
     for a in &header.attachments {
         w.attach(
             header.start_t_ns,
@@ -627,6 +655,11 @@ struct Added {
     proto: BTreeMap<u16, proto::MessageType>,
 }
 
+/// The message type of a catalogued schema (they all map: a unit test of `session::proto`).
+fn message_type(def: &SchemaDef) -> mcap::McapResult<proto::MessageType> {
+    proto::message_type(def).map_err(|e| mcap::McapError::Io(std::io::Error::other(e)))
+}
+
 fn add_channel<W: Write>(
     w: &mut McapWriter<W>,
     added: &mut Added,
@@ -634,17 +667,26 @@ fn add_channel<W: Write>(
     def: &SchemaDef,
     metadata: BTreeMap<String, String>,
 ) -> mcap::McapResult<u16> {
-    let (schema_encoding, schema_data, message_encoding, message_type) = match added.encoding {
+    // A block encoding writes the joint states as blocks; a tap still sees one `ccp.JointState`
+    // per tick (the live view plots them), so it is shown the per-tick schema.
+    let block = added
+        .encoding
+        .block()
+        .zip(def.kind)
+        .and_then(|(p, kind)| schema::block_for_kind(kind, p));
+    let (file_def, tap_def) = match block {
+        Some(b) => (b, def),
+        None => (def, def),
+    };
+    let (schema_encoding, schema_data, message_encoding, file_type) = match added.encoding {
         Encoding::Json => (
             schema::SCHEMA_ENCODING,
             def.text.as_bytes().to_vec(),
             schema::MESSAGE_ENCODING,
             None,
         ),
-        Encoding::Protobuf => {
-            // The catalogue's schemas all map (a unit test of `session::proto`).
-            let t = proto::message_type(def)
-                .map_err(|e| mcap::McapError::Io(std::io::Error::other(e)))?;
+        Encoding::Protobuf | Encoding::ProtobufBlock | Encoding::ProtobufBlockF32 => {
+            let t = message_type(file_def)?;
             (
                 proto::ENCODING,
                 t.descriptor_set.clone(),
@@ -653,18 +695,22 @@ fn add_channel<W: Write>(
             )
         }
     };
-    let schema_id = w.add_schema(def.name, schema_encoding, &schema_data)?;
+    let schema_id = w.add_schema(file_def.name, schema_encoding, &schema_data)?;
     let id = w.add_channel(schema_id, topic, message_encoding, &metadata)?;
     added.topics.insert(id, topic.to_string());
-    if let Some(t) = message_type {
+    if let Some(t) = file_type {
         added.proto.insert(id, t);
     }
+    let tap_schema = match std::ptr::eq(file_def, tap_def) {
+        true => schema_data,
+        false => message_type(tap_def)?.descriptor_set,
+    };
     added.described.push(TapChannel {
         id,
         topic: topic.to_string(),
-        schema_name: def.name.to_string(),
+        schema_name: tap_def.name.to_string(),
         schema_encoding: schema_encoding.to_string(),
-        schema_data,
+        schema_data: tap_schema,
         message_encoding: message_encoding.to_string(),
         metadata,
         per_tick: matches!(
@@ -736,6 +782,14 @@ fn add_channels<W: Write>(
         topics: topics.topics,
         described: topics.described,
         proto: topics.proto,
+        block: match encoding.block() {
+            Some(precision) => Some(BlockTypes {
+                precision,
+                joint_state: message_type(&schema::JOINT_STATE)?,
+                pilot_truth: message_type(&schema::PILOT_TRUTH)?,
+            }),
+            None => None,
+        },
     })
 }
 
