@@ -200,9 +200,13 @@ pub struct RunConfig {
     pub low_level: LowLevelParams,
     /// Safety limits of a knee.
     pub safety: SafetyParams,
-    /// Low-level controller of the exoskeleton's hips.
+    /// Low-level controller of the exoskeleton's hips (a field it leaves out takes the hips'
+    /// default, not the knee's).
+    #[serde(with = "HipLowLevel")]
     pub hip_low_level: LowLevelParams,
-    /// Safety limits of the exoskeleton's hips.
+    /// Safety limits of the exoskeleton's hips (a field it leaves out takes the hips' default,
+    /// −30° to 120°, not the knee's −10° to 130°).
+    #[serde(with = "HipSafety")]
     pub hip_safety: SafetyParams,
     /// Online learning of Θ (`run --learn`).
     pub learning: LearnParams,
@@ -218,6 +222,42 @@ pub struct RunConfig {
     /// when empty, so the default configuration reads as before.
     #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub drives: std::collections::BTreeMap<String, crate::drive::plan::DriveEntry>,
+}
+
+/// `hip_low_level` as written in a file: the fields of [`LowLevelParams`], each left out taking
+/// [`LowLevelParams::hip`]'s value (a plain `LowLevelParams` would take the knee's defaults).
+#[derive(Serialize, Deserialize)]
+#[serde(remote = "LowLevelParams", rename = "LowLevelParams", deny_unknown_fields, default = "LowLevelParams::hip")]
+struct HipLowLevel {
+    kp_nm_per_rad: f64,
+    kd_nms_per_rad: f64,
+    inertia_kgm2: f64,
+    gravity_nm: f64,
+    viscous_nms_per_rad: f64,
+    torque_limit_nm: f64,
+}
+
+/// `hip_safety` as written in a file: the fields of [`SafetyParams`], each left out taking
+/// [`SafetyParams::hip`]'s value (a plain `SafetyParams` would take the knee's limits, −10°
+/// to 130°, for a hip whose range is −30° to 120°).
+#[derive(Serialize, Deserialize)]
+#[serde(remote = "SafetyParams", rename = "SafetyParams", deny_unknown_fields, default = "SafetyParams::hip")]
+struct HipSafety {
+    angle_min_rad: f64,
+    angle_max_rad: f64,
+    velocity_limit_rad_s: f64,
+    state_timeout_s: f64,
+    max_link_errors: u32,
+    pilot_margin_rad: f64,
+    safe_state: crate::control::safety::SafeState,
+    startup_timeout_s: f64,
+    ramp_in_s: f64,
+    soft_angle_rad: f64,
+    soft_velocity_frac: f64,
+    encoder_window_s: f64,
+    encoder_tolerance_rad: f64,
+    encoder_tolerance_frac: f64,
+    pilot_freeze_travel_rad: f64,
 }
 
 fn is_heel_strike(s: &str) -> bool {
@@ -844,6 +884,37 @@ mod tests {
             },
             lag
         );
+    }
+
+    #[test]
+    fn a_hip_field_left_out_takes_the_hips_default_not_the_knees() {
+        let c = RunConfig::parse(
+            "(hip_safety: (state_timeout_s: 0.5), hip_low_level: (kp_nm_per_rad: 700.0),\n safety: (state_timeout_s: 0.4))",
+        )
+        .unwrap();
+        assert_eq!(
+            c.hip_safety,
+            SafetyParams {
+                state_timeout_s: 0.5,
+                ..SafetyParams::hip()
+            }
+        );
+        assert_eq!(c.hip_safety.angle_min_rad, (-30f64).to_radians());
+        assert_eq!(
+            c.hip_low_level,
+            LowLevelParams {
+                kp_nm_per_rad: 700.0,
+                ..LowLevelParams::hip()
+            }
+        );
+        // The knee's stay the knee's.
+        assert_eq!(c.safety.angle_min_rad, (-10f64).to_radians());
+        assert_eq!(c.low_level, LowLevelParams::default());
+        // Unknown fields are still refused, with a position.
+        let e = RunConfig::parse("(hip_safety: (\n angle_mn_rad: 0.0))")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("2:") && e.contains("angle_mn_rad"), "{e}");
     }
 
     #[test]
