@@ -49,6 +49,40 @@ pub fn wait_until(t_ns: u64, spin_ns: u64) {
     }
 }
 
+/// Waits until one of `fds` is readable (or has hung up) or monotonic time `t_ns` has come,
+/// whichever is first (`ppoll`: ns resolution; returns at once when `t_ns` has passed; a
+/// signal or an error returns early, and the caller looks at the clock again). At most
+/// [`MAX_WAIT_FDS`] descriptors are watched.
+pub fn wait_readable(fds: &[std::os::fd::RawFd], t_ns: u64) {
+    let now = now_ns();
+    if t_ns <= now {
+        return;
+    }
+    let left = t_ns - now;
+    let mut polls = [libc::pollfd {
+        fd: -1,
+        events: 0,
+        revents: 0,
+    }; MAX_WAIT_FDS];
+    let n = fds.len().min(MAX_WAIT_FDS);
+    for (p, &fd) in polls.iter_mut().zip(&fds[..n]) {
+        p.fd = fd;
+        p.events = libc::POLLIN;
+    }
+    let ts = libc::timespec {
+        tv_sec: (left / 1_000_000_000) as libc::time_t,
+        tv_nsec: (left % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: `polls[..n]` are initialised pollfd entries that live across the call, `ts` a
+    // valid timespec, and a null signal mask leaves the thread's mask as it is.
+    unsafe {
+        libc::ppoll(polls.as_mut_ptr(), n as libc::nfds_t, &ts, std::ptr::null());
+    }
+}
+
+/// Most descriptors [`wait_readable`] watches.
+pub const MAX_WAIT_FDS: usize = 8;
+
 /// What `--rt` obtained; each refusal is a warning for the operator.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct RtSetup {

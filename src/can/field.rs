@@ -65,6 +65,16 @@ impl FieldBus {
         }
     }
 
+    /// The descriptor that becomes readable when bytes or frames arrive (the SLCAN port, the
+    /// CAN socket): `sim-nodes`' bridge waits on it between ticks
+    /// (`runtime::bridge::Bridge::answering`).
+    pub fn raw_fd(&self) -> std::os::fd::RawFd {
+        match self {
+            FieldBus::Slcan(b) => b.raw_fd(),
+            FieldBus::SocketCan(b) => b.raw_fd(),
+        }
+    }
+
     /// True once, after the adapter reported bus-off ([`SlcanBus::take_bus_off`],
     /// [`SocketCanBus::take_bus_off`]).
     pub fn take_bus_off(&mut self) -> bool {

@@ -632,6 +632,11 @@ impl SlcanBus {
         self.bus_off.take()
     }
 
+    /// The port's descriptor (readable when bytes arrived).
+    pub fn raw_fd(&self) -> std::os::fd::RawFd {
+        std::os::fd::AsRawFd::as_raw_fd(&self.port)
+    }
+
     /// Sets the status polling (the default: `F\r` every [`STATUS_POLL_NS`], Lawicel bits).
     pub fn set_status_poll(&mut self, poll: StatusPoll) {
         self.poll = poll;

@@ -182,6 +182,11 @@ pub struct SocketCanBus {
 }
 
 impl SocketCanBus {
+    /// The socket's descriptor (readable when frames arrived).
+    pub fn raw_fd(&self) -> std::os::fd::RawFd {
+        std::os::fd::AsRawFd::as_raw_fd(&self.socket)
+    }
+
     /// Opens interface `iface`, non-blocking, with an optional identifier filter.
     pub fn open(iface: &str, filter: Option<IdFilter>) -> Result<Self, SocketCanOpenError> {
         let io = |what, source| SocketCanOpenError::Io {

@@ -10,8 +10,9 @@
 //! one simulated machine is split into a port per bus (`sim::split`), each bridged onto its
 //! bus, all ticked together (every bus's simulated drives hand the machine their torques
 //! before any bus reads it: `Bus::stage`). With simulated drives the bridge follows the
-//! controller's ticks and holds the machine's time during their start-up
-//! (`Bridge::following`, `Bridge::holding_start_up`).
+//! controller's ticks, holds the machine's time during their start-up and answers a request
+//! (an AK command, a CiA 402 SYNC) when it arrives (`Bridge::following`,
+//! `Bridge::holding_start_up`, `Bridge::answering`).
 
 use super::io::read_artifact;
 use anyhow::{anyhow, bail, Context, Result};
@@ -225,7 +226,8 @@ impl Node {
                     self.serve(
                         Bridge::grouped(links, dt_ns, s.duration_ns)
                             .following()
-                            .holding_start_up(),
+                            .holding_start_up()
+                            .answering(),
                     )
                 }
                 None => {
@@ -241,7 +243,8 @@ impl Node {
                 self.serve(
                     Bridge::new(field, emu, dt_ns, s.duration_ns)
                         .following()
-                        .holding_start_up(),
+                        .holding_start_up()
+                        .answering(),
                 )
             }
             None => self.serve(Bridge::new(field, sim, dt_ns, s.duration_ns)),

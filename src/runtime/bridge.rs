@@ -12,11 +12,14 @@
 //! reads) holds no stale states when the controller starts. A bridge of simulated drives
 //! (`sim-nodes --drive`) also follows the controller's ticks, half a period apart
 //! ([`Bridge::following`]), and holds the machine's time while the drives start up
-//! ([`Bridge::holding_start_up`]), so that a run over the wire is the run in one process
-//! until a reply misses its tick.
+//! ([`Bridge::holding_start_up`]), and answers the controller's requests as they arrive
+//! ([`Bridge::answering`]), so that a run over the wire is the run in one process until a
+//! reply misses its tick.
 
 use super::clock::Clock;
+use crate::can::field::FieldBus;
 use crate::can::{Bus, BusError, Frame};
+use std::os::fd::RawFd;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Frames moved per tick at most in each direction (more wait for the next tick).
@@ -36,7 +39,35 @@ pub trait Side: Bus {
     fn take_start_up(&mut self) -> bool {
         false
     }
+
+    /// Frames the side produced as frames came in, to go out at once (an answering bridge,
+    /// [`Bridge::answering`]): a simulated drive's replies to an AK command, a CiA 402 SYNC or
+    /// an SDO request. Writes at most `out.len()`; the rest waits for the next call or the
+    /// tick's `receive`. Nothing by default: our simulated nodes send at their ticks only.
+    fn take_replies(&mut self, _out: &mut [Frame]) -> usize {
+        0
+    }
 }
+
+/// The field side of a bridge: a [`Bus`] whose incoming frames the bridge can wait for
+/// between ticks ([`Bridge::answering`]).
+pub trait Field: Bus {
+    /// A descriptor that is readable when frames (or bytes of them) arrived; `None`: the
+    /// bridge looks every [`ANSWER_POLL_NS`] instead.
+    fn readable_fd(&self) -> Option<RawFd> {
+        None
+    }
+}
+
+impl Field for FieldBus {
+    fn readable_fd(&self) -> Option<RawFd> {
+        Some(self.raw_fd())
+    }
+}
+
+/// How often an answering bridge ([`Bridge::answering`]) whose field buses have no descriptor
+/// (or whose clock is not the wall clock) looks for frames between ticks, ns.
+pub const ANSWER_POLL_NS: u64 = 100_000;
 
 /// How long a bridge holding the start-up ([`Bridge::holding_start_up`]) waits at most, after
 /// the last start-up frame, for the controller's first tick, ns.
@@ -91,7 +122,7 @@ pub struct BridgeCounts {
 }
 
 /// The simulated nodes `S` (a `SimBus`, or simulated drives in front of one) on a field bus.
-pub struct Bridge<F: Bus, S: Side> {
+pub struct Bridge<F: Field, S: Side> {
     /// Each field bus with the node side behind it (one pair, or one per group of joints).
     links: Vec<(F, S)>,
     dt_ns: u64,
@@ -100,10 +131,12 @@ pub struct Bridge<F: Bus, S: Side> {
     follow: bool,
     /// Whether the machine's time stands still during start-up ([`Bridge::holding_start_up`]).
     hold: bool,
+    /// Whether frames are taken in, and answered, as they arrive ([`Bridge::answering`]).
+    answer: bool,
     counts: BridgeCounts,
 }
 
-impl<F: Bus, S: Side> Bridge<F, S> {
+impl<F: Field, S: Side> Bridge<F, S> {
     /// The nodes of `sim` on `field`, ticking every `dt_ns` for `duration_ns`.
     pub fn new(field: F, sim: S, dt_ns: u64, duration_ns: u64) -> Self {
         Self::grouped(vec![(field, sim)], dt_ns, duration_ns)
@@ -119,6 +152,7 @@ impl<F: Bus, S: Side> Bridge<F, S> {
             duration_ns,
             follow: false,
             hold: false,
+            answer: false,
             counts: BridgeCounts::default(),
         }
     }
@@ -128,8 +162,9 @@ impl<F: Bus, S: Side> Bridge<F, S> {
     /// a period, earlier when the controller's frames had come in that first half and later
     /// when they came in the second, so that they come half a period before a tick.
     ///
-    /// Simulated drives answer a request (an AK command, a CiA 402 SYNC) at the tick after it
-    /// arrives. Ticking at a fixed offset from the first frame the controller sent (the
+    /// Simulated drives answer a request (an AK command, a CiA 402 SYNC) with the state of the
+    /// bridge's last tick; without [`Bridge::answering`] the answer goes out at the tick after
+    /// the request arrived. Ticking at a fixed offset from the first frame the controller sent (the
     /// default; for drives, the start-up's, at no fixed place in its control period) can put
     /// the controller's frames of one period right at a tick, before or after it by the jitter
     /// of its compute time: then some replies miss its next tick (it reads a state twice) and
@@ -153,6 +188,24 @@ impl<F: Bus, S: Side> Bridge<F, S> {
     /// the pilot would walk before the controller's first tick. `sim-nodes --drive` holds.
     pub fn holding_start_up(mut self) -> Self {
         self.hold = true;
+        self
+    }
+
+    /// The same bridge taking the controller's frames in as they arrive, between its ticks
+    /// too, and sending at once what the side answers to them ([`Side::take_replies`]): a
+    /// simulated drive answers an AK command or a CiA 402 SYNC when it arrives, with the
+    /// machine's state at the bridge's last tick, rather than at the bridge's next tick. A
+    /// controller tick that sends late in its period (a heel strike's refit in a debug build
+    /// took up to 1.87 ms of a 2 ms period) then still has its replies before its next tick,
+    /// where they missed it before (the SYNC was answered half a period after it arrived). The
+    /// frames are handed to the side at the time they would have been at the tick or the look
+    /// half a period on ([`Bridge::following`]), and counted for following in the half they
+    /// arrived in, so that a controller on time sees the same replies, only sooner. Between
+    /// ticks the bridge waits on the field buses' descriptors ([`Field::readable_fd`]), or
+    /// looks every [`ANSWER_POLL_NS`]. `sim-nodes --drive` answers; our nodes, which send at
+    /// their ticks, do not.
+    pub fn answering(mut self) -> Self {
+        self.answer = true;
         self
     }
 
@@ -198,17 +251,22 @@ impl<F: Bus, S: Side> Bridge<F, S> {
                 return BridgeEnd::Done;
             }
             let deadline = (start + w * self.dt_ns).saturating_add_signed(shift);
-            clock.wait_until(deadline);
+            // Answering, the frames of the second half of the period (before the tick) come in
+            // as they arrive: at the tick's time, as at the tick.
+            let late_wait = match self.wait(clock, deadline, k) {
+                Ok(n) => n,
+                Err(_) => return BridgeEnd::Closed,
+            };
             if clock.now_ns().saturating_sub(deadline) > self.dt_ns {
                 self.counts.late_ticks += 1;
             }
             if stop.load(Ordering::Relaxed) {
                 return BridgeEnd::Signal;
             }
-            let mut late_half = 0;
+            let mut late_half = late_wait;
             if w > 0 {
                 // Holding: the frames at the last tick's time, then whether the machine steps.
-                late_half = match self.forward_in_tick(k) {
+                late_half += match self.forward_in_tick(k) {
                     Ok(n) => n,
                     Err(_) => return BridgeEnd::Closed,
                 };
@@ -238,8 +296,11 @@ impl<F: Bus, S: Side> Bridge<F, S> {
             w += 1;
             if self.follow {
                 // The frames of the next tick that are here half a period on.
-                clock.wait_until(deadline + self.dt_ns / 2);
-                early_half = match self.forward_in_tick(k) {
+                early_half = match self.wait(clock, deadline + self.dt_ns / 2, k) {
+                    Ok(n) => n,
+                    Err(_) => return BridgeEnd::Closed,
+                };
+                early_half += match self.forward_in_tick(k) {
                     Ok(n) => n,
                     Err(_) => return BridgeEnd::Closed,
                 };
@@ -255,6 +316,56 @@ impl<F: Bus, S: Side> Bridge<F, S> {
                 }
             }
         }
+    }
+
+    /// Returns at `until`; answering ([`Bridge::answering`]), takes the frames in meanwhile as
+    /// they arrive (at the time of the frames of the machine's tick `k`) and sends the side's
+    /// answers at once. The frames taken in; `Err` when a bus closed.
+    fn wait<C: Clock>(&mut self, clock: &mut C, until: u64, k: u64) -> Result<usize, BusError> {
+        if !self.answer {
+            clock.wait_until(until);
+            return Ok(0);
+        }
+        let mut fds = [0; crate::rt::MAX_WAIT_FDS];
+        let mut nfds = 0;
+        for (f, _) in &self.links {
+            if let (Some(fd), true) = (f.readable_fd(), nfds < fds.len()) {
+                fds[nfds] = fd;
+                nfds += 1;
+            }
+        }
+        let on_fds = clock.is_wall() && nfds == self.links.len();
+        let mut total = 0;
+        loop {
+            let now = clock.now_ns();
+            if now >= until {
+                return Ok(total);
+            }
+            match on_fds {
+                // The wall clock is the monotonic clock `rt` waits on.
+                true => crate::rt::wait_readable(&fds[..nfds], until),
+                false => clock.wait_until(until.min(now + ANSWER_POLL_NS)),
+            }
+            total += self.forward_in_tick(k)?;
+            self.forward_replies(k)?;
+        }
+    }
+
+    /// Sends the sides' answers to the frames taken in ([`Side::take_replies`]) at the time of
+    /// the machine's tick `k`'s frames.
+    fn forward_replies(&mut self, k: u64) -> Result<(), BusError> {
+        let t_ns = (k + u64::from(!self.hold)) * self.dt_ns;
+        let mut buf = [Frame::default(); BATCH];
+        for (field, sim) in &mut self.links {
+            loop {
+                let n = sim.take_replies(&mut buf);
+                put(field, &mut self.counts, t_ns, &buf[..n])?;
+                if n < buf.len() {
+                    break;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// [`Bridge::forward_in`] at the time of the frames of the machine's tick `k`: the next
@@ -324,15 +435,7 @@ impl<F: Bus, S: Side> Bridge<F, S> {
             }
             Err(_) => 0,
         };
-        for f in &buf[..n] {
-            match field.send(t_ns, f) {
-                Ok(()) => self.counts.frames_out += 1,
-                Err(BusError::TxFull) => self.counts.tx_full += 1,
-                Err(BusError::Closed) => return Err(BusError::Closed),
-                Err(_) => self.counts.tx_errors += 1,
-            }
-        }
-        Ok(())
+        put(field, &mut self.counts, t_ns, &buf[..n])
     }
 
     /// The counts so far.
@@ -354,6 +457,24 @@ impl<F: Bus, S: Side> Bridge<F, S> {
     pub fn links(&self) -> &[(F, S)] {
         &self.links
     }
+}
+
+/// Sends `frames` on `field`, counting them; `Err` when the bus closed.
+fn put<F: Bus>(
+    field: &mut F,
+    counts: &mut BridgeCounts,
+    t_ns: u64,
+    frames: &[Frame],
+) -> Result<(), BusError> {
+    for f in frames {
+        match field.send(t_ns, f) {
+            Ok(()) => counts.frames_out += 1,
+            Err(BusError::TxFull) => counts.tx_full += 1,
+            Err(BusError::Closed) => return Err(BusError::Closed),
+            Err(_) => counts.tx_errors += 1,
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -388,6 +509,8 @@ mod tests {
         close_after: usize,
         got: u64,
     }
+
+    impl Field for Controller {}
 
     impl Bus for Controller {
         fn receive(&mut self, _: u64, out: &mut [Frame]) -> Result<usize, BusError> {
@@ -620,6 +743,8 @@ mod tests {
         sent_at: Vec<u64>,
     }
 
+    impl Field for Periodic {}
+
     impl Bus for Periodic {
         fn receive(&mut self, _: u64, out: &mut [Frame]) -> Result<usize, BusError> {
             let now = self.now.get();
@@ -689,6 +814,113 @@ mod tests {
                     true => assert!(p.abs_diff(DT / 2) <= step, "{p} ns after the frames"),
                 }
             }
+        }
+    }
+
+    /// A controller's requests at given times (wall clock `now`); records when answers come.
+    struct Requests {
+        now: std::rc::Rc<std::cell::Cell<u64>>,
+        at: Vec<u64>,
+        next: usize,
+        answered_at: Vec<u64>,
+    }
+
+    impl Field for Requests {}
+
+    impl Bus for Requests {
+        fn receive(&mut self, _: u64, out: &mut [Frame]) -> Result<usize, BusError> {
+            let mut n = 0;
+            while self.next < self.at.len() && self.at[self.next] <= self.now.get() && n < out.len()
+            {
+                out[n] = Frame::new(0x080, &[]).unwrap();
+                self.next += 1;
+                n += 1;
+            }
+            Ok(n)
+        }
+        fn send(&mut self, _: u64, _: &Frame) -> Result<(), BusError> {
+            self.answered_at.push(self.now.get());
+            Ok(())
+        }
+    }
+
+    /// A drive that answers every request with one frame, queued as it comes (handed out by a
+    /// tick's `receive`, or at once by [`Side::take_replies`]).
+    #[derive(Default)]
+    struct Echo {
+        queued: usize,
+        /// The machine's time of each request.
+        seen_at: Vec<u64>,
+    }
+
+    impl Bus for Echo {
+        fn receive(&mut self, _: u64, out: &mut [Frame]) -> Result<usize, BusError> {
+            Ok(self.take_replies(out))
+        }
+        fn send(&mut self, now_ns: u64, _: &Frame) -> Result<(), BusError> {
+            self.queued += 1;
+            self.seen_at.push(now_ns);
+            Ok(())
+        }
+    }
+
+    impl Side for Echo {
+        fn take_replies(&mut self, out: &mut [Frame]) -> usize {
+            let n = self.queued.min(out.len());
+            for f in &mut out[..n] {
+                *f = Frame::new(0x181, &[0]).unwrap();
+            }
+            self.queued -= n;
+            n
+        }
+    }
+
+    #[test]
+    fn an_answering_bridge_answers_a_request_when_it_arrives_even_late_in_the_period() {
+        const DT: u64 = 2_000_000;
+        // Requests every period at 0.1 ms, but the 50th at 1.9 ms (a controller tick that
+        // computed for most of its period).
+        let at: Vec<u64> = (1..100u64)
+            .map(|k| k * DT + if k == 50 { 1_900_000 } else { 100_000 })
+            .collect();
+        for answer in [false, true] {
+            let now = std::rc::Rc::new(std::cell::Cell::new(100_000));
+            let ctl = Requests {
+                now: now.clone(),
+                at: at.clone(),
+                next: 0,
+                answered_at: Vec::new(),
+            };
+            let mut b = Bridge::new(ctl, Echo::default(), DT, 95 * DT).following();
+            if answer {
+                b = b.answering();
+            }
+            let (mut clock, stop) = (Shared(now.clone()), AtomicBool::new(false));
+            assert_eq!(b.run(&mut clock, &stop), BridgeEnd::Done);
+            let (field, side) = (&b.links[0].0, &b.links[0].1);
+            let n = field.answered_at.len();
+            assert!(n >= 90, "{n} answers");
+            // Once the ticks follow (after 64 steps at most), how long each answer took.
+            let delays: Vec<u64> = (70..n)
+                .map(|i| field.answered_at[i] - field.at[i])
+                .collect();
+            let late = field.answered_at[49] - field.at[49];
+            match answer {
+                // At the bridge's next tick, half a period on; the late request's answer after
+                // the controller's next tick (its frames came after the bridge's tick).
+                false => {
+                    assert!(delays.iter().all(|&d| d >= DT / 4), "{delays:?}");
+                    assert!(late > DT - 1_900_000 + 100_000, "{late} ns");
+                }
+                // Within a look, and the late one before the controller's next tick.
+                true => {
+                    assert!(delays.iter().all(|&d| d <= ANSWER_POLL_NS), "{delays:?}");
+                    assert!(late <= ANSWER_POLL_NS, "{late} ns");
+                }
+            }
+            // Each request reached the machine at the time it does without answering: the
+            // tick's (0, 1, 2 … periods; the hold is off, so the next tick's).
+            assert!(side.seen_at.iter().all(|t| t % DT == 0), "{:?}", side.seen_at);
         }
     }
 }

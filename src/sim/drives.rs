@@ -801,11 +801,7 @@ impl<B: Bus> Bus for DriveEmulator<B> {
                 self.push(*f);
             }
         }
-        let n = self.nout.min(out.len());
-        out[..n].copy_from_slice(&self.out[..n]);
-        self.out.copy_within(n..self.nout, 0);
-        self.nout -= n;
-        Ok(n)
+        Ok(self.drain(out))
     }
 
     fn stage(&mut self, now_ns: u64) {
@@ -843,5 +839,22 @@ impl<B: Bus> Bus for DriveEmulator<B> {
 impl<B: Bus> Side for DriveEmulator<B> {
     fn take_start_up(&mut self) -> bool {
         std::mem::take(&mut self.start_up_seen)
+    }
+
+    /// The replies queued as frames came (`send`: AK replies, TPDOs at a SYNC, SDO responses);
+    /// between ticks nothing else is queued (a tick's `receive` hands out everything).
+    fn take_replies(&mut self, out: &mut [Frame]) -> usize {
+        self.drain(out)
+    }
+}
+
+impl<B: Bus> DriveEmulator<B> {
+    /// Hands out the queued frames, oldest first, as many as fit in `out`.
+    fn drain(&mut self, out: &mut [Frame]) -> usize {
+        let n = self.nout.min(out.len());
+        out[..n].copy_from_slice(&self.out[..n]);
+        self.out.copy_within(n..self.nout, 0);
+        self.nout -= n;
+        n
     }
 }
