@@ -227,7 +227,12 @@ pub struct RunConfig {
 /// `hip_low_level` as written in a file: the fields of [`LowLevelParams`], each left out taking
 /// [`LowLevelParams::hip`]'s value (a plain `LowLevelParams` would take the knee's defaults).
 #[derive(Serialize, Deserialize)]
-#[serde(remote = "LowLevelParams", rename = "LowLevelParams", deny_unknown_fields, default = "LowLevelParams::hip")]
+#[serde(
+    remote = "LowLevelParams",
+    rename = "LowLevelParams",
+    deny_unknown_fields,
+    default = "LowLevelParams::hip"
+)]
 struct HipLowLevel {
     kp_nm_per_rad: f64,
     kd_nms_per_rad: f64,
@@ -241,7 +246,12 @@ struct HipLowLevel {
 /// [`SafetyParams::hip`]'s value (a plain `SafetyParams` would take the knee's limits, −10°
 /// to 130°, for a hip whose range is −30° to 120°).
 #[derive(Serialize, Deserialize)]
-#[serde(remote = "SafetyParams", rename = "SafetyParams", deny_unknown_fields, default = "SafetyParams::hip")]
+#[serde(
+    remote = "SafetyParams",
+    rename = "SafetyParams",
+    deny_unknown_fields,
+    default = "SafetyParams::hip"
+)]
 struct HipSafety {
     angle_min_rad: f64,
     angle_max_rad: f64,

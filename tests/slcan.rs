@@ -1455,9 +1455,12 @@ fn exported(wd: &Workdir, session: &str) -> (Vec<String>, Vec<Vec<String>>) {
 /// tick (a stall of either process): the simulated machine steps with both legs' torques of a
 /// tick (`Bus::stage`), holds its time while the drives start (the pilot does not walk before
 /// the controller's first tick), and ticks half a period from the controller's ticks
-/// (`Bridge::following`). A missed reply may then end the walk in the safe state: this walk's
-/// right hip comes within 0.1° of its limit in one process too (docs/field.md), so exit 1 is
-/// accepted after a missed reply, and the wire is checked either way.
+/// (`Bridge::following`), and answers each SYNC when it arrives (`Bridge::answering`: a `run`
+/// tick late in its period keeps its replies). Both processes run with `--rt`; granted
+/// SCHED_FIFO, the walk must end normally (exit 0: in one process its joints stay 20° or more
+/// inside their limits, docs/field.md). Refused it, a stall of either process on a loaded
+/// machine can still cost replies for periods, so exit 1 is then accepted after the start,
+/// and the wire is checked either way.
 #[test]
 fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     let _t = timing();
@@ -1491,11 +1494,15 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     wd.run(&args)
         .fails_with("with 2 cia402 drive(s) and their pilot sensors would be loaded to 97.3 %");
     assert!(!wd.path("k.mcap").exists());
+    // Both processes ask for SCHED_FIFO (`--rt`): on a machine whose other load delays either
+    // by periods, replies miss their ticks and a knee driven on stale states leaves its limits.
     let mut extra = common.to_vec();
-    extra.extend(["--rate", "500", "--protocol", "walk:free*4"]);
+    extra.extend(["--rate", "500", "--protocol", "walk:free*4", "--rt"]);
     let (mut nodes, mut nodes_err) = start_sim_nodes_on(&wd, &nodes_bus, &extra);
     let mut args = base;
-    args.extend(["--rate", "500", "--config", "legs.ron", "-o", "s.mcap"]);
+    args.extend([
+        "--rate", "500", "--config", "legs.ron", "--rt", "-o", "s.mcap",
+    ]);
     let run = wd.run(&args);
     let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
     let nodes_text = nodes_err.all();
@@ -1574,7 +1581,18 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
         .zip(&one)
         .take_while(|(a, b)| pick(a, &cols) == pick(b, &cols1))
         .count();
-    if run.code() == Some(0) {
+    // With realtime scheduling granted to both, the walk ends normally (in one process its
+    // joints stay 20° or more inside their limits). Without it (no CAP_SYS_NICE or rtprio
+    // limit) a loaded machine may still stall a process for periods: then a safe state after
+    // the start is accepted, and the wire is checked as above.
+    let realtime = !err.contains("--rt: SCHED_FIFO refused")
+        && !nodes_text.contains("--rt: SCHED_FIFO refused");
+    if realtime || run.code() == Some(0) {
+        assert_eq!(
+            run.code(),
+            Some(0),
+            "run failed\n{err}\n--- sim-nodes\n{nodes_text}"
+        );
         assert_eq!(ticks, 1501, "{err}");
         for j in ["left_knee", "right_knee"] {
             assert!(count(&err, &format!("{j}:"), "cycles") >= 2, "{err}");
@@ -1616,7 +1634,7 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
         two.len()
     );
     eprintln!(
-        "cia402 on two buses: {ticks} ticks, exit {:?}; replies: left {}, right {}; {held} ticks held for start-up; the same as in one process for the first {same} of {} ticks, the pilot {shift} ticks apart in {matched}; {}",
+        "cia402 on two buses (realtime scheduling: {realtime}): {ticks} ticks, exit {:?}; replies: left {}, right {}; {held} ticks held for start-up; the same as in one process for the first {same} of {} ticks, the pilot {shift} ticks apart in {matched}; {}",
         run.code(),
         on_bus(&err, "left", "replies"),
         on_bus(&err, "right", "replies"),

@@ -70,6 +70,11 @@ pub struct Args {
     /// The pilot's sensors the simulated drives' bus carries, as `run --pilot-sensors`.
     #[arg(long, value_name = "STRAP[+HEEL]")]
     pub pilot_sensors: Option<String>,
+    /// Lock memory and ask for SCHED_FIFO, as `run --rt` (falls back, with a warning, to normal
+    /// scheduling with a minimal timer slack): a simulated machine whose ticks a loaded
+    /// machine delays misses replies as a late drive would.
+    #[arg(long)]
+    pub rt: bool,
     /// Give up when the controller has not sent a frame within this long, s.
     #[arg(long, value_name = "S", default_value_t = 30.0, value_parser = super::positive_f64)]
     pub wait: f64,
@@ -110,6 +115,7 @@ pub fn run(args: &Args) -> Result<()> {
         spec: spec.to_string(),
         dt_ns,
         wait_ns: (args.wait * 1e9).round() as u64,
+        rt: args.rt,
     };
     let start = pilot.sample(0.0);
     let mut entries = config.drives.clone();
@@ -199,6 +205,8 @@ struct Node {
     spec: String,
     dt_ns: u64,
     wait_ns: u64,
+    /// `--rt`.
+    rt: bool,
 }
 
 impl Node {
@@ -264,6 +272,12 @@ impl Node {
             1e9 / self.dt_ns as f64
         );
         let mut clock = WallClock::new(0);
+        if self.rt {
+            for w in &ccp::rt::enter_realtime(80).warnings {
+                super::warn(w);
+            }
+            clock = WallClock::new(ccp::runtime::clock::RT_SPIN_NS);
+        }
         let end = match bridge.first_frame(&mut clock, &stop, self.wait_ns) {
             Ok(Some(end)) => end,
             Ok(None) => bridge.run(&mut clock, &stop),

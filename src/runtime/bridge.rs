@@ -920,7 +920,11 @@ mod tests {
             }
             // Each request reached the machine at the time it does without answering: the
             // tick's (0, 1, 2 … periods; the hold is off, so the next tick's).
-            assert!(side.seen_at.iter().all(|t| t % DT == 0), "{:?}", side.seen_at);
+            assert!(
+                side.seen_at.iter().all(|t| t % DT == 0),
+                "{:?}",
+                side.seen_at
+            );
         }
     }
 }
