@@ -114,6 +114,7 @@ fn tick_records(tick: u64) -> Vec<Record> {
             extended: false,
             dlc: 8,
             data: [b; 8],
+            bus: 0,
         }));
         v.push(Record::CanFrame(CanFrame {
             t_ns,
@@ -122,6 +123,7 @@ fn tick_records(tick: u64) -> Vec<Record> {
             extended: true,
             dlc: 3,
             data: [1, 2, b, 0, 0, 0, 0, 0],
+            bus: 0,
         }));
     }
     v
@@ -518,6 +520,7 @@ fn invalid_records_are_rejected_and_counted() {
         extended: false,
         dlc: 1,
         data: [0; 8],
+        bus: 0,
     };
     assert!(!sink.push(Record::CanFrame(frame)), "CAN without --log-can");
     assert!(sink.push(Record::JointState(joint_state(0, 0))));
@@ -530,6 +533,64 @@ fn invalid_records_are_rejected_and_counted() {
         Summary::from_bytes(&buf.bytes()).unwrap().metadata["ccp_end"]["records_rejected"],
         "3"
     );
+}
+
+/// One bus per group of joints: each bus's frames on `/can/<bus>/frames` (no `/can/frames`),
+/// read back with their bus, in both encodings; a frame of a bus the session does not have is
+/// rejected.
+#[test]
+fn a_grouped_sessions_frames_go_to_their_buses_channels_and_come_back_with_their_bus() {
+    for encoding in [session::Encoding::Json, session::Encoding::Protobuf] {
+        let buf = SharedBuf::default();
+        let mut header = Header::new(&["knee"], "()");
+        header.can_frames = true;
+        header.can_buses = vec!["left".into(), "right".into()];
+        let options = WriterOptions {
+            encoding,
+            ..WriterOptions::default()
+        };
+        let (writer, mut sink) =
+            SessionWriter::create(&header, Output::Stream(Box::new(buf.clone())), options).unwrap();
+        let frame = |bus: u8, id: u32| CanFrame {
+            t_ns: u64::from(id),
+            dir: CanDir::Rx,
+            id,
+            extended: false,
+            dlc: 1,
+            data: [bus, 0, 0, 0, 0, 0, 0, 0],
+            bus,
+        };
+        for f in [frame(0, 0x181), frame(1, 0x182), frame(0, 0x201)] {
+            assert!(sink.push(Record::CanFrame(f)));
+        }
+        assert!(
+            !sink.push(Record::CanFrame(frame(2, 0x183))),
+            "no third bus"
+        );
+        writer.finish().unwrap();
+        let bytes = buf.bytes();
+        let summary = Summary::from_bytes(&bytes).unwrap();
+        let topics: Vec<&str> = summary.channels.iter().map(|c| c.topic.as_str()).collect();
+        assert!(!topics.contains(&schema::CAN_FRAME_TOPIC), "{topics:?}");
+        for (bus, n) in [("left", 2), ("right", 1)] {
+            let c = summary
+                .channel(&schema::can_bus_topic(bus))
+                .unwrap_or_else(|| panic!("no channel of bus {bus}: {topics:?}"));
+            assert_eq!(c.messages, n, "{bus}");
+        }
+        let back: Vec<CanFrame> = session::records(&bytes)
+            .only(&[RecordKind::CanFrame])
+            .filter_map(|r| match r.unwrap() {
+                Decoded::Record(Record::CanFrame(f)) => Some(f),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            back,
+            [frame(0, 0x181), frame(1, 0x182), frame(0, 0x201)],
+            "{encoding:?}"
+        );
+    }
 }
 
 #[test]

@@ -1336,7 +1336,7 @@ fn run_drives_the_exoskeleton_on_one_bus_per_leg_across_processes() {
             "3",
         ];
         args.extend(&common);
-        args.extend(["--config", "legs.ron", "-o", "s.mcap"]);
+        args.extend(["--config", "legs.ron", "--log-can", "-o", "s.mcap"]);
         let run = wd.run(&args);
         let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
         let nodes_text = nodes_err.all();
@@ -1431,7 +1431,57 @@ fn run_drives_the_exoskeleton_on_one_bus_per_leg_across_processes() {
             info.contains("; right: right_hip, right_knee on slcan:"),
             "{info}"
         );
+        can_frames_per_bus(&wd, drive);
     }
+}
+
+/// `--log-can` on one bus per leg: each bus's frames on `/can/<group>/frames` (no
+/// `/can/frames`), as the Python `mcap` reader decodes them: our nodes' commands (0x100 + j)
+/// and states (0x180 + j) of the leg's joints only; each leg's AK drives' commands (`--drive`
+/// numbers them by joint: ids 1, 2 on the left bus, 3, 4 on the right) and replies (0x000),
+/// and its strap nodes' states. `inspect --candump` names each frame's bus.
+fn can_frames_per_bus(wd: &Workdir, drive: &str) {
+    let out = run_python("can_channels.py", &[wd.path("s.mcap").as_os_str()]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let topics: Vec<&String> = v.as_object().unwrap().keys().collect();
+    assert_eq!(topics, ["/can/left/frames", "/can/right/frames"], "{out}");
+    for (k, bus) in ["left", "right"].iter().enumerate() {
+        let c = &v[format!("/can/{bus}/frames")];
+        assert_eq!(c["metadata"]["bus"], *bus, "{c}");
+        assert_eq!(c["metadata"]["bus_index"], k.to_string(), "{c}");
+        let n = |key: &str| c["frames"][key].as_u64().unwrap_or(0);
+        let (mine, theirs) = match k {
+            0 => ([0, 1], [2, 3]),
+            _ => ([2, 3], [0, 1]),
+        };
+        match drive {
+            "ak-mit" => {
+                for j in mine {
+                    assert!(n(&format!("tx:{:03x}", j + 1)) > 100, "{bus} {j}: {c}");
+                    assert!(n(&format!("rx:{:03x}", 0x180 + j)) > 100, "{bus} {j}: {c}");
+                }
+                for j in theirs {
+                    assert_eq!(n(&format!("tx:{:03x}", j + 1)), 0, "{bus} {j}: {c}");
+                }
+                assert!(n("rx:000") > 200, "{bus}: {c}");
+            }
+            _ => {
+                for j in mine {
+                    assert!(n(&format!("tx:{:03x}", 0x100 + j)) > 100, "{bus} {j}: {c}");
+                    assert!(n(&format!("rx:{:03x}", 0x180 + j)) > 100, "{bus} {j}: {c}");
+                }
+                for j in theirs {
+                    assert_eq!(n(&format!("tx:{:03x}", 0x100 + j)), 0, "{bus} {j}: {c}");
+                    assert_eq!(n(&format!("rx:{:03x}", 0x180 + j)), 0, "{bus} {j}: {c}");
+                }
+            }
+        }
+    }
+    let log = wd.run(&["inspect", "--candump", "s.mcap"]).ok().stdout();
+    for bus in ["left", "right"] {
+        assert!(log.contains(&format!(") {bus} ")), "{bus}");
+    }
+    assert!(!log.contains(") can0 "), "every line names its bus");
 }
 
 /// The rows of `ccp export`'s table of `session` (every joint side by side), as text: the

@@ -2,8 +2,9 @@
 //! channels, message counts, time range, configuration summary and attachments. Reads RON
 //! artifacts (`dmp_model`, `ccp_params`, `run_config`) and MCAP sessions (`-`: standard input).
 //!
-//! `--candump` writes a session's CAN traffic (`/can/frames`, recorded by `run --log-can`) in
-//! can-utils' `candump -l` log format instead, one frame a line, `(sec.usec) iface ID#DATA R`,
+//! `--candump` writes a session's CAN traffic (`/can/frames`, recorded by `run --log-can`; with
+//! one bus per group of joints each bus's `/can/<group>/frames`, each line naming its bus as the
+//! interface) in can-utils' `candump -l` log format instead, one frame a line, `(sec.usec) iface ID#DATA R`,
 //! which `canplayer` replays and `cantools decode` and python-can's `CanutilsLogReader` read.
 //! The last field is the direction as python-can writes it: `R` received by the controller,
 //! `T` sent by it. Times are Unix epoch seconds (the session's `start_utc` plus the log time)
@@ -35,7 +36,8 @@ pub struct Args {
     /// With --candump: the log file [default: standard output].
     #[arg(short = 'o', long, value_name = "LOG", requires = "candump")]
     pub output: Option<PathBuf>,
-    /// With --candump: the interface name written on every line.
+    /// With --candump: the interface name written on every line (a session of one bus per
+    /// group of joints names each frame's bus instead: `left`, `right`).
     #[arg(long, default_value = "can0", requires = "candump")]
     pub iface: String,
     /// With --candump: the UTC time of the session's time origin, RFC 3339
@@ -225,7 +227,13 @@ fn candump_log(name: &str, bytes: &[u8], iface: &str, start_utc: Option<i128>) -
     if let Some(e) = &truncated {
         warn_truncated(name, e);
     }
-    if summary.channel(schema::CAN_FRAME_TOPIC).is_none() {
+    // One bus per group of joints: each frame's line names its bus (channels in bus order).
+    let buses: Vec<&str> = summary
+        .channels
+        .iter()
+        .filter_map(|c| schema::bus_of_topic(&c.topic))
+        .collect();
+    if summary.channel(schema::CAN_FRAME_TOPIC).is_none() && buses.is_empty() {
         bail!(
             "no {} channel: record the session with `ccp run --log-can`",
             schema::CAN_FRAME_TOPIC
@@ -235,6 +243,7 @@ fn candump_log(name: &str, bytes: &[u8], iface: &str, start_utc: Option<i128>) -
     for item in session::records(bytes).only(&[RecordKind::CanFrame]) {
         match item {
             Ok(Decoded::Record(Record::CanFrame(f))) => {
+                let iface = buses.get(usize::from(f.bus)).copied().unwrap_or(iface);
                 candump_line(&mut log, &f, iface, start_unix_ns)
             }
             Ok(_) => {}
@@ -284,6 +293,7 @@ mod tests {
             extended: false,
             dlc: 3,
             data: [0x1A, 0x2B, 0x0C, 9, 9, 9, 9, 9],
+            bus: 0,
         };
         candump_line(&mut log, &f, "can0", None);
         f.t_ns = 12_345_678_901_000_000;

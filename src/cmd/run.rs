@@ -21,6 +21,7 @@ use ccp::can::split::SplitBus;
 use ccp::config::{Choices, ClockKind, ControllerKind, RunConfig};
 use ccp::control::controller::JointSetup;
 use ccp::control::primitive::Kind;
+use ccp::control::tap::Tap;
 use ccp::dmp::Dmp;
 use ccp::drive::DriveBus;
 use ccp::learn::pi2::Algorithm;
@@ -319,6 +320,10 @@ pub fn run(args: &Args) -> Result<()> {
         protocol: pilot.as_ref().map(|p| p.protocol().name.as_str()),
         wall,
         can_frames: args.log_can,
+        can_buses: match grouped {
+            true => buses.iter().map(|b| b.name.clone()).collect(),
+            false => Vec::new(),
+        },
         learning,
         meta: &args.meta,
         buses: grouped.then(|| plan::describe_buses(&buses, joints)),
@@ -460,7 +465,8 @@ fn execute_grouped(
         let inner = buses
             .iter()
             .zip(fields)
-            .map(|(b, f)| (b.name.clone(), f, b.joints.clone()))
+            // Each bus's own frames for `--log-can` (`/can/<group>/frames`).
+            .map(|(b, f)| (b.name.clone(), Tap::new(f, false), b.joints.clone()))
             .collect();
         let split = SplitBus::new(inner, joints).context("--bus")?;
         return execute(SplitWorld::new(split), parts);

@@ -16,6 +16,8 @@ pub struct Tapped {
     pub tx: bool,
     /// The frame.
     pub frame: Frame,
+    /// The bus it was on, by index, with one bus per group of joints (0 with one bus).
+    pub bus: u8,
 }
 
 /// Wraps a bus and copies its traffic; [`Tap::timed`] also measures the time spent inside it.
@@ -46,6 +48,11 @@ impl<B: Bus> Tap<B> {
     pub fn timed(mut self, timed: bool) -> Self {
         self.timed = timed;
         self
+    }
+
+    /// Starts copying (a tap made with `enabled` false).
+    pub fn enable(&mut self) {
+        self.enabled = true;
     }
 
     /// The time spent inside the wrapped bus since the last call, ns (0 unless timed).
@@ -105,6 +112,7 @@ impl<B: Bus> Bus for Tap<B> {
                 t_ns: now_ns,
                 tx: false,
                 frame: *f,
+                bus: 0,
             });
         }
         Ok(n)
@@ -115,6 +123,7 @@ impl<B: Bus> Bus for Tap<B> {
             t_ns: now_ns,
             tx: true,
             frame: *frame,
+            bus: 0,
         });
         let t0 = self.clock();
         let sent = self.inner.send(now_ns, frame);

@@ -950,6 +950,7 @@ impl<B: Bus> DriveBus<B> {
                     t_ns,
                     tx,
                     frame: *f,
+                    bus: 0,
                 });
             } else {
                 self.counts.wire_dropped += 1;

@@ -128,6 +128,7 @@ impl Logger {
             extended: false,
             dlc: t.frame.len() as u8,
             data,
+            bus: t.bus,
         }));
     }
 

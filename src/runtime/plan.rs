@@ -716,8 +716,10 @@ pub struct Recording<'a> {
     pub protocol: Option<&'a str>,
     /// With the wall clock: `/rt/timing`, `/session/log` and the UTC start time.
     pub wall: bool,
-    /// `/can/frames` (`--log-can`).
+    /// `/can/frames` (`--log-can`), or with `can_buses` one `/can/<bus>/frames` per bus.
     pub can_frames: bool,
+    /// The names of the buses of a run on one bus per group of joints (empty: one bus).
+    pub can_buses: Vec<String>,
     /// The learning channels (`--learn`, `--explore`).
     pub learning: bool,
     /// `--meta KEY=VALUE`.
@@ -738,6 +740,7 @@ pub fn session_header(
     let mut header = Header::new(rec.joints, config.to_commented_ron());
     header.pilot_truth = rec.protocol.is_some();
     header.can_frames = rec.can_frames;
+    header.can_buses = rec.can_buses;
     for (k, v) in [
         ("bus", config.bus.clone()),
         ("controller", config.controller.clone()),
@@ -957,6 +960,7 @@ mod tests {
             protocol: Some("paper-sine"),
             wall: false,
             can_frames: true,
+            can_buses: Vec::new(),
             learning: true,
             meta: &[("subject".into(), "S01".into())],
             buses: None,

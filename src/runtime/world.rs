@@ -5,7 +5,7 @@
 use crate::can::field::FieldBus;
 use crate::can::split::{SplitBus, MAX_BUSES};
 use crate::can::Bus;
-use crate::control::tap::Tapped;
+use crate::control::tap::{Tap, Tapped};
 use crate::drive::{DriveBus, DriveFault};
 use crate::sim::bus::{Plant, SimBus, Truth};
 use crate::sim::drives::DriveEmulator;
@@ -81,6 +81,37 @@ impl<W: World> World for DriveBus<W> {
     }
     fn drain_wire(&mut self, f: &mut dyn FnMut(&Tapped)) {
         DriveBus::drain_wire(self, f)
+    }
+}
+
+/// A bus of our nodes that records its own wire (`--log-can` on one bus per group of joints:
+/// each group's frames on its own channel, [`SplitWorld::drain_wire`]); copies nothing until
+/// [`World::log_wire`].
+impl<W: World> World for Tap<W> {
+    fn ground_truth(&self) -> Option<Truth> {
+        self.inner().ground_truth()
+    }
+    fn cycle_specs(&self) -> &[CycleSpec] {
+        self.inner().cycle_specs()
+    }
+    fn link(&self) -> Option<String> {
+        self.inner().link()
+    }
+    fn is_field(&self) -> bool {
+        self.inner().is_field()
+    }
+    fn prepare(&mut self, now_ns: u64) -> Option<(usize, DriveFault)> {
+        self.inner_mut().prepare(now_ns)
+    }
+    fn shutdown(&mut self, now_ns: u64) {
+        self.inner_mut().shutdown(now_ns)
+    }
+    fn log_wire(&mut self) -> bool {
+        self.enable();
+        true
+    }
+    fn drain_wire(&mut self, f: &mut dyn FnMut(&Tapped)) {
+        self.drain(|t| f(t))
     }
 }
 
@@ -236,9 +267,11 @@ impl<W: World> World for SplitWorld<W> {
         }
         any
     }
+    /// Each bus's frames, marked with its index (a grouped session's `/can/<group>/frames`).
     fn drain_wire(&mut self, f: &mut dyn FnMut(&Tapped)) {
-        for b in self.split.buses_mut() {
-            b.drain_wire(f);
+        for (k, b) in self.split.buses_mut().enumerate() {
+            let bus = k as u8;
+            b.drain_wire(&mut |t| f(&Tapped { bus, ..*t }));
         }
     }
 }

@@ -37,6 +37,12 @@ pub struct Header {
     pub pilot_truth: bool,
     /// Create `/can/frames` (`--log-can`).
     pub can_frames: bool,
+    /// With `can_frames`, the names of the buses of a run on one bus per group of joints
+    /// (`--bus left=…,right=…`): one channel `/can/<name>/frames` per bus instead of
+    /// `/can/frames` (a [`CanFrame`](super::CanFrame)'s `bus` is the index here). Empty: one
+    /// bus. Names are letters, digits, `_` and `-` (as `--bus` groups), unique, at most
+    /// [`MAX_CAN_BUSES`].
+    pub can_buses: Vec<String>,
     /// Channels written outside the tick through [`crate::session::JsonSink`].
     pub json_channels: Vec<JsonChannel>,
     /// Log time and creation time of the attachments, ns. Injected rather than read from a
@@ -54,6 +60,9 @@ pub struct Attachment {
     /// The bytes.
     pub data: Vec<u8>,
 }
+
+/// Most buses of a session ([`Header::can_buses`]).
+pub const MAX_CAN_BUSES: usize = 4;
 
 /// The media type used for RON attachments.
 pub const RON_MEDIA_TYPE: &str = "text/x-ron";
@@ -106,7 +115,36 @@ impl Header {
         self.validate_joints()?;
         self.validate_metadata()?;
         self.validate_attachments()?;
-        self.validate_json_channels()
+        self.validate_json_channels()?;
+        self.validate_can_buses()
+    }
+
+    fn validate_can_buses(&self) -> Result<(), SessionError> {
+        if self.can_buses.len() > MAX_CAN_BUSES {
+            return Err(invalid(
+                "can_buses",
+                format!(
+                    "{} buses given, expected at most {MAX_CAN_BUSES}",
+                    self.can_buses.len()
+                ),
+            ));
+        }
+        let mut seen = BTreeSet::new();
+        for b in &self.can_buses {
+            let ok = !b.is_empty()
+                && b.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+            if !ok {
+                return Err(invalid(
+                    "can_buses",
+                    format!("{b:?} is not a bus name (letters, digits, _ and -)"),
+                ));
+            }
+            if !seen.insert(b) {
+                return Err(invalid("can_buses", format!("{b:?} appears twice")));
+            }
+        }
+        Ok(())
     }
 
     fn validate_joints(&self) -> Result<(), SessionError> {
@@ -194,8 +232,11 @@ impl Header {
         if self.pilot_truth {
             topics.push(schema::PILOT_TRUTH_TOPIC.to_string());
         }
-        if self.can_frames {
+        if self.can_frames && self.can_buses.is_empty() {
             topics.push(schema::CAN_FRAME_TOPIC.to_string());
+        }
+        if self.can_frames {
+            topics.extend(self.can_buses.iter().map(|b| schema::can_bus_topic(b)));
         }
         topics
     }

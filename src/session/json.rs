@@ -526,6 +526,7 @@ pub(crate) fn can_frame(
         extended,
         dlc,
         data: [0; 8],
+        bus: 0,
     };
     if !f.is_valid() {
         return Err(DecodeError::NotClassicCan { id, extended, dlc });
@@ -665,6 +666,7 @@ mod tests {
             extended: true,
             dlc: 3,
             data: [0xab, 0x01, 0xff, 0, 0, 0, 0, 0],
+            bus: 0,
         };
         assert_eq!(round_trip(Record::CanFrame(f)), Record::CanFrame(f));
     }

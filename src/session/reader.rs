@@ -8,7 +8,7 @@
 
 use super::header::{is_joint_name, FORMAT_VERSION, METADATA_NAME};
 use super::json;
-use super::record::{GaitEvent, JointState, Record, RecordKind, MAX_JOINTS};
+use super::record::{CanFrame, GaitEvent, JointState, Record, RecordKind, MAX_JOINTS};
 use super::scan::Scanner;
 use super::schema::{self, MESSAGE_ENCODING, SCHEMA_ENCODING};
 use super::ReadError;
@@ -322,6 +322,8 @@ struct Channel {
     proto: Option<super::proto::MessageType>,
     /// For a joint-state channel: the joint index its topic names.
     joint: Option<u8>,
+    /// For a CAN channel of one bus of several (`/can/<bus>/frames`): its `bus_index`.
+    bus: u8,
     messages: u64,
     time_range_ns: Option<(u64, u64)>,
 }
@@ -458,6 +460,11 @@ impl<'a> Session<'a> {
                 c.topic, self.joints
             )));
         }
+        let bus = c
+            .metadata
+            .get("bus_index")
+            .and_then(|b| b.parse().ok())
+            .unwrap_or(0);
         let channel = Channel {
             topic: c.topic,
             schema,
@@ -465,6 +472,7 @@ impl<'a> Session<'a> {
             kind,
             proto,
             joint,
+            bus,
             messages: 0,
             time_range_ns: None,
         };
@@ -512,6 +520,13 @@ impl<'a> Session<'a> {
                 }
                 .map_err(&bad)?;
                 check_record(&record, m.log_time, channel.joint).map_err(|e| bad(e.into()))?;
+                let record = match record {
+                    Record::CanFrame(f) => Record::CanFrame(CanFrame {
+                        bus: channel.bus,
+                        ..f
+                    }),
+                    r => r,
+                };
                 Ok(Decoded::Record(record))
             }
             (ChannelKind::Json, proto) => {

@@ -158,7 +158,8 @@ pub enum CanDir {
     Tx,
 }
 
-/// One classic CAN frame (`/can/frames`, only with `--log-can`).
+/// One classic CAN frame (`/can/frames`, or `/can/<group>/frames` with one bus per group of
+/// joints; only with `--log-can`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CanFrame {
     /// Time the frame was received or queued, ns.
@@ -173,6 +174,10 @@ pub struct CanFrame {
     pub dlc: u8,
     /// Payload; bytes past `dlc` are not recorded.
     pub data: [u8; 8],
+    /// The bus, by its index in [`Header::can_buses`](super::Header::can_buses) (a session of
+    /// one bus per group of joints: its channel `/can/<group>/frames` says which); 0 with one
+    /// bus. Not in the message: the channel carries it.
+    pub bus: u8,
 }
 
 impl CanFrame {

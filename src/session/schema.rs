@@ -136,6 +136,19 @@ pub const GAIT_EVENT_TOPIC: &str = "/gait/event";
 pub const PILOT_TRUTH_TOPIC: &str = "/pilot/truth";
 /// Topic of the CAN frames.
 pub const CAN_FRAME_TOPIC: &str = "/can/frames";
+
+/// Topic of the CAN frames of bus `name` of a session on one bus per group of joints
+/// (`/can/left/frames`).
+pub fn can_bus_topic(name: &str) -> String {
+    format!("/can/{name}/frames")
+}
+
+/// The bus a topic `/can/<name>/frames` names (`None` for any other topic, `/can/frames`
+/// included).
+pub fn bus_of_topic(topic: &str) -> Option<&str> {
+    let name = topic.strip_prefix("/can/")?.strip_suffix("/frames")?;
+    (!name.is_empty() && !name.contains('/')).then_some(name)
+}
 /// Topic of the event log ([`LOG`]).
 pub const LOG_TOPIC: &str = "/session/log";
 /// Topic of the learning roll-outs.

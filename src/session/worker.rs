@@ -400,7 +400,10 @@ impl<W: Write + Seek> Worker<W> {
             Record::JointState(s) => self.ids.joints.get(usize::from(s.joint)).copied(),
             Record::GaitEvent(_) => Some(self.ids.gait_event),
             Record::PilotTruth(_) => self.ids.pilot_truth,
-            Record::CanFrame(_) => self.ids.can_frame,
+            Record::CanFrame(f) => match self.ids.can_buses.is_empty() {
+                true => self.ids.can_frame,
+                false => self.ids.can_buses.get(usize::from(f.bus)).copied(),
+            },
         };
         // The sink refuses such records, so reaching this is a bug; report it, do not panic.
         id.ok_or_else(|| SessionError::Encode {

@@ -163,6 +163,8 @@ pub struct SessionSink {
     n_joints: usize,
     pilot_truth: bool,
     can_frames: bool,
+    /// The buses of a session on one bus per group (0: one bus, `bus` is not looked at).
+    can_buses: usize,
 }
 
 impl SessionSink {
@@ -197,7 +199,11 @@ impl SessionSink {
             Record::JointState(s) => usize::from(s.joint) < self.n_joints,
             Record::GaitEvent(_) => true,
             Record::PilotTruth(t) => self.pilot_truth && t.is_valid_for(self.n_joints),
-            Record::CanFrame(f) => self.can_frames && f.is_valid(),
+            Record::CanFrame(f) => {
+                self.can_frames
+                    && f.is_valid()
+                    && (self.can_buses == 0 || usize::from(f.bus) < self.can_buses)
+            }
         }
     }
 
@@ -306,6 +312,9 @@ pub(crate) struct ChannelIds {
     pub gait_event: u16,
     pub pilot_truth: Option<u16>,
     pub can_frame: Option<u16>,
+    /// `/can/<bus>/frames` of each of [`Header::can_buses`], in order (then `can_frame` is
+    /// `None`).
+    pub can_buses: Vec<u16>,
     /// Topic of every channel, by id.
     pub topics: BTreeMap<u16, String>,
     /// Every channel as a [`Tap`](super::options::Tap) is shown it.
@@ -428,6 +437,7 @@ impl SessionWriter {
             n_joints: header.joints.len(),
             pilot_truth: header.pilot_truth,
             can_frames: header.can_frames,
+            can_buses: header.can_buses.len(),
         };
         Ok((
             SessionWriter {
@@ -715,7 +725,7 @@ fn add_channels<W: Write>(
         )?),
         false => None,
     };
-    let can_frame = match header.can_frames {
+    let can_frame = match header.can_frames && header.can_buses.is_empty() {
         true => Some(add_channel(
             w,
             &mut topics,
@@ -725,6 +735,23 @@ fn add_channels<W: Write>(
         )?),
         false => None,
     };
+    let mut can_buses = Vec::new();
+    for (i, name) in header.can_buses.iter().enumerate() {
+        if !header.can_frames {
+            break;
+        }
+        let meta = BTreeMap::from([
+            ("bus".to_string(), name.clone()),
+            ("bus_index".to_string(), i.to_string()),
+        ]);
+        can_buses.push(add_channel(
+            w,
+            &mut topics,
+            &schema::can_bus_topic(name),
+            &schema::CAN_FRAME,
+            meta,
+        )?);
+    }
     for JsonChannel { topic, schema } in &header.json_channels {
         add_channel(w, &mut topics, topic, schema, BTreeMap::new())?;
     }
@@ -733,6 +760,7 @@ fn add_channels<W: Write>(
         gait_event,
         pilot_truth,
         can_frame,
+        can_buses,
         topics: topics.topics,
         described: topics.described,
         proto: topics.proto,
