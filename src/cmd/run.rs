@@ -291,29 +291,12 @@ pub fn run(args: &Args) -> Result<()> {
     };
     let poll = ccp::can::slcan::StatusPoll::new(args.slcan_poll_ms, args.slcan_flags)
         .context("--slcan-poll-ms")?;
-    // Opened before the session, so that a bus that is not there leaves no file behind.
-    let field = match spec.is_field() && !grouped {
-        true => {
-            let mut f = FieldBus::open(&spec).context("--bus")?;
-            f.set_status_poll(poll);
-            Some(f)
-        }
+    // Every bus (one, or one per group), opened before the session, so that a bus that is not
+    // there leaves no file behind.
+    let field = match spec.is_field() {
+        true => Some(Field::open(&buses, grouped, drives.as_deref(), poll)?),
         false => None,
     };
-    let (field, field_drives) = match (field, &drives) {
-        (Some(f), Some(plans)) => (None, Some(DriveBus::new(f, plans).context("drives")?)),
-        (f, _) => (f, None),
-    };
-    // Each group's bus, opened before the session as the single one is.
-    let mut group_fields = Vec::with_capacity(buses.len());
-    if grouped {
-        for b in &buses {
-            let mut f =
-                FieldBus::open(&b.spec).with_context(|| format!("--bus: group `{}`", b.name))?;
-            f.set_status_poll(poll);
-            group_fields.push(f);
-        }
-    }
     let learning = args.learn || args.explore;
     let recording = plan::Recording {
         joints: &names,
@@ -401,33 +384,8 @@ pub fn run(args: &Args) -> Result<()> {
         epoch_ns,
     };
     let limits = plan::joint_limits(&config, joints);
-    if let Some(mut bus) = field_drives {
-        // The drives start (motor mode; NMT, SDO, enable) just before the first tick, so that
-        // the host's silence in between stays short (a CiA 402 drive's heartbeat consumer is
-        // watching); a drive that does not answer fails the run, and the session writer,
-        // dropped, leaves no file behind.
-        bus.start_up_within(&mut WallClock::new(0), DRIVE_STARTUP_NS, &limits)
-            .map_err(|e| anyhow!("{}: starting the drives: {e}", config.bus))?;
-        eprintln!(
-            "drives: {} {} drive(s) started on {}",
-            drives.as_ref().map_or(0, Vec::len),
-            bus.kind().name(),
-            config.bus
-        );
-        return execute(bus, parts);
-    }
-    if grouped {
-        return execute_grouped(
-            &buses,
-            group_fields,
-            drives.as_deref(),
-            &limits,
-            &config,
-            parts,
-        );
-    }
     match (field, pilot) {
-        (Some(bus), _) => execute(bus, parts),
+        (Some(field), _) => field.execute(&buses, grouped, &limits, &config, parts),
         (None, Some(pilot)) => {
             let sim = Simulated {
                 config: &config,
@@ -450,52 +408,139 @@ pub fn run(args: &Args) -> Result<()> {
     }
 }
 
-/// A field run on one bus per group of joints: each group's drives started on its bus (or
-/// our nodes on it), the buses presented to the controller as one (`SplitWorld`).
-fn execute_grouped(
-    buses: &[plan::BusPlan],
-    fields: Vec<FieldBus>,
-    drives: Option<&[ccp::drive::DrivePlan]>,
-    limits: &[(&str, f64, f64)],
-    config: &RunConfig,
+/// The buses of a field run, opened (`buses` order): our nodes on each, or each bus's drives.
+/// One bus is the case of one group: run as the bus itself, where several are presented to
+/// the controller as one (`SplitWorld`).
+enum Field {
+    /// Our node protocol.
+    Nodes(Vec<FieldBus>),
+    /// Each bus's drives (not started yet).
+    Drives(Vec<DriveBus<FieldBus>>),
+}
+
+impl Field {
+    /// Opens every bus of `buses` (with its drives, if any), before the session.
+    fn open(
+        buses: &[plan::BusPlan],
+        grouped: bool,
+        drives: Option<&[ccp::drive::DrivePlan]>,
+        poll: ccp::can::slcan::StatusPoll,
+    ) -> Result<Self> {
+        let mut fields = Vec::with_capacity(buses.len());
+        for b in buses {
+            let mut f = FieldBus::open(&b.spec).with_context(|| match grouped {
+                true => format!("--bus: group `{}`", b.name),
+                false => "--bus".to_string(),
+            })?;
+            f.set_status_poll(poll);
+            fields.push(f);
+        }
+        let Some(plans) = drives else {
+            return Ok(Field::Nodes(fields));
+        };
+        let mut out = Vec::with_capacity(buses.len());
+        for (b, f) in buses.iter().zip(fields) {
+            let bus = match grouped {
+                // Each group's drives, named by the platform's joints.
+                true => {
+                    let mine: Vec<_> = b.joints.iter().map(|&j| plans[j]).collect();
+                    DriveBus::new(f, &mine)
+                        .and_then(|d| d.with_joints(&b.joints))
+                        .with_context(|| format!("drives on bus `{}`", b.name))?
+                }
+                false => DriveBus::new(f, plans).context("drives")?,
+            };
+            out.push(bus);
+        }
+        Ok(Field::Drives(out))
+    }
+
+    /// Starts each bus's drives in turn and runs `parts` over the buses (`grouped`: a spec of
+    /// one bus per group of joints, even of one group).
+    fn execute(
+        self,
+        buses: &[plan::BusPlan],
+        grouped: bool,
+        limits: &[(&str, f64, f64)],
+        config: &RunConfig,
+        parts: Parts,
+    ) -> Result<()> {
+        let joints = |k: usize| buses[k].joints.clone();
+        let name = |k: usize| buses[k].name.clone();
+        match self {
+            // Each group's bus records its own frames for `--log-can` (`/can/<group>/frames`).
+            Field::Nodes(fields) if grouped => on_buses(
+                fields
+                    .into_iter()
+                    .enumerate()
+                    .map(|(k, f)| (name(k), Tap::new(f, false), joints(k)))
+                    .collect(),
+                grouped,
+                parts,
+            ),
+            Field::Nodes(fields) => on_buses(
+                fields
+                    .into_iter()
+                    .enumerate()
+                    .map(|(k, f)| (name(k), f, joints(k)))
+                    .collect(),
+                grouped,
+                parts,
+            ),
+            Field::Drives(drives) => {
+                let mut started = Vec::with_capacity(drives.len());
+                for (k, mut bus) in drives.into_iter().enumerate() {
+                    // The drives start (motor mode; NMT, SDO, enable) just before the first
+                    // tick, so that the host's silence in between stays short (a CiA 402
+                    // drive's heartbeat consumer is watching); a drive that does not answer
+                    // fails the run, and the session writer, dropped, leaves no file behind.
+                    let b = &buses[k];
+                    bus.start_up_within(&mut WallClock::new(0), DRIVE_STARTUP_NS, limits)
+                        .map_err(|e| match grouped {
+                            true => anyhow!(
+                                "{}: starting the drives on bus `{}` ({}): {e}",
+                                config.bus,
+                                b.name,
+                                b.spec
+                            ),
+                            false => anyhow!("{}: starting the drives: {e}", config.bus),
+                        })?;
+                    match grouped {
+                        true => eprintln!(
+                            "drives: {} {} drive(s) started on bus `{}` ({})",
+                            b.joints.len(),
+                            bus.kind().name(),
+                            b.name,
+                            b.spec
+                        ),
+                        false => eprintln!(
+                            "drives: {} {} drive(s) started on {}",
+                            b.joints.len(),
+                            bus.kind().name(),
+                            config.bus
+                        ),
+                    }
+                    started.push((name(k), bus, joints(k)));
+                }
+                on_buses(started, grouped, parts)
+            }
+        }
+    }
+}
+
+/// Runs `parts` over one bus (the bus itself), or over one bus per group of joints (`grouped`)
+/// as one (`SplitWorld`: each bus's joints in the platform's joint order).
+fn on_buses<W: World>(
+    mut buses: Vec<(String, W, Vec<usize>)>,
+    grouped: bool,
     parts: Parts,
 ) -> Result<()> {
-    let joints = parts.setups.len();
-    let Some(plans) = drives else {
-        let inner = buses
-            .iter()
-            .zip(fields)
-            // Each bus's own frames for `--log-can` (`/can/<group>/frames`).
-            .map(|(b, f)| (b.name.clone(), Tap::new(f, false), b.joints.clone()))
-            .collect();
-        let split = SplitBus::new(inner, joints).context("--bus")?;
-        return execute(SplitWorld::new(split), parts);
-    };
-    let mut inner = Vec::with_capacity(buses.len());
-    for (b, f) in buses.iter().zip(fields) {
-        let mine: Vec<_> = b.joints.iter().map(|&j| plans[j]).collect();
-        let mut bus = DriveBus::new(f, &mine)
-            .and_then(|d| d.with_joints(&b.joints))
-            .with_context(|| format!("drives on bus `{}`", b.name))?;
-        bus.start_up_within(&mut WallClock::new(0), DRIVE_STARTUP_NS, limits)
-            .map_err(|e| {
-                anyhow!(
-                    "{}: starting the drives on bus `{}` ({}): {e}",
-                    config.bus,
-                    b.name,
-                    b.spec
-                )
-            })?;
-        eprintln!(
-            "drives: {} {} drive(s) started on bus `{}` ({})",
-            mine.len(),
-            bus.kind().name(),
-            b.name,
-            b.spec
-        );
-        inner.push((b.name.clone(), bus, b.joints.clone()));
+    if !grouped {
+        let (_, bus, _) = buses.pop().expect("one bus");
+        return execute(bus, parts);
     }
-    let split = SplitBus::new(inner, joints).context("--bus")?;
+    let joints = parts.setups.len();
+    let split = SplitBus::new(buses, joints).context("--bus")?;
     execute(SplitWorld::new(split), parts)
 }
 
