@@ -24,6 +24,7 @@ const SCENARIOS: &[&str] = &[
     "cia402-bus-off",
     "cia402-emcy",
     "cia402-over-current",
+    "cia402-over-temperature",
     "cia402-silent",
     "corrupt-crc",
     "delay-30ms",
@@ -337,6 +338,8 @@ fn over_temperature_over_current_and_bus_off_stop_the_run_within_two_periods() {
         "ak-over-temperature",
         "ak-over-current",
         "cia402-over-current",
+        // A CiA 402 drive's PDOs carry no temperature: its own protection trips (EMCY).
+        "cia402-over-temperature",
         "ak-bus-off",
         "cia402-bus-off",
     ] {
