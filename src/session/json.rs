@@ -727,6 +727,7 @@ mod tests {
             extended: false,
             dlc: 2,
             data: [0xde, 0xad, 9, 9, 9, 9, 9, 9],
+            bus: 0,
         };
         let mut out = Vec::new();
         encode(&Record::CanFrame(f), &joints(), &mut out).unwrap();

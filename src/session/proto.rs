@@ -1298,6 +1298,7 @@ mod tests {
                 extended,
                 dlc,
                 data: [0xde, 0xad, 0xbe, 0xef, 0, 1, 0x7f, 0xff],
+                bus: 0,
             };
             assert_same(&Record::CanFrame(f), &can, &joints);
         }

@@ -314,6 +314,7 @@ mod tests {
             extended: false,
             dlc: 8,
             data: [0; 8],
+            bus: 0,
         };
         assert!(!f.is_valid());
         f.extended = true;
