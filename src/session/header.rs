@@ -40,8 +40,7 @@ pub struct Header {
     /// With `can_frames`, the names of the buses of a run on one bus per group of joints
     /// (`--bus left=…,right=…`): one channel `/can/<name>/frames` per bus instead of
     /// `/can/frames` (a [`CanFrame`](super::CanFrame)'s `bus` is the index here). Empty: one
-    /// bus. Names are letters, digits, `_` and `-` (as `--bus` groups), unique, at most
-    /// [`MAX_CAN_BUSES`].
+    /// bus. Names are letters, digits, `_` and `-` (as `--bus` groups), unique, at most 4.
     pub can_buses: Vec<String>,
     /// Channels written outside the tick through [`crate::session::JsonSink`].
     pub json_channels: Vec<JsonChannel>,
