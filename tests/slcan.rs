@@ -142,6 +142,15 @@ impl PtyPair {
         }
     }
 
+    /// Asks for SCHED_FIFO for the socat relay (as `--rt` does for `run` and `sim-nodes`): on a
+    /// loaded machine the relay, at normal priority, delays frames by periods whatever the two
+    /// ends do. True when granted.
+    fn realtime(&self) -> bool {
+        let param = libc::sched_param { sched_priority: 80 };
+        // SAFETY: sched_setscheduler reads `param` only; the pid is our child's.
+        unsafe { libc::sched_setscheduler(self.child.id() as i32, libc::SCHED_FIFO, &param) == 0 }
+    }
+
     fn spec(path: &std::path::Path) -> String {
         format!("slcan:{}", path.display())
     }
@@ -1517,6 +1526,8 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     let wd = Workdir::new();
     wd.write("legs.ron", LEGS);
     let (left, right) = (PtyPair::new(), PtyPair::new());
+    // The relays too (see `realtime` below).
+    let relays = left.realtime() & right.realtime();
     let (nodes_bus, run_bus) = PtyPair::legs(&left, &right);
     let common = [
         "--plant",
@@ -1544,8 +1555,9 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     wd.run(&args)
         .fails_with("with 2 cia402 drive(s) and their pilot sensors would be loaded to 97.3 %");
     assert!(!wd.path("k.mcap").exists());
-    // Both processes ask for SCHED_FIFO (`--rt`): on a machine whose other load delays either
-    // by periods, replies miss their ticks and a knee driven on stale states leaves its limits.
+    // Both processes ask for SCHED_FIFO (`--rt`), and the test for the socat relays: on a
+    // machine whose other load delays any of them by periods, replies miss their ticks and a
+    // knee driven on stale states leaves its limits.
     let mut extra = common.to_vec();
     extra.extend(["--rate", "500", "--protocol", "walk:free*4", "--rt"]);
     let (mut nodes, mut nodes_err) = start_sim_nodes_on(&wd, &nodes_bus, &extra);
@@ -1635,7 +1647,8 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     // joints stay 20° or more inside their limits). Without it (no CAP_SYS_NICE or rtprio
     // limit) a loaded machine may still stall a process for periods: then a safe state after
     // the start is accepted, and the wire is checked as above.
-    let realtime = !err.contains("--rt: SCHED_FIFO refused")
+    let realtime = relays
+        && !err.contains("--rt: SCHED_FIFO refused")
         && !nodes_text.contains("--rt: SCHED_FIFO refused");
     if realtime || run.code() == Some(0) {
         assert_eq!(
