@@ -1515,9 +1515,10 @@ fn exported(wd: &Workdir, session: &str) -> (Vec<String>, Vec<Vec<String>>) {
 /// tick (`Bus::stage`), holds its time while the drives start (the pilot does not walk before
 /// the controller's first tick), and ticks half a period from the controller's ticks
 /// (`Bridge::following`), and answers each SYNC when it arrives (`Bridge::answering`: a `run`
-/// tick late in its period keeps its replies). Both processes run with `--rt`; granted
-/// SCHED_FIFO, the walk must end normally (exit 0: in one process its joints stay 20° or more
-/// inside their limits, docs/field.md). Refused it, a stall of either process on a loaded
+/// tick late in its period keeps its replies). Both processes run with `--rt`, and the socat
+/// relays at SCHED_FIFO too; all granted it, the walk must end normally (exit 0: in one
+/// process its joints stay 20° or more inside their limits, docs/field.md). Refused it, a
+/// stall of any of them on a loaded
 /// machine can still cost replies for periods, so exit 1 is then accepted after the start,
 /// and the wire is checked either way.
 #[test]
