@@ -142,6 +142,15 @@ impl PtyPair {
         }
     }
 
+    /// Asks for SCHED_FIFO for the socat relay (as `--rt` does for `run` and `sim-nodes`): on a
+    /// loaded machine the relay, at normal priority, delays frames by periods whatever the two
+    /// ends do. True when granted.
+    fn realtime(&self) -> bool {
+        let param = libc::sched_param { sched_priority: 80 };
+        // SAFETY: sched_setscheduler reads `param` only; the pid is our child's.
+        unsafe { libc::sched_setscheduler(self.child.id() as i32, libc::SCHED_FIFO, &param) == 0 }
+    }
+
     fn spec(path: &std::path::Path) -> String {
         format!("slcan:{}", path.display())
     }
@@ -1336,7 +1345,7 @@ fn run_drives_the_exoskeleton_on_one_bus_per_leg_across_processes() {
             "3",
         ];
         args.extend(&common);
-        args.extend(["--config", "legs.ron", "-o", "s.mcap"]);
+        args.extend(["--config", "legs.ron", "--log-can", "-o", "s.mcap"]);
         let run = wd.run(&args);
         let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
         let nodes_text = nodes_err.all();
@@ -1431,7 +1440,57 @@ fn run_drives_the_exoskeleton_on_one_bus_per_leg_across_processes() {
             info.contains("; right: right_hip, right_knee on slcan:"),
             "{info}"
         );
+        can_frames_per_bus(&wd, drive);
     }
+}
+
+/// `--log-can` on one bus per leg: each bus's frames on `/can/<group>/frames` (no
+/// `/can/frames`), as the Python `mcap` reader decodes them: our nodes' commands (0x100 + j)
+/// and states (0x180 + j) of the leg's joints only; each leg's AK drives' commands (`--drive`
+/// numbers them by joint: ids 1, 2 on the left bus, 3, 4 on the right) and replies (0x000),
+/// and its strap nodes' states. `inspect --candump` names each frame's bus.
+fn can_frames_per_bus(wd: &Workdir, drive: &str) {
+    let out = run_python("can_channels.py", &[wd.path("s.mcap").as_os_str()]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let topics: Vec<&String> = v.as_object().unwrap().keys().collect();
+    assert_eq!(topics, ["/can/left/frames", "/can/right/frames"], "{out}");
+    for (k, bus) in ["left", "right"].iter().enumerate() {
+        let c = &v[format!("/can/{bus}/frames")];
+        assert_eq!(c["metadata"]["bus"], *bus, "{c}");
+        assert_eq!(c["metadata"]["bus_index"], k.to_string(), "{c}");
+        let n = |key: &str| c["frames"][key].as_u64().unwrap_or(0);
+        let (mine, theirs) = match k {
+            0 => ([0, 1], [2, 3]),
+            _ => ([2, 3], [0, 1]),
+        };
+        match drive {
+            "ak-mit" => {
+                for j in mine {
+                    assert!(n(&format!("tx:{:03x}", j + 1)) > 100, "{bus} {j}: {c}");
+                    assert!(n(&format!("rx:{:03x}", 0x180 + j)) > 100, "{bus} {j}: {c}");
+                }
+                for j in theirs {
+                    assert_eq!(n(&format!("tx:{:03x}", j + 1)), 0, "{bus} {j}: {c}");
+                }
+                assert!(n("rx:000") > 200, "{bus}: {c}");
+            }
+            _ => {
+                for j in mine {
+                    assert!(n(&format!("tx:{:03x}", 0x100 + j)) > 100, "{bus} {j}: {c}");
+                    assert!(n(&format!("rx:{:03x}", 0x180 + j)) > 100, "{bus} {j}: {c}");
+                }
+                for j in theirs {
+                    assert_eq!(n(&format!("tx:{:03x}", 0x100 + j)), 0, "{bus} {j}: {c}");
+                    assert_eq!(n(&format!("rx:{:03x}", 0x180 + j)), 0, "{bus} {j}: {c}");
+                }
+            }
+        }
+    }
+    let log = wd.run(&["inspect", "--candump", "s.mcap"]).ok().stdout();
+    for bus in ["left", "right"] {
+        assert!(log.contains(&format!(") {bus} ")), "{bus}");
+    }
+    assert!(!log.contains(") can0 "), "every line names its bus");
 }
 
 /// The rows of `ccp export`'s table of `session` (every joint side by side), as text: the
@@ -1455,15 +1514,21 @@ fn exported(wd: &Workdir, session: &str) -> (Vec<String>, Vec<Vec<String>>) {
 /// tick (a stall of either process): the simulated machine steps with both legs' torques of a
 /// tick (`Bus::stage`), holds its time while the drives start (the pilot does not walk before
 /// the controller's first tick), and ticks half a period from the controller's ticks
-/// (`Bridge::following`). A missed reply may then end the walk in the safe state: this walk's
-/// right hip comes within 0.1° of its limit in one process too (docs/field.md), so exit 1 is
-/// accepted after a missed reply, and the wire is checked either way.
+/// (`Bridge::following`), and answers each SYNC when it arrives (`Bridge::answering`: a `run`
+/// tick late in its period keeps its replies). Both processes run with `--rt`, and the socat
+/// relays at SCHED_FIFO too; all granted it, the walk must end normally (exit 0: in one
+/// process its joints stay 20° or more inside their limits, docs/field.md). Refused it, a
+/// stall of any of them on a loaded
+/// machine can still cost replies for periods, so exit 1 is then accepted after the start,
+/// and the wire is checked either way.
 #[test]
 fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     let _t = timing();
     let wd = Workdir::new();
     wd.write("legs.ron", LEGS);
     let (left, right) = (PtyPair::new(), PtyPair::new());
+    // The relays too (see `realtime` below).
+    let relays = left.realtime() & right.realtime();
     let (nodes_bus, run_bus) = PtyPair::legs(&left, &right);
     let common = [
         "--plant",
@@ -1491,11 +1556,16 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
     wd.run(&args)
         .fails_with("with 2 cia402 drive(s) and their pilot sensors would be loaded to 97.3 %");
     assert!(!wd.path("k.mcap").exists());
+    // Both processes ask for SCHED_FIFO (`--rt`), and the test for the socat relays: on a
+    // machine whose other load delays any of them by periods, replies miss their ticks and a
+    // knee driven on stale states leaves its limits.
     let mut extra = common.to_vec();
-    extra.extend(["--rate", "500", "--protocol", "walk:free*4"]);
+    extra.extend(["--rate", "500", "--protocol", "walk:free*4", "--rt"]);
     let (mut nodes, mut nodes_err) = start_sim_nodes_on(&wd, &nodes_bus, &extra);
     let mut args = base;
-    args.extend(["--rate", "500", "--config", "legs.ron", "-o", "s.mcap"]);
+    args.extend([
+        "--rate", "500", "--config", "legs.ron", "--rt", "-o", "s.mcap",
+    ]);
     let run = wd.run(&args);
     let status = wait_exit(&mut nodes, "sim-nodes", Duration::from_secs(20));
     let nodes_text = nodes_err.all();
@@ -1574,7 +1644,19 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
         .zip(&one)
         .take_while(|(a, b)| pick(a, &cols) == pick(b, &cols1))
         .count();
-    if run.code() == Some(0) {
+    // With realtime scheduling granted to both, the walk ends normally (in one process its
+    // joints stay 20° or more inside their limits). Without it (no CAP_SYS_NICE or rtprio
+    // limit) a loaded machine may still stall a process for periods: then a safe state after
+    // the start is accepted, and the wire is checked as above.
+    let realtime = relays
+        && !err.contains("--rt: SCHED_FIFO refused")
+        && !nodes_text.contains("--rt: SCHED_FIFO refused");
+    if realtime || run.code() == Some(0) {
+        assert_eq!(
+            run.code(),
+            Some(0),
+            "run failed\n{err}\n--- sim-nodes\n{nodes_text}"
+        );
         assert_eq!(ticks, 1501, "{err}");
         for j in ["left_knee", "right_knee"] {
             assert!(count(&err, &format!("{j}:"), "cycles") >= 2, "{err}");
@@ -1616,7 +1698,7 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
         two.len()
     );
     eprintln!(
-        "cia402 on two buses: {ticks} ticks, exit {:?}; replies: left {}, right {}; {held} ticks held for start-up; the same as in one process for the first {same} of {} ticks, the pilot {shift} ticks apart in {matched}; {}",
+        "cia402 on two buses (realtime scheduling: {realtime}): {ticks} ticks, exit {:?}; replies: left {}, right {}; {held} ticks held for start-up; the same as in one process for the first {same} of {} ticks, the pilot {shift} ticks apart in {matched}; {}",
         run.code(),
         on_bus(&err, "left", "replies"),
         on_bus(&err, "right", "replies"),

@@ -536,6 +536,7 @@ pub(crate) fn can_frame(
         extended,
         dlc,
         data: [0; 8],
+        bus: 0,
     };
     if !f.is_valid() {
         return Err(DecodeError::NotClassicCan { id, extended, dlc });
@@ -675,6 +676,7 @@ mod tests {
             extended: true,
             dlc: 3,
             data: [0xab, 0x01, 0xff, 0, 0, 0, 0, 0],
+            bus: 0,
         };
         assert_eq!(round_trip(Record::CanFrame(f)), Record::CanFrame(f));
     }
@@ -735,6 +737,7 @@ mod tests {
             extended: false,
             dlc: 2,
             data: [0xde, 0xad, 9, 9, 9, 9, 9, 9],
+            bus: 0,
         };
         let mut out = Vec::new();
         encode(&Record::CanFrame(f), &joints(), &mut out).unwrap();

@@ -18,7 +18,7 @@
 use super::block::Precision;
 use super::header::{is_joint_name, BLOCK_FORMAT_VERSION, FORMAT_VERSION, METADATA_NAME};
 use super::json;
-use super::record::{GaitEvent, JointState, Record, RecordKind, MAX_JOINTS};
+use super::record::{CanFrame, GaitEvent, JointState, Record, RecordKind, MAX_JOINTS};
 use super::scan::Scanner;
 use super::schema::{self, MESSAGE_ENCODING, SCHEMA_ENCODING};
 use super::ReadError;
@@ -482,6 +482,8 @@ struct Channel {
     block: Option<Precision>,
     /// For a joint-state channel: the joint index its topic names.
     joint: Option<u8>,
+    /// For a CAN channel of one bus of several (`/can/<bus>/frames`): its `bus_index`.
+    bus: u8,
     messages: u64,
     time_range_ns: Option<(u64, u64)>,
 }
@@ -622,6 +624,11 @@ impl<'a> Session<'a> {
             (Some(_), Some(def)) => schema::block_precision(def),
             _ => None,
         };
+        let bus = c
+            .metadata
+            .get("bus_index")
+            .and_then(|b| b.parse().ok())
+            .unwrap_or(0);
         let channel = Channel {
             topic: c.topic,
             schema,
@@ -630,6 +637,7 @@ impl<'a> Session<'a> {
             proto,
             block,
             joint,
+            bus,
             messages: 0,
             time_range_ns: None,
         };
@@ -677,6 +685,13 @@ impl<'a> Session<'a> {
                 }
                 .map_err(&bad)?;
                 check_record(&record, m.log_time, channel.joint).map_err(|e| bad(e.into()))?;
+                let record = match record {
+                    Record::CanFrame(f) => Record::CanFrame(CanFrame {
+                        bus: channel.bus,
+                        ..f
+                    }),
+                    r => r,
+                };
                 Ok(Decoded::Record(record))
             }
             (ChannelKind::Json, proto) => {
