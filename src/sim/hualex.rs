@@ -210,18 +210,28 @@ impl Leg {
         -self.viscous * w - self.coulomb * (w / COULOMB_SCALE).tanh()
     }
 
-    /// Angular accelerations of the absolute angles, for exo state `s` and the pilot's cuff
-    /// points `h` (computed once per RK4 stage time by the caller).
-    fn accel(&self, s: &[f64; 4], tau: (f64, f64), h: &CuffPoints) -> (f64, f64) {
-        let (th1, th2, w1, w2) = (s[0], s[1], s[2], s[3]);
-        let e = self.cuff_points(s);
-        let (cq1, cq2) = self.cuff_forces(&e, h);
+    /// The parts of an exo state's accelerations that depend on the state alone: its cuff
+    /// points and sin, cos of θ₁ − θ₂ (each trigonometric function evaluated once per state).
+    fn state_terms(&self, s: &[f64; 4]) -> StateTerms {
+        let (th1, th2) = (s[0], s[1]);
+        StateTerms {
+            cuffs: self.cuff_points(s),
+            sin_cos_d: ((th1 - th2).sin(), (th1 - th2).cos()),
+        }
+    }
+
+    /// Angular accelerations of the absolute angles, for exo state `s` (its terms `e`, from
+    /// [`Leg::state_terms`]) and the pilot's cuff points `h` (computed once per RK4 stage time
+    /// by the caller).
+    fn accel(&self, s: &[f64; 4], e: &StateTerms, tau: (f64, f64), h: &CuffPoints) -> (f64, f64) {
+        let (w1, w2) = (s[2], s[3]);
+        let (cq1, cq2) = self.cuff_forces(&e.cuffs, h);
         let fh = self.friction(w1);
         let fk = self.friction(w1 - w2);
         let q1 = tau.0 + tau.1 + fh + fk + cq1;
         let q2 = -tau.1 - fk + cq2;
-        let (sd, cd) = ((th1 - th2).sin(), (th1 - th2).cos());
-        let [sin1, _, sin2, _] = e.sin_cos;
+        let (sd, cd) = e.sin_cos_d;
+        let [sin1, _, sin2, _] = e.cuffs.sin_cos;
         let r1 = q1 - self.b * sd * w2 * w2 - self.g1 * sin1;
         let r2 = q2 + self.b * sd * w1 * w1 - self.g2 * sin2;
         let m12 = self.b * cd;
@@ -250,7 +260,7 @@ impl Leg {
 /// Thigh and shank cuff positions and velocities of one leg (exo or pilot), with the sines and
 /// cosines [sin θ₁, cos θ₁, sin θ₂, cos θ₂] they came from: computed once per state so that an
 /// RK4 stage evaluates each trigonometric function once.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct CuffPoints {
     p1: (f64, f64),
     v1: (f64, f64),
@@ -259,13 +269,65 @@ struct CuffPoints {
     sin_cos: [f64; 4],
 }
 
+/// What [`Leg::accel`] needs of an exo state besides its rates: its cuff points and
+/// (sin, cos) of θ₁ − θ₂.
+#[derive(Debug, Clone, Copy, Default)]
+struct StateTerms {
+    cuffs: CuffPoints,
+    sin_cos_d: (f64, f64),
+}
+
+/// A value derived from a 4-vector (a leg's absolute angles and rates), kept with the bits of
+/// the vector it came from: asked again for the same bits, it is the same value without
+/// recomputing it (the derivation is a pure function of the vector), asked for other bits, it is
+/// recomputed. Comparing bits, not values, keeps −0.0 and NaN exact.
+#[derive(Debug, Clone, Copy, Default)]
+struct Memo<T> {
+    key: Option<[u64; 4]>,
+    value: T,
+}
+
+fn bits(x: &[f64; 4]) -> [u64; 4] {
+    x.map(f64::to_bits)
+}
+
+impl<T: Copy> Memo<T> {
+    /// The value kept for `x`, if the last one stored was for `x`.
+    fn get(&self, x: &[f64; 4]) -> Option<T> {
+        (self.key == Some(bits(x))).then_some(self.value)
+    }
+
+    fn put(&mut self, x: &[f64; 4], value: T) {
+        *self = Self {
+            key: Some(bits(x)),
+            value,
+        };
+    }
+}
+
 /// Converts joint angles (hip flexion, knee flexion) and rates to absolute segment angles.
 pub fn absolute(q_h: f64, q_k: f64, dq_h: f64, dq_k: f64) -> [f64; 4] {
     [q_h, q_h - q_k, dq_h, dq_h - dq_k]
 }
 
+/// The pilot's absolute leg state `leg` (0 left, 1 right) in `p`.
+fn pilot_leg(p: &PilotSample, leg: usize) -> [f64; 4] {
+    absolute(
+        p.angle[2 * leg],
+        p.angle[2 * leg + 1],
+        p.velocity[2 * leg],
+        p.velocity[2 * leg + 1],
+    )
+}
+
 /// Both legs of the exoskeleton. Joint order: left_hip, left_knee, right_hip, right_knee.
-#[derive(Debug, Clone, Copy, PartialEq)]
+///
+/// A step evaluates the pilot's cuff points at its three RK4 times and the exo's state terms
+/// at its end; the plant keeps the last of each per leg ([`Memo`]), so that the next step's
+/// start (the same pilot instant, the same exo state) and [`HualexPlant::interaction`] at the
+/// step's end reuse them instead of evaluating their sines and cosines again: the same values,
+/// bit for bit, as evaluating them anew (a unit test compares with a plant that never reuses).
+#[derive(Debug, Clone, Copy)]
 pub struct HualexPlant {
     /// Parameters.
     pub params: HualexParams,
@@ -273,6 +335,18 @@ pub struct HualexPlant {
     pub leg: Leg,
     /// Per leg: [θ₁, θ₂, θ̇₁, θ̇₂].
     pub state: [[f64; 4]; 2],
+    /// Per leg: the pilot's cuff points last evaluated (keyed by its absolute leg state).
+    pilot_cuffs: [Memo<CuffPoints>; 2],
+    /// Per leg: the exo's state terms last evaluated (keyed by its state).
+    exo_terms: [Memo<StateTerms>; 2],
+}
+
+/// Plants are equal when their parameters and states are: what they keep for reuse is not
+/// part of their state.
+impl PartialEq for HualexPlant {
+    fn eq(&self, other: &Self) -> bool {
+        self.params == other.params && self.leg == other.leg && self.state == other.state
+    }
 }
 
 impl HualexPlant {
@@ -284,6 +358,8 @@ impl HualexPlant {
             params,
             leg,
             state: [st(0), st(1)],
+            pilot_cuffs: [Memo::default(); 2],
+            exo_terms: [Memo::default(); 2],
         }
     }
 
@@ -310,6 +386,20 @@ impl HualexPlant {
         self.step_sampled(dt, torque, [&p[0], &p[1], &p[2]])
     }
 
+    /// The pilot's cuff points of leg state `x`, reused when `x` is the last one evaluated.
+    fn pilot_cuffs(&self, leg: usize, x: &[f64; 4]) -> CuffPoints {
+        self.pilot_cuffs[leg]
+            .get(x)
+            .unwrap_or_else(|| self.leg.cuff_points(x))
+    }
+
+    /// The exo's state terms of leg state `s`, reused when `s` is the last one evaluated.
+    fn exo_terms(&self, leg: usize, s: &[f64; 4]) -> StateTerms {
+        self.exo_terms[leg]
+            .get(s)
+            .unwrap_or_else(|| self.leg.state_terms(s))
+    }
+
     /// [`HualexPlant::step`] with the pilot already sampled at the RK4 stage times t, t + Δt/2
     /// and t + Δt (`pilot`), so that a caller that also samples the pilot at t + Δt for its
     /// sensors evaluates each instant once.
@@ -330,21 +420,18 @@ impl HualexPlant {
             sat(torque[2], lh),
             sat(torque[3], lk),
         ];
+        let (half, sixth) = (dt / 2.0, dt / 6.0);
         for leg in 0..2 {
-            let h = |p: &PilotSample| {
-                self.leg.cuff_points(&absolute(
-                    p.angle[2 * leg],
-                    p.angle[2 * leg + 1],
-                    p.velocity[2 * leg],
-                    p.velocity[2 * leg + 1],
-                ))
-            };
-            let (h0, hm, h1) = (h(pilot[0]), h(pilot[1]), h(pilot[2]));
+            let end = pilot_leg(pilot[2], leg);
+            let h0 = self.pilot_cuffs(leg, &pilot_leg(pilot[0], leg));
+            let hm = self.leg.cuff_points(&pilot_leg(pilot[1], leg));
+            let h1 = self.leg.cuff_points(&end);
             let tau = (u[2 * leg], u[2 * leg + 1]);
-            let f = |s: &[f64; 4], hh: &CuffPoints| {
-                let (a1, a2) = self.leg.accel(s, tau, hh);
+            let f = |s: &[f64; 4], e: &StateTerms, hh: &CuffPoints| {
+                let (a1, a2) = self.leg.accel(s, e, tau, hh);
                 [s[2], s[3], a1, a2]
             };
+            let g = |s: &[f64; 4], hh: &CuffPoints| f(s, &self.leg.state_terms(s), hh);
             let s = self.state[leg];
             let add = |a: &[f64; 4], k: &[f64; 4], c: f64| {
                 [
@@ -354,13 +441,18 @@ impl HualexPlant {
                     a[3] + c * k[3],
                 ]
             };
-            let k1 = f(&s, &h0);
-            let k2 = f(&add(&s, &k1, dt / 2.0), &hm);
-            let k3 = f(&add(&s, &k2, dt / 2.0), &hm);
-            let k4 = f(&add(&s, &k3, dt), &h1);
+            let k1 = f(&s, &self.exo_terms(leg, &s), &h0);
+            let k2 = g(&add(&s, &k1, half), &hm);
+            let k3 = g(&add(&s, &k2, half), &hm);
+            let k4 = g(&add(&s, &k3, dt), &h1);
+            let mut next = s;
             for i in 0..4 {
-                self.state[leg][i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+                next[i] += sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
             }
+            self.state[leg] = next;
+            self.pilot_cuffs[leg].put(&end, h1);
+            let terms = self.leg.state_terms(&next);
+            self.exo_terms[leg].put(&next, terms);
         }
         u
     }
@@ -369,15 +461,12 @@ impl HualexPlant {
     pub fn interaction(&self, p: &PilotSample) -> [f64; 4] {
         let mut out = [0.0; 4];
         for leg in 0..2 {
-            let h = absolute(
-                p.angle[2 * leg],
-                p.angle[2 * leg + 1],
-                p.velocity[2 * leg],
-                p.velocity[2 * leg + 1],
-            );
-            let (hip, knee) = self.leg.interaction(&self.state[leg], &h);
-            out[2 * leg] = hip;
-            out[2 * leg + 1] = knee;
+            let s = &self.state[leg];
+            let e = self.exo_terms(leg, s).cuffs;
+            let h = self.pilot_cuffs(leg, &pilot_leg(p, leg));
+            let (q1, q2) = self.leg.cuff_forces(&e, &h);
+            out[2 * leg] = q1 + q2;
+            out[2 * leg + 1] = -q2;
         }
         out
     }
@@ -397,6 +486,78 @@ mod tests {
             coulomb_nm: 0.0,
             ..HualexParams::default()
         }
+    }
+
+    #[test]
+    fn reusing_the_last_evaluations_changes_no_bit() {
+        use crate::sim::pilot::{Layout, Pilot, Protocol};
+        let body = pilot();
+        let protocol = Protocol::parse("walk:free*2", 7, body.leg_length_m()).unwrap();
+        let walker = Pilot::new(protocol, Layout::TwoLegs).unwrap();
+        let start = walker.sample(0.0);
+        let mut reusing = HualexPlant::new(HualexParams::default(), &body, &start);
+        let mut fresh = reusing;
+        let dt = 2e-3;
+        let mut reused = 0;
+        for k in 0..1500 {
+            let t = k as f64 * dt;
+            let p = [
+                walker.sample(t),
+                walker.sample(t + dt / 2.0),
+                walker.sample(t + dt),
+            ];
+            // A torque that depends on the state, as a controller's does.
+            let (q, w) = reusing.joint(k % 4);
+            let torque = [
+                30.0 * q - 2.0 * w,
+                -20.0 * w,
+                5.0 * q,
+                90.0 * (t * 3.0).sin(),
+            ];
+            // The fresh plant forgets what it kept before every step and every interaction.
+            fresh.pilot_cuffs = [Memo::default(); 2];
+            fresh.exo_terms = [Memo::default(); 2];
+            reused += usize::from(reusing.pilot_cuffs[0].get(&pilot_leg(&p[0], 0)).is_some());
+            let a = reusing.step_sampled(dt, torque, [&p[0], &p[1], &p[2]]);
+            let b = fresh.step_sampled(dt, torque, [&p[0], &p[1], &p[2]]);
+            fresh.pilot_cuffs = [Memo::default(); 2];
+            fresh.exo_terms = [Memo::default(); 2];
+            assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
+            assert_eq!(
+                reusing.state.map(|s| bits(&s)),
+                fresh.state.map(|s| bits(&s)),
+                "step {k}"
+            );
+            assert_eq!(
+                reusing.interaction(&p[2]).map(f64::to_bits),
+                fresh.interaction(&p[2]).map(f64::to_bits),
+                "step {k}"
+            );
+            // And the pub interaction of one leg, which never reuses, agrees too.
+            let (hip, knee) = fresh.leg.interaction(&fresh.state[1], &pilot_leg(&p[2], 1));
+            assert_eq!(
+                [hip.to_bits(), knee.to_bits()],
+                [
+                    reusing.interaction(&p[2])[2].to_bits(),
+                    reusing.interaction(&p[2])[3].to_bits()
+                ]
+            );
+        }
+        assert!(
+            reused > 1000,
+            "the start of a step reused the last end {reused} times"
+        );
+        // A state set from outside is evaluated anew, not taken from what was kept.
+        let mut moved = reusing;
+        moved.state[0][0] += 0.1;
+        let mut moved_fresh = moved;
+        moved_fresh.pilot_cuffs = [Memo::default(); 2];
+        moved_fresh.exo_terms = [Memo::default(); 2];
+        assert_eq!(
+            moved.interaction(&start).map(f64::to_bits),
+            moved_fresh.interaction(&start).map(f64::to_bits)
+        );
+        assert_ne!(moved.interaction(&start), reusing.interaction(&start));
     }
 
     #[test]

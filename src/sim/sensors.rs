@@ -104,6 +104,9 @@ pub struct Inclinometer {
     lag_s: f64,
     noise_rad: f64,
     filtered: Option<f64>,
+    /// The lag's gain 1 − exp(−Δt/τ) for the last Δt (as bits) it was asked for: a run asks for
+    /// the same Δt every tick, so the exponential is evaluated once, not per reading.
+    gain: Option<(u64, f64)>,
     rng: ChaCha8Rng,
 }
 
@@ -114,6 +117,7 @@ impl Inclinometer {
             lag_s: p.inclinometer_lag_s,
             noise_rad: p.inclinometer_noise_deg.to_radians(),
             filtered: None,
+            gain: None,
             rng: ChaCha8Rng::seed_from_u64(seed),
         }
     }
@@ -122,13 +126,23 @@ impl Inclinometer {
     pub fn read(&mut self, dt: f64, theta_h: f64) -> f64 {
         let f = match self.filtered {
             None => theta_h,
-            Some(prev) if self.lag_s > 0.0 => {
-                prev + (1.0 - (-dt / self.lag_s).exp()) * (theta_h - prev)
-            }
+            Some(prev) if self.lag_s > 0.0 => prev + self.gain(dt) * (theta_h - prev),
             Some(_) => theta_h,
         };
         self.filtered = Some(f);
         f + self.noise_rad * gauss(&mut self.rng)
+    }
+
+    /// 1 − exp(−Δt/τ), evaluated anew only when `dt` differs (bit for bit) from the last.
+    fn gain(&mut self, dt: f64) -> f64 {
+        match self.gain {
+            Some((bits, g)) if bits == dt.to_bits() => g,
+            _ => {
+                let g = 1.0 - (-dt / self.lag_s).exp();
+                self.gain = Some((dt.to_bits(), g));
+                g
+            }
+        }
     }
 }
 
@@ -167,6 +181,24 @@ mod tests {
         }
         // After one time constant a first-order lag has covered 1 − 1/e of a step.
         assert!((v - (1.0 - (-1.0f64).exp())).abs() < 1e-9, "{v}");
+    }
+
+    #[test]
+    fn inclinometer_gain_is_the_exponential_of_each_step() {
+        // Varying steps (the gain kept for one Δt must not serve another) against the formula.
+        let p = SensorParams {
+            inclinometer_noise_deg: 0.0,
+            ..SensorParams::default()
+        };
+        let mut s = Inclinometer::new(&p, 1);
+        let mut prev = s.read(0.001, 0.0);
+        for k in 0..200 {
+            let dt = [0.001, 0.001, 0.002, 0.0005][k % 4];
+            let target = (k as f64 * 0.1).sin();
+            let want = prev + (1.0 - (-dt / p.inclinometer_lag_s).exp()) * (target - prev);
+            prev = s.read(dt, target);
+            assert_eq!(prev.to_bits(), want.to_bits(), "reading {k}, dt {dt}");
+        }
     }
 
     #[test]
