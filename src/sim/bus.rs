@@ -63,7 +63,8 @@ pub trait Plant {
     /// Number of joints (1 to 4, in protocol joint order).
     fn joints(&self) -> usize;
     /// Advances by `dt` with these motor torques (saturated by the plant), the pilot sampled at
-    /// the step's start, middle and end; returns the torques applied.
+    /// the step's start, middle and end (the middle one's accelerations may be left 0:
+    /// [`Pilot::sample_motion`]); returns the torques applied.
     fn step(&mut self, dt: f64, torque: [f64; 4], pilot: [&PilotSample; 3]) -> [f64; 4];
     /// True angle and velocity of joint `j`.
     fn joint(&self, j: usize) -> (f64, f64);
@@ -290,7 +291,8 @@ impl<P: Plant> SimBus<P> {
             let tau = self.applied_torque();
             // The start of this step is the end of the last one: sampled once, kept.
             let p0 = *self.pilot_cache.at(&self.pilot, t);
-            let pm = self.pilot.sample(t + dt / 2.0);
+            // The midpoint is asked for once and only its angles and velocities are used.
+            let pm = self.pilot.sample_motion(t + dt / 2.0);
             let p1 = self.pilot_cache.at(&self.pilot, t + dt);
             self.truth.applied_torque_nm = self.plant.step(dt, tau, [&p0, &pm, p1]);
             let prev = self.t_ns;

@@ -944,8 +944,8 @@ impl Pilot {
         let mut out = vec![[[0.0; 2]; 2]];
         for k in 1..self.protocol.cycles.len() {
             out.push(std::array::from_fn(|leg| {
-                let prev = self.shape_at(k - 1, 1.0, leg);
-                let next = self.shape_at(k, 0.0, leg);
+                let prev = self.shape_at::<true>(k - 1, 1.0, leg);
+                let next = self.shape_at::<true>(k, 0.0, leg);
                 [prev[0].0 - next[0].0, prev[1].0 - next[1].0]
             }));
         }
@@ -953,8 +953,18 @@ impl Pilot {
     }
 
     /// (value, d/dφ, d²/dφ²) of [hip, knee] of `leg` (0 left, 1 right) in cycle `k` at phase
-    /// φ, without continuity offsets.
-    fn shape_at(&self, k: usize, phi: f64, leg: usize) -> [(f64, f64, f64); 2] {
+    /// φ, without continuity offsets; without `SECOND`, d²/dφ² of a spline is not evaluated
+    /// (0: the value and d/dφ are the same bits, `CubicSpline::eval2` being `eval` and the
+    /// second derivative).
+    fn shape_at<const SECOND: bool>(&self, k: usize, phi: f64, leg: usize) -> [(f64, f64, f64); 2] {
+        let eval = |s: &CubicSpline| {
+            if SECOND {
+                s.eval2(phi)
+            } else {
+                let (v, d) = s.eval(phi);
+                (v, d, 0.0)
+            }
+        };
         match self.protocol.cycles[k].shape {
             Shape::Sine {
                 offset_rad,
@@ -974,7 +984,7 @@ impl Pilot {
                 let c = self.clinical[i]
                     .as_ref()
                     .expect("curves loaded for every clinical cycle");
-                let (mut hip, mut knee) = (c.hip.eval2(phi), c.knee.eval2(phi));
+                let (mut hip, mut knee) = (eval(&c.hip), eval(&c.knee));
                 if let Some(&g) = self.gains.get(k) {
                     let scale = |v: (f64, f64, f64), m: f64| (m + g * (v.0 - m), g * v.1, g * v.2);
                     (hip, knee) = (scale(hip, c.mean[0]), scale(knee, c.mean[1]));
@@ -994,14 +1004,20 @@ impl Pilot {
                 [hip, knee]
             }
             Shape::Recorded { index } => match self.recorded[index].as_slice() {
-                [knee] => [(0.0, 0.0, 0.0), knee.eval2(phi)],
-                legs => [legs[2 * leg].eval2(phi), legs[2 * leg + 1].eval2(phi)],
+                [knee] => [(0.0, 0.0, 0.0), eval(knee)],
+                legs => [eval(&legs[2 * leg]), eval(&legs[2 * leg + 1])],
             },
         }
     }
 
-    /// Leg `leg`'s `(hip, knee)` at time `t`, its cycles starting `shift` first cycles late.
-    fn leg(&self, t: f64, shift: f64, leg: usize) -> ([(f64, f64, f64); 2], usize, f64) {
+    /// Leg `leg`'s `(hip, knee)` at time `t`, its cycles starting `shift` first cycles late
+    /// (accelerations 0 without `SECOND`).
+    fn leg<const SECOND: bool>(
+        &self,
+        t: f64,
+        shift: f64,
+        leg: usize,
+    ) -> ([(f64, f64, f64); 2], usize, f64) {
         let first = self.protocol.cycles[0].period_s;
         let t = t - shift * first;
         // Before the first (shifted) start the leg walks the first cycle's end, periodically.
@@ -1018,7 +1034,7 @@ impl Pilot {
             )
         };
         let period = self.protocol.cycles[k].period_s;
-        let mut out = self.shape_at(k, phi, leg);
+        let mut out = self.shape_at::<SECOND>(k, phi, leg);
         let s = phi * phi * (3.0 - 2.0 * phi);
         let ds = 6.0 * phi * (1.0 - phi);
         let dds = 6.0 - 12.0 * phi;
@@ -1027,7 +1043,11 @@ impl Pilot {
             *o = (
                 o.0 + off * (1.0 - s),
                 (o.1 - off * ds) / period,
-                (o.2 - off * dds) / (period * period),
+                if SECOND {
+                    (o.2 - off * dds) / (period * period)
+                } else {
+                    0.0
+                },
             );
         }
         (out, k, phi)
@@ -1035,15 +1055,26 @@ impl Pilot {
 
     /// The pilot's joints at time `t` ≥ 0 (after the end the last cycle's end is held).
     pub fn sample(&self, t: f64) -> PilotSample {
+        self.sample_with::<true>(t)
+    }
+
+    /// [`Pilot::sample`] without the accelerations (left 0): the angles, velocities, cycle and
+    /// phase are the same bits, for a little over half the work (a plant's RK4 midpoint needs
+    /// no more).
+    pub fn sample_motion(&self, t: f64) -> PilotSample {
+        self.sample_with::<false>(t)
+    }
+
+    fn sample_with<const SECOND: bool>(&self, t: f64) -> PilotSample {
         let mut s = PilotSample::default();
         let t = t.min(self.duration_s());
-        let (left, k, phi) = self.leg(t, 0.0, 0);
+        let (left, k, phi) = self.leg::<SECOND>(t, 0.0, 0);
         s.cycle = k;
         s.phase = phi;
         match self.layout {
             Layout::Knee => set(&mut s, 0, left[1]),
             Layout::TwoLegs => {
-                let (right, _, _) = self.leg(t, 0.5, 1);
+                let (right, _, _) = self.leg::<SECOND>(t, 0.5, 1);
                 set(&mut s, 0, left[0]);
                 set(&mut s, 1, left[1]);
                 set(&mut s, 2, right[0]);
@@ -1088,6 +1119,57 @@ fn set(s: &mut PilotSample, j: usize, v: (f64, f64, f64)) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sample_motion_is_sample_without_the_accelerations_bit_for_bit() {
+        let recorded = Protocol::recorded(
+            "rec",
+            vec![(
+                1.1,
+                (0..4)
+                    .map(|j| {
+                        (0..21)
+                            .map(|i| ((i * (j + 1)) as f64 * 0.3).sin())
+                            .collect()
+                    })
+                    .collect(),
+            )],
+        )
+        .unwrap();
+        let cases = [
+            (
+                Protocol::parse("walk:free*2,fast*1,free@slope*1,slow@stairs*1", 3, 0.9).unwrap(),
+                Layout::TwoLegs,
+            ),
+            (Protocol::parse("learning:6", 3, 0.9).unwrap(), Layout::Knee),
+            (Protocol::paper_sine(), Layout::Knee),
+            (recorded, Layout::TwoLegs),
+        ];
+        for (protocol, layout) in cases {
+            let gains = vec![1.05; protocol.cycles.len()];
+            let name = protocol.name.clone();
+            let p = Pilot::with_gait(protocol, layout, &crate::sim::profile::Gait::Shipped, gains)
+                .unwrap();
+            let mut moving = 0;
+            for k in 0..3000 {
+                let t = p.duration_s() * 1.01 * k as f64 / 3000.0;
+                let (full, motion) = (p.sample(t), p.sample_motion(t));
+                let b = |x: [f64; MAX_JOINTS]| x.map(f64::to_bits);
+                assert_eq!(b(full.angle), b(motion.angle), "{name} at {t}");
+                assert_eq!(b(full.velocity), b(motion.velocity), "{name} at {t}");
+                assert_eq!(
+                    (full.cycle, full.phase.to_bits()),
+                    (motion.cycle, motion.phase.to_bits())
+                );
+                assert_eq!(motion.acceleration, [0.0; MAX_JOINTS]);
+                moving += usize::from(full.acceleration.iter().any(|a| *a != 0.0));
+            }
+            assert!(
+                moving > 2000,
+                "{name}: the full samples' accelerations are 0 {moving}"
+            );
+        }
+    }
 
     fn fd_check(p: &Pilot, joints: usize) {
         let h = 1e-6;
