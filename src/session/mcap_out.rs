@@ -9,13 +9,15 @@
 //! the compressor at once, hashes it once, and writes the chunk record and its message
 //! indexes with one write each. Nothing is ever sought: a file and a stream get the same bytes.
 //!
-//! The file is the one the crate writes for the same calls (`mcap::WriteOptions` as
+//! The file holds the records the crate writes for the same calls (`mcap::WriteOptions` as
 //! `writer::mcap_options` sets them: chunks closed only by [`McapWriter::flush`], every
-//! index, summary and CRC): the same records in the same order, the same zstd frames (the
-//! stream fed the whole chunk, then ended: no content size in the frame header, as the crate's
-//! stream has none) and the same LZ4 frames (LZ4 fed the chunk in pieces under its block size,
-//! as the crate's small writes fed it). A unit test compares the bytes with the crate's for
-//! every compression, on session-like records in chunks of about 1 MB.
+//! index, summary and CRC): the same records in the same order and the same chunks. With LZ4
+//! or no compression it is the crate's file byte for byte (LZ4 fed the chunk in pieces under
+//! its block size, as the crate's small writes fed it). zstd compresses each chunk in one call
+//! at [`SESSION_ZSTD_LEVEL`], where the crate streams at level 1: other frames (each names its
+//! content size), the same records once decompressed. Unit tests compare with the crate's
+//! file for every compression, on session-like records in chunks of about 1 MB: the bytes for
+//! LZ4 and none, the decompressed records for zstd.
 
 use super::options::Compression;
 use std::collections::BTreeMap;
@@ -47,6 +49,20 @@ pub(crate) const MESSAGE_RECORD_OVERHEAD: usize = 1 + 8 + 2 + 4 + 8 + 8;
 
 /// What LZ4 is handed at a time: less than its 64 kB block (see `McapWriter::compress`).
 const LZ4_PIECE: usize = 32 * 1024;
+
+/// zstd's level for a session's chunks: −3, one of zstd's "negative" (accelerated) levels, whose
+/// literals are stored without Huffman coding. zstd compressing was most of the writer thread's
+/// work (74 % of its instructions on the knee at level 1); at −3, each chunk compressed in one
+/// call, the writer thread takes 31–36 % fewer instructions than at level 1 streamed, for files
+/// 5–7 % larger (level −1: 13–19 % fewer, 3 % larger; docs/performance.md, "The simulation and
+/// the writer faster"). The chunks are plain zstd frames whatever the level: every zstd reader
+/// reads them. The `mcap` crate takes only levels ≥ 0 (`ccp recover` writes through it at
+/// `writer::ZSTD_LEVEL`).
+pub(crate) const SESSION_ZSTD_LEVEL: i32 = -3;
+
+/// LZ4's level: 1, its fast mode (the number the crate passes on to LZ4, `writer::ZSTD_LEVEL`,
+/// so that LZ4 chunks are the crate's bytes).
+const LZ4_LEVEL: u32 = 1;
 
 /// Little-endian serialisation of MCAP's field types into a buffer.
 trait Put {
@@ -156,8 +172,8 @@ pub(crate) struct McapWriter<W: Write> {
     /// A write failed: every later call fails too (the output keeps what it got).
     failed: bool,
     compression: Compression,
-    level: i32,
-    zstd: Option<zstd::stream::raw::Encoder<'static>>,
+    zstd_level: i32,
+    zstd: Option<zstd::bulk::Compressor<'static>>,
     /// The open chunk's uncompressed records; a chunk is open while it holds any.
     chunk: Vec<u8>,
     /// Its messages' first and last log time.
@@ -187,7 +203,7 @@ impl<W: Write> McapWriter<W> {
     pub(crate) fn new(
         inner: W,
         compression: Compression,
-        level: u32,
+        zstd_level: i32,
         library: &str,
     ) -> Result<Self> {
         let mut w = Self {
@@ -198,7 +214,7 @@ impl<W: Write> McapWriter<W> {
             },
             failed: false,
             compression,
-            level: level as i32,
+            zstd_level,
             zstd: None,
             chunk: Vec::new(),
             chunk_bounds: None,
@@ -355,42 +371,24 @@ impl<W: Write> McapWriter<W> {
         match self.compression {
             Compression::None => self.compressed.extend_from_slice(&self.chunk),
             Compression::Zstd => {
-                use zstd::stream::raw::{Encoder, InBuffer, Operation, OutBuffer};
-                let enc = match &mut self.zstd {
-                    Some(e) => {
-                        e.reinit()?;
-                        e
-                    }
-                    None => self.zstd.insert(Encoder::new(self.level)?),
+                // One call over the whole chunk (`ZSTD_compress2`): zstd reads the buffer in
+                // place, where its stream copied the chunk into its own window first and, past
+                // the window's end, matched in the slower two-segment mode; knowing the size,
+                // it sizes its tables for it (the frame header carries the size).
+                let c = match &mut self.zstd {
+                    Some(c) => c,
+                    None => self
+                        .zstd
+                        .insert(zstd::bulk::Compressor::new(self.zstd_level)?),
                 };
                 self.compressed
-                    .reserve(zstd::zstd_safe::compress_bound(self.chunk.len()) + 64);
-                let mut input = InBuffer::around(&self.chunk);
-                let mut pos = 0;
-                // One "continue" pass over the whole chunk, then the end: the frame the
-                // crate's stream of small writes makes (no content size in its header). The
-                // bound reserved holds it; should it not, the buffer grows and zstd goes on.
-                loop {
-                    let mut output = OutBuffer::around_pos(&mut self.compressed, pos);
-                    let more = if input.pos() < input.src.len() {
-                        enc.run(&mut input, &mut output)?;
-                        true
-                    } else {
-                        enc.finish(&mut output, true)? > 0
-                    };
-                    pos = output.pos();
-                    if !more {
-                        break;
-                    }
-                    if pos == self.compressed.capacity() {
-                        self.compressed.reserve(64 * 1024);
-                    }
-                }
+                    .reserve(zstd::zstd_safe::compress_bound(self.chunk.len()));
+                c.compress_to_buffer(&self.chunk, &mut self.compressed)?;
             }
             Compression::Lz4 => {
                 let sink = std::mem::take(&mut self.compressed);
                 let mut enc = lz4::EncoderBuilder::new()
-                    .level(self.level as u32)
+                    .level(LZ4_LEVEL)
                     .block_checksum(lz4::liblz4::BlockChecksum::NoBlockChecksum)
                     .build(sink)?;
                 // In pieces under LZ4's 64 kB block: then every block is compressed from the
@@ -726,6 +724,15 @@ mod tests {
     /// The same calls to both writers: the crate's (as the session writer configured it)
     /// and ours.
     fn both(compression: Compression, messages: u64) -> (Vec<u8>, Vec<u8>, Written) {
+        both_at(compression, messages, ZSTD_LEVEL as i32)
+    }
+
+    /// [`both`] with our writer's zstd at `zstd_level` (the crate's stays at its level).
+    fn both_at(
+        compression: Compression,
+        messages: u64,
+        zstd_level: i32,
+    ) -> (Vec<u8>, Vec<u8>, Written) {
         let meta = BTreeMap::from([("a".to_string(), "1".to_string())]);
         let joint = BTreeMap::from([("joint".to_string(), "knee".to_string())]);
 
@@ -770,7 +777,7 @@ mod tests {
             .unwrap();
         theirs.flush().unwrap();
 
-        let mut ours = McapWriter::new(Vec::new(), compression, ZSTD_LEVEL, &library()).unwrap();
+        let mut ours = McapWriter::new(Vec::new(), compression, zstd_level, &library()).unwrap();
         ours.write_metadata("ccp", &meta).unwrap();
         ours.attach(5, 5, "model.ron", "text/plain", b"(weights: [1.0])")
             .unwrap();
@@ -847,8 +854,46 @@ mod tests {
         (theirs.into_inner().into_inner(), ours.into_inner(), written)
     }
 
+    /// A file's records with each chunk's records decompressed and every offset, length and
+    /// CRC of the file's bytes left out (the footer, summary offsets, data end, and the chunk
+    /// indexes' offsets and compressed sizes): what two files of the same records in the same
+    /// chunks have in common however their chunks are compressed.
+    fn records(file: &[u8]) -> Vec<String> {
+        use mcap::records::Record;
+        mcap::read::LinearReader::new(file)
+            .unwrap()
+            .filter_map(|r| match r.unwrap() {
+                Record::Chunk { header: h, data } => {
+                    let data = match h.compression.as_str() {
+                        "zstd" => zstd::decode_all(&data[..]).unwrap(),
+                        "" => data.into_owned(),
+                        other => panic!("compression {other}"),
+                    };
+                    assert_eq!(data.len() as u64, h.uncompressed_size);
+                    Some(format!(
+                        "chunk {} {} {} {} {} {data:?}",
+                        h.message_start_time,
+                        h.message_end_time,
+                        h.uncompressed_size,
+                        h.uncompressed_crc,
+                        h.compression
+                    ))
+                }
+                Record::ChunkIndex(i) => Some(format!(
+                    "chunk index {} {} {} {}",
+                    i.message_start_time, i.message_end_time, i.uncompressed_size, i.compression
+                )),
+                // Where the records are in the file.
+                Record::AttachmentIndex(i) => Some(format!("attachment index {}", i.name)),
+                Record::MetadataIndex(i) => Some(format!("metadata index {}", i.name)),
+                Record::Footer(_) | Record::SummaryOffset(_) | Record::DataEnd(_) => None,
+                other => Some(format!("{other:?}")),
+            })
+            .collect()
+    }
+
     #[test]
-    fn the_same_bytes_as_the_mcap_crate_for_every_compression() {
+    fn the_same_bytes_as_the_mcap_crate_for_lz4_and_none_the_same_records_for_zstd() {
         // 16,000 messages of 40–240 bytes: chunks of 6,000 (≈ 1 MB, as a session's, many
         // zstd blocks of 128 kB and LZ4 blocks of 64 kB, past the wrap of either's window) and
         // a last shorter one.
@@ -859,9 +904,16 @@ mod tests {
                 "{compression:?}: {} bytes",
                 theirs.len()
             );
-            assert_eq!(theirs.len(), ours.len(), "{compression:?}: sizes differ");
-            let first = theirs.iter().zip(&ours).position(|(a, b)| a != b);
-            assert_eq!(first, None, "{compression:?}: first differing byte");
+            if compression == Compression::Zstd {
+                // zstd compresses each chunk in one call, the crate as a stream: other frames
+                // (the content size in the header), the same records in the same chunks.
+                assert_ne!(theirs, ours);
+                assert_eq!(records(&theirs), records(&ours));
+            } else {
+                assert_eq!(theirs.len(), ours.len(), "{compression:?}: sizes differ");
+                let first = theirs.iter().zip(&ours).position(|(a, b)| a != b);
+                assert_eq!(first, None, "{compression:?}: first differing byte");
+            }
             assert_eq!(written.chunk_count, 4, "{compression:?}");
             assert_eq!(written.channel_message_counts.values().sum::<u64>(), 16_000);
             // And the crate reads it back whole.
@@ -873,10 +925,33 @@ mod tests {
     }
 
     #[test]
+    fn the_session_zstd_level_changes_the_frames_not_the_records() {
+        let (theirs, ours, written) = both_at(Compression::Zstd, 16_000, SESSION_ZSTD_LEVEL);
+        let (_, at_crate_level, _) = both(Compression::Zstd, 16_000);
+        assert_eq!(written.chunk_count, 4);
+        assert_ne!(
+            at_crate_level, ours,
+            "level {SESSION_ZSTD_LEVEL} made level {ZSTD_LEVEL}'s bytes"
+        );
+        assert_eq!(records(&theirs), records(&ours));
+        // Each chunk one zstd frame that names its size.
+        for r in mcap::read::LinearReader::new(&ours).unwrap() {
+            if let mcap::records::Record::Chunk { header, data } = r.unwrap() {
+                let size = zstd::zstd_safe::get_frame_content_size(&data).unwrap();
+                assert_eq!(size, Some(header.uncompressed_size));
+            }
+        }
+    }
+
+    #[test]
     fn a_session_without_messages_is_the_crate_s_too() {
         for compression in Compression::ALL {
-            let (theirs, ours, written) = both(compression, 0);
-            assert_eq!(theirs, ours, "{compression:?}");
+            let (theirs, ours, written) = both_at(compression, 0, SESSION_ZSTD_LEVEL);
+            if compression == Compression::Zstd {
+                assert_eq!(records(&theirs), records(&ours));
+            } else {
+                assert_eq!(theirs, ours, "{compression:?}");
+            }
             assert_eq!(written.chunk_count, 1);
         }
     }
@@ -897,7 +972,8 @@ mod tests {
 
     #[test]
     fn after_a_failed_write_every_call_fails_and_the_output_is_handed_back() {
-        let mut w = McapWriter::new(Full(4_000), Compression::Zstd, ZSTD_LEVEL, "t").unwrap();
+        let mut w =
+            McapWriter::new(Full(4_000), Compression::Zstd, SESSION_ZSTD_LEVEL, "t").unwrap();
         let s = w.add_schema("s", "jsonschema", b"{}").unwrap();
         let c = w.add_channel(s, "/t", "json", &BTreeMap::new()).unwrap();
         w.flush().unwrap();

@@ -139,7 +139,8 @@ impl Encoding {
 /// and Foxglove read; the messages in the chunks are the same bytes whichever is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Compression {
-    /// zstd at level 1 (the writer's `ZSTD_LEVEL`): the smallest files.
+    /// zstd at level −3 (`mcap_out::SESSION_ZSTD_LEVEL`), one frame per chunk: the smallest
+    /// files.
     #[default]
     Zstd,
     /// LZ4 frames (fast mode): larger files for much less of the writer's and the reader's CPU.

@@ -17,7 +17,7 @@
 
 use super::event::Event;
 use super::header::{Header, JsonChannel};
-use super::mcap_out::McapWriter;
+use super::mcap_out::{McapWriter, SESSION_ZSTD_LEVEL};
 use super::options::{Compression, Encoding, Output, TapChannel, WriterOptions};
 use super::proto;
 use super::record::{Record, RecordKind};
@@ -389,8 +389,8 @@ impl SessionWriter {
             target: target.clone(),
             source: e,
         };
-        let mut mcap =
-            McapWriter::new(out, options.compression, ZSTD_LEVEL, &library()).map_err(io_err)?;
+        let mut mcap = McapWriter::new(out, options.compression, SESSION_ZSTD_LEVEL, &library())
+            .map_err(io_err)?;
         write_header(&mut mcap, header).map_err(io_err)?;
         let ids = add_channels(&mut mcap, header, options.encoding).map_err(io_err)?;
         // Closes the chunk holding the channel records, so a streaming reader knows every
@@ -577,7 +577,8 @@ pub fn partial_path(path: &Path) -> PathBuf {
     PathBuf::from(name)
 }
 
-/// The zstd level of the session chunks (see `mcap_options`).
+/// The zstd level of the chunks the `mcap` crate writes (`ccp recover`; see `mcap_options`):
+/// the session writer's own chunks use `mcap_out::SESSION_ZSTD_LEVEL`.
 pub const ZSTD_LEVEL: u32 = 1;
 
 pub(crate) fn mcap_options(streaming: bool, compression: Compression) -> mcap::WriteOptions {

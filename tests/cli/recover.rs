@@ -100,8 +100,41 @@ fn a_killed_run_is_recovered_losing_at_most_a_chunk_and_a_flush_period() {
     assert!(lost <= bound, "{lost} ticks lost, more than {bound}");
 }
 
+/// A file's records, each chunk's decompressed, without what depends on where the records are
+/// or how the chunks were compressed (offsets, compressed sizes, the footer, the data end's
+/// CRC): a session's records rebuilt into the same chunks compare equal.
+fn records(file: &[u8]) -> Vec<String> {
+    use mcap::records::Record;
+    mcap::read::LinearReader::new(file)
+        .unwrap()
+        .filter_map(|r| match r.unwrap() {
+            Record::Chunk { header: h, data } => {
+                assert_eq!(h.compression, "zstd");
+                let data = zstd::decode_all(&data[..]).unwrap();
+                Some(format!(
+                    "chunk {} {} {} {} {data:?}",
+                    h.message_start_time,
+                    h.message_end_time,
+                    h.uncompressed_size,
+                    h.uncompressed_crc
+                ))
+            }
+            Record::ChunkIndex(i) => Some(format!(
+                "chunk index {} {} {}",
+                i.message_start_time, i.message_end_time, i.uncompressed_size
+            )),
+            Record::AttachmentIndex(i) => Some(format!("attachment index {}", i.name)),
+            Record::MetadataIndex(i) => Some(format!("metadata index {}", i.name)),
+            Record::Footer(_) | Record::SummaryOffset(_) | Record::DataEnd(_) => None,
+            other => Some(format!("{other:?}")),
+        })
+        .collect()
+}
+
+/// `run` compresses its chunks at zstd level −3 in one call each, `recover` writes through the
+/// `mcap` crate (level 1, streamed): the same records in the same chunks, other zstd frames.
 #[test]
-fn recovering_a_complete_session_gives_the_same_file() {
+fn recovering_a_complete_session_gives_the_same_records_in_the_same_chunks() {
     let wd = Workdir::new();
     wd.run(&["run", "--cycles", "2", "-o", "s.mcap"]).ok();
     wd.run(&["recover", "s.mcap", "-o", "r.mcap"])
@@ -112,10 +145,16 @@ fn recovering_a_complete_session_gives_the_same_file() {
         std::fs::read(wd.path("s.mcap")).unwrap(),
         std::fs::read(wd.path("r.mcap")).unwrap(),
     );
-    assert!(a == b, "the rebuilt file differs from the complete one");
+    let want = records(&a);
+    let chunks = want.iter().filter(|r| r.starts_with("chunk ")).count();
+    assert!(chunks >= 2, "{chunks} chunks");
+    assert!(records(&b) == want, "the rebuilt file's records differ");
     // Standard input to standard output.
     let r = wd.run_stdin(&["recover", "-", "-o", "-"], &a).ok();
-    assert!(r.out.stdout == a, "recover - -o - differs");
+    assert!(
+        r.out.stdout == b,
+        "recover - -o - differs from recover s.mcap"
+    );
 }
 
 #[test]
