@@ -323,7 +323,7 @@ fn pilot_leg(p: &PilotSample, leg: usize) -> [f64; 4] {
 /// Both legs of the exoskeleton. Joint order: left_hip, left_knee, right_hip, right_knee.
 ///
 /// A step evaluates the pilot's cuff points at its three RK4 times and the exo's state terms
-/// at its end; the plant keeps the last of each per leg ([`Memo`]), so that the next step's
+/// at its end; the plant keeps the last of each per leg (`Memo`), so that the next step's
 /// start (the same pilot instant, the same exo state) and [`HualexPlant::interaction`] at the
 /// step's end reuse them instead of evaluating their sines and cosines again: the same values,
 /// bit for bit, as evaluating them anew (a unit test compares with a plant that never reuses).
