@@ -1074,10 +1074,32 @@ fn recover_rebuilds_a_cut_stream_into_a_complete_session_of_its_readable_part() 
     let (rec, out) = session::recover(&complete, std::io::Cursor::new(Vec::new())).unwrap();
     assert!(rec.cut.is_none());
     assert_eq!(rec.discarded_bytes(), 0);
+    // The same records in the same chunks; not the same bytes: `run` compresses its chunks at
+    // zstd level −3 in one call each, `recover` through the `mcap` crate at level 1.
+    let out = out.into_inner();
+    let a: Vec<_> = session::records(&out).map(Result::unwrap).collect();
+    let b: Vec<_> = session::records(&complete).map(Result::unwrap).collect();
+    assert!(!b.is_empty());
+    assert!(a == b, "a complete session comes out with other records");
+    let (x, y) = (
+        Summary::from_bytes(&out).unwrap(),
+        Summary::from_bytes(&complete).unwrap(),
+    );
     assert_eq!(
-        out.into_inner(),
-        complete,
-        "a complete session comes out the same"
+        (
+            x.messages,
+            &x.channels,
+            &x.attachments,
+            &x.metadata,
+            x.chunks
+        ),
+        (
+            y.messages,
+            &y.channels,
+            &y.attachments,
+            &y.metadata,
+            y.chunks
+        )
     );
     assert!(matches!(
         session::recover(b"not mcap", std::io::Cursor::new(Vec::new())),
