@@ -83,6 +83,8 @@ struct Transition {
 }
 
 impl Transition {
+    /// Out of line: a step calls it only when Δt or τ changed.
+    #[inline(never)]
     fn new(dmp: &Dmp, dt: f64) -> Self {
         let p = dmp.params();
         let tau = dmp.period_s();
@@ -247,7 +249,54 @@ impl Integrator {
         self.advance(dt_s, 0.0, 0.0)
     }
 
+    /// One step of `dt` with the extra inputs `ey`, `ez`: on x86-64 with AVX2 the whole step
+    /// compiled for AVX2 ([`Integrator::advance_avx2`]), so that the forcing term's kernels are
+    /// inlined into it rather than called (the same operations, so the same bits: no FMA).
+    #[inline]
     fn advance(&mut self, dt: f64, ey: f64, ez: f64) -> State {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, the only requirement of `advance_avx2`.
+            return unsafe { self.advance_avx2(dt, ey, ez) };
+        }
+        self.advance_baseline(dt, ey, ez)
+    }
+
+    /// [`Integrator::advance`] without AVX2 (NEON on AArch64, the portable code elsewhere). Out
+    /// of line, so that the AVX2 path of `advance` saves no registers for this one.
+    #[inline(never)]
+    fn advance_baseline(&mut self, dt: f64, ey: f64, ez: f64) -> State {
+        self.advance_with(dt, ey, ez, |dmp, x| dmp.forcing(x))
+    }
+
+    /// [`Integrator::advance`] compiled for AVX2, with `Kernels::forcing`'s AVX2 build inlined.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn advance_avx2(&mut self, dt: f64, ey: f64, ez: f64) -> State {
+        // Both closures are written here so that they are compiled for AVX2 too (a closure
+        // has the target features of the function it is written in): otherwise the
+        // intrinsics of `window_sums` would be calls.
+        self.advance_with(dt, ey, ez, |dmp, x| {
+            dmp.kernels().forcing_with(dmp.weights(), x, |c, h, w, x| {
+                // SAFETY: the caller guarantees AVX2, and this function is compiled with it.
+                unsafe { super::kernels::avx2::window_sums(c, h, w, x) }
+            })
+        })
+    }
+
+    /// The body of [`Integrator::advance`], with `forcing` for [`Dmp::forcing`] (or its AVX2
+    /// build): inlined into each.
+    #[inline(always)]
+    fn advance_with(
+        &mut self,
+        dt: f64,
+        ey: f64,
+        ez: f64,
+        forcing: impl Fn(&Dmp, f64) -> (f64, f64),
+    ) -> State {
         if dt != self.tr.dt || self.dmp.period_s() != self.tr.tau {
             self.tr = Transition::new(&self.dmp, dt);
         }
@@ -256,7 +305,7 @@ impl Integrator {
         let g1 = gate(self.t + dt, self.dmp.period_s());
         // After the fade the forcing term is zero: no kernel need be evaluated.
         let (f1, df1) = if g1 > 0.0 {
-            let (f1, df1) = self.dmp.forcing(x1);
+            let (f1, df1) = forcing(&self.dmp, x1);
             (f1 * g1, df1 * g1)
         } else {
             (0.0, 0.0)
@@ -348,6 +397,39 @@ mod tests {
 
     fn wavy(n: usize) -> Vec<f64> {
         (0..n).map(|i| 2.0 * (i as f64 * 0.9).sin()).collect()
+    }
+
+    /// The step compiled for AVX2 (what `step` runs on such a CPU) must give the bits of the
+    /// baseline build, or a session would depend on the CPU it ran on: plain, coupled and
+    /// warped steps through and past a cycle, at three kernel counts.
+    #[test]
+    fn every_build_of_the_step_gives_the_same_bits() {
+        for n in [10, 25, 50] {
+            let w: Vec<f64> = (0..n).map(|i| 40.0 * (i as f64 * 0.7).sin()).collect();
+            let d = dmp(w, 0.1, 0.3, 1.1);
+            let mut a = Integrator::new(d.clone(), 0.001).unwrap();
+            let mut b = Integrator::new(d, 0.001).unwrap();
+            for k in 0..1500 {
+                let (ey, ez) = (
+                    0.01 * (k as f64 * 0.01).sin(),
+                    0.2 * (k as f64 * 0.013).cos(),
+                );
+                // A plain or coupled step keeps the last step's Δt (a warped one's, every
+                // other time).
+                let dt = b.tr.dt;
+                let rate = if k % 6 == 2 { 1.05 } else { 1.0 };
+                let (sa, sb) = match k % 3 {
+                    0 => (a.step(), b.advance_baseline(dt, 0.0, 0.0)),
+                    1 => (a.step_coupled(ey, ez), b.advance_baseline(dt, ey, ez)),
+                    _ => (
+                        a.step_warped(rate, ey, ez),
+                        b.advance_baseline(0.001 * rate, ey, ez),
+                    ),
+                };
+                let bits = |s: State| [s.t_s, s.phase, s.y, s.dy, s.ddy, s.z].map(f64::to_bits);
+                assert_eq!(bits(sa), bits(sb), "N = {n}, step {k}");
+            }
+        }
     }
 
     #[test]

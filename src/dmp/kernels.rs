@@ -59,7 +59,8 @@
 //!
 //! # Evaluating the kept kernels
 //! The index range is widened with its neighbours to a multiple of four kernels (those beyond
-//! the window exponent add exactly 0), and the kernels go through four at a time with one
+//! the window exponent add exactly 0; the widened range of every interval is stored beside its
+//! span, so a step does no arithmetic on it), and the kernels go through four at a time with one
 //! partial sum per lane. The activations come from an inlined e^−e (a 64-entry table of
 //! 2^−j/64 and a degree-5 polynomial, as glibc's `exp`; within 4 ulp of `f64::exp`, tested)
 //! instead of a call into libm. On a CPU with AVX2 the same operations run four lanes to a
@@ -114,6 +115,11 @@ pub struct Kernels {
 struct Windows {
     breaks: Vec<f64>,
     spans: Vec<(usize, usize)>,
+    /// `spans[k]` widened with its neighbouring kernels to a multiple of [`LANES`] (those
+    /// beyond the window exponent add exactly 0), so that [`Kernels::forcing`] needs no
+    /// padding and no arithmetic on the span at each step; a set of fewer kernels is taken
+    /// whole.
+    groups: Vec<(usize, usize)>,
     /// A uniform grid over the breaks, so that [`Windows::span`] need not search them: grid
     /// cell k starts at `origin` + k/`cells_per_unit`, and `below[k]` counts the breaks below
     /// the start of cell k − 1 (one cell back, so that the rounding of x to its cell cannot
@@ -155,6 +161,19 @@ impl Windows {
                     Some(first) => (first, covering.next_back().unwrap_or(first) + 1),
                 }
             })
+            .collect::<Vec<_>>();
+        let n = centres.len();
+        let groups = spans
+            .iter()
+            .map(|&(lo, hi)| {
+                let len = (hi - lo).div_ceil(LANES) * LANES;
+                if len <= n {
+                    let lo = lo.min(n - len);
+                    (lo, lo + len)
+                } else {
+                    (0, n)
+                }
+            })
             .collect();
         let (origin, last) = (breaks[0], breaks[breaks.len() - 1]);
         let cells = CELLS_PER_BREAK * breaks.len();
@@ -176,6 +195,7 @@ impl Windows {
         Self {
             breaks,
             spans,
+            groups,
             origin,
             cells_per_unit,
             below,
@@ -187,7 +207,14 @@ impl Windows {
         self.spans[self.breaks_below(x)]
     }
 
+    /// [`Windows::span`] widened to whole groups of [`LANES`] kernels (`groups`).
+    #[inline(always)]
+    fn groups(&self, x: f64) -> (usize, usize) {
+        self.groups[self.breaks_below(x)]
+    }
+
     /// The number of breaks below x (0 for a NaN), from the grid and a short walk.
+    #[inline(always)]
     fn breaks_below(&self, x: f64) -> usize {
         // `as` saturates: a phase below the origin (or NaN) is cell 0.
         let cell = (((x - self.origin) * self.cells_per_unit) as usize).min(self.below.len() - 1);
@@ -419,6 +446,13 @@ impl Kernels {
             // SAFETY: the CPU has AVX2, the only requirement of `avx2::forcing`.
             return unsafe { avx2::forcing(self, w, x) };
         }
+        self.forcing_baseline(w, x)
+    }
+
+    /// [`Kernels::forcing`] without AVX2: NEON on AArch64, the portable code elsewhere. Out of
+    /// line, so that the AVX2 path of `forcing` is a jump and saves no registers for this one.
+    #[inline(never)]
+    fn forcing_baseline(&self, w: &[f64], x: f64) -> (f64, f64) {
         #[cfg(ccp_neon)]
         {
             // SAFETY: every AArch64 CPU has NEON, the only requirement of `neon::window_sums`.
@@ -433,24 +467,15 @@ impl Kernels {
     /// [`Kernels::forcing`] with `sums` for [`window_sums_portable`] (or its AVX2 twin): inlined
     /// into each, so that the AVX2 build of the whole step is one function.
     #[inline(always)]
-    fn forcing_with(
+    pub(super) fn forcing_with(
         &self,
         w: &[f64],
         x: f64,
         sums: impl Fn(&[f64], &[f64], &[f64], f64) -> (f64, f64, f64, f64),
     ) -> (f64, f64) {
-        let (lo, hi) = self.windows.span(x);
-        // Widened to a multiple of LANES with the neighbouring kernels (beyond the window
-        // exponent they add exactly 0), so that no group needs padding; a set of fewer kernels
-        // is taken whole.
-        let n = self.centres.len();
-        let len = (hi - lo).div_ceil(LANES) * LANES;
-        let range = if len <= n {
-            let lo = lo.min(n - len);
-            lo..lo + len
-        } else {
-            0..n
-        };
+        // The window's kernels, widened to whole groups of LANES (`Windows::groups`).
+        let (lo, hi) = self.windows.groups(x);
+        let range = lo..hi;
         if let (Some(c), Some(h), Some(w)) = (
             self.centres.get(range.clone()),
             self.widths.get(range.clone()),
@@ -537,12 +562,15 @@ pub(super) mod avx2 {
     }
 
     /// [`super::window_sums_portable`] in AVX2 intrinsics. Not itself marked for AVX2 (an
-    /// `inline(always)` function cannot be), it is inlined into [`forcing`], which is.
+    /// `inline(always)` function cannot be), it is inlined into [`forcing`] and into the
+    /// integrator's AVX2 step (`Integrator::advance_avx2`), which are. The closure that calls
+    /// it must be written inside such a function: a closure inherits the target features of
+    /// the function it is written in, and without them the intrinsics are not inlined.
     ///
     /// # Safety
     /// The CPU must support AVX2.
     #[inline(always)]
-    unsafe fn window_sums(
+    pub(in crate::dmp) unsafe fn window_sums(
         centres: &[f64],
         widths: &[f64],
         w: &[f64],
@@ -1126,6 +1154,57 @@ mod tests {
                         "x = {x}, kernel {j}: {e}"
                     );
                 }
+            }
+        }
+    }
+
+    /// The precomputed groups are each span widened as little as whole groups allow: its
+    /// length rounded up to a multiple of LANES, moved back only as far as the set's end needs
+    /// (or the whole set when it has fewer kernels), so that the lanes hold the same kernels as
+    /// when the step widened the span itself.
+    #[test]
+    fn each_group_range_is_its_span_widened_to_whole_groups() {
+        let sets = [
+            Kernels::paper(1, 2.0).unwrap(),
+            Kernels::paper(3, 2.0).unwrap(),
+            Kernels::paper(10, 2.0).unwrap(),
+            Kernels::paper(25, 2.0).unwrap(),
+            Kernels::paper(50, 2.0).unwrap(),
+            Kernels::from_parts(
+                vec![0.5, 0.9, 0.2, 0.6, 0.3],
+                vec![3e3, 50.0, 1e4, 1e5, 9.0],
+            )
+            .unwrap(),
+        ];
+        for k in &sets {
+            let n = k.len();
+            let w = &k.windows;
+            assert_eq!(w.groups.len(), w.spans.len());
+            let mut widened = 0;
+            for (&(lo, hi), &(start, end)) in w.spans.iter().zip(&w.groups) {
+                let len = end - start;
+                assert!(end <= n, "N = {n}: {start}..{end}");
+                if hi - lo > n / LANES * LANES && hi > lo {
+                    assert_eq!((start, end), (0, n), "N = {n}: span {lo}..{hi}");
+                    continue;
+                }
+                assert!(len.is_multiple_of(LANES), "N = {n}: {start}..{end}");
+                assert!(
+                    len >= hi - lo && len < hi - lo + LANES,
+                    "N = {n}: {lo}..{hi}"
+                );
+                assert!(
+                    start <= lo && end >= hi,
+                    "N = {n}: {lo}..{hi} in {start}..{end}"
+                );
+                assert!(
+                    start == lo || end == n,
+                    "N = {n}: {lo}..{hi} moved to {start}"
+                );
+                widened += usize::from(len > hi - lo);
+            }
+            if n >= 10 {
+                assert!(widened > 0, "N = {n}: no span was widened");
             }
         }
     }
