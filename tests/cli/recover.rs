@@ -366,8 +366,11 @@ fn a_killed_block_session_is_recovered_within_the_same_bound() {
     wd.run(&["recover", "c.mcap", "-o", "r.mcap"])
         .ok()
         .stderr_has("a complete session; nothing was lost");
+    // The same records in the same chunks (`recover` recompresses through the `mcap` crate:
+    // other zstd frames; see the complete default session's test above).
     assert!(
-        std::fs::read(wd.path("c.mcap")).unwrap() == std::fs::read(wd.path("r.mcap")).unwrap(),
-        "the rebuilt block session differs from the complete one"
+        records(&std::fs::read(wd.path("c.mcap")).unwrap())
+            == records(&std::fs::read(wd.path("r.mcap")).unwrap()),
+        "the rebuilt block session's records differ from the complete one's"
     );
 }
