@@ -60,6 +60,20 @@ const LZ4_PIECE: usize = 32 * 1024;
 /// `writer::ZSTD_LEVEL`).
 pub(crate) const SESSION_ZSTD_LEVEL: i32 = -3;
 
+/// zstd's level for the chunks of a block session (`--encoding protobuf-block(-f32)`): 1. The
+/// block encodings exist for smaller files, and their writer is cheap (a quarter to 40 % of the
+/// default's instructions), so they keep the level that gives the smaller file: at −3 an f32
+/// block session is 5–7 % larger (the knee's 49 → 52 bytes per joint and tick).
+pub(crate) const BLOCK_ZSTD_LEVEL: i32 = 1;
+
+/// The zstd level of a session's chunks in `encoding`.
+pub(crate) fn session_zstd_level(encoding: super::Encoding) -> i32 {
+    match encoding {
+        super::Encoding::ProtobufBlock | super::Encoding::ProtobufBlockF32 => BLOCK_ZSTD_LEVEL,
+        super::Encoding::Protobuf | super::Encoding::Json => SESSION_ZSTD_LEVEL,
+    }
+}
+
 /// LZ4's level: 1, its fast mode (the number the crate passes on to LZ4, `writer::ZSTD_LEVEL`,
 /// so that LZ4 chunks are the crate's bytes).
 const LZ4_LEVEL: u32 = 1;

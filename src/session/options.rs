@@ -163,8 +163,8 @@ impl Encoding {
 /// and Foxglove read; the messages in the chunks are the same bytes whichever is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Compression {
-    /// zstd at level −3 (`mcap_out::SESSION_ZSTD_LEVEL`), one frame per chunk: the smallest
-    /// files.
+    /// zstd, one frame per chunk: the smallest files. Level −3 (`mcap_out::SESSION_ZSTD_LEVEL`),
+    /// level 1 for the block encodings, which are there for size (`mcap_out::BLOCK_ZSTD_LEVEL`).
     #[default]
     Zstd,
     /// LZ4 frames (fast mode): larger files for much less of the writer's and the reader's CPU.

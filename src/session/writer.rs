@@ -17,7 +17,7 @@
 
 use super::event::Event;
 use super::header::{Header, JsonChannel};
-use super::mcap_out::{McapWriter, SESSION_ZSTD_LEVEL};
+use super::mcap_out::{session_zstd_level, McapWriter};
 use super::options::{Compression, Encoding, Output, TapChannel, WriterOptions};
 use super::proto;
 use super::record::{Record, RecordKind};
@@ -412,8 +412,9 @@ impl SessionWriter {
             target: target.clone(),
             source: e,
         };
-        let mut mcap = McapWriter::new(out, options.compression, SESSION_ZSTD_LEVEL, &library())
-            .map_err(io_err)?;
+        let level = session_zstd_level(options.encoding);
+        let mut mcap =
+            McapWriter::new(out, options.compression, level, &library()).map_err(io_err)?;
         write_header(&mut mcap, header, options.encoding).map_err(io_err)?;
         let ids = add_channels(&mut mcap, header, options.encoding).map_err(io_err)?;
         // Closes the chunk holding the channel records, so a streaming reader knows every
@@ -602,7 +603,7 @@ pub fn partial_path(path: &Path) -> PathBuf {
 }
 
 /// The zstd level of the chunks the `mcap` crate writes (`ccp recover`; see `mcap_options`):
-/// the session writer's own chunks use `mcap_out::SESSION_ZSTD_LEVEL`.
+/// the session writer's own chunks use `mcap_out::session_zstd_level`.
 pub const ZSTD_LEVEL: u32 = 1;
 
 pub(crate) fn mcap_options(streaming: bool, compression: Compression) -> mcap::WriteOptions {
