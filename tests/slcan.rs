@@ -1692,8 +1692,11 @@ fn run_drives_cia402_on_one_bus_per_leg_across_processes_as_in_one_process() {
         .map(|s| (s, matching(s)))
         .max_by_key(|m| m.1)
         .unwrap();
+    // Give or take a few ticks more when the machine stalled while the drives started (seen:
+    // 5 ticks, 10 ms, with another test suite building on both cores); without the hold the
+    // shift is over 130 ticks, outside the search.
     assert!(
-        shift.abs() <= 1 && 10 * matched > two.len(),
+        shift.abs() <= 8 && 10 * matched > two.len(),
         "the pilot at the controller's ticks is the one-process run's {shift} ticks on, in {matched} of {} ticks\n{err}",
         two.len()
     );

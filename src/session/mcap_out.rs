@@ -14,8 +14,9 @@
 //! index, summary and CRC): the same records in the same order and the same chunks. With LZ4
 //! or no compression it is the crate's file byte for byte (LZ4 fed the chunk in pieces under
 //! its block size, as the crate's small writes fed it). zstd compresses each chunk in one call
-//! at [`SESSION_ZSTD_LEVEL`], where the crate streams at level 1: other frames (each names its
-//! content size), the same records once decompressed. Unit tests compare with the crate's
+//! at [`session_zstd_level`] (−3 for the default protobuf, 1 for JSON and blocks), where the
+//! crate streams at level 1: other frames (each names its content size), the same records once
+//! decompressed. Unit tests compare with the crate's
 //! file for every compression, on session-like records in chunks of about 1 MB: the bytes for
 //! LZ4 and none, the decompressed records for zstd.
 
@@ -60,17 +61,22 @@ const LZ4_PIECE: usize = 32 * 1024;
 /// `writer::ZSTD_LEVEL`).
 pub(crate) const SESSION_ZSTD_LEVEL: i32 = -3;
 
-/// zstd's level for the chunks of a block session (`--encoding protobuf-block(-f32)`): 1. The
-/// block encodings exist for smaller files, and their writer is cheap (a quarter to 40 % of the
-/// default's instructions), so they keep the level that gives the smaller file: at −3 an f32
-/// block session is 5–7 % larger (the knee's 49 → 52 bytes per joint and tick).
+/// zstd's level for the chunks of a block session (`--encoding protobuf-block(-f32)`) and of a
+/// JSON one: 1. The block encodings exist for smaller files, and their writer is cheap (a
+/// quarter to 40 % of the default's instructions): at −3 an f32 block session is 6 % larger
+/// (the knee's 49.4 → 52.4 bytes per joint and tick, over the 50 B goal). JSON text compresses
+/// far worse at −3 (the knee's `learning:300` 54.4 → 84.5 MB, +55 %), and its writer's time is
+/// the formatting.
 pub(crate) const BLOCK_ZSTD_LEVEL: i32 = 1;
 
-/// The zstd level of a session's chunks in `encoding`.
+/// The zstd level of a session's chunks in `encoding`: −3 for the default's per-record
+/// protobuf, 1 for the rest.
 pub(crate) fn session_zstd_level(encoding: super::Encoding) -> i32 {
     match encoding {
-        super::Encoding::ProtobufBlock | super::Encoding::ProtobufBlockF32 => BLOCK_ZSTD_LEVEL,
-        super::Encoding::Protobuf | super::Encoding::Json => SESSION_ZSTD_LEVEL,
+        super::Encoding::Protobuf => SESSION_ZSTD_LEVEL,
+        super::Encoding::ProtobufBlock
+        | super::Encoding::ProtobufBlockF32
+        | super::Encoding::Json => BLOCK_ZSTD_LEVEL,
     }
 }
 

@@ -163,8 +163,9 @@ impl Encoding {
 /// and Foxglove read; the messages in the chunks are the same bytes whichever is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Compression {
-    /// zstd, one frame per chunk: the smallest files. Level −3 (`mcap_out::SESSION_ZSTD_LEVEL`),
-    /// level 1 for the block encodings, which are there for size (`mcap_out::BLOCK_ZSTD_LEVEL`).
+    /// zstd, one frame per chunk: the smallest files. Level −3 for the default's protobuf
+    /// records (`mcap_out::SESSION_ZSTD_LEVEL`), level 1 for JSON and the block encodings
+    /// (`mcap_out::BLOCK_ZSTD_LEVEL`).
     #[default]
     Zstd,
     /// LZ4 frames (fast mode): larger files for much less of the writer's and the reader's CPU.
