@@ -449,21 +449,17 @@ impl<W: Write + Seek> Worker<W> {
                 })
             }
         }
-        if let Some(t) = &mut self.tap {
-            self.buf.clear();
-            proto::encode_record(
-                &Record::JointState(*s),
-                &b.tick.joint_state.numbers,
-                &self.joints,
-                &mut self.buf,
-            )
-            .map_err(|e| SessionError::Encode {
-                topic: self.ids.topics.get(&channel).cloned().unwrap_or_default(),
-                source: e.into(),
-            })?;
-            t.message(channel, s.t_ns, &self.buf);
-        }
-        Ok(())
+        let shown = TapShown {
+            tap: &mut self.tap,
+            buf: &mut self.buf,
+            joints: &self.joints,
+            ids: &self.ids,
+        };
+        shown.record(
+            channel,
+            &Record::JointState(*s),
+            &b.tick.joint_state.numbers,
+        )
     }
 
     /// A pilot truth into the open truth block (closing every block first when it does not
@@ -480,21 +476,17 @@ impl<W: Write + Seek> Worker<W> {
             return Ok(());
         };
         b.truth.push(t);
-        if let Some(tap) = &mut self.tap {
-            self.buf.clear();
-            proto::encode_record(
-                &Record::PilotTruth(*t),
-                &b.tick.pilot_truth.numbers,
-                &self.joints,
-                &mut self.buf,
-            )
-            .map_err(|e| SessionError::Encode {
-                topic: self.ids.topics.get(&channel).cloned().unwrap_or_default(),
-                source: e.into(),
-            })?;
-            tap.message(channel, t.t_ns, &self.buf);
-        }
-        Ok(())
+        let shown = TapShown {
+            tap: &mut self.tap,
+            buf: &mut self.buf,
+            joints: &self.joints,
+            ids: &self.ids,
+        };
+        shown.record(
+            channel,
+            &Record::PilotTruth(*t),
+            &b.tick.pilot_truth.numbers,
+        )
     }
 
     /// Writes every open block (the joints in order, then the truth), then the messages held
@@ -798,4 +790,37 @@ pub(crate) fn commit_stream() -> Commit<StreamOut> {
         w.flush().map_err(io_err)?;
         w.stream_position().map_err(io_err)
     })
+}
+
+/// A block session's per-tick message for the live tap (the tap is shown one message per
+/// record whatever the file's encoding): the worker's fields it needs, borrowed beside its open
+/// block.
+struct TapShown<'a> {
+    tap: &'a mut Option<Box<dyn Tap>>,
+    buf: &'a mut Vec<u8>,
+    joints: &'a [String],
+    ids: &'a ChannelIds,
+}
+
+impl TapShown<'_> {
+    /// Encodes `record` with the per-tick type's field `numbers` and shows it to the tap, if any.
+    fn record(
+        self,
+        channel: u16,
+        record: &Record,
+        numbers: &proto::Numbers,
+    ) -> Result<(), SessionError> {
+        let Some(tap) = self.tap else {
+            return Ok(());
+        };
+        self.buf.clear();
+        proto::encode_record(record, numbers, self.joints, self.buf).map_err(|e| {
+            SessionError::Encode {
+                topic: self.ids.topics.get(&channel).cloned().unwrap_or_default(),
+                source: e.into(),
+            }
+        })?;
+        tap.message(channel, record.t_ns(), self.buf);
+        Ok(())
+    }
 }
