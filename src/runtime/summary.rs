@@ -136,7 +136,7 @@ impl RunSummary {
         }
         if dropped > 0 {
             out.warnings.push(format!(
-                "{dropped} session records were dropped (the writer could not keep up)"
+                "{dropped} session records were dropped (the session writer fell behind, or stopped on an error: then `run` names it)"
             ));
         }
         if interrupted {
