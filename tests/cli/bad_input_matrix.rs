@@ -217,6 +217,16 @@ fn fixtures(wd: &Workdir) {
         "session_pilot_b.mcap",
     ])
     .ok();
+    wd.run(&[
+        "run",
+        "--cycles",
+        "2",
+        "--encoding",
+        "protobuf-block-f32",
+        "-o",
+        "session_f32.mcap",
+    ])
+    .ok();
     report_folders(wd, &session, &theta);
 }
 
