@@ -24,7 +24,7 @@
 //! decides when blocks close), `decode_block` and `decode_truth_block` the reader's
 //! expansion back into records.
 
-use super::json::DecodeError;
+use super::json::{joint_index, DecodeError};
 use super::proto::{self, Numbers, ProtoError, Reader, Wire};
 use super::record::{JointState, PilotTruth, MAX_JOINTS};
 
@@ -458,14 +458,7 @@ pub(crate) fn decode_truth_block(
                 Ok(())
             })?;
             let name = name.ok_or(DecodeError::Missing(TRUTH_BLOCK_FIELDS[3]))?;
-            let j = joints
-                .iter()
-                .position(|j| j == name)
-                .and_then(|i| u8::try_from(i).ok())
-                .ok_or_else(|| DecodeError::UnknownJoint {
-                    name: name.to_string(),
-                    joints: joints.to_vec(),
-                })?;
+            let j = joint_index(joints, name)?;
             if entries.iter().any(|e| e.0 == j) {
                 return Err(DecodeError::DuplicateJoint);
             }
@@ -585,14 +578,7 @@ pub(crate) fn decode_block(
     let t0 = t0.ok_or(DecodeError::Missing(BLOCK_FIELDS[0]))?;
     let seq0 = seq0.ok_or(DecodeError::Missing(BLOCK_FIELDS[1]))?;
     let name = joint.ok_or(DecodeError::Missing(BLOCK_FIELDS[2]))?;
-    let joint = joints
-        .iter()
-        .position(|j| j == name)
-        .and_then(|i| u8::try_from(i).ok())
-        .ok_or_else(|| DecodeError::UnknownJoint {
-            name: name.to_string(),
-            joints: joints.to_vec(),
-        })?;
+    let joint = joint_index(joints, name)?;
     let ticks = columns[3].ints.len();
     if ticks == 0 {
         return Err(DecodeError::Missing(BLOCK_FIELDS[3]));

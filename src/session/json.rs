@@ -91,6 +91,19 @@ pub enum EncodeError {
     Proto(#[from] super::proto::ProtoError),
 }
 
+/// The index of the joint `name` in the session's `joints`, as a record carries it; a name the
+/// session does not have is [`DecodeError::UnknownJoint`].
+pub(crate) fn joint_index(joints: &[String], name: &str) -> Result<u8, DecodeError> {
+    joints
+        .iter()
+        .position(|j| j == name)
+        .and_then(|i| u8::try_from(i).ok())
+        .ok_or_else(|| DecodeError::UnknownJoint {
+            name: name.to_string(),
+            joints: joints.to_vec(),
+        })
+}
+
 /// Why a message of a realtime channel could not be decoded.
 #[derive(Debug, thiserror::Error)]
 pub enum DecodeError {
@@ -196,16 +209,7 @@ pub(crate) fn decode(
     joints: &[String],
 ) -> Result<Record, DecodeError> {
     use super::RecordKind as K;
-    let index = |name: &str| {
-        joints
-            .iter()
-            .position(|j| j == name)
-            .and_then(|i| u8::try_from(i).ok())
-            .ok_or_else(|| DecodeError::UnknownJoint {
-                name: name.to_string(),
-                joints: joints.to_vec(),
-            })
-    };
+    let index = |name: &str| joint_index(joints, name);
     let parse_err = DecodeError::Json;
     let marked = mark_decimals(data);
     let data = marked.as_slice();

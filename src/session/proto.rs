@@ -985,16 +985,7 @@ pub(crate) fn decode_record(
     joints: &[String],
 ) -> Result<Record, DecodeError> {
     let n = numbers.0.as_slice();
-    let index = |name: &str| {
-        joints
-            .iter()
-            .position(|j| j == name)
-            .and_then(|i| u8::try_from(i).ok())
-            .ok_or_else(|| DecodeError::UnknownJoint {
-                name: name.to_string(),
-                joints: joints.to_vec(),
-            })
-    };
+    let index = |name: &str| super::json::joint_index(joints, name);
     let need = |len: usize| {
         if n.len() == len {
             Ok(())
