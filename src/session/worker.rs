@@ -406,8 +406,14 @@ impl<W: Write + Seek> Worker<W> {
     fn write_record(&mut self, record: Record) -> Result<(), SessionError> {
         let channel = self.channel_of(&record)?;
         match (&self.blocks, &record) {
-            (Some(_), Record::JointState(s)) => return self.block_record(channel, s),
-            (Some(_), Record::PilotTruth(t)) => return self.truth_record(channel, t),
+            (Some(_), Record::JointState(s)) => {
+                self.block_record(s)?;
+                return self.show_tap(channel, &record);
+            }
+            (Some(_), Record::PilotTruth(t)) => {
+                self.truth_record(t)?;
+                return self.show_tap(channel, &record);
+            }
             _ => {}
         }
         self.buf.clear();
@@ -421,12 +427,8 @@ impl<W: Write + Seek> Worker<W> {
     }
 
     /// A joint state into its joint's open block (closing every block first when it does not
-    /// fit); the tap is shown its per-tick message.
-    fn block_record(
-        &mut self,
-        channel: u16,
-        s: &super::record::JointState,
-    ) -> Result<(), SessionError> {
+    /// fit).
+    fn block_record(&mut self, s: &super::record::JointState) -> Result<(), SessionError> {
         let j = usize::from(s.joint);
         let fits = self
             .blocks
@@ -449,26 +451,12 @@ impl<W: Write + Seek> Worker<W> {
                 })
             }
         }
-        let shown = TapShown {
-            tap: &mut self.tap,
-            buf: &mut self.buf,
-            joints: &self.joints,
-            ids: &self.ids,
-        };
-        shown.record(
-            channel,
-            &Record::JointState(*s),
-            &b.tick.joint_state.numbers,
-        )
+        Ok(())
     }
 
     /// A pilot truth into the open truth block (closing every block first when it does not
-    /// fit); the tap is shown its per-tick message.
-    fn truth_record(
-        &mut self,
-        channel: u16,
-        t: &super::record::PilotTruth,
-    ) -> Result<(), SessionError> {
+    /// fit).
+    fn truth_record(&mut self, t: &super::record::PilotTruth) -> Result<(), SessionError> {
         if !self.blocks.as_ref().is_some_and(|b| b.truth.fits(t)) {
             self.close_blocks()?;
         }
@@ -476,17 +464,27 @@ impl<W: Write + Seek> Worker<W> {
             return Ok(());
         };
         b.truth.push(t);
-        let shown = TapShown {
-            tap: &mut self.tap,
-            buf: &mut self.buf,
-            joints: &self.joints,
-            ids: &self.ids,
+        Ok(())
+    }
+
+    /// A block session's record shown to the live tap, if any, as its per-tick message (the
+    /// tap is shown one message per record whatever the file's encoding).
+    fn show_tap(&mut self, channel: u16, record: &Record) -> Result<(), SessionError> {
+        let (Some(b), true) = (&self.blocks, self.tap.is_some()) else {
+            return Ok(());
         };
-        shown.record(
-            channel,
-            &Record::PilotTruth(*t),
-            &b.tick.pilot_truth.numbers,
-        )
+        let numbers = match record {
+            Record::PilotTruth(_) => &b.tick.pilot_truth.numbers,
+            _ => &b.tick.joint_state.numbers,
+        };
+        self.buf.clear();
+        if let Err(e) = proto::encode_record(record, numbers, &self.joints, &mut self.buf) {
+            return Err(self.encode_err(channel, e.into()));
+        }
+        if let Some(tap) = &mut self.tap {
+            tap.message(channel, record.t_ns(), &self.buf);
+        }
+        Ok(())
     }
 
     /// Writes every open block (the joints in order, then the truth), then the messages held
@@ -790,37 +788,4 @@ pub(crate) fn commit_stream() -> Commit<StreamOut> {
         w.flush().map_err(io_err)?;
         w.stream_position().map_err(io_err)
     })
-}
-
-/// A block session's per-tick message for the live tap (the tap is shown one message per
-/// record whatever the file's encoding): the worker's fields it needs, borrowed beside its open
-/// block.
-struct TapShown<'a> {
-    tap: &'a mut Option<Box<dyn Tap>>,
-    buf: &'a mut Vec<u8>,
-    joints: &'a [String],
-    ids: &'a ChannelIds,
-}
-
-impl TapShown<'_> {
-    /// Encodes `record` with the per-tick type's field `numbers` and shows it to the tap, if any.
-    fn record(
-        self,
-        channel: u16,
-        record: &Record,
-        numbers: &proto::Numbers,
-    ) -> Result<(), SessionError> {
-        let Some(tap) = self.tap else {
-            return Ok(());
-        };
-        self.buf.clear();
-        proto::encode_record(record, numbers, self.joints, self.buf).map_err(|e| {
-            SessionError::Encode {
-                topic: self.ids.topics.get(&channel).cloned().unwrap_or_default(),
-                source: e.into(),
-            }
-        })?;
-        tap.message(channel, record.t_ns(), self.buf);
-        Ok(())
-    }
 }
